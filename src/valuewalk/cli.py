@@ -1,0 +1,239 @@
+"""The ``valuewalk`` command line.
+
+``valuewalk sample``   posterior over rewards of an MDP file given a demonstrations file.
+``valuewalk gridworld`` the paper's gridworld: files, posterior and figures in one directory.
+
+Bad input exits with status 2 and one line naming the problem (no traceback, no output file).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import warnings
+
+
+def _configure_runtime(num_chains: int) -> None:
+    """Expose CPU cores as JAX devices (chains run in parallel) before JAX is imported.
+
+    On a 2-core machine XLA's intra-op thread pool costs more in synchronisation than it saves on
+    these small dense problems, so each device runs one chain batch on one thread.
+    """
+    if "jax" in sys.modules:
+        return
+    cores = os.cpu_count() or 1
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        devices = max(1, min(cores, num_chains))
+        flags += f" --xla_force_host_platform_device_count={devices}"
+    os.environ["XLA_FLAGS"] = flags.strip()
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def _add_target_options(parser: argparse.ArgumentParser, default_alpha: float) -> None:
+    group = parser.add_argument_group("model")
+    group.add_argument("--reward", choices=("state", "state-action"), default="state",
+                       help="state-only rewards R[S] (chain over V[S]) or R[S,A] (chain over "
+                            "Q[S,A]) (default: state)")
+    group.add_argument("--alpha", type=float, default=default_alpha,
+                       help=f"expert rationality alpha in P[a|s] ∝ exp(alpha Q*(s,a)) "
+                            f"(default: {default_alpha:g})")
+    group.add_argument("--prior", choices=("normal", "laplace"), default="normal",
+                       help="independent prior on every reward entry (default: normal)")
+    group.add_argument("--prior-mean", type=float, default=0.0, help="prior mean (default: 0)")
+    group.add_argument("--prior-std", type=float, default=10.0,
+                       help="prior standard deviation (default: 10)")
+    group.add_argument("--policy", choices=("hard", "soft"), default="hard",
+                       help="policy in the inverse Bellman map: hard argmax (exact) or softmax "
+                            "(the paper's cheaper variant) (default: hard)")
+    group.add_argument("--policy-temperature", type=float, default=10.0,
+                       help="inverse temperature beta of the soft policy (default: 10)")
+    group.add_argument("--no-jacobian", action="store_true",
+                       help="drop log|det(I - gamma P_pi)| (approximate; the exact posterior "
+                            "needs it)")
+
+
+def _add_sampler_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("sampler (NUTS)")
+    group.add_argument("--chains", type=int, default=4, help="number of chains (default: 4)")
+    group.add_argument("--warmup", type=int, default=1000,
+                       help="adaptation iterations per chain (default: 1000)")
+    group.add_argument("--samples", type=int, default=1000,
+                       help="kept draws per chain (default: 1000)")
+    group.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    group.add_argument("--mass", choices=("auto", "dense", "diagonal"), default="auto",
+                       help="mass matrix: dense, diagonal, or auto (dense up to 400 "
+                            "dimensions) (default: auto)")
+    group.add_argument("--max-tree-depth", type=int, default=10,
+                       help="NUTS maximum tree depth (default: 10)")
+    group.add_argument("--checkpoint", default=None,
+                       help="checkpoint file (.npz) written while sampling; rerun the same "
+                            "command to resume after an interruption (default: OUT.ckpt.npz)")
+    group.add_argument("--no-progress", action="store_true", help="hide progress bars")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="valuewalk",
+        description="Bayesian inverse reinforcement learning by MCMC in value space.",
+    )
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    sample = commands.add_parser(
+        "sample", help="sample the reward posterior of an MDP given demonstrations",
+        description="Sample the reward posterior p(R | D) of a finite MDP given expert "
+                    "(state, action) pairs, and write it as an ArviZ netCDF file.",
+    )
+    sample.add_argument("--mdp", required=True,
+                        help="MDP .npz: transitions (S,A,S), gamma, optional terminal (S,)")
+    sample.add_argument("--demos", required=True,
+                        help="demonstrations .npz: states (N,), actions (N,), optional episode")
+    sample.add_argument("--out", required=True, help="posterior file to write (.nc)")
+    _add_target_options(sample, default_alpha=3.0)
+    _add_sampler_options(sample)
+
+    grid = commands.add_parser(
+        "gridworld", help="the paper's gridworld experiment (Figure 1)",
+        description="Build the WxW gridworld and 50 Boltzmann demonstrations (alpha = 1), "
+                    "sample the exact posterior and draw the figures into DIR.",
+    )
+    grid.add_argument("--size", type=int, required=True, help="grid width = height (3, 6, 12, ...)")
+    grid.add_argument("--out", default="out", help="output directory (default: out)")
+    grid.add_argument("--pairs", type=int, default=50,
+                      help="number of demonstration pairs (default: 50)")
+    grid.add_argument("--demo-seed", type=int, default=0,
+                      help="seed of the demonstrations (default: 0)")
+    _add_target_options(grid, default_alpha=1.0)
+    _add_sampler_options(grid)
+    return parser
+
+
+def _configs(args):
+    from valuewalk.inference import SamplerConfig
+    from valuewalk.tabular.valuewalk import TargetConfig
+
+    target = TargetConfig(
+        reward_type=args.reward,
+        rationality=args.alpha,
+        prior=args.prior,
+        prior_mean=args.prior_mean,
+        prior_std=args.prior_std,
+        policy=args.policy,
+        policy_temperature=args.policy_temperature,
+        jacobian=not args.no_jacobian,
+    )
+    sampler = SamplerConfig(
+        num_chains=args.chains,
+        num_warmup=args.warmup,
+        num_samples=args.samples,
+        seed=args.seed,
+        dense_mass={"auto": None, "dense": True, "diagonal": False}[args.mass],
+        max_num_doublings=args.max_tree_depth,
+        progress=not args.no_progress,
+    )
+    return target, sampler
+
+
+def _sample_and_report(mdp, demos, args, out_path: str):
+    from valuewalk.diagnostics import reward_summary, sampler_warnings
+    from valuewalk.results import save_posterior
+    from valuewalk.tabular.sampling import sample_posterior
+
+    target, sampler = _configs(args)
+    checkpoint = args.checkpoint or f"{out_path}.ckpt.npz"
+    posterior = sample_posterior(mdp, demos, target, sampler, checkpoint_path=checkpoint)
+    save_posterior(out_path, posterior)
+    if os.path.exists(checkpoint):
+        os.remove(checkpoint)
+    import pandas as pd
+
+    with pd.option_context("display.max_rows", 60, "display.width", 120):
+        print(reward_summary(posterior))
+    stats = posterior.sample_stats
+    print(
+        f"sampling time {posterior.posterior.attrs['sampling_time']:.1f} s; "
+        f"leapfrog steps per draw {float(stats['n_steps'].mean()):.1f}; "
+        f"step size {float(stats['step_size'].mean()):.3g}; "
+        f"divergences {int(stats['diverging'].sum())}"
+    )
+    for note in sampler_warnings(posterior):
+        print(f"warning: {note}", file=sys.stderr)
+    print(f"wrote {out_path}")
+    return posterior
+
+
+def _command_sample(args) -> None:
+    from valuewalk.errors import InputError
+    from valuewalk.io import load_demonstrations, load_mdp
+
+    _configs(args)  # validate options before reading files
+    mdp = load_mdp(args.mdp)
+    demos = load_demonstrations(args.demos)
+    try:
+        demos.check_against(mdp.num_states, mdp.num_actions)
+    except InputError as error:
+        raise InputError(f"{args.demos} does not fit {args.mdp}: {error}") from None
+    if not args.out.endswith(".nc"):
+        raise InputError(f"--out must name a .nc file, got {args.out}")
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(out_dir):
+        raise InputError(f"output directory {out_dir} does not exist")
+    _sample_and_report(mdp, demos, args, args.out)
+
+
+def _command_gridworld(args) -> None:
+    from valuewalk.envs.gridworld import boltzmann_demonstrations, gridworld
+    from valuewalk.errors import InputError
+    from valuewalk.io import save_demonstrations, save_mdp
+    from valuewalk import plots
+
+    if args.size < 2:
+        raise InputError(f"--size must be at least 2, got {args.size}")
+    if args.pairs < 1:
+        raise InputError(f"--pairs must be at least 1, got {args.pairs}")
+    _configs(args)
+    os.makedirs(args.out, exist_ok=True)
+    mdp, true_reward = gridworld(args.size)
+    demos = boltzmann_demonstrations(mdp, true_reward, args.pairs, args.alpha, seed=args.demo_seed)
+    prefix = os.path.join(args.out, f"gridworld{args.size}")
+    save_mdp(f"{prefix}_mdp.npz", mdp)
+    save_demonstrations(f"{prefix}_demos.npz", demos)
+    print(f"gridworld {args.size}x{args.size}: {len(demos)} demonstration pairs")
+    posterior = _sample_and_report(mdp, demos, args, f"{prefix}_posterior.nc")
+    figures = plots.gridworld_figures(posterior, true_reward, args.size, demos, prefix)
+    for path in figures:
+        print(f"wrote {path}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.version:
+        from valuewalk import __version__
+
+        print(f"valuewalk {__version__}")
+        return 0
+    if args.command is None:
+        parser.print_help()
+        return 2
+    _configure_runtime(getattr(args, "chains", 1))
+    from valuewalk.errors import InputError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            {"sample": _command_sample, "gridworld": _command_gridworld}[args.command](args)
+    except InputError as error:
+        print(f"valuewalk: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("valuewalk: interrupted; rerun the same command to resume from the checkpoint",
+              file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

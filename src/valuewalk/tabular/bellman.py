@@ -1,0 +1,126 @@
+"""Inverse Bellman maps in JAX: values -> rewards, the maps a ValueWalk chain differentiates.
+
+All functions are pure and jit-able. The MDP enters as a :class:`SparseMDP` (successor lists of
+width K, see :func:`valuewalk.mdp.sparse_successors`) so that an expectation over next states
+costs ``S * A * K`` instead of ``S * A * S``.
+
+``temperature=None`` selects the hard greedy policy (argmax, ties broken towards the lowest
+action index); a float ``temperature`` selects ``softmax(temperature * Q(s, .))``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from valuewalk.mdp import TabularMDP, sparse_successors
+
+
+class SparseMDP(NamedTuple):
+    """A :class:`~valuewalk.mdp.TabularMDP` as JAX arrays.
+
+    Attributes
+    ----------
+    successor_indices : int [S, A, K]
+    successor_probabilities : float [S, A, K]
+    continuation : float [S], ``discount * (1 - terminal)``.
+    """
+
+    successor_indices: jax.Array
+    successor_probabilities: jax.Array
+    continuation: jax.Array
+
+    @classmethod
+    def from_mdp(cls, mdp: TabularMDP) -> SparseMDP:
+        indices, probabilities = sparse_successors(mdp.transitions)
+        return cls(
+            jnp.asarray(indices),
+            jnp.asarray(probabilities, dtype=jnp.float64),
+            jnp.asarray(mdp.continuation, dtype=jnp.float64),
+        )
+
+    @property
+    def num_states(self) -> int:
+        return self.successor_indices.shape[0]
+
+    @property
+    def num_actions(self) -> int:
+        return self.successor_indices.shape[1]
+
+
+def expected_next(model: SparseMDP, values: jax.Array) -> jax.Array:
+    """``[S, A]``: ``sum_s' P(s'|s,a) values[s']`` for ``values [S]``."""
+    return jnp.sum(model.successor_probabilities * values[model.successor_indices], axis=-1)
+
+
+def policy_weights(q_values: jax.Array, temperature: float | None) -> jax.Array:
+    """``[S, A]`` action probabilities of the greedy (``None``) or softmax policy of ``q_values``."""
+    if temperature is None:
+        greedy = jnp.argmax(q_values, axis=-1)
+        return jax.nn.one_hot(greedy, q_values.shape[-1], dtype=q_values.dtype)
+    return jax.nn.softmax(temperature * q_values, axis=-1)
+
+
+def reward_from_state_values(
+    model: SparseMDP, values: jax.Array, temperature: float | None = None
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Inverse Bellman map for state-only rewards.
+
+    ``R(s) = V(s) - c(s) sum_a pi(a|s) EV(s, a)`` and ``Q(s, a) = R(s) + c(s) EV(s, a)`` with
+    ``EV = expected_next(values)``; ``pi`` is greedy (hard) or softmax in ``Q(s, .)``, which
+    equals softmax in ``c(s) EV(s, .)`` because ``R(s)`` does not depend on the action.
+
+    Returns ``reward [S]``, ``q_values [S, A]``, ``weights [S, A]`` (the policy used).
+    """
+    continuation = model.continuation[:, None] * expected_next(model, values)  # [S, A]
+    weights = policy_weights(continuation, temperature)
+    reward = values - jnp.sum(weights * continuation, axis=-1)
+    return reward, reward[:, None] + continuation, weights
+
+
+def reward_from_q_values(
+    model: SparseMDP, q_values: jax.Array, temperature: float | None = None
+) -> tuple[jax.Array, jax.Array]:
+    """Inverse Bellman map for state-action rewards.
+
+    ``R(s, a) = Q(s, a) - c(s) sum_s' P(s'|s,a) sum_a' pi(a'|s') Q(s', a')``.
+
+    Returns ``reward [S, A]`` and ``weights [S, A]`` (the policy used).
+    """
+    weights = policy_weights(q_values, temperature)
+    next_values = jnp.sum(weights * q_values, axis=-1)
+    reward = q_values - model.continuation[:, None] * expected_next(model, next_values)
+    return reward, weights
+
+
+def policy_transition_matrix(model: SparseMDP, weights: jax.Array) -> jax.Array:
+    """``[S, S]`` matrix ``diag(c) P_pi`` with ``P_pi[s, s'] = sum_a pi(a|s) P(s'|s,a)``."""
+    num_states = model.num_states
+    rows = jnp.broadcast_to(
+        jnp.arange(num_states)[:, None, None], model.successor_indices.shape
+    )
+    mass = model.continuation[:, None, None] * weights[:, :, None] * model.successor_probabilities
+    return jnp.zeros((num_states, num_states), mass.dtype).at[
+        rows.ravel(), model.successor_indices.ravel()
+    ].add(mass.ravel())
+
+
+def log_abs_det_jacobian(model: SparseMDP, weights: jax.Array) -> jax.Array:
+    """``log |det(I - diag(c) P_pi)|``, the log Jacobian of the inverse map for policy ``weights``.
+
+    For the state-action chain the ``SA x SA`` Jacobian ``I - diag(c) P E_pi`` has the same
+    determinant by Sylvester's identity ``det(I - U W) = det(I - W U)``, so one ``S x S``
+    determinant serves both reward types.
+    """
+    matrix = jnp.eye(model.num_states) - policy_transition_matrix(model, weights)
+    return jnp.linalg.slogdet(matrix)[1]
+
+
+def policy_evaluation_matrix(mdp: TabularMDP, policy: np.ndarray) -> np.ndarray:
+    """NumPy ``[S, S]``: ``(I - diag(c) P_policy)^-1`` for a deterministic ``policy [S]``."""
+    states = np.arange(mdp.num_states)
+    matrix = np.eye(mdp.num_states) - mdp.continuation[:, None] * mdp.transitions[states, policy]
+    return np.linalg.inv(matrix)

@@ -1,0 +1,274 @@
+"""Tabular ValueWalk log densities.
+
+The chain moves over a whitened position ``z`` (shape ``[S]`` for state rewards, ``[S, A]`` for
+state-action rewards), related to the chain variable (state values ``V [S]`` or Q-values
+``Q [S, A]``) by the fixed linear map of a reference policy ``pi0``::
+
+    V = (I - diag(c) P_pi0)^-1 z                 so that  z = R  wherever the greedy policy is pi0
+    Q = z + c * EV((I - diag(c) P_pi0)^-1 z[s, pi0(s)])   (the same for Q, by Woodbury)
+
+A fixed linear change of variables has a constant Jacobian, so the target is unchanged; it removes
+the strong prior correlation of values (scales from sigma/(1+gamma) to sigma/(1-gamma)) that makes
+NUTS crawl in raw value space.
+
+Targets (see :class:`TargetConfig`):
+
+* ``exact`` (hard greedy policy + Jacobian): the induced draws of ``R`` follow
+  ``p(R | D) ∝ p(R) prod_n softmax(alpha Q*_R(s_n, .))[a_n]`` exactly, the PolicyWalk posterior.
+  The Jacobian ``log|det(I - diag(c) P_pi)|`` is piecewise constant in ``V``: its gradient is zero
+  and its value jumps where the greedy policy changes.
+* soft policy (``temperature`` = beta) and/or no Jacobian: the cheaper approximations of the paper.
+
+``guide_logdensity_fn`` is the smooth density used only to adapt the step size and mass matrix
+(the exact target minus its piecewise-constant Jacobian); see :mod:`valuewalk.inference` for why.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+from collections.abc import Callable
+
+import jax
+import jax.scipy.optimize
+import jax.numpy as jnp
+import numpy as np
+
+from valuewalk.demos import Demonstrations
+from valuewalk.errors import InputError
+from valuewalk.mdp import TabularMDP
+from valuewalk.priors import RewardLogPrior, make_prior
+from valuewalk.tabular.bellman import (
+    SparseMDP,
+    expected_next,
+    log_abs_det_jacobian,
+    policy_evaluation_matrix,
+    reward_from_q_values,
+    reward_from_state_values,
+)
+
+RewardType = Literal["state", "state-action"]
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """What posterior a ValueWalk chain targets.
+
+    Attributes
+    ----------
+    reward_type : ``"state"`` (chain over V [S]) or ``"state-action"`` (chain over Q [S, A]).
+    rationality : alpha > 0 of the Boltzmann expert, ``P[a|s] ∝ exp(alpha Q*(s, a))``.
+    prior, prior_mean, prior_std : independent ``normal`` or ``laplace`` prior per reward entry.
+    policy : ``"hard"`` (greedy argmax, exact) or ``"soft"`` (softmax with ``policy_temperature``).
+    policy_temperature : beta of the soft policy (default 10, as in the authors' code).
+    jacobian : include ``log|det(I - diag(c) P_pi)|`` (needed for the exact posterior).
+    surrogate_temperature : exact target only; when set, the smooth density NUTS moves on
+        includes a cheap smooth approximation of the log Jacobian (the self-loop terms
+        ``sum_s log(1 - c(s) P_pi(s|s))`` under a softmax policy of this inverse temperature),
+        and the Metropolis correction removes it again.
+    """
+
+    reward_type: RewardType = "state"
+    rationality: float = 3.0
+    prior: str = "normal"
+    prior_mean: float = 0.0
+    prior_std: float = 10.0
+    policy: Literal["hard", "soft"] = "hard"
+    policy_temperature: float = 10.0
+    jacobian: bool = True
+    surrogate_temperature: float | None = 2.0
+
+    def __post_init__(self) -> None:
+        if self.reward_type not in ("state", "state-action"):
+            raise InputError(f"reward type must be state or state-action, got {self.reward_type!r}")
+        if not (np.isfinite(self.rationality) and self.rationality > 0):
+            raise InputError(f"alpha must be positive and finite, got {self.rationality}")
+        if self.policy not in ("hard", "soft"):
+            raise InputError(f"policy must be hard or soft, got {self.policy!r}")
+        if not (np.isfinite(self.policy_temperature) and self.policy_temperature > 0):
+            raise InputError(
+                f"policy temperature must be positive and finite, got {self.policy_temperature}"
+            )
+        make_prior(self.prior, self.prior_mean, self.prior_std)  # validates
+
+    @property
+    def temperature(self) -> float | None:
+        return None if self.policy == "hard" else self.policy_temperature
+
+    @property
+    def is_exact(self) -> bool:
+        return self.policy == "hard" and self.jacobian
+
+
+class ValueWalkTarget(NamedTuple):
+    """Everything a sampler and a results writer need, as pure functions of the position ``z``.
+
+    Attributes
+    ----------
+    logdensity_fn : z -> scalar, the target log density (up to a constant).
+    guide_logdensity_fn : z -> scalar, smooth density NUTS moves on (for the exact target).
+    log_correction_fn : z -> scalar, ``logdensity - guide`` up to a constant, or None when the
+        target is smooth itself; NUTS moves on the guide are Metropolis-corrected by it.
+    chain_variable_fn : z -> V [S] or Q [S, A].
+    position_fn : chain variable -> z (the inverse of ``chain_variable_fn``).
+    reward_fn : z -> reward [S] or [S, A].
+    q_values_fn : z -> Q [S, A] (Q*_R for the exact target).
+    reference_policy : int [S], the policy pi0 of the whitening map.
+    """
+
+    logdensity_fn: Callable[[jax.Array], jax.Array]
+    guide_logdensity_fn: Callable[[jax.Array], jax.Array]
+    log_correction_fn: Callable[[jax.Array], jax.Array] | None
+    chain_variable_fn: Callable[[jax.Array], jax.Array]
+    position_fn: Callable[[jax.Array], jax.Array]
+    reward_fn: Callable[[jax.Array], jax.Array]
+    q_values_fn: Callable[[jax.Array], jax.Array]
+    reference_policy: np.ndarray
+
+
+def build_target(
+    mdp: TabularMDP,
+    demos: Demonstrations,
+    config: TargetConfig = TargetConfig(),
+    log_prior: RewardLogPrior | None = None,
+    reference_policy: np.ndarray | None = None,
+) -> ValueWalkTarget:
+    """Build the ValueWalk log density for ``mdp`` and ``demos``.
+
+    Parameters
+    ----------
+    log_prior : optional ``reward -> scalar`` log density replacing the configured prior.
+    reference_policy : optional int [S] policy for the whitening map; by default the greedy
+        policy of a MAP estimate of the smooth guide density.
+    """
+    model = SparseMDP.from_mdp(mdp)
+    counts = jnp.asarray(demos.counts(mdp.num_states, mdp.num_actions, mdp.terminal))
+    if float(counts.sum()) == 0:
+        raise InputError("no demonstration pair left outside terminal states")
+    prior = log_prior or make_prior(config.prior, config.prior_mean, config.prior_std)
+    alpha, temperature = config.rationality, config.temperature
+
+    def log_likelihood(q_values: jax.Array) -> jax.Array:
+        return jnp.sum(counts * jax.nn.log_softmax(alpha * q_values, axis=-1))
+
+    if config.reward_type == "state":
+
+        def pieces(values):
+            reward, q_values, weights = reward_from_state_values(model, values, temperature)
+            return reward, q_values, weights
+
+    else:
+
+        def pieces(q_values):
+            reward, weights = reward_from_q_values(model, q_values, temperature)
+            return reward, q_values, weights
+
+    def smooth_logdensity_of(variable):
+        reward, q_values, weights = pieces(variable)
+        smooth = prior(reward) + log_likelihood(q_values)
+        if temperature is not None and config.jacobian:
+            smooth = smooth + log_abs_det_jacobian(model, weights)  # differentiable here
+        return smooth, weights
+
+    def logdensity_of(variable):
+        smooth, weights = smooth_logdensity_of(variable)
+        if temperature is None and config.jacobian:
+            # Piecewise constant in the chain variable: zero gradient, so no gradient is taken.
+            smooth = smooth + jax.lax.stop_gradient(log_abs_det_jacobian(model, weights))
+        return smooth
+
+    surrogate = _jacobian_surrogate(mdp, model, config)
+
+    def guide_of(variable):
+        smooth, _ = smooth_logdensity_of(variable)
+        return smooth if surrogate is None else smooth + surrogate(variable)
+
+    def correction_of(variable):
+        _, _, weights = pieces(variable)
+        exact = log_abs_det_jacobian(model, weights)
+        return exact if surrogate is None else exact - surrogate(variable)
+
+    if reference_policy is None:
+        reference_policy = _map_policy(
+            lambda v: smooth_logdensity_of(v)[0], pieces, mdp, config.reward_type
+        )
+    reference_policy = np.asarray(reference_policy, dtype=np.int64)
+    evaluation = jnp.asarray(policy_evaluation_matrix(mdp, reference_policy))
+    states = jnp.arange(mdp.num_states)
+    pi0 = jnp.asarray(reference_policy)
+
+    if config.reward_type == "state":
+
+        def chain_variable_fn(z):
+            return evaluation @ z
+
+        def position_fn(values):
+            return values - model.continuation * expected_next(model, values)[states, pi0]
+
+    else:
+
+        def chain_variable_fn(z):
+            return z + model.continuation[:, None] * expected_next(model, evaluation @ z[states, pi0])
+
+        def position_fn(q_values):
+            return q_values - model.continuation[:, None] * expected_next(
+                model, q_values[states, pi0]
+            )
+
+    return ValueWalkTarget(
+        logdensity_fn=lambda z: logdensity_of(chain_variable_fn(z)),
+        guide_logdensity_fn=lambda z: guide_of(chain_variable_fn(z)),
+        log_correction_fn=(
+            (lambda z: correction_of(chain_variable_fn(z))) if config.is_exact else None
+        ),
+        chain_variable_fn=chain_variable_fn,
+        position_fn=position_fn,
+        reward_fn=lambda z: pieces(chain_variable_fn(z))[0],
+        q_values_fn=lambda z: pieces(chain_variable_fn(z))[1],
+        reference_policy=reference_policy,
+    )
+
+
+def _map_policy(smooth_logdensity, pieces, mdp: TabularMDP, reward_type: RewardType) -> np.ndarray:
+    """Greedy policy of a MAP estimate of the smooth density (BFGS from zero values)."""
+    shape = (mdp.num_states,) if reward_type == "state" else (mdp.num_states, mdp.num_actions)
+
+    def objective(flat):
+        return -smooth_logdensity(flat.reshape(shape))
+
+    result = jax.scipy.optimize.minimize(
+        objective, jnp.zeros(int(np.prod(shape))), method="BFGS", options={"maxiter": 500}
+    )
+    _, q_values, _ = pieces(result.x.reshape(shape))
+    return np.asarray(jnp.argmax(q_values, axis=-1))
+
+
+def _jacobian_surrogate(mdp: TabularMDP, model: SparseMDP, config: TargetConfig):
+    """Smooth, O(S A) approximation of the log Jacobian, or None (see ``surrogate_temperature``).
+
+    ``sum_s log(1 - c(s) sum_a pi(a|s) P(s|s,a))`` under a softmax policy: the exact log
+    determinant of the diagonal, i.e. of the self-loops ("stay"), which carry most of the
+    variation of the Jacobian on gridworlds. (Adding the 2x2 blocks of two-cycles raised the
+    Metropolis acceptance from 0.21 to only 0.26 at 144 states, for 10x the cost: not kept.)
+    """
+    if not config.is_exact or config.surrogate_temperature is None:
+        return None
+    states = np.arange(mdp.num_states)
+    self_loop = jnp.asarray(mdp.transitions[states, :, states] * mdp.continuation[:, None])  # [S, A]
+    beta = config.surrogate_temperature
+
+    def log_det_approximation(weights):
+        return jnp.sum(jnp.log1p(-jnp.sum(weights * self_loop, axis=-1)))
+
+    if config.reward_type == "state":
+
+        def surrogate(values):
+            continuation = model.continuation[:, None] * expected_next(model, values)
+            return log_det_approximation(jax.nn.softmax(beta * continuation, axis=-1))
+
+    else:
+
+        def surrogate(q_values):
+            return log_det_approximation(jax.nn.softmax(beta * q_values, axis=-1))
+
+    return surrogate

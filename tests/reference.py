@@ -1,0 +1,89 @@
+"""Independent references for the posterior tests: no code shared with valuewalk's sampler.
+
+- ``optimal_q``: Q* by enumerating every deterministic policy (tiny MDPs), vectorised over a batch.
+- ``quadrature_moments``: posterior mean and sd of a 2-state state-reward problem on a grid.
+- ``random_walk_metropolis``: a plain Gaussian random-walk Metropolis over rewards, with Q*
+  recomputed exactly at every step, vectorised over many chains.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+
+def optimal_q(transitions, discount, terminal, rewards):
+    """Q* for a batch of rewards by enumerating deterministic policies.
+
+    transitions [S, A, S]; terminal [S] bool; rewards [B, S] or [B, S, A]. Returns [B, S, A].
+    The optimal policy's value dominates every other policy's in every state, so
+    V* = max over policies of V^pi (elementwise).
+    """
+    num_states, num_actions, _ = transitions.shape
+    rewards = np.asarray(rewards, dtype=float)
+    if rewards.ndim == 2:
+        rewards = np.repeat(rewards[:, :, None], num_actions, axis=2)
+    keep = discount * (1.0 - np.asarray(terminal, dtype=float))
+    best = np.full(rewards.shape[:2], -np.inf)
+    for policy in itertools.product(range(num_actions), repeat=num_states):
+        policy = np.array(policy)
+        p_pi = transitions[np.arange(num_states), policy] * keep[:, None]
+        r_pi = rewards[:, np.arange(num_states), policy]  # [B, S]
+        values = np.linalg.solve(np.eye(num_states) - p_pi, r_pi.T).T
+        best = np.maximum(best, values)
+    return rewards + keep[None, :, None] * np.einsum("sat,bt->bsa", transitions, best)
+
+
+def log_likelihood(q_values, counts, rationality):
+    """Boltzmann log likelihood, batch [B, S, A] -> [B]."""
+    logits = rationality * q_values
+    logits = logits - logits.max(axis=2, keepdims=True)
+    log_probs = logits - np.log(np.exp(logits).sum(axis=2, keepdims=True))
+    return np.einsum("bsa,sa->b", log_probs, counts)
+
+
+def quadrature_moments(transitions, discount, terminal, counts, rationality, prior_std,
+                       half_width=None, points=401):
+    """Posterior mean [2] and sd [2] of state rewards of a 2-state MDP, Normal(0, prior_std) prior."""
+    half_width = half_width or 6 * prior_std
+    axis = np.linspace(-half_width, half_width, points)
+    r0, r1 = np.meshgrid(axis, axis, indexing="ij")
+    rewards = np.stack([r0.ravel(), r1.ravel()], axis=1)
+    q_values = optimal_q(transitions, discount, terminal, rewards)
+    log_post = log_likelihood(q_values, counts, rationality) - 0.5 * np.sum(
+        rewards**2, axis=1) / prior_std**2
+    weights = np.exp(log_post - log_post.max())
+    weights /= weights.sum()
+    mean = weights @ rewards
+    sd = np.sqrt(weights @ (rewards - mean) ** 2)
+    return mean, sd
+
+
+def random_walk_metropolis(transitions, discount, terminal, counts, rationality, prior_std,
+                           reward_shape, num_chains=64, num_steps=6000, burn_in=1000,
+                           step=None, seed=0):
+    """Draws [num_chains * (num_steps - burn_in), *reward_shape] of the exact reward posterior."""
+    rng = np.random.default_rng(seed)
+    dimension = int(np.prod(reward_shape))
+    step = step or 2.4 / np.sqrt(dimension) * prior_std * 0.35
+
+    def log_post(flat):
+        rewards = flat.reshape((flat.shape[0],) + tuple(reward_shape))
+        q_values = optimal_q(transitions, discount, terminal, rewards)
+        return log_likelihood(q_values, counts, rationality) - 0.5 * np.sum(
+            flat**2, axis=1) / prior_std**2
+
+    current = rng.normal(scale=prior_std * 0.3, size=(num_chains, dimension))
+    current_lp = log_post(current)
+    kept = []
+    for index in range(num_steps):
+        proposal = current + step * rng.normal(size=current.shape)
+        proposal_lp = log_post(proposal)
+        accept = np.log(rng.uniform(size=num_chains)) < proposal_lp - current_lp
+        current = np.where(accept[:, None], proposal, current)
+        current_lp = np.where(accept, proposal_lp, current_lp)
+        if index >= burn_in:
+            kept.append(current.copy())
+    draws = np.stack(kept, axis=1)  # [C, N, D]
+    return draws.reshape((num_chains, -1) + tuple(reward_shape))
