@@ -149,7 +149,7 @@ def _sample_and_report(mdp, demos, args, out_path: str):
         os.remove(checkpoint)
     import pandas as pd
 
-    with pd.option_context("display.max_rows", 60, "display.width", 120):
+    with pd.option_context("display.max_rows", 60, "display.max_columns", 20, "display.width", 200):
         print(reward_summary(posterior))
     stats = posterior.sample_stats
     print(

@@ -143,7 +143,8 @@ def run_nuts(
         ``min(1, exp(correction(new) - correction(old)))``, so that the draws follow
         ``guide * exp(correction)`` exactly; ``logdensity_fn`` is then only used for ``lp``.
     checkpoint_path : optional ``.npz`` file written after every chunk of draws; when it exists
-        and matches the configuration, sampling resumes from it.
+        and matches the configuration, sampling resumes from it (a larger ``num_samples`` than
+        the checkpoint holds extends the chains; the draws equal those of one longer run).
     """
     initial_positions = jnp.asarray(initial_positions, dtype=jnp.float64)
     num_chains, dimension = initial_positions.shape
@@ -207,27 +208,23 @@ def run_nuts(
 
     sample_start = time.perf_counter()
     states = init_chains(jnp.asarray(positions))
-    done = 0 if resumed is None else int(resumed["num_done"])
-    recorded = [] if resumed is None else [tuple(resumed[f"record_{i}"] for i in range(NUM_RECORDS))]
+    done = 0 if resumed is None else min(int(resumed["num_done"]), config.num_samples)
+    recorded = [] if resumed is None else [
+        tuple(resumed[f"record_{i}"][:, :done] for i in range(NUM_RECORDS))]
+    chunk = min(config.chunk_size, config.num_samples)
     bar = _progress(config.num_samples, "sampling", config.progress)
     if bar is not None and done:
         bar.update(done)
     while done < config.num_samples:
-        size = min(config.chunk_size, config.num_samples - done)
+        size = min(chunk, config.num_samples - done)
+        # Keys for a whole chunk keep one compiled shape; draws past the end are dropped.
         draw_keys = jax.vmap(lambda i: jax.random.fold_in(sampling_key, i))(
-            jnp.arange(done, done + size)
+            jnp.arange(done, done + chunk)
         )
-        chain_keys = jax.vmap(lambda k: jax.random.split(k, num_chains))(draw_keys)  # [n, C]
-        chain_keys = jnp.swapaxes(chain_keys, 0, 1)  # [C, n]
-        if size < config.chunk_size:  # keep one compiled shape: pad, then drop the padding
-            pad = config.chunk_size - size
-            chain_keys = jnp.concatenate([chain_keys, chain_keys[:, -1:].repeat(pad, 1)], 1)
+        chain_keys = jnp.swapaxes(jax.vmap(lambda k: jax.random.split(k, num_chains))(draw_keys), 0, 1)
         new_states, record = chunk_chains(states, chain_keys, jnp.asarray(step_size), jnp.asarray(inverse_mass_matrix))
         record = tuple(np.asarray(r)[:, :size] for r in record)
-        if size < config.chunk_size:
-            states = init_chains(jnp.asarray(record[0][:, -1]))
-        else:
-            states = new_states
+        states = new_states
         recorded.append(record)
         done += size
         if bar is not None:
@@ -304,8 +301,7 @@ def _warmup(adapt_fn, initial_positions, config: SamplerConfig, dense: bool, key
 
 def _config_signature(config: SamplerConfig, dimension: int) -> np.ndarray:
     return np.array(
-        [config.num_chains, config.num_warmup, config.num_samples, config.seed,
-         config.max_num_doublings, config.chunk_size, dimension],
+        [config.num_chains, config.num_warmup, config.seed, config.max_num_doublings, dimension],
         dtype=np.int64,
     )
 

@@ -63,12 +63,13 @@ def make_inference_data(
     sampler = configs.get("sampler")
     if sampler is not None:
         attrs["seed"] = int(sampler.seed)
-    return az.from_dict(
+    data = az.from_dict(
         posterior={"reward": rewards, chain_variable_name: chain_variable},
         sample_stats=dict(run.stats),
         dims={"reward": dims, chain_variable_name: variable_dims},
-        attrs=attrs,
     )
+    data.posterior.attrs.update(attrs)
+    return data
 
 
 def save_posterior(path: str | os.PathLike, data: az.InferenceData) -> None:
