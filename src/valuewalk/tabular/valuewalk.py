@@ -66,6 +66,10 @@ class TargetConfig:
         includes a cheap smooth approximation of the log Jacobian (the self-loop terms
         ``sum_s log(1 - c(s) P_pi(s|s))`` under a softmax policy of this inverse temperature),
         and the Metropolis correction removes it again.
+    preconditioner : the fixed linear map from the chain's position to the chain variable:
+        ``laplace`` whitens by the Cholesky factor of the negative Hessian of the smooth density
+        at its MAP (likelihood and prior curvature); ``policy`` by the Bellman operator of the
+        MAP's greedy policy, ``V = (I - diag(c) P_pi0)^-1 z`` (prior curvature only).
     """
 
     reward_type: RewardType = "state"
@@ -77,6 +81,7 @@ class TargetConfig:
     policy_temperature: float = 10.0
     jacobian: bool = True
     surrogate_temperature: float | None = 2.0
+    preconditioner: Literal["laplace", "policy"] = "laplace"
 
     def __post_init__(self) -> None:
         if self.reward_type not in ("state", "state-action"):
@@ -85,6 +90,8 @@ class TargetConfig:
             raise InputError(f"alpha must be positive and finite, got {self.rationality}")
         if self.policy not in ("hard", "soft"):
             raise InputError(f"policy must be hard or soft, got {self.policy!r}")
+        if self.preconditioner not in ("laplace", "policy"):
+            raise InputError(f"preconditioner must be laplace or policy, got {self.preconditioner!r}")
         if not (np.isfinite(self.policy_temperature) and self.policy_temperature > 0):
             raise InputError(
                 f"policy temperature must be positive and finite, got {self.policy_temperature}"
@@ -113,7 +120,8 @@ class ValueWalkTarget(NamedTuple):
     position_fn : chain variable -> z (the inverse of ``chain_variable_fn``).
     reward_fn : z -> reward [S] or [S, A].
     q_values_fn : z -> Q [S, A] (Q*_R for the exact target).
-    reference_policy : int [S], the policy pi0 of the whitening map.
+    reference_policy : int [S], the greedy policy of the MAP (used by the ``policy`` whitening).
+    map_variable : V [S] or Q [S, A] at the MAP of the density without Jacobian.
     """
 
     logdensity_fn: Callable[[jax.Array], jax.Array]
@@ -124,6 +132,7 @@ class ValueWalkTarget(NamedTuple):
     reward_fn: Callable[[jax.Array], jax.Array]
     q_values_fn: Callable[[jax.Array], jax.Array]
     reference_policy: np.ndarray
+    map_variable: jax.Array
 
 
 def build_target(
@@ -163,41 +172,100 @@ def build_target(
             reward, weights = reward_from_q_values(model, q_values, temperature)
             return reward, q_values, weights
 
-    def smooth_logdensity_of(variable):
-        reward, q_values, weights = pieces(variable)
-        smooth = prior(reward) + log_likelihood(q_values)
-        if temperature is not None and config.jacobian:
-            smooth = smooth + log_abs_det_jacobian(model, weights)  # differentiable here
-        return smooth, weights
-
-    def logdensity_of(variable):
-        smooth, weights = smooth_logdensity_of(variable)
-        if temperature is None and config.jacobian:
-            # Piecewise constant in the chain variable: zero gradient, so no gradient is taken.
-            smooth = smooth + jax.lax.stop_gradient(log_abs_det_jacobian(model, weights))
-        return smooth
-
     surrogate = _jacobian_surrogate(mdp, model, config)
 
-    def guide_of(variable):
-        smooth, _ = smooth_logdensity_of(variable)
-        return smooth if surrogate is None else smooth + surrogate(variable)
+    def guide_and_correction(variable):
+        """(smooth density NUTS integrates, piecewise-constant remainder of the target)."""
+        reward, q_values, weights = pieces(variable)
+        guide = prior(reward) + log_likelihood(q_values)
+        correction = jnp.zeros(())
+        if config.jacobian and temperature is not None:
+            guide = guide + log_abs_det_jacobian(model, weights)  # smooth: differentiated
+        elif config.jacobian:
+            correction = log_abs_det_jacobian(model, weights)  # piecewise constant in V
+            if surrogate is not None:
+                smooth_part = surrogate(variable)
+                guide, correction = guide + smooth_part, correction - smooth_part
+        return guide, correction
 
-    def correction_of(variable):
-        _, _, weights = pieces(variable)
-        exact = log_abs_det_jacobian(model, weights)
-        return exact if surrogate is None else exact - surrogate(variable)
+    def smooth_logdensity_of(variable):
+        reward, q_values, _ = pieces(variable)
+        return prior(reward) + log_likelihood(q_values)
 
+    def logdensity_of(variable):
+        # Value of the target, gradient of the guide: the remainder has zero gradient a.e. once
+        # the surrogate's smooth part is taken out of it (see valuewalk.inference).
+        guide, correction = guide_and_correction(variable)
+        return guide + jax.lax.stop_gradient(correction)
+
+    shape = (mdp.num_states,) if config.reward_type == "state" else (mdp.num_states, mdp.num_actions)
+    map_variable = _map_estimate(smooth_logdensity_of, shape)
     if reference_policy is None:
-        reference_policy = _map_policy(
-            lambda v: smooth_logdensity_of(v)[0], pieces, mdp, config.reward_type
-        )
+        reference_policy = np.asarray(jnp.argmax(pieces(map_variable)[1], axis=-1))
     reference_policy = np.asarray(reference_policy, dtype=np.int64)
+    if config.preconditioner == "laplace":
+        chain_variable_fn, position_fn = _laplace_whitening(
+            smooth_logdensity_of, map_variable, shape
+        )
+    else:
+        chain_variable_fn, position_fn = _policy_whitening(
+            mdp, model, reference_policy, config.reward_type
+        )
+
+    return ValueWalkTarget(
+        logdensity_fn=lambda z: logdensity_of(chain_variable_fn(z)),
+        guide_logdensity_fn=lambda z: guide_and_correction(chain_variable_fn(z))[0],
+        log_correction_fn=(
+            (lambda z: guide_and_correction(chain_variable_fn(z))[1]) if config.is_exact else None
+        ),
+        chain_variable_fn=chain_variable_fn,
+        position_fn=position_fn,
+        reward_fn=lambda z: pieces(chain_variable_fn(z))[0],
+        q_values_fn=lambda z: pieces(chain_variable_fn(z))[1],
+        reference_policy=reference_policy,
+        map_variable=map_variable,
+    )
+
+
+def _map_estimate(smooth_logdensity, shape) -> jax.Array:
+    """MAP of the smooth density by BFGS from zero (kinks of the hard max are harmless here)."""
+
+    def objective(flat):
+        return -smooth_logdensity(flat.reshape(shape))
+
+    result = jax.scipy.optimize.minimize(
+        objective, jnp.zeros(int(np.prod(shape))), method="BFGS", options={"maxiter": 500}
+    )
+    return result.x.reshape(shape)
+
+
+def _laplace_whitening(smooth_logdensity, map_variable, shape):
+    """``variable = map + L^-T u`` with ``L L^T`` the negative Hessian at the MAP."""
+    flat_map = map_variable.ravel()
+    hessian = jax.hessian(lambda flat: smooth_logdensity(flat.reshape(shape)))(flat_map)
+    precision = -0.5 * (hessian + hessian.T)
+    eigenvalues, eigenvectors = jnp.linalg.eigh(precision)
+    # Kinks can leave directions flat or convex at the MAP: floor the curvature there.
+    floor = 1e-9 * jnp.max(eigenvalues)
+    eigenvalues = jnp.maximum(eigenvalues, floor)
+    root = eigenvectors * jnp.sqrt(eigenvalues)  # precision = root root^T
+    inverse_root = (eigenvectors / jnp.sqrt(eigenvalues)).T  # root^-1
+
+    def chain_variable_fn(u):
+        return (flat_map + inverse_root.T @ u.ravel()).reshape(shape)
+
+    def position_fn(variable):
+        return (root.T @ (variable.ravel() - flat_map)).reshape(shape)
+
+    return chain_variable_fn, position_fn
+
+
+def _policy_whitening(mdp, model, reference_policy, reward_type):
+    """``V = (I - diag(c) P_pi0)^-1 z``, or its Woodbury form for Q (see the module docstring)."""
     evaluation = jnp.asarray(policy_evaluation_matrix(mdp, reference_policy))
     states = jnp.arange(mdp.num_states)
     pi0 = jnp.asarray(reference_policy)
-
-    if config.reward_type == "state":
+    if reward_type == "state":
 
         def chain_variable_fn(z):
             return evaluation @ z
@@ -215,32 +283,7 @@ def build_target(
                 model, q_values[states, pi0]
             )
 
-    return ValueWalkTarget(
-        logdensity_fn=lambda z: logdensity_of(chain_variable_fn(z)),
-        guide_logdensity_fn=lambda z: guide_of(chain_variable_fn(z)),
-        log_correction_fn=(
-            (lambda z: correction_of(chain_variable_fn(z))) if config.is_exact else None
-        ),
-        chain_variable_fn=chain_variable_fn,
-        position_fn=position_fn,
-        reward_fn=lambda z: pieces(chain_variable_fn(z))[0],
-        q_values_fn=lambda z: pieces(chain_variable_fn(z))[1],
-        reference_policy=reference_policy,
-    )
-
-
-def _map_policy(smooth_logdensity, pieces, mdp: TabularMDP, reward_type: RewardType) -> np.ndarray:
-    """Greedy policy of a MAP estimate of the smooth density (BFGS from zero values)."""
-    shape = (mdp.num_states,) if reward_type == "state" else (mdp.num_states, mdp.num_actions)
-
-    def objective(flat):
-        return -smooth_logdensity(flat.reshape(shape))
-
-    result = jax.scipy.optimize.minimize(
-        objective, jnp.zeros(int(np.prod(shape))), method="BFGS", options={"maxiter": 500}
-    )
-    _, q_values, _ = pieces(result.x.reshape(shape))
-    return np.asarray(jnp.argmax(q_values, axis=-1))
+    return chain_variable_fn, position_fn
 
 
 def _jacobian_surrogate(mdp: TabularMDP, model: SparseMDP, config: TargetConfig):

@@ -1,0 +1,154 @@
+"""Speed table of tabular ValueWalk on the paper's gridworlds (``make bench``).
+
+For each size and target variant: wall seconds of the whole run (MAP, preconditioner, compilation,
+warmup and sampling), min bulk ESS over reward dimensions, seconds per effective sample, leapfrog
+steps per draw, the cost of one gradient of the density NUTS moves on, the Metropolis acceptance
+of the Jacobian correction (exact target), and max R-hat. The paper's Table 1 ValueWalk column
+and the authors' code measured on this kind of machine are printed beside it as anchors.
+
+Usage: python benchmarks/speed.py [--sizes 3,6,12,24] [--warmup 1000] [--samples 1000]
+       [--variants exact,paper] [--out benchmarks/RESULTS.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={os.cpu_count() or 1}"
+    ).strip()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import valuewalk  # noqa: E402,F401
+from valuewalk.diagnostics import max_rhat, min_bulk_ess  # noqa: E402
+from valuewalk.envs.gridworld import boltzmann_demonstrations, gridworld  # noqa: E402
+from valuewalk.inference import SamplerConfig  # noqa: E402
+from valuewalk.tabular.sampling import sample_posterior  # noqa: E402
+from valuewalk.tabular.valuewalk import TargetConfig, build_target  # noqa: E402
+
+VARIANTS = {
+    "exact": dict(policy="hard", jacobian=True),
+    "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False),
+    "hard-nojac": dict(policy="hard", jacobian=False),
+}
+PAPER_S_PER_ESS = {9: 0.27, 36: 0.71, 144: 0.77}
+AUTHORS_CODE_HERE = {9: 0.83, 36: 2.77, 144: 6.61}
+
+
+def gradient_microseconds(target, num_states: int, repeats: int = 500) -> float:
+    """Cost of one value-and-gradient of the density NUTS moves on, inside a compiled loop."""
+    value_and_grad = jax.value_and_grad(target.guide_logdensity_fn)
+
+    def loop(position):
+        def body(carry, _):
+            value, grad = value_and_grad(carry)
+            return carry + 1e-9 * grad, value
+
+        return jax.lax.scan(body, position, None, length=repeats)[1].sum()
+
+    compiled = jax.jit(loop)
+    position = jnp.zeros(num_states)
+    compiled(position).block_until_ready()
+    start = time.perf_counter()
+    compiled(position).block_until_ready()
+    return (time.perf_counter() - start) / repeats * 1e6
+
+
+def run_one(size: int, variant: str, warmup: int, samples: int, seed: int) -> dict:
+    mdp, reward = gridworld(size)
+    demos = boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    config = TargetConfig(rationality=1.0, **VARIANTS[variant])
+    sampler = SamplerConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
+                            progress=False)
+    start = time.perf_counter()
+    posterior = sample_posterior(mdp, demos, config, sampler)
+    wall = time.perf_counter() - start
+    ess = min_bulk_ess(posterior)
+    stats = posterior.sample_stats
+    target = build_target(mdp, demos, config)
+    return {
+        "states": size * size,
+        "variant": variant,
+        "wall_s": wall,
+        "min_ess": ess,
+        "s_per_ess": wall / ess,
+        "leapfrog": float(stats["n_steps"].mean()),
+        "grad_us": gradient_microseconds(target, size * size),
+        "mh_accept": float(stats["correction_accepted"].mean()) if config.is_exact else float("nan"),
+        "rhat": max_rhat(posterior),
+        "divergences": int(stats["diverging"].sum()),
+        "step_size": float(stats["step_size"].mean()),
+    }
+
+
+def markdown(rows: list[dict], header: str) -> str:
+    lines = [
+        header,
+        "",
+        "| states | variant | wall s | min bulk ESS | s / ESS | paper s / ESS | authors' code here | "
+        "leapfrog / draw | grad µs | MH accept | max R-hat | divergences |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        paper = PAPER_S_PER_ESS.get(row["states"])
+        authors = AUTHORS_CODE_HERE.get(row["states"])
+        lines.append(
+            f"| {row['states']} | {row['variant']} | {row['wall_s']:.1f} | {row['min_ess']:.0f} | "
+            f"{row['s_per_ess']:.4f} | {paper if paper else '—'} | {authors if authors else '—'} | "
+            f"{row['leapfrog']:.1f} | {row['grad_us']:.0f} | "
+            f"{'—' if np.isnan(row['mh_accept']) else format(row['mh_accept'], '.2f')} | "
+            f"{row['rhat']:.3f} | {row['divergences']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def machine() -> str:
+    return (f"{platform.machine()}, {os.cpu_count()} cores, {platform.processor() or 'cpu'}, "
+            f"Python {platform.python_version()}, jax {jax.__version__}, "
+            f"{jax.local_device_count()} JAX CPU devices")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="3,6,12,24")
+    parser.add_argument("--variants", default="exact,paper")
+    parser.add_argument("--warmup", type=int, default=1000)
+    parser.add_argument("--samples", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
+    args = parser.parse_args(argv)
+    rows = []
+    for size in (int(s) for s in args.sizes.split(",")):
+        for variant in args.variants.split(","):
+            row = run_one(size, variant, args.warmup, args.samples, args.seed)
+            rows.append(row)
+            print(markdown([row], "").strip().splitlines()[-1], flush=True)
+    header = (
+        f"## Tabular ValueWalk speed, gridworld, 4 chains x ({args.warmup} warmup + "
+        f"{args.samples} draws)\n\nMachine: {machine()}. Date: {time.strftime('%Y-%m-%d')}. "
+        f"Command: `python benchmarks/speed.py --sizes {args.sizes} --variants {args.variants} "
+        f"--warmup {args.warmup} --samples {args.samples}`.\n"
+        "Wall seconds include the MAP, the preconditioner, compilation, warmup and sampling."
+    )
+    table = markdown(rows, header)
+    print(table)
+    if args.out:
+        marker = "<!-- speed table: written by benchmarks/speed.py -->"
+        existing = open(args.out).read() if os.path.exists(args.out) else ""
+        before = existing.split(marker)[0] if marker in existing else existing
+        with open(args.out, "w") as handle:
+            handle.write(before.rstrip() + ("\n\n" if before.strip() else "") + marker + "\n" + table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
