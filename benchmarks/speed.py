@@ -19,10 +19,6 @@ import sys
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={os.cpu_count() or 1}"
-    ).strip()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -35,10 +31,17 @@ from valuewalk.inference import SamplerConfig  # noqa: E402
 from valuewalk.tabular.sampling import sample_posterior  # noqa: E402
 from valuewalk.tabular.valuewalk import TargetConfig, build_target  # noqa: E402
 
+# name -> (TargetConfig options, how the exact Jacobian is corrected)
 VARIANTS = {
-    "exact": dict(policy="hard", jacobian=True),
-    "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False),
-    "hard-nojac": dict(policy="hard", jacobian=False),
+    "exact": (dict(policy="hard", jacobian=True), "trajectory"),
+    "paper": (dict(policy="soft", policy_temperature=10.0, jacobian=False), "trajectory"),
+    # design alternatives for the exact target, measured against the default:
+    "exact-per-draw": (dict(policy="hard", jacobian=True), "draw"),
+    "exact-no-surrogate": (dict(policy="hard", jacobian=True, surrogate_temperature=None),
+                           "trajectory"),
+    "exact-policy-whitening": (dict(policy="hard", jacobian=True, preconditioner="policy"),
+                               "trajectory"),
+    "hard-no-jacobian": (dict(policy="hard", jacobian=False), "trajectory"),
 }
 PAPER_S_PER_ESS = {9: 0.27, 36: 0.71, 144: 0.77}
 AUTHORS_CODE_HERE = {9: 0.83, 36: 2.77, 144: 6.61}
@@ -66,11 +69,12 @@ def gradient_microseconds(target, num_states: int, repeats: int = 500) -> float:
 def run_one(size: int, variant: str, warmup: int, samples: int, seed: int) -> dict:
     mdp, reward = gridworld(size)
     demos = boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
-    config = TargetConfig(rationality=1.0, **VARIANTS[variant])
+    options, correction = VARIANTS[variant]
+    config = TargetConfig(rationality=1.0, **options)
     sampler = SamplerConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
                             progress=False)
     start = time.perf_counter()
-    posterior = sample_posterior(mdp, demos, config, sampler)
+    posterior = sample_posterior(mdp, demos, config, sampler, correction=correction)
     wall = time.perf_counter() - start
     ess = min_bulk_ess(posterior)
     stats = posterior.sample_stats
@@ -83,7 +87,8 @@ def run_one(size: int, variant: str, warmup: int, samples: int, seed: int) -> di
         "s_per_ess": wall / ess,
         "leapfrog": float(stats["n_steps"].mean()),
         "grad_us": gradient_microseconds(target, size * size),
-        "mh_accept": float(stats["correction_accepted"].mean()) if config.is_exact else float("nan"),
+        "mh_accept": (float(stats["correction_accepted"].mean()) if correction == "draw"
+                      else float("nan")),
         "rhat": max_rhat(posterior),
         "divergences": int(stats["diverging"].sum()),
         "step_size": float(stats["step_size"].mean()),
@@ -120,7 +125,8 @@ def machine() -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="3,6,12,24")
-    parser.add_argument("--variants", default="exact,paper")
+    parser.add_argument("--variants", default="exact,paper",
+                        help=f"comma-separated, from {', '.join(VARIANTS)}")
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)

@@ -35,6 +35,20 @@ def optimal_q(transitions, discount, terminal, rewards):
     return rewards + keep[None, :, None] * np.einsum("sat,bt->bsa", transitions, best)
 
 
+def optimal_q_value_iteration(transitions, discount, terminal, rewards, iterations=500):
+    """Q* by value iteration (for MDPs with too many policies to enumerate); batch as above."""
+    num_actions = transitions.shape[1]
+    rewards = np.asarray(rewards, dtype=float)
+    if rewards.ndim == 2:
+        rewards = np.repeat(rewards[:, :, None], num_actions, axis=2)
+    keep = discount * (1.0 - np.asarray(terminal, dtype=float))
+    q_values = rewards.copy()
+    for _ in range(iterations):  # contraction by gamma: 0.9^500 ~ 1e-23
+        q_values = rewards + keep[None, :, None] * np.einsum(
+            "sat,bt->bsa", transitions, q_values.max(axis=2))
+    return q_values
+
+
 def log_likelihood(q_values, counts, rationality):
     """Boltzmann log likelihood, batch [B, S, A] -> [B]."""
     logits = rationality * q_values
@@ -68,9 +82,12 @@ def random_walk_metropolis(transitions, discount, terminal, counts, rationality,
     dimension = int(np.prod(reward_shape))
     step = step or 2.4 / np.sqrt(dimension) * prior_std * 0.35
 
+    num_policies = transitions.shape[1] ** transitions.shape[0]
+    solve = optimal_q if num_policies <= 512 else optimal_q_value_iteration
+
     def log_post(flat):
         rewards = flat.reshape((flat.shape[0],) + tuple(reward_shape))
-        q_values = optimal_q(transitions, discount, terminal, rewards)
+        q_values = solve(transitions, discount, terminal, rewards)
         return log_likelihood(q_values, counts, rationality) - 0.5 * np.sum(
             flat**2, axis=1) / prior_std**2
 

@@ -139,3 +139,33 @@ def test_exact_target_matches_independent_metropolis_state_action():
                             progress=False)
     data = sample_posterior(mdp, demos, config, sampler)
     assert moments_gap(data, mean, sd, mcse_mean.ravel(), mcse_sd.ravel()) < K
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(1, 9))
+def test_exact_target_matches_quadrature_over_seeds(quadrature, seed):
+    """Seed sweep (make test-slow): with K = 4 at most one failure in 8 is expected by chance."""
+    mean, sd = quadrature
+    assert moments_gap(sample_two_state(seed=seed), mean, sd) < K
+
+
+@pytest.mark.slow
+def test_exact_target_on_3x3_gridworld_matches_independent_metropolis():
+    """The demo problem itself: 9 states, 5 actions (5^9 policies enumerated per RWM step)."""
+    from valuewalk.envs.gridworld import boltzmann_demonstrations, gridworld
+
+    mdp, reward = gridworld(3)
+    demos = boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    counts = demos.counts(9, 5, mdp.terminal)
+    rwm = random_walk_metropolis(mdp.transitions, mdp.discount, mdp.terminal, counts, 1.0,
+                                 10.0, (9,), num_chains=32, num_steps=8000, burn_in=2000, seed=5,
+                                 step=1.5)
+    data = az.convert_to_dataset({"reward": rwm})
+    config = TargetConfig(rationality=1.0)
+    sampler = SamplerConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=2,
+                            progress=False)
+    posterior = sample_posterior(mdp, demos, config, sampler)
+    gap = moments_gap(posterior, rwm.mean((0, 1)), rwm.std((0, 1)),
+                      az.mcse(data, method="mean")["reward"].values,
+                      az.mcse(data, method="sd")["reward"].values)
+    assert gap < K

@@ -14,20 +14,8 @@ import sys
 import warnings
 
 
-def _configure_runtime(num_chains: int) -> None:
-    """Expose CPU cores as JAX devices (chains run in parallel) before JAX is imported.
-
-    On a 2-core machine XLA's intra-op thread pool costs more in synchronisation than it saves on
-    these small dense problems, so each device runs one chain batch on one thread.
-    """
-    if "jax" in sys.modules:
-        return
-    cores = os.cpu_count() or 1
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        devices = max(1, min(cores, num_chains))
-        flags += f" --xla_force_host_platform_device_count={devices}"
-    os.environ["XLA_FLAGS"] = flags.strip()
+def _configure_runtime() -> None:
+    """Thread settings before JAX is imported: OpenBLAS threads stall dense algebra under load."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
@@ -218,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    _configure_runtime(getattr(args, "chains", 1))
+    _configure_runtime()
     from valuewalk.errors import InputError
 
     try:

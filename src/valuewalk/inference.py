@@ -1,9 +1,7 @@
 """The one place that runs NUTS: chains, adaptation, progress, checkpoints.
 
 NUTS and its window adaptation (step size by dual averaging, diagonal or dense mass matrix) come
-from BlackJAX. Chains are ``vmap``-ed; when JAX sees several devices (e.g. CPU cores exposed with
-``XLA_FLAGS=--xla_force_host_platform_device_count=N``, which the CLI sets) the chains are split
-across them with ``pmap``.
+from BlackJAX. Chains are ``vmap``-ed (see ``_parallel_map`` for why not ``pmap``).
 
 Adapting on a guide density
 ---------------------------
@@ -107,20 +105,14 @@ def _progress(total: int, description: str, enabled: bool):
 
 
 def _parallel_map(fn: Callable, num_chains: int) -> Callable:
-    """``vmap`` over chains, split over devices with ``pmap`` when there are several."""
-    devices = jax.local_device_count()
-    batched = jax.vmap(fn)
-    if devices <= 1 or num_chains % devices or num_chains < devices:
-        return jax.jit(batched)
-    per_device = num_chains // devices
-    mapped = jax.pmap(batched)
+    """Compiled ``vmap`` over chains.
 
-    def split(*args):
-        reshaped = jax.tree.map(lambda x: x.reshape((devices, per_device) + x.shape[1:]), args)
-        out = mapped(*reshaped)
-        return jax.tree.map(lambda x: x.reshape((num_chains,) + x.shape[2:]), out)
-
-    return split
+    Chains are not split across forced host devices with ``pmap``: on the 2-core machines this
+    was measured on, a 144-state run under ``pmap`` sat at 6% CPU for 15 minutes (the devices
+    starve each other of XLA's small CPU thread pool), while ``vmap`` finishes in about 4.
+    """
+    del num_chains
+    return jax.jit(jax.vmap(fn))
 
 
 def run_nuts(

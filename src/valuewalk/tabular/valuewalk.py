@@ -30,9 +30,9 @@ from typing import Literal, NamedTuple
 from collections.abc import Callable
 
 import jax
-import jax.scipy.optimize
 import jax.numpy as jnp
 import numpy as np
+import scipy.optimize
 
 from valuewalk.demos import Demonstrations
 from valuewalk.errors import InputError
@@ -228,15 +228,18 @@ def build_target(
 
 
 def _map_estimate(smooth_logdensity, shape) -> jax.Array:
-    """MAP of the smooth density by BFGS from zero (kinks of the hard max are harmless here)."""
+    """MAP of the smooth density by L-BFGS from zero (SciPy driving a compiled gradient)."""
+    value_and_grad = jax.jit(jax.value_and_grad(lambda flat: -smooth_logdensity(flat.reshape(shape))))
 
     def objective(flat):
-        return -smooth_logdensity(flat.reshape(shape))
+        value, grad = value_and_grad(jnp.asarray(flat))
+        return float(value), np.asarray(grad, dtype=np.float64)
 
-    result = jax.scipy.optimize.minimize(
-        objective, jnp.zeros(int(np.prod(shape))), method="BFGS", options={"maxiter": 500}
+    result = scipy.optimize.minimize(
+        objective, np.zeros(int(np.prod(shape))), jac=True, method="L-BFGS-B",
+        options={"maxiter": 2000},
     )
-    return result.x.reshape(shape)
+    return jnp.asarray(result.x).reshape(shape)
 
 
 def _laplace_whitening(smooth_logdensity, map_variable, shape):
