@@ -48,8 +48,8 @@ AUTHORS_CODE_HERE = {9: 0.83, 36: 2.77, 144: 6.61}
 
 
 def gradient_microseconds(target, num_states: int, repeats: int = 500) -> float:
-    """Cost of one value-and-gradient of the density NUTS moves on, inside a compiled loop."""
-    value_and_grad = jax.value_and_grad(target.guide_logdensity_fn)
+    """Cost of one leapfrog's value-and-gradient (exact value included), in a compiled loop."""
+    value_and_grad = jax.value_and_grad(target.logdensity_fn)
 
     def loop(position):
         def body(carry, _):
@@ -100,7 +100,7 @@ def markdown(rows: list[dict], header: str) -> str:
         header,
         "",
         "| states | variant | wall s | min bulk ESS | s / ESS | paper s / ESS | authors' code here | "
-        "leapfrog / draw | grad µs | MH accept | max R-hat | divergences |",
+        "leapfrog / draw | µs / leapfrog | MH accept | max R-hat | divergences |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
@@ -116,10 +116,21 @@ def markdown(rows: list[dict], header: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as handle:
+            for line in handle:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
 def machine() -> str:
-    return (f"{platform.machine()}, {os.cpu_count()} cores, {platform.processor() or 'cpu'}, "
+    return (f"{platform.machine()}, {os.cpu_count()} cores, {_cpu_model()}, "
             f"Python {platform.python_version()}, jax {jax.__version__}, "
-            f"{jax.local_device_count()} JAX CPU devices")
+            f"chains vmapped on one JAX CPU device")
 
 
 def main(argv=None) -> int:

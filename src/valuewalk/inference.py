@@ -6,13 +6,18 @@ from BlackJAX. Chains are ``vmap``-ed (see ``_parallel_map`` for why not ``pmap`
 Adapting on a guide density
 ---------------------------
 ``run_nuts`` can adapt on ``guide_logdensity_fn`` and then sample ``logdensity_fn`` with the
-adapted step size and mass matrix. This is how the exact ValueWalk target is sampled: its log
+adapted step size and mass matrix. This is how the exact ValueWalk target is sampled. Its log
 Jacobian is piecewise constant, so dual averaging on the exact target sees acceptance rates that
 no step size fixes and shrinks the step size towards zero (every draw at the maximum tree depth).
-Adapting on the smooth target without the Jacobian gives a step size and mass matrix that fit the
-geometry; the sampling phase then uses NUTS unchanged on the exact target. This stays exact: the
-NUTS transition with *any* fixed step size and mass matrix leaves its target invariant, and the
-sampled points inside each trajectory are weighted by the exact density, jumps included.
+The ValueWalk ``logdensity_fn`` returns the exact value but the gradient of the smooth guide
+(``guide + stop_gradient(exact - guide)``), so the leapfrog integrator follows the guide's force
+field while NUTS weighs every trajectory point by the exact density. This stays exact: leapfrog
+with *any* position-dependent force is volume-preserving and reversible, and NUTS with such an
+integrator and a fixed step size and mass matrix leaves the density it weighs with invariant.
+
+Alternatively (``log_correction_fn``) NUTS moves on the guide alone and each move is accepted by
+a Metropolis step on ``exact - guide``: one exact evaluation per draw instead of per leapfrog step,
+but the acceptance falls as the state space grows (see ``benchmarks/RESULTS.md``).
 
 Checkpoints and resume
 ----------------------

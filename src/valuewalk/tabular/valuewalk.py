@@ -1,26 +1,29 @@
 """Tabular ValueWalk log densities.
 
-The chain moves over a whitened position ``z`` (shape ``[S]`` for state rewards, ``[S, A]`` for
-state-action rewards), related to the chain variable (state values ``V [S]`` or Q-values
-``Q [S, A]``) by the fixed linear map of a reference policy ``pi0``::
+The chain variable is the state values ``V [S]`` (state rewards) or Q-values ``Q [S, A]``
+(state-action rewards); the reward follows from the inverse Bellman map. NUTS moves over a
+whitened position ``u`` of the same shape, related to the chain variable by a fixed linear map
+(a fixed linear change of variables has a constant Jacobian, so the target is unchanged):
 
-    V = (I - diag(c) P_pi0)^-1 z                 so that  z = R  wherever the greedy policy is pi0
-    Q = z + c * EV((I - diag(c) P_pi0)^-1 z[s, pi0(s)])   (the same for Q, by Woodbury)
+* ``laplace`` (default): ``V = V_map + L^-T u`` with ``L L^T`` the negative Hessian of the smooth
+  density at its MAP, so that ``u`` is about standard normal near the MAP;
+* ``policy``: ``V = (I - diag(c) P_pi0)^-1 z`` with pi0 the MAP's greedy policy, so that ``z = R``
+  wherever the greedy policy is pi0 (for Q the same map by Woodbury).
 
-A fixed linear change of variables has a constant Jacobian, so the target is unchanged; it removes
-the strong prior correlation of values (scales from sigma/(1+gamma) to sigma/(1-gamma)) that makes
-NUTS crawl in raw value space.
+Both remove the strong prior correlation of values (scales from sigma/(1+gamma) to
+sigma/(1-gamma)) that makes NUTS crawl in raw value space; Laplace also whitens the likelihood.
 
 Targets (see :class:`TargetConfig`):
 
-* ``exact`` (hard greedy policy + Jacobian): the induced draws of ``R`` follow
+* exact (hard greedy policy + Jacobian): the induced draws of ``R`` follow
   ``p(R | D) ∝ p(R) prod_n softmax(alpha Q*_R(s_n, .))[a_n]`` exactly, the PolicyWalk posterior.
   The Jacobian ``log|det(I - diag(c) P_pi)|`` is piecewise constant in ``V``: its gradient is zero
-  and its value jumps where the greedy policy changes.
-* soft policy (``temperature`` = beta) and/or no Jacobian: the cheaper approximations of the paper.
-
-``guide_logdensity_fn`` is the smooth density used only to adapt the step size and mass matrix
-(the exact target minus its piecewise-constant Jacobian); see :mod:`valuewalk.inference` for why.
+  and its value jumps where the greedy policy changes. ``logdensity_fn`` returns the exact value
+  with the gradient of a smooth guide (the target without the Jacobian, plus a smooth surrogate
+  of it); see :mod:`valuewalk.inference` for why NUTS stays exact.
+* soft policy (``policy_temperature`` = beta) and/or no Jacobian: the paper's cheaper
+  approximations; with the soft policy the Jacobian term ``log det(I - diag(c) P_soft)`` is
+  smooth and differentiated.
 """
 
 from __future__ import annotations
@@ -68,7 +71,8 @@ class TargetConfig:
         and the Metropolis correction removes it again.
     preconditioner : the fixed linear map from the chain's position to the chain variable:
         ``laplace`` whitens by the Cholesky factor of the negative Hessian of the smooth density
-        at its MAP (likelihood and prior curvature); ``policy`` by the Bellman operator of the
+        at its MAP (likelihood and prior curvature; its diagonal only above 1,024 dimensions);
+        ``policy`` by the Bellman operator of the
         MAP's greedy policy, ``V = (I - diag(c) P_pi0)^-1 z`` (prior curvature only).
     """
 
@@ -242,15 +246,33 @@ def _map_estimate(smooth_logdensity, shape) -> jax.Array:
     return jnp.asarray(result.x).reshape(shape)
 
 
+DENSE_WHITENING_MAX_DIMENSION = 1024
+
+
 def _laplace_whitening(smooth_logdensity, map_variable, shape):
-    """``variable = map + L^-T u`` with ``L L^T`` the negative Hessian at the MAP."""
+    """``variable = map + L^-T u`` with ``L L^T`` the negative Hessian at the MAP.
+
+    Above ``DENSE_WHITENING_MAX_DIMENSION`` dimensions only the Hessian's diagonal is used: the
+    dense map costs ``D^2`` per gradient (5.3M multiply-adds at 2,304 states).
+    """
     flat_map = map_variable.ravel()
     hessian = jax.hessian(lambda flat: smooth_logdensity(flat.reshape(shape)))(flat_map)
     precision = -0.5 * (hessian + hessian.T)
+    if flat_map.shape[0] > DENSE_WHITENING_MAX_DIMENSION:
+        curvature = jnp.diagonal(precision)
+        curvature = jnp.maximum(curvature, 1e-9 * jnp.max(curvature))
+        scale = 1.0 / jnp.sqrt(curvature)
+
+        def chain_variable_fn(u):
+            return (flat_map + scale * u.ravel()).reshape(shape)
+
+        def position_fn(variable):
+            return ((variable.ravel() - flat_map) / scale).reshape(shape)
+
+        return chain_variable_fn, position_fn
     eigenvalues, eigenvectors = jnp.linalg.eigh(precision)
-    # Kinks can leave directions flat or convex at the MAP: floor the curvature there.
-    floor = 1e-9 * jnp.max(eigenvalues)
-    eigenvalues = jnp.maximum(eigenvalues, floor)
+    # A kink of the hard max can leave a direction flat at the MAP: floor its curvature.
+    eigenvalues = jnp.maximum(eigenvalues, 1e-9 * jnp.max(eigenvalues))
     root = eigenvectors * jnp.sqrt(eigenvalues)  # precision = root root^T
     inverse_root = (eigenvectors / jnp.sqrt(eigenvalues)).T  # root^-1
 
