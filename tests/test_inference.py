@@ -62,3 +62,12 @@ def test_checkpoint_from_other_settings_is_refused(tmp_path):
     with pytest.raises(InputError, match="other settings"):
         run_nuts(gaussian, np.zeros((2, 3)), config(num_samples=10, seed=5),
                  checkpoint_path=checkpoint)
+
+
+def test_checkpoint_of_another_target_is_refused(tmp_path):
+    checkpoint = tmp_path / "ckpt.npz"
+    run_nuts(gaussian, np.zeros((2, 3)), config(num_samples=10), checkpoint_path=checkpoint,
+             fingerprint="alpha=1")
+    with pytest.raises(InputError, match="other settings"):
+        run_nuts(gaussian, np.zeros((2, 3)), config(num_samples=10), checkpoint_path=checkpoint,
+                 fingerprint="alpha=3")

@@ -127,6 +127,7 @@ def run_nuts(
     guide_logdensity_fn: Callable[[jax.Array], jax.Array] | None = None,
     log_correction_fn: Callable[[jax.Array], jax.Array] | None = None,
     checkpoint_path: str | os.PathLike | None = None,
+    fingerprint: str = "",
 ) -> NUTSRun:
     """Run ``config.num_chains`` NUTS chains on a flat position ``[D]``.
 
@@ -142,6 +143,8 @@ def run_nuts(
     checkpoint_path : optional ``.npz`` file written after every chunk of draws; when it exists
         and matches the configuration, sampling resumes from it (a larger ``num_samples`` than
         the checkpoint holds extends the chains; the draws equal those of one longer run).
+    fingerprint : a string naming the target (data and model); a checkpoint written for another
+        fingerprint is refused instead of resumed.
     """
     initial_positions = jnp.asarray(initial_positions, dtype=jnp.float64)
     num_chains, dimension = initial_positions.shape
@@ -151,7 +154,7 @@ def run_nuts(
     adapt_fn = guide_logdensity_fn or logdensity_fn
     warmup_key, sampling_key = jax.random.split(jax.random.key(config.seed))
 
-    resumed = _load_checkpoint(checkpoint_path, config, dimension)
+    resumed = _load_checkpoint(checkpoint_path, config, dimension, fingerprint)
     start = time.perf_counter()
     if resumed is not None:
         step_size, inverse_mass_matrix = resumed["step_size"], resumed["inverse_mass_matrix"]
@@ -228,7 +231,7 @@ def run_nuts(
             bar.update(size)
         if checkpoint_path is not None:
             _save_checkpoint(
-                checkpoint_path, config, dimension, recorded, done, step_size,
+                checkpoint_path, config, dimension, fingerprint, recorded, done, step_size,
                 inverse_mass_matrix, warmup_seconds,
             )
     if bar is not None:
@@ -249,7 +252,7 @@ def run_nuts(
     }
     if checkpoint_path is not None:
         _save_checkpoint(
-            checkpoint_path, config, dimension, recorded, done, step_size,
+            checkpoint_path, config, dimension, fingerprint, recorded, done, step_size,
             inverse_mass_matrix, warmup_seconds, sampling_seconds,
         )
     return NUTSRun(
@@ -303,7 +306,7 @@ def _config_signature(config: SamplerConfig, dimension: int) -> np.ndarray:
     )
 
 
-def _save_checkpoint(path, config, dimension, recorded, done, step_size, imm,
+def _save_checkpoint(path, config, dimension, fingerprint, recorded, done, step_size, imm,
                      warmup_seconds, sampling_seconds=0.0) -> None:
     columns = [np.concatenate([r[i] for r in recorded], axis=1) for i in range(NUM_RECORDS)]
     temporary = str(path) + ".partial"
@@ -311,6 +314,7 @@ def _save_checkpoint(path, config, dimension, recorded, done, step_size, imm,
         np.savez(
             handle,
             signature=_config_signature(config, dimension),
+            fingerprint=np.array(fingerprint),
             num_done=done,
             step_size=np.asarray(step_size),
             inverse_mass_matrix=np.asarray(imm),
@@ -322,11 +326,12 @@ def _save_checkpoint(path, config, dimension, recorded, done, step_size, imm,
     os.replace(temporary, path)
 
 
-def _load_checkpoint(path, config, dimension):
+def _load_checkpoint(path, config, dimension, fingerprint):
     if path is None or not os.path.exists(path):
         return None
     with np.load(path) as data:
-        if not np.array_equal(data["signature"], _config_signature(config, dimension)):
+        if not np.array_equal(data["signature"], _config_signature(config, dimension)) or str(
+            data["fingerprint"]) != fingerprint:
             raise InputError(
                 f"checkpoint {path} was written by a run with other settings; remove it to start over"
             )
