@@ -20,16 +20,16 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-import valuewalk  # noqa: E402,F401
-from valuewalk.diagnostics import max_rhat, min_bulk_ess  # noqa: E402
-from valuewalk.envs.gridworld import boltzmann_demonstrations, gridworld  # noqa: E402
-from valuewalk.inference import SamplerConfig  # noqa: E402
-from valuewalk.tabular.sampling import sample_posterior  # noqa: E402
-from valuewalk.tabular.valuewalk import TargetConfig, build_target  # noqa: E402
+import valuewalk  # noqa: F401
+from valuewalk.diagnostics import max_rhat, min_bulk_ess
+from valuewalk.envs.gridworld import boltzmann_demonstrations, gridworld
+from valuewalk.inference import SamplerConfig
+from valuewalk.tabular.sampling import sample_posterior
+from valuewalk.tabular.valuewalk import TargetConfig, build_target
 
 # name -> (TargetConfig options, how the exact Jacobian is corrected)
 VARIANTS = {

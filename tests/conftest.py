@@ -5,11 +5,11 @@ import os
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
 
-import valuewalk  # noqa: E402,F401  (enables float64)
-from valuewalk.mdp import TabularMDP  # noqa: E402
+import valuewalk  # noqa: F401  (enables float64)
+from valuewalk.mdp import TabularMDP
 
 
 def random_mdp(rng, num_states, num_actions, discount=0.9, num_terminal=0, sparsity=0.0):

@@ -4,8 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import random_mdp
+
 from valuewalk.mdp import optimal_q_values, sparse_successors
 from valuewalk.tabular.bellman import (
     SparseMDP,

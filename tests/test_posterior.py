@@ -8,8 +8,8 @@ false-failure rate is below 1e-3 per test. Every test runs with a fixed seed.
 import arviz as az
 import numpy as np
 import pytest
-
 from reference import quadrature_moments, random_walk_metropolis
+
 from valuewalk.demos import Demonstrations
 from valuewalk.inference import SamplerConfig
 from valuewalk.mdp import TabularMDP

@@ -14,11 +14,6 @@ import sys
 import warnings
 
 
-def _configure_runtime() -> None:
-    """Thread settings before JAX is imported: OpenBLAS threads stall dense algebra under load."""
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-
 def _add_target_options(parser: argparse.ArgumentParser, default_alpha: float) -> None:
     group = parser.add_argument_group("model")
     group.add_argument("--reward", choices=("state", "state-action"), default="state",
@@ -50,9 +45,9 @@ def _add_sampler_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--samples", type=int, default=1000,
                        help="kept draws per chain (default: 1000)")
     group.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    group.add_argument("--mass", choices=("auto", "dense", "diagonal"), default="auto",
-                       help="mass matrix: dense, diagonal, or auto (dense up to 400 "
-                            "dimensions) (default: auto)")
+    group.add_argument("--mass", choices=("diagonal", "dense"), default="diagonal",
+                       help="mass matrix adapted in warmup (default: diagonal, measured faster "
+                            "on the gridworlds)")
     group.add_argument("--max-tree-depth", type=int, default=10,
                        help="NUTS maximum tree depth (default: 10)")
     group.add_argument("--checkpoint", default=None,
@@ -117,7 +112,7 @@ def _configs(args):
         num_warmup=args.warmup,
         num_samples=args.samples,
         seed=args.seed,
-        dense_mass={"auto": None, "dense": True, "diagonal": False}[args.mass],
+        dense_mass=args.mass == "dense",
         max_num_doublings=args.max_tree_depth,
         progress=not args.no_progress,
     )
@@ -172,10 +167,10 @@ def _command_sample(args) -> None:
 
 
 def _command_gridworld(args) -> None:
+    from valuewalk import plots
     from valuewalk.envs.gridworld import boltzmann_demonstrations, gridworld
     from valuewalk.errors import InputError
     from valuewalk.io import save_demonstrations, save_mdp
-    from valuewalk import plots
 
     if args.size < 2:
         raise InputError(f"--size must be at least 2, got {args.size}")
@@ -206,7 +201,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    _configure_runtime()
     from valuewalk.errors import InputError
 
     try:

@@ -28,9 +28,9 @@ Targets (see :class:`TargetConfig`):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
-from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
