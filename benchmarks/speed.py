@@ -6,7 +6,7 @@ steps per draw, the cost of one gradient of the density NUTS moves on, the Metro
 of the Jacobian correction (exact target), and max R-hat. The paper's Table 1 ValueWalk column
 and the authors' code measured on this kind of machine are printed beside it as anchors.
 
-Usage: python benchmarks/speed.py [--sizes 3,6,12,24] [--warmup 1000] [--samples 1000]
+Usage: python benchmarks/speed.py [--sizes 3,6,12] [--warmup 1000] [--samples 1000]
        [--variants exact,paper] [--out benchmarks/RESULTS.md]
 """
 
@@ -135,7 +135,8 @@ def machine() -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", default="3,6,12,24")
+    parser.add_argument("--sizes", default="3,6,12",
+                        help="grid widths; 24 and 48 run but take hours with the exact target")
     parser.add_argument("--variants", default="exact,paper",
                         help=f"comma-separated, from {', '.join(VARIANTS)}")
     parser.add_argument("--warmup", type=int, default=1000)
