@@ -1,7 +1,7 @@
 """The one place that runs NUTS: chains, adaptation, progress, checkpoints.
 
 NUTS and its window adaptation (step size by dual averaging, diagonal or dense mass matrix) come
-from BlackJAX. Chains are ``vmap``-ed (see ``_parallel_map`` for why not ``pmap``).
+from BlackJAX. Chains are ``vmap``-ed (see ``_vmap_chains`` for why not ``pmap``).
 
 Adapting on a guide density
 ---------------------------
@@ -109,14 +109,13 @@ def _progress(total: int, description: str, enabled: bool):
     return tqdm(total=total, desc=description, unit="it", leave=True)
 
 
-def _parallel_map(fn: Callable, num_chains: int) -> Callable:
+def _vmap_chains(fn: Callable) -> Callable:
     """Compiled ``vmap`` over chains.
 
     Chains are not split across forced host devices with ``pmap``: on the 2-core machines this
     was measured on, a 144-state run under ``pmap`` sat at 6% CPU for 15 minutes (the devices
     starve each other of XLA's small CPU thread pool), while ``vmap`` finishes in about 4.
     """
-    del num_chains
     return jax.jit(jax.vmap(fn))
 
 
@@ -203,8 +202,8 @@ def run_nuts(
 
         return jax.lax.scan(one_step, carry, keys)
 
-    init_chains = _parallel_map(init_one, num_chains)
-    chunk_chains = _parallel_map(chunk_one, num_chains)
+    init_chains = _vmap_chains(init_one)
+    chunk_chains = _vmap_chains(chunk_one)
 
     sample_start = time.perf_counter()
     states = init_chains(jnp.asarray(positions))
@@ -289,7 +288,7 @@ def _warmup(adapt_fn, initial_positions, config: SamplerConfig, dense: bool, key
         return state.position, parameters["step_size"], parameters["inverse_mass_matrix"]
 
     bar = _progress(config.num_warmup, "warmup", config.progress)
-    positions, step_size, imm = _parallel_map(warm_one, num_chains)(
+    positions, step_size, imm = _vmap_chains(warm_one)(
         jax.random.split(key, num_chains), initial_positions
     )
     positions = np.asarray(positions)  # blocks until done
