@@ -47,7 +47,7 @@ PAPER_S_PER_ESS = {9: 0.27, 36: 0.71, 144: 0.77}
 AUTHORS_CODE_HERE = {9: 0.83, 36: 2.77, 144: 6.61}
 
 
-def gradient_microseconds(target, num_states: int, repeats: int = 500) -> float:
+def leapfrog_microseconds(target, num_states: int, repeats: int = 500) -> float:
     """Cost of one leapfrog's value-and-gradient (exact value included), in a compiled loop."""
     value_and_grad = jax.value_and_grad(target.logdensity_fn)
 
@@ -86,7 +86,7 @@ def run_one(size: int, variant: str, warmup: int, samples: int, seed: int) -> di
         "min_ess": ess,
         "s_per_ess": wall / ess,
         "leapfrog": float(stats["n_steps"].mean()),
-        "grad_us": gradient_microseconds(target, size * size),
+        "grad_us": leapfrog_microseconds(target, size * size),
         "mh_accept": (float(stats["correction_accepted"].mean()) if correction == "draw"
                       else float("nan")),
         "rhat": max_rhat(posterior),

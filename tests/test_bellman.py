@@ -92,8 +92,6 @@ def test_both_ways_identity_q_values(rng, num_terminal):
     model = SparseMDP.from_mdp(mdp)
     for _ in range(5):
         q_values = rng.normal(size=(6, 3)) * 10
-        if num_terminal:  # in a terminal state Q(s, a) = R(s, a): any Q is consistent
-            pass
         reward, _ = reward_from_q_values(model, jnp.asarray(q_values))
         q_star, _ = optimal_q_values(mdp, np.asarray(reward))
         np.testing.assert_allclose(q_star, q_values, atol=1e-8)

@@ -41,7 +41,7 @@ def sample_posterior(
     :mod:`valuewalk.inference`): ``"trajectory"`` (default) weights every point of every NUTS
     trajectory by the exact density; ``"draw"`` runs NUTS on the smooth guide and accepts each
     draw by a Metropolis step on the remainder (one determinant per draw, but the acceptance
-    falls as the state space grows: 0.86 at 9 states, 0.38 at 36, 0.24 at 144).
+    falls as the state space grows: 0.37 at 36 states, 0.25 at 144 in benchmarks/RESULTS.md).
 
     Example
     -------
@@ -53,8 +53,7 @@ def sample_posterior(
     """
     start = time.perf_counter()
     target = build_target(mdp, demos, target_config, log_prior=log_prior)
-    shape = (mdp.num_states,) if target_config.reward_type == "state" else (
-        mdp.num_states, mdp.num_actions)
+    shape = target.map_variable.shape
     dimension = int(np.prod(shape))
 
     def flat(fn):
