@@ -28,6 +28,7 @@ test-slow: install-test
 
 bench: install
 	$(BIN)/python benchmarks/speed.py
+	$(BIN)/python benchmarks/table1.py
 
 clean:
 	rm -rf $(VENV) out

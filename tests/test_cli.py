@@ -180,3 +180,57 @@ def test_console_script_help_and_gridworld_smoke(tmp_path):
                    "reward_histograms.png", "pairwise.png"):
         assert (tmp_path / f"gridworld3_{suffix}").exists()
     assert load_mdp(tmp_path / "gridworld3_mdp.npz").num_states == 9
+
+
+PW_TINY = ["--pw-steps", "400", "--pw-thin", "20", "--pw-burn-in", "20", "--avril-steps", "50"]
+
+
+@pytest.mark.parametrize("method", ["policywalk", "policywalk-hmc", "avril", "mb-avril"])
+@pytest.mark.parametrize("reward_type", ["state", "state-action"])
+def test_every_method_writes_the_same_layout(files, capsys, method, reward_type):
+    tmp_path, _ = files
+    code, captured, out = _run_sample(
+        tmp_path, capsys, extra=["--method", method, "--reward", reward_type, *PW_TINY])
+    assert code == 0, captured.err
+    data = load_posterior(out)
+    reward = data.posterior["reward"]
+    assert reward.dims[:2] == ("chain", "draw") and reward.shape[0] == 2
+    assert reward.shape[2:] == ((9,) if reward_type == "state" else (9, 5))
+    assert data.posterior.attrs["method"] == method
+    assert np.all(np.isfinite(reward.values))
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--method", "policywalk", "--pw-step", "0"], "step must be positive"),
+    (["--method", "policywalk", "--pw-steps", "5", "--pw-thin", "10"], "must be at least thin"),
+    (["--method", "policywalk-hmc", "--policy", "soft"], "ValueWalk options"),
+    (["--method", "avril", "--no-jacobian"], "ValueWalk options"),
+    (["--method", "avril", "--avril-learning-rate", "-1"], "learning rate must be positive"),
+])
+def test_method_options_are_checked(files, capsys, extra, message):
+    tmp_path, _ = files
+    code, captured, out = _run_sample(tmp_path, capsys, extra=extra)
+    assert code == 2
+    assert message in captured.err and len(captured.err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_cli_method_list_matches_the_library():
+    from valuewalk.cli import METHODS as cli_methods
+    from valuewalk.tabular.methods import METHODS
+
+    assert cli_methods == METHODS
+
+
+def test_gridworld_compare_writes_figure_and_ks_table(tmp_path):
+    code = main(["gridworld", "--size", "2", "--out", str(tmp_path), "--compare", *TINY,
+                 *PW_TINY])
+    assert code == 0
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "gridworld2_ks_valuewalk_vs_policywalk.csv")
+    assert list(table.columns) == ["state", "statistic", "p_value", "n_first", "n_second"]
+    assert len(table) == 4 and table["p_value"].between(0, 1).all()
+    assert (tmp_path / "gridworld2_compare.png").exists()
+    for method in ("policywalk", "avril", "mb-avril"):
+        assert load_posterior(tmp_path / f"gridworld2_{method}_posterior.nc")

@@ -8,6 +8,13 @@ false-failure rate is below 1e-3 per test. Every test runs with a fixed seed.
 import arviz as az
 import numpy as np
 import pytest
+from problems import (
+    PRIOR_STD,
+    five_state_problem,
+    moments_gap,
+    rwm_reference,
+    three_state_action_problem,
+)
 from reference import quadrature_moments, random_walk_metropolis
 
 from valuewalk.demos import Demonstrations
@@ -23,19 +30,6 @@ TWO_STATE = TabularMDP(
 )
 TWO_STATE_DEMOS = Demonstrations(np.array([0, 0, 0, 0, 1, 1, 1]), np.array([0, 0, 0, 1, 0, 1, 1]))
 TWO_STATE_COUNTS = np.array([[3.0, 1.0], [1.0, 2.0]])
-PRIOR_STD = 3.0
-
-
-def moments_gap(data, mean, sd, reference_mcse_mean=0.0, reference_mcse_sd=0.0):
-    """Largest |difference| / (combined MCSE) over the means and sds of every reward entry."""
-    rewards = data.posterior["reward"]
-    flat_mean = rewards.mean(("chain", "draw")).values.ravel()
-    flat_sd = rewards.std(("chain", "draw")).values.ravel()
-    mcse_mean = az.mcse(data, var_names=["reward"], method="mean")["reward"].values.ravel()
-    mcse_sd = az.mcse(data, var_names=["reward"], method="sd")["reward"].values.ravel()
-    gap_mean = np.abs(flat_mean - np.ravel(mean)) / np.hypot(mcse_mean, reference_mcse_mean)
-    gap_sd = np.abs(flat_sd - np.ravel(sd)) / np.hypot(mcse_sd, reference_mcse_sd)
-    return float(max(gap_mean.max(), gap_sd.max()))
 
 
 def sample_two_state(rationality=1.0, samples=2000, seed=0, **target):
@@ -74,36 +68,10 @@ def test_soft_policy_with_large_beta_approaches_exact(quadrature):
     assert moments_gap(soft, mean, sd) < K
 
 
-def _rwm_reference(mdp, counts, reward_shape, seed):
-    draws = random_walk_metropolis(mdp.transitions, mdp.discount, mdp.terminal, counts, 1.0,
-                                   PRIOR_STD, reward_shape, seed=seed)
-    data = az.convert_to_dataset({"reward": draws})
-    mean = draws.mean(axis=(0, 1))
-    sd = draws.std(axis=(0, 1))
-    mcse_mean = az.mcse(data, method="mean")["reward"].values
-    mcse_sd = az.mcse(data, method="sd")["reward"].values
-    return mean, sd, mcse_mean, mcse_sd
-
-
-FIVE_STATE_SEED = 7
-
-
-def _five_state_problem():
-    rng = np.random.default_rng(FIVE_STATE_SEED)
-    transitions = rng.dirichlet(np.ones(5) * 0.5, size=(5, 2))
-    terminal = np.array([False, False, False, False, True])
-    mdp = TabularMDP(transitions, 0.9, terminal)
-    states = np.array([0, 0, 1, 1, 1, 2, 3, 3, 0, 2])
-    actions = np.array([0, 1, 1, 1, 0, 0, 1, 1, 0, 0])
-    demos = Demonstrations(states, actions)
-    counts = demos.counts(5, 2, terminal)
-    return mdp, demos, counts
-
-
 @pytest.fixture(scope="module")
 def five_state_reference():
-    mdp, demos, counts = _five_state_problem()
-    return mdp, demos, _rwm_reference(mdp, counts, (mdp.num_states,), seed=3)
+    mdp, demos, counts = five_state_problem()
+    return mdp, demos, rwm_reference(mdp, counts, (mdp.num_states,), seed=3)
 
 
 def _five_state_gap(five_state_reference, **target):
@@ -128,12 +96,8 @@ def test_soft_policy_with_small_beta_differs(five_state_reference):
 
 
 def test_exact_target_matches_independent_metropolis_state_action():
-    rng = np.random.default_rng(FIVE_STATE_SEED + 1)
-    mdp = TabularMDP(rng.dirichlet(np.ones(3) * 0.5, size=(3, 2)), 0.9,
-                     np.array([False, False, True]))
-    demos = Demonstrations(np.array([0, 0, 1, 1, 0]), np.array([0, 1, 1, 1, 0]))
-    counts = demos.counts(3, 2, mdp.terminal)
-    mean, sd, mcse_mean, mcse_sd = _rwm_reference(mdp, counts, (3, 2), seed=3)
+    mdp, demos, counts = three_state_action_problem()
+    mean, sd, mcse_mean, mcse_sd = rwm_reference(mdp, counts, (3, 2), seed=3)
     config = TargetConfig(reward_type="state-action", rationality=1.0, prior_std=PRIOR_STD)
     sampler = SamplerConfig(num_chains=4, num_warmup=500, num_samples=2000, seed=1,
                             progress=False)

@@ -13,6 +13,8 @@ import os
 import sys
 import warnings
 
+METHODS = ("valuewalk", "policywalk", "policywalk-hmc", "avril", "mb-avril")
+
 
 def _add_target_options(parser: argparse.ArgumentParser, default_alpha: float) -> None:
     group = parser.add_argument_group("model")
@@ -56,6 +58,31 @@ def _add_sampler_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
 
+def _add_method_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group(
+        "PolicyWalk (--method policywalk; also uses --chains, --seed, --no-progress)")
+    group.add_argument("--pw-steps", type=int, default=1_000_000,
+                       help="Metropolis steps per chain after burn-in (default: 1000000)")
+    group.add_argument("--pw-thin", type=int, default=100,
+                       help="keep every N-th step (default: 100)")
+    group.add_argument("--pw-burn-in", type=int, default=10_000,
+                       help="steps per chain discarded first (default: 10000)")
+    group.add_argument("--pw-step", type=float, default=1.0,
+                       help="grid step delta: one reward entry moves by +-delta (default: 1)")
+    group.add_argument("--pw-proposal", choices=("grid", "uniform"), default="grid",
+                       help="grid: +-delta (the original); uniform: delta * U(-1, 1), the same "
+                            "posterior without the lattice (default: grid; gridworld --compare "
+                            "uses uniform, see its help)")
+    group = parser.add_argument_group(
+        "AVRIL (--method avril|mb-avril; draws written: --chains x --samples)")
+    group.add_argument("--avril-steps", type=int, default=20_000,
+                       help="full-batch Adam steps (default: 20000)")
+    group.add_argument("--avril-learning-rate", type=float, default=1e-2,
+                       help="Adam learning rate (default: 0.01)")
+    group.add_argument("--avril-td-weight", type=float, default=1.0,
+                       help="weight of the TD term (default: 1)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="valuewalk",
@@ -74,8 +101,15 @@ def build_parser() -> argparse.ArgumentParser:
     sample.add_argument("--demos", required=True,
                         help="demonstrations .npz: states (N,), actions (N,), optional episode")
     sample.add_argument("--out", required=True, help="posterior file to write (.nc)")
+    sample.add_argument("--method", choices=METHODS, default="valuewalk",
+                        help="valuewalk (NUTS in value space, default); policywalk (Metropolis "
+                             "on a reward grid, re-solving the MDP); policywalk-hmc (NUTS in "
+                             "reward space, re-solving the MDP); avril, mb-avril (variational: "
+                             "draws from the fitted Gaussian). All but AVRIL target the exact "
+                             "posterior; --policy and --no-jacobian apply to valuewalk only")
     _add_target_options(sample, default_alpha=3.0)
     _add_sampler_options(sample)
+    _add_method_options(sample)
 
     grid = commands.add_parser(
         "gridworld", help="the paper's gridworld experiment (Figure 1)",
@@ -88,13 +122,24 @@ def build_parser() -> argparse.ArgumentParser:
                       help="number of demonstration pairs (default: 50)")
     grid.add_argument("--demo-seed", type=int, default=0,
                       help="seed of the demonstrations (default: 0)")
+    grid.add_argument("--compare", action="store_true",
+                      help="also run PolicyWalk, AVRIL and MB-AVRIL: Figure 1 complete "
+                           "(ValueWalk histograms with the AVRIL and MB-AVRIL densities) and a "
+                           "table of per-state Kolmogorov-Smirnov tests, ValueWalk vs PolicyWalk. "
+                           "PolicyWalk runs with --pw-proposal uniform here: grid draws lie on a "
+                           "lattice of step delta, which a KS test on thousands of draws detects "
+                           "even though the moments agree")
     _add_target_options(grid, default_alpha=1.0)
     _add_sampler_options(grid)
+    _add_method_options(grid)
     return parser
 
 
 def _configs(args):
+    from valuewalk.baselines.tabular_avril import AvrilConfig
     from valuewalk.inference import SamplerConfig
+    from valuewalk.tabular.methods import MethodConfigs
+    from valuewalk.tabular.policywalk import PolicyWalkConfig
     from valuewalk.tabular.valuewalk import TargetConfig
 
     target = TargetConfig(
@@ -116,17 +161,36 @@ def _configs(args):
         max_num_doublings=args.max_tree_depth,
         progress=not args.no_progress,
     )
-    return target, sampler
+    policywalk = PolicyWalkConfig(
+        num_chains=args.chains,
+        num_steps=args.pw_steps,
+        thin=args.pw_thin,
+        burn_in=args.pw_burn_in,
+        step=args.pw_step,
+        proposal=args.pw_proposal,
+        seed=args.seed,
+        progress=not args.no_progress,
+    )
+    avril = AvrilConfig(
+        num_steps=args.avril_steps,
+        learning_rate=args.avril_learning_rate,
+        td_weight=args.avril_td_weight,
+        num_chains=args.chains,
+        num_samples=args.samples,
+        seed=args.seed,
+    )
+    return MethodConfigs(target=target, sampler=sampler, policywalk=policywalk, avril=avril)
 
 
-def _sample_and_report(mdp, demos, args, out_path: str):
+def _sample_and_report(mdp, demos, args, out_path: str, method: str, own_checkpoint=True):
     from valuewalk.diagnostics import reward_summary, sampler_warnings
     from valuewalk.results import save_posterior
-    from valuewalk.tabular.sampling import sample_posterior
+    from valuewalk.tabular.methods import run_method
 
-    target, sampler = _configs(args)
-    checkpoint = args.checkpoint or f"{out_path}.ckpt.npz"
-    posterior = sample_posterior(mdp, demos, target, sampler, checkpoint_path=checkpoint)
+    # --checkpoint names the command's own run; the --compare runs keep theirs next to their file.
+    checkpoint = (own_checkpoint and args.checkpoint) or f"{out_path}.ckpt.npz"
+    print(f"method {method}")
+    posterior = run_method(method, mdp, demos, _configs(args), checkpoint_path=checkpoint)
     save_posterior(out_path, posterior)
     if os.path.exists(checkpoint):
         os.remove(checkpoint)
@@ -134,17 +198,26 @@ def _sample_and_report(mdp, demos, args, out_path: str):
 
     with pd.option_context("display.max_rows", 60, "display.max_columns", 20, "display.width", 200):
         print(reward_summary(posterior))
-    stats = posterior.sample_stats
-    print(
-        f"sampling time {posterior.posterior.attrs['sampling_time']:.1f} s; "
-        f"leapfrog steps per draw {float(stats['n_steps'].mean()):.1f}; "
-        f"step size {float(stats['step_size'].mean()):.3g}; "
-        f"divergences {int(stats['diverging'].sum())}"
-    )
+    print(_run_line(posterior))
     for note in sampler_warnings(posterior):
         print(f"warning: {note}", file=sys.stderr)
     print(f"wrote {out_path}")
     return posterior
+
+
+def _run_line(posterior) -> str:
+    """One line of timing and sampler statistics, whatever the method."""
+    line = f"sampling time {posterior.posterior.attrs['sampling_time']:.1f} s"
+    stats = posterior.get("sample_stats")
+    if stats is not None and "n_steps" in stats:
+        line += (f"; leapfrog steps per draw {float(stats['n_steps'].mean()):.1f}; "
+                 f"step size {float(stats['step_size'].mean()):.3g}; "
+                 f"divergences {int(stats['diverging'].sum())}")
+    elif stats is not None and "policy_switches" in stats:
+        line += f"; acceptance rate {float(stats['acceptance_rate'].mean()):.3f}"
+    else:
+        line += f"; final loss {posterior.posterior.attrs.get('final_loss', float('nan')):.4g}"
+    return line
 
 
 def _command_sample(args) -> None:
@@ -163,7 +236,7 @@ def _command_sample(args) -> None:
     out_dir = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(out_dir):
         raise InputError(f"output directory {out_dir} does not exist")
-    _sample_and_report(mdp, demos, args, args.out)
+    _sample_and_report(mdp, demos, args, args.out, args.method)
 
 
 def _command_gridworld(args) -> None:
@@ -184,10 +257,37 @@ def _command_gridworld(args) -> None:
     save_mdp(f"{prefix}_mdp.npz", mdp)
     save_demonstrations(f"{prefix}_demos.npz", demos)
     print(f"gridworld {args.size}x{args.size}: {len(demos)} demonstration pairs")
-    posterior = _sample_and_report(mdp, demos, args, f"{prefix}_posterior.nc")
+    posterior = _sample_and_report(mdp, demos, args, f"{prefix}_posterior.nc", "valuewalk")
     figures = plots.gridworld_figures(posterior, true_reward, args.size, demos, prefix)
+    if args.compare:
+        figures += _compare(mdp, demos, args, prefix, posterior, true_reward)
     for path in figures:
         print(f"wrote {path}")
+
+
+def _compare(mdp, demos, args, prefix, posterior, true_reward) -> list[str]:
+    """Figure 1 complete and the KS table, ValueWalk vs PolicyWalk (``--compare``)."""
+    import pandas as pd
+
+    from valuewalk import plots
+    from valuewalk.diagnostics import ks_table
+
+    continuous = argparse.Namespace(**{**vars(args), "pw_proposal": "uniform"})
+    others = {method: _sample_and_report(mdp, demos, continuous,
+                                         f"{prefix}_{method}_posterior.nc", method,
+                                         own_checkpoint=False)
+              for method in ("policywalk", "avril", "mb-avril")}
+    table = ks_table(posterior, others["policywalk"])
+    table_path = f"{prefix}_ks_valuewalk_vs_policywalk.csv"
+    table.to_csv(table_path, index=False)
+    with pd.option_context("display.max_rows", 200, "display.width", 200):
+        print("two-sample Kolmogorov-Smirnov tests per state, ValueWalk vs PolicyWalk draws "
+              "(each thinned to its ESS):")
+        print(table.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+    print(f"smallest p-value {table['p_value'].min():.3g} over {len(table)} states")
+    figure = plots.comparison_figure(posterior, others, args.size,
+                                     f"{prefix}_compare.png", true_reward)
+    return [table_path, figure]
 
 
 def main(argv: list[str] | None = None) -> int:

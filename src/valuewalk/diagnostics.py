@@ -38,8 +38,43 @@ def sampler_warnings(data: az.InferenceData) -> list[str]:
             f"min bulk ESS of rewards is {ess:.0f} (< {ESS_PER_CHAIN_LIMIT} per chain): "
             "estimates are noisy, draw more samples"
         )
-    stats = data.sample_stats
-    divergences = int(stats["diverging"].sum())
+    stats = data.get("sample_stats")
+    divergences = int(stats["diverging"].sum()) if stats is not None and "diverging" in stats else 0
     if divergences:
         notes.append(f"{divergences} divergent transition(s)")
     return notes
+
+
+def thinned_to_ess(data: az.InferenceData, index: tuple) -> np.ndarray:
+    """Draws of ``reward[index]`` (chains pooled) thinned to about one per effective sample."""
+    reward = data.posterior["reward"]
+    draws = reward.values[(slice(None), slice(None)) + index]  # [C, N]
+    ess = float(az.ess(draws))
+    if not np.isfinite(ess) or ess <= 0:
+        ess = 1.0
+    step = max(1, int(draws.size // ess))
+    return draws.ravel()[::step]
+
+
+def ks_table(first: az.InferenceData, second: az.InferenceData):
+    """Two-sample Kolmogorov-Smirnov test per reward entry between two posteriors' draws.
+
+    Each side is thinned to about its ESS first (:func:`thinned_to_ess`), as the test assumes
+    independent draws. Returns a DataFrame: ``state`` (and ``action``), ``statistic``,
+    ``p_value``, ``n_first``, ``n_second``.
+    """
+    import pandas as pd
+    from scipy.stats import ks_2samp
+
+    shape = first.posterior["reward"].shape[2:]
+    if second.posterior["reward"].shape[2:] != shape:
+        raise ValueError("the two posteriors have rewards of different shapes")
+    rows = []
+    for index in np.ndindex(*shape):
+        a, b = thinned_to_ess(first, index), thinned_to_ess(second, index)
+        test = ks_2samp(a, b)
+        names = {"state": index[0]} if len(index) == 1 else {"state": index[0],
+                                                              "action": index[1]}
+        rows.append({**names, "statistic": float(test.statistic), "p_value": float(test.pvalue),
+                     "n_first": a.size, "n_second": b.size})
+    return pd.DataFrame(rows)

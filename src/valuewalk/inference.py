@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from valuewalk.checkpoints import load_checkpoint, save_checkpoint
 from valuewalk.errors import InputError
 
 NUM_RECORDS = 8
@@ -101,7 +102,8 @@ class NUTSRun(NamedTuple):
     sampling_seconds: float
 
 
-def _progress(total: int, description: str, enabled: bool):
+def progress_bar(total: int, description: str, enabled: bool):
+    """A tqdm bar of ``total`` steps, or None when disabled."""
     if not enabled:
         return None
     from tqdm.auto import tqdm
@@ -211,7 +213,7 @@ def run_nuts(
     recorded = [] if resumed is None else [
         tuple(resumed[f"record_{i}"][:, :done] for i in range(NUM_RECORDS))]
     chunk = min(config.chunk_size, config.num_samples)
-    bar = _progress(config.num_samples, "sampling", config.progress)
+    bar = progress_bar(config.num_samples, "sampling", config.progress)
     if bar is not None and done:
         bar.update(done)
     while done < config.num_samples:
@@ -287,7 +289,7 @@ def _warmup(adapt_fn, initial_positions, config: SamplerConfig, dense: bool, key
         (state, parameters), _ = adaptation.run(chain_key, position, num_steps=config.num_warmup)
         return state.position, parameters["step_size"], parameters["inverse_mass_matrix"]
 
-    bar = _progress(config.num_warmup, "warmup", config.progress)
+    bar = progress_bar(config.num_warmup, "warmup", config.progress)
     positions, step_size, imm = _vmap_chains(warm_one)(
         jax.random.split(key, num_chains), initial_positions
     )
@@ -298,40 +300,28 @@ def _warmup(adapt_fn, initial_positions, config: SamplerConfig, dense: bool, key
     return np.asarray(step_size), np.asarray(imm), positions
 
 
-def _config_signature(config: SamplerConfig, dimension: int) -> np.ndarray:
-    return np.array(
-        [config.num_chains, config.num_warmup, config.seed, config.max_num_doublings, dimension],
-        dtype=np.int64,
-    )
+def _checkpoint_key(config: SamplerConfig, dimension: int, fingerprint: str) -> str:
+    """The target's fingerprint and the settings a resumed run must share with the first."""
+    settings = (config.num_chains, config.num_warmup, config.seed, config.max_num_doublings,
+                dimension)
+    return f"{fingerprint}|{settings}"
 
 
 def _save_checkpoint(path, config, dimension, fingerprint, recorded, done, step_size, imm,
                      warmup_seconds, sampling_seconds=0.0) -> None:
     columns = [np.concatenate([r[i] for r in recorded], axis=1) for i in range(NUM_RECORDS)]
-    temporary = str(path) + ".partial"
-    with open(temporary, "wb") as handle:
-        np.savez(
-            handle,
-            signature=_config_signature(config, dimension),
-            fingerprint=np.array(fingerprint),
-            num_done=done,
-            step_size=np.asarray(step_size),
-            inverse_mass_matrix=np.asarray(imm),
-            last_position=columns[0][:, -1],
-            warmup_seconds=warmup_seconds,
-            sampling_seconds=sampling_seconds,
-            **{f"record_{i}": c for i, c in enumerate(columns)},
-        )
-    os.replace(temporary, path)
+    save_checkpoint(
+        path,
+        _checkpoint_key(config, dimension, fingerprint),
+        num_done=done,
+        step_size=np.asarray(step_size),
+        inverse_mass_matrix=np.asarray(imm),
+        last_position=columns[0][:, -1],
+        warmup_seconds=warmup_seconds,
+        sampling_seconds=sampling_seconds,
+        **{f"record_{i}": c for i, c in enumerate(columns)},
+    )
 
 
 def _load_checkpoint(path, config, dimension, fingerprint):
-    if path is None or not os.path.exists(path):
-        return None
-    with np.load(path) as data:
-        if not np.array_equal(data["signature"], _config_signature(config, dimension)) or str(
-            data["fingerprint"]) != fingerprint:
-            raise InputError(
-                f"checkpoint {path} was written by a run with other settings; remove it to start over"
-            )
-        return {key: data[key] for key in data.files}
+    return load_checkpoint(path, _checkpoint_key(config, dimension, fingerprint))

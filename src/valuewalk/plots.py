@@ -85,6 +85,52 @@ def pairwise_histograms(posterior, path: str, max_states: int = MAX_PAIRWISE_STA
     return path
 
 
+def comparison_figure(posterior, others: dict, size: int, path: str,
+                      true_reward: np.ndarray | None = None) -> str:
+    """Figure 1 complete: per state, ValueWalk's histogram, PolicyWalk's (outline) and the
+    AVRIL / MB-AVRIL Gaussian densities, on the same axes, laid out as the grid.
+
+    ``others`` maps method names (``policywalk``, ``avril``, ``mb-avril``) to their results.
+    """
+    import json
+
+    from scipy.stats import norm
+
+    draws = _draws(posterior)
+    low, high = np.percentile(draws, [0.5, 99.5])
+    bins = np.linspace(low, high, 40)
+    grid = np.linspace(low, high, 200)
+    styles = {"avril": ("tab:orange", "-"), "mb-avril": ("tab:green", "--")}
+    fig, axes = plt.subplots(size, size, figsize=(1.9 * size + 1, 1.5 * size + 1),
+                             sharex=True, squeeze=False)
+    for state in range(size * size):
+        ax = axes[state // size, state % size]
+        ax.hist(draws[:, state], bins=bins, density=True, color="tab:blue", alpha=0.6,
+                label="ValueWalk")
+        if "policywalk" in others:
+            ax.hist(_draws(others["policywalk"])[:, state], bins=bins, density=True,
+                    histtype="step", color="black", lw=0.8, label="PolicyWalk")
+        for method, (color, style) in styles.items():
+            if method in others:
+                attrs = others[method].posterior.attrs
+                mean = np.ravel(json.loads(attrs["variational_mean"]))[state]
+                std = np.ravel(json.loads(attrs["variational_std"]))[state]
+                ax.plot(grid, norm.pdf(grid, mean, std), color=color, ls=style, lw=1.1,
+                        label=method.upper())
+        if true_reward is not None:
+            ax.axvline(true_reward[state], color="tab:red", lw=1, ls=":", label="true")
+        ax.set_yticks([])
+        ax.tick_params(labelsize=6)
+        top = np.histogram(draws[:, state], bins=bins, density=True)[0].max()
+        ax.set_ylim(0, 1.6 * top)  # a collapsed AVRIL density would flatten the histogram
+    axes[0, 0].legend(fontsize=5, loc="upper left")
+    fig.suptitle("posterior reward per state: ValueWalk, PolicyWalk, AVRIL, MB-AVRIL")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def gridworld_figures(posterior, true_reward: np.ndarray, size: int, demos, prefix: str) -> list[str]:
     """All gridworld figures; returns the paths written."""
     return [

@@ -35,8 +35,8 @@ def package_versions() -> dict[str, str]:
 def make_inference_data(
     run,
     rewards: np.ndarray,
-    chain_variable: np.ndarray,
-    chain_variable_name: str,
+    chain_variable: np.ndarray | None,
+    chain_variable_name: str | None,
     configs: dict,
     extra_attrs: dict | None = None,
 ) -> az.InferenceData:
@@ -47,11 +47,16 @@ def make_inference_data(
     run : :class:`valuewalk.inference.NUTSRun` (or anything with ``stats``, ``warmup_seconds``,
         ``sampling_seconds``).
     rewards : [C, N, S] or [C, N, S, A].
-    chain_variable : [C, N, S] (``value``) or [C, N, S, A] (``q``).
+    chain_variable : [C, N, S] (``value``) or [C, N, S, A] (``q``), or None (AVRIL).
     configs : name -> dataclass, stored as JSON in the attrs.
     """
-    dims = ["state"] if rewards.ndim == 3 else ["state", "action"]
-    variable_dims = ["state"] if chain_variable.ndim == 3 else ["state", "action"]
+    def dims_of(array):
+        return ["state"] if array.ndim == 3 else ["state", "action"]
+
+    posterior, dims = {"reward": rewards}, {"reward": dims_of(rewards)}
+    if chain_variable is not None:
+        posterior[chain_variable_name] = chain_variable
+        dims[chain_variable_name] = dims_of(chain_variable)
     attrs = {
         "sampling_time": float(run.warmup_seconds + run.sampling_seconds),
         "warmup_time": float(run.warmup_seconds),
@@ -63,11 +68,7 @@ def make_inference_data(
     sampler = configs.get("sampler")
     if sampler is not None:
         attrs["seed"] = int(sampler.seed)
-    data = az.from_dict(
-        posterior={"reward": rewards, chain_variable_name: chain_variable},
-        sample_stats=dict(run.stats),
-        dims={"reward": dims, chain_variable_name: variable_dims},
-    )
+    data = az.from_dict(posterior=posterior, sample_stats=dict(run.stats) or None, dims=dims)
     data.posterior.attrs.update(attrs)
     return data
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import os
 import time
 
@@ -11,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from valuewalk.checkpoints import fingerprint
 from valuewalk.demos import Demonstrations
 from valuewalk.errors import InputError
 from valuewalk.inference import SamplerConfig, run_nuts
@@ -74,7 +74,7 @@ def sample_posterior(
         guide_logdensity_fn=flat(target.guide_logdensity_fn),
         log_correction_fn=None if per_draw_correction is None else flat(per_draw_correction),
         checkpoint_path=checkpoint_path,
-        fingerprint=_fingerprint(mdp, demos, target_config, log_prior),
+        fingerprint=fingerprint(mdp, demos, target_config, log_prior is None),
     )
     positions = jnp.asarray(run.positions).reshape(run.positions.shape[:2] + shape)
     per_draw = jax.jit(jax.vmap(jax.vmap(lambda z: (target.reward_fn(z), target.chain_variable_fn(z)))))
@@ -86,14 +86,7 @@ def sample_posterior(
         variables,
         "value" if target_config.reward_type == "state" else "q",
         {"target": target_config, "sampler": sampler_config},
-        extra_attrs={"reference_policy": target.reference_policy.tolist()},
+        extra_attrs={"method": "valuewalk",
+                     "reference_policy": target.reference_policy.tolist()},
     )
 
-
-def _fingerprint(mdp, demos, target_config, log_prior) -> str:
-    """Hash of everything that defines the target, so a checkpoint resumes only its own run."""
-    digest = hashlib.sha256()
-    for array in (mdp.transitions, mdp.terminal, demos.states, demos.actions):
-        digest.update(np.ascontiguousarray(array).tobytes())
-    digest.update(repr((mdp.discount, target_config, log_prior is None)).encode())
-    return digest.hexdigest()

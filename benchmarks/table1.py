@@ -1,0 +1,175 @@
+"""The paper's Table 1 (``make bench``): PolicyWalk, PolicyWalk-HMC and ValueWalk side by side.
+
+One process runs every method on the same gridworlds, demonstrations and prior, and reports
+seconds per effective sample (wall time of the whole run, set-up and compilation included,
+divided by the minimum bulk ESS over the rewards) and the ratios PolicyWalk / ValueWalk and
+PolicyWalk-HMC / ValueWalk measured in that run. ValueWalk appears twice: ``exact`` (the same
+posterior as the two baselines) and ``paper`` (the paper's soft beta = 10, no-Jacobian variant,
+an approximation; the paper's Table 1 timed that variant).
+
+Budgets: PolicyWalk 4 chains x 1,000,000 steps, every 100th kept (the paper's setting);
+PolicyWalk-HMC and ValueWalk 4 chains x (1000 warmup + 1000 draws) of NUTS.
+
+Usage: python benchmarks/table1.py [--sizes 3,6,12] [--pw-steps 1000000] [--warmup 1000]
+       [--samples 1000] [--out benchmarks/RESULTS.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import speed  # noqa: E402  (ValueWalk rows and the machine line)
+
+from valuewalk.diagnostics import max_rhat, min_bulk_ess  # noqa: E402
+from valuewalk.envs.gridworld import boltzmann_demonstrations, gridworld  # noqa: E402
+from valuewalk.inference import SamplerConfig  # noqa: E402
+from valuewalk.tabular.policywalk import PolicyWalkConfig, sample_policywalk  # noqa: E402
+from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc  # noqa: E402
+from valuewalk.tabular.valuewalk import TargetConfig  # noqa: E402
+
+PAPER = {  # seconds per effective sample in the paper's Table 1
+    "policywalk": {9: 0.86, 36: 9.00, 144: 246.43},
+    "policywalk-hmc": {9: 0.80, 36: 4.18, 144: 18.44},
+    "valuewalk": {9: 0.27, 36: 0.71, 144: 0.77},
+}
+MARKER = "<!-- table 1: written by benchmarks/table1.py -->"
+END_MARKER = "<!-- end of table 1 -->"
+
+
+def run_baseline(method: str, size: int, args) -> dict:
+    mdp, reward = gridworld(size)
+    demos = boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    target = TargetConfig(rationality=1.0)
+    start = time.perf_counter()
+    if method == "policywalk":
+        config = PolicyWalkConfig(num_chains=4, num_steps=args.pw_steps, thin=100,
+                                  burn_in=10_000, seed=args.seed, progress=False)
+        posterior = sample_policywalk(mdp, demos, target, config)
+        detail = (f"acceptance {float(posterior.sample_stats['acceptance_rate'].mean()):.2f}, "
+                  f"policy switches / step "
+                  f"{float(posterior.sample_stats['policy_switches'].sum()) / (4 * args.pw_steps):.2f}")
+    else:
+        sampler = SamplerConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
+                                seed=args.seed, progress=False)
+        posterior = sample_policywalk_hmc(mdp, demos, target, sampler)
+        stats = posterior.sample_stats
+        detail = (f"leapfrog / draw {float(stats['n_steps'].mean()):.1f}, "
+                  f"divergences {int(stats['diverging'].sum())}")
+    wall = time.perf_counter() - start
+    ess = min_bulk_ess(posterior)
+    return {"states": size * size, "method": method, "wall_s": wall, "min_ess": ess,
+            "s_per_ess": wall / ess, "rhat": max_rhat(posterior), "detail": detail}
+
+
+def run_valuewalk(variant: str, size: int, args) -> dict:
+    row = speed.run_one(size, variant, args.warmup, args.samples, args.seed)
+    return {"states": row["states"], "method": f"valuewalk ({variant})", "wall_s": row["wall_s"],
+            "min_ess": row["min_ess"], "s_per_ess": row["s_per_ess"], "rhat": row["rhat"],
+            "detail": f"leapfrog / draw {row['leapfrog']:.1f}, divergences {row['divergences']}"}
+
+
+def paper_figure(method: str, states: int) -> str:
+    key = "valuewalk" if method.startswith("valuewalk") else method
+    value = PAPER[key].get(states)
+    return "—" if value is None else f"{value:g}"
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = [
+        "| states | method | wall s | min bulk ESS | s / ESS | paper s / ESS | max R-hat | notes |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {row['states']} | {row['method']} | {row['wall_s']:.1f} | {row['min_ess']:.0f} | "
+            f"{row['s_per_ess']:.4f} | {paper_figure(row['method'], row['states'])} | "
+            f"{row['rhat']:.3f} | {row['detail']} |")
+    return "\n".join(lines) + "\n"
+
+
+def ratio_table(rows: list[dict]) -> str:
+    by = {(row["states"], row["method"]): row["s_per_ess"] for row in rows}
+    lines = [
+        "| states | PolicyWalk / ValueWalk exact | PolicyWalk-HMC / ValueWalk exact | "
+        "PolicyWalk / ValueWalk paper variant | PolicyWalk-HMC / ValueWalk paper variant | "
+        "paper: PolicyWalk / ValueWalk | paper: PolicyWalk-HMC / ValueWalk |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for states in sorted({row["states"] for row in rows}):
+        def ratio(numerator, denominator):
+            a, b = by.get((states, numerator)), by.get((states, denominator))
+            return "—" if a is None or b is None else f"{a / b:.1f}x"
+
+        paper_pw = PAPER["policywalk"].get(states)
+        paper_hmc = PAPER["policywalk-hmc"].get(states)
+        paper_vw = PAPER["valuewalk"].get(states)
+        lines.append(
+            f"| {states} | {ratio('policywalk', 'valuewalk (exact)')} | "
+            f"{ratio('policywalk-hmc', 'valuewalk (exact)')} | "
+            f"{ratio('policywalk', 'valuewalk (paper)')} | "
+            f"{ratio('policywalk-hmc', 'valuewalk (paper)')} | "
+            f"{'—' if paper_pw is None else f'{paper_pw / paper_vw:.0f}x'} | "
+            f"{'—' if paper_hmc is None else f'{paper_hmc / paper_vw:.0f}x'} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="3,6,12", help="grid widths for every method")
+    parser.add_argument("--valuewalk-only-sizes", default="",
+                        help="further grid widths run for ValueWalk alone (e.g. 24)")
+    parser.add_argument("--pw-steps", type=int, default=1_000_000)
+    parser.add_argument("--warmup", type=int, default=1000)
+    parser.add_argument("--samples", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
+    args = parser.parse_args(argv)
+    rows = []
+    sizes = [int(s) for s in args.sizes.split(",") if s]
+    extra = [int(s) for s in args.valuewalk_only_sizes.split(",") if s]
+    for size in sizes + extra:
+        jobs = [("valuewalk", "exact"), ("valuewalk", "paper")]
+        if size in sizes:
+            jobs += [("policywalk", None), ("policywalk-hmc", None)]
+        for method, variant in jobs:
+            row = (run_valuewalk(variant, size, args) if method == "valuewalk"
+                   else run_baseline(method, size, args))
+            rows.append(row)
+            print(markdown([row]).strip().splitlines()[-1], flush=True)
+    command = (f"python benchmarks/table1.py --sizes {args.sizes} --pw-steps {args.pw_steps} "
+               f"--warmup {args.warmup} --samples {args.samples}")
+    if extra:
+        command += f" --valuewalk-only-sizes {args.valuewalk_only_sizes}"
+    text = (
+        "## Table 1: seconds per effective sample, PolicyWalk vs PolicyWalk-HMC vs ValueWalk\n\n"
+        f"Machine: {speed.machine()}. Date: {time.strftime('%Y-%m-%d')}. Command: `{command}`. "
+        "Wall seconds include set-up (MAP), compilation, warmup or burn-in, and sampling. "
+        "PolicyWalk: 4 chains x "
+        f"{args.pw_steps} steps, every 100th kept; NUTS methods: 4 chains x ({args.warmup} + "
+        f"{args.samples}).\n\n" + markdown(rows) + "\nRatios measured in this run (s / ESS of the "
+        "baseline over s / ESS of ValueWalk), with the paper's:\n\n" + ratio_table(rows)
+    )
+    print(text)
+    if args.out:
+        existing = open(args.out).read() if os.path.exists(args.out) else ""
+        if MARKER in existing:
+            before, rest = existing.split(MARKER, 1)
+            after = rest.split(END_MARKER, 1)[1] if END_MARKER in rest else ""
+        else:
+            before, after = "", "\n" + existing
+        with open(args.out, "w") as handle:
+            handle.write(before + MARKER + "\n" + text + END_MARKER + after)
+    return 0
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    sys.exit(main())

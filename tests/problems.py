@@ -1,0 +1,57 @@
+"""Small problems shared by the posterior tests, and the moment comparison they use."""
+
+import arviz as az
+import numpy as np
+from reference import random_walk_metropolis
+
+from valuewalk.demos import Demonstrations
+from valuewalk.mdp import TabularMDP
+
+PRIOR_STD = 3.0
+
+
+def moments_gap(data, mean, sd, reference_mcse_mean=0.0, reference_mcse_sd=0.0):
+    """Largest |difference| / (combined MCSE) over the means and sds of every reward entry."""
+    rewards = data.posterior["reward"]
+    flat_mean = rewards.mean(("chain", "draw")).values.ravel()
+    flat_sd = rewards.std(("chain", "draw")).values.ravel()
+    mcse_mean = az.mcse(data, var_names=["reward"], method="mean")["reward"].values.ravel()
+    mcse_sd = az.mcse(data, var_names=["reward"], method="sd")["reward"].values.ravel()
+    gap_mean = np.abs(flat_mean - np.ravel(mean)) / np.hypot(mcse_mean, reference_mcse_mean)
+    gap_sd = np.abs(flat_sd - np.ravel(sd)) / np.hypot(mcse_sd, reference_mcse_sd)
+    return float(max(gap_mean.max(), gap_sd.max()))
+
+
+def rwm_reference(mdp, counts, reward_shape, seed):
+    draws = random_walk_metropolis(mdp.transitions, mdp.discount, mdp.terminal, counts, 1.0,
+                                   PRIOR_STD, reward_shape, seed=seed)
+    data = az.convert_to_dataset({"reward": draws})
+    mean = draws.mean(axis=(0, 1))
+    sd = draws.std(axis=(0, 1))
+    mcse_mean = az.mcse(data, method="mean")["reward"].values
+    mcse_sd = az.mcse(data, method="sd")["reward"].values
+    return mean, sd, mcse_mean, mcse_sd
+
+
+FIVE_STATE_SEED = 7
+
+
+def five_state_problem():
+    rng = np.random.default_rng(FIVE_STATE_SEED)
+    transitions = rng.dirichlet(np.ones(5) * 0.5, size=(5, 2))
+    terminal = np.array([False, False, False, False, True])
+    mdp = TabularMDP(transitions, 0.9, terminal)
+    states = np.array([0, 0, 1, 1, 1, 2, 3, 3, 0, 2])
+    actions = np.array([0, 1, 1, 1, 0, 0, 1, 1, 0, 0])
+    demos = Demonstrations(states, actions)
+    counts = demos.counts(5, 2, terminal)
+    return mdp, demos, counts
+
+
+def three_state_action_problem():
+    """3 states x 2 actions, one terminal, for state-action rewards."""
+    rng = np.random.default_rng(FIVE_STATE_SEED + 1)
+    mdp = TabularMDP(rng.dirichlet(np.ones(3) * 0.5, size=(3, 2)), 0.9,
+                     np.array([False, False, True]))
+    demos = Demonstrations(np.array([0, 0, 1, 1, 0]), np.array([0, 1, 1, 1, 0]))
+    return mdp, demos, demos.counts(3, 2, mdp.terminal)
