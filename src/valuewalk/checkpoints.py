@@ -10,13 +10,22 @@ import numpy as np
 from valuewalk.errors import InputError
 
 
+def digest(*parts) -> str:
+    """Hash of ``parts``: arrays by their bytes, shape and dtype, anything else by ``repr``."""
+    hasher = hashlib.sha256()
+    for part in parts:
+        if isinstance(part, np.ndarray):
+            hasher.update(repr((part.shape, part.dtype.str)).encode())
+            hasher.update(np.ascontiguousarray(part).tobytes())
+        else:
+            hasher.update(repr(part).encode())
+    return hasher.hexdigest()
+
+
 def fingerprint(mdp, demos, *settings) -> str:
-    """Hash of the MDP, the demonstrations and ``settings`` (their ``repr``)."""
-    digest = hashlib.sha256()
-    for array in (mdp.transitions, mdp.terminal, demos.states, demos.actions):
-        digest.update(np.ascontiguousarray(array).tobytes())
-    digest.update(repr((mdp.discount, settings)).encode())
-    return digest.hexdigest()
+    """Hash of a tabular MDP, its demonstrations and ``settings``."""
+    return digest(mdp.transitions, mdp.terminal, demos.states, demos.actions, mdp.discount,
+                  *settings)
 
 
 def save_checkpoint(path: str | os.PathLike, fingerprint: str, **arrays) -> None:

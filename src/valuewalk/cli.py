@@ -9,6 +9,7 @@ Bad input exits with status 2 and one line naming the problem (no traceback, no 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import warnings
@@ -132,7 +133,82 @@ def build_parser() -> argparse.ArgumentParser:
     _add_target_options(grid, default_alpha=1.0)
     _add_sampler_options(grid)
     _add_method_options(grid)
+
+    demos = commands.add_parser("demos", help="expert demonstrations for gymnasium environments")
+    demos_commands = demos.add_subparsers(dest="demos_command", metavar="ACTION", required=True)
+    generate = demos_commands.add_parser(
+        "generate", help="roll out a scripted expert and write its transitions",
+        description="Roll out the scripted, epsilon-random expert of ENV_ID (CartPole-v1, "
+                    "Acrobot-v1, LunarLander-v3) and write flat transitions: observations, "
+                    "actions, next_observations, terminated, truncated, episode, returns.",
+    )
+    generate.add_argument("--env", required=True, help="gymnasium environment id")
+    generate.add_argument("--trajectories", type=int, default=1000,
+                          help="number of episodes (default: 1000)")
+    generate.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    generate.add_argument("--epsilon", type=float, default=None,
+                          help="probability of a uniformly random action (default: the "
+                               "environment's preset)")
+    generate.add_argument("--out", required=True, help="demonstrations file to write (.npz)")
+    generate.add_argument("--no-progress", action="store_true", help="hide progress bars")
+
+    control = commands.add_parser(
+        "control", help="continuous-state imitation: ValueWalk, AVRIL, BC on gymnasium tasks")
+    control_commands = control.add_subparsers(dest="control_command", metavar="ACTION",
+                                              required=True)
+    run = control_commands.add_parser(
+        "run", help="fit one method on one training set and evaluate it",
+        description="Fit METHOD on the first N trajectories of training split K of a "
+                    "demonstrations file (the last 100 trajectories are held out), evaluate the "
+                    "apprentice for --episodes episodes and write DIR/metrics.json (and, for "
+                    "valuewalk, DIR/posterior.nc).")
+    run.add_argument("--method", choices=("valuewalk", "avril", "bc"), required=True)
+    run.add_argument("--trajectories", type=int, required=True,
+                     help="number of training trajectories")
+    run.add_argument("--split", type=int, default=0, help="training split 0..4 (default: 0)")
+    run.add_argument("--out", required=True, help="output directory")
+    _add_control_options(run)
+
+    sweep = control_commands.add_parser(
+        "sweep", help="every (method, trajectories, split) job; results.csv and figures",
+        description="Run every job not yet finished (a job is finished when its metrics.json "
+                    "exists), then write DIR/results.csv and the figures (returns against "
+                    "trajectories; held-out log-likelihood and entropy).")
+    sweep.add_argument("--trajectories", default="1,3,7,10,15",
+                       help="comma-separated trajectory counts (default: 1,3,7,10,15)")
+    sweep.add_argument("--splits", type=int, default=5, help="number of splits (default: 5)")
+    sweep.add_argument("--methods", default="valuewalk,avril,bc",
+                       help="comma-separated methods (default: valuewalk,avril,bc)")
+    sweep.add_argument("--out", required=True, help="output directory")
+    sweep.add_argument("--ray-address", default=None,
+                       help="run the jobs on this Ray cluster (needs the ray extra)")
+    sweep.add_argument("--workers", type=int, default=1,
+                       help="local worker processes (default: 1)")
+    _add_control_options(sweep)
     return parser
+
+
+def _add_control_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", required=True, help="gymnasium environment id "
+                        "(Box observations, Discrete actions)")
+    parser.add_argument("--demos", required=True, help="demonstrations file (demos generate)")
+    parser.add_argument("--episodes", type=int, default=300,
+                        help="evaluation episodes of the apprentice (default: 300)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    group = parser.add_argument_group("ValueWalk NUTS budget (default: the environment preset, "
+                                      "the paper's: 2000 + 5000, LunarLander 4000 + 10000)")
+    group.add_argument("--chains", type=int, default=4, help="chains (default: 4)")
+    group.add_argument("--warmup", type=int, default=None, help="warmup iterations per chain")
+    group.add_argument("--samples", type=int, default=None, help="draws per chain")
+    group.add_argument("--max-tree-depth", type=int, default=10,
+                       help="NUTS maximum tree depth (default: 10)")
+    group.add_argument("--apprentice", choices=("median", "mean", "quantile"), default="median",
+                       help="greedy in the posterior median of Q (the paper's), the mean, or "
+                            "the 10%% quantile (risk-averse) (default: median)")
+    group = parser.add_argument_group("BC / AVRIL")
+    group.add_argument("--training-steps", type=int, default=None,
+                       help="Adam steps (default: 10000)")
+    parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
 
 def _configs(args):
@@ -290,6 +366,63 @@ def _compare(mdp, demos, args, prefix, posterior, true_reward) -> list[str]:
     return [table_path, figure]
 
 
+def _command_demos(args) -> None:
+    import numpy as np
+
+    from valuewalk.continuous.data import Transitions, save_transitions
+    from valuewalk.envs.experts import generate_demonstrations
+    from valuewalk.errors import InputError
+
+    if not args.out.endswith(".npz"):
+        raise InputError(f"--out must name a .npz file, got {args.out}")
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(out_dir):
+        raise InputError(f"output directory {out_dir} does not exist")
+    data = Transitions(**generate_demonstrations(args.env, args.trajectories, args.seed,
+                                                 args.epsilon, progress=not args.no_progress))
+    save_transitions(args.out, data)
+    returns = data.returns
+    print(f"{args.env}: {data.num_episodes} episodes, {len(data)} transitions; expert return "
+          f"{np.mean(returns):.1f} +- {np.std(returns):.1f} (min {np.min(returns):.1f}, max "
+          f"{np.max(returns):.1f})")
+    print(f"wrote {args.out}")
+
+
+def _job_config(args, method: str, trajectories: int, split: int, out: str):
+    from valuewalk.control import JobConfig
+
+    return JobConfig(env_id=args.env, method=method, demos_path=args.demos,
+                     trajectories=trajectories, split=split, out_dir=out,
+                     episodes=args.episodes, seed=args.seed, num_chains=args.chains,
+                     num_warmup=args.warmup, num_samples=args.samples,
+                     max_tree_depth=args.max_tree_depth, apprentice=args.apprentice,
+                     training_steps=args.training_steps, progress=not args.no_progress)
+
+
+def _command_control(args) -> None:
+    from valuewalk import control
+    from valuewalk.errors import InputError
+
+    if args.control_command == "run":
+        metrics = control.run_job(_job_config(args, args.method, args.trajectories, args.split,
+                                              args.out))
+        print(json.dumps(metrics, indent=2))
+        print(f"wrote {os.path.join(args.out, 'metrics.json')}")
+        return
+    try:
+        counts = [int(n) for n in args.trajectories.split(",")]
+    except ValueError:
+        raise InputError(f"--trajectories must be comma-separated integers, got "
+                         f"{args.trajectories!r}") from None
+    methods = args.methods.split(",")
+    for method in methods:
+        if method not in control.CONTROL_METHODS:
+            raise InputError(f"unknown method {method!r} in --methods")
+    base = _job_config(args, methods[0], counts[0], 0, args.out)
+    control.sweep(base, methods, counts, args.splits, args.ray_address, args.workers)
+    print(f"wrote {os.path.join(args.out, 'results.csv')}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -306,7 +439,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
-            {"sample": _command_sample, "gridworld": _command_gridworld}[args.command](args)
+            commands = {"sample": _command_sample, "gridworld": _command_gridworld,
+                        "demos": _command_demos, "control": _command_control}
+            commands[args.command](args)
     except InputError as error:
         print(f"valuewalk: error: {error}", file=sys.stderr)
         return 2

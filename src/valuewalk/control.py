@@ -1,0 +1,247 @@
+"""Continuous-control jobs: one method on one training set, evaluated; and sweeps of such jobs.
+
+A job (``valuewalk control run``) writes ``DIR/metrics.json`` (and, for ValueWalk,
+``DIR/posterior.nc``); a sweep (``valuewalk control sweep``) runs every (method, trajectories,
+split) job into its own directory, skips jobs whose ``metrics.json`` exists, and collects
+``results.csv`` and the figures. Jobs run in local processes, or on a Ray cluster when an
+address is given (Ray is an optional extra: ``pip install valuewalk[ray]``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from valuewalk.errors import InputError
+
+CONTROL_METHODS = ("valuewalk", "avril", "bc")
+
+
+@dataclass(frozen=True)
+class JobConfig:
+    """One continuous-control job.
+
+    Attributes
+    ----------
+    env_id, method, demos_path, trajectories, split : what to fit on.
+    episodes : evaluation episodes of the apprentice (paper: 300).
+    seed : of the sampler / training and of the evaluation episodes.
+    out_dir : where ``metrics.json`` (and ``posterior.nc``) go.
+    num_chains, num_warmup, num_samples, max_tree_depth : ValueWalk's NUTS budget; ``None``
+        takes the environment's preset (the paper's budgets).
+    apprentice : ``median`` (the paper's), ``mean`` or ``quantile`` (risk-averse).
+    training_steps : Adam steps of BC / AVRIL (None: their defaults).
+    progress : show progress bars.
+    """
+
+    env_id: str
+    method: str
+    demos_path: str
+    trajectories: int
+    split: int
+    out_dir: str
+    episodes: int = 300
+    seed: int = 0
+    num_chains: int = 4
+    num_warmup: int | None = None
+    num_samples: int | None = None
+    max_tree_depth: int = 10
+    apprentice: str = "median"
+    training_steps: int | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.method not in CONTROL_METHODS:
+            raise InputError(f"unknown method {self.method!r}; choose one of "
+                             f"{', '.join(CONTROL_METHODS)}")
+        if self.episodes < 1:
+            raise InputError(f"--episodes must be at least 1, got {self.episodes}")
+
+
+def run_job(config: JobConfig) -> dict:
+    """Fit, evaluate and write ``metrics.json``; returns the metrics."""
+    import gymnasium as gym
+
+    from valuewalk.apprentice import (
+        evaluate_policy,
+        greedy_action_fn,
+        held_out_metrics,
+        posterior_q_fn,
+        predictive_probabilities_fn,
+    )
+    from valuewalk.continuous.data import load_transitions, training_and_test
+
+    data = load_transitions(config.demos_path)
+    train, test = training_and_test(data, config.trajectories, config.split)
+    try:
+        env = gym.make(config.env_id)
+    except Exception as error:  # gymnasium raises several types for unknown ids
+        raise InputError(f"cannot make environment {config.env_id!r}: "
+                         f"{type(error).__name__}") from None
+    if not isinstance(env.action_space, gym.spaces.Discrete) or not isinstance(
+            env.observation_space, gym.spaces.Box):
+        raise InputError(f"{config.env_id} must have Box observations and Discrete actions")
+    num_actions = int(env.action_space.n)
+    if env.observation_space.shape != (data.observation_dim,):
+        raise InputError(f"{config.demos_path} has {data.observation_dim}-dimensional "
+                         f"observations, {config.env_id} {env.observation_space.shape}")
+    env.close()
+    data.check_actions(num_actions)
+    os.makedirs(config.out_dir, exist_ok=True)
+    start = time.perf_counter()
+    extra = {}
+    if config.method == "valuewalk":
+        from valuewalk.continuous.valuewalk import preset_for, sample_continuous
+        from valuewalk.inference import SamplerConfig
+        from valuewalk.results import save_posterior
+
+        preset = preset_for(config.env_id, train)
+        sampler = SamplerConfig(
+            num_chains=config.num_chains,
+            num_warmup=preset.num_warmup if config.num_warmup is None else config.num_warmup,
+            num_samples=preset.num_samples if config.num_samples is None else config.num_samples,
+            seed=config.seed, max_num_doublings=config.max_tree_depth,
+            progress=config.progress)
+        posterior, run = sample_continuous(
+            train, num_actions, preset.model, sampler,
+            checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
+            extra_attrs={"env_id": config.env_id, "trajectories": config.trajectories,
+                         "split": config.split})
+        save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
+        posterior_q = posterior_q_fn(run.target.q_values_fn, run.target.unravel, run.theta)
+        act = greedy_action_fn(posterior_q, config.apprentice)
+        probabilities = predictive_probabilities_fn(posterior_q, preset.model.rationality)
+        stats = posterior.sample_stats
+        from valuewalk.diagnostics import max_rhat, min_bulk_ess
+
+        extra = {"min_bulk_ess_reward": min_bulk_ess(posterior),
+                 "max_rhat_reward": max_rhat(posterior),
+                 "leapfrog_per_draw": float(stats["n_steps"].mean()),
+                 "divergences": int(stats["diverging"].sum()),
+                 "num_warmup": sampler.num_warmup, "num_samples": sampler.num_samples}
+    else:
+        import jax.numpy as jnp
+
+        from valuewalk.baselines import imitation
+
+        defaults = imitation.BC_CONFIG if config.method == "bc" else imitation.AVRIL_CONFIG
+        training = dataclasses.replace(
+            defaults, seed=config.seed,
+            num_steps=config.training_steps or defaults.num_steps)
+        fit = imitation.fit_bc if config.method == "bc" else imitation.fit_avril
+        probabilities, losses, *_ = fit(train, num_actions, training)
+
+        def act(observation):
+            return int(jnp.argmax(probabilities(jnp.asarray(observation)[None])[0]))
+
+        extra = {"final_loss": float(losses[-1]), "training_steps": training.num_steps}
+    fit_seconds = time.perf_counter() - start
+    returns = evaluate_policy(config.env_id, act, config.episodes, config.seed, config.progress)
+    metrics = {
+        "env_id": config.env_id, "method": config.method, "trajectories": config.trajectories,
+        "split": config.split, "seed": config.seed,
+        "mean_return": float(returns.mean()), "std_return": float(returns.std()),
+        "episodes": config.episodes,
+        **held_out_metrics(probabilities, test, seed=config.seed),
+        "wall_time_s": float(time.perf_counter() - start), "fit_time_s": float(fit_seconds),
+        "expert_train_return": float(train.returns.mean()),
+        **extra,
+    }
+    path = os.path.join(config.out_dir, "metrics.json")
+    with open(path + ".partial", "w") as handle:
+        json.dump(metrics, handle, indent=2)
+    os.replace(path + ".partial", path)
+    return metrics
+
+
+def job_directory(out_dir: str, method: str, trajectories: int, split: int) -> str:
+    return os.path.join(out_dir, f"{method}_n{trajectories}_split{split}")
+
+
+def sweep(base: JobConfig, methods: list[str], trajectories: list[int], splits: int,
+          ray_address: str | None = None, max_workers: int = 1) -> list[dict]:
+    """Run every job not yet finished, then collect ``results.csv`` and the figures.
+
+    Jobs run in ``max_workers`` local processes (default one: NUTS already uses both cores of
+    the machines this was written on), or as Ray tasks on the cluster at ``ray_address``.
+    """
+    from valuewalk.continuous.data import load_transitions, paper_splits
+
+    _, split_episodes = paper_splits(load_transitions(base.demos_path))
+    if splits > len(split_episodes):
+        raise InputError(f"--splits must be at most {len(split_episodes)}, got {splits}")
+    shortest = min(len(episodes) for episodes in split_episodes[:splits])
+    if max(trajectories) > shortest:
+        raise InputError(f"--trajectories up to {max(trajectories)} but the shortest split has "
+                         f"{shortest} trajectories")
+    jobs = []
+    for method in methods:
+        for count in trajectories:
+            for split in range(splits):
+                directory = job_directory(base.out_dir, method, count, split)
+                if not os.path.exists(os.path.join(directory, "metrics.json")):
+                    jobs.append(dataclasses.replace(base, method=method, trajectories=count,
+                                                    split=split, out_dir=directory))
+    print(f"{len(jobs)} job(s) to run, "
+          f"{len(methods) * len(trajectories) * splits - len(jobs)} already finished")
+    if ray_address is not None:
+        try:
+            import ray
+        except ImportError:
+            raise InputError("--ray-address needs Ray: pip install 'valuewalk[ray]'") from None
+        ray.init(address=ray_address)
+        remote = ray.remote(run_job)
+        ray.get([remote.remote(job) for job in jobs])
+    elif max_workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers) as pool:
+            list(pool.map(run_job, jobs))
+    else:
+        for job in jobs:
+            print(f"running {job.out_dir}", flush=True)
+            run_job(job)
+    return collect(base.out_dir)
+
+
+def collect(out_dir: str) -> list[dict]:
+    """Read every ``metrics.json`` under ``out_dir`` into ``results.csv``; draw the figures."""
+    import pandas as pd
+
+    from valuewalk.plots import control_figures
+
+    rows = []
+    for name in sorted(os.listdir(out_dir)):
+        path = os.path.join(out_dir, name, "metrics.json")
+        if os.path.exists(path):
+            with open(path) as handle:
+                rows.append(json.load(handle))
+    if not rows:
+        raise InputError(f"no finished job under {out_dir}")
+    table = pd.DataFrame(rows)
+    for column in ("test_log_likelihood_ci", "predictive_entropy_ci"):
+        table[f"{column}_low"] = [v[0] for v in table[column]]
+        table[f"{column}_high"] = [v[1] for v in table[column]]
+    table = table.drop(columns=["test_log_likelihood_ci", "predictive_entropy_ci"])
+    table.to_csv(os.path.join(out_dir, "results.csv"), index=False)
+    control_figures(table, out_dir)
+    return rows
+
+
+def random_policy_return(env_id: str, episodes: int = 100, seed: int = 0) -> float:
+    """Mean return of uniformly random actions (the figures' lower reference line)."""
+    import gymnasium as gym
+
+    from valuewalk.apprentice import evaluate_policy
+
+    rng = np.random.default_rng(seed)
+    env = gym.make(env_id)
+    num_actions = int(env.action_space.n)
+    env.close()
+    return float(evaluate_policy(env_id, lambda obs: int(rng.integers(num_actions)), episodes,
+                                 seed, progress=False).mean())
