@@ -40,6 +40,7 @@ PAPER = {  # seconds per effective sample in the paper's Table 1
     "policywalk-hmc": {9: 0.80, 36: 4.18, 144: 18.44},
     "valuewalk": {9: 0.27, 36: 0.71, 144: 0.77},
 }
+METHODS = ("valuewalk", "policywalk", "policywalk-hmc")
 MARKER = "<!-- table 1: written by benchmarks/table1.py -->"
 END_MARKER = "<!-- end of table 1 -->"
 
@@ -130,25 +131,38 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--methods", default=",".join(METHODS),
+                        help="comma-separated subset of valuewalk, policywalk, policywalk-hmc")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
     args = parser.parse_args(argv)
     rows = []
     sizes = [int(s) for s in args.sizes.split(",") if s]
     extra = [int(s) for s in args.valuewalk_only_sizes.split(",") if s]
+    methods = args.methods.split(",")
     for size in sizes + extra:
         jobs = [("valuewalk", "exact"), ("valuewalk", "paper")]
         if size in sizes:
             jobs += [("policywalk", None), ("policywalk-hmc", None)]
         for method, variant in jobs:
+            if method not in methods:
+                continue
             row = (run_valuewalk(variant, size, args) if method == "valuewalk"
                    else run_baseline(method, size, args))
             rows.append(row)
             print(markdown([row]).strip().splitlines()[-1], flush=True)
+            write_section(rows, args, extra)  # an interrupted run keeps the rows it finished
+    print(section(rows, args, extra))
+    return 0
+
+
+def section(rows, args, extra) -> str:
     command = (f"python benchmarks/table1.py --sizes {args.sizes} --pw-steps {args.pw_steps} "
                f"--warmup {args.warmup} --samples {args.samples}")
     if extra:
         command += f" --valuewalk-only-sizes {args.valuewalk_only_sizes}"
-    text = (
+    if args.methods != ",".join(METHODS):
+        command += f" --methods {args.methods}"
+    return (
         "## Table 1: seconds per effective sample, PolicyWalk vs PolicyWalk-HMC vs ValueWalk\n\n"
         f"Machine: {speed.machine()}. Date: {time.strftime('%Y-%m-%d')}. Command: `{command}`. "
         "Wall seconds include set-up (MAP), compilation, warmup or burn-in, and sampling. "
@@ -157,7 +171,10 @@ def main(argv=None) -> int:
         f"{args.samples}).\n\n" + markdown(rows) + "\nRatios measured in this run (s / ESS of the "
         "baseline over s / ESS of ValueWalk), with the paper's:\n\n" + ratio_table(rows)
     )
-    print(text)
+
+
+def write_section(rows, args, extra) -> None:
+    text = section(rows, args, extra)
     if args.out:
         existing = open(args.out).read() if os.path.exists(args.out) else ""
         if MARKER in existing:
@@ -167,7 +184,6 @@ def main(argv=None) -> int:
             before, after = "", "\n" + existing
         with open(args.out, "w") as handle:
             handle.write(before + MARKER + "\n" + text + END_MARKER + after)
-    return 0
 
 
 if __name__ == "__main__":

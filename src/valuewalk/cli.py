@@ -1,7 +1,11 @@
 """The ``valuewalk`` command line.
 
-``valuewalk sample``   posterior over rewards of an MDP file given a demonstrations file.
-``valuewalk gridworld`` the paper's gridworld: files, posterior and figures in one directory.
+``valuewalk sample``   posterior over rewards of an MDP file given a demonstrations file
+                       (``--method`` valuewalk, policywalk, policywalk-hmc, avril, mb-avril).
+``valuewalk gridworld`` the paper's gridworld: files, posterior and figures in one directory
+                       (``--compare``: the baselines, Figure 1 complete and the KS table).
+``valuewalk demos generate`` scripted-expert demonstrations for gymnasium environments.
+``valuewalk control run|sweep`` continuous-state imitation: ValueWalk, AVRIL, BC.
 
 Bad input exits with status 2 and one line naming the problem (no traceback, no output file).
 """
@@ -14,6 +18,8 @@ import os
 import sys
 import warnings
 
+# The same as valuewalk.tabular.methods.METHODS (a test checks): importing that module here
+# would load JAX before argparse can answer --help.
 METHODS = ("valuewalk", "policywalk", "policywalk-hmc", "avril", "mb-avril")
 
 
