@@ -178,8 +178,7 @@ def test_default_lengthscale_is_the_paper_order_on_cartpole(cartpole):
 
 
 def test_continuous_sampler_resume_gives_the_same_draws(tmp_path, cartpole):
-    data = cartpole.select_episodes(np.array([0]))
-    short = dataclasses.replace(data)  # the first 500 pairs of one episode
+    short = cartpole.select_episodes(np.array([0]))  # one episode, 500 pairs
     config = ContinuousConfig(hidden_sizes=(3,), map_steps=50)
     sampler = SamplerConfig(num_chains=2, num_warmup=10, num_samples=20, chunk_size=10,
                             max_num_doublings=4, progress=False)
@@ -245,7 +244,6 @@ def test_control_run_rejects_bad_input(tmp_path, capsys, cartpole_file):
                  "--trajectories", "50", "--out", str(tmp_path), *CONTROL_TINY])
     assert code == 2 and "--trajectories must lie in" in capsys.readouterr().err
     code = main(["control", "run", "--method", "bc", "--demos", str(cartpole_file),
-                 "--trajectories", "1", "--out", str(tmp_path), *CONTROL_TINY[:0],
-                 "--env", "Acrobot-v1", "--episodes", "1", "--no-progress"])
+                 "--trajectories", "1", "--out", str(tmp_path), "--env", "Acrobot-v1", "--episodes", "1", "--no-progress"])
     err = capsys.readouterr().err
     assert code == 2 and "4-dimensional observations" in err

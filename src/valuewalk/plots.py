@@ -142,14 +142,14 @@ def gridworld_figures(posterior, true_reward: np.ndarray, size: int, demos, pref
     ]
 
 
-def control_figures(table, out_dir: str, expert_return: float | None = None,
-                    random_return: float | None = None) -> list[str]:
+def control_figures(table, out_dir: str, random_returns: dict | None = None) -> list[str]:
     """The paper's Figures 2 and 3 from a sweep's ``results.csv`` table, one file per env.
 
     Figure 2: mean return against the number of trajectories per method (mean +- sd over
-    splits), with the expert's (the training demonstrations' mean return) and, when given, a
-    random policy's return. Figure 3: held-out log-likelihood and predictive entropy with their
-    90% bootstrap intervals (averaged over splits).
+    splits), with the expert's (the training demonstrations' mean return) and, when
+    ``random_returns`` (env id -> return) gives one, a random policy's return. Figure 3:
+    held-out log-likelihood and predictive entropy with their 90% bootstrap intervals
+    (averaged over splits).
     """
     paths = []
     colors = {"valuewalk": "tab:blue", "avril": "tab:orange", "bc": "tab:green"}
@@ -162,11 +162,10 @@ def control_figures(table, out_dir: str, expert_return: float | None = None,
             ax.plot(counts, mean, "o-", color=colors.get(method), label=method)
             ax.fill_between(counts, mean - spread, mean + spread, color=colors.get(method),
                             alpha=0.2)
-        expert = expert_return if expert_return is not None else float(
-            env_rows["expert_train_return"].mean())
-        ax.axhline(expert, color="black", ls="--", lw=1, label="expert")
-        if random_return is not None:
-            ax.axhline(random_return, color="grey", ls=":", lw=1, label="random")
+        ax.axhline(float(env_rows["expert_train_return"].mean()), color="black", ls="--", lw=1,
+                   label="expert")
+        if random_returns and env_id in random_returns:
+            ax.axhline(random_returns[env_id], color="grey", ls=":", lw=1, label="random")
         ax.set_xlabel("number of expert trajectories")
         ax.set_ylabel("apprentice return")
         ax.set_title(env_id)
