@@ -29,6 +29,7 @@ test-slow: install-test
 bench: install
 	$(BIN)/python benchmarks/speed.py
 	$(BIN)/python benchmarks/table1.py
+	$(BIN)/python benchmarks/continuous_speed.py
 
 clean:
 	rm -rf $(VENV) out

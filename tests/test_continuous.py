@@ -2,10 +2,12 @@
 
 import dataclasses
 
+import arviz as az
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from problems import moments_gap
 from scipy.stats import multivariate_normal
 
 from valuewalk.cli import main
@@ -90,12 +92,16 @@ def test_gp_log_density_matches_direct_multivariate_normal(rng):
     assert float(gp_log_density(prior, jnp.asarray(rewards))) == pytest.approx(expected, rel=1e-9)
 
 
-def test_nystrom_prior_is_the_low_rank_plus_jitter_gaussian(rng):
+def test_low_rank_prior_is_the_fitc_gaussian_with_exact_variances(rng):
     points = rng.normal(size=(60, 2))
     rewards = rng.normal(size=60)
-    prior = gp_prior(points, lengthscale=1.0, jitter=0.1, num_inducing=15, exact_max_points=10)
+    prior = gp_prior(points, lengthscale=1.0, variance=1.3, jitter=0.1, num_inducing=15,
+                     exact_max_points=10)
     assert prior.low_rank is not None
-    covariance = np.asarray(prior.low_rank @ prior.low_rank.T) + 0.1 * np.eye(60)
+    low_rank = np.asarray(prior.low_rank)
+    covariance = low_rank @ low_rank.T + np.diag(np.asarray(prior.diagonal))
+    # FITC: every marginal variance is the exact kernel's, variance + jitter.
+    np.testing.assert_allclose(np.diag(covariance), 1.4, rtol=1e-10)
     expected = multivariate_normal(np.zeros(60), covariance).logpdf(rewards)
     assert float(gp_log_density(prior, jnp.asarray(rewards))) == pytest.approx(expected, rel=1e-8)
 
@@ -247,3 +253,132 @@ def test_control_run_rejects_bad_input(tmp_path, capsys, cartpole_file):
                  "--trajectories", "1", "--out", str(tmp_path), "--env", "Acrobot-v1", "--episodes", "1", "--no-progress"])
     err = capsys.readouterr().err
     assert code == 2 and "4-dimensional observations" in err
+
+
+def test_simulator_successors_reproduce_the_recorded_ones_and_cover_every_action(cartpole):
+    from valuewalk.continuous.valuewalk import ContinuousTarget, simulator_successor_set
+
+    data = Transitions(*(getattr(cartpole, key)[:60] for key in KEYS[:-1]),
+                       cartpole.returns[:1])
+    successors = simulator_successor_set("CartPole-v1", data, 2)
+    assert successors.next_observations.shape == (120, 1, 4)
+    taken = successors.next_observations[2 * np.arange(60) + data.actions, 0]
+    np.testing.assert_allclose(taken, data.next_observations, atol=1e-6)  # float32 records
+    # Rewards at every (state, action) against a plain loop over the simulator's successors.
+    config = ContinuousConfig(hidden_sizes=(4,))
+    target = ContinuousTarget(data, 2, config, successors)
+    flat = jnp.asarray(target.map_fits(1, 0)[0])
+    rewards = np.asarray(target.reward_fn(flat))
+    params = target.unravel(flat)
+    for m in (0, 1, 57, 119):
+        q_now = np.asarray(target.q_values_fn(params, jnp.asarray(successors.observations[m])))
+        q_next = np.asarray(target.q_values_fn(
+            params, jnp.asarray(successors.next_observations[m, 0])))
+        expected = q_now[successors.actions[m]] - 0.95 * successors.continues[m, 0] * q_next.max()
+        assert rewards[m] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+def test_simulator_successors_refuse_environments_that_cannot_be_set(tmp_path, capsys,
+                                                                      cartpole_file):
+    from valuewalk.envs.simulators import simulator_successors
+
+    with pytest.raises(InputError, match="state can be set"):
+        simulator_successors("LunarLander-v3", np.zeros((1, 8)), 4)
+    out = tmp_path / "simulator"
+    code = main(["control", "run", "--method", "valuewalk", "--successors", "simulator",
+                 "--demos", str(cartpole_file), "--trajectories", "1", "--split", "2",
+                 "--out", str(out), *CONTROL_TINY])
+    assert code == 0, capsys.readouterr().err
+    import json
+
+    assert json.loads((out / "metrics.json").read_text())["successors"] == "simulator"
+
+
+# --- the sampler against an independent reference on a tiny problem ---------------------------
+
+def tiny_problem():
+    """8 pairs of a 1-d state in two episodes (the first terminated), 2 actions."""
+    rng = np.random.default_rng(11)
+    observations = rng.normal(size=(8, 1))
+    next_observations = np.r_[observations[1:], rng.normal(size=(1, 1))]
+    terminated = np.zeros(8, bool)
+    terminated[3] = True
+    truncated = np.zeros(8, bool)
+    truncated[-1] = True
+    actions = (observations[:, 0] > 0).astype(int)
+    actions[[1, 6]] = 1 - actions[[1, 6]]  # the expert is not deterministic
+    data = Transitions(observations, actions, next_observations, terminated, truncated,
+                       np.repeat([0, 1], 4), np.array([1.0, 2.0]))
+    config = ContinuousConfig(hidden_sizes=(2,), rationality=2.0, discount=0.9,
+                              lengthscale=1.0, weight_prior_std=1.0)
+    return data, config
+
+
+def numpy_log_density(theta, data, config, rationality):
+    """``theta [K, 11] -> [K]``, written from the model's definition with NumPy and SciPy only:
+    a [3 -> 2 -> 1] tanh MLP on ((s - mean) / sd) ⊕ one_hot(a), weights then bias per layer."""
+    mean, sd = data.observations.mean(0), data.observations.std(0)
+    w1, b1 = theta[:, 0:6].reshape(-1, 3, 2), theta[:, 6:8]
+    w2, b2 = theta[:, 8:10].reshape(-1, 2, 1), theta[:, 10:11]
+
+    def q(observations):  # [N, 1] -> [K, N, A]
+        values = []
+        for action in (0, 1):
+            inputs = np.concatenate([(observations - mean) / sd,
+                                     np.tile(np.eye(2)[action], (len(observations), 1))], 1)
+            hidden = np.tanh(np.einsum("nd,kdh->knh", inputs, w1) + b1[:, None])
+            values.append(np.einsum("knh,kho->kno", hidden, w2)[..., 0] + b2)
+        return np.stack(values, -1)
+
+    q_now, q_next = q(data.observations), q(data.next_observations)
+    logits = rationality * q_now
+    log_policy = logits - np.logaddexp(logits[..., 0], logits[..., 1])[..., None]
+    n = np.arange(len(data))
+    log_likelihood = log_policy[:, n, data.actions].sum(1)
+    rewards = q_now[:, n, data.actions] - config.discount * np.where(
+        data.terminated, 0.0, q_next.max(-1))
+    points = np.c_[data.observations, np.eye(2)[data.actions]]
+    distances = ((points[:, None] - points[None]) ** 2).sum(-1)
+    covariance = np.exp(-distances / (2 * config.lengthscale**2)) + 0.1 * np.eye(len(data))
+    gp = multivariate_normal(np.zeros(len(data)), covariance).logpdf(rewards)
+    return log_likelihood + gp - 0.5 * (theta**2).sum(1) / config.weight_prior_std**2, rewards
+
+
+def reference_rewards(data, config, rationality, seed=0, chains=16, steps=60_000, scale=0.25):
+    """Random-walk Metropolis in NumPy, ``chains`` vectorised chains from prior draws; returns
+    rewards ``[chains, kept draws, 8]`` (first 20% dropped, every 10th kept)."""
+    rng = np.random.default_rng(seed)
+    theta = rng.normal(size=(chains, 11)) * config.weight_prior_std
+    log_density, rewards = numpy_log_density(theta, data, config, rationality)
+    kept = []
+    for step in range(steps):
+        proposal = theta + scale * rng.normal(size=theta.shape)
+        proposal_density, proposal_rewards = numpy_log_density(proposal, data, config,
+                                                               rationality)
+        accept = np.log(rng.uniform(size=chains)) < proposal_density - log_density
+        theta[accept], log_density[accept] = proposal[accept], proposal_density[accept]
+        rewards[accept] = proposal_rewards[accept]
+        if step >= steps // 5 and step % 10 == 0:
+            kept.append(rewards.copy())
+    return np.stack(kept, 1)
+
+
+@pytest.fixture(scope="module")
+def tiny_posterior():
+    data, config = tiny_problem()
+    sampler = SamplerConfig(num_chains=4, num_warmup=500, num_samples=2500, progress=False)
+    posterior, _ = sample_continuous(data, 2, config, sampler)
+    return posterior
+
+
+@pytest.mark.parametrize("rationality, should_agree", [(2.0, True), (0.5, False)])
+def test_sampler_agrees_with_independent_metropolis(tiny_posterior, rationality, should_agree):
+    """NUTS through the library against NumPy Metropolis on a density written separately; the
+    negative control (the reference at the wrong alpha) must disagree."""
+    data, config = tiny_problem()
+    draws = reference_rewards(data, config, rationality)
+    reference = az.convert_to_dataset({"reward": draws})
+    gap = moments_gap(tiny_posterior, draws.mean((0, 1)), draws.std((0, 1)),
+                      az.mcse(reference, method="mean")["reward"].values,
+                      az.mcse(reference, method="sd")["reward"].values)
+    assert (gap < 4.5) == should_agree, gap

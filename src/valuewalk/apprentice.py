@@ -35,22 +35,23 @@ def posterior_q_fn(q_values_fn, unravel, theta: np.ndarray) -> Callable[[jax.Arr
 
 
 def greedy_action_fn(posterior_q, statistic: str = "median", quantile: float = 0.1):
-    """``observation [d] -> action``: argmax over actions of a statistic of ``Q`` over draws."""
+    """``observations [B, d] -> actions [B]``: argmax over actions of a statistic of ``Q``
+    over draws."""
     if statistic not in ("median", "mean", "quantile"):
         raise InputError(f"apprentice statistic must be median, mean or quantile, got {statistic}")
 
     @jax.jit
-    def act(observation):
-        q_values = posterior_q(observation[None])[:, 0]  # [D, A]
+    def act(observations):
+        q_values = posterior_q(observations)  # [D, B, A]
         if statistic == "median":
             summary = jnp.median(q_values, axis=0)
         elif statistic == "mean":
             summary = q_values.mean(axis=0)
         else:
             summary = jnp.quantile(q_values, quantile, axis=0)
-        return jnp.argmax(summary)
+        return jnp.argmax(summary, axis=-1)
 
-    return lambda observation: int(act(jnp.asarray(observation, dtype=jnp.float64)))
+    return lambda observations: np.asarray(act(jnp.asarray(observations, dtype=jnp.float64)))
 
 
 def predictive_probabilities_fn(posterior_q, rationality: float):
@@ -58,29 +59,45 @@ def predictive_probabilities_fn(posterior_q, rationality: float):
     return jax.jit(lambda obs: jax.nn.softmax(rationality * posterior_q(obs), axis=-1).mean(0))
 
 
-def evaluate_policy(env_id: str, act: Callable[[np.ndarray], int], episodes: int, seed: int,
-                    progress: bool = True) -> np.ndarray:
-    """Returns ``[episodes]`` of ``act`` in ``env_id``; episode ``i`` reset with seed
-    ``10**6 + seed * 10**4 + i`` (disjoint from the demonstration seeds)."""
+def evaluate_policy(env_id: str, act: Callable[[np.ndarray], np.ndarray], episodes: int,
+                    seed: int, progress: bool = True) -> np.ndarray:
+    """Returns ``[episodes]`` of the batched policy ``act(observations [B, d]) -> [B]``.
+
+    Episode ``i`` is reset with seed ``10**6 + seed * 10**4 + i`` (disjoint from the
+    demonstration seeds). All episodes run side by side, one environment each, and the policy
+    is called once per time step for every episode still running: one compiled call per step
+    instead of one per episode-step. The policy always sees all ``episodes`` observations
+    (finished episodes keep their last one), so a compiled policy sees one shape.
+    """
     import gymnasium as gym
 
-    env = gym.make(env_id)
-    iterator = range(episodes)
+    envs = [gym.make(env_id) for _ in range(episodes)]
+    observations = [env.reset(seed=10**6 + seed * 10**4 + index)[0]
+                    for index, env in enumerate(envs)]
+    returns = np.zeros(episodes)
+    running = list(range(episodes))
+    bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        iterator = tqdm(iterator, desc="evaluation episodes", unit="episode")
-    returns = []
-    for index in iterator:
-        observation, _ = env.reset(seed=10**6 + seed * 10**4 + index)
-        total, done = 0.0, False
-        while not done:
-            observation, reward, terminated, truncated, _ = env.step(act(observation))
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-    env.close()
-    return np.asarray(returns)
+        bar = tqdm(total=episodes, desc="evaluation episodes", unit="episode")
+    while running:
+        actions = act(np.stack(observations))
+        still = []
+        for index in running:
+            observation, reward, terminated, truncated, _ = envs[index].step(int(actions[index]))
+            returns[index] += float(reward)
+            observations[index] = observation
+            if terminated or truncated:
+                envs[index].close()
+                if bar is not None:
+                    bar.update(1)
+            else:
+                still.append(index)
+        running = still
+    if bar is not None:
+        bar.close()
+    return returns
 
 
 def held_out_metrics(probabilities_fn, test: Transitions, seed: int = 0,

@@ -211,6 +211,10 @@ def _add_control_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--apprentice", choices=("median", "mean", "quantile"), default="median",
                        help="greedy in the posterior median of Q (the paper's), the mean, or "
                             "the 10%% quantile (risk-averse) (default: median)")
+    group.add_argument("--successors", choices=("empirical", "simulator"), default="empirical",
+                       help="the one recorded successor of each pair (the strictly batch "
+                            "setting, default), or every demonstrated state with every action "
+                            "and successors from the simulator (CartPole, Acrobot)")
     group = parser.add_argument_group("BC / AVRIL")
     group.add_argument("--training-steps", type=int, default=None,
                        help="Adam steps (default: 10000)")
@@ -402,7 +406,7 @@ def _job_config(args, method: str, trajectories: int, split: int, out: str):
                      episodes=args.episodes, seed=args.seed, num_chains=args.chains,
                      num_warmup=args.warmup, num_samples=args.samples,
                      max_tree_depth=args.max_tree_depth, apprentice=args.apprentice,
-                     training_steps=args.training_steps, progress=not args.no_progress)
+                     successors=args.successors, training_steps=args.training_steps, progress=not args.no_progress)
 
 
 def _command_control(args) -> None:

@@ -35,6 +35,8 @@ class JobConfig:
     num_chains, num_warmup, num_samples, max_tree_depth : ValueWalk's NUTS budget; ``None``
         takes the environment's preset (the paper's budgets).
     apprentice : ``median`` (the paper's), ``mean`` or ``quantile`` (risk-averse).
+    successors : ValueWalk's successor set, ``empirical`` (the strictly batch setting) or
+        ``simulator`` (every demonstrated state with every action, stepped in the simulator).
     training_steps : Adam steps of BC / AVRIL (None: their defaults).
     progress : show progress bars.
     """
@@ -52,6 +54,7 @@ class JobConfig:
     num_samples: int | None = None
     max_tree_depth: int = 10
     apprentice: str = "median"
+    successors: str = "empirical"
     training_steps: int | None = None
     progress: bool = True
 
@@ -59,6 +62,8 @@ class JobConfig:
         if self.method not in CONTROL_METHODS:
             raise InputError(f"unknown method {self.method!r}; choose one of "
                              f"{', '.join(CONTROL_METHODS)}")
+        if self.successors not in ("empirical", "simulator"):
+            raise InputError(f"successors must be empirical or simulator, got {self.successors!r}")
         if self.episodes < 1:
             raise InputError(f"--episodes must be at least 1, got {self.episodes}")
 
@@ -96,7 +101,11 @@ def run_job(config: JobConfig) -> dict:
     start = time.perf_counter()
     extra = {}
     if config.method == "valuewalk":
-        from valuewalk.continuous.valuewalk import preset_for, sample_continuous
+        from valuewalk.continuous.valuewalk import (
+            preset_for,
+            sample_continuous,
+            simulator_successor_set,
+        )
         from valuewalk.inference import SamplerConfig
         from valuewalk.results import save_posterior
 
@@ -107,11 +116,13 @@ def run_job(config: JobConfig) -> dict:
             num_samples=preset.num_samples if config.num_samples is None else config.num_samples,
             seed=config.seed, max_num_doublings=config.max_tree_depth,
             progress=config.progress)
+        successors = (None if config.successors == "empirical" else
+                      simulator_successor_set(config.env_id, train, num_actions))
         posterior, run = sample_continuous(
             train, num_actions, preset.model, sampler,
             checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
             extra_attrs={"env_id": config.env_id, "trajectories": config.trajectories,
-                         "split": config.split})
+                         "split": config.split}, successors=successors)
         save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
         posterior_q = posterior_q_fn(run.target.q_values_fn, run.target.unravel, run.theta)
         act = greedy_action_fn(posterior_q, config.apprentice)
@@ -123,7 +134,9 @@ def run_job(config: JobConfig) -> dict:
                  "max_rhat_reward": max_rhat(posterior),
                  "leapfrog_per_draw": float(stats["n_steps"].mean()),
                  "divergences": int(stats["diverging"].sum()),
-                 "num_warmup": sampler.num_warmup, "num_samples": sampler.num_samples}
+                 "num_warmup": sampler.num_warmup, "num_samples": sampler.num_samples,
+                 "num_chains": sampler.num_chains, "max_tree_depth": sampler.max_num_doublings,
+                 "successors": config.successors}
     else:
         import jax.numpy as jnp
 
@@ -136,8 +149,8 @@ def run_job(config: JobConfig) -> dict:
         fit = imitation.fit_bc if config.method == "bc" else imitation.fit_avril
         probabilities, losses, *_ = fit(train, num_actions, training)
 
-        def act(observation):
-            return int(jnp.argmax(probabilities(jnp.asarray(observation)[None])[0]))
+        def act(observations):
+            return np.asarray(jnp.argmax(probabilities(jnp.asarray(observations)), axis=-1))
 
         extra = {"final_loss": float(losses[-1]), "training_steps": training.num_steps}
     fit_seconds = time.perf_counter() - start
@@ -179,10 +192,10 @@ def sweep(base: JobConfig, methods: list[str], trajectories: list[int], splits: 
     if max(trajectories) > shortest:
         raise InputError(f"--trajectories up to {max(trajectories)} but the shortest split has "
                          f"{shortest} trajectories")
-    jobs = []
-    for method in methods:
+    jobs = []  # split-major, so that a sweep stopped early leaves whole splits
+    for split in range(splits):
         for count in trajectories:
-            for split in range(splits):
+            for method in methods:
                 directory = job_directory(base.out_dir, method, count, split)
                 if not os.path.exists(os.path.join(directory, "metrics.json")):
                     jobs.append(dataclasses.replace(base, method=method, trajectories=count,
@@ -244,5 +257,5 @@ def random_policy_return(env_id: str, episodes: int = 100, seed: int = 0) -> flo
     env = gym.make(env_id)
     num_actions = int(env.action_space.n)
     env.close()
-    return float(evaluate_policy(env_id, lambda obs: int(rng.integers(num_actions)), episodes,
-                                 seed, progress=False).mean())
+    return float(evaluate_policy(env_id, lambda obs: rng.integers(num_actions, size=len(obs)),
+                                 episodes, seed, progress=False).mean())

@@ -5,10 +5,17 @@ Kernel: RBF over ``x = state ⊕ one_hot(action)``, ``k(x, x') = variance * exp(
 
 Up to ``EXACT_MAX_POINTS`` points the covariance is Cholesky-factorised exactly. Above that a
 dense ``N x N`` solve per gradient is memory-bound (7,500 CartPole points: 450 MB read per
-evaluation), so the prior becomes the Nystrom approximation on ``num_inducing`` points spread
-evenly through the data, ``K ~ K_nm K_mm^-1 K_mn + jitter I``, evaluated by Woodbury in
-``O(N M)``; it is itself a proper Gaussian prior on the rewards (a low-rank-plus-diagonal
-covariance), not only an approximation of one.
+evaluation), so the prior becomes a Nystrom approximation on ``num_inducing`` points spread
+evenly through the data with the diagonal corrected (FITC):
+``K ~ U U^T + diag(k(x, x) - (U U^T)_xx) + jitter I`` with ``U = K_nm K_mm^-1/2``. The
+correction keeps every reward's prior variance exact, so a point far from all inducing points
+keeps variance ``variance + jitter`` instead of collapsing to ``jitter`` (plain Nystrom would
+tighten the prior there). It is evaluated by Woodbury in ``O(N M)`` with one precomputed
+``[M, N]`` matrix, and it is itself a proper Gaussian prior on the rewards.
+
+On our CartPole demonstrations (15 trajectories, 7,500 points, length-scale 0.2) the exact
+kernel has 249 eigenvalues above the jitter 0.1 and 369 above 0.01, so the default 500 inducing
+points keep what matters.
 """
 
 from __future__ import annotations
@@ -35,19 +42,21 @@ def rbf_kernel(first: jax.Array, second: jax.Array, lengthscale: float,
 class GaussianProcessPrior(NamedTuple):
     """A factorised zero-mean Gaussian prior on ``N`` rewards; see :func:`gp_log_density`.
 
-    Exact: ``factor`` is the Cholesky factor ``[N, N]`` and ``low_rank`` is None.
-    Nystrom: ``low_rank`` is ``U [N, M]`` with ``K ~ U U^T + jitter I`` and ``factor`` the
-    Cholesky factor of ``jitter I + U^T U`` ``[M, M]``.
+    Exact: ``factor`` is the Cholesky factor ``[N, N]``; the other arrays are None.
+    Low rank (FITC): the covariance is ``diag(diagonal) + low_rank low_rank^T`` with ``low_rank``
+    ``[N, M]`` and ``diagonal [N]``; ``projection [M, N]`` is ``C^-1 low_rank^T diag^-1`` with
+    ``C`` the Cholesky factor of ``I + low_rank^T diag^-1 low_rank``; ``factor`` is None.
     """
 
-    factor: jax.Array
+    factor: jax.Array | None
     low_rank: jax.Array | None
-    jitter: float
+    diagonal: jax.Array | None
+    projection: jax.Array | None
     log_det: float
 
 
 def gp_prior(points: np.ndarray, lengthscale: float, variance: float = 1.0,
-             jitter: float = 0.1, num_inducing: int = 1000,
+             jitter: float = 0.1, num_inducing: int = 500,
              exact_max_points: int = EXACT_MAX_POINTS) -> GaussianProcessPrior:
     """Factorise the prior covariance at ``points [N, d]`` once."""
     points = jnp.asarray(points, dtype=jnp.float64)
@@ -55,18 +64,20 @@ def gp_prior(points: np.ndarray, lengthscale: float, variance: float = 1.0,
     if size <= exact_max_points:
         covariance = rbf_kernel(points, points, lengthscale, variance) + jitter * jnp.eye(size)
         factor = jnp.linalg.cholesky(covariance)
-        return GaussianProcessPrior(factor, None, jitter,
+        return GaussianProcessPrior(factor, None, None, None,
                                     float(2 * jnp.sum(jnp.log(jnp.diag(factor)))))
+    num_inducing = min(num_inducing, size)
     inducing = points[np.linspace(0, size - 1, num_inducing).astype(int)]
     k_mm = rbf_kernel(inducing, inducing, lengthscale, variance) + 1e-8 * jnp.eye(num_inducing)
     k_nm = rbf_kernel(points, inducing, lengthscale, variance)
     low_rank = jsl.solve_triangular(jnp.linalg.cholesky(k_mm), k_nm.T, lower=True).T  # [N, M]
-    inner = jitter * jnp.eye(num_inducing) + low_rank.T @ low_rank
-    factor = jnp.linalg.cholesky(inner)
-    # det(jitter I_N + U U^T) = jitter^(N - M) det(jitter I_M + U^T U)
-    log_det = float((size - num_inducing) * math.log(jitter)
-                    + 2 * jnp.sum(jnp.log(jnp.diag(factor))))
-    return GaussianProcessPrior(factor, low_rank, jitter, log_det)
+    diagonal = jitter + jnp.maximum(variance - jnp.sum(low_rank**2, axis=1), 0.0)
+    scaled = low_rank / diagonal[:, None]
+    factor = jnp.linalg.cholesky(jnp.eye(num_inducing) + low_rank.T @ scaled)
+    projection = jsl.solve_triangular(factor, scaled.T, lower=True)  # [M, N]
+    # det(D + U U^T) = det(D) det(I + U^T D^-1 U)
+    log_det = float(jnp.sum(jnp.log(diagonal)) + 2 * jnp.sum(jnp.log(jnp.diag(factor))))
+    return GaussianProcessPrior(None, low_rank, diagonal, projection, log_det)
 
 
 def gp_log_density(prior: GaussianProcessPrior, rewards: jax.Array) -> jax.Array:
@@ -76,6 +87,6 @@ def gp_log_density(prior: GaussianProcessPrior, rewards: jax.Array) -> jax.Array
     if prior.low_rank is None:
         whitened = jsl.solve_triangular(prior.factor, rewards, lower=True)
         return constant - 0.5 * jnp.sum(whitened**2)
-    projected = jsl.solve_triangular(prior.factor, prior.low_rank.T @ rewards, lower=True)
-    quadratic = (jnp.sum(rewards**2) - jnp.sum(projected**2)) / prior.jitter
+    projected = prior.projection @ rewards
+    quadratic = jnp.sum(rewards**2 / prior.diagonal) - jnp.sum(projected**2)
     return constant - 0.5 * quadratic

@@ -10,8 +10,15 @@
   ``N(0, weight_prior_std^2)`` on every weight. A prior on rewards alone is improper in theta:
   permuting hidden units, flipping the signs of a tanh unit's weights, or moving weight along a
   direction that leaves every Q at the data unchanged keeps the density constant over unbounded
-  sets. The Gaussian on theta makes the posterior proper; with std 3 it is broad next to the
-  weights of fitted networks (|w| ~ 1) and so changes the reward posterior little.
+  sets. The Gaussian on theta makes the posterior proper. The default std is 1: measured on
+  CartPole (1 trajectory, standardised inputs), NUTS needed 500 leapfrog steps per draw with
+  std 3 and 255 with std 1; fitted networks on standardised inputs have weights of order 1, so
+  std 1 still leaves Q free at the data (the GP, not this prior, shapes the rewards).
+* Inputs: the network sees the state standardised by the demonstrations' mean and sd (saved
+  with the posterior). Unstandardised, CartPole's pole angle (sd 0.017) needs first-layer
+  weights 50 times those of the cart position, and NUTS hit the maximum tree depth (1023
+  steps per draw); standardised, 255. The GP keeps the raw state, as in the paper, so the
+  length-scales mean what the paper's do.
 
 NUTS runs through :func:`valuewalk.inference.run_nuts` (chains, adaptation, checkpoints, resume).
 Chains start at independent MAP fits (Adam from different initialisations), so that they explore
@@ -25,6 +32,7 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
+from typing import NamedTuple
 
 import arviz as az
 import jax
@@ -38,7 +46,7 @@ from valuewalk.continuous.data import Transitions
 from valuewalk.continuous.gp import gp_log_density, gp_prior
 from valuewalk.errors import InputError
 from valuewalk.inference import SamplerConfig, run_nuts
-from valuewalk.networks import init_mlp, mlp
+from valuewalk.networks import ACTIVATIONS, init_mlp, mlp
 from valuewalk.results import package_versions
 
 MAX_STORED_REWARD_POINTS = 200
@@ -56,7 +64,9 @@ class ContinuousConfig:
     discount : gamma (paper: 0.95).
     lengthscale, gp_variance, gp_jitter : the RBF GP prior on rewards (jitter on the diagonal).
     weight_prior_std : sd of the weak Gaussian prior on every weight (see module docstring).
-    num_inducing : Nystrom points when there are more than 2,000 evaluation points.
+    standardize_inputs : feed the network the state standardised by the demonstrations'
+        mean and sd (see module docstring).
+    num_inducing : inducing points of the low-rank GP above 2,000 evaluation points.
     map_steps : Adam steps of each chain's starting MAP fit.
     """
 
@@ -67,8 +77,9 @@ class ContinuousConfig:
     lengthscale: float = 0.2
     gp_variance: float = 1.0
     gp_jitter: float = 0.1
-    weight_prior_std: float = 3.0
-    num_inducing: int = 1000
+    weight_prior_std: float = 1.0
+    standardize_inputs: bool = True
+    num_inducing: int = 500
     map_steps: int = 2000
 
     def __post_init__(self) -> None:
@@ -122,32 +133,60 @@ def preset_for(env_id: str, data: Transitions | None = None) -> EnvironmentPrese
                              2000, 5000)
 
 
-def q_network(config: ContinuousConfig, observation_dim: int, num_actions: int):
-    """``(init(key) -> params, q_values(params, observations [..., d]) -> [..., A])``."""
+def q_network(config: ContinuousConfig, observation_dim: int, num_actions: int,
+              input_shift: np.ndarray | None = None, input_scale: np.ndarray | None = None):
+    """``(init(key) -> params, q_values(params, observations [..., d]) -> [..., A])``.
+
+    The MLP's input is ``((state - input_shift) / input_scale) ⊕ one_hot(action)``. The first
+    layer is applied as ``state @ W[:d] + W[d:][action]``: the same function, without building
+    the ``[..., A, d + A]`` input, and the state part computed once for all actions.
+    """
     sizes = (observation_dim + num_actions, *config.hidden_sizes, 1)
-    one_hot = jnp.eye(num_actions)
+    shift = jnp.zeros(observation_dim) if input_shift is None else jnp.asarray(input_shift)
+    scale = jnp.ones(observation_dim) if input_scale is None else jnp.asarray(input_scale)
+    activation = ACTIVATIONS[config.activation]
 
     def init(key):
         return init_mlp(key, sizes)
 
     def q_values(params, observations):
-        batch = observations.shape[:-1]
-        repeated = jnp.broadcast_to(observations[..., None, :],
-                                    (*batch, num_actions, observation_dim))
-        actions = jnp.broadcast_to(one_hot, (*batch, num_actions, num_actions))
-        inputs = jnp.concatenate([repeated, actions], axis=-1)
-        return mlp(params, inputs, config.activation)[..., 0]
+        weights, bias = params[0]
+        state_part = ((observations - shift) / scale) @ weights[:observation_dim] + bias
+        hidden = activation(state_part[..., None, :] + weights[observation_dim:])  # [..., A, H]
+        return mlp(params[1:], hidden, config.activation)[..., 0]
 
     return init, q_values
+
+
+def rewards_from_q(q_now: jax.Array, q_next: jax.Array, actions: jax.Array,
+                   continuation: jax.Array) -> jax.Array:
+    """``[N]``: ``Q(s_n, a_n) - continuation_n max_a' Q(s'_n, a')`` from ``[N, A]`` Q-values."""
+    taken = jnp.take_along_axis(q_now, actions[:, None], axis=1)[:, 0]
+    return taken - continuation * q_next.max(axis=1)
 
 
 def rewards_at_pairs(q_values_fn, params, data: Transitions, discount: float) -> jax.Array:
     """``[N]``: ``Q(s_n, a_n) - gamma (1 - terminated_n) max_a' Q(s'_n, a')``."""
     q_now = q_values_fn(params, jnp.asarray(data.observations))
     q_next = q_values_fn(params, jnp.asarray(data.next_observations))
-    taken = jnp.take_along_axis(q_now, jnp.asarray(data.actions)[:, None], axis=1)[:, 0]
     continuation = discount * (1.0 - jnp.asarray(data.terminated, dtype=jnp.float64))
-    return taken - continuation * q_next.max(axis=1)
+    return rewards_from_q(q_now, q_next, jnp.asarray(data.actions), continuation)
+
+
+def distinct_states(data: Transitions) -> tuple[np.ndarray, np.ndarray]:
+    """``(states [K, d], next_index [N])`` with ``states[:N]`` the observations and
+    ``states[next_index[n]]`` equal to ``next_observations[n]``.
+
+    Within an episode the next observation is the following observation, so Q is evaluated
+    at about N + episodes states instead of 2N.
+    """
+    size = len(data)
+    follows = np.zeros(size, bool)
+    follows[:-1] = np.all(data.next_observations[:-1] == data.observations[1:], axis=1)
+    extra = np.flatnonzero(~follows)
+    next_index = np.arange(1, size + 1)
+    next_index[extra] = size + np.arange(extra.size)
+    return np.concatenate([data.observations, data.next_observations[extra]]), next_index
 
 
 def gp_inputs(data: Transitions, num_actions: int) -> np.ndarray:
@@ -155,35 +194,110 @@ def gp_inputs(data: Transitions, num_actions: int) -> np.ndarray:
     return np.concatenate([data.observations, np.eye(num_actions)[data.actions]], axis=1)
 
 
-class ContinuousTarget:
-    """Log density over flat weights and the maps a results writer needs (pure functions)."""
+class SuccessorSet(NamedTuple):
+    """Evaluation points and their successors: ``R_m = Q(s_m, a_m) - gamma mean_k
+    continues_mk max_a' Q(s'_mk, a')``.
 
-    def __init__(self, data: Transitions, num_actions: int, config: ContinuousConfig):
+    Attributes
+    ----------
+    observations : ``[M, d]`` states of the evaluation points.
+    actions : ``[M]`` their actions.
+    next_observations : ``[M, K, d]`` K successors of each.
+    continues : ``[M, K]`` False where the successor ended the episode (terminated).
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    next_observations: np.ndarray
+    continues: np.ndarray
+
+
+def simulator_successor_set(env_id: str, data: Transitions, num_actions: int,
+                            num_successors: int = 1, seed: int = 0) -> SuccessorSet:
+    """Every demonstrated state with every action, successors from the simulator (the paper's
+    model-based variant, Section 3.2); see :mod:`valuewalk.envs.simulators`."""
+    from valuewalk.envs.simulators import simulator_successors
+
+    next_observations, terminated = simulator_successors(
+        env_id, data.observations, num_actions, num_successors, seed)
+    size, dimension = data.observations.shape
+    return SuccessorSet(
+        np.repeat(data.observations, num_actions, axis=0),
+        np.tile(np.arange(num_actions), size),
+        next_observations.reshape(size * num_actions, num_successors, dimension),
+        ~terminated.reshape(size * num_actions, num_successors))
+
+
+class ContinuousTarget:
+    """Log density over flat weights and the maps a results writer needs (pure functions).
+
+    ``successors`` None is the strictly batch setting: the evaluation points are the
+    demonstration pairs with their one empirical successor. A :class:`SuccessorSet` replaces
+    both the evaluation points of the GP prior and the successors of the Bellman equation; the
+    likelihood always runs over the demonstration pairs.
+    """
+
+    def __init__(self, data: Transitions, num_actions: int, config: ContinuousConfig,
+                 successors: SuccessorSet | None = None):
         data.check_actions(num_actions)
         self.config, self.data, self.num_actions = config, data, num_actions
-        init, self.q_values_fn = q_network(config, data.observation_dim, num_actions)
+        self.successors = successors
+        if config.standardize_inputs:
+            scale = data.observations.std(axis=0)
+            self.input_shift = data.observations.mean(axis=0)
+            self.input_scale = np.where(scale > 1e-8, scale, 1.0)
+        else:
+            self.input_shift = np.zeros(data.observation_dim)
+            self.input_scale = np.ones(data.observation_dim)
+        init, self.q_values_fn = q_network(config, data.observation_dim, num_actions,
+                                           self.input_shift, self.input_scale)
         self.init_params = init
         _, self.unravel = ravel_pytree(init(jax.random.key(0)))
-        self.prior = gp_prior(gp_inputs(data, num_actions), config.lengthscale,
-                              config.gp_variance, config.gp_jitter, config.num_inducing)
-        observations = jnp.asarray(data.observations)
+        evaluation = (gp_inputs(data, num_actions) if successors is None else np.concatenate(
+            [successors.observations, np.eye(num_actions)[successors.actions]], axis=1))
+        self.prior = gp_prior(evaluation, config.lengthscale, config.gp_variance,
+                              config.gp_jitter, config.num_inducing)
+        size = len(data)
         actions = jnp.asarray(data.actions)
-        alpha, weight_std = config.rationality, config.weight_prior_std
+        alpha, weight_std, gamma = config.rationality, config.weight_prior_std, config.discount
+        q_fn = self.q_values_fn
+
+        if successors is None:
+            states, next_index = distinct_states(data)
+            states, next_index = jnp.asarray(states), jnp.asarray(next_index)
+            continuation = gamma * (1.0 - jnp.asarray(data.terminated, dtype=jnp.float64))
+
+            def q_and_rewards(params):
+                q_values = q_fn(params, states)
+                q_now = q_values[:size]
+                return q_now, rewards_from_q(q_now, q_values[next_index], actions, continuation)
+        else:
+            observations = jnp.asarray(data.observations)
+            points = jnp.asarray(successors.observations)
+            point_actions = jnp.asarray(successors.actions)
+            following = jnp.asarray(successors.next_observations)
+            continues = gamma * jnp.asarray(successors.continues, dtype=jnp.float64)
+
+            def q_and_rewards(params):
+                taken = jnp.take_along_axis(q_fn(params, points), point_actions[:, None],
+                                            axis=1)[:, 0]
+                next_value = q_fn(params, following).max(axis=-1)  # [M, K]
+                return q_fn(params, observations), taken - jnp.mean(continues * next_value, 1)
 
         def logdensity_fn(flat):
-            params = self.unravel(flat)
-            logits = alpha * self.q_values_fn(params, observations)
-            log_likelihood = jnp.sum(
-                jnp.take_along_axis(jax.nn.log_softmax(logits), actions[:, None], axis=1))
-            rewards = rewards_at_pairs(self.q_values_fn, params, data, config.discount)
+            q_now, rewards = q_and_rewards(self.unravel(flat))
+            log_likelihood = jnp.sum(jnp.take_along_axis(
+                jax.nn.log_softmax(alpha * q_now), actions[:, None], axis=1))
             weight_prior = -0.5 * jnp.sum((flat / weight_std) ** 2)
             return log_likelihood + gp_log_density(self.prior, rewards) + weight_prior
 
         self.logdensity_fn = logdensity_fn
+        # flat weights -> [M] rewards at the evaluation points
+        self.reward_fn = lambda flat: q_and_rewards(self.unravel(flat))[1]
 
-    def reward_fn(self, flat):
-        return rewards_at_pairs(self.q_values_fn, self.unravel(flat), self.data,
-                                self.config.discount)
+    @property
+    def num_evaluation_points(self) -> int:
+        return len(self.data) if self.successors is None else len(self.successors.actions)
 
     def map_fits(self, num_chains: int, seed: int) -> np.ndarray:
         """``[C, P]`` independent MAP fits by Adam from different initialisations."""
@@ -218,22 +332,27 @@ class ContinuousRun:
 def sample_continuous(data: Transitions, num_actions: int, config: ContinuousConfig,
                       sampler: SamplerConfig,
                       checkpoint_path: str | os.PathLike | None = None,
-                      extra_attrs: dict | None = None) -> tuple[az.InferenceData, ContinuousRun]:
+                      extra_attrs: dict | None = None,
+                      successors: SuccessorSet | None = None,
+                      ) -> tuple[az.InferenceData, ContinuousRun]:
     """NUTS draws of the Q-network weights.
 
     Returns an InferenceData whose ``posterior`` holds ``theta [chain, draw, weight]`` and
-    ``reward [chain, draw, point]`` at up to 200 evaluation points spread evenly through the
-    pairs (their indices in ``posterior.attrs["reward_points"]``), and the run itself.
+    ``reward [chain, draw, point]`` at up to 200 evaluation points spread evenly through them
+    (their indices in ``posterior.attrs["reward_points"]``), and the run itself.
+    ``successors``: see :class:`ContinuousTarget` (None: the empirical successors).
     """
     start = time.perf_counter()
-    target = ContinuousTarget(data, num_actions, config)
+    target = ContinuousTarget(data, num_actions, config, successors)
     initial = target.map_fits(sampler.num_chains, sampler.seed)
     setup_seconds = time.perf_counter() - start
     fingerprint = digest(data.observations, data.actions, data.next_observations,
-                         data.terminated, config, num_actions)
+                         data.terminated, config, num_actions,
+                         *(() if successors is None else tuple(successors)))
     run = run_nuts(target.logdensity_fn, initial, sampler, checkpoint_path=checkpoint_path,
                    fingerprint=fingerprint)
-    points = np.unique(np.linspace(0, len(data) - 1, min(MAX_STORED_REWARD_POINTS, len(data)))
+    count = target.num_evaluation_points
+    points = np.unique(np.linspace(0, count - 1, min(MAX_STORED_REWARD_POINTS, count))
                        .astype(int))
     reward_fn = jax.jit(jax.vmap(jax.vmap(lambda flat: target.reward_fn(flat)[points])))
     rewards = np.asarray(reward_fn(jnp.asarray(run.positions)))
@@ -249,6 +368,10 @@ def sample_continuous(data: Transitions, num_actions: int, config: ContinuousCon
         "package_versions": json.dumps(package_versions()),
         "seed": int(sampler.seed),
         "reward_points": json.dumps(points.tolist()),
+        "successors": "empirical" if successors is None else
+                      f"simulator, {successors.next_observations.shape[1]} per pair",
+        "input_shift": json.dumps(target.input_shift.tolist()),
+        "input_scale": json.dumps(target.input_scale.tolist()),
         **(extra_attrs or {}),
     })
     return posterior, ContinuousRun(run.positions, target)
