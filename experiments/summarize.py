@@ -1,0 +1,96 @@
+"""Tables of the continuous-control sweeps, next to the paper's numbers.
+
+Reads ``experiments/<env>/results.csv`` (written by ``valuewalk control sweep``) and rewrites the
+section between the markers of ``experiments/README.md``.
+
+Usage: python experiments/summarize.py
+"""
+
+from __future__ import annotations
+
+import os
+
+import pandas as pd
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+MARKER = "<!-- results: written by experiments/summarize.py -->"
+END_MARKER = "<!-- end of results -->"
+COUNTS = (1, 3, 7, 10, 15)
+ENVIRONMENTS = (("CartPole-v1", "cartpole"), ("Acrobot-v1", "acrobot"),
+                ("LunarLander-v3", "lunarlander"))
+PAPER = {  # the authors' notebook, trajectories 1 / 3 / 7 / 10 / 15 (their PPO experts)
+    "CartPole-v1": {"valuewalk": (467, 493, 500, 500, 495), "avril": (382, 435, 425, 438, 499),
+                    "bc": (175, 311, 412, 466, 499)},
+    "Acrobot-v1": {"valuewalk": (-88.8, -86.1, -86.7, -85.0, -85.3),
+                   "avril": (-296, -149, -97, -91, -90), "bc": (-157, -93, -92, -90, -85)},
+    "LunarLander-v3": {"valuewalk": (-171, 136, 255, 262, 263),
+                       "avril": (-121, 109, 201, 226, 239), "bc": (-35, 174, 227, 242, 241)},
+}
+METHODS = ("valuewalk", "avril", "bc")
+
+
+def cell(values: pd.Series, digits: int) -> str:
+    if values.empty:
+        return "—"
+    if len(values) == 1:
+        return f"{values.iloc[0]:.{digits}f}"
+    return f"{values.mean():.{digits}f} ± {values.std(ddof=1):.{digits}f}"
+
+
+def table(results: pd.DataFrame, column: str, digits: int, paper: dict | None) -> list[str]:
+    lines = ["| method | " + " | ".join(f"n = {n}" for n in COUNTS) + " |",
+             "|---|" + "---|" * len(COUNTS)]
+    for method in METHODS:
+        rows = results[results["method"] == method]
+        cells = [cell(rows[rows["trajectories"] == n][column], digits) for n in COUNTS]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+        if paper is not None:
+            lines.append(f"| {method}, paper | " + " | ".join(str(v) for v in paper[method])
+                         + " |")
+    return lines
+
+
+def section() -> str:
+    lines = []
+    for env_id, directory in ENVIRONMENTS:
+        path = os.path.join(HERE, directory, "results.csv")
+        if not os.path.exists(path):
+            continue
+        results = pd.read_csv(path)
+        splits = results["split"].nunique()
+        expert = results["expert_train_return"].mean()
+        lines += [f"### {env_id} ({splits} split{'s' if splits > 1 else ''}; "
+                  f"mean ± sd over splits)\n",
+                  f"Mean return of the apprentice over {int(results['episodes'].iloc[0])} "
+                  f"episodes (expert's training trajectories: {expert:.1f} on average):\n"]
+        lines += table(results, "mean_return", 1, PAPER[env_id])
+        lines += ["", "Held-out log-likelihood of the expert's actions (higher is better):\n"]
+        lines += table(results, "test_log_likelihood", 3, None)
+        lines += ["", "Predictive entropy on the held-out states:\n"]
+        lines += table(results, "predictive_entropy", 3, None)
+        vw = results[results["method"] == "valuewalk"]
+        if not vw.empty:
+            lines += ["", "ValueWalk sampler diagnostics (median over jobs): "
+                      f"leapfrog steps per draw {vw['leapfrog_per_draw'].median():.0f}, "
+                      f"min bulk ESS of the rewards {vw['min_bulk_ess_reward'].median():.1f}, "
+                      f"max R-hat {vw['max_rhat_reward'].median():.2f}, "
+                      f"fit time {vw['fit_time_s'].median():.0f} s "
+                      f"(longest {vw['fit_time_s'].max():.0f} s), "
+                      f"divergences {int(vw['divergences'].sum())} in all."]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    path = os.path.join(HERE, "README.md")
+    existing = open(path).read()
+    before, rest = existing.split(MARKER, 1)
+    after = rest.split(END_MARKER, 1)[1]
+    text = section()
+    with open(path, "w") as handle:
+        handle.write(before + MARKER + "\n" + text + END_MARKER + after)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
