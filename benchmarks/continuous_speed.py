@@ -103,7 +103,7 @@ def main(argv=None) -> int:
     parser.add_argument("--samples", type=int, default=100)
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
     args = parser.parse_args(argv)
-    data = Transitions(**generate_demonstrations("CartPole-v1", 115, seed=0, progress=False))
+    data = Transitions(**generate_demonstrations("CartPole-v1", 175, seed=0, progress=False))
     model = PRESETS["CartPole-v1"].model
     previous = dataclasses.replace(model, standardize_inputs=False, weight_prior_std=3.0)
     gradient_rows, nuts_rows = [], []
@@ -145,7 +145,7 @@ def section(gradient_rows, nuts_rows, args) -> str:
         f"Machine: {speed.machine()}. Date: {time.strftime('%Y-%m-%d')}. Command: "
         f"`python benchmarks/continuous_speed.py --warmup {args.warmup} --samples "
         f"{args.samples}`. Q-network [8] tanh, {CHAINS} chains vmapped, demonstrations from "
-        "`generate_demonstrations('CartPole-v1', 115, seed=0)` (split 0).\n",
+        "`generate_demonstrations('CartPole-v1', 175, seed=0)` (split 0).\n",
         "| trajectories | pairs | plain gradient (ms / chain) | fused gradient (ms / chain) "
         "| speed-up |",
         "|---|---|---|---|---|",

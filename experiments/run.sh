@@ -20,3 +20,11 @@ $VW control sweep --env Acrobot-v1 --demos Acrobot-v1.npz --splits 1 \
     --methods valuewalk,avril,bc $BUDGET --workers 2 --no-progress --out acrobot
 $VW control sweep --env LunarLander-v3 --demos LunarLander-v3.npz --splits 1 \
     --methods valuewalk,avril,bc $BUDGET --workers 2 --no-progress --out lunarlander
+# Budget checks: a few ValueWalk jobs again with a longer budget (summarize.py tabulates them
+# next to the sweep's jobs).
+$VW control sweep --env Acrobot-v1 --demos Acrobot-v1.npz --trajectories 1,3 --splits 1 \
+    --methods valuewalk --chains 2 --warmup 500 --samples 500 --max-tree-depth 8 \
+    --no-progress --out acrobot_longer
+$VW control sweep --env LunarLander-v3 --demos LunarLander-v3.npz --trajectories 7 --splits 1 \
+    --methods valuewalk --chains 2 --warmup 300 --samples 300 --max-tree-depth 7 \
+    --no-progress --out lunarlander_longer

@@ -81,12 +81,46 @@ def section() -> str:
     return "\n".join(lines)
 
 
+CHECKS = (("Acrobot-v1", "acrobot", "acrobot_longer"),
+          ("LunarLander-v3", "lunarlander", "lunarlander_longer"))
+
+
+def budget_checks() -> str:
+    """ValueWalk jobs rerun with a longer budget next to the sweep's job on the same data."""
+    lines = ["### Budget check: the same ValueWalk jobs with a longer budget\n",
+             "| environment | n | split | chains x (warmup + draws), max depth | return | "
+             "held-out log-lik. | min ESS | max R-hat | fit s |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    found = False
+    for env_id, sweep_dir, check_dir in CHECKS:
+        path = os.path.join(HERE, check_dir, "results.csv")
+        if not os.path.exists(path):
+            continue
+        found = True
+        checks = pd.read_csv(path)
+        sweep = pd.read_csv(os.path.join(HERE, sweep_dir, "results.csv"))
+        sweep = sweep[sweep["method"] == "valuewalk"]
+        for _, check in checks.iterrows():
+            same = sweep[(sweep["trajectories"] == check["trajectories"])
+                         & (sweep["split"] == check["split"])]
+            for _, row in pd.concat([same, check.to_frame().T]).iterrows():
+                lines.append(
+                    f"| {env_id} | {int(row['trajectories'])} | {int(row['split'])} | "
+                    f"{int(row['num_chains'])} x ({int(row['num_warmup'])} + "
+                    f"{int(row['num_samples'])}), {int(row['max_tree_depth'])} | "
+                    f"{float(row['mean_return']):.1f} | "
+                    f"{float(row['test_log_likelihood']):.3f} | "
+                    f"{float(row['min_bulk_ess_reward']):.1f} | "
+                    f"{float(row['max_rhat_reward']):.3f} | {float(row['fit_time_s']):.0f} |")
+    return "\n".join(lines) + "\n" if found else ""
+
+
 def main() -> None:
     path = os.path.join(HERE, "README.md")
     existing = open(path).read()
     before, rest = existing.split(MARKER, 1)
     after = rest.split(END_MARKER, 1)[1]
-    text = section()
+    text = section() + budget_checks()
     with open(path, "w") as handle:
         handle.write(before + MARKER + "\n" + text + END_MARKER + after)
     print(text)
