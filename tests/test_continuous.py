@@ -250,7 +250,8 @@ def test_control_run_rejects_bad_input(tmp_path, capsys, cartpole_file):
                  "--trajectories", "50", "--out", str(tmp_path), *CONTROL_TINY])
     assert code == 2 and "--trajectories must lie in" in capsys.readouterr().err
     code = main(["control", "run", "--method", "bc", "--demos", str(cartpole_file),
-                 "--trajectories", "1", "--out", str(tmp_path), "--env", "Acrobot-v1", "--episodes", "1", "--no-progress"])
+                 "--trajectories", "1", "--out", str(tmp_path), "--env", "Acrobot-v1",
+                 "--episodes", "1", "--no-progress"])
     err = capsys.readouterr().err
     assert code == 2 and "4-dimensional observations" in err
 

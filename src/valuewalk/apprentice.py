@@ -23,7 +23,8 @@ MAX_DRAWS = 500
 
 
 def thinned_draws(theta: np.ndarray, max_draws: int = MAX_DRAWS) -> np.ndarray:
-    """``[D, P]`` at most ``max_draws`` draws, evenly spaced, chains pooled (``theta [C, N, P]``)."""
+    """``[D, P]``: at most ``max_draws`` draws of ``theta [C, N, P]``, evenly spaced, chains
+    pooled."""
     flat = theta.reshape(-1, theta.shape[-1])
     return flat[np.linspace(0, flat.shape[0] - 1, min(max_draws, flat.shape[0])).astype(int)]
 

@@ -406,7 +406,8 @@ def _job_config(args, method: str, trajectories: int, split: int, out: str):
                      episodes=args.episodes, seed=args.seed, num_chains=args.chains,
                      num_warmup=args.warmup, num_samples=args.samples,
                      max_tree_depth=args.max_tree_depth, apprentice=args.apprentice,
-                     successors=args.successors, training_steps=args.training_steps, progress=not args.no_progress)
+                     successors=args.successors, training_steps=args.training_steps,
+                     progress=not args.no_progress)
 
 
 def _command_control(args) -> None:
