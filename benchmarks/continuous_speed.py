@@ -32,15 +32,17 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import speed  # noqa: E402  (the machine line)
 
 from valuewalk.continuous.data import Transitions, training_and_test  # noqa: E402
-from valuewalk.continuous.gp import gp_log_density  # noqa: E402
+from valuewalk.continuous.gp import gp_log_density, rbf_kernel  # noqa: E402
 from valuewalk.continuous.valuewalk import (  # noqa: E402
     PRESETS,
     ContinuousTarget,
+    gp_inputs,
     rewards_at_pairs,
+    sample_continuous,
 )
 from valuewalk.diagnostics import min_bulk_ess  # noqa: E402
 from valuewalk.envs.experts import generate_demonstrations  # noqa: E402
-from valuewalk.inference import SamplerConfig, run_nuts  # noqa: E402
+from valuewalk.inference import SamplerConfig  # noqa: E402
 
 MARKER = "<!-- continuous speed: written by benchmarks/continuous_speed.py -->"
 END_MARKER = "<!-- end of continuous speed -->"
@@ -76,25 +78,32 @@ def gradient_ms(logdensity, positions, repeats: int = 50) -> float:
     return (time.perf_counter() - start) / repeats / positions.shape[0] * 1e3
 
 
-def nuts_row(name, target, warmup, samples, depth, seed=0) -> dict:
-    start = time.perf_counter()
-    initial = target.map_fits(CHAINS, seed)
-    setup = time.perf_counter() - start
-    run = run_nuts(target.logdensity_fn, initial,
-                   SamplerConfig(num_chains=CHAINS, num_warmup=warmup, num_samples=samples,
-                                 max_num_doublings=depth, seed=seed, progress=False))
-    import arviz as az
-
-    rewards = jax.jit(jax.vmap(jax.vmap(target.reward_fn)))(jnp.asarray(run.positions))
-    points = np.linspace(0, rewards.shape[-1] - 1, min(200, rewards.shape[-1])).astype(int)
-    ess = min_bulk_ess(az.from_dict(posterior={"reward": np.asarray(rewards)[..., points]}))
-    seconds = setup + run.warmup_seconds + run.sampling_seconds
-    steps = float(run.stats["n_steps"].mean())
-    per_draw = run.sampling_seconds / samples  # all chains together
-    return {"run": name, "pairs": len(target.data), "depth": depth, "steps": steps,
-            "step_size": float(np.mean(run.step_size)), "seconds": seconds, "ess": ess,
-            "s_per_ess": seconds / max(ess, 1e-9), "s_per_draw": per_draw,
+def nuts_row(name, data, config, warmup, samples, depth, seed=0) -> dict:
+    """One ``sample_continuous`` run; its wall time and ESS as the library reports them."""
+    posterior, _ = sample_continuous(
+        data, 2, config, SamplerConfig(num_chains=CHAINS, num_warmup=warmup,
+                                       num_samples=samples, max_num_doublings=depth, seed=seed,
+                                       progress=False))
+    attrs, stats = posterior.posterior.attrs, posterior.sample_stats
+    ess = min_bulk_ess(posterior)
+    per_draw = attrs["draw_time"] / samples  # all chains together
+    return {"run": name, "pairs": len(data), "depth": depth,
+            "steps": float(stats["n_steps"].mean()), "step_size": float(stats["step_size"].mean()),
+            "seconds": attrs["sampling_time"], "ess": ess,
+            "s_per_ess": attrs["sampling_time"] / max(ess, 1e-9), "s_per_draw": per_draw,
             "paper_budget_h": per_draw * PAPER_DRAWS / 3600}
+
+
+def kernel_eigenvalues_above(data: Transitions, lengthscale: float, thresholds=(0.1, 0.01),
+                             subsample: int = 2000) -> list[int]:
+    """How many eigenvalues of the GP kernel on ``data``'s pairs exceed each threshold,
+    estimated on an evenly spaced subsample (eigenvalues scaled by N / subsample): the rank a
+    low-rank prior needs."""
+    points = gp_inputs(data, 2)
+    points = points[np.linspace(0, len(points) - 1, min(subsample, len(points))).astype(int)]
+    kernel = np.asarray(rbf_kernel(jnp.asarray(points), jnp.asarray(points), lengthscale))
+    eigenvalues = np.linalg.eigvalsh(kernel) * len(data) / len(points)
+    return [int((eigenvalues > threshold).sum()) for threshold in thresholds]
 
 
 def main(argv=None) -> int:
@@ -119,14 +128,14 @@ def main(argv=None) -> int:
     train, _ = training_and_test(data, 1, 0)
     for name, config in (("raw inputs, weight sd 3 (previous)", previous),
                          ("standardised inputs, weight sd 1 (default)", model)):
-        nuts_rows.append(nuts_row(name, ContinuousTarget(train, 2, config), args.warmup,
-                                  args.samples, 10))
+        nuts_rows.append(nuts_row(name, train, config, args.warmup, args.samples, 10))
         print(nuts_rows[-1], flush=True)
     train, _ = training_and_test(data, 15, 0)
-    nuts_rows.append(nuts_row("default, sweep budget", ContinuousTarget(train, 2, model),
-                              args.warmup, args.samples, 6))
+    nuts_rows.append(nuts_row("default, sweep budget", train, model, args.warmup,
+                              args.samples, 6))
     print(nuts_rows[-1], flush=True)
-    text = section(gradient_rows, nuts_rows, args)
+    rank = kernel_eigenvalues_above(train, model.lengthscale)
+    text = section(gradient_rows, nuts_rows, rank, args)
     print(text)
     existing = open(args.out).read() if os.path.exists(args.out) else ""
     if MARKER in existing:
@@ -139,7 +148,7 @@ def main(argv=None) -> int:
     return 0
 
 
-def section(gradient_rows, nuts_rows, args) -> str:
+def section(gradient_rows, nuts_rows, rank, args) -> str:
     lines = [
         "## Continuous ValueWalk on CartPole: gradient cost, leapfrog steps, s / ESS\n",
         f"Machine: {speed.machine()}. Date: {time.strftime('%Y-%m-%d')}. Command: "
@@ -166,6 +175,10 @@ def section(gradient_rows, nuts_rows, args) -> str:
         lines.append(f"| {row['run']} | {row['pairs']} | {row['depth']} | {row['steps']:.0f} | "
                      f"{row['step_size']:.3g} | {row['seconds']:.0f} | {row['ess']:.1f} | "
                      f"{row['s_per_ess']:.2f} | {row['paper_budget_h']:.2f} |")
+    inducing = PRESETS["CartPole-v1"].model.num_inducing
+    lines += ["", f"GP kernel on the 15-trajectory pairs (length-scale 0.2): {rank[0]} "
+              f"eigenvalues above the jitter 0.1 and {rank[1]} above 0.01 (estimated on 2,000 "
+              f"evenly spaced pairs), against the low-rank prior's {inducing} inducing points."]
     first, second = nuts_rows[0], nuts_rows[1]
     lines += ["", f"Ratios in this run: leapfrog steps per draw, previous / default: "
               f"{first['steps'] / second['steps']:.2f}x; s / ESS, previous / default: "

@@ -272,7 +272,8 @@ def test_simulator_successors_reproduce_the_recorded_ones_and_cover_every_action
     rewards = np.asarray(target.reward_fn(flat))
     params = target.unravel(flat)
     for m in (0, 1, 57, 119):
-        q_now = np.asarray(target.q_values_fn(params, jnp.asarray(successors.observations[m])))
+        state = data.observations[successors.state_index[m]]
+        q_now = np.asarray(target.q_values_fn(params, jnp.asarray(state)))
         q_next = np.asarray(target.q_values_fn(
             params, jnp.asarray(successors.next_observations[m, 0])))
         expected = q_now[successors.actions[m]] - 0.95 * successors.continues[m, 0] * q_next.max()
@@ -382,4 +383,5 @@ def test_sampler_agrees_with_independent_metropolis(tiny_posterior, rationality,
     gap = moments_gap(tiny_posterior, draws.mean((0, 1)), draws.std((0, 1)),
                       az.mcse(reference, method="mean")["reward"].values,
                       az.mcse(reference, method="sd")["reward"].values)
+    print(f"alpha {rationality}: largest moment gap {gap:.2f} MCSE")  # shown by pytest -s
     assert (gap < 4.5) == should_agree, gap

@@ -65,10 +65,10 @@ def evaluate_policy(env_id: str, act: Callable[[np.ndarray], np.ndarray], episod
     """Returns ``[episodes]`` of the batched policy ``act(observations [B, d]) -> [B]``.
 
     Episode ``i`` is reset with seed ``10**6 + seed * 10**4 + i`` (disjoint from the
-    demonstration seeds). All episodes run side by side, one environment each, and the policy
-    is called once per time step for every episode still running: one compiled call per step
-    instead of one per episode-step. The policy always sees all ``episodes`` observations
-    (finished episodes keep their last one), so a compiled policy sees one shape.
+    demonstration seeds). All episodes run side by side, one environment each, with one policy
+    call per time step instead of one per episode-step. That call always gets all ``episodes``
+    observations (finished episodes keep their last one, and their actions are ignored), so a
+    compiled policy sees one shape.
     """
     import gymnasium as gym
 

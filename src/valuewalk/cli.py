@@ -211,7 +211,9 @@ def _add_control_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--apprentice", choices=("median", "mean", "quantile"), default="median",
                        help="greedy in the posterior median of Q (the paper's), the mean, or "
                             "the 10%% quantile (risk-averse) (default: median)")
-    group.add_argument("--successors", choices=("empirical", "simulator"), default="empirical",
+    from valuewalk.control import SUCCESSOR_SETS  # light: numpy only
+
+    group.add_argument("--successors", choices=SUCCESSOR_SETS, default="empirical",
                        help="the one recorded successor of each pair (the strictly batch "
                             "setting, default), or every demonstrated state with every action "
                             "and successors from the simulator (CartPole, Acrobot)")

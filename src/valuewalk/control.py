@@ -20,6 +20,7 @@ import numpy as np
 from valuewalk.errors import InputError
 
 CONTROL_METHODS = ("valuewalk", "avril", "bc")
+SUCCESSOR_SETS = ("empirical", "simulator")
 
 
 @dataclass(frozen=True)
@@ -62,8 +63,9 @@ class JobConfig:
         if self.method not in CONTROL_METHODS:
             raise InputError(f"unknown method {self.method!r}; choose one of "
                              f"{', '.join(CONTROL_METHODS)}")
-        if self.successors not in ("empirical", "simulator"):
-            raise InputError(f"successors must be empirical or simulator, got {self.successors!r}")
+        if self.successors not in SUCCESSOR_SETS:
+            raise InputError(f"successors must be one of {', '.join(SUCCESSOR_SETS)}, "
+                             f"got {self.successors!r}")
         if self.episodes < 1:
             raise InputError(f"--episodes must be at least 1, got {self.episodes}")
 

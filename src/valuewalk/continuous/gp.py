@@ -13,9 +13,9 @@ keeps variance ``variance + jitter`` instead of collapsing to ``jitter`` (plain 
 tighten the prior there). It is evaluated by Woodbury in ``O(N M)`` with one precomputed
 ``[M, N]`` matrix, and it is itself a proper Gaussian prior on the rewards.
 
-On our CartPole demonstrations (15 trajectories, 7,500 points, length-scale 0.2) the exact
-kernel has 249 eigenvalues above the jitter 0.1 and 369 above 0.01, so the default 500 inducing
-points keep what matters.
+On our CartPole demonstrations (15 trajectories, 7,500 points, length-scale 0.2) the kernel has
+about 250 eigenvalues above the jitter 0.1 (``benchmarks/continuous_speed.py`` counts them), so
+the default 500 inducing points keep what matters.
 """
 
 from __future__ import annotations

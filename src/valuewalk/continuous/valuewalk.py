@@ -10,15 +10,16 @@
   ``N(0, weight_prior_std^2)`` on every weight. A prior on rewards alone is improper in theta:
   permuting hidden units, flipping the signs of a tanh unit's weights, or moving weight along a
   direction that leaves every Q at the data unchanged keeps the density constant over unbounded
-  sets. The Gaussian on theta makes the posterior proper. The default std is 1: measured on
-  CartPole (1 trajectory, standardised inputs), NUTS needed 500 leapfrog steps per draw with
-  std 3 and 255 with std 1; fitted networks on standardised inputs have weights of order 1, so
-  std 1 still leaves Q free at the data (the GP, not this prior, shapes the rewards).
+  sets. The Gaussian on theta makes the posterior proper. The default std is 1: fitted
+  networks on standardised inputs have weights of order 1, so std 1 still leaves Q free at the
+  data (the GP, not this prior, shapes the rewards), and a tighter prior shortens the NUTS
+  trajectories.
 * Inputs: the network sees the state standardised by the demonstrations' mean and sd (saved
   with the posterior). Unstandardised, CartPole's pole angle (sd 0.017) needs first-layer
-  weights 50 times those of the cart position, and NUTS hit the maximum tree depth (1023
-  steps per draw); standardised, 255. The GP keeps the raw state, as in the paper, so the
-  length-scales mean what the paper's do.
+  weights 50 times those of the cart position. ``benchmarks/continuous_speed.py`` measures
+  the two changes together on one CartPole trajectory: about 990 leapfrog steps per draw with
+  raw inputs and std 3, about 240 with the defaults. The GP keeps the raw state, as in the
+  paper, so the length-scales mean what the paper's do.
 
 NUTS runs through :func:`valuewalk.inference.run_nuts` (chains, adaptation, checkpoints, resume).
 Chains start at independent MAP fits (Adam from different initialisations), so that they explore
@@ -195,18 +196,19 @@ def gp_inputs(data: Transitions, num_actions: int) -> np.ndarray:
 
 
 class SuccessorSet(NamedTuple):
-    """Evaluation points and their successors: ``R_m = Q(s_m, a_m) - gamma mean_k
-    continues_mk max_a' Q(s'_mk, a')``.
+    """Evaluation points at demonstrated states and their successors:
+    ``R_m = Q(s_m, a_m) - gamma mean_k continues_mk max_a' Q(s'_mk, a')``.
 
     Attributes
     ----------
-    observations : ``[M, d]`` states of the evaluation points.
+    state_index : ``[M]`` each point's state, an index into the demonstrations' observations
+        (so Q at the points comes from the Q-values the likelihood computes anyway).
     actions : ``[M]`` their actions.
     next_observations : ``[M, K, d]`` K successors of each.
     continues : ``[M, K]`` False where the successor ended the episode (terminated).
     """
 
-    observations: np.ndarray
+    state_index: np.ndarray
     actions: np.ndarray
     next_observations: np.ndarray
     continues: np.ndarray
@@ -222,7 +224,7 @@ def simulator_successor_set(env_id: str, data: Transitions, num_actions: int,
         env_id, data.observations, num_actions, num_successors, seed)
     size, dimension = data.observations.shape
     return SuccessorSet(
-        np.repeat(data.observations, num_actions, axis=0),
+        np.repeat(np.arange(size), num_actions),
         np.tile(np.arange(num_actions), size),
         next_observations.reshape(size * num_actions, num_successors, dimension),
         ~terminated.reshape(size * num_actions, num_successors))
@@ -254,7 +256,8 @@ class ContinuousTarget:
         self.init_params = init
         _, self.unravel = ravel_pytree(init(jax.random.key(0)))
         evaluation = (gp_inputs(data, num_actions) if successors is None else np.concatenate(
-            [successors.observations, np.eye(num_actions)[successors.actions]], axis=1))
+            [data.observations[successors.state_index], np.eye(num_actions)[successors.actions]],
+            axis=1))
         self.prior = gp_prior(evaluation, config.lengthscale, config.gp_variance,
                               config.gp_jitter, config.num_inducing)
         size = len(data)
@@ -273,16 +276,16 @@ class ContinuousTarget:
                 return q_now, rewards_from_q(q_now, q_values[next_index], actions, continuation)
         else:
             observations = jnp.asarray(data.observations)
-            points = jnp.asarray(successors.observations)
+            state_index = jnp.asarray(successors.state_index)
             point_actions = jnp.asarray(successors.actions)
             following = jnp.asarray(successors.next_observations)
             continues = gamma * jnp.asarray(successors.continues, dtype=jnp.float64)
 
             def q_and_rewards(params):
-                taken = jnp.take_along_axis(q_fn(params, points), point_actions[:, None],
-                                            axis=1)[:, 0]
+                q_now = q_fn(params, observations)
+                taken = q_now[state_index, point_actions]
                 next_value = q_fn(params, following).max(axis=-1)  # [M, K]
-                return q_fn(params, observations), taken - jnp.mean(continues * next_value, 1)
+                return q_now, taken - jnp.mean(continues * next_value, 1)
 
         def logdensity_fn(flat):
             q_now, rewards = q_and_rewards(self.unravel(flat))
