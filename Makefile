@@ -21,6 +21,7 @@ demo: install
 	$(BIN)/valuewalk gridworld --size $(SIZE) --out out
 
 test: install-test
+	$(BIN)/ruff check src tests benchmarks experiments
 	$(BIN)/python -m pytest -q
 
 test-slow: install-test

@@ -31,7 +31,9 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import speed  # noqa: E402  (the machine line)
 
+import valuewalk as vw  # noqa: E402
 from valuewalk.continuous.data import Transitions, training_and_test  # noqa: E402
+from valuewalk.continuous.experts import generate_demonstrations  # noqa: E402
 from valuewalk.continuous.gp import gp_log_density, rbf_kernel  # noqa: E402
 from valuewalk.continuous.valuewalk import (  # noqa: E402
     PRESETS,
@@ -40,12 +42,10 @@ from valuewalk.continuous.valuewalk import (  # noqa: E402
     rewards_at_pairs,
     sample_continuous,
 )
-from valuewalk.diagnostics import min_bulk_ess  # noqa: E402
-from valuewalk.envs.experts import generate_demonstrations  # noqa: E402
-from valuewalk.inference import SamplerConfig  # noqa: E402
+from valuewalk.core.diagnostics import min_bulk_ess  # noqa: E402
+from valuewalk.core.sections import write_section  # noqa: E402
 
-MARKER = "<!-- continuous speed: written by benchmarks/continuous_speed.py -->"
-END_MARKER = "<!-- end of continuous speed -->"
+vw.enable_x64()
 PAPER_DRAWS = 2000 + 5000  # the paper's CartPole budget per chain
 CHAINS = 2
 
@@ -81,9 +81,9 @@ def gradient_ms(logdensity, positions, repeats: int = 50) -> float:
 def nuts_row(name, data, config, warmup, samples, depth, seed=0) -> dict:
     """One ``sample_continuous`` run; its wall time and ESS as the library reports them."""
     posterior, _ = sample_continuous(
-        data, 2, config, SamplerConfig(num_chains=CHAINS, num_warmup=warmup,
-                                       num_samples=samples, max_num_doublings=depth, seed=seed,
-                                       progress=False))
+        data, 2, config, vw.ChainConfig(num_chains=CHAINS, num_warmup=warmup,
+                                        num_samples=samples, seed=seed, progress=False),
+        vw.NUTSConfig(max_tree_depth=depth))
     attrs, stats = posterior.posterior.attrs, posterior.sample_stats
     ess = min_bulk_ess(posterior)
     per_draw = attrs["draw_time"] / samples  # all chains together
@@ -137,14 +137,8 @@ def main(argv=None) -> int:
     rank = kernel_eigenvalues_above(train, model.lengthscale)
     text = section(gradient_rows, nuts_rows, rank, args)
     print(text)
-    existing = open(args.out).read() if os.path.exists(args.out) else ""
-    if MARKER in existing:
-        before, rest = existing.split(MARKER, 1)
-        after = rest.split(END_MARKER, 1)[1] if END_MARKER in rest else ""
-    else:
-        before, after = existing.rstrip() + "\n\n", "\n"
-    with open(args.out, "w") as handle:
-        handle.write(before + MARKER + "\n" + text + END_MARKER + after)
+    if args.out:
+        write_section(args.out, "continuous speed", text)
     return 0
 
 

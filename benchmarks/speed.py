@@ -24,24 +24,22 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import valuewalk  # noqa: F401
-from valuewalk.diagnostics import max_rhat, min_bulk_ess
-from valuewalk.envs.gridworld import boltzmann_demonstrations, gridworld
-from valuewalk.inference import SamplerConfig
-from valuewalk.tabular.sampling import sample_posterior
-from valuewalk.tabular.valuewalk import TargetConfig, build_target
+import valuewalk as vw
+from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
+from valuewalk.core.sections import write_section
+from valuewalk.tabular.valuewalk import build_target
 
-# name -> (TargetConfig options, how the exact Jacobian is corrected)
+vw.enable_x64()
+
+# name -> ValueWalkConfig options
 VARIANTS = {
-    "exact": (dict(policy="hard", jacobian=True), "trajectory"),
-    "paper": (dict(policy="soft", policy_temperature=10.0, jacobian=False), "trajectory"),
+    "exact": dict(policy="hard", jacobian=True),
+    "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False),
     # design alternatives for the exact target, measured against the default:
-    "exact-per-draw": (dict(policy="hard", jacobian=True), "draw"),
-    "exact-no-surrogate": (dict(policy="hard", jacobian=True, surrogate_temperature=None),
-                           "trajectory"),
-    "exact-policy-whitening": (dict(policy="hard", jacobian=True, preconditioner="policy"),
-                               "trajectory"),
-    "hard-no-jacobian": (dict(policy="hard", jacobian=False), "trajectory"),
+    "exact-per-draw": dict(policy="hard", jacobian=True, correction="draw"),
+    "exact-no-surrogate": dict(policy="hard", jacobian=True, surrogate_temperature=None),
+    "exact-policy-whitening": dict(policy="hard", jacobian=True, preconditioner="policy"),
+    "hard-no-jacobian": dict(policy="hard", jacobian=False),
 }
 PAPER_S_PER_ESS = {9: 0.27, 36: 0.71, 144: 0.77}
 AUTHORS_CODE_HERE = {9: 0.83, 36: 2.77, 144: 6.61}
@@ -67,18 +65,18 @@ def leapfrog_microseconds(target, num_states: int, repeats: int = 500) -> float:
 
 
 def run_one(size: int, variant: str, warmup: int, samples: int, seed: int) -> dict:
-    mdp, reward = gridworld(size)
-    demos = boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
-    options, correction = VARIANTS[variant]
-    config = TargetConfig(rationality=1.0, **options)
-    sampler = SamplerConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
+    mdp, reward = vw.gridworld(size)
+    demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    model = vw.ModelConfig(rationality=1.0)
+    config = vw.ValueWalkConfig(**VARIANTS[variant])
+    chains = vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
                             progress=False)
     start = time.perf_counter()
-    posterior = sample_posterior(mdp, demos, config, sampler, correction=correction)
+    posterior = vw.sample_posterior(mdp, demos, model, config, chains)
     wall = time.perf_counter() - start
     ess = min_bulk_ess(posterior)
     stats = posterior.sample_stats
-    target = build_target(mdp, demos, config)
+    target = build_target(mdp, demos, model, config)
     return {
         "states": size * size,
         "variant": variant,
@@ -87,7 +85,7 @@ def run_one(size: int, variant: str, warmup: int, samples: int, seed: int) -> di
         "s_per_ess": wall / ess,
         "leapfrog": float(stats["n_steps"].mean()),
         "grad_us": leapfrog_microseconds(target, size * size),
-        "mh_accept": (float(stats["correction_accepted"].mean()) if correction == "draw"
+        "mh_accept": (float(stats["correction_accepted"].mean()) if config.correction == "draw"
                       else float("nan")),
         "rhat": max_rhat(posterior),
         "divergences": int(stats["diverging"].sum()),
@@ -99,8 +97,9 @@ def markdown(rows: list[dict], header: str) -> str:
     lines = [
         header,
         "",
-        "| states | variant | wall s | min bulk ESS | s / ESS | paper s / ESS | authors' code here | "
-        "leapfrog / draw | µs / leapfrog | MH accept | max R-hat | divergences |",
+        "| states | variant | wall s | min bulk ESS | s / ESS | paper s / ESS "
+        "| authors' code here | leapfrog / draw | µs / leapfrog | MH accept | max R-hat "
+        "| divergences |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
@@ -160,11 +159,7 @@ def main(argv=None) -> int:
     table = markdown(rows, header)
     print(table)
     if args.out:
-        marker = "<!-- speed table: written by benchmarks/speed.py -->"
-        existing = open(args.out).read() if os.path.exists(args.out) else ""
-        before = existing.split(marker)[0] if marker in existing else existing
-        with open(args.out, "w") as handle:
-            handle.write(before.rstrip() + ("\n\n" if before.strip() else "") + marker + "\n" + table)
+        write_section(args.out, "tabular speed", table)
     return 0
 
 

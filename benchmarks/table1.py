@@ -28,12 +28,9 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import speed  # noqa: E402  (ValueWalk rows and the machine line)
 
-from valuewalk.diagnostics import max_rhat, min_bulk_ess  # noqa: E402
-from valuewalk.envs.gridworld import boltzmann_demonstrations, gridworld  # noqa: E402
-from valuewalk.inference import SamplerConfig  # noqa: E402
-from valuewalk.tabular.policywalk import PolicyWalkConfig, sample_policywalk  # noqa: E402
-from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc  # noqa: E402
-from valuewalk.tabular.valuewalk import TargetConfig  # noqa: E402
+import valuewalk as vw  # noqa: E402
+from valuewalk.core.diagnostics import max_rhat, min_bulk_ess  # noqa: E402
+from valuewalk.core.sections import write_section  # noqa: E402
 
 PAPER = {  # seconds per effective sample in the paper's Table 1
     "policywalk": {9: 0.86, 36: 9.00, 144: 246.43},
@@ -41,26 +38,25 @@ PAPER = {  # seconds per effective sample in the paper's Table 1
     "valuewalk": {9: 0.27, 36: 0.71, 144: 0.77},
 }
 METHODS = ("valuewalk", "policywalk", "policywalk-hmc")
-MARKER = "<!-- table 1: written by benchmarks/table1.py -->"
-END_MARKER = "<!-- end of table 1 -->"
 
 
 def run_baseline(method: str, size: int, args) -> dict:
-    mdp, reward = gridworld(size)
-    demos = boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
-    target = TargetConfig(rationality=1.0)
+    mdp, reward = vw.gridworld(size)
+    demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    model = vw.ModelConfig(rationality=1.0)
     start = time.perf_counter()
     if method == "policywalk":
-        config = PolicyWalkConfig(num_chains=4, num_steps=args.pw_steps, thin=100,
-                                  burn_in=10_000, seed=args.seed, progress=False)
-        posterior = sample_policywalk(mdp, demos, target, config)
-        detail = (f"acceptance {float(posterior.sample_stats['acceptance_rate'].mean()):.2f}, "
-                  f"policy switches / step "
-                  f"{float(posterior.sample_stats['policy_switches'].sum()) / (4 * args.pw_steps):.2f}")
+        config = vw.PolicyWalkConfig(num_steps=args.pw_steps, thin=100, burn_in=10_000)
+        chains = vw.ChainConfig(num_chains=4, seed=args.seed, progress=False)
+        posterior = vw.sample_policywalk(mdp, demos, model, config, chains)
+        stats = posterior.sample_stats
+        switches = float(stats["policy_switches"].sum()) / (4 * args.pw_steps)
+        detail = (f"acceptance {float(stats['acceptance_rate'].mean()):.2f}, "
+                  f"policy switches / step {switches:.2f}")
     else:
-        sampler = SamplerConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
+        chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
                                 seed=args.seed, progress=False)
-        posterior = sample_policywalk_hmc(mdp, demos, target, sampler)
+        posterior = vw.sample_policywalk_hmc(mdp, demos, model, chains)
         stats = posterior.sample_stats
         detail = (f"leapfrog / draw {float(stats['n_steps'].mean()):.1f}, "
                   f"divergences {int(stats['diverging'].sum())}")
@@ -105,7 +101,7 @@ def ratio_table(rows: list[dict]) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for states in sorted({row["states"] for row in rows}):
-        def ratio(numerator, denominator):
+        def ratio(numerator, denominator, states=states):
             a, b = by.get((states, numerator)), by.get((states, denominator))
             return "—" if a is None or b is None else f"{a / b:.1f}x"
 
@@ -150,7 +146,7 @@ def main(argv=None) -> int:
                    else run_baseline(method, size, args))
             rows.append(row)
             print(markdown([row]).strip().splitlines()[-1], flush=True)
-            write_section(rows, args, extra)  # an interrupted run keeps the rows it finished
+            write_rows(rows, args, extra)  # an interrupted run keeps the rows it finished
     print(section(rows, args, extra))
     return 0
 
@@ -173,17 +169,9 @@ def section(rows, args, extra) -> str:
     )
 
 
-def write_section(rows, args, extra) -> None:
-    text = section(rows, args, extra)
+def write_rows(rows, args, extra) -> None:
     if args.out:
-        existing = open(args.out).read() if os.path.exists(args.out) else ""
-        if MARKER in existing:
-            before, rest = existing.split(MARKER, 1)
-            after = rest.split(END_MARKER, 1)[1] if END_MARKER in rest else ""
-        else:
-            before, after = "", "\n" + existing
-        with open(args.out, "w") as handle:
-            handle.write(before + MARKER + "\n" + text + END_MARKER + after)
+        write_section(args.out, "table 1", section(rows, args, extra))
 
 
 if __name__ == "__main__":

@@ -12,9 +12,9 @@ import os
 
 import pandas as pd
 
+from valuewalk.core.sections import write_section
+
 HERE = os.path.dirname(os.path.abspath(__file__))
-MARKER = "<!-- results: written by experiments/summarize.py -->"
-END_MARKER = "<!-- end of results -->"
 COUNTS = (1, 3, 7, 10, 15)
 ENVIRONMENTS = (("CartPole-v1", "cartpole"), ("Acrobot-v1", "acrobot"),
                 ("LunarLander-v3", "lunarlander"))
@@ -116,13 +116,8 @@ def budget_checks() -> str:
 
 
 def main() -> None:
-    path = os.path.join(HERE, "README.md")
-    existing = open(path).read()
-    before, rest = existing.split(MARKER, 1)
-    after = rest.split(END_MARKER, 1)[1]
     text = section() + budget_checks()
-    with open(path, "w") as handle:
-        handle.write(before + MARKER + "\n" + text + END_MARKER + after)
+    write_section(os.path.join(HERE, "README.md"), "results", text)
     print(text)
 
 

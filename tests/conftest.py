@@ -8,8 +8,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 import pytest
 
-import valuewalk  # noqa: F401  (enables float64)
-from valuewalk.mdp import TabularMDP
+import valuewalk as vw
+from valuewalk.tabular.mdp import TabularMDP
+
+vw.enable_x64()
 
 
 def random_mdp(rng, num_states, num_actions, discount=0.9, num_terminal=0, sparsity=0.0):
@@ -26,3 +28,24 @@ def random_mdp(rng, num_states, num_actions, discount=0.9, num_terminal=0, spars
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+@pytest.fixture(scope="session")
+def cartpole():
+    """3 CartPole episodes of the noiseless scripted expert."""
+    from valuewalk.continuous.data import Transitions
+    from valuewalk.continuous.experts import generate_demonstrations
+
+    return Transitions(**generate_demonstrations("CartPole-v1", 3, seed=0, epsilon=0.0,
+                                                 progress=False))
+
+
+@pytest.fixture(scope="session")
+def cartpole_file(tmp_path_factory):
+    """A 110-episode CartPole demonstrations file written by ``valuewalk demos generate``."""
+    from valuewalk.cli import main
+
+    path = tmp_path_factory.mktemp("demos") / "cartpole.npz"
+    assert main(["demos", "generate", "--env", "CartPole-v1", "--trajectories", "110",
+                 "--out", str(path), "--no-progress"]) == 0
+    return path

@@ -4,8 +4,8 @@ import arviz as az
 import numpy as np
 from reference import random_walk_metropolis
 
-from valuewalk.demos import Demonstrations
-from valuewalk.mdp import TabularMDP
+from valuewalk.tabular.demos import Demonstrations
+from valuewalk.tabular.mdp import TabularMDP
 
 PRIOR_STD = 3.0
 
@@ -55,3 +55,16 @@ def three_state_action_problem():
                      np.array([False, False, True]))
     demos = Demonstrations(np.array([0, 0, 1, 1, 0]), np.array([0, 1, 1, 1, 0]))
     return mdp, demos, demos.counts(3, 2, mdp.terminal)
+
+
+def tiny_transitions(rng, length=12, dimension=2, num_actions=3):
+    """Random continuous-state transitions in two episodes (the first terminated)."""
+    from valuewalk.continuous.data import Transitions
+
+    terminated = np.zeros(length, bool)
+    terminated[5] = True
+    truncated = np.zeros(length, bool)
+    truncated[-1] = True
+    return Transitions(rng.normal(size=(length, dimension)), rng.integers(num_actions, size=length),
+                       rng.normal(size=(length, dimension)), terminated, truncated,
+                       np.r_[np.zeros(6, int), np.ones(length - 6, int)], np.array([1.0, 2.0]))

@@ -58,15 +58,19 @@ def log_likelihood(q_values, counts, rationality):
 
 
 def quadrature_moments(transitions, discount, terminal, counts, rationality, prior_std,
-                       half_width=None, points=401):
-    """Posterior mean [2] and sd [2] of state rewards of a 2-state MDP, Normal(0, prior_std) prior."""
+                       half_width=None, points=401, prior="normal"):
+    """Posterior mean [2] and sd [2] of the state rewards of a 2-state MDP under a zero-mean
+    Normal or Laplace prior of standard deviation ``prior_std`` per state."""
     half_width = half_width or 6 * prior_std
     axis = np.linspace(-half_width, half_width, points)
     r0, r1 = np.meshgrid(axis, axis, indexing="ij")
     rewards = np.stack([r0.ravel(), r1.ravel()], axis=1)
     q_values = optimal_q(transitions, discount, terminal, rewards)
-    log_post = log_likelihood(q_values, counts, rationality) - 0.5 * np.sum(
-        rewards**2, axis=1) / prior_std**2
+    if prior == "normal":
+        log_prior = -0.5 * np.sum(rewards**2, axis=1) / prior_std**2
+    else:  # Laplace with scale prior_std / sqrt(2), so that its sd is prior_std
+        log_prior = -np.sqrt(2.0) * np.sum(np.abs(rewards), axis=1) / prior_std
+    log_post = log_likelihood(q_values, counts, rationality) + log_prior
     weights = np.exp(log_post - log_post.max())
     weights /= weights.sum()
     mean = weights @ rewards

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from valuewalk.errors import InputError
-from valuewalk.io import _read_npz, _require
+from valuewalk.core.errors import InputError
+from valuewalk.tabular.io import _read_npz, _require
 
 KEYS = ("observations", "actions", "next_observations", "terminated", "truncated", "episode",
         "returns")

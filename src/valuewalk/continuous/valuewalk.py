@@ -15,13 +15,14 @@
   data (the GP, not this prior, shapes the rewards), and a tighter prior shortens the NUTS
   trajectories.
 * Inputs: the network sees the state standardised by the demonstrations' mean and sd (saved
-  with the posterior). Unstandardised, CartPole's pole angle (sd 0.017) needs first-layer
-  weights 50 times those of the cart position. ``benchmarks/continuous_speed.py`` measures
-  the two changes together on one CartPole trajectory: about 990 leapfrog steps per draw with
-  raw inputs and std 3, about 240 with the defaults. The GP keeps the raw state, as in the
-  paper, so the length-scales mean what the paper's do.
+  with the posterior): on raw inputs, state dimensions of very different spread need
+  first-layer weights on very different scales, which NUTS's step size cannot serve at once.
+  ``benchmarks/continuous_speed.py`` measures the leapfrog steps per draw with and without it
+  (figures in ``benchmarks/RESULTS.md``). The GP keeps the raw state, as in the paper, so the
+  length-scales mean what the paper's do.
 
-NUTS runs through :func:`valuewalk.inference.run_nuts` (chains, adaptation, checkpoints, resume).
+NUTS runs through the one driver (:func:`valuewalk.core.driver.run_chains`: chains, warmup,
+checkpoints, resume).
 Chains start at independent MAP fits (Adam from different initialisations), so that they explore
 different modes of the weight posterior rather than one.
 """
@@ -32,7 +33,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import arviz as az
@@ -42,13 +43,16 @@ import numpy as np
 import optax
 from jax.flatten_util import ravel_pytree
 
-from valuewalk.checkpoints import digest
 from valuewalk.continuous.data import Transitions
 from valuewalk.continuous.gp import gp_log_density, gp_prior
-from valuewalk.errors import InputError
-from valuewalk.inference import SamplerConfig, run_nuts
-from valuewalk.networks import ACTIVATIONS, init_mlp, mlp
-from valuewalk.results import package_versions
+from valuewalk.continuous.networks import ACTIVATIONS, init_mlp, mlp
+from valuewalk.core.checkpoints import digest
+from valuewalk.core.driver import ChainConfig, run_chains
+from valuewalk.core.errors import InputError
+from valuewalk.core.kernels import build_kernel
+from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.core.precision import require_x64
+from valuewalk.core.results import inference_data, sample_stats_of
 
 MAX_STORED_REWARD_POINTS = 200
 
@@ -120,10 +124,18 @@ def default_lengthscale(data: Transitions) -> float:
     """For environments without a preset: the median norm of one-step state changes.
 
     The paper set its length-scales from the spread of one-step feature changes; on our CartPole
-    demonstrations this rule gives 0.35 against the paper's 0.2.
+    demonstrations this rule gives the same order as the paper's 0.2 (a test checks it).
     """
     steps = np.linalg.norm(data.next_observations - data.observations, axis=1)
     return float(np.median(steps[steps > 0])) if np.any(steps > 0) else 1.0
+
+
+def preset_chains(env_id: str, seed: int = 0, num_chains: int = 4,
+                  progress: bool = True) -> ChainConfig:
+    """The paper's chain budget for ``env_id`` (2000 + 5000 draws; LunarLander 4000 + 10000)."""
+    preset = PRESETS.get(env_id) or preset_for(env_id)
+    return ChainConfig(num_chains=num_chains, num_warmup=preset.num_warmup,
+                       num_samples=preset.num_samples, seed=seed, progress=progress)
 
 
 def preset_for(env_id: str, data: Transitions | None = None) -> EnvironmentPreset:
@@ -217,8 +229,8 @@ class SuccessorSet(NamedTuple):
 def simulator_successor_set(env_id: str, data: Transitions, num_actions: int,
                             num_successors: int = 1, seed: int = 0) -> SuccessorSet:
     """Every demonstrated state with every action, successors from the simulator (the paper's
-    model-based variant, Section 3.2); see :mod:`valuewalk.envs.simulators`."""
-    from valuewalk.envs.simulators import simulator_successors
+    model-based variant, Section 3.2); see :mod:`valuewalk.continuous.simulators`."""
+    from valuewalk.continuous.simulators import simulator_successors
 
     next_observations, terminated = simulator_successors(
         env_id, data.observations, num_actions, num_successors, seed)
@@ -333,7 +345,7 @@ class ContinuousRun:
 
 
 def sample_continuous(data: Transitions, num_actions: int, config: ContinuousConfig,
-                      sampler: SamplerConfig,
+                      chains: ChainConfig = ChainConfig(), nuts: NUTSConfig = NUTSConfig(),
                       checkpoint_path: str | os.PathLike | None = None,
                       extra_attrs: dict | None = None,
                       successors: SuccessorSet | None = None,
@@ -341,41 +353,37 @@ def sample_continuous(data: Transitions, num_actions: int, config: ContinuousCon
     """NUTS draws of the Q-network weights.
 
     Returns an InferenceData whose ``posterior`` holds ``theta [chain, draw, weight]`` and
-    ``reward [chain, draw, point]`` at up to 200 evaluation points spread evenly through them
-    (their indices in ``posterior.attrs["reward_points"]``), and the run itself.
-    ``successors``: see :class:`ContinuousTarget` (None: the empirical successors).
+    ``reward [chain, draw, point]`` at up to ``MAX_STORED_REWARD_POINTS`` evaluation points
+    spread evenly through them (their indices in ``posterior.attrs["reward_points"]``), and the
+    run itself. ``successors``: see :class:`ContinuousTarget` (None: the empirical successors).
     """
+    require_x64()
     start = time.perf_counter()
     target = ContinuousTarget(data, num_actions, config, successors)
-    initial = target.map_fits(sampler.num_chains, sampler.seed)
+    initial = target.map_fits(chains.num_chains, chains.seed)
     setup_seconds = time.perf_counter() - start
     fingerprint = digest(data.observations, data.actions, data.next_observations,
                          data.terminated, config, num_actions,
                          *(() if successors is None else tuple(successors)))
-    run = run_nuts(target.logdensity_fn, initial, sampler, checkpoint_path=checkpoint_path,
-                   fingerprint=fingerprint)
+    run = run_chains(build_kernel("nuts", target.logdensity_fn, nuts), initial, chains,
+                     checkpoint_path=checkpoint_path, fingerprint=fingerprint)
+    theta = run.draws["position"]
     count = target.num_evaluation_points
     points = np.unique(np.linspace(0, count - 1, min(MAX_STORED_REWARD_POINTS, count))
                        .astype(int))
     reward_fn = jax.jit(jax.vmap(jax.vmap(lambda flat: target.reward_fn(flat)[points])))
-    rewards = np.asarray(reward_fn(jnp.asarray(run.positions)))
-    posterior = az.from_dict(posterior={"theta": run.positions, "reward": rewards},
-                             sample_stats=dict(run.stats),
-                             dims={"theta": ["weight"], "reward": ["point"]})
-    posterior.posterior.attrs.update({
-        "method": "valuewalk",
-        "sampling_time": float(setup_seconds + run.warmup_seconds + run.sampling_seconds),
-        "warmup_time": float(setup_seconds + run.warmup_seconds),
-        "draw_time": float(run.sampling_seconds),
-        "configuration": json.dumps({"model": asdict(config), "sampler": asdict(sampler)}),
-        "package_versions": json.dumps(package_versions()),
-        "seed": int(sampler.seed),
-        "reward_points": json.dumps(points.tolist()),
-        "successors": "empirical" if successors is None else
-                      f"simulator, {successors.next_observations.shape[1]} per pair",
-        "input_shift": json.dumps(target.input_shift.tolist()),
-        "input_scale": json.dumps(target.input_scale.tolist()),
-        **(extra_attrs or {}),
-    })
-    return posterior, ContinuousRun(run.positions, target)
-
+    rewards = np.asarray(reward_fn(jnp.asarray(theta)))
+    posterior = inference_data(
+        {"theta": theta, "reward": rewards}, {"theta": ["weight"], "reward": ["point"]},
+        sample_stats=sample_stats_of(run.draws), method="valuewalk",
+        configs={"model": config, "chains": chains, "nuts": nuts}, seed=chains.seed,
+        warmup_seconds=setup_seconds + run.warmup_seconds, draw_seconds=run.sampling_seconds,
+        extra_attrs={
+            "reward_points": json.dumps(points.tolist()),
+            "successors": "empirical" if successors is None else
+                          f"simulator, {successors.next_observations.shape[1]} per pair",
+            "input_shift": json.dumps(target.input_shift.tolist()),
+            "input_scale": json.dumps(target.input_scale.tolist()),
+            **(extra_attrs or {}),
+        })
+    return posterior, ContinuousRun(theta, target)

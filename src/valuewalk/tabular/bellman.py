@@ -1,8 +1,8 @@
 """Inverse Bellman maps in JAX: values -> rewards, the maps a ValueWalk chain differentiates.
 
 All functions are pure and jit-able. The MDP enters as a :class:`SparseMDP` (successor lists of
-width K, see :func:`valuewalk.mdp.sparse_successors`) so that an expectation over next states
-costs ``S * A * K`` instead of ``S * A * S``.
+width K, see :func:`valuewalk.tabular.mdp.sparse_successors`) so that an expectation over next
+states costs ``S * A * K`` instead of ``S * A * S``.
 
 ``temperature=None`` selects the hard greedy policy (argmax, ties broken towards the lowest
 action index); a float ``temperature`` selects ``softmax(temperature * Q(s, .))``.
@@ -16,11 +16,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.mdp import TabularMDP, sparse_successors
+from valuewalk.tabular.mdp import TabularMDP, sparse_successors
 
 
 class SparseMDP(NamedTuple):
-    """A :class:`~valuewalk.mdp.TabularMDP` as JAX arrays.
+    """A :class:`~valuewalk.tabular.mdp.TabularMDP` as JAX arrays.
 
     Attributes
     ----------
@@ -57,7 +57,8 @@ def expected_next(model: SparseMDP, values: jax.Array) -> jax.Array:
 
 
 def policy_weights(q_values: jax.Array, temperature: float | None) -> jax.Array:
-    """``[S, A]`` action probabilities of the greedy (``None``) or softmax policy of ``q_values``."""
+    """``[S, A]`` action probabilities of the greedy (``None``) or softmax policy of
+    ``q_values``."""
     if temperature is None:
         greedy = jnp.argmax(q_values, axis=-1)
         return jax.nn.one_hot(greedy, q_values.shape[-1], dtype=q_values.dtype)

@@ -1,7 +1,7 @@
 """Forward Bellman maps in JAX (reward -> optimal Q-values), for the reward-space samplers.
 
 PolicyWalk and PolicyWalk-HMC solve the MDP for every proposed reward; this is the jit-able
-policy iteration they use (the NumPy one in :mod:`valuewalk.mdp` makes data and references).
+policy iteration they use (the NumPy one in :mod:`valuewalk.tabular.mdp` makes data and references).
 Dense transitions ``[S, A, S]``: these samplers are run up to a few hundred states.
 """
 
@@ -12,7 +12,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from valuewalk.mdp import TabularMDP
+from valuewalk.tabular.mdp import TabularMDP
 
 IMPROVEMENT_TOLERANCE = 1e-10
 
@@ -31,7 +31,8 @@ class DenseMDP(NamedTuple):
 def policy_matrix(model: DenseMDP, policy: jax.Array) -> jax.Array:
     """``[S, S]``: ``I - diag(c) P_policy`` for a deterministic ``policy [S]``."""
     states = jnp.arange(model.transitions.shape[0])
-    return jnp.eye(states.shape[0]) - model.continuation[:, None] * model.transitions[states, policy]
+    continuation = model.continuation[:, None]
+    return jnp.eye(states.shape[0]) - continuation * model.transitions[states, policy]
 
 
 def policy_values(model: DenseMDP, reward_sa: jax.Array, policy: jax.Array) -> jax.Array:
@@ -70,8 +71,8 @@ def policy_iteration(
 
     def body(carry):
         policy, q_values, iteration = carry
-        policy = jnp.where(improvable(q_values, policy), q_values.argmax(axis=-1).astype(policy.dtype),
-                           policy)
+        greedy = q_values.argmax(axis=-1).astype(policy.dtype)
+        policy = jnp.where(improvable(q_values, policy), greedy, policy)
         return policy, evaluate(policy), iteration + 1
 
     policy = jnp.asarray(initial_policy, dtype=jnp.int32)
@@ -79,7 +80,7 @@ def policy_iteration(
     return q_values, policy
 
 
-def expand_reward(reward: jax.Array, num_actions: int) -> jax.Array:
+def reward_per_action(reward: jax.Array, num_actions: int) -> jax.Array:
     """``[S, A]`` from a state reward ``[S]`` (broadcast) or a state-action reward (as is)."""
     if reward.ndim == 1:
         return jnp.broadcast_to(reward[:, None], (reward.shape[0], num_actions))

@@ -18,12 +18,14 @@ Written to be fair to the baseline (as fast as we could make it):
 * ``M``, the values and Q are recomputed from scratch (policy iteration with dense solves) at
   every kept draw, so round-off cannot accumulate over more than ``thin`` steps, and a resumed
   run repeats the uninterrupted one bit for bit.
-* Steps are a compiled ``lax.scan``; chains are ``vmap``-ed on small MDPs and run one after
-  the other on larger ones (see ``SEQUENTIAL_CHAINS_FROM_STATES``).
+* The chain is a kernel of the one driver (:mod:`valuewalk.core.driver`): one kept draw is a
+  fresh solve and ``thin`` Metropolis steps; chains are ``vmap``-ed on small MDPs and run one
+  after the other on larger ones (see ``SEQUENTIAL_CHAINS_FROM_STATES``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from dataclasses import dataclass
@@ -34,69 +36,66 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.checkpoints import fingerprint, load_checkpoint, save_checkpoint
-from valuewalk.demos import Demonstrations
-from valuewalk.errors import InputError
-from valuewalk.inference import progress_bar
-from valuewalk.mdp import TabularMDP
-from valuewalk.priors import RewardLogPrior
-from valuewalk.results import make_inference_data
+from valuewalk.core.driver import ChainConfig, run_chains
+from valuewalk.core.errors import InputError
+from valuewalk.core.kernels import Kernel
+from valuewalk.core.options import option
+from valuewalk.core.precision import require_x64
 from valuewalk.tabular.bellman import SparseMDP, expected_next
+from valuewalk.tabular.demos import Demonstrations
+from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.model import ModelConfig, fingerprint, log_posterior_fn
 from valuewalk.tabular.planning import (
     DenseMDP,
-    expand_reward,
     improvable,
     policy_iteration,
     policy_matrix,
+    reward_per_action,
 )
-from valuewalk.tabular.reward_space import check_exact, log_posterior_fn, starting_reward
-from valuewalk.tabular.valuewalk import TargetConfig
+from valuewalk.tabular.priors import RewardLogPrior
+from valuewalk.tabular.results import tabular_inference_data
+from valuewalk.tabular.reward_space import starting_reward
 
-# Measured on the 2-core benchmark machine (us per chain-step): 9 states vmap 5, sequential 10;
-# 144 states vmap 180, sequential 60 (vmap turns the branches into selects of S x S matrices).
+# Measured on the 2-core benchmark machine: vmap is faster on small MDPs, one chain after the
+# other on large ones (vmap turns the branches into selects of S x S matrices).
 SEQUENTIAL_CHAINS_FROM_STATES = 32
-NUM_RECORDS = 5  # reward, Q*, policy, acceptance rate, policy switches per kept draw
+PROPOSALS = ("grid", "uniform")
 
 
 @dataclass(frozen=True)
 class PolicyWalkConfig:
-    """PolicyWalk settings (per chain).
+    """PolicyWalk settings (per chain); chains, seed, chunks and progress come from the
+    :class:`~valuewalk.core.driver.ChainConfig`.
 
     Attributes
     ----------
-    num_chains : independent chains.
     num_steps : Metropolis steps per chain after burn-in (paper: 1,000,000).
     thin : keep every ``thin``-th state (paper: 100), so ``num_steps // thin`` draws per chain.
-    burn_in : steps per chain discarded first (rounded up to a multiple of
-        ``thin * chunk_size``).
+    burn_in : steps per chain discarded first (rounded up to a multiple of ``thin``).
     step : the grid step delta of the proposal (paper: 1).
     proposal : ``grid`` (one entry moves by +-step, the original) or ``uniform`` (by
         ``step * U(-1, 1)``: the same exact posterior without the lattice, for tests that need
         continuous draws, such as Kolmogorov-Smirnov).
-    seed : everything random derives from it.
-    chunk_size : kept draws per compiled call; progress and checkpoints happen between chunks.
-    progress : show a progress bar.
     """
 
-    num_chains: int = 4
-    num_steps: int = 1_000_000
-    thin: int = 100
-    burn_in: int = 10_000
-    step: float = 1.0
-    proposal: str = "grid"
-    seed: int = 0
-    chunk_size: int = 100
-    progress: bool = True
+    num_steps: int = option(1_000_000, "Metropolis steps per chain after burn-in",
+                            flag="--pw-steps")
+    thin: int = option(100, "keep every N-th step", flag="--pw-thin")
+    burn_in: int = option(10_000, "steps per chain discarded first", flag="--pw-burn-in")
+    step: float = option(1.0, "grid step delta: one reward entry moves by +-delta",
+                         flag="--pw-step")
+    proposal: str = option(
+        "grid", "grid: +-delta (the original); uniform: delta * U(-1, 1), the same posterior "
+        "without the lattice", flag="--pw-proposal", choices=PROPOSALS)
 
     def __post_init__(self) -> None:
-        for name in ("num_chains", "thin", "chunk_size"):
-            if int(getattr(self, name)) < 1:
-                raise InputError(f"{name.replace('num_', '')} must be at least 1")
+        if int(self.thin) < 1:
+            raise InputError("thin must be at least 1")
         if self.num_steps < self.thin:
             raise InputError(f"steps ({self.num_steps}) must be at least thin ({self.thin})")
         if self.burn_in < 0:
             raise InputError("burn-in must be non-negative")
-        if self.proposal not in ("grid", "uniform"):
+        if self.proposal not in PROPOSALS:
             raise InputError(f"proposal must be grid or uniform, got {self.proposal!r}")
         if not (np.isfinite(self.step) and self.step > 0):
             raise InputError(f"step must be positive and finite, got {self.step}")
@@ -125,12 +124,21 @@ class ChainState(NamedTuple):
     logdensity: jax.Array
 
 
+class PolicyWalkInfo(NamedTuple):
+    """Recorded at every kept draw: the acceptance rate and the number of policy switches over
+    its ``thin`` steps, and Q*_R [S, A] of the draw."""
+
+    acceptance_rate: jax.Array
+    policy_switches: jax.Array
+    q_values: jax.Array
+
+
 def build_chain(mdp: TabularMDP, log_posterior, reward_shape, config: PolicyWalkConfig):
-    """``(refresh, run_block)``: pure functions of one chain (to be ``vmap``-ed).
+    """``(refresh, run_block)``: pure functions of one chain.
 
     ``refresh(reward, policy) -> ChainState`` solves the MDP from scratch (warm-started at
-    ``policy``); ``run_block(state, keys [thin]) -> (state, (accepted, switches))`` runs ``thin``
-    Metropolis steps.
+    ``policy``); ``run_block(state, keys [thin]) -> (state, (acceptance rate, switches))`` runs
+    ``thin`` Metropolis steps.
     """
     dense = DenseMDP.from_mdp(mdp)
     sparse = SparseMDP.from_mdp(mdp)
@@ -140,7 +148,7 @@ def build_chain(mdp: TabularMDP, log_posterior, reward_shape, config: PolicyWalk
     state_reward = len(reward_shape) == 1
 
     def refresh(reward, policy):
-        reward_sa = expand_reward(reward, num_actions)
+        reward_sa = reward_per_action(reward, num_actions)
         q_values, policy = policy_iteration(dense, reward_sa, policy)
         inverse = jnp.linalg.inv(policy_matrix(dense, policy))
         values = q_values[states, policy]
@@ -152,7 +160,8 @@ def build_chain(mdp: TabularMDP, log_posterior, reward_shape, config: PolicyWalk
 
         def cond(carry):
             policy, _, _, q_values, switches = carry
-            return jnp.any(improvable(q_values, policy)) & (switches < 10 * num_states * num_actions)
+            return (jnp.any(improvable(q_values, policy))
+                    & (switches < 10 * num_states * num_actions))
 
         def body(carry):
             policy, inverse, values, q_values, switches = carry
@@ -180,7 +189,7 @@ def build_chain(mdp: TabularMDP, log_posterior, reward_shape, config: PolicyWalk
         else:
             delta = config.step * jax.random.uniform(sign_key, minval=-1.0, maxval=1.0)
         reward = state.reward.ravel().at[index].add(delta).reshape(reward_shape)
-        reward_sa = expand_reward(reward, num_actions)
+        reward_sa = reward_per_action(reward, num_actions)
         if state_reward:
             s, policy_delta = index, delta
         else:
@@ -203,114 +212,67 @@ def build_chain(mdp: TabularMDP, log_posterior, reward_shape, config: PolicyWalk
     return refresh, run_block
 
 
+def build_kernel(mdp: TabularMDP, log_posterior, reward_shape, config: PolicyWalkConfig,
+                 start_policy: np.ndarray) -> Kernel:
+    """PolicyWalk as a driver kernel: a position is a reward; one step is one kept draw (a
+    fresh solve, then ``thin`` Metropolis steps). No warmup: the driver discards burn-in draws.
+    """
+    refresh, run_block = build_chain(mdp, log_posterior, reward_shape, config)
+    policy0 = jnp.asarray(start_policy)
+
+    def step(rng_key, state: ChainState, parameters):
+        state = refresh(state.reward, state.policy)
+        state, (acceptance_rate, switches) = run_block(state,
+                                                       jax.random.split(rng_key, config.thin))
+        return state, PolicyWalkInfo(acceptance_rate, switches, state.q_values)
+
+    return Kernel(
+        name="policywalk",
+        # num_steps and burn_in reach the driver as draw counts; these change the draws:
+        settings={"thin": config.thin, "step": config.step, "proposal": config.proposal,
+                  "start_policy": np.asarray(start_policy).tolist()},
+        init=lambda reward: refresh(reward, policy0),
+        step=step,
+        position=lambda state: state.reward,
+        warmup=None,
+        default_parameters=lambda position: jnp.zeros(()),
+        chain_map="sequential" if mdp.num_states >= SEQUENTIAL_CHAINS_FROM_STATES else "vmap",
+    )
+
+
 def sample_policywalk(
     mdp: TabularMDP,
     demos: Demonstrations,
-    target_config: TargetConfig = TargetConfig(),
+    model: ModelConfig = ModelConfig(),
     config: PolicyWalkConfig = PolicyWalkConfig(),
+    chains: ChainConfig = ChainConfig(),
     log_prior: RewardLogPrior | None = None,
     checkpoint_path: str | os.PathLike | None = None,
 ) -> az.InferenceData:
     """PolicyWalk draws of the exact reward posterior, as an InferenceData.
 
+    ``chains`` gives the number of chains, the seed, the chunk size and progress; the number of
+    draws is ``config.num_draws`` after ``config.num_burn_in_draws`` discarded ones.
     ``posterior`` holds ``reward`` ``[chain, draw, state(, action)]`` and ``q`` (Q*_R)
     ``[chain, draw, state, action]``; ``sample_stats`` the acceptance rate and the number of
     policy switches over each thinning block.
     """
-    check_exact(target_config, "PolicyWalk")
+    require_x64()
     start = time.perf_counter()
-    log_posterior = log_posterior_fn(mdp, demos, target_config, log_prior)
-    reward_shape = ((mdp.num_states,) if target_config.reward_type == "state"
-                    else (mdp.num_states, mdp.num_actions))
-    refresh, run_block = build_chain(mdp, log_posterior, reward_shape, config)
-
-    def one_draw(state, keys):  # keys [thin]
-        state = refresh(state.reward, state.policy)
-        state, stats = run_block(state, keys)
-        return state, (state.reward, state.q_values, state.policy) + stats
-
-    def chunk_one(state, keys):  # keys [chunk, thin]
-        return jax.lax.scan(one_draw, state, keys)
-
-    init_chains = jax.jit(jax.vmap(refresh))
-    if mdp.num_states >= SEQUENTIAL_CHAINS_FROM_STATES:
-        # One chain after the other: unbatched, the policy-improvement loop and the
-        # accept/reject branch only do work for the chain that needs it.
-        chunk_chains = jax.jit(lambda states, keys: jax.lax.map(lambda args: chunk_one(*args),
-                                                                (states, keys)))
-    else:
-        chunk_chains = jax.jit(jax.vmap(chunk_one))
-    num_chains = config.num_chains
-    burn_key, sampling_key = jax.random.split(jax.random.key(config.seed))
-
-    def block_keys(base_key, first, count):
-        """[C, count, thin] keys of draws first .. first + count - 1 (one key per draw index)."""
-        draw_keys = jax.vmap(lambda i: jax.random.fold_in(base_key, i))(
-            jnp.arange(first, first + count))
-        keys = jax.vmap(lambda k: jax.random.split(k, num_chains * config.thin))(draw_keys)
-        return jnp.swapaxes(keys.reshape(count, num_chains, config.thin), 0, 1)
-
-    run_fingerprint = fingerprint(mdp, demos, target_config, log_prior is None,
-                                  (config.num_chains, config.thin, config.burn_in, config.step,
-                                   config.proposal, config.seed))
-    resumed = load_checkpoint(checkpoint_path, run_fingerprint)
-    chunk = min(config.chunk_size, config.num_draws)
-    if resumed is None:
-        reward0, policy0 = starting_reward(mdp, demos, target_config, log_prior)
-        rng = np.random.default_rng(config.seed)
-        # Chains start on lattices around the MAP, dispersed by a few grid steps.
-        rewards = reward0[None] + config.step * rng.normal(size=(num_chains,) + reward0.shape) * 3
-        states = init_chains(jnp.asarray(rewards), jnp.tile(jnp.asarray(policy0), (num_chains, 1)))
-        for first in range(0, config.num_burn_in_draws, chunk):
-            states, _ = chunk_chains(states, block_keys(burn_key, first, chunk))
-        done, recorded, previous_seconds = 0, [], 0.0
-    else:
-        states = init_chains(jnp.asarray(resumed["last_reward"]),
-                             jnp.asarray(resumed["last_policy"]))
-        done = min(int(resumed["num_done"]), config.num_draws)
-        recorded = [tuple(resumed[f"record_{i}"][:, :done] for i in range(NUM_RECORDS))]
-        previous_seconds = float(resumed["seconds"])
-    warmup_seconds = time.perf_counter() - start
-
-    bar = progress_bar(config.num_draws, "PolicyWalk draws", config.progress)
-    if bar is not None and done:
-        bar.update(done)
-    sample_start = time.perf_counter()
-    while done < config.num_draws:
-        size = min(chunk, config.num_draws - done)
-        states, record = chunk_chains(states, block_keys(sampling_key, done, chunk))
-        recorded.append(tuple(np.asarray(r)[:, :size] for r in record))
-        done += size
-        if bar is not None:
-            bar.update(size)
-        if checkpoint_path is not None:
-            columns = [np.concatenate([r[i] for r in recorded], axis=1)
-                       for i in range(NUM_RECORDS)]
-            save_checkpoint(
-                checkpoint_path, run_fingerprint, num_done=done,
-                last_reward=columns[0][:, -1],
-                last_policy=columns[2][:, -1],
-                seconds=previous_seconds + warmup_seconds + time.perf_counter() - sample_start,
-                **{f"record_{i}": c for i, c in enumerate(columns)},
-            )
-    if bar is not None:
-        bar.close()
-    sampling_seconds = time.perf_counter() - sample_start + previous_seconds
-    rewards, q_values, _, acceptance, switches = (
-        np.concatenate([r[i] for r in recorded], axis=1) for i in range(NUM_RECORDS))
-    run = _Run(
-        stats={"acceptance_rate": acceptance, "policy_switches": switches.astype(np.int64)},
-        warmup_seconds=warmup_seconds if resumed is None else 0.0,
-        sampling_seconds=sampling_seconds,
-    )
-    return make_inference_data(
-        run, rewards, q_values, "q",
-        {"target": target_config, "policywalk": config},
-        extra_attrs={"method": "policywalk"},
-    )
-
-
-class _Run(NamedTuple):
-    stats: dict
-    warmup_seconds: float
-    sampling_seconds: float
+    log_posterior = log_posterior_fn(mdp, demos, model, log_prior)
+    reward0, policy0 = starting_reward(mdp, demos, model, log_prior)
+    kernel = build_kernel(mdp, log_posterior, reward0.shape, config, policy0)
+    rng = np.random.default_rng(chains.seed)
+    # Chains start on lattices around the MAP, dispersed by a few grid steps.
+    spread = rng.normal(size=(chains.num_chains,) + reward0.shape)
+    rewards = reward0[None] + config.step * spread * 3
+    driven = dataclasses.replace(chains, num_warmup=config.num_burn_in_draws,
+                                 num_samples=config.num_draws)
+    setup_seconds = time.perf_counter() - start
+    run = run_chains(kernel, rewards, driven, checkpoint_path=checkpoint_path,
+                     fingerprint=fingerprint(mdp, demos, model, log_prior, "policywalk"))
+    q_values = run.draws.pop("q_values")  # a posterior variable, not a sampler statistic
+    return tabular_inference_data(
+        run, run.draws["position"], q_values, "q", method="policywalk",
+        configs={"model": model, "policywalk": config, "chains": driven}, seed=chains.seed,
+        setup_seconds=setup_seconds)

@@ -18,21 +18,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.checkpoints import fingerprint
-from valuewalk.demos import Demonstrations
-from valuewalk.inference import SamplerConfig, run_nuts
-from valuewalk.mdp import TabularMDP
-from valuewalk.priors import RewardLogPrior
-from valuewalk.results import make_inference_data
+from valuewalk.core.driver import ChainConfig, run_chains
+from valuewalk.core.kernels import build_kernel
+from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.core.precision import require_x64
+from valuewalk.tabular.demos import Demonstrations
+from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.model import ModelConfig, fingerprint, log_posterior_fn
 from valuewalk.tabular.planning import (
     DenseMDP,
-    expand_reward,
     policy_iteration,
     policy_values,
     q_from_values,
+    reward_per_action,
 )
-from valuewalk.tabular.reward_space import check_exact, log_posterior_fn, starting_reward
-from valuewalk.tabular.valuewalk import TargetConfig
+from valuewalk.tabular.priors import RewardLogPrior
+from valuewalk.tabular.results import tabular_inference_data
+from valuewalk.tabular.reward_space import starting_reward
 
 
 def optimal_q_fn(mdp: TabularMDP, warm_start_policy: np.ndarray):
@@ -41,7 +43,7 @@ def optimal_q_fn(mdp: TabularMDP, warm_start_policy: np.ndarray):
     warm_start = jnp.asarray(warm_start_policy, dtype=jnp.int32)
 
     def optimal_q(reward):
-        reward_sa = expand_reward(reward, mdp.num_actions)
+        reward_sa = reward_per_action(reward, mdp.num_actions)
         _, policy = policy_iteration(model, jax.lax.stop_gradient(reward_sa), warm_start)
         return q_from_values(model, reward_sa, policy_values(model, reward_sa, policy))
 
@@ -51,8 +53,9 @@ def optimal_q_fn(mdp: TabularMDP, warm_start_policy: np.ndarray):
 def sample_policywalk_hmc(
     mdp: TabularMDP,
     demos: Demonstrations,
-    target_config: TargetConfig = TargetConfig(),
-    sampler_config: SamplerConfig = SamplerConfig(),
+    model: ModelConfig = ModelConfig(),
+    chains: ChainConfig = ChainConfig(),
+    nuts: NUTSConfig = NUTSConfig(),
     log_prior: RewardLogPrior | None = None,
     checkpoint_path: str | os.PathLike | None = None,
 ) -> az.InferenceData:
@@ -61,10 +64,10 @@ def sample_policywalk_hmc(
     Same layout as :func:`valuewalk.tabular.sampling.sample_posterior`, with ``q`` (Q*_R) as
     the derived variable.
     """
-    check_exact(target_config, "PolicyWalk-HMC")
+    require_x64()
     start = time.perf_counter()
-    log_posterior = log_posterior_fn(mdp, demos, target_config, log_prior)
-    reward0, policy0 = starting_reward(mdp, demos, target_config, log_prior)
+    log_posterior = log_posterior_fn(mdp, demos, model, log_prior)
+    reward0, policy0 = starting_reward(mdp, demos, model, log_prior)
     optimal_q = optimal_q_fn(mdp, policy0)
     shape = reward0.shape
 
@@ -72,18 +75,16 @@ def sample_policywalk_hmc(
         reward = flat_reward.reshape(shape)
         return log_posterior(reward, optimal_q(reward))
 
-    rng = np.random.default_rng(sampler_config.seed)
-    initial = reward0.ravel()[None] + rng.normal(size=(sampler_config.num_chains, reward0.size))
+    rng = np.random.default_rng(chains.seed)
+    initial = reward0.ravel()[None] + rng.normal(size=(chains.num_chains, reward0.size))
     setup_seconds = time.perf_counter() - start
-    run = run_nuts(
-        logdensity_fn, initial, sampler_config, checkpoint_path=checkpoint_path,
-        fingerprint=fingerprint(mdp, demos, target_config, log_prior is None, "policywalk-hmc"),
-    )
-    run = run._replace(warmup_seconds=run.warmup_seconds + setup_seconds)
-    rewards = run.positions.reshape(run.positions.shape[:2] + shape)
+    run = run_chains(build_kernel("nuts", logdensity_fn, nuts), initial, chains,
+                     checkpoint_path=checkpoint_path,
+                     fingerprint=fingerprint(mdp, demos, model, log_prior, "policywalk-hmc"))
+    flat = run.draws["position"]
+    rewards = flat.reshape(flat.shape[:2] + shape)
     q_values = np.asarray(jax.jit(jax.vmap(jax.vmap(optimal_q)))(jnp.asarray(rewards)))
-    return make_inference_data(
-        run, rewards, q_values, "q",
-        {"target": target_config, "sampler": sampler_config},
-        extra_attrs={"method": "policywalk-hmc"},
-    )
+    return tabular_inference_data(
+        run, rewards, q_values, "q", method="policywalk-hmc",
+        configs={"model": model, "chains": chains, "nuts": nuts}, seed=chains.seed,
+        setup_seconds=setup_seconds)

@@ -13,14 +13,14 @@ whitened position ``u`` of the same shape, related to the chain variable by a fi
 Both remove the strong prior correlation of values (scales from sigma/(1+gamma) to
 sigma/(1-gamma)) that makes NUTS crawl in raw value space; Laplace also whitens the likelihood.
 
-Targets (see :class:`TargetConfig`):
+Targets (see :class:`ValueWalkConfig`):
 
 * exact (hard greedy policy + Jacobian): the induced draws of ``R`` follow
   ``p(R | D) ∝ p(R) prod_n softmax(alpha Q*_R(s_n, .))[a_n]`` exactly, the PolicyWalk posterior.
   The Jacobian ``log|det(I - diag(c) P_pi)|`` is piecewise constant in ``V``: its gradient is zero
   and its value jumps where the greedy policy changes. ``logdensity_fn`` returns the exact value
   with the gradient of a smooth guide (the target without the Jacobian, plus a smooth surrogate
-  of it); see :mod:`valuewalk.inference` for why NUTS stays exact.
+  of it); see :mod:`valuewalk.core.kernels.nuts` for why NUTS stays exact.
 * soft policy (``policy_temperature`` = beta) and/or no Jacobian: the paper's cheaper
   approximations; with the soft policy the Jacobian term ``log det(I - diag(c) P_soft)`` is
   smooth and differentiated.
@@ -37,10 +37,8 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.optimize
 
-from valuewalk.demos import Demonstrations
-from valuewalk.errors import InputError
-from valuewalk.mdp import TabularMDP
-from valuewalk.priors import RewardLogPrior, make_prior
+from valuewalk.core.errors import InputError
+from valuewalk.core.options import option
 from valuewalk.tabular.bellman import (
     SparseMDP,
     expected_next,
@@ -49,58 +47,69 @@ from valuewalk.tabular.bellman import (
     reward_from_q_values,
     reward_from_state_values,
 )
+from valuewalk.tabular.demos import Demonstrations
+from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.model import ModelConfig, boltzmann_log_likelihood_fn, log_prior_of
+from valuewalk.tabular.priors import RewardLogPrior
 
-RewardType = Literal["state", "state-action"]
+POLICIES = ("hard", "soft")
+PRECONDITIONERS = ("laplace", "policy")
+CORRECTIONS = ("trajectory", "draw")
 
 
 @dataclass(frozen=True)
-class TargetConfig:
-    """What posterior a ValueWalk chain targets.
+class ValueWalkConfig:
+    """ValueWalk's own options (the model is a :class:`~valuewalk.tabular.model.ModelConfig`).
 
     Attributes
     ----------
-    reward_type : ``"state"`` (chain over V [S]) or ``"state-action"`` (chain over Q [S, A]).
-    rationality : alpha > 0 of the Boltzmann expert, ``P[a|s] ∝ exp(alpha Q*(s, a))``.
-    prior, prior_mean, prior_std : independent ``normal`` or ``laplace`` prior per reward entry.
     policy : ``"hard"`` (greedy argmax, exact) or ``"soft"`` (softmax with ``policy_temperature``).
     policy_temperature : beta of the soft policy (default 10, as in the authors' code).
     jacobian : include ``log|det(I - diag(c) P_pi)|`` (needed for the exact posterior).
     surrogate_temperature : exact target only; when set, the smooth density NUTS moves on
         includes a cheap smooth approximation of the log Jacobian (the self-loop terms
         ``sum_s log(1 - c(s) P_pi(s|s))`` under a softmax policy of this inverse temperature),
-        and the Metropolis correction removes it again.
+        and the exact weighting removes it again.
     preconditioner : the fixed linear map from the chain's position to the chain variable:
         ``laplace`` whitens by the Cholesky factor of the negative Hessian of the smooth density
-        at its MAP (likelihood and prior curvature; its diagonal only above 1,024 dimensions);
-        ``policy`` by the Bellman operator of the
+        at its MAP (likelihood and prior curvature; its diagonal only above
+        ``DENSE_WHITENING_MAX_DIMENSION`` dimensions); ``policy`` by the Bellman operator of the
         MAP's greedy policy, ``V = (I - diag(c) P_pi0)^-1 z`` (prior curvature only).
+    correction : how the exact target's piecewise-constant Jacobian enters (see
+        :mod:`valuewalk.core.kernels.nuts`): ``trajectory`` weights every point of every NUTS
+        trajectory by the exact density; ``draw`` runs NUTS on the smooth guide and accepts
+        each draw by a Metropolis step on the remainder (one determinant per draw, but the
+        acceptance falls as the state space grows).
     """
 
-    reward_type: RewardType = "state"
-    rationality: float = 3.0
-    prior: str = "normal"
-    prior_mean: float = 0.0
-    prior_std: float = 10.0
-    policy: Literal["hard", "soft"] = "hard"
-    policy_temperature: float = 10.0
-    jacobian: bool = True
-    surrogate_temperature: float | None = 2.0
-    preconditioner: Literal["laplace", "policy"] = "laplace"
+    policy: Literal["hard", "soft"] = option(
+        "hard", "policy in the inverse Bellman map: hard argmax (exact) or softmax (the paper's "
+        "cheaper variant)", choices=POLICIES)
+    policy_temperature: float = option(10.0, "inverse temperature beta of the soft policy")
+    jacobian: bool = option(
+        True, "drop log|det(I - gamma P_pi)| (approximate; the exact posterior needs it)",
+        flag="--no-jacobian")
+    surrogate_temperature: float | None = option(
+        2.0, "inverse temperature of the smooth Jacobian surrogate NUTS integrates", cli=False)
+    preconditioner: Literal["laplace", "policy"] = option(
+        "laplace", "whitening of the chain: Laplace at the MAP, or the MAP policy's Bellman "
+        "operator", choices=PRECONDITIONERS)
+    correction: str = option(
+        "trajectory", "exact target: weight every trajectory point by the exact density, or "
+        "Metropolis-correct each draw", choices=CORRECTIONS)
 
     def __post_init__(self) -> None:
-        if self.reward_type not in ("state", "state-action"):
-            raise InputError(f"reward type must be state or state-action, got {self.reward_type!r}")
-        if not (np.isfinite(self.rationality) and self.rationality > 0):
-            raise InputError(f"alpha must be positive and finite, got {self.rationality}")
-        if self.policy not in ("hard", "soft"):
+        if self.policy not in POLICIES:
             raise InputError(f"policy must be hard or soft, got {self.policy!r}")
-        if self.preconditioner not in ("laplace", "policy"):
-            raise InputError(f"preconditioner must be laplace or policy, got {self.preconditioner!r}")
+        if self.preconditioner not in PRECONDITIONERS:
+            raise InputError(
+                f"preconditioner must be laplace or policy, got {self.preconditioner!r}")
+        if self.correction not in CORRECTIONS:
+            raise InputError(f"correction must be trajectory or draw, got {self.correction!r}")
         if not (np.isfinite(self.policy_temperature) and self.policy_temperature > 0):
             raise InputError(
                 f"policy temperature must be positive and finite, got {self.policy_temperature}"
             )
-        make_prior(self.prior, self.prior_mean, self.prior_std)  # validates
 
     @property
     def temperature(self) -> float | None:
@@ -142,7 +151,8 @@ class ValueWalkTarget(NamedTuple):
 def build_target(
     mdp: TabularMDP,
     demos: Demonstrations,
-    config: TargetConfig = TargetConfig(),
+    model: ModelConfig = ModelConfig(),
+    config: ValueWalkConfig = ValueWalkConfig(),
     log_prior: RewardLogPrior | None = None,
     reference_policy: np.ndarray | None = None,
 ) -> ValueWalkTarget:
@@ -154,29 +164,24 @@ def build_target(
     reference_policy : optional int [S] policy for the whitening map; by default the greedy
         policy of a MAP estimate of the smooth guide density.
     """
-    model = SparseMDP.from_mdp(mdp)
-    counts = jnp.asarray(demos.counts(mdp.num_states, mdp.num_actions, mdp.terminal))
-    if float(counts.sum()) == 0:
-        raise InputError("no demonstration pair left outside terminal states")
-    prior = log_prior or make_prior(config.prior, config.prior_mean, config.prior_std)
-    alpha, temperature = config.rationality, config.temperature
+    sparse = SparseMDP.from_mdp(mdp)
+    prior = log_prior_of(model, log_prior)
+    log_likelihood = boltzmann_log_likelihood_fn(mdp, demos, model)
+    temperature = config.temperature
 
-    def log_likelihood(q_values: jax.Array) -> jax.Array:
-        return jnp.sum(counts * jax.nn.log_softmax(alpha * q_values, axis=-1))
-
-    if config.reward_type == "state":
+    if model.reward_type == "state":
 
         def pieces(values):
-            reward, q_values, weights = reward_from_state_values(model, values, temperature)
+            reward, q_values, weights = reward_from_state_values(sparse, values, temperature)
             return reward, q_values, weights
 
     else:
 
         def pieces(q_values):
-            reward, weights = reward_from_q_values(model, q_values, temperature)
+            reward, weights = reward_from_q_values(sparse, q_values, temperature)
             return reward, q_values, weights
 
-    surrogate = _jacobian_surrogate(mdp, model, config)
+    surrogate = _jacobian_surrogate(mdp, sparse, model, config)
 
     def guide_and_correction(variable):
         """(smooth density NUTS integrates, piecewise-constant remainder of the target)."""
@@ -184,9 +189,9 @@ def build_target(
         guide = prior(reward) + log_likelihood(q_values)
         correction = jnp.zeros(())
         if config.jacobian and temperature is not None:
-            guide = guide + log_abs_det_jacobian(model, weights)  # smooth: differentiated
+            guide = guide + log_abs_det_jacobian(sparse, weights)  # smooth: differentiated
         elif config.jacobian:
-            correction = log_abs_det_jacobian(model, weights)  # piecewise constant in V
+            correction = log_abs_det_jacobian(sparse, weights)  # piecewise constant in V
             if surrogate is not None:
                 smooth_part = surrogate(variable)
                 guide, correction = guide + smooth_part, correction - smooth_part
@@ -198,11 +203,11 @@ def build_target(
 
     def logdensity_of(variable):
         # Value of the target, gradient of the guide: the remainder has zero gradient a.e. once
-        # the surrogate's smooth part is taken out of it (see valuewalk.inference).
+        # the surrogate's smooth part is taken out of it (see valuewalk.core.driver).
         guide, correction = guide_and_correction(variable)
         return guide + jax.lax.stop_gradient(correction)
 
-    shape = (mdp.num_states,) if config.reward_type == "state" else (mdp.num_states, mdp.num_actions)
+    shape = model.reward_shape(mdp)
     map_variable = _map_estimate(smooth_logdensity_of, shape)
     if reference_policy is None:
         reference_policy = np.asarray(jnp.argmax(pieces(map_variable)[1], axis=-1))
@@ -213,7 +218,7 @@ def build_target(
         )
     else:
         chain_variable_fn, position_fn = _policy_whitening(
-            mdp, model, reference_policy, config.reward_type
+            mdp, sparse, reference_policy, model.reward_type
         )
 
     return ValueWalkTarget(
@@ -233,7 +238,8 @@ def build_target(
 
 def _map_estimate(smooth_logdensity, shape) -> jax.Array:
     """MAP of the smooth density by L-BFGS from zero (SciPy driving a compiled gradient)."""
-    value_and_grad = jax.jit(jax.value_and_grad(lambda flat: -smooth_logdensity(flat.reshape(shape))))
+    value_and_grad = jax.jit(jax.value_and_grad(
+        lambda flat: -smooth_logdensity(flat.reshape(shape))))
 
     def objective(flat):
         value, grad = value_and_grad(jnp.asarray(flat))
@@ -285,7 +291,7 @@ def _laplace_whitening(smooth_logdensity, map_variable, shape):
     return chain_variable_fn, position_fn
 
 
-def _policy_whitening(mdp, model, reference_policy, reward_type):
+def _policy_whitening(mdp, sparse, reference_policy, reward_type):
     """``V = (I - diag(c) P_pi0)^-1 z``, or its Woodbury form for Q (see the module docstring)."""
     evaluation = jnp.asarray(policy_evaluation_matrix(mdp, reference_policy))
     states = jnp.arange(mdp.num_states)
@@ -296,42 +302,45 @@ def _policy_whitening(mdp, model, reference_policy, reward_type):
             return evaluation @ z
 
         def position_fn(values):
-            return values - model.continuation * expected_next(model, values)[states, pi0]
+            return values - sparse.continuation * expected_next(sparse, values)[states, pi0]
 
     else:
 
         def chain_variable_fn(z):
-            return z + model.continuation[:, None] * expected_next(model, evaluation @ z[states, pi0])
+            values = evaluation @ z[states, pi0]
+            return z + sparse.continuation[:, None] * expected_next(sparse, values)
 
         def position_fn(q_values):
-            return q_values - model.continuation[:, None] * expected_next(
-                model, q_values[states, pi0]
+            return q_values - sparse.continuation[:, None] * expected_next(
+                sparse, q_values[states, pi0]
             )
 
     return chain_variable_fn, position_fn
 
 
-def _jacobian_surrogate(mdp: TabularMDP, model: SparseMDP, config: TargetConfig):
+def _jacobian_surrogate(mdp: TabularMDP, sparse: SparseMDP, model: ModelConfig,
+                        config: ValueWalkConfig):
     """Smooth, O(S A) approximation of the log Jacobian, or None (see ``surrogate_temperature``).
 
     ``sum_s log(1 - c(s) sum_a pi(a|s) P(s|s,a))`` under a softmax policy: the exact log
     determinant of the diagonal, i.e. of the self-loops ("stay"), which carry most of the
-    variation of the Jacobian on gridworlds. (Adding the 2x2 blocks of two-cycles raised the
-    Metropolis acceptance from 0.21 to only 0.26 at 144 states, for 10x the cost: not kept.)
+    variation of the Jacobian on gridworlds. (The 2x2 blocks of two-cycles were tried and not
+    kept: little gain for their cost; the figures are in ``benchmarks/RESULTS.md``.)
     """
     if not config.is_exact or config.surrogate_temperature is None:
         return None
     states = np.arange(mdp.num_states)
-    self_loop = jnp.asarray(mdp.transitions[states, :, states] * mdp.continuation[:, None])  # [S, A]
+    # [S, A]: continuation times the probability of staying
+    self_loop = jnp.asarray(mdp.transitions[states, :, states] * mdp.continuation[:, None])
     beta = config.surrogate_temperature
 
     def log_det_approximation(weights):
         return jnp.sum(jnp.log1p(-jnp.sum(weights * self_loop, axis=-1)))
 
-    if config.reward_type == "state":
+    if model.reward_type == "state":
 
         def surrogate(values):
-            continuation = model.continuation[:, None] * expected_next(model, values)
+            continuation = sparse.continuation[:, None] * expected_next(sparse, values)
             return log_det_approximation(jax.nn.softmax(beta * continuation, axis=-1))
 
     else:

@@ -1,0 +1,5 @@
+import sys
+
+from valuewalk.cli import main
+
+sys.exit(main())

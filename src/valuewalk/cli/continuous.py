@@ -1,0 +1,141 @@
+"""``valuewalk demos generate`` and ``valuewalk control run|sweep``: parse -> config -> one
+library call."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+
+from valuewalk.cli.options import add_options, config_from_args, option_value
+from valuewalk.continuous.jobs import CONTROL_METHODS, JobConfig
+from valuewalk.core.driver import ChainConfig
+from valuewalk.core.kernels.nuts import NUTSConfig
+
+JOB_REQUIRED = ("env_id", "demos_path")
+PER_JOB = ("method", "trajectories", "split", "out_dir")
+
+
+def add_commands(commands) -> None:
+    demos = commands.add_parser("demos", help="expert demonstrations for gymnasium environments")
+    demos_commands = demos.add_subparsers(dest="demos_command", metavar="ACTION", required=True)
+    generate = demos_commands.add_parser(
+        "generate", help="roll out a scripted expert and write its transitions",
+        description="Roll out the scripted, epsilon-random expert of ENV_ID (CartPole-v1, "
+                    "Acrobot-v1, LunarLander-v3) and write flat transitions: observations, "
+                    "actions, next_observations, terminated, truncated, episode, returns.")
+    generate.add_argument("--env", required=True, help="gymnasium environment id")
+    generate.add_argument("--trajectories", type=int, default=1000,
+                          help="number of episodes (default: 1000)")
+    generate.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    generate.add_argument("--epsilon", type=float, default=None,
+                          help="probability of a uniformly random action (default: the "
+                               "environment's preset)")
+    generate.add_argument("--out", required=True, help="demonstrations file to write (.npz)")
+    generate.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    generate.set_defaults(handler=command_demos)
+
+    control = commands.add_parser(
+        "control", help="continuous-state imitation: ValueWalk, AVRIL, BC on gymnasium tasks")
+    control_commands = control.add_subparsers(dest="control_command", metavar="ACTION",
+                                              required=True)
+    run = control_commands.add_parser(
+        "run", help="fit one method on one training set and evaluate it",
+        description="Fit METHOD on the first N trajectories of training split K of a "
+                    "demonstrations file (the last 100 trajectories are held out), evaluate the "
+                    "apprentice for --episodes episodes and write DIR/metrics.json (and, for "
+                    "valuewalk, DIR/posterior.nc).")
+    add_options(run, JobConfig, required=JOB_REQUIRED + ("method", "trajectories", "out_dir"))
+    _add_sampler_options(run)
+    run.set_defaults(handler=command_control_run)
+
+    sweep = control_commands.add_parser(
+        "sweep", help="every (method, trajectories, split) job; results.csv and figures",
+        description="Run every job not yet finished (a job is finished when its metrics.json "
+                    "exists), then write DIR/results.csv and the figures (returns against "
+                    "trajectories; held-out log-likelihood and entropy).")
+    sweep.add_argument("--trajectories", default="1,3,7,10,15",
+                       help="comma-separated trajectory counts (default: 1,3,7,10,15)")
+    sweep.add_argument("--splits", type=int, default=5, help="number of splits (default: 5)")
+    sweep.add_argument("--methods", default=",".join(CONTROL_METHODS),
+                       help=f"comma-separated methods (default: {','.join(CONTROL_METHODS)})")
+    sweep.add_argument("--out", required=True, help="output directory")
+    sweep.add_argument("--ray-address", default=None,
+                       help="run the jobs on this Ray cluster (needs the ray extra)")
+    sweep.add_argument("--workers", type=int, default=1,
+                       help="local worker processes (default: 1)")
+    add_options(sweep, JobConfig, required=JOB_REQUIRED, exclude=PER_JOB)
+    _add_sampler_options(sweep)
+    sweep.set_defaults(handler=command_control_sweep)
+
+
+def _add_sampler_options(parser) -> None:
+    add_options(parser, ChainConfig, "ValueWalk chains (default budget: the environment preset, "
+                                     "the paper's: 2000 + 5000, LunarLander 4000 + 10000)",
+                exclude=("seed", "progress"), defaults={"num_warmup": None, "num_samples": None})
+    add_options(parser, NUTSConfig, "ValueWalk NUTS")
+
+
+def _job_config(args, **per_job) -> JobConfig:
+    from valuewalk.continuous.valuewalk import preset_chains
+
+    env_id, seed = option_value(JobConfig, args, "env_id"), option_value(JobConfig, args, "seed")
+    progress = option_value(JobConfig, args, "progress")
+    chains = preset_chains(env_id, seed=seed, num_chains=option_value(ChainConfig, args,
+                                                                       "num_chains"),
+                           progress=progress)
+    budget = {name: option_value(ChainConfig, args, name) for name in ("num_warmup",
+                                                                       "num_samples")}
+    chains = dataclasses.replace(chains, **{k: v for k, v in budget.items() if v is not None})
+    return config_from_args(JobConfig, args, chains=chains, nuts=config_from_args(NUTSConfig, args),
+                            **per_job)
+
+
+def command_demos(args) -> None:
+    import numpy as np
+
+    from valuewalk.continuous.data import Transitions, save_transitions
+    from valuewalk.continuous.experts import generate_demonstrations
+    from valuewalk.core.errors import InputError
+
+    if not args.out.endswith(".npz"):
+        raise InputError(f"--out must name a .npz file, got {args.out}")
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(out_dir):
+        raise InputError(f"output directory {out_dir} does not exist")
+    data = Transitions(**generate_demonstrations(args.env, args.trajectories, args.seed,
+                                                 args.epsilon, progress=not args.no_progress))
+    save_transitions(args.out, data)
+    returns = data.returns
+    print(f"{args.env}: {data.num_episodes} episodes, {len(data)} transitions; expert return "
+          f"{np.mean(returns):.1f} +- {np.std(returns):.1f} (min {np.min(returns):.1f}, max "
+          f"{np.max(returns):.1f})")
+    print(f"wrote {args.out}")
+
+
+def command_control_run(args) -> None:
+    from valuewalk.continuous.jobs import run_job
+
+    config = _job_config(args)
+    metrics = run_job(config)
+    print(json.dumps(metrics, indent=2))
+    print(f"wrote {os.path.join(config.out_dir, 'metrics.json')}")
+
+
+def command_control_sweep(args) -> None:
+    from valuewalk.continuous.jobs import sweep
+    from valuewalk.core.errors import InputError
+
+    try:
+        counts = [int(n) for n in args.trajectories.split(",")]
+    except ValueError:
+        raise InputError(f"--trajectories must be comma-separated integers, got "
+                         f"{args.trajectories!r}") from None
+    methods = args.methods.split(",")
+    for method in methods:
+        if method not in CONTROL_METHODS:
+            raise InputError(f"unknown method {method!r} in --methods")
+    base = _job_config(args, method=methods[0], trajectories=counts[0], split=0,
+                       out_dir=args.out)
+    sweep(base, methods, counts, args.splits, args.ray_address, args.workers)
+    print(f"wrote {os.path.join(args.out, 'results.csv')}")

@@ -1,0 +1,87 @@
+"""Command-line options built from configuration dataclasses (see
+:func:`valuewalk.core.options.option`).
+
+Each field with CLI metadata becomes one option whose default and help come from the field, so
+the library's and the command line's defaults cannot drift apart. Values land in
+``args.<Class>.<field>`` and :func:`config_from_args` builds the dataclass back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from typing import Any
+
+
+def _dest(cls, name: str) -> str:
+    return f"{cls.__name__}.{name}"
+
+
+def _value_type(field: dataclasses.Field):
+    annotation = str(field.type)
+    if "int" in annotation and "float" not in annotation:
+        return int
+    if "float" in annotation:
+        return float
+    return str
+
+
+def add_options(parser, cls, title: str | None = None, *, defaults: dict | None = None,
+                required: tuple[str, ...] = (), exclude: tuple[str, ...] = (),
+                help_overrides: dict | None = None) -> None:
+    """Add an option per CLI field of the dataclass ``cls`` to ``parser`` (in a group ``title``).
+
+    ``defaults`` overrides a field's default for this command (e.g. alpha 1 for the gridworld),
+    ``required`` names fields without a default here, ``exclude`` fields this command omits.
+    """
+    group = parser.add_argument_group(title) if title else parser
+    for field in dataclasses.fields(cls):
+        meta = field.metadata
+        if "help" not in meta or not meta["cli"] or field.name in exclude:
+            continue
+        default = (defaults or {}).get(field.name, field.default)
+        flag = meta["flag"] or "--" + field.name.replace("_", "-")
+        help_text = (help_overrides or {}).get(field.name, meta["help"])
+        dest = _dest(cls, field.name)
+        choices = meta["choices"]
+        if isinstance(default, bool) and not isinstance(choices, dict):
+            action = "store_false" if default else "store_true"
+            group.add_argument(flag, dest=dest, action=action, default=default, help=help_text)
+            continue
+        kwargs: dict[str, Any] = {"dest": dest, "help": help_text}
+        if isinstance(choices, dict):
+            words = {value: word for word, value in choices.items()}
+            kwargs.update(choices=list(choices), default=words[default])
+            shown = words[default]
+        else:
+            kwargs.update(type=_value_type(field), default=default)
+            if choices:
+                kwargs["choices"] = choices
+            shown = default
+        if field.name in required:
+            kwargs["required"] = True
+            kwargs.pop("default")
+        elif shown is not None and "(default" not in help_text:
+            kwargs["help"] = f"{help_text} (default: {shown:g})" if isinstance(
+                shown, float) else f"{help_text} (default: {shown})"
+        group.add_argument(flag, **kwargs)
+
+
+def config_from_args(cls, args: argparse.Namespace, **fixed):
+    """Build ``cls`` from the options :func:`add_options` added, plus ``fixed`` fields."""
+    values = {}
+    for field in dataclasses.fields(cls):
+        dest = _dest(cls, field.name)
+        if field.name in fixed or not hasattr(args, dest):
+            continue
+        value = getattr(args, dest)
+        choices = field.metadata.get("choices")
+        if isinstance(choices, dict):
+            value = choices[value]
+        values[field.name] = value
+    return cls(**values, **fixed)
+
+
+def option_value(cls, args: argparse.Namespace, name: str):
+    """The parsed value of field ``name`` of ``cls``."""
+    return getattr(args, _dest(cls, name))

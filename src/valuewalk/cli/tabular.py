@@ -1,0 +1,151 @@
+"""``valuewalk sample`` and ``valuewalk gridworld``: parse -> configs -> one library call."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+from valuewalk.cli.options import add_options, config_from_args
+from valuewalk.core.driver import ChainConfig
+from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.tabular.avril import AvrilConfig
+from valuewalk.tabular.experiment import GridworldConfig
+from valuewalk.tabular.methods import METHODS, MethodConfigs
+from valuewalk.tabular.model import ModelConfig
+from valuewalk.tabular.policywalk import PolicyWalkConfig
+from valuewalk.tabular.valuewalk import ValueWalkConfig
+
+
+def add_commands(commands) -> None:
+    sample = commands.add_parser(
+        "sample", help="sample the reward posterior of an MDP given demonstrations",
+        description="Sample the reward posterior p(R | D) of a finite MDP given expert "
+                    "(state, action) pairs, and write it as an ArviZ netCDF file.")
+    sample.add_argument("--mdp", required=True,
+                        help="MDP .npz: transitions (S,A,S), gamma, optional terminal (S,)")
+    sample.add_argument("--demos", required=True,
+                        help="demonstrations .npz: states (N,), actions (N,), optional episode")
+    sample.add_argument("--out", required=True, help="posterior file to write (.nc)")
+    sample.add_argument(
+        "--method", choices=list(METHODS), default="valuewalk",
+        help="; ".join(f"{name}: {entry[2]}" for name, entry in METHODS.items())
+        + ". All but AVRIL target the exact posterior; the ValueWalk options apply to "
+          "valuewalk only")
+    sample.add_argument("--checkpoint", default=None,
+                        help="checkpoint file (.npz) written while sampling; rerun the same "
+                             "command to resume after an interruption (default: OUT.ckpt.npz)")
+    _add_method_options(sample, default_alpha=None)
+    sample.set_defaults(handler=command_sample)
+
+    grid = commands.add_parser(
+        "gridworld", help="the paper's gridworld experiment (Figure 1)",
+        description="Build the WxW gridworld and Boltzmann demonstrations (alpha = 1 by "
+                    "default), sample the exact posterior and draw the figures into DIR.")
+    add_options(grid, GridworldConfig, required=("size",))
+    _add_method_options(grid, default_alpha=1.0)
+    grid.set_defaults(handler=command_gridworld)
+
+
+def _add_method_options(parser, default_alpha: float | None) -> None:
+    add_options(parser, ModelConfig, "model",
+                defaults=None if default_alpha is None else {"rationality": default_alpha})
+    add_options(parser, ValueWalkConfig, "ValueWalk (--method valuewalk)")
+    add_options(parser, ChainConfig, "chains (every method; AVRIL writes --chains x --samples "
+                                     "draws; PolicyWalk counts its own steps)")
+    add_options(parser, NUTSConfig, "NUTS (valuewalk, policywalk-hmc)")
+    add_options(parser, PolicyWalkConfig, "PolicyWalk (--method policywalk)")
+    add_options(parser, AvrilConfig, "AVRIL (--method avril|mb-avril)")
+
+
+def method_configs(args, method: str) -> MethodConfigs:
+    """The configs of every method from the parsed options; ValueWalk-only options are
+    refused for the other methods."""
+    from valuewalk.core.errors import InputError
+
+    valuewalk = config_from_args(ValueWalkConfig, args)
+    if method != "valuewalk" and valuewalk != ValueWalkConfig():
+        raise InputError(f"{method} samples the exact posterior: --policy, --no-jacobian, "
+                         "--preconditioner and --correction are ValueWalk options")
+    return MethodConfigs(
+        model=config_from_args(ModelConfig, args),
+        chains=config_from_args(ChainConfig, args),
+        valuewalk=valuewalk,
+        nuts=config_from_args(NUTSConfig, args),
+        policywalk=config_from_args(PolicyWalkConfig, args),
+        avril=config_from_args(AvrilConfig, args),
+    )
+
+
+def report(method: str, posterior, path) -> None:
+    """Print the summary, one line of sampler figures and the warnings of a written posterior."""
+    import pandas as pd
+
+    from valuewalk.core.diagnostics import reward_summary, sampler_warnings
+
+    print(f"method {method}")
+    with pd.option_context("display.max_rows", 60, "display.max_columns", 20,
+                           "display.width", 200):
+        print(reward_summary(posterior))
+    print(run_line(posterior))
+    for note in sampler_warnings(posterior):
+        print(f"valuewalk: warning: {note}", file=sys.stderr)
+    print(f"wrote {path}")
+
+
+def run_line(posterior) -> str:
+    """One line of timing and sampler statistics, by the method the file names."""
+    attrs = posterior.posterior.attrs
+    line = f"sampling time {attrs['sampling_time']:.1f} s"
+    stats = posterior.get("sample_stats")
+    if attrs["method"] in ("valuewalk", "policywalk-hmc"):
+        line += (f"; leapfrog steps per draw {float(stats['n_steps'].mean()):.1f}; "
+                 f"step size {float(stats['step_size'].mean()):.3g}; "
+                 f"divergences {int(stats['diverging'].sum())}")
+    elif attrs["method"] == "policywalk":
+        line += f"; acceptance rate {float(stats['acceptance_rate'].mean()):.3f}"
+    else:
+        line += f"; final loss {attrs.get('final_loss', float('nan')):.4g}"
+    return line
+
+
+def command_sample(args) -> None:
+    from valuewalk.core.errors import InputError
+    from valuewalk.tabular.io import load_demonstrations, load_mdp
+    from valuewalk.tabular.methods import sample_to_file
+
+    configs = method_configs(args, args.method)  # validates options before reading files
+    mdp = load_mdp(args.mdp)
+    demos = load_demonstrations(args.demos)
+    try:
+        demos.check_against(mdp.num_states, mdp.num_actions)
+    except InputError as error:
+        raise InputError(f"{args.demos} does not fit {args.mdp}: {error}") from None
+    if not args.out.endswith(".nc"):
+        raise InputError(f"--out must name a .nc file, got {args.out}")
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(out_dir):
+        raise InputError(f"output directory {out_dir} does not exist")
+    posterior = sample_to_file(args.method, mdp, demos, args.out, configs,
+                               checkpoint_path=args.checkpoint)
+    report(args.method, posterior, args.out)
+
+
+def command_gridworld(args) -> None:
+    from valuewalk.tabular.experiment import gridworld_experiment
+
+    config = config_from_args(GridworldConfig, args)
+    configs = method_configs(args, "valuewalk")
+    print(f"gridworld {config.size}x{config.size}: {config.num_pairs} demonstration pairs")
+    result = gridworld_experiment(config, configs, report=report)
+    table = result["ks_table"]
+    if table is not None:
+        import pandas as pd
+
+        with pd.option_context("display.max_rows", 200, "display.width", 200):
+            print("two-sample Kolmogorov-Smirnov tests per state, ValueWalk vs PolicyWalk draws "
+                  "(each thinned to its ESS):")
+            print(table.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+        print(f"smallest p-value {table['p_value'].min():.3g} over {len(table)} states")
+    for path in result["files"]:
+        if path.endswith((".png", ".csv")):
+            print(f"wrote {path}")

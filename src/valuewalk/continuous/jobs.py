@@ -1,0 +1,302 @@
+"""Continuous-control jobs: one method on one training set, evaluated; and sweeps of such jobs.
+
+A job (``valuewalk control run``) writes ``DIR/metrics.json`` (and, for ValueWalk,
+``DIR/posterior.nc``); a sweep (``valuewalk control sweep``) runs every (method, trajectories,
+split) job into its own directory, skips jobs whose ``metrics.json`` exists, and collects
+``results.csv`` and the figures. Jobs run in local processes, or on a Ray cluster when an
+address is given (Ray is an optional extra: ``pip install valuewalk[ray]``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from valuewalk.core.driver import ChainConfig
+from valuewalk.core.errors import InputError
+from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.core.options import option
+
+CONTROL_METHODS = ("valuewalk", "avril", "bc")
+SUCCESSOR_SETS = ("empirical", "simulator")
+APPRENTICES = ("median", "mean", "quantile")
+
+
+@dataclass(frozen=True)
+class JobConfig:
+    """One continuous-control job.
+
+    Attributes
+    ----------
+    env_id, method, demos_path, trajectories, split : what to fit on.
+    out_dir : where ``metrics.json`` (and ``posterior.nc``) go.
+    episodes : evaluation episodes of the apprentice (paper: 300).
+    seed : of the sampler / training and of the evaluation episodes.
+    chains : ValueWalk's chains and budget; None takes the environment's preset (the paper's
+        budgets, :func:`valuewalk.continuous.valuewalk.preset_chains`) with ``seed``.
+    nuts : ValueWalk's NUTS settings.
+    apprentice : ``median`` (the paper's), ``mean`` or ``quantile`` (risk-averse).
+    successors : ValueWalk's successor set, ``empirical`` (the strictly batch setting) or
+        ``simulator`` (every demonstrated state with every action, stepped in the simulator).
+    training_steps : Adam steps of BC / AVRIL (None: their defaults).
+    progress : show progress bars.
+    """
+
+    env_id: str = option(None, "gymnasium environment id (Box observations, Discrete actions)",
+                         flag="--env")
+    method: str = option(None, "method to fit", choices=CONTROL_METHODS)
+    demos_path: str = option(None, "demonstrations file (demos generate)", flag="--demos")
+    trajectories: int = option(None, "number of training trajectories")
+    split: int = option(0, "training split 0..4")
+    out_dir: str = option(None, "output directory", flag="--out")
+    episodes: int = option(300, "evaluation episodes of the apprentice")
+    seed: int = option(0, "random seed")
+    chains: ChainConfig | None = option(None, "ValueWalk chains", cli=False)
+    nuts: NUTSConfig = option(NUTSConfig(), "ValueWalk NUTS settings", cli=False)
+    apprentice: str = option(
+        "median", "greedy in the posterior median of Q (the paper's), the mean, or the 10%% "
+        "quantile (risk-averse)", choices=APPRENTICES)
+    successors: str = option(
+        "empirical", "the one recorded successor of each pair (the strictly batch setting), "
+        "or every demonstrated state with every action and successors from the simulator "
+        "(CartPole, Acrobot)", choices=SUCCESSOR_SETS)
+    training_steps: int | None = option(None, "Adam steps of BC / AVRIL (default: 10000)")
+    progress: bool = option(True, "hide progress bars", flag="--no-progress")
+
+    def __post_init__(self) -> None:
+        if self.method not in CONTROL_METHODS:
+            raise InputError(f"unknown method {self.method!r}; choose one of "
+                             f"{', '.join(CONTROL_METHODS)}")
+        if self.successors not in SUCCESSOR_SETS:
+            raise InputError(f"successors must be one of {', '.join(SUCCESSOR_SETS)}, "
+                             f"got {self.successors!r}")
+        if self.apprentice not in APPRENTICES:
+            raise InputError(f"apprentice must be one of {', '.join(APPRENTICES)}, "
+                             f"got {self.apprentice!r}")
+        if self.episodes < 1:
+            raise InputError(f"--episodes must be at least 1, got {self.episodes}")
+
+
+def run_job(config: JobConfig) -> dict:
+    """Fit, evaluate and write ``metrics.json``; returns the metrics."""
+    import gymnasium as gym
+
+    from valuewalk.continuous.apprentice import (
+        evaluate_policy,
+        greedy_action_fn,
+        held_out_metrics,
+        posterior_q_fn,
+        predictive_probabilities_fn,
+    )
+    from valuewalk.continuous.data import load_transitions, training_and_test
+
+    data = load_transitions(config.demos_path)
+    train, test = training_and_test(data, config.trajectories, config.split)
+    try:
+        env = gym.make(config.env_id)
+    except Exception as error:  # gymnasium raises several types for unknown ids
+        raise InputError(f"cannot make environment {config.env_id!r}: "
+                         f"{type(error).__name__}") from None
+    if not isinstance(env.action_space, gym.spaces.Discrete) or not isinstance(
+            env.observation_space, gym.spaces.Box):
+        raise InputError(f"{config.env_id} must have Box observations and Discrete actions")
+    num_actions = int(env.action_space.n)
+    if env.observation_space.shape != (data.observation_dim,):
+        raise InputError(f"{config.demos_path} has {data.observation_dim}-dimensional "
+                         f"observations, {config.env_id} {env.observation_space.shape}")
+    env.close()
+    data.check_actions(num_actions)
+    os.makedirs(config.out_dir, exist_ok=True)
+    start = time.perf_counter()
+    extra = {}
+    if config.method == "valuewalk":
+        from valuewalk.continuous.valuewalk import (
+            preset_chains,
+            preset_for,
+            sample_continuous,
+            simulator_successor_set,
+        )
+        from valuewalk.core.results import save_posterior
+
+        preset = preset_for(config.env_id, train)
+        chains = config.chains or preset_chains(config.env_id, seed=config.seed,
+                                                progress=config.progress)
+        successors = (None if config.successors == "empirical" else
+                      simulator_successor_set(config.env_id, train, num_actions))
+        posterior, run = sample_continuous(
+            train, num_actions, preset.model, chains, config.nuts,
+            checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
+            extra_attrs={"env_id": config.env_id, "trajectories": config.trajectories,
+                         "split": config.split}, successors=successors)
+        save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
+        posterior_q = posterior_q_fn(run.target.q_values_fn, run.target.unravel, run.theta)
+        act = greedy_action_fn(posterior_q, config.apprentice)
+        probabilities = predictive_probabilities_fn(posterior_q, preset.model.rationality)
+        stats = posterior.sample_stats
+        from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
+
+        extra = {"min_bulk_ess_reward": min_bulk_ess(posterior),
+                 "max_rhat_reward": max_rhat(posterior),
+                 "leapfrog_per_draw": float(stats["n_steps"].mean()),
+                 "divergences": int(stats["diverging"].sum()),
+                 "num_warmup": chains.num_warmup, "num_samples": chains.num_samples,
+                 "num_chains": chains.num_chains, "max_tree_depth": config.nuts.max_tree_depth,
+                 "successors": config.successors}
+    else:
+        import jax.numpy as jnp
+
+        from valuewalk.continuous import imitation
+
+        defaults = imitation.BC_CONFIG if config.method == "bc" else imitation.AVRIL_CONFIG
+        training = dataclasses.replace(
+            defaults, seed=config.seed,
+            num_steps=config.training_steps or defaults.num_steps)
+        fit = imitation.fit_bc if config.method == "bc" else imitation.fit_avril
+        probabilities, losses, *_ = fit(train, num_actions, training)
+
+        def act(observations):
+            return np.asarray(jnp.argmax(probabilities(jnp.asarray(observations)), axis=-1))
+
+        extra = {"final_loss": float(losses[-1]), "training_steps": training.num_steps}
+    fit_seconds = time.perf_counter() - start
+    returns = evaluate_policy(config.env_id, act, config.episodes, config.seed, config.progress)
+    metrics = {
+        "env_id": config.env_id, "method": config.method, "trajectories": config.trajectories,
+        "split": config.split, "seed": config.seed,
+        "mean_return": float(returns.mean()), "std_return": float(returns.std()),
+        "episodes": config.episodes,
+        **held_out_metrics(probabilities, test, seed=config.seed),
+        "wall_time_s": float(time.perf_counter() - start), "fit_time_s": float(fit_seconds),
+        "expert_train_return": float(train.returns.mean()),
+        **extra,
+    }
+    path = os.path.join(config.out_dir, "metrics.json")
+    with open(path + ".partial", "w") as handle:
+        json.dump(metrics, handle, indent=2)
+    os.replace(path + ".partial", path)
+    return metrics
+
+
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """One line at once for a ``HOST:PORT`` nobody listens on (Ray itself retries for minutes)."""
+    import socket
+
+    if address == "auto" or ":" not in address:
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except (OSError, ValueError) as error:
+        raise InputError(f"cannot connect to the Ray cluster at {address}: "
+                         f"{type(error).__name__}") from None
+
+
+def run_job_in_worker(config: JobConfig) -> dict:
+    """:func:`run_job` in a fresh worker process: 64-bit floats on first, as the CLI does."""
+    from valuewalk.core.precision import enable_x64
+
+    enable_x64()
+    return run_job(config)
+
+
+def job_directory(out_dir: str, method: str, trajectories: int, split: int) -> str:
+    return os.path.join(out_dir, f"{method}_n{trajectories}_split{split}")
+
+
+def sweep(base: JobConfig, methods: list[str], trajectories: list[int], splits: int,
+          ray_address: str | None = None, max_workers: int = 1) -> list[dict]:
+    """Run every job not yet finished, then collect ``results.csv`` and the figures.
+
+    Jobs run in ``max_workers`` local processes (default one: NUTS already uses both cores of
+    the machines this was written on), or as Ray tasks on the cluster at ``ray_address``.
+    """
+    from valuewalk.continuous.data import load_transitions, paper_splits
+
+    _, split_episodes = paper_splits(load_transitions(base.demos_path))
+    if splits > len(split_episodes):
+        raise InputError(f"--splits must be at most {len(split_episodes)}, got {splits}")
+    shortest = min(len(episodes) for episodes in split_episodes[:splits])
+    if max(trajectories) > shortest:
+        raise InputError(f"--trajectories up to {max(trajectories)} but the shortest split has "
+                         f"{shortest} trajectories")
+    jobs = []  # split-major, so that a sweep stopped early leaves whole splits
+    for split in range(splits):
+        for count in trajectories:
+            for method in methods:
+                directory = job_directory(base.out_dir, method, count, split)
+                if not os.path.exists(os.path.join(directory, "metrics.json")):
+                    jobs.append(dataclasses.replace(base, method=method, trajectories=count,
+                                                    split=split, out_dir=directory))
+    print(f"{len(jobs)} job(s) to run, "
+          f"{len(methods) * len(trajectories) * splits - len(jobs)} already finished")
+    if ray_address is not None and jobs:
+        try:
+            import ray
+        except ImportError:
+            raise InputError("--ray-address needs Ray: pip install 'valuewalk[ray]'") from None
+        _check_reachable(ray_address)
+        try:
+            ray.init(address=ray_address, logging_level="ERROR", log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as error:
+            raise InputError(f"cannot connect to the Ray cluster at {ray_address}: "
+                             f"{str(error).splitlines()[0]}") from None
+        try:
+            remote = ray.remote(run_job_in_worker)
+            ray.get([remote.remote(job) for job in jobs])
+        finally:
+            ray.shutdown()
+    elif max_workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers) as pool:
+            list(pool.map(run_job_in_worker, jobs))
+    else:
+        for job in jobs:
+            print(f"running {job.out_dir}", flush=True)
+            run_job(job)
+    return collect(base.out_dir)
+
+
+def collect(out_dir: str) -> list[dict]:
+    """Read every ``metrics.json`` under ``out_dir`` into ``results.csv``; draw the figures."""
+    import pandas as pd
+
+    from valuewalk.continuous.plots import control_figures
+
+    rows = []
+    for name in sorted(os.listdir(out_dir)):
+        path = os.path.join(out_dir, name, "metrics.json")
+        if os.path.exists(path):
+            with open(path) as handle:
+                rows.append(json.load(handle))
+    if not rows:
+        raise InputError(f"no finished job under {out_dir}")
+    table = pd.DataFrame(rows)
+    for column in ("test_log_likelihood_ci", "predictive_entropy_ci"):
+        table[f"{column}_low"] = [v[0] for v in table[column]]
+        table[f"{column}_high"] = [v[1] for v in table[column]]
+    table = table.drop(columns=["test_log_likelihood_ci", "predictive_entropy_ci"])
+    table.to_csv(os.path.join(out_dir, "results.csv"), index=False)
+    random_returns = {env_id: random_policy_return(env_id) for env_id in table["env_id"].unique()}
+    control_figures(table, out_dir, random_returns)
+    return rows
+
+
+def random_policy_return(env_id: str, episodes: int = 100, seed: int = 0) -> float:
+    """Mean return of uniformly random actions (the figures' lower reference line)."""
+    import gymnasium as gym
+
+    from valuewalk.continuous.apprentice import evaluate_policy
+
+    rng = np.random.default_rng(seed)
+    env = gym.make(env_id)
+    num_actions = int(env.action_space.n)
+    env.close()
+    return float(evaluate_policy(env_id, lambda obs: rng.integers(num_actions, size=len(obs)),
+                                 episodes, seed, progress=False).mean())

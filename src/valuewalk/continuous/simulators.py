@@ -1,0 +1,71 @@
+"""Successors from a simulator whose state can be set: the model-based successor set.
+
+The paper's Section 3.2: when the environment can be queried, the rewards need not rest on the
+one successor each demonstration pair happened to have. Every demonstrated state is paired with
+every action, and each pair's successors are drawn from the simulator, started in that state.
+That needs the simulator's state from an observation, which gymnasium has no general API for;
+the environments whose observation determines their state are listed in ``STATE_FROM_OBSERVATION``
+(CartPole's observation is its state; Acrobot's holds cos and sin of the joint angles). Box2D
+environments (LunarLander) cannot be set and get a one-line error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from valuewalk.core.errors import InputError
+
+
+def _cartpole_state(observation: np.ndarray) -> np.ndarray:
+    return np.asarray(observation, dtype=np.float64)
+
+
+def _acrobot_state(observation: np.ndarray) -> np.ndarray:
+    cos1, sin1, cos2, sin2, velocity1, velocity2 = observation
+    return np.array([np.arctan2(sin1, cos1), np.arctan2(sin2, cos2), velocity1, velocity2])
+
+
+STATE_FROM_OBSERVATION: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    "CartPole-v1": _cartpole_state,
+    "Acrobot-v1": _acrobot_state,
+}
+
+
+def simulator_successors(env_id: str, observations: np.ndarray, num_actions: int,
+                         num_successors: int = 1, seed: int = 0,
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Step the simulator from every ``observation [N, d]`` with every action.
+
+    Returns ``(next_observations [N, A, K, d], terminated [N, A, K])`` for ``K =
+    num_successors`` draws each (identical for deterministic environments such as CartPole
+    and Acrobot with their default settings).
+    """
+    if env_id not in STATE_FROM_OBSERVATION:
+        raise InputError(f"the simulator successor set needs an environment whose state can be "
+                         f"set from an observation; valuewalk knows "
+                         f"{', '.join(STATE_FROM_OBSERVATION)}, not {env_id}")
+    if num_successors < 1:
+        raise InputError(f"successors per pair must be at least 1, got {num_successors}")
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    env.reset(seed=seed)
+    simulator = env.unwrapped
+    to_state = STATE_FROM_OBSERVATION[env_id]
+    size, dimension = observations.shape
+    next_observations = np.zeros((size, num_actions, num_successors, dimension))
+    terminated = np.zeros((size, num_actions, num_successors), bool)
+    for n in range(size):
+        state = to_state(observations[n])
+        for action in range(num_actions):
+            for k in range(num_successors):
+                simulator.state = state.copy()
+                if hasattr(simulator, "steps_beyond_terminated"):
+                    simulator.steps_beyond_terminated = None
+                observation, _, done, _, _ = simulator.step(action)
+                next_observations[n, action, k] = observation
+                terminated[n, action, k] = done
+    env.close()
+    return next_observations, terminated

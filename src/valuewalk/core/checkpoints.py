@@ -1,0 +1,118 @@
+"""Checkpoint files: atomic ``.npz`` writes, a key so a run resumes only its own file, and a lock
+so two runs never write the same file."""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+
+import numpy as np
+
+from valuewalk.core.errors import InputError
+
+
+def digest(*parts) -> str:
+    """Hash of ``parts``: arrays by their bytes, shape and dtype, anything else by ``repr``
+    (tuples, lists and dicts element by element, so arrays inside them count by value)."""
+    hasher = hashlib.sha256()
+
+    def update(part):
+        if isinstance(part, np.ndarray) or type(part).__module__.startswith("jax"):
+            array = np.asarray(part)
+            hasher.update(repr((array.shape, array.dtype.str)).encode())
+            hasher.update(np.ascontiguousarray(array).tobytes())
+        elif isinstance(part, (tuple, list)):
+            hasher.update(f"{type(part).__name__}[{len(part)}]".encode())
+            for item in part:
+                update(item)
+        elif isinstance(part, dict):
+            hasher.update(f"dict[{len(part)}]".encode())
+            for name in sorted(part, key=repr):
+                update(name)
+                update(part[name])
+        else:
+            hasher.update(repr(part).encode())
+
+    for part in parts:
+        update(part)
+    return hasher.hexdigest()
+
+
+def _temporary_name(path) -> str:
+    """A name of this process's own for a file being written (never the final name)."""
+    return f"{path}.partial.{os.getpid()}"
+
+
+def save_checkpoint(path: str | os.PathLike, key: str, **arrays) -> None:
+    """Write ``arrays`` and the key; a partial file never carries the final name."""
+    temporary = _temporary_name(path)
+    with open(temporary, "wb") as handle:
+        np.savez(handle, checkpoint_key=np.array(key), **arrays)
+    os.replace(temporary, path)
+
+
+def load_checkpoint(path: str | os.PathLike | None, key: str) -> dict | None:
+    """The arrays of the checkpoint at ``path``, or None when there is none.
+
+    Raises :class:`InputError` when the file was written by a run with another key.
+    """
+    if path is None or not os.path.exists(path):
+        return None
+    try:
+        with np.load(path) as data:
+            arrays = {name: data[name] for name in data.files}
+    except (OSError, ValueError, EOFError) as error:
+        raise InputError(f"cannot read checkpoint {path}: {type(error).__name__}") from None
+    if str(arrays.get("checkpoint_key")) != key:
+        raise InputError(
+            f"checkpoint {path} was written by a run with other settings; remove it to start over"
+        )
+    return arrays
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+@contextlib.contextmanager
+def held_lock(path: str | os.PathLike):
+    """Hold ``PATH.lock`` while the block runs; refuse if a live process holds it.
+
+    A lock left by a process that no longer exists (killed) is taken over. The same process
+    may hold a lock twice (nested calls); only the outer one removes it.
+    """
+    lock = f"{path}.lock"
+    for _ in range(2):
+        try:
+            descriptor = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                with open(lock) as handle:
+                    owner = int(handle.read().strip() or 0)
+            except (OSError, ValueError):
+                owner = 0
+            if owner == os.getpid():
+                yield
+                return
+            if owner and _process_alive(owner):
+                raise InputError(f"another run (process {owner}) is writing {path}; wait for it "
+                                 f"to finish or choose another output") from None
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(lock)  # stale: its process is gone
+            continue
+        with os.fdopen(descriptor, "w") as handle:
+            handle.write(str(os.getpid()))
+        try:
+            yield
+        finally:
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(lock)
+        return
+    raise InputError(f"cannot take the lock {lock}")

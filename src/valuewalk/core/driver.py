@@ -1,0 +1,269 @@
+"""The one driver: runs any :class:`~valuewalk.core.kernels.Kernel` over chains.
+
+Warmup (the kernel's own, or discarded steps) with a live progress bar, then draws in chunks:
+each chunk is one compiled ``lax.scan`` over the chains (``vmap``, or one after another for
+kernels that ask for it), with progress and a checkpoint between chunks. What a kernel reports
+is recorded by name: ``position`` and every field of its Info.
+
+Random keys
+-----------
+``warmup_key, sampling_key = split(key(seed))``. Chain ``c`` warms up with
+``split(warmup_key, C)[c]`` (a kernel without warmup: discarded step ``i`` uses
+``split(fold_in(warmup_key, i), C)[c]``), and draw ``i`` of chain ``c`` uses
+``split(fold_in(sampling_key, i), C)[c]``. The draws therefore do not depend on the chunk size,
+and a run that is interrupted and resumed from its checkpoint gives the same draws as one that
+was not.
+
+Checkpoints
+-----------
+Written after every chunk (atomically): the chains' states, the tuned parameters and the
+records so far, under a key that digests the target's fingerprint, the kernel's name and
+settings, and every driver setting that changes the draws. A checkpoint with another key is
+refused with one line; a second run on a checkpoint that a live run holds is refused (a lock).
+A larger ``num_samples`` than the checkpoint holds extends the chains.
+
+Chains are ``vmap``-ed on one device rather than split across forced host devices with ``pmap``:
+on the 2-core machines this was written on, ``pmap`` starved XLA's small CPU thread pool.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from valuewalk.core.checkpoints import digest, held_lock, load_checkpoint, save_checkpoint
+from valuewalk.core.errors import InputError
+from valuewalk.core.kernels import Kernel
+from valuewalk.core.options import option
+
+
+@dataclass(frozen=True)
+class ChainConfig:
+    """How many chains and draws, and how the run is driven.
+
+    Attributes
+    ----------
+    num_chains : independent chains, each with its own warmup.
+    num_warmup : warmup iterations per chain (discarded).
+    num_samples : kept draws per chain.
+    seed : everything random derives from it.
+    chunk_size : draws per compiled call; progress and checkpoints happen between chunks (the
+        draws do not depend on it).
+    progress : show progress bars.
+    """
+
+    num_chains: int = option(4, "number of chains", flag="--chains")
+    num_warmup: int = option(1000, "warmup iterations per chain", flag="--warmup")
+    num_samples: int = option(1000, "kept draws per chain", flag="--samples")
+    seed: int = option(0, "random seed")
+    chunk_size: int = option(100, "draws per compiled call", cli=False)
+    progress: bool = option(True, "hide progress bars", flag="--no-progress")
+
+    def __post_init__(self) -> None:
+        for name, label in (("num_chains", "chains"), ("num_samples", "samples"),
+                            ("chunk_size", "chunk size")):
+            if int(getattr(self, name)) < 1:
+                raise InputError(f"{label} must be at least 1")
+        if self.num_warmup < 0:
+            raise InputError("warmup must be non-negative")
+
+
+class ChainRun(NamedTuple):
+    """Draws and what the kernel reported.
+
+    Attributes
+    ----------
+    draws : name -> [C, N, ...]: ``position`` and every field of the kernel's Info.
+    parameters : the kernel's tuned parameters, a pytree of [C, ...] arrays.
+    warmup_seconds, sampling_seconds : wall time, compilation included (summed over resumes).
+    """
+
+    draws: dict[str, np.ndarray]
+    parameters: Any
+    warmup_seconds: float
+    sampling_seconds: float
+
+
+def progress_bar(total: int, description: str, enabled: bool):
+    """A tqdm bar of ``total`` steps, or None when disabled."""
+    if not enabled or total <= 0:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=description, unit="it", leave=True)
+
+
+def checkpoint_key(kernel: Kernel, config: ChainConfig, shape: tuple, fingerprint: str) -> str:
+    """Digest of everything a resumed run must share with the first (not the sample count)."""
+    return digest(fingerprint, kernel.name, sorted(kernel.settings.items()), config.num_chains,
+                  config.num_warmup, config.seed, tuple(shape))
+
+
+def run_chains(
+    kernel: Kernel,
+    initial_positions: np.ndarray,
+    config: ChainConfig,
+    checkpoint_path: str | os.PathLike | None = None,
+    fingerprint: str = "",
+) -> ChainRun:
+    """Run ``config.num_chains`` chains of ``kernel`` from ``initial_positions [C, ...]``.
+
+    ``fingerprint`` names the target (data and model): a checkpoint written for another
+    fingerprint, kernel setting or driver setting is refused instead of resumed.
+    """
+    initial_positions = jnp.asarray(initial_positions)
+    if initial_positions.shape[0] != config.num_chains:
+        raise InputError(f"expected {config.num_chains} initial positions, got "
+                         f"{initial_positions.shape[0]}")
+    key = checkpoint_key(kernel, config, initial_positions.shape, fingerprint)
+    if checkpoint_path is None:
+        return _run(kernel, initial_positions, config, None, key)
+    with held_lock(checkpoint_path):
+        return _run(kernel, initial_positions, config, checkpoint_path, key)
+
+
+def _map_chains(kernel: Kernel, fn: Callable) -> Callable:
+    if kernel.chain_map == "sequential":
+        return jax.jit(lambda *args: jax.lax.map(lambda xs: fn(*xs), args))
+    return jax.jit(jax.vmap(fn))
+
+
+def _chain_keys(base_key, first: int, count: int, num_chains: int):
+    """[C, count] keys of draws first .. first + count - 1 (one key per draw index)."""
+    draw_keys = jax.vmap(lambda i: jax.random.fold_in(base_key, i))(
+        jnp.arange(first, first + count))
+    return jnp.swapaxes(jax.vmap(lambda k: jax.random.split(k, num_chains))(draw_keys), 0, 1)
+
+
+def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path, key) -> ChainRun:
+    num_chains = config.num_chains
+    warmup_key, sampling_key = jax.random.split(jax.random.key(config.seed))
+    init_chains = _map_chains(kernel, kernel.init)
+
+    def chunk_one(state, keys, active, parameters):
+        """``len(keys)`` steps; steps where ``active`` is False leave the state as it is."""
+
+        def one(state, inputs):
+            step_key, is_active = inputs
+            new_state, info = kernel.step(step_key, state, parameters)
+            state = jax.tree.map(lambda new, old: jnp.where(is_active, new, old), new_state, state)
+            return state, (kernel.position(state), info)
+
+        return jax.lax.scan(one, state, (keys, active))
+
+    chunk_chains = _map_chains(kernel, chunk_one)
+    chunk = min(config.chunk_size, config.num_samples)
+
+    def run_chunk(states, base_key, first, size, parameters):
+        # Keys for a whole chunk keep one compiled shape; steps past ``size`` change nothing.
+        keys = _chain_keys(base_key, first, chunk, num_chains)
+        active = jnp.broadcast_to(jnp.arange(chunk) < size, (num_chains, chunk))
+        return chunk_chains(states, keys, active, parameters)
+
+    resumed = load_checkpoint(checkpoint_path, key)
+    start = time.perf_counter()
+    if resumed is not None:
+        states = _unflatten(jax.eval_shape(init_chains, initial_positions), resumed, "state")
+        parameters = _unflatten(_default_parameters(kernel, initial_positions), resumed,
+                                "parameter")
+        warmup_seconds = float(resumed["warmup_seconds"])
+        previous_seconds = float(resumed["sampling_seconds"])
+        done = min(int(resumed["num_done"]), config.num_samples)
+        recorded = [{str(name): resumed[f"record_{name}"][:, :done]
+                     for name in resumed["record_names"]}]
+    else:
+        states, parameters = _warmup(kernel, initial_positions, config, warmup_key, init_chains,
+                                     run_chunk, chunk)
+        warmup_seconds = time.perf_counter() - start
+        previous_seconds, done, recorded = 0.0, 0, []
+
+    sample_start = time.perf_counter()
+    bar = progress_bar(config.num_samples, "sampling", config.progress)
+    if bar is not None and done:
+        bar.update(done)
+    while done < config.num_samples:
+        size = min(chunk, config.num_samples - done)
+        states, (positions, info) = run_chunk(states, sampling_key, done, size, parameters)
+        record = {"position": positions, **info._asdict()}
+        recorded.append({name: np.asarray(value)[:, :size] for name, value in record.items()})
+        done += size
+        if bar is not None:
+            bar.update(size)
+        if checkpoint_path is not None:
+            _save(checkpoint_path, key, states, parameters, recorded, done, warmup_seconds,
+                  previous_seconds + time.perf_counter() - sample_start)
+    if bar is not None:
+        bar.close()
+    sampling_seconds = previous_seconds + time.perf_counter() - sample_start
+    draws = _concatenate(recorded)
+    if checkpoint_path is not None:
+        _save(checkpoint_path, key, states, parameters, recorded, done, warmup_seconds,
+              sampling_seconds)
+    return ChainRun(draws, jax.tree.map(np.asarray, parameters), warmup_seconds,
+                    sampling_seconds)
+
+
+def _default_parameters(kernel: Kernel, initial_positions):
+    return jax.vmap(kernel.default_parameters)(initial_positions)
+
+
+def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk):
+    """(states, parameters) after ``config.num_warmup`` iterations per chain."""
+    num_chains, num_warmup = config.num_chains, config.num_warmup
+    parameters = _default_parameters(kernel, initial_positions)
+    bar = progress_bar(num_warmup, "warmup", config.progress)
+    if num_warmup == 0:
+        return init_chains(initial_positions), parameters
+    if kernel.warmup is not None:
+
+        def tick():
+            if bar is not None:
+                bar.update(1)
+
+        warm = _map_chains(kernel, lambda rng_key, position: kernel.warmup(
+            rng_key, position, num_warmup, tick))
+        positions, parameters = warm(jax.random.split(warmup_key, num_chains), initial_positions)
+        states = init_chains(jnp.asarray(np.asarray(positions)))
+    else:
+        states = init_chains(initial_positions)
+        for first in range(0, num_warmup, chunk):
+            size = min(chunk, num_warmup - first)
+            states, _ = run_chunk(states, warmup_key, first, size, parameters)
+            if bar is not None:
+                bar.update(size)
+    if bar is not None:
+        bar.close()
+    return states, parameters
+
+
+def _concatenate(recorded: list[dict]) -> dict[str, np.ndarray]:
+    return {name: np.concatenate([r[name] for r in recorded], axis=1) for name in recorded[0]}
+
+
+def _save(path, key, states, parameters, recorded, done, warmup_seconds, sampling_seconds):
+    draws = _concatenate(recorded)
+    state_leaves = jax.tree.leaves(states)
+    parameter_leaves = jax.tree.leaves(parameters)
+    save_checkpoint(
+        path, key, num_done=done, warmup_seconds=warmup_seconds,
+        sampling_seconds=sampling_seconds, record_names=np.array(list(draws)),
+        **{f"state_{i}": np.asarray(leaf) for i, leaf in enumerate(state_leaves)},
+        **{f"parameter_{i}": np.asarray(leaf) for i, leaf in enumerate(parameter_leaves)},
+        **{f"record_{name}": value for name, value in draws.items()},
+    )
+
+
+def _unflatten(like, arrays: dict, prefix: str):
+    """The pytree shaped like ``like`` (arrays or shape structs) from ``prefix_i`` arrays."""
+    leaves, structure = jax.tree.flatten(like)
+    if any(f"{prefix}_{i}" not in arrays for i in range(len(leaves))):
+        raise InputError(f"checkpoint lacks the sampler's {prefix}; remove it to start over")
+    return jax.tree.unflatten(structure, [
+        jnp.asarray(arrays[f"{prefix}_{i}"], dtype=leaf.dtype) for i, leaf in enumerate(leaves)])

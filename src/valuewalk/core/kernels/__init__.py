@@ -1,0 +1,74 @@
+"""Samplers in the one shape the driver runs (:mod:`valuewalk.core.driver`), and their registry.
+
+A kernel is a :class:`Kernel`: pure functions of one chain, in the shape BlackJAX uses
+(``init``, ``step``, a State and an Info NamedTuple), plus an optional warmup that tunes the
+step's parameters. The driver maps them over chains, records ``position(state)`` and every Info
+field by name, and checkpoints the states.
+
+``KERNELS`` names the samplers that take any log density (``logdensity_fn``); the CLI's
+``--sampler`` choices read it. Adding one is a module with a ``build_kernel(logdensity_fn,
+config, ...)`` function and its name here. Model-specific chains (PolicyWalk, whose state
+carries a solved MDP) are kernels too and run through the same driver, but are built by their
+own module, since they take an MDP rather than a density.
+
+This module imports nothing heavy, so the CLI can read the registry before loading JAX.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+# name -> (module, config class name): each module has build_kernel(logdensity_fn, config, ...).
+KERNELS = {
+    "nuts": ("valuewalk.core.kernels.nuts", "NUTSConfig"),
+}
+
+
+class Kernel(NamedTuple):
+    """A sampler as the driver runs it; every function acts on one chain.
+
+    Attributes
+    ----------
+    name : the kernel's name (enters checkpoint keys).
+    settings : everything besides the target that changes the draws (checkpoint keys).
+    init : position -> state.
+    step : (rng_key, state, parameters) -> (state, info), info a NamedTuple of arrays.
+    position : state -> the array recorded as ``position`` at every draw.
+    warmup : (rng_key, position, num_steps, tick) -> (state, parameters), or None. ``tick`` is a
+        host function to call once per warmup step (``jax.debug.callback(tick)``) for live
+        progress. None: the driver runs ``num_warmup`` discarded steps of ``step`` with
+        ``default_parameters``.
+    default_parameters : position -> parameters, used without warmup.
+    chain_map : ``"vmap"`` (default) or ``"sequential"`` (``lax.map``: for chains whose step
+        branches, where ``vmap`` turns every branch into work for all chains).
+    """
+
+    name: str
+    settings: dict
+    init: Callable[[Any], Any]
+    step: Callable[[Any, Any, Any], tuple[Any, Any]]
+    position: Callable[[Any], Any]
+    warmup: Callable[[Any, Any, int, Callable[[], None]], tuple[Any, Any]] | None
+    default_parameters: Callable[[Any], Any]
+    chain_map: str = "vmap"
+
+
+def kernel_config_class(name: str):
+    """The config dataclass of the registered kernel ``name``."""
+    import importlib
+
+    module, config_name = KERNELS[name]
+    return getattr(importlib.import_module(module), config_name)
+
+
+def build_kernel(name: str, logdensity_fn: Callable, config: Any = None, **options) -> Kernel:
+    """Build the registered kernel ``name`` on ``logdensity_fn`` (flat position -> scalar)."""
+    import importlib
+
+    from valuewalk.core.errors import InputError
+
+    if name not in KERNELS:
+        raise InputError(f"unknown sampler {name!r}; choose one of {', '.join(KERNELS)}")
+    module = importlib.import_module(KERNELS[name][0])
+    return module.build_kernel(logdensity_fn, config, **options)

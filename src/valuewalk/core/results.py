@@ -1,0 +1,85 @@
+"""One results object per run: an ArviZ InferenceData with draws, sampler statistics, metadata.
+
+``posterior`` holds the draws; ``sample_stats`` what the kernel recorded per draw (by name);
+``posterior.attrs`` the ``method``, the configuration (JSON), ``seed``, package versions and
+``sampling_time`` (seconds of set-up, warmup and sampling, compilation included), with
+``warmup_time`` and ``draw_time`` apart.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from dataclasses import asdict
+from importlib.metadata import PackageNotFoundError, version
+
+import numpy as np
+
+from valuewalk.core.errors import InputError
+
+_PACKAGES = ("valuewalk", "jax", "jaxlib", "blackjax", "arviz", "numpy")
+
+
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for name in _PACKAGES:
+        try:
+            versions[name] = version(name)
+        except PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def sample_stats_of(draws: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Every recorded array but the position, integers as int64."""
+    return {name: value.astype(np.int64) if np.issubdtype(value.dtype, np.integer) else value
+            for name, value in draws.items() if name != "position"}
+
+
+def inference_data(posterior: dict, dims: dict, *, sample_stats: dict | None, method: str,
+                   configs: dict, seed: int, warmup_seconds: float, draw_seconds: float,
+                   extra_attrs: dict | None = None):
+    """Assemble the InferenceData of one run.
+
+    Parameters
+    ----------
+    posterior : name -> [C, N, ...] draws; dims : name -> dimension names after (chain, draw).
+    sample_stats : name -> [C, N] per-draw statistics, or None.
+    configs : name -> dataclass, stored as JSON in the attrs.
+    """
+    import arviz as az
+
+    data = az.from_dict(posterior=posterior, sample_stats=sample_stats or None, dims=dims)
+    data.posterior.attrs.update({
+        "method": method,
+        "sampling_time": float(warmup_seconds + draw_seconds),
+        "warmup_time": float(warmup_seconds),
+        "draw_time": float(draw_seconds),
+        "configuration": json.dumps({k: asdict(v) for k, v in configs.items()}),
+        "package_versions": json.dumps(package_versions()),
+        "seed": int(seed),
+        **(extra_attrs or {}),
+    })
+    return data
+
+
+def save_posterior(path: str | os.PathLike, data) -> None:
+    """Write ``data`` atomically (a partial file never carries the final name)."""
+    temporary = f"{path}.partial.{os.getpid()}"
+    data.to_netcdf(temporary)
+    os.replace(temporary, path)
+
+
+def load_posterior(path: str | os.PathLike):
+    import arviz as az
+
+    if not os.path.exists(path):
+        raise InputError(f"posterior file {path} does not exist")
+    try:
+        data = az.from_netcdf(path)
+    except Exception as error:  # netCDF/HDF5 raise many types; all mean "not a posterior file"
+        raise InputError(f"cannot read posterior file {path}: {type(error).__name__}") from None
+    if "posterior" not in data.groups() or "reward" not in data.posterior:
+        raise InputError(f"posterior file {path} has no posterior reward")
+    return data

@@ -1,0 +1,41 @@
+"""Generated sections of hand-written Markdown files (``benchmarks/RESULTS.md``, experiment
+READMEs): a script rewrites only the text between its own markers.
+
+    <!-- begin NAME -->
+    ...generated...
+    <!-- end NAME -->
+
+Text outside the markers is never touched. A file without the markers gets the section
+appended at its end.
+"""
+
+from __future__ import annotations
+
+import os
+
+from valuewalk.core.errors import InputError
+
+
+def markers(name: str) -> tuple[str, str]:
+    return f"<!-- begin {name} -->", f"<!-- end {name} -->"
+
+
+def replace_section(document: str, name: str, text: str) -> str:
+    """``document`` with the section ``name`` replaced by ``text`` (or appended)."""
+    begin, end = markers(name)
+    body = f"{begin}\n{text.rstrip()}\n{end}"
+    if begin not in document:
+        return document.rstrip() + ("\n\n" if document.strip() else "") + body + "\n"
+    before, rest = document.split(begin, 1)
+    if end not in rest:
+        raise InputError(f"section {name!r} has a begin marker but no end marker")
+    return before + body + rest.split(end, 1)[1]
+
+
+def write_section(path: str | os.PathLike, name: str, text: str) -> None:
+    """Rewrite section ``name`` of the file at ``path`` (atomically)."""
+    document = open(path).read() if os.path.exists(path) else ""
+    temporary = f"{path}.partial.{os.getpid()}"
+    with open(temporary, "w") as handle:
+        handle.write(replace_section(document, name, text))
+    os.replace(temporary, path)

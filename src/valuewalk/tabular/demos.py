@@ -1,0 +1,93 @@
+"""Tabular demonstrations: (state, action) pairs, validated on construction."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from valuewalk.core.errors import InputError, ValueWalkWarning
+
+
+def _as_index_array(values, name: str) -> np.ndarray:
+    array = np.asarray(values)
+    if array.ndim != 1:
+        raise InputError(f"{name} must be one-dimensional, got shape {array.shape}")
+    if array.dtype == bool or not np.issubdtype(array.dtype, np.number):
+        raise InputError(f"{name} must hold integers, got dtype {array.dtype}")
+    if not np.issubdtype(array.dtype, np.integer):
+        if not np.all(np.isfinite(array)):
+            raise InputError(f"{name} contains NaN or infinite values")
+        if not np.all(array == np.round(array)):
+            raise InputError(f"{name} must hold integers, found non-integer values")
+    return array.astype(np.int64)
+
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """Expert (state, action) pairs.
+
+    Attributes
+    ----------
+    states : int array [N]
+    actions : int array [N]
+    episode : int array [N], optional episode index of each pair.
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    episode: np.ndarray | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        states = _as_index_array(self.states, "states")
+        actions = _as_index_array(self.actions, "actions")
+        if states.shape != actions.shape:
+            raise InputError(
+                f"states and actions differ in length: {states.shape[0]} vs {actions.shape[0]}"
+            )
+        if states.shape[0] == 0:
+            raise InputError("demonstrations are empty")
+        episode = None
+        if self.episode is not None:
+            episode = _as_index_array(self.episode, "episode")
+            if episode.shape != states.shape:
+                raise InputError(
+                    f"episode has length {episode.shape[0]}, states has {states.shape[0]}"
+                )
+        object.__setattr__(self, "states", states)
+        object.__setattr__(self, "actions", actions)
+        object.__setattr__(self, "episode", episode)
+
+    def __len__(self) -> int:
+        return int(self.states.shape[0])
+
+    def check_against(self, num_states: int, num_actions: int) -> None:
+        """Raise :class:`InputError` when an index is out of range for the MDP."""
+        for name, values, bound in (
+            ("state", self.states, num_states),
+            ("action", self.actions, num_actions),
+        ):
+            bad = (values < 0) | (values >= bound)
+            if np.any(bad):
+                raise InputError(
+                    f"{name} index {values[bad][0]} out of range [0, {bound}) "
+                    f"(MDP has {num_states} states and {num_actions} actions)"
+                )
+
+    def counts(self, num_states: int, num_actions: int, terminal: np.ndarray) -> np.ndarray:
+        """``[S, A]`` number of demonstrated pairs; pairs in terminal states are dropped (with a
+        warning).
+
+        The Boltzmann likelihood depends on the data only through these counts.
+        """
+        self.check_against(num_states, num_actions)
+        in_terminal = terminal[self.states]
+        if np.any(in_terminal):
+            warnings.warn(
+                f"ignoring {int(in_terminal.sum())} demonstration pair(s) in terminal states",
+                ValueWalkWarning, stacklevel=2,
+            )
+        counts = np.zeros((num_states, num_actions))
+        np.add.at(counts, (self.states[~in_terminal], self.actions[~in_terminal]), 1.0)
+        return counts

@@ -1,0 +1,95 @@
+"""The paper's gridworld experiment (Figure 1): files, posteriors, figures and the KS table."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from valuewalk.core.errors import InputError
+from valuewalk.core.options import option
+from valuewalk.tabular.methods import MethodConfigs, sample_to_file
+
+COMPARED_METHODS = ("policywalk", "avril", "mb-avril")
+
+
+@dataclass(frozen=True)
+class GridworldConfig:
+    """The gridworld run.
+
+    Attributes
+    ----------
+    size : grid width = height.
+    out_dir : output directory.
+    num_pairs : demonstration pairs from a Boltzmann expert (the model's rationality).
+    demo_seed : seed of the demonstrations.
+    compare : also run PolicyWalk (uniform proposal), AVRIL and MB-AVRIL.
+    """
+
+    size: int = option(None, "grid width = height (3, 6, 12, ...)")
+    out_dir: str = option("out", "output directory", flag="--out")
+    num_pairs: int = option(50, "number of demonstration pairs", flag="--pairs")
+    demo_seed: int = option(0, "seed of the demonstrations")
+    compare: bool = option(
+        False, "also run PolicyWalk, AVRIL and MB-AVRIL: Figure 1 complete (ValueWalk "
+        "histograms with the AVRIL and MB-AVRIL densities) and a table of per-state "
+        "Kolmogorov-Smirnov tests, ValueWalk vs PolicyWalk. PolicyWalk runs with --pw-proposal "
+        "uniform here: grid draws lie on a lattice of step delta, which a KS test on thousands "
+        "of draws detects even though the moments agree")
+
+    def __post_init__(self) -> None:
+        if self.size is None or self.size < 2:
+            raise InputError(f"--size must be at least 2, got {self.size}")
+        if self.num_pairs < 1:
+            raise InputError(f"--pairs must be at least 1, got {self.num_pairs}")
+
+
+def gridworld_experiment(config: GridworldConfig, configs: MethodConfigs = MethodConfigs(),
+                         report: Callable | None = None) -> dict:
+    """Run the experiment into ``config.out_dir``.
+
+    ``report(method, posterior, path)`` is called after each posterior is written. Returns
+    ``{"posteriors": method -> InferenceData, "files": [paths written], "ks_table": DataFrame
+    or None}``.
+    """
+    from valuewalk.tabular import plots
+    from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
+    from valuewalk.tabular.io import save_demonstrations, save_mdp
+
+    os.makedirs(config.out_dir, exist_ok=True)
+    mdp, true_reward = gridworld(config.size)
+    demos = boltzmann_demonstrations(mdp, true_reward, config.num_pairs,
+                                     configs.model.rationality, seed=config.demo_seed)
+    prefix = os.path.join(config.out_dir, f"gridworld{config.size}")
+    files = [f"{prefix}_mdp.npz", f"{prefix}_demos.npz"]
+    save_mdp(files[0], mdp)
+    save_demonstrations(files[1], demos)
+
+    def run(method: str, method_configs: MethodConfigs):
+        path = f"{prefix}_posterior.nc" if method == "valuewalk" else \
+            f"{prefix}_{method}_posterior.nc"
+        posterior = sample_to_file(method, mdp, demos, path, method_configs)
+        files.append(path)
+        if report is not None:
+            report(method, posterior, path)
+        return posterior
+
+    posteriors = {"valuewalk": run("valuewalk", configs)}
+    files += plots.gridworld_figures(posteriors["valuewalk"], true_reward, config.size, demos,
+                                     prefix)
+    table = None
+    if config.compare:
+        from valuewalk.core.diagnostics import ks_table
+
+        continuous = dataclasses.replace(
+            configs, policywalk=dataclasses.replace(configs.policywalk, proposal="uniform"))
+        for method in COMPARED_METHODS:
+            posteriors[method] = run(method, continuous)
+        table = ks_table(posteriors["valuewalk"], posteriors["policywalk"])
+        table_path = f"{prefix}_ks_valuewalk_vs_policywalk.csv"
+        table.to_csv(table_path, index=False)
+        others = {method: posteriors[method] for method in COMPARED_METHODS}
+        files += [table_path, plots.comparison_figure(
+            posteriors["valuewalk"], others, config.size, f"{prefix}_compare.png", true_reward)]
+    return {"posteriors": posteriors, "files": files, "ks_table": table, "demos": demos}

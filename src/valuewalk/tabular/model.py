@@ -1,0 +1,118 @@
+"""The model every tabular method shares: reward type, Boltzmann rationality, reward prior.
+
+``log p(R | D) = log p(R) + sum_n log softmax(rationality Q*_R(s_n, .))[a_n] + const``. ValueWalk,
+PolicyWalk, PolicyWalk-HMC and AVRIL all read a :class:`ModelConfig`; their own options are
+separate dataclasses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from valuewalk.core.checkpoints import digest
+from valuewalk.core.errors import InputError
+from valuewalk.core.options import option
+from valuewalk.tabular.demos import Demonstrations
+from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.priors import RewardLogPrior, make_prior
+
+RewardType = Literal["state", "state-action"]
+REWARD_TYPES = ("state", "state-action")
+PRIORS = ("normal", "laplace")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """What posterior every tabular method targets.
+
+    Attributes
+    ----------
+    reward_type : ``"state"`` (rewards R [S]) or ``"state-action"`` (R [S, A]).
+    rationality : alpha > 0 of the Boltzmann expert, ``P[a|s] ∝ exp(alpha Q*(s, a))``.
+    prior, prior_mean, prior_std : independent ``normal`` or ``laplace`` prior per reward entry.
+    """
+
+    reward_type: RewardType = option(
+        "state", "state-only rewards R[S] (ValueWalk's chain over V[S]) or R[S,A] (chain over "
+        "Q[S,A])", flag="--reward", choices=REWARD_TYPES)
+    rationality: float = option(
+        3.0, "expert rationality alpha in P[a|s] ∝ exp(alpha Q*(s,a))", flag="--alpha")
+    prior: str = option("normal", "independent prior on every reward entry", choices=PRIORS)
+    prior_mean: float = option(0.0, "prior mean")
+    prior_std: float = option(10.0, "prior standard deviation")
+
+    def __post_init__(self) -> None:
+        if self.reward_type not in REWARD_TYPES:
+            raise InputError(f"reward type must be state or state-action, got {self.reward_type!r}")
+        if not (math.isfinite(self.rationality) and self.rationality > 0):
+            raise InputError(f"alpha must be positive and finite, got {self.rationality}")
+        make_prior(self.prior, self.prior_mean, self.prior_std)  # validates
+
+    def reward_shape(self, mdp: TabularMDP) -> tuple[int, ...]:
+        return ((mdp.num_states,) if self.reward_type == "state"
+                else (mdp.num_states, mdp.num_actions))
+
+
+def log_prior_of(model: ModelConfig, log_prior: RewardLogPrior | None = None) -> RewardLogPrior:
+    """The user's ``log_prior`` when given, else the configured one."""
+    return log_prior or make_prior(model.prior, model.prior_mean, model.prior_std)
+
+
+def demonstration_counts(mdp: TabularMDP, demos: Demonstrations) -> jax.Array:
+    """``[S, A]`` counts of the demonstrated pairs outside terminal states."""
+    counts = jnp.asarray(demos.counts(mdp.num_states, mdp.num_actions, mdp.terminal))
+    if float(counts.sum()) == 0:
+        raise InputError("no demonstration pair left outside terminal states")
+    return counts
+
+
+def boltzmann_log_likelihood_fn(mdp: TabularMDP, demos: Demonstrations, model: ModelConfig):
+    """``q_values [S, A] -> scalar``: ``sum_n log softmax(alpha Q(s_n, .))[a_n]``."""
+    counts = demonstration_counts(mdp, demos)
+    alpha = model.rationality
+
+    def log_likelihood(q_values: jax.Array) -> jax.Array:
+        return jnp.sum(counts * jax.nn.log_softmax(alpha * q_values, axis=-1))
+
+    return log_likelihood
+
+
+def log_posterior_fn(mdp, demos, model: ModelConfig, log_prior: RewardLogPrior | None = None):
+    """``(reward, q_values [S, A]) -> scalar``: prior of the reward plus Boltzmann likelihood."""
+    prior = log_prior_of(model, log_prior)
+    log_likelihood = boltzmann_log_likelihood_fn(mdp, demos, model)
+
+    def log_posterior(reward, q_values):
+        return prior(reward) + log_likelihood(q_values)
+
+    return log_posterior
+
+
+NUM_PRIOR_PROBES = 8
+
+
+def prior_probe_values(model: ModelConfig, mdp: TabularMDP,
+                       log_prior: RewardLogPrior | None) -> np.ndarray:
+    """The log prior at fixed probe rewards: a prior's identity for checkpoint keys.
+
+    Two priors that agree at these probes (drawn around the configured prior's scale from a
+    fixed seed) are taken for the same; any other user prior changes the key.
+    """
+    rng = np.random.default_rng(20240601)
+    shape = model.reward_shape(mdp)
+    probes = model.prior_mean + model.prior_std * rng.normal(size=(NUM_PRIOR_PROBES, *shape))
+    prior = log_prior_of(model, log_prior)
+    return np.array([float(prior(jnp.asarray(probe))) for probe in probes])
+
+
+def fingerprint(mdp: TabularMDP, demos: Demonstrations, model: ModelConfig,
+                log_prior: RewardLogPrior | None, *settings) -> str:
+    """Digest of the MDP, the demonstrations, the model, the prior's values and ``settings``."""
+    return digest(mdp.transitions, mdp.terminal, demos.states, demos.actions, mdp.discount,
+                  model, prior_probe_values(model, mdp, log_prior), *settings)

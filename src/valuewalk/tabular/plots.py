@@ -1,0 +1,142 @@
+"""Gridworld figures from saved posteriors; nothing here runs inference."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+MAX_PAIRWISE_STATES = 36
+
+
+def _draws(posterior) -> np.ndarray:
+    """``[draws, S]`` posterior reward draws, chains stacked."""
+    reward = posterior.posterior["reward"].values
+    return reward.reshape(-1, *reward.shape[2:])
+
+
+def true_reward_figure(reward: np.ndarray, size: int, path: str, demos=None) -> str:
+    """The true reward as a grid image, the demonstrated states marked."""
+    fig, ax = plt.subplots(figsize=(4, 4))
+    image = ax.imshow(reward.reshape(size, size), cmap="viridis")
+    fig.colorbar(image, ax=ax, shrink=0.8, label="reward")
+    if demos is not None:
+        visits = np.bincount(demos.states, minlength=size * size).reshape(size, size)
+        rows, cols = np.nonzero(visits)
+        ax.scatter(cols, rows, s=8 + 4 * visits[rows, cols], c="white", marker="o",
+                   edgecolors="black", linewidths=0.5, label="demonstrated")
+        ax.legend(loc="lower right", fontsize=7)
+    ax.set_title("true reward")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def reward_histograms(posterior, size: int, path: str,
+                      true_reward: np.ndarray | None = None) -> str:
+    """One histogram of posterior rewards per state, laid out as the grid, mean marked."""
+    draws = _draws(posterior)
+    low, high = np.percentile(draws, [0.5, 99.5])
+    bins = np.linspace(low, high, 40)
+    fig, axes = plt.subplots(size, size, figsize=(1.6 * size + 1, 1.3 * size + 1),
+                             sharex=True, squeeze=False)
+    for state in range(size * size):
+        ax = axes[state // size, state % size]
+        ax.hist(draws[:, state], bins=bins, color="tab:blue", alpha=0.8)
+        ax.axvline(draws[:, state].mean(), color="black", lw=1.2, label="posterior mean")
+        if true_reward is not None:
+            ax.axvline(true_reward[state], color="tab:red", lw=1, ls="--", label="true")
+        ax.set_yticks([])
+        ax.tick_params(labelsize=6)
+    axes[0, 0].legend(fontsize=5, loc="upper left")
+    fig.suptitle("posterior reward per state (ValueWalk, exact target)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def pairwise_histograms(posterior, path: str, max_states: int = MAX_PAIRWISE_STATES) -> str:
+    """2-D histograms of every pair of states (the appendix figure), first ``max_states`` states."""
+    draws = _draws(posterior)[:, :max_states]
+    num = draws.shape[1]
+    fig, axes = plt.subplots(num, num, figsize=(1.1 * num + 1, 1.1 * num + 1), squeeze=False)
+    for i in range(num):
+        for j in range(num):
+            ax = axes[i, j]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if i == j:
+                ax.hist(draws[:, i], bins=30, color="tab:blue")
+            else:
+                ax.hist2d(draws[:, j], draws[:, i], bins=30, cmap="Blues")
+            if j == 0:
+                ax.set_ylabel(str(i), fontsize=6)
+            if i == num - 1:
+                ax.set_xlabel(str(j), fontsize=6)
+    fig.suptitle("pairwise posterior of state rewards")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def comparison_figure(posterior, others: dict, size: int, path: str,
+                      true_reward: np.ndarray | None = None) -> str:
+    """Figure 1 complete: per state, ValueWalk's histogram, PolicyWalk's (outline) and the
+    AVRIL / MB-AVRIL Gaussian densities, on the same axes, laid out as the grid.
+
+    ``others`` maps method names (``policywalk``, ``avril``, ``mb-avril``) to their results.
+    """
+    import json
+
+    from scipy.stats import norm
+
+    draws = _draws(posterior)
+    low, high = np.percentile(draws, [0.5, 99.5])
+    bins = np.linspace(low, high, 40)
+    grid = np.linspace(low, high, 200)
+    styles = {"avril": ("tab:orange", "-"), "mb-avril": ("tab:green", "--")}
+    fig, axes = plt.subplots(size, size, figsize=(1.9 * size + 1, 1.5 * size + 1),
+                             sharex=True, squeeze=False)
+    for state in range(size * size):
+        ax = axes[state // size, state % size]
+        ax.hist(draws[:, state], bins=bins, density=True, color="tab:blue", alpha=0.6,
+                label="ValueWalk")
+        if "policywalk" in others:
+            ax.hist(_draws(others["policywalk"])[:, state], bins=bins, density=True,
+                    histtype="step", color="black", lw=0.8, label="PolicyWalk")
+        for method, (color, style) in styles.items():
+            if method in others:
+                attrs = others[method].posterior.attrs
+                mean = np.ravel(json.loads(attrs["variational_mean"]))[state]
+                std = np.ravel(json.loads(attrs["variational_std"]))[state]
+                ax.plot(grid, norm.pdf(grid, mean, std), color=color, ls=style, lw=1.1,
+                        label=method.upper())
+        if true_reward is not None:
+            ax.axvline(true_reward[state], color="tab:red", lw=1, ls=":", label="true")
+        ax.set_yticks([])
+        ax.tick_params(labelsize=6)
+        top = np.histogram(draws[:, state], bins=bins, density=True)[0].max()
+        ax.set_ylim(0, 1.6 * top)  # a collapsed AVRIL density would flatten the histogram
+    axes[0, 0].legend(fontsize=5, loc="upper left")
+    fig.suptitle("posterior reward per state: ValueWalk, PolicyWalk, AVRIL, MB-AVRIL")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def gridworld_figures(posterior, true_reward: np.ndarray, size: int, demos,
+                      prefix: str) -> list[str]:
+    """All gridworld figures; returns the paths written."""
+    return [
+        true_reward_figure(true_reward, size, f"{prefix}_true_reward.png", demos),
+        reward_histograms(posterior, size, f"{prefix}_reward_histograms.png", true_reward),
+        pairwise_histograms(posterior, f"{prefix}_pairwise.png"),
+    ]

@@ -1,0 +1,75 @@
+"""``valuewalk demos generate`` and ``valuewalk control run|sweep``."""
+
+
+import numpy as np
+import pytest
+
+from valuewalk.cli import main
+from valuewalk.continuous.data import (
+    load_transitions,
+)
+
+
+def test_demos_generate_command(tmp_path, capsys):
+    out = tmp_path / "cartpole.npz"
+    code = main(["demos", "generate", "--env", "CartPole-v1", "--trajectories", "2", "--seed",
+                 "0", "--out", str(out), "--no-progress"])
+    assert code == 0
+    assert "expert return" in capsys.readouterr().out
+    data = load_transitions(out)
+    assert data.num_episodes == 2 and data.observation_dim == 4
+    code = main(["demos", "generate", "--env", "Pendulum-v1", "--trajectories", "2", "--out",
+                 str(tmp_path / "x.npz"), "--no-progress"])
+    captured = capsys.readouterr()
+    assert code == 2 and "no scripted expert" in captured.err
+    assert len(captured.err.strip().splitlines()) == 1
+
+
+CONTROL_TINY = ["--env", "CartPole-v1", "--episodes", "2", "--chains", "2", "--warmup", "5",
+                "--samples", "5", "--max-tree-depth", "3", "--training-steps", "50",
+                "--no-progress"]
+
+
+@pytest.mark.parametrize("method", ["valuewalk", "avril", "bc"])
+def test_control_run_writes_metrics(tmp_path, capsys, cartpole_file, method):
+    import json
+
+    out = tmp_path / method
+    code = main(["control", "run", "--method", method, "--demos", str(cartpole_file),
+                 "--trajectories", "1", "--split", "2", "--out", str(out), *CONTROL_TINY])
+    assert code == 0, capsys.readouterr().err
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("mean_return", "std_return", "test_log_likelihood", "test_log_likelihood_ci",
+                "predictive_entropy", "predictive_entropy_ci", "wall_time_s"):
+        assert key in metrics
+    low, high = metrics["test_log_likelihood_ci"]
+    assert low <= metrics["test_log_likelihood"] <= high <= 0
+    assert 0 <= metrics["predictive_entropy"] <= np.log(2) + 1e-9
+    assert (out / "posterior.nc").exists() == (method == "valuewalk")
+
+
+def test_control_sweep_skips_finished_jobs_and_collects(tmp_path, capsys, cartpole_file):
+    arguments = ["control", "sweep", "--methods", "bc,avril", "--trajectories", "1,2",
+                 "--splits", "2", "--demos", str(cartpole_file), "--out", str(tmp_path),
+                 *CONTROL_TINY]
+    assert main(arguments) == 0
+    assert "8 job(s) to run" in capsys.readouterr().out
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "results.csv")
+    assert len(table) == 8 and set(table["method"]) == {"bc", "avril"}
+    assert (tmp_path / "CartPole-v1_returns.png").exists()
+    assert (tmp_path / "CartPole-v1_held_out.png").exists()
+    assert main(arguments) == 0
+    assert "0 job(s) to run, 8 already finished" in capsys.readouterr().out
+
+
+def test_control_run_rejects_bad_input(tmp_path, capsys, cartpole_file):
+    code = main(["control", "run", "--method", "bc", "--demos", str(cartpole_file),
+                 "--trajectories", "50", "--out", str(tmp_path), *CONTROL_TINY])
+    assert code == 2 and "--trajectories must lie in" in capsys.readouterr().err
+    code = main(["control", "run", "--method", "bc", "--demos", str(cartpole_file),
+                 "--trajectories", "1", "--out", str(tmp_path), "--env", "Acrobot-v1",
+                 "--episodes", "1", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "4-dimensional observations" in err

@@ -1,0 +1,298 @@
+"""The command line: every malformed input exits 2 with one line; smoke runs; reproducibility."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from valuewalk.cli import main
+from valuewalk.core.results import load_posterior
+from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
+from valuewalk.tabular.io import load_mdp, save_demonstrations, save_mdp
+
+TINY = ["--chains", "2", "--warmup", "30", "--samples", "20", "--no-progress"]
+
+
+@pytest.fixture
+def files(tmp_path):
+    mdp, reward = gridworld(3)
+    demos = boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    save_mdp(tmp_path / "mdp.npz", mdp)
+    save_demonstrations(tmp_path / "demos.npz", demos)
+    return tmp_path, mdp
+
+
+def _mdp_arrays(mdp):
+    return {"transitions": mdp.transitions.copy(), "gamma": mdp.discount, "terminal": mdp.terminal}
+
+
+def _run_sample(tmp_path, capsys, mdp_path=None, demos_path=None, extra=()):
+    out = tmp_path / "post.nc"
+    code = main(["sample", "--mdp", str(mdp_path or tmp_path / "mdp.npz"),
+                 "--demos", str(demos_path or tmp_path / "demos.npz"),
+                 "--out", str(out), *TINY, *extra])
+    captured = capsys.readouterr()
+    return code, captured, out
+
+
+def _bad_mdp(mdp, change):
+    arrays = _mdp_arrays(mdp)
+    change(arrays)
+    return arrays
+
+
+MDP_CASES = {
+    "missing transitions": (lambda a: a.pop("transitions"), "lacks key(s) transitions"),
+    "missing gamma": (lambda a: a.pop("gamma"), "lacks key(s) gamma"),
+    "2-D transitions": (lambda a: a.update(transitions=a["transitions"][:, 0]), "shape (S, A, S)"),
+    "row sum": (lambda a: a["transitions"].__setitem__((0, 0, 0), 0.5), "sums to"),
+    "negative": (lambda a: a["transitions"].__setitem__((1, 1), np.r_[-0.1, 1.1, np.zeros(7)]),
+                 "negative probability"),
+    "nan": (lambda a: a["transitions"].__setitem__((2, 2, 2), np.nan), "NaN"),
+    "gamma one": (lambda a: a.update(gamma=1.0), "gamma must lie strictly between 0 and 1"),
+    "gamma negative": (lambda a: a.update(gamma=-0.5), "gamma must lie strictly between 0 and 1"),
+    "gamma array": (lambda a: a.update(gamma=np.array([0.9, 0.9])), "gamma must be a scalar"),
+    "terminal shape": (lambda a: a.update(terminal=np.zeros(4, bool)), "terminal must have shape"),
+    "string transitions": (lambda a: a.update(transitions=np.array(["a", "b"])), "transitions"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MDP_CASES))
+def test_bad_mdp_file_exits_2_with_one_line(files, capsys, case):
+    tmp_path, mdp = files
+    change, message = MDP_CASES[case]
+    np.savez(tmp_path / "bad.npz", **_bad_mdp(mdp, change))
+    code, captured, out = _run_sample(tmp_path, capsys, mdp_path=tmp_path / "bad.npz")
+    assert code == 2
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("valuewalk: error:"), captured.err
+    assert message in lines[0]
+    assert not out.exists()
+
+
+DEMO_CASES = {
+    "missing actions": ({"states": np.array([0, 1])}, "lacks key(s) actions"),
+    "state out of range": ({"states": np.array([0, 9]), "actions": np.array([0, 1])},
+                           "state index 9 out of range"),
+    "action out of range": ({"states": np.array([0, 1]), "actions": np.array([0, 5])},
+                            "action index 5 out of range"),
+    "negative state": ({"states": np.array([-1, 1]), "actions": np.array([0, 1])},
+                       "state index -1 out of range"),
+    "non-integer": ({"states": np.array([0.5, 1.0]), "actions": np.array([0, 1])},
+                    "must hold integers"),
+    "length mismatch": ({"states": np.array([0, 1, 2]), "actions": np.array([0, 1])},
+                        "differ in length"),
+    "empty": ({"states": np.array([], int), "actions": np.array([], int)}, "empty"),
+    "nan": ({"states": np.array([0.0, np.nan]), "actions": np.array([0, 1])}, "NaN"),
+    "2-D states": ({"states": np.zeros((2, 2), int), "actions": np.array([0, 1])},
+                   "one-dimensional"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(DEMO_CASES))
+def test_bad_demonstrations_exit_2_with_one_line(files, capsys, case):
+    tmp_path, _ = files
+    arrays, message = DEMO_CASES[case]
+    np.savez(tmp_path / "bad_demos.npz", **arrays)
+    code, captured, out = _run_sample(tmp_path, capsys, demos_path=tmp_path / "bad_demos.npz")
+    assert code == 2
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], captured.err
+    assert not out.exists()
+
+
+def test_unreadable_and_missing_files(files, capsys):
+    tmp_path, _ = files
+    (tmp_path / "garbage.npz").write_bytes(b"this is not a zip file")
+    code, captured, _ = _run_sample(tmp_path, capsys, mdp_path=tmp_path / "garbage.npz")
+    assert code == 2 and "cannot read MDP file" in captured.err
+    code, captured, _ = _run_sample(tmp_path, capsys, demos_path=tmp_path / "none.npz")
+    assert code == 2 and "does not exist" in captured.err
+
+
+@pytest.mark.parametrize("option,message", [
+    (["--alpha", "-1"], "alpha must be positive"),
+    (["--prior-std", "0"], "prior std must be positive"),
+    (["--policy-temperature", "nan"], "policy temperature"),
+    (["--chains", "0"], "chains must be at least 1"),
+])
+def test_bad_options(files, capsys, option, message):
+    tmp_path, _ = files
+    code, captured, out = _run_sample(tmp_path, capsys, extra=option)
+    assert code == 2 and message in captured.err
+    assert not out.exists()
+
+
+def test_demonstrations_in_terminal_states_are_ignored_with_warning(files, capsys):
+    tmp_path, mdp = files
+    goal = int(np.flatnonzero(mdp.terminal)[0])
+    np.savez(tmp_path / "d.npz", states=np.array([0, 0, goal]), actions=np.array([2, 1, 0]))
+    code, captured, out = _run_sample(tmp_path, capsys, demos_path=tmp_path / "d.npz")
+    assert code == 0 and out.exists()
+    warnings = [line for line in captured.err.splitlines() if "terminal" in line]
+    assert warnings == ["valuewalk: warning: ignoring 1 demonstration pair(s) in terminal states"]
+
+
+def test_sample_writes_posterior_with_pinned_layout(files, capsys):
+    tmp_path, mdp = files
+    code, captured, out = _run_sample(tmp_path, capsys)
+    assert code == 0, captured.err
+    data = load_posterior(out)
+    assert data.posterior["reward"].dims == ("chain", "draw", "state")
+    assert data.posterior["value"].shape == (2, 20, 9)
+    for name in ("diverging", "tree_depth", "step_size", "energy", "n_steps"):
+        assert name in data.sample_stats
+    assert data.posterior.attrs["sampling_time"] > 0
+    assert "r_hat" in captured.out and "ess_bulk" in captured.out
+    code, _, out = _run_sample(tmp_path, capsys, extra=["--reward", "state-action"])
+    assert code == 0
+    data = load_posterior(out)
+    assert data.posterior["reward"].dims == ("chain", "draw", "state", "action")
+    assert data.posterior["q"].shape == (2, 20, 9, 5)
+
+
+def test_same_seed_same_draws(files, capsys):
+    tmp_path, _ = files
+    draws = []
+    for name in ("a.nc", "b.nc"):
+        code = main(["sample", "--mdp", str(tmp_path / "mdp.npz"), "--demos",
+                     str(tmp_path / "demos.npz"), "--out", str(tmp_path / name), *TINY])
+        assert code == 0
+        draws.append(load_posterior(tmp_path / name).posterior["reward"].values)
+    np.testing.assert_array_equal(draws[0], draws[1])
+    main(["sample", "--mdp", str(tmp_path / "mdp.npz"), "--demos", str(tmp_path / "demos.npz"),
+          "--out", str(tmp_path / "c.nc"), *TINY, "--seed", "1"])
+    other = load_posterior(tmp_path / "c.nc").posterior["reward"].values
+    assert not np.array_equal(draws[0], other)
+
+
+def test_console_script_help_and_gridworld_smoke(tmp_path):
+    helped = subprocess.run([sys.executable, "-m", "valuewalk", "sample", "--help"],
+                            capture_output=True, text=True, check=True)
+    for option in ("--mdp", "--demos", "--reward", "--alpha", "--prior", "--prior-mean",
+                   "--prior-std", "--policy", "--policy-temperature", "--no-jacobian",
+                   "--chains", "--warmup", "--samples", "--seed", "--out"):
+        assert option in helped.stdout
+    done = subprocess.run(
+        [sys.executable, "-m", "valuewalk.cli", "gridworld", "--size", "3", "--out",
+         str(tmp_path), *TINY], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    for suffix in ("mdp.npz", "demos.npz", "posterior.nc", "true_reward.png",
+                   "reward_histograms.png", "pairwise.png"):
+        assert (tmp_path / f"gridworld3_{suffix}").exists()
+    assert load_mdp(tmp_path / "gridworld3_mdp.npz").num_states == 9
+
+
+PW_TINY = ["--pw-steps", "400", "--pw-thin", "20", "--pw-burn-in", "20", "--avril-steps", "50"]
+
+
+@pytest.mark.parametrize("method", ["policywalk", "policywalk-hmc", "avril", "mb-avril"])
+@pytest.mark.parametrize("reward_type", ["state", "state-action"])
+def test_every_method_writes_the_same_layout(files, capsys, method, reward_type):
+    tmp_path, _ = files
+    code, captured, out = _run_sample(
+        tmp_path, capsys, extra=["--method", method, "--reward", reward_type, *PW_TINY])
+    assert code == 0, captured.err
+    data = load_posterior(out)
+    reward = data.posterior["reward"]
+    assert reward.dims[:2] == ("chain", "draw") and reward.shape[0] == 2
+    assert reward.shape[2:] == ((9,) if reward_type == "state" else (9, 5))
+    assert data.posterior.attrs["method"] == method
+    assert np.all(np.isfinite(reward.values))
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--method", "policywalk", "--pw-step", "0"], "step must be positive"),
+    (["--method", "policywalk", "--pw-steps", "5", "--pw-thin", "10"], "must be at least thin"),
+    (["--method", "policywalk-hmc", "--policy", "soft"], "ValueWalk options"),
+    (["--method", "avril", "--no-jacobian"], "ValueWalk options"),
+    (["--method", "avril", "--avril-learning-rate", "-1"], "learning rate must be positive"),
+])
+def test_method_options_are_checked(files, capsys, extra, message):
+    tmp_path, _ = files
+    code, captured, out = _run_sample(tmp_path, capsys, extra=extra)
+    assert code == 2
+    assert message in captured.err and len(captured.err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_cli_choices_and_defaults_come_from_the_library():
+    """--method reads the registry; every option's default is its dataclass field's."""
+    import dataclasses
+
+    from valuewalk.cli import build_parser
+    from valuewalk.cli.options import config_from_args
+    from valuewalk.tabular.methods import METHODS, MethodConfigs
+
+    parser = build_parser()
+    sample = parser._subparsers._group_actions[0].choices["sample"]
+    method = next(a for a in sample._actions if a.dest == "method")
+    assert list(method.choices) == list(METHODS)
+    args = parser.parse_args(["sample", "--mdp", "m", "--demos", "d", "--out", "o.nc"])
+    defaults = MethodConfigs()
+    for field in dataclasses.fields(MethodConfigs):
+        config = getattr(defaults, field.name)
+        assert config_from_args(type(config), args) == config, field.name
+
+
+def test_malformed_input_prints_one_line_and_no_dependency_warning(files):
+    """In a fresh process (ArviZ's import-time FutureWarning included): stderr is one line."""
+    tmp_path, _ = files
+    np.savez(tmp_path / "bad.npz", states=np.array([0, 1]), actions=np.array([0, 5]))
+    done = subprocess.run(
+        [sys.executable, "-m", "valuewalk", "sample", "--mdp", str(tmp_path / "mdp.npz"),
+         "--demos", str(tmp_path / "bad.npz"), "--out", str(tmp_path / "p.nc"), *TINY],
+        capture_output=True, text=True)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("valuewalk: error:"), done.stderr
+    assert "action index 5 out of range" in lines[0]
+    usage = subprocess.run([sys.executable, "-m", "valuewalk", "sample", "--chains", "x"],
+                           capture_output=True, text=True)
+    assert usage.returncode == 2 and len(usage.stderr.strip().splitlines()) == 1, usage.stderr
+
+
+def test_one_chain_run_is_quiet_and_shows_warmup_progress(files):
+    tmp_path, _ = files
+    done = subprocess.run(
+        [sys.executable, "-m", "valuewalk", "sample", "--mdp", str(tmp_path / "mdp.npz"),
+         "--demos", str(tmp_path / "demos.npz"), "--out", str(tmp_path / "p.nc"),
+         "--chains", "1", "--warmup", "30", "--samples", "20"],
+        capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "warmup" in done.stderr and "sampling" in done.stderr  # the two progress bars
+    others = [line for line in done.stderr.splitlines()
+              if line.strip() and not line.startswith(("warmup:", "sampling:"))]
+    assert all(line.startswith("valuewalk: warning:") for line in others), done.stderr
+    assert "Shape validation" not in done.stderr and "Warning" not in done.stderr
+
+
+def test_second_run_on_the_same_output_is_refused(files, capsys):
+    from valuewalk.core.checkpoints import held_lock
+
+    tmp_path, _ = files
+    out = tmp_path / "post.nc"
+    with open(f"{out}.lock", "w") as handle:  # a live run's lock: this test process holds it
+        handle.write(str(os.getppid()))
+    code, captured, _ = _run_sample(tmp_path, capsys)
+    assert code == 2 and "another run" in captured.err and not out.exists()
+    os.remove(f"{out}.lock")
+    with held_lock(tmp_path / "other"):
+        code, _, _ = _run_sample(tmp_path, capsys)
+    assert code == 0 and out.exists() and not os.path.exists(f"{out}.lock")
+
+
+def test_gridworld_compare_writes_figure_and_ks_table(tmp_path):
+    code = main(["gridworld", "--size", "2", "--out", str(tmp_path), "--compare", *TINY,
+                 *PW_TINY])
+    assert code == 0
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "gridworld2_ks_valuewalk_vs_policywalk.csv")
+    assert list(table.columns) == ["state", "statistic", "p_value", "n_first", "n_second"]
+    assert len(table) == 4 and table["p_value"].between(0, 1).all()
+    assert (tmp_path / "gridworld2_compare.png").exists()
+    for method in ("policywalk", "avril", "mb-avril"):
+        assert load_posterior(tmp_path / f"gridworld2_{method}_posterior.nc")

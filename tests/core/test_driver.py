@@ -1,0 +1,168 @@
+"""The driver and the NUTS kernel: a Gaussian check, the per-draw correction, the dense mass
+matrix, checkpoints, resume and the lock."""
+
+import dataclasses
+import multiprocessing
+import os
+import time
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from valuewalk.core.checkpoints import held_lock
+from valuewalk.core.driver import ChainConfig, run_chains
+from valuewalk.core.errors import InputError
+from valuewalk.core.kernels import KERNELS, build_kernel
+from valuewalk.core.kernels.nuts import NUTSConfig
+
+SCALES = jnp.array([1.0, 3.0, 0.3])
+
+
+def gaussian(x):
+    return -0.5 * jnp.sum((x / SCALES) ** 2)
+
+
+def config(**kwargs):
+    base = dict(num_chains=2, num_warmup=200, num_samples=300, seed=0, progress=False,
+                chunk_size=100)
+    base.update(kwargs)
+    return ChainConfig(**base)
+
+
+def nuts(logdensity_fn=gaussian, **kwargs):
+    return build_kernel("nuts", logdensity_fn, NUTSConfig(**kwargs))
+
+
+def test_gaussian_moments_within_monte_carlo_error():
+    run = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=1500))
+    draws = run.draws["position"].reshape(-1, 3)
+    # sd / sqrt(n) with a generous ESS discount of 2 for NUTS autocorrelation
+    mcse = np.asarray(SCALES) / np.sqrt(draws.shape[0] / 2)
+    assert np.all(np.abs(draws.mean(0)) < 4 * mcse)
+    assert np.all(np.abs(draws.std(0) / np.asarray(SCALES) - 1) < 0.1)
+    assert run.draws["diverging"].sum() == 0
+    assert set(run.draws) == {"position", "diverging", "tree_depth", "n_steps", "acceptance_rate",
+                              "energy", "lp", "correction_accepted", "step_size"}
+
+
+def test_dense_mass_matrix_adapts_to_a_correlated_gaussian():
+    """A correlated Gaussian: the dense inverse mass matrix approaches the covariance."""
+    covariance = np.array([[1.0, 0.9], [0.9, 1.0]])
+    precision = jnp.asarray(np.linalg.inv(covariance))
+    run = run_chains(nuts(lambda x: -0.5 * x @ precision @ x, dense_mass=True),
+                     np.zeros((2, 2)), config(num_warmup=500, num_samples=1000))
+    assert run.parameters.inverse_mass_matrix.shape == (2, 2, 2)
+    np.testing.assert_allclose(run.parameters.inverse_mass_matrix[0], covariance, atol=0.35)
+    draws = run.draws["position"].reshape(-1, 2)
+    assert abs(np.corrcoef(draws.T)[0, 1] - 0.9) < 0.05
+
+
+def test_metropolis_correction_targets_guide_times_correction():
+    """NUTS on N(0, 1) corrected by a tilt exp(x) must sample N(1, 1)."""
+    kernel = build_kernel("nuts", lambda x: -0.5 * jnp.sum((x - 1) ** 2), NUTSConfig(),
+                          guide_logdensity_fn=lambda x: -0.5 * jnp.sum(x**2),
+                          log_correction_fn=lambda x: jnp.sum(x))
+    run = run_chains(kernel, np.zeros((2, 1)), config(num_samples=3000))
+    draws = run.draws["position"].ravel()
+    assert abs(draws.mean() - 1.0) < 0.12
+    assert abs(draws.std() - 1.0) < 0.1
+    assert 0.2 < run.draws["correction_accepted"].mean() < 0.95
+
+
+def test_negative_control_uncorrected_guide_misses_the_target():
+    """Without the correction the guide N(0, 1) is sampled: the mean-1 check must fail."""
+    run = run_chains(nuts(lambda x: -0.5 * jnp.sum(x**2)), np.zeros((2, 1)),
+                     config(num_samples=3000))
+    assert abs(run.draws["position"].mean() - 1.0) > 0.5
+
+
+def test_draws_do_not_depend_on_the_chunk_size():
+    first = run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=0, num_samples=30,
+                                                        chunk_size=7))
+    second = run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=0, num_samples=30,
+                                                         chunk_size=30))
+    np.testing.assert_array_equal(first.draws["position"], second.draws["position"])
+
+
+def test_resume_gives_the_same_draws(tmp_path):
+    straight = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=250))
+    checkpoint = tmp_path / "ckpt.npz"
+    first = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=100),
+                       checkpoint_path=checkpoint)
+    assert checkpoint.exists()
+    resumed = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=250),
+                         checkpoint_path=checkpoint)
+    np.testing.assert_array_equal(first.draws["position"], straight.draws["position"][:, :100])
+    for name in ("position", "tree_depth", "lp"):
+        np.testing.assert_array_equal(resumed.draws[name], straight.draws[name])
+
+
+@pytest.mark.parametrize("change", [
+    dict(chains=dict(seed=5)),
+    dict(chains=dict(num_warmup=5)),
+    dict(nuts=dict(dense_mass=True)),
+    dict(nuts=dict(target_acceptance_rate=0.9)),
+    dict(nuts=dict(max_tree_depth=5)),
+    dict(fingerprint="alpha=3"),
+])
+def test_checkpoint_of_other_settings_is_refused(tmp_path, change):
+    checkpoint = tmp_path / "ckpt.npz"
+    run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=0, num_samples=2),
+               checkpoint_path=checkpoint, fingerprint="alpha=1")
+    with pytest.raises(InputError, match="other settings"):
+        run_chains(nuts(**change.get("nuts", {})), np.zeros((2, 3)),
+                   config(**{"num_warmup": 0, "num_samples": 2, **change.get("chains", {})}),
+                   checkpoint_path=checkpoint, fingerprint=change.get("fingerprint", "alpha=1"))
+
+
+def _hold(path, ready, release):
+    with held_lock(path):
+        ready.set()
+        release.wait(30)
+
+
+def test_second_run_on_a_held_checkpoint_is_refused_and_the_first_keeps_going(tmp_path):
+    checkpoint = tmp_path / "ckpt.npz"
+    context = multiprocessing.get_context("spawn")
+    ready, release = context.Event(), context.Event()
+    holder = context.Process(target=_hold, args=(str(checkpoint), ready, release))
+    holder.start()
+    try:
+        assert ready.wait(60)
+        with pytest.raises(InputError, match="another run"):
+            run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=0, num_samples=2),
+                       checkpoint_path=checkpoint)
+        assert os.path.exists(f"{checkpoint}.lock")  # the holder's lock is left alone
+    finally:
+        release.set()
+        holder.join(30)
+    assert not os.path.exists(f"{checkpoint}.lock")
+    run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=0, num_samples=2),
+               checkpoint_path=checkpoint)
+
+
+def test_a_lock_left_by_a_killed_run_is_taken_over(tmp_path):
+    checkpoint = tmp_path / "ckpt.npz"
+    context = multiprocessing.get_context("spawn")
+    dead = context.Process(target=time.sleep, args=(0,))
+    dead.start()
+    dead.join()
+    with open(f"{checkpoint}.lock", "w") as handle:
+        handle.write(str(dead.pid))
+    run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=0, num_samples=2),
+               checkpoint_path=checkpoint)
+    assert not os.path.exists(f"{checkpoint}.lock")
+
+
+def test_registry_names_build_and_unknown_names_are_refused():
+    assert "nuts" in KERNELS
+    with pytest.raises(InputError, match="unknown sampler"):
+        build_kernel("no-such-sampler", gaussian)
+
+
+def test_chain_config_rejects_bad_values():
+    with pytest.raises(InputError, match="chains must be at least 1"):
+        ChainConfig(num_chains=0)
+    with pytest.raises(InputError, match="warmup"):
+        dataclasses.replace(ChainConfig(), num_warmup=-1)

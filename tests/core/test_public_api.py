@@ -1,0 +1,61 @@
+"""The public API: importing valuewalk changes nothing; float64 is asked for, not imposed;
+generated Markdown sections leave hand-written text alone."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+import valuewalk as vw
+from valuewalk.core.errors import InputError
+from valuewalk.core.sections import replace_section, write_section
+
+CLEAN_IMPORT = """
+import os, sys
+os.environ.pop("OPENBLAS_NUM_THREADS", None)
+import valuewalk as vw
+assert "jax" not in sys.modules and "numpy" not in sys.modules, "import loaded heavy modules"
+assert "OPENBLAS_NUM_THREADS" not in os.environ, "import set a thread option"
+import jax
+assert not jax.config.jax_enable_x64, "import switched on float64"
+mdp, reward = vw.gridworld(2)
+demos = vw.boltzmann_demonstrations(mdp, reward, 5, 1.0)
+try:
+    vw.sample_posterior(mdp, demos)
+except vw.InputError as error:
+    print(error)
+else:
+    raise AssertionError("sampled in float32")
+"""
+
+
+def test_import_has_no_side_effects_and_sampling_asks_for_x64():
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    done = subprocess.run([sys.executable, "-c", CLEAN_IMPORT], capture_output=True, text=True,
+                          env=env)
+    assert done.returncode == 0, done.stderr
+    assert "call valuewalk.enable_x64()" in done.stdout
+
+
+def test_every_public_name_resolves():
+    for name in vw.__all__:
+        assert getattr(vw, name) is not None, name
+    with pytest.raises(AttributeError):
+        vw.no_such_name  # noqa: B018
+
+
+def test_sections_rewrite_only_their_own_text(tmp_path):
+    document = "# Results\n\nhand-written analysis\n"
+    once = replace_section(document, "speed", "| a |\n")
+    assert once.startswith(document.rstrip()) and "| a |" in once
+    twice = replace_section(once + "\nmore hand-written text\n", "speed", "| b |\n")
+    assert "| a |" not in twice and "| b |" in twice
+    assert "hand-written analysis" in twice and "more hand-written text" in twice
+    path = tmp_path / "RESULTS.md"
+    path.write_text(twice)
+    write_section(path, "other", "x")
+    assert path.read_text().count("<!-- begin ") == 2 and "more hand-written text" in \
+        path.read_text()
+    with pytest.raises(InputError, match="no end marker"):
+        replace_section("<!-- begin speed -->\nno end", "speed", "y")

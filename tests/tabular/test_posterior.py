@@ -1,0 +1,159 @@
+"""The sampler against references that share no code with it (tests/reference.py).
+
+Tolerances are Monte Carlo errors: a moment passes when it lies within ``K`` combined MCSEs of
+the reference (ArviZ's mcse of the mean and of the sd). With K = 4 and ~10 moments per test the
+false-failure rate is below 1e-3 per test. Every test runs with a fixed seed.
+"""
+
+import arviz as az
+import numpy as np
+import pytest
+from problems import (
+    PRIOR_STD,
+    five_state_problem,
+    moments_gap,
+    rwm_reference,
+    three_state_action_problem,
+)
+from reference import quadrature_moments, random_walk_metropolis
+
+from valuewalk import ChainConfig, ModelConfig, ValueWalkConfig, sample_posterior
+from valuewalk.tabular.demos import Demonstrations
+from valuewalk.tabular.mdp import TabularMDP
+
+K = 4.0
+
+TWO_STATE = TabularMDP(
+    np.array([[[0.9, 0.1], [0.1, 0.9]], [[0.1, 0.9], [0.9, 0.1]]]), 0.9
+)
+TWO_STATE_DEMOS = Demonstrations(np.array([0, 0, 0, 0, 1, 1, 1]), np.array([0, 0, 0, 1, 0, 1, 1]))
+TWO_STATE_COUNTS = np.array([[3.0, 1.0], [1.0, 2.0]])
+
+
+def sample_two_state(rationality=1.0, samples=2000, seed=0, **options):
+    model = ModelConfig(rationality=rationality, prior_std=PRIOR_STD)
+    chains = ChainConfig(num_chains=4, num_warmup=500, num_samples=samples, seed=seed,
+                         progress=False)
+    return sample_posterior(TWO_STATE, TWO_STATE_DEMOS, model, ValueWalkConfig(**options), chains)
+
+
+@pytest.fixture(scope="module")
+def quadrature():
+    return quadrature_moments(TWO_STATE.transitions, 0.9, TWO_STATE.terminal, TWO_STATE_COUNTS,
+                              1.0, PRIOR_STD)
+
+
+@pytest.fixture(scope="module")
+def exact_two_state():
+    return sample_two_state()
+
+
+def test_exact_target_matches_quadrature(quadrature, exact_two_state):
+    mean, sd = quadrature
+    assert az.ess(exact_two_state, var_names=["reward"])["reward"].min() > 400
+    assert moments_gap(exact_two_state, mean, sd) < K
+
+
+def test_negative_control_wrong_alpha_fails(quadrature):
+    mean, sd = quadrature
+    wrong = sample_two_state(rationality=3.0)
+    assert moments_gap(wrong, mean, sd) > K
+
+
+def test_laplace_prior_matches_laplace_quadrature(quadrature):
+    laplace = quadrature_moments(TWO_STATE.transitions, 0.9, TWO_STATE.terminal,
+                                 TWO_STATE_COUNTS, 1.0, PRIOR_STD, prior="laplace")
+    model = ModelConfig(rationality=1.0, prior_std=PRIOR_STD, prior="laplace")
+    chains = ChainConfig(num_chains=4, num_warmup=500, num_samples=2000, progress=False)
+    data = sample_posterior(TWO_STATE, TWO_STATE_DEMOS, model, chains=chains)
+    assert moments_gap(data, *laplace) < K
+    assert moments_gap(data, *quadrature) > K  # the two priors' posteriors are told apart
+
+
+def test_soft_policy_with_large_beta_approaches_exact(quadrature):
+    mean, sd = quadrature
+    soft = sample_two_state(policy="soft", policy_temperature=200.0)
+    assert moments_gap(soft, mean, sd) < K
+
+
+@pytest.fixture(scope="module")
+def five_state_reference():
+    mdp, demos, counts = five_state_problem()
+    return mdp, demos, rwm_reference(mdp, counts, (mdp.num_states,), seed=3)
+
+
+def _five_state_gap(five_state_reference, prior="normal", **options):
+    mdp, demos, (mean, sd, mcse_mean, mcse_sd) = five_state_reference
+    model = ModelConfig(rationality=1.0, prior_std=PRIOR_STD, prior=prior)
+    chains = ChainConfig(num_chains=4, num_warmup=500, num_samples=2000, seed=1, progress=False)
+    data = sample_posterior(mdp, demos, model, ValueWalkConfig(**options), chains)
+    return moments_gap(data, mean, sd, mcse_mean, mcse_sd)
+
+
+def test_exact_target_matches_independent_metropolis_state(five_state_reference):
+    assert _five_state_gap(five_state_reference) < K
+
+
+def test_per_draw_correction_matches_independent_metropolis(five_state_reference):
+    assert _five_state_gap(five_state_reference, correction="draw") < K
+
+
+def test_diagonal_whitening_above_the_dense_limit_matches_independent_metropolis(
+        five_state_reference, monkeypatch):
+    """The whitening that large MDPs get (the Hessian's diagonal), forced at 5 states."""
+    from valuewalk.tabular import valuewalk
+
+    monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
+    mdp, demos, _ = five_state_reference
+    target = valuewalk.build_target(mdp, demos, ModelConfig(rationality=1.0,
+                                                            prior_std=PRIOR_STD))
+    zero = target.chain_variable_fn(np.zeros(5))
+    for index in range(5):
+        moved = np.asarray(target.chain_variable_fn(np.eye(5)[index]) - zero)
+        assert np.count_nonzero(np.abs(moved) > 1e-12) == 1 and moved[index] > 0  # diagonal
+    assert _five_state_gap(five_state_reference) < K
+
+
+def test_dropping_jacobian_changes_target(five_state_reference):
+    assert _five_state_gap(five_state_reference, jacobian=False) > K
+
+
+def test_soft_policy_with_small_beta_differs(five_state_reference):
+    assert _five_state_gap(five_state_reference, policy="soft", policy_temperature=0.5) > K
+
+
+def test_exact_target_matches_independent_metropolis_state_action():
+    mdp, demos, counts = three_state_action_problem()
+    mean, sd, mcse_mean, mcse_sd = rwm_reference(mdp, counts, (3, 2), seed=3)
+    model = ModelConfig(reward_type="state-action", rationality=1.0, prior_std=PRIOR_STD)
+    chains = ChainConfig(num_chains=4, num_warmup=500, num_samples=2000, seed=1, progress=False)
+    data = sample_posterior(mdp, demos, model, chains=chains)
+    assert moments_gap(data, mean, sd, mcse_mean.ravel(), mcse_sd.ravel()) < K
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(1, 9))
+def test_exact_target_matches_quadrature_over_seeds(quadrature, seed):
+    """Seed sweep (make test-slow): with K = 4 at most one failure in 8 is expected by chance."""
+    mean, sd = quadrature
+    assert moments_gap(sample_two_state(seed=seed), mean, sd) < K
+
+
+@pytest.mark.slow
+def test_exact_target_on_3x3_gridworld_matches_independent_metropolis():
+    """The demo problem itself: 9 states, 5 actions (5^9 policies enumerated per RWM step)."""
+    from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
+
+    mdp, reward = gridworld(3)
+    demos = boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    counts = demos.counts(9, 5, mdp.terminal)
+    rwm = random_walk_metropolis(mdp.transitions, mdp.discount, mdp.terminal, counts, 1.0,
+                                 10.0, (9,), num_chains=32, num_steps=8000, burn_in=2000, seed=5,
+                                 step=1.5)
+    data = az.convert_to_dataset({"reward": rwm})
+    chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=2, progress=False)
+    posterior = sample_posterior(mdp, demos, ModelConfig(rationality=1.0), chains=chains)
+    gap = moments_gap(posterior, rwm.mean((0, 1)), rwm.std((0, 1)),
+                      az.mcse(data, method="mean")["reward"].values,
+                      az.mcse(data, method="sd")["reward"].values)
+    assert gap < K
