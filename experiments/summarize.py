@@ -29,6 +29,11 @@ PAPER = {  # the authors' notebook, trajectories 1 / 3 / 7 / 10 / 15 (their PPO 
 METHODS = ("valuewalk", "avril", "bc")
 
 
+def read_results(path: str) -> pd.DataFrame:
+    """A sweep's results.csv (sweeps before the rename wrote ``min_bulk_ess_reward``)."""
+    return pd.read_csv(path).rename(columns={"min_bulk_ess_reward": "min_ess_reward"})
+
+
 def cell(values: pd.Series, digits: int) -> str:
     if values.empty:
         return "—"
@@ -56,7 +61,7 @@ def section() -> str:
         path = os.path.join(HERE, directory, "results.csv")
         if not os.path.exists(path):
             continue
-        results = pd.read_csv(path)
+        results = read_results(path)
         splits = results["split"].nunique()
         expert = results["expert_train_return"].mean()
         lines += [f"### {env_id} ({splits} split{'s' if splits > 1 else ''}; "
@@ -72,7 +77,7 @@ def section() -> str:
         if not vw.empty:
             lines += ["", "ValueWalk sampler diagnostics (median over jobs): "
                       f"leapfrog steps per draw {vw['leapfrog_per_draw'].median():.0f}, "
-                      f"min bulk ESS of the rewards {vw['min_bulk_ess_reward'].median():.1f}, "
+                      f"min bulk ESS of the rewards {vw['min_ess_reward'].median():.1f}, "
                       f"max R-hat {vw['max_rhat_reward'].median():.2f}, "
                       f"fit time {vw['fit_time_s'].median():.0f} s "
                       f"(longest {vw['fit_time_s'].max():.0f} s), "
@@ -97,8 +102,8 @@ def budget_checks() -> str:
         if not os.path.exists(path):
             continue
         found = True
-        checks = pd.read_csv(path)
-        sweep = pd.read_csv(os.path.join(HERE, sweep_dir, "results.csv"))
+        checks = read_results(path)
+        sweep = read_results(os.path.join(HERE, sweep_dir, "results.csv"))
         sweep = sweep[sweep["method"] == "valuewalk"]
         for _, check in checks.iterrows():
             same = sweep[(sweep["trajectories"] == check["trajectories"])
@@ -110,7 +115,7 @@ def budget_checks() -> str:
                     f"{int(row['num_samples'])}), {int(row['max_tree_depth'])} | "
                     f"{float(row['mean_return']):.1f} | "
                     f"{float(row['test_log_likelihood']):.3f} | "
-                    f"{float(row['min_bulk_ess_reward']):.1f} | "
+                    f"{float(row['min_ess_reward']):.1f} | "
                     f"{float(row['max_rhat_reward']):.3f} | {float(row['fit_time_s']):.0f} |")
     return "\n".join(lines) + "\n" if found else ""
 

@@ -27,7 +27,7 @@ def test_demos_generate_command(tmp_path, capsys):
 
 CONTROL_TINY = ["--env", "CartPole-v1", "--episodes", "2", "--chains", "2", "--warmup", "5",
                 "--samples", "5", "--max-tree-depth", "3", "--training-steps", "50",
-                "--no-progress"]
+                "--max-minutes", "0.05", "--no-progress"]
 
 
 @pytest.mark.parametrize("method", ["valuewalk", "avril", "bc"])
@@ -46,6 +46,10 @@ def test_control_run_writes_metrics(tmp_path, capsys, cartpole_file, method):
     assert low <= metrics["test_log_likelihood"] <= high <= 0
     assert 0 <= metrics["predictive_entropy"] <= np.log(2) + 1e-9
     assert (out / "posterior.nc").exists() == (method == "valuewalk")
+    if method == "valuewalk":  # 5 + 5 draws cannot reach ESS 100: stopped at the budget
+        assert metrics["converged"] is False and metrics["target_ess"] == 100
+        assert metrics["num_draws"] >= 5 and metrics["gradient_evaluations_sampling"] > 0
+        assert metrics["max_rhat_reward"] > 1 and metrics["min_ess_reward"] < 100
 
 
 def test_control_sweep_skips_finished_jobs_and_collects(tmp_path, capsys, cartpole_file):

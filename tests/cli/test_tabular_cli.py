@@ -269,6 +269,20 @@ def test_one_chain_run_is_quiet_and_shows_warmup_progress(files):
     assert "Shape validation" not in done.stderr and "Warning" not in done.stderr
 
 
+def test_target_ess_keeps_drawing_and_says_plainly_when_it_stops_short(files, capsys):
+    tmp_path, _ = files
+    code, captured, out = _run_sample(tmp_path, capsys, extra=["--target-ess", "300"])
+    assert code == 0 and "NOT CONVERGED" not in captured.err, captured.err
+    data = load_posterior(out)
+    assert data.posterior.sizes["draw"] > 20 and data.posterior.attrs["converged"] == 1
+    assert data.posterior.attrs["min_ess"] >= 300
+    code, captured, out = _run_sample(tmp_path, capsys,
+                                      extra=["--target-ess", "1e9", "--max-minutes", "0.02"])
+    assert code == 0
+    assert "valuewalk: warning: NOT CONVERGED" in captured.err
+    assert load_posterior(out).posterior.attrs["converged"] == 0
+
+
 def test_second_run_on_the_same_output_is_refused(files, capsys):
     from valuewalk.core.checkpoints import held_lock
 

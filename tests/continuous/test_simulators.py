@@ -42,7 +42,7 @@ def test_simulator_successors_reproduce_the_recorded_ones_and_cover_every_action
 
 CONTROL_TINY = ["--env", "CartPole-v1", "--episodes", "2", "--chains", "2", "--warmup", "5",
                 "--samples", "5", "--max-tree-depth", "3", "--training-steps", "50",
-                "--no-progress"]
+                "--max-minutes", "0.05", "--no-progress"]
 
 
 def test_simulator_successors_refuse_environments_that_cannot_be_set(tmp_path, capsys,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from valuewalk.core.checkpoints import held_lock
-from valuewalk.core.driver import ChainConfig, run_chains
+from valuewalk.core.driver import ChainConfig, convergence_of, run_chains
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import KERNELS, build_kernel
 from valuewalk.core.kernels.nuts import NUTSConfig
@@ -153,6 +153,32 @@ def test_a_lock_left_by_a_killed_run_is_taken_over(tmp_path):
     run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=0, num_samples=2),
                checkpoint_path=checkpoint)
     assert not os.path.exists(f"{checkpoint}.lock")
+
+
+def test_drawing_to_a_target_ess_stops_there_with_the_draws_of_a_fixed_run():
+    rule = config(num_warmup=100, num_samples=50, chunk_size=50, target_ess=1500)
+    run = run_chains(nuts(), np.zeros((2, 3)), rule)
+    drawn = run.draws["position"].shape[1]
+    assert run.convergence.converged and run.convergence.min_ess >= 1500
+    assert drawn > 50 and drawn % 50 == 0
+    fixed = run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=100, num_samples=drawn))
+    np.testing.assert_array_equal(run.draws["position"], fixed.draws["position"])
+    # It stopped at the first chunk that meets the rule.
+    assert not convergence_of(run.draws["position"][:, :drawn - 50], rule).converged
+
+
+def test_chains_in_different_modes_are_reported_as_not_converged():
+    """Two modes 20 sd apart; each chain starts in its own and cannot cross. At the time budget
+    the run stops, and the rule says: not converged (R-hat far above 1)."""
+
+    def two_modes(x):
+        return jnp.logaddexp(-0.5 * jnp.sum((x - 10) ** 2), -0.5 * jnp.sum((x + 10) ** 2))
+
+    start = np.array([[10.0, 10.0], [-10.0, -10.0]])
+    run = run_chains(nuts(two_modes), start, config(num_warmup=100, num_samples=100,
+                                                    target_ess=200, max_minutes=0.05))
+    assert not run.convergence.converged and run.convergence.max_rhat > 1.5
+    assert run.convergence.min_ess > 0
 
 
 def test_registry_names_build_and_unknown_names_are_refused():

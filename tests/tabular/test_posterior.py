@@ -157,3 +157,25 @@ def test_exact_target_on_3x3_gridworld_matches_independent_metropolis():
                       az.mcse(data, method="mean")["reward"].values,
                       az.mcse(data, method="sd")["reward"].values)
     assert gap < K
+
+
+def test_a_user_prior_enters_the_checkpoint_key(tmp_path):
+    """A resume with another user log prior is refused; the same prior (a new function object
+    with the same values) resumes."""
+    import jax.numpy as jnp
+
+    from valuewalk.core.errors import InputError
+
+    chains = ChainConfig(num_chains=2, num_warmup=0, num_samples=5, progress=False)
+    checkpoint = tmp_path / "c.npz"
+
+    def prior(scale):
+        return lambda reward: -0.5 * jnp.sum((reward / scale) ** 2)
+
+    sample_posterior(TWO_STATE, TWO_STATE_DEMOS, chains=chains, log_prior=prior(2.0),
+                     checkpoint_path=checkpoint)
+    with pytest.raises(InputError, match="other settings"):
+        sample_posterior(TWO_STATE, TWO_STATE_DEMOS, chains=chains, log_prior=prior(5.0),
+                         checkpoint_path=checkpoint)
+    sample_posterior(TWO_STATE, TWO_STATE_DEMOS, chains=chains, log_prior=prior(2.0),
+                     checkpoint_path=checkpoint)

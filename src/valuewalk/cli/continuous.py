@@ -13,6 +13,10 @@ from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 
 JOB_REQUIRED = ("env_id", "demos_path")
+# Control jobs draw until the rewards at the evaluation points converge (issue 10's rule),
+# within a wall-time budget; warmup and draws None: the environment preset.
+CONTROL_CHAIN_DEFAULTS = {"num_warmup": None, "num_samples": None, "target_ess": 100.0,
+                          "max_rhat": 1.05, "max_minutes": 120.0}
 PER_JOB = ("method", "trajectories", "split", "out_dir")
 
 
@@ -70,9 +74,10 @@ def add_commands(commands) -> None:
 
 
 def _add_sampler_options(parser) -> None:
-    add_options(parser, ChainConfig, "ValueWalk chains (default budget: the environment preset, "
-                                     "the paper's: 2000 + 5000, LunarLander 4000 + 10000)",
-                exclude=("seed", "progress"), defaults={"num_warmup": None, "num_samples": None})
+    add_options(parser, ChainConfig, "ValueWalk chains (default: the environment preset's "
+                                     "budget, the paper's 2000 + 5000, LunarLander 4000 + "
+                                     "10000, as a minimum; then on to convergence)",
+                exclude=("seed", "progress"), defaults=CONTROL_CHAIN_DEFAULTS)
     add_options(parser, NUTSConfig, "ValueWalk NUTS")
 
 
@@ -86,7 +91,10 @@ def _job_config(args, **per_job) -> JobConfig:
                            progress=progress)
     budget = {name: option_value(ChainConfig, args, name) for name in ("num_warmup",
                                                                        "num_samples")}
-    chains = dataclasses.replace(chains, **{k: v for k, v in budget.items() if v is not None})
+    rule = {name: option_value(ChainConfig, args, name)
+            for name in ("target_ess", "max_rhat", "max_minutes")}
+    chains = dataclasses.replace(chains, **rule,
+                                 **{k: v for k, v in budget.items() if v is not None})
     return config_from_args(JobConfig, args, chains=chains, nuts=config_from_args(NUTSConfig, args),
                             **per_job)
 

@@ -138,10 +138,14 @@ def run_job(config: JobConfig) -> dict:
         act = greedy_action_fn(posterior_q, config.apprentice)
         probabilities = predictive_probabilities_fn(posterior_q, preset.model.rationality)
         stats = posterior.sample_stats
-        from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
-
-        extra = {"min_bulk_ess_reward": min_bulk_ess(posterior),
-                 "max_rhat_reward": max_rhat(posterior),
+        attrs = posterior.posterior.attrs
+        extra = {"converged": bool(attrs["converged"]),
+                 "max_rhat_reward": float(attrs["max_rhat"]),
+                 "min_ess_reward": float(attrs["min_ess"]),
+                 "num_draws": int(posterior.posterior.sizes["draw"]),
+                 "gradient_evaluations_sampling": int(stats["n_steps"].sum()),
+                 "target_ess": chains.target_ess, "max_rhat": chains.max_rhat,
+                 "max_minutes": chains.max_minutes,
                  "leapfrog_per_draw": float(stats["n_steps"].mean()),
                  "divergences": int(stats["diverging"].sum()),
                  "num_warmup": chains.num_warmup, "num_samples": chains.num_samples,

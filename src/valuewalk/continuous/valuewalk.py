@@ -52,7 +52,7 @@ from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import build_kernel
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
-from valuewalk.core.results import inference_data, sample_stats_of
+from valuewalk.core.results import convergence_attrs, inference_data, sample_stats_of
 
 MAX_STORED_REWARD_POINTS = 200
 
@@ -365,13 +365,14 @@ def sample_continuous(data: Transitions, num_actions: int, config: ContinuousCon
     fingerprint = digest(data.observations, data.actions, data.next_observations,
                          data.terminated, config, num_actions,
                          *(() if successors is None else tuple(successors)))
-    run = run_chains(build_kernel("nuts", target.logdensity_fn, nuts), initial, chains,
-                     checkpoint_path=checkpoint_path, fingerprint=fingerprint)
-    theta = run.draws["position"]
     count = target.num_evaluation_points
     points = np.unique(np.linspace(0, count - 1, min(MAX_STORED_REWARD_POINTS, count))
                        .astype(int))
     reward_fn = jax.jit(jax.vmap(jax.vmap(lambda flat: target.reward_fn(flat)[points])))
+    run = run_chains(build_kernel("nuts", target.logdensity_fn, nuts), initial, chains,
+                     checkpoint_path=checkpoint_path, fingerprint=fingerprint,
+                     monitor=lambda draws: np.asarray(reward_fn(jnp.asarray(draws["position"]))))
+    theta = run.draws["position"]
     rewards = np.asarray(reward_fn(jnp.asarray(theta)))
     posterior = inference_data(
         {"theta": theta, "reward": rewards}, {"theta": ["weight"], "reward": ["point"]},
@@ -384,6 +385,7 @@ def sample_continuous(data: Transitions, num_actions: int, config: ContinuousCon
                           f"simulator, {successors.next_observations.shape[1]} per pair",
             "input_shift": json.dumps(target.input_shift.tolist()),
             "input_scale": json.dumps(target.input_scale.tolist()),
+            **convergence_attrs(run),
             **(extra_attrs or {}),
         })
     return posterior, ContinuousRun(theta, target)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import arviz as az
 import numpy as np
 
@@ -23,6 +25,16 @@ def max_rhat(data: az.InferenceData, var_name: str = "reward") -> float:
     return float(az.rhat(data, var_names=[var_name])[var_name].max())
 
 
+def max_rhat_and_min_ess(values: np.ndarray) -> tuple[float, float]:
+    """``(max rank-normalised split R-hat, min bulk ESS)`` over the entries of ``values [C, N,
+    ...]`` (R-hat NaN for one chain)."""
+    values = np.asarray(values, dtype=np.float64)
+    dataset = az.convert_to_dataset({"x": values.reshape(values.shape[:2] + (-1,))})
+    ess = float(az.ess(dataset, method="bulk")["x"].min())
+    rhat = float(az.rhat(dataset)["x"].max()) if values.shape[0] > 1 else float("nan")
+    return rhat, ess
+
+
 def sampler_warnings(data: az.InferenceData) -> list[str]:
     """Human-readable warnings: R-hat above 1.01, low ESS, divergences, saturated trees."""
     notes = []
@@ -42,6 +54,13 @@ def sampler_warnings(data: az.InferenceData) -> list[str]:
     divergences = int(stats["diverging"].sum()) if stats is not None and "diverging" in stats else 0
     if divergences:
         notes.append(f"{divergences} divergent transition(s)")
+    attrs = posterior.attrs
+    configuration = json.loads(attrs.get("configuration", "{}"))
+    rule = configuration.get("chains", {})
+    if rule.get("target_ess") is not None and not attrs.get("converged", 1):
+        notes.insert(0, f"NOT CONVERGED: stopped after {posterior.sizes['draw']} draws per chain "
+                        f"(max R-hat {attrs['max_rhat']:.3f}, target {rule['max_rhat']}; min "
+                        f"ESS {attrs['min_ess']:.0f}, target {rule['target_ess']:g})")
     return notes
 
 

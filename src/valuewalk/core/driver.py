@@ -28,6 +28,7 @@ on the 2-core machines this was written on, ``pmap`` starved XLA's small CPU thr
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable
@@ -57,6 +58,14 @@ class ChainConfig:
     chunk_size : draws per compiled call; progress and checkpoints happen between chunks (the
         draws do not depend on it).
     progress : show progress bars.
+    target_ess : when set, ``num_samples`` is a minimum: the chains keep drawing, a chunk at a
+        time, until the monitored quantities (the rewards) reach a minimum bulk ESS of
+        ``target_ess`` and a maximum rank-normalised split R-hat of ``max_rhat``, or until
+        ``max_minutes`` have passed.
+    max_rhat : the R-hat bound of that rule.
+    max_minutes : wall-time budget of the run (warmup included, counted afresh by a resumed
+        run); at the budget the run stops with what it has (one chunk at least), even short of
+        ``num_samples``, and reports whether it converged.
     """
 
     num_chains: int = option(4, "number of chains", flag="--chains")
@@ -65,6 +74,13 @@ class ChainConfig:
     seed: int = option(0, "random seed")
     chunk_size: int = option(100, "draws per compiled call", cli=False)
     progress: bool = option(True, "hide progress bars", flag="--no-progress")
+    target_ess: float | None = option(
+        None, "keep drawing past --samples until the min bulk ESS of the rewards reaches this "
+        "and their max R-hat is at most --max-rhat (default: a fixed number of draws)")
+    max_rhat: float = option(1.01, "the R-hat bound of --target-ess")
+    max_minutes: float | None = option(
+        None, "wall-time budget of the run in minutes; at the budget it stops with what it has "
+        "(default: none)")
 
     def __post_init__(self) -> None:
         for name, label in (("num_chains", "chains"), ("num_samples", "samples"),
@@ -73,6 +89,11 @@ class ChainConfig:
                 raise InputError(f"{label} must be at least 1")
         if self.num_warmup < 0:
             raise InputError("warmup must be non-negative")
+        for name, value in (("target ESS", self.target_ess), ("max minutes", self.max_minutes)):
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise InputError(f"{name} must be positive, got {value}")
+        if not (math.isfinite(self.max_rhat) and self.max_rhat > 1):
+            raise InputError(f"max R-hat must be above 1, got {self.max_rhat}")
 
 
 class ChainRun(NamedTuple):
@@ -83,12 +104,25 @@ class ChainRun(NamedTuple):
     draws : name -> [C, N, ...]: ``position`` and every field of the kernel's Info.
     parameters : the kernel's tuned parameters, a pytree of [C, ...] arrays.
     warmup_seconds, sampling_seconds : wall time, compilation included (summed over resumes).
+    convergence : the monitor's last :class:`Convergence`, or None without a monitor.
     """
 
     draws: dict[str, np.ndarray]
     parameters: Any
     warmup_seconds: float
     sampling_seconds: float
+    convergence: Convergence | None = None
+
+
+class Convergence(NamedTuple):
+    """Max rank-normalised split R-hat and min bulk ESS of the monitored quantities, and
+    whether they meet the config's rule: ESS at least ``target_ess`` (when unset, 100 per
+    chain) and R-hat at most ``max_rhat`` (not checked for one chain). Chains that sit in
+    different modes give a large R-hat, so they are reported as not converged."""
+
+    max_rhat: float
+    min_ess: float
+    converged: bool
 
 
 def progress_bar(total: int, description: str, enabled: bool):
@@ -106,27 +140,47 @@ def checkpoint_key(kernel: Kernel, config: ChainConfig, shape: tuple, fingerprin
                   config.num_warmup, config.seed, tuple(shape))
 
 
+Monitor = Callable[[dict[str, np.ndarray]], np.ndarray]
+
+
 def run_chains(
     kernel: Kernel,
     initial_positions: np.ndarray,
     config: ChainConfig,
     checkpoint_path: str | os.PathLike | None = None,
     fingerprint: str = "",
+    monitor: Monitor | None = None,
 ) -> ChainRun:
     """Run ``config.num_chains`` chains of ``kernel`` from ``initial_positions [C, ...]``.
 
     ``fingerprint`` names the target (data and model): a checkpoint written for another
     fingerprint, kernel setting or driver setting is refused instead of resumed.
+    ``monitor(draws) -> [C, N, ...]`` gives the quantities whose convergence counts (e.g. the
+    rewards of every draw; default: the positions); with ``config.target_ess`` set the run
+    draws until they converge (see :class:`ChainConfig`).
     """
     initial_positions = jnp.asarray(initial_positions)
     if initial_positions.shape[0] != config.num_chains:
         raise InputError(f"expected {config.num_chains} initial positions, got "
                          f"{initial_positions.shape[0]}")
     key = checkpoint_key(kernel, config, initial_positions.shape, fingerprint)
+    monitor = monitor or (lambda draws: draws["position"])
     if checkpoint_path is None:
-        return _run(kernel, initial_positions, config, None, key)
+        return _run(kernel, initial_positions, config, None, key, monitor)
     with held_lock(checkpoint_path):
-        return _run(kernel, initial_positions, config, checkpoint_path, key)
+        return _run(kernel, initial_positions, config, checkpoint_path, key, monitor)
+
+
+def convergence_of(values: np.ndarray, config: ChainConfig) -> Convergence:
+    """R-hat and ESS of ``values [C, N, ...]`` against the config's rule."""
+    from valuewalk.core.diagnostics import ESS_PER_CHAIN_LIMIT, max_rhat_and_min_ess
+
+    rhat, ess = max_rhat_and_min_ess(values)
+    target = config.target_ess or ESS_PER_CHAIN_LIMIT * config.num_chains
+    single_chain = values.shape[0] == 1
+    converged = bool(np.isfinite(ess) and ess >= target
+                     and (single_chain or (np.isfinite(rhat) and rhat <= config.max_rhat)))
+    return Convergence(float(rhat), float(ess), converged)
 
 
 def _map_chains(kernel: Kernel, fn: Callable) -> Callable:
@@ -142,7 +196,8 @@ def _chain_keys(base_key, first: int, count: int, num_chains: int):
     return jnp.swapaxes(jax.vmap(lambda k: jax.random.split(k, num_chains))(draw_keys), 0, 1)
 
 
-def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path, key) -> ChainRun:
+def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path, key,
+         monitor: Monitor) -> ChainRun:
     num_chains = config.num_chains
     warmup_key, sampling_key = jax.random.split(jax.random.key(config.seed))
     init_chains = _map_chains(kernel, kernel.init)
@@ -175,7 +230,9 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
                                 "parameter")
         warmup_seconds = float(resumed["warmup_seconds"])
         previous_seconds = float(resumed["sampling_seconds"])
-        done = min(int(resumed["num_done"]), config.num_samples)
+        done = int(resumed["num_done"])
+        if config.target_ess is None:
+            done = min(done, config.num_samples)
         recorded = [{str(name): resumed[f"record_{name}"][:, :done]
                      for name in resumed["record_names"]}]
     else:
@@ -185,11 +242,26 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
         previous_seconds, done, recorded = 0.0, 0, []
 
     sample_start = time.perf_counter()
+    # The budget counts from this invocation's start (a resumed run gets it afresh).
+    deadline = math.inf if config.max_minutes is None else start + 60 * config.max_minutes
     bar = progress_bar(config.num_samples, "sampling", config.progress)
     if bar is not None and done:
         bar.update(done)
-    while done < config.num_samples:
-        size = min(chunk, config.num_samples - done)
+
+    def finished() -> bool:
+        if done < config.num_samples:
+            return False
+        if config.target_ess is None:
+            return True
+        current = convergence_of(monitor(_concatenate(recorded)), config)
+        if bar is not None:
+            bar.set_postfix_str(f"R-hat {current.max_rhat:.3f}, ESS {current.min_ess:.0f}")
+        return current.converged
+
+    while not finished() and (time.perf_counter() < deadline or not recorded):
+        size = chunk if done >= config.num_samples else min(chunk, config.num_samples - done)
+        if bar is not None and done + size > bar.total:
+            bar.total = done + size
         states, (positions, info) = run_chunk(states, sampling_key, done, size, parameters)
         record = {"position": positions, **info._asdict()}
         recorded.append({name: np.asarray(value)[:, :size] for name, value in record.items()})
@@ -207,7 +279,7 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
         _save(checkpoint_path, key, states, parameters, recorded, done, warmup_seconds,
               sampling_seconds)
     return ChainRun(draws, jax.tree.map(np.asarray, parameters), warmup_seconds,
-                    sampling_seconds)
+                    sampling_seconds, convergence_of(monitor(draws), config))
 
 
 def _default_parameters(kernel: Kernel, initial_positions):

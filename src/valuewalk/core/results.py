@@ -37,6 +37,15 @@ def sample_stats_of(draws: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
             for name, value in draws.items() if name != "position"}
 
 
+def convergence_attrs(run) -> dict:
+    """``converged``, ``max_rhat``, ``min_ess`` of a driver run (1 / 0 for netCDF)."""
+    if run is None or run.convergence is None:
+        return {}
+    return {"converged": int(run.convergence.converged),
+            "max_rhat": float(run.convergence.max_rhat),
+            "min_ess": float(run.convergence.min_ess)}
+
+
 def inference_data(posterior: dict, dims: dict, *, sample_stats: dict | None, method: str,
                    configs: dict, seed: int, warmup_seconds: float, draw_seconds: float,
                    extra_attrs: dict | None = None):

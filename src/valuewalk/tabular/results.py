@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from valuewalk.core.driver import ChainRun
-from valuewalk.core.results import inference_data, sample_stats_of
+from valuewalk.core.results import convergence_attrs, inference_data, sample_stats_of
 
 
 def _dims(array: np.ndarray) -> list[str]:
@@ -44,4 +44,4 @@ def tabular_inference_data(
     draws = run.sampling_seconds if run is not None else 0.0
     return inference_data(posterior, dims, sample_stats=stats, method=method, configs=configs,
                           seed=seed, warmup_seconds=warmup, draw_seconds=draws,
-                          extra_attrs=extra_attrs)
+                          extra_attrs={**convergence_attrs(run), **(extra_attrs or {})})

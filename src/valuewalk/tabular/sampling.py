@@ -68,13 +68,19 @@ def sample_posterior(
         "nuts", flat(target.logdensity_fn), nuts,
         guide_logdensity_fn=flat(target.guide_logdensity_fn),
         log_correction_fn=flat(target.log_correction_fn) if per_draw else None)
-    setup_seconds = time.perf_counter() - start
-    run = run_chains(kernel, initial, chains, checkpoint_path=checkpoint_path,
-                     fingerprint=fingerprint(mdp, demos, model, log_prior, valuewalk))
-    flat_positions = run.draws["position"]
-    positions = jnp.asarray(flat_positions).reshape(flat_positions.shape[:2] + shape)
     derived = jax.jit(jax.vmap(jax.vmap(
         lambda z: (target.reward_fn(z), target.chain_variable_fn(z)))))
+
+    def rewards_of(draws):  # the quantities whose convergence counts
+        positions = jnp.asarray(draws["position"])
+        return np.asarray(derived(positions.reshape(positions.shape[:2] + shape))[0])
+
+    setup_seconds = time.perf_counter() - start
+    run = run_chains(kernel, initial, chains, checkpoint_path=checkpoint_path,
+                     fingerprint=fingerprint(mdp, demos, model, log_prior, valuewalk),
+                     monitor=rewards_of)
+    flat_positions = run.draws["position"]
+    positions = jnp.asarray(flat_positions).reshape(flat_positions.shape[:2] + shape)
     rewards, variables = (np.asarray(x) for x in derived(positions))
     return tabular_inference_data(
         run, rewards, variables, "value" if model.reward_type == "state" else "q",
