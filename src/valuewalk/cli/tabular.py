@@ -28,7 +28,7 @@ def add_commands(commands) -> None:
     sample.add_argument("--out", required=True, help="posterior file to write (.nc)")
     sample.add_argument(
         "--method", choices=list(METHODS), default="valuewalk",
-        help="; ".join(f"{name}: {entry[2]}" for name, entry in METHODS.items())
+        help="; ".join(f"{name}: {entry[1]}" for name, entry in METHODS.items())
         + ". All but AVRIL target the exact posterior; the ValueWalk options apply to "
           "valuewalk only")
     sample.add_argument("--checkpoint", default=None,

@@ -1,75 +1,71 @@
 """Every tabular method behind one call, each writing the same posterior layout.
 
-``METHODS`` is the registry the CLI's ``--method`` choices read: name -> what runs it.
-``valuewalk`` (this package's sampler), ``policywalk``, ``policywalk-hmc`` (reward-space
-samplers of the exact posterior), ``avril`` and ``mb-avril`` (variational baselines; their files
-hold draws from the Gaussian variational posterior, so every downstream tool reads them alike).
-Adding a method is a module with a ``sample_...`` function and its name here (and, for a new
-MCMC sampler, a kernel run through :func:`valuewalk.core.driver.run_chains`).
-
-This module imports the methods lazily, so that reading ``METHODS`` loads no JAX.
+``METHODS`` is the registry the CLI's ``--method`` choices read: name -> (sampling function,
+one line for ``--help``). ``valuewalk`` (this package's sampler), ``policywalk``,
+``policywalk-hmc`` (reward-space samplers of the exact posterior), ``avril`` and ``mb-avril``
+(variational baselines; their files hold draws from the Gaussian variational posterior, so
+every downstream tool reads them alike). Adding a method is a module with a ``sample_...``
+function, its name here and its call in :func:`run_method` (and, for a new MCMC sampler, a
+kernel run through :func:`valuewalk.core.driver.run_chains`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import importlib
 import os
 from dataclasses import dataclass, field
 
-# name -> (module, function, one line for --help)
+from valuewalk.core.driver import ChainConfig
+from valuewalk.core.errors import InputError
+from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.tabular.avril import AvrilConfig, sample_avril
+from valuewalk.tabular.model import ModelConfig
+from valuewalk.tabular.policywalk import PolicyWalkConfig, sample_policywalk
+from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
+from valuewalk.tabular.sampling import sample_posterior
+from valuewalk.tabular.valuewalk import ValueWalkConfig
+
 METHODS = {
-    "valuewalk": ("valuewalk.tabular.sampling", "sample_posterior",
-                  "NUTS in value space (default)"),
-    "policywalk": ("valuewalk.tabular.policywalk", "sample_policywalk",
-                   "Metropolis on a reward grid, re-solving the MDP"),
-    "policywalk-hmc": ("valuewalk.tabular.policywalk_hmc", "sample_policywalk_hmc",
-                       "NUTS in reward space, re-solving the MDP"),
-    "avril": ("valuewalk.tabular.avril", "sample_avril",
-              "variational: draws from the fitted Gaussian"),
-    "mb-avril": ("valuewalk.tabular.avril", "sample_avril",
-                 "model-based AVRIL, variational"),
+    "valuewalk": (sample_posterior, "NUTS in value space (default)"),
+    "policywalk": (sample_policywalk, "Metropolis on a reward grid, re-solving the MDP"),
+    "policywalk-hmc": (sample_policywalk_hmc, "NUTS in reward space, re-solving the MDP"),
+    "avril": (sample_avril, "variational: draws from the fitted Gaussian"),
+    "mb-avril": (sample_avril, "model-based AVRIL, variational"),
 }
-
-
-def _default(module: str, name: str):
-    return field(default_factory=lambda: getattr(importlib.import_module(module), name)())
 
 
 @dataclass(frozen=True)
 class MethodConfigs:
     """Settings of every method; each method reads the model and its own."""
 
-    model: object = _default("valuewalk.tabular.model", "ModelConfig")
-    chains: object = _default("valuewalk.core.driver", "ChainConfig")
-    valuewalk: object = _default("valuewalk.tabular.valuewalk", "ValueWalkConfig")
-    nuts: object = _default("valuewalk.core.kernels.nuts", "NUTSConfig")
-    policywalk: object = _default("valuewalk.tabular.policywalk", "PolicyWalkConfig")
-    avril: object = _default("valuewalk.tabular.avril", "AvrilConfig")
+    model: ModelConfig = field(default_factory=ModelConfig)
+    chains: ChainConfig = field(default_factory=ChainConfig)
+    valuewalk: ValueWalkConfig = field(default_factory=ValueWalkConfig)
+    nuts: NUTSConfig = field(default_factory=NUTSConfig)
+    policywalk: PolicyWalkConfig = field(default_factory=PolicyWalkConfig)
+    avril: AvrilConfig = field(default_factory=AvrilConfig)
 
 
 def run_method(method: str, mdp, demos, configs: MethodConfigs | None = None, log_prior=None,
                checkpoint_path: str | os.PathLike | None = None):
     """Posterior draws of ``method`` as an InferenceData (see :mod:`valuewalk.tabular.results`)."""
-    from valuewalk.core.errors import InputError
-
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     c = configs or MethodConfigs()
-    module, function, _ = METHODS[method]
-    sample = getattr(importlib.import_module(module), function)
     if method == "valuewalk":
-        return sample(mdp, demos, c.model, c.valuewalk, c.chains, c.nuts, log_prior,
-                      checkpoint_path)
+        return sample_posterior(mdp, demos, c.model, c.valuewalk, c.chains, c.nuts, log_prior,
+                                checkpoint_path)
     if method == "policywalk":
-        return sample(mdp, demos, c.model, c.policywalk, c.chains, log_prior, checkpoint_path)
+        return sample_policywalk(mdp, demos, c.model, c.policywalk, c.chains, log_prior,
+                                 checkpoint_path)
     if method == "policywalk-hmc":
-        return sample(mdp, demos, c.model, c.chains, c.nuts, log_prior, checkpoint_path)
+        return sample_policywalk_hmc(mdp, demos, c.model, c.chains, c.nuts, log_prior,
+                                     checkpoint_path)
     if log_prior is not None:
         raise InputError("AVRIL's KL is closed form for the normal and laplace priors only")
     avril = dataclasses.replace(c.avril, model_based=method == "mb-avril")
-    return sample(mdp, demos, c.model, avril, c.chains)
+    return sample_avril(mdp, demos, c.model, avril, c.chains)
 
 
 def sample_to_file(method: str, mdp, demos, out_path: str | os.PathLike,

@@ -64,8 +64,13 @@ class ValueWalkConfig:
     Attributes
     ----------
     policy : ``"hard"`` (greedy argmax, exact) or ``"soft"`` (softmax with ``policy_temperature``).
-    policy_temperature : beta of the soft policy (default 10, as in the authors' code).
-    jacobian : include ``log|det(I - diag(c) P_pi)|`` (needed for the exact posterior).
+    policy_temperature : beta of the soft policy ``softmax(beta Q(s, .))`` (default 10). The
+        authors' code uses ``softmax(beta P V)``; with state rewards ``Q = R + gamma P V``, so
+        their beta is this option's ``beta / gamma``.
+    jacobian : include ``log|det(I - diag(c) P_pi)|`` (needed for the exact posterior). With
+        the soft policy this is the paper's term ``log|det(I - diag(c) P_soft)|``, which is not
+        the log Jacobian of the soft inverse Bellman map: that one has a further term from the
+        policy's dependence on V. The option computes the paper's term.
     surrogate_temperature : exact target only; when set, the smooth density NUTS moves on
         includes a cheap smooth approximation of the log Jacobian (the self-loop terms
         ``sum_s log(1 - c(s) P_pi(s|s))`` under a softmax policy of this inverse temperature),
