@@ -57,6 +57,8 @@ def add_options(parser, cls, title: str | None = None, *, defaults: dict | None 
             kwargs.update(type=_value_type(field), default=default)
             if choices:
                 kwargs["choices"] = choices
+            else:
+                kwargs["metavar"] = flag.lstrip("-").replace("-", "_").upper()
             shown = default
         if field.name in required:
             kwargs["required"] = True
