@@ -373,9 +373,8 @@ def sample_continuous(data: Transitions, num_actions: int, config: ContinuousCon
                      checkpoint_path=checkpoint_path, fingerprint=fingerprint,
                      monitor=lambda draws: np.asarray(reward_fn(jnp.asarray(draws["position"]))))
     theta = run.draws["position"]
-    rewards = np.asarray(reward_fn(jnp.asarray(theta)))
     posterior = inference_data(
-        {"theta": theta, "reward": rewards}, {"theta": ["weight"], "reward": ["point"]},
+        {"theta": theta, "reward": run.monitored}, {"theta": ["weight"], "reward": ["point"]},
         sample_stats=sample_stats_of(run.draws), method="valuewalk",
         configs={"model": config, "chains": chains, "nuts": nuts}, seed=chains.seed,
         warmup_seconds=setup_seconds + run.warmup_seconds, draw_seconds=run.sampling_seconds,

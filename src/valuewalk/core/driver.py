@@ -104,7 +104,9 @@ class ChainRun(NamedTuple):
     draws : name -> [C, N, ...]: ``position`` and every field of the kernel's Info.
     parameters : the kernel's tuned parameters, a pytree of [C, ...] arrays.
     warmup_seconds, sampling_seconds : wall time, compilation included (summed over resumes).
-    convergence : the monitor's last :class:`Convergence`, or None without a monitor.
+    convergence : :class:`Convergence` of the monitored quantities over all draws.
+    monitored : the monitor's output on all draws, ``[C, N, ...]`` (callers reuse it rather
+        than computing it again).
     """
 
     draws: dict[str, np.ndarray]
@@ -112,6 +114,7 @@ class ChainRun(NamedTuple):
     warmup_seconds: float
     sampling_seconds: float
     convergence: Convergence | None = None
+    monitored: np.ndarray | None = None
 
 
 class Convergence(NamedTuple):
@@ -278,8 +281,9 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
     if checkpoint_path is not None:
         _save(checkpoint_path, key, states, parameters, recorded, done, warmup_seconds,
               sampling_seconds)
+    monitored = np.asarray(monitor(draws))
     return ChainRun(draws, jax.tree.map(np.asarray, parameters), warmup_seconds,
-                    sampling_seconds, convergence_of(monitor(draws), config))
+                    sampling_seconds, convergence_of(monitored, config), monitored)
 
 
 def _default_parameters(kernel: Kernel, initial_positions):

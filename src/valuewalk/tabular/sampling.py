@@ -68,22 +68,23 @@ def sample_posterior(
         "nuts", flat(target.logdensity_fn), nuts,
         guide_logdensity_fn=flat(target.guide_logdensity_fn),
         log_correction_fn=flat(target.log_correction_fn) if per_draw else None)
-    derived = jax.jit(jax.vmap(jax.vmap(
-        lambda z: (target.reward_fn(z), target.chain_variable_fn(z)))))
+    def per_draw(fn):
+        """``fn`` of a position, over ``[C, N, D]`` flat positions."""
+        mapped = jax.jit(jax.vmap(jax.vmap(fn)))
+        return lambda flat: np.asarray(mapped(jnp.asarray(flat).reshape(flat.shape[:2] + shape)))
+
+    reward_of, chain_variable_of = per_draw(target.reward_fn), per_draw(target.chain_variable_fn)
 
     def rewards_of(draws):  # the quantities whose convergence counts
-        positions = jnp.asarray(draws["position"])
-        return np.asarray(derived(positions.reshape(positions.shape[:2] + shape))[0])
+        return reward_of(draws["position"])
 
     setup_seconds = time.perf_counter() - start
     run = run_chains(kernel, initial, chains, checkpoint_path=checkpoint_path,
                      fingerprint=fingerprint(mdp, demos, model, log_prior, valuewalk),
                      monitor=rewards_of)
-    flat_positions = run.draws["position"]
-    positions = jnp.asarray(flat_positions).reshape(flat_positions.shape[:2] + shape)
-    rewards, variables = (np.asarray(x) for x in derived(positions))
     return tabular_inference_data(
-        run, rewards, variables, "value" if model.reward_type == "state" else "q",
+        run, run.monitored, chain_variable_of(run.draws["position"]),
+        "value" if model.reward_type == "state" else "q",
         method="valuewalk", configs={"model": model, "valuewalk": valuewalk, "chains": chains,
                                      "nuts": nuts},
         seed=chains.seed, setup_seconds=setup_seconds,

@@ -54,14 +54,6 @@ class Kernel(NamedTuple):
     chain_map: str = "vmap"
 
 
-def kernel_config_class(name: str):
-    """The config dataclass of the registered kernel ``name``."""
-    import importlib
-
-    module, config_name = KERNELS[name]
-    return getattr(importlib.import_module(module), config_name)
-
-
 def build_kernel(name: str, logdensity_fn: Callable, config: Any = None, **options) -> Kernel:
     """Build the registered kernel ``name`` on ``logdensity_fn`` (flat position -> scalar)."""
     import importlib
