@@ -48,7 +48,8 @@ def convergence_attrs(run) -> dict:
 
 def inference_data(posterior: dict, dims: dict, *, sample_stats: dict | None, method: str,
                    configs: dict, seed: int, warmup_seconds: float, draw_seconds: float,
-                   extra_attrs: dict | None = None):
+                   extra_attrs: dict | None = None, constant_data: dict | None = None,
+                   constant_dims: dict | None = None):
     """Assemble the InferenceData of one run.
 
     Parameters
@@ -56,10 +57,13 @@ def inference_data(posterior: dict, dims: dict, *, sample_stats: dict | None, me
     posterior : name -> [C, N, ...] draws; dims : name -> dimension names after (chain, draw).
     sample_stats : name -> [C, N] per-draw statistics, or None.
     configs : name -> dataclass, stored as JSON in the attrs.
+    constant_data, constant_dims : name -> array (no chain or draw axis) and its dimension names.
     """
     import arviz as az
 
-    data = az.from_dict(posterior=posterior, sample_stats=sample_stats or None, dims=dims)
+    data = az.from_dict(posterior=posterior, sample_stats=sample_stats or None,
+                        dims={**dims, **(constant_dims or {})},
+                        constant_data=constant_data or None)
     data.posterior.attrs.update({
         "method": method,
         "sampling_time": float(warmup_seconds + draw_seconds),

@@ -97,6 +97,38 @@ def reward_from_q_values(
     return reward, weights
 
 
+def support_entries(model: SparseMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(s, a, k)`` int arrays [E] of the successor slots with positive probability: the
+    entries of a state-action-state reward, in this (row-major) order."""
+    return tuple(np.asarray(index, dtype=np.int32)
+                 for index in np.nonzero(np.asarray(model.successor_probabilities) > 0))
+
+
+def reward_from_transition_values(
+    model: SparseMDP, transition_values: jax.Array, entries, temperature: float | None = None
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Inverse Bellman map for state-action-state rewards.
+
+    The chain variable is ``U(s, a, s') = R(s, a, s') + c(s) V(s')`` on the support entries
+    ``entries`` (see :func:`support_entries`), ``transition_values [E]``, so that values and
+    rewards have the same dimension. Then ``Q(s, a) = sum_s' P(s'|s,a) U(s, a, s')``,
+    ``V(s) = sum_a pi(a|s) Q(s, a)`` and ``R(s, a, s') = U(s, a, s') - c(s) V(s')``.
+
+    Returns ``reward [E]``, ``q_values [S, A]``, ``weights [S, A]``. The Jacobian of ``U -> R``
+    is ``I - D G W`` with ``W`` (``U -> V``), ``G`` (``V -> entries``) and ``D = diag(c)``; by
+    Sylvester's identity its determinant is that of ``I - diag(c) P_pi``, as for the other
+    reward types.
+    """
+    s, a, k = entries
+    dense = jnp.zeros(model.successor_indices.shape, transition_values.dtype)
+    dense = dense.at[s, a, k].set(transition_values)
+    q_values = jnp.sum(model.successor_probabilities * dense, axis=-1)
+    weights = policy_weights(q_values, temperature)
+    values = jnp.sum(weights * q_values, axis=-1)
+    reward = transition_values - model.continuation[s] * values[model.successor_indices[s, a, k]]
+    return reward, q_values, weights
+
+
 def policy_transition_matrix(model: SparseMDP, weights: jax.Array) -> jax.Array:
     """``[S, S]`` matrix ``diag(c) P_pi`` with ``P_pi[s, s'] = sum_a pi(a|s) P(s'|s,a)``."""
     num_states = model.num_states

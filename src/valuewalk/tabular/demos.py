@@ -1,4 +1,5 @@
-"""Tabular demonstrations: (state, action) pairs, validated on construction."""
+"""Tabular demonstrations: (state, action) pairs, optionally with next states, validated on
+construction."""
 
 from __future__ import annotations
 
@@ -33,11 +34,15 @@ class Demonstrations:
     states : int array [N]
     actions : int array [N]
     episode : int array [N], optional episode index of each pair.
+    next_states : int array [N], optional state reached after each pair; ``-1`` marks a pair
+        whose next state was not recorded (such pairs still count for the policy likelihood,
+        but not as observed transitions).
     """
 
     states: np.ndarray
     actions: np.ndarray
     episode: np.ndarray | None = field(default=None)
+    next_states: np.ndarray | None = field(default=None)
 
     def __post_init__(self) -> None:
         states = _as_index_array(self.states, "states")
@@ -55,19 +60,28 @@ class Demonstrations:
                 raise InputError(
                     f"episode has length {episode.shape[0]}, states has {states.shape[0]}"
                 )
+        next_states = None
+        if self.next_states is not None:
+            next_states = _as_index_array(self.next_states, "next_states")
+            if next_states.shape != states.shape:
+                raise InputError(
+                    f"next_states has length {next_states.shape[0]}, states has {states.shape[0]}"
+                )
         object.__setattr__(self, "states", states)
         object.__setattr__(self, "actions", actions)
         object.__setattr__(self, "episode", episode)
+        object.__setattr__(self, "next_states", next_states)
 
     def __len__(self) -> int:
         return int(self.states.shape[0])
 
     def check_against(self, num_states: int, num_actions: int) -> None:
         """Raise :class:`InputError` when an index is out of range for the MDP."""
-        for name, values, bound in (
-            ("state", self.states, num_states),
-            ("action", self.actions, num_actions),
-        ):
+        checks = [("state", self.states, num_states), ("action", self.actions, num_actions)]
+        if self.next_states is not None:  # -1: not recorded
+            recorded = self.next_states[self.next_states != -1]
+            checks.append(("next state", recorded, num_states))
+        for name, values, bound in checks:
             bad = (values < 0) | (values >= bound)
             if np.any(bad):
                 raise InputError(
@@ -90,4 +104,21 @@ class Demonstrations:
             )
         counts = np.zeros((num_states, num_actions))
         np.add.at(counts, (self.states[~in_terminal], self.actions[~in_terminal]), 1.0)
+        return counts
+
+    def transition_counts(self, num_states: int, num_actions: int,
+                          terminal: np.ndarray) -> np.ndarray:
+        """``[S, A, S]`` number of observed transitions ``(s, a, s')``.
+
+        Pairs without a recorded next state and pairs in terminal states (whose "next state"
+        carries no dynamics) are left out. Raises :class:`InputError` when the demonstrations
+        carry no next states at all.
+        """
+        if self.next_states is None:
+            raise InputError("the demonstrations carry no next_states: unknown dynamics are "
+                             "estimated from observed (state, action, next state) triples")
+        self.check_against(num_states, num_actions)
+        keep = (self.next_states != -1) & ~terminal[self.states]
+        counts = np.zeros((num_states, num_actions, num_states))
+        np.add.at(counts, (self.states[keep], self.actions[keep], self.next_states[keep]), 1.0)
         return counts

@@ -76,14 +76,15 @@ def boltzmann_demonstrations(
     episode is dropped (so fewer than ``num_pairs`` pairs may be returned), as in the authors' code;
     when not even the first episode fits, its first ``num_pairs`` pairs are kept.
     The pair in the terminal state itself is not recorded (its action carries no information).
+    Each pair's next state is recorded (``next_states``).
     """
     q_values, _ = optimal_q_values(mdp, reward)
     policy = boltzmann_policy(q_values, rationality)
     rng = np.random.default_rng(seed)
-    states, actions, episodes = [], [], []
+    states, actions, next_states, episodes = [], [], [], []
     episode = 0
     while True:
-        s, ep_states, ep_actions = start_state, [], []
+        s, ep_states, ep_actions, ep_next = start_state, [], [], []
         for _ in range(max_episode_length):
             if mdp.terminal[s]:
                 break
@@ -91,13 +92,17 @@ def boltzmann_demonstrations(
             ep_states.append(s)
             ep_actions.append(a)
             s = rng.choice(mdp.num_states, p=mdp.transitions[s, a])
+            ep_next.append(s)
         if len(states) + len(ep_states) > num_pairs or not mdp.terminal[s]:
             if not states:  # not even one whole episode fits: keep the start of the first
                 states, actions = ep_states[:num_pairs], ep_actions[:num_pairs]
+                next_states = ep_next[:num_pairs]
                 episodes = [0] * len(states)
             break
         states += ep_states
         actions += ep_actions
+        next_states += ep_next
         episodes += [episode] * len(ep_states)
         episode += 1
-    return Demonstrations(np.array(states), np.array(actions), np.array(episodes))
+    return Demonstrations(np.array(states), np.array(actions), np.array(episodes),
+                          np.array(next_states))

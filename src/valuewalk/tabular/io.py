@@ -3,7 +3,11 @@
 File formats (pinned: other tools depend on these names)
 --------------------------------------------------------
 MDP ``.npz``: ``transitions`` float (S, A, S), ``gamma`` scalar, optional ``terminal`` bool (S,).
-Demonstrations ``.npz``: ``states`` int (N,), ``actions`` int (N,), optional ``episode`` int (N,).
+When the dynamics are unknown (``--transitions empirical|bayesian``) the file needs only ``gamma``,
+``num_states`` and ``num_actions`` (int scalars), optional ``terminal``, and optionally
+``transitions``, whose non-zeros then serve as the support of the unknown dynamics.
+Demonstrations ``.npz``: ``states`` int (N,), ``actions`` int (N,), optional ``episode`` int (N,),
+optional ``next_states`` int (N,) (``-1`` where not recorded).
 Other keys are ignored. Posterior files are ArviZ netCDF, see :mod:`valuewalk.core.results`.
 """
 
@@ -16,7 +20,7 @@ import numpy as np
 
 from valuewalk.core.errors import InputError
 from valuewalk.tabular.demos import Demonstrations
-from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 
 
 def _read_npz(path: str | os.PathLike, kind: str) -> dict[str, np.ndarray]:
@@ -52,6 +56,38 @@ def load_mdp(path: str | os.PathLike) -> TabularMDP:
         raise InputError(f"MDP file {path}: {error}") from None
 
 
+def load_mdp_structure(path: str | os.PathLike) -> MDPStructure:
+    """Read an MDP file for unknown dynamics: sizes, ``gamma``, terminal states and, when the file
+    has ``transitions``, their non-zeros as the support."""
+    data = _read_npz(path, "MDP")
+    _require(data, ("gamma",), "MDP", path)
+    try:
+        if "transitions" in data:
+            if data["transitions"].dtype == object:
+                raise InputError("transitions must be a numeric array")
+            mdp = TabularMDP(data["transitions"], data["gamma"], data.get("terminal"))
+            for key, size in (("num_states", mdp.num_states), ("num_actions", mdp.num_actions)):
+                if key in data and _scalar_int(data[key], key) != size:
+                    raise InputError(f"{key} is {int(data[key])} but transitions has {size}")
+            return MDPStructure.from_mdp(mdp)
+        missing = [key for key in ("num_states", "num_actions") if key not in data]
+        if missing:
+            raise InputError(f"lacks key(s) {', '.join(missing)} (or transitions)")
+        return MDPStructure(_scalar_int(data["num_states"], "num_states"),
+                            _scalar_int(data["num_actions"], "num_actions"),
+                            data["gamma"], data.get("terminal"))
+    except InputError as error:
+        raise InputError(f"MDP file {path}: {error}") from None
+
+
+def _scalar_int(value, name: str) -> int:
+    array = np.asarray(value)
+    if (array.shape != () or not np.issubdtype(array.dtype, np.number)
+            or not np.isfinite(array) or array != np.round(array)):
+        raise InputError(f"{name} must be an integer scalar, got {value!r}")
+    return int(array)
+
+
 def save_mdp(path: str | os.PathLike, mdp: TabularMDP) -> None:
     np.savez(path, transitions=mdp.transitions, gamma=mdp.discount, terminal=mdp.terminal)
 
@@ -61,7 +97,8 @@ def load_demonstrations(path: str | os.PathLike, mdp: TabularMDP | None = None) 
     data = _read_npz(path, "demonstrations")
     _require(data, ("states", "actions"), "demonstrations", path)
     try:
-        demos = Demonstrations(data["states"], data["actions"], data.get("episode"))
+        demos = Demonstrations(data["states"], data["actions"], data.get("episode"),
+                               data.get("next_states"))
         if mdp is not None:
             demos.check_against(mdp.num_states, mdp.num_actions)
     except InputError as error:
@@ -73,4 +110,6 @@ def save_demonstrations(path: str | os.PathLike, demos: Demonstrations) -> None:
     arrays = {"states": demos.states, "actions": demos.actions}
     if demos.episode is not None:
         arrays["episode"] = demos.episode
+    if demos.next_states is not None:
+        arrays["next_states"] = demos.next_states
     np.savez(path, **arrays)

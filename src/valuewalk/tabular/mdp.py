@@ -68,27 +68,8 @@ class TabularMDP:
                 f"transitions[{s}, {a}, :] sums to {row_sums[s, a]:.9g}, not 1 "
                 f"(tolerance {ROW_SUM_TOLERANCE:g})"
             )
-        discount_array = np.asarray(self.discount)
-        if discount_array.shape != () or not np.issubdtype(discount_array.dtype, np.number):
-            raise InputError(f"gamma must be a scalar number, got {self.discount!r}")
-        discount = float(discount_array)
-        if not np.isfinite(discount) or not 0.0 < discount < 1.0:
-            raise InputError(f"gamma must lie strictly between 0 and 1, got {discount:g}")
-        num_states = transitions.shape[0]
-        if self.terminal is None:
-            terminal = np.zeros(num_states, dtype=bool)
-        else:
-            terminal = np.asarray(self.terminal)
-            if terminal.shape != (num_states,):
-                raise InputError(
-                    f"terminal must have shape ({num_states},), got {terminal.shape}"
-                )
-            if terminal.dtype != bool:
-                if not np.issubdtype(terminal.dtype, np.number) or not np.all(
-                    np.isin(terminal, (0, 1))
-                ):
-                    raise InputError("terminal must be a boolean mask (or 0/1 integers)")
-                terminal = terminal.astype(bool)
+        discount = _checked_discount(self.discount)
+        terminal = _checked_terminal(self.terminal, transitions.shape[0])
         object.__setattr__(self, "transitions", transitions)
         object.__setattr__(self, "discount", discount)
         object.__setattr__(self, "terminal", terminal)
@@ -104,6 +85,78 @@ class TabularMDP:
     @property
     def continuation(self) -> np.ndarray:
         """``[S]`` float: ``discount * (1 - terminal)``, the weight of the next state's value."""
+        return self.discount * (~self.terminal).astype(np.float64)
+
+
+def _checked_discount(value) -> float:
+    discount_array = np.asarray(value)
+    if discount_array.shape != () or not np.issubdtype(discount_array.dtype, np.number):
+        raise InputError(f"gamma must be a scalar number, got {value!r}")
+    discount = float(discount_array)
+    if not np.isfinite(discount) or not 0.0 < discount < 1.0:
+        raise InputError(f"gamma must lie strictly between 0 and 1, got {discount:g}")
+    return discount
+
+
+def _checked_terminal(value, num_states: int) -> np.ndarray:
+    if value is None:
+        return np.zeros(num_states, dtype=bool)
+    terminal = np.asarray(value)
+    if terminal.shape != (num_states,):
+        raise InputError(f"terminal must have shape ({num_states},), got {terminal.shape}")
+    if terminal.dtype != bool:
+        if not np.issubdtype(terminal.dtype, np.number) or not np.all(np.isin(terminal, (0, 1))):
+            raise InputError("terminal must be a boolean mask (or 0/1 integers)")
+        terminal = terminal.astype(bool)
+    return terminal
+
+
+@dataclass(frozen=True)
+class MDPStructure:
+    """What is known of an MDP whose transition probabilities are not: sizes, discount,
+    terminal states and optionally a support.
+
+    Attributes
+    ----------
+    num_states, num_actions : sizes.
+    discount : gamma in (0, 1).
+    terminal : bool [S].
+    support : bool [S, A, S] or None; where given, ``support[s, a, s']`` says that s' may follow
+        (s, a) (the non-zeros of a known MDP's transitions).
+    """
+
+    num_states: int
+    num_actions: int
+    discount: float
+    terminal: np.ndarray = field(default=None)  # type: ignore[assignment]
+    support: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("num_states", "num_actions"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise InputError(f"{name} must be a positive integer, got {value}")
+            object.__setattr__(self, name, int(value))
+        object.__setattr__(self, "discount", _checked_discount(self.discount))
+        object.__setattr__(self, "terminal", _checked_terminal(self.terminal, self.num_states))
+        if self.support is not None:
+            support = np.asarray(self.support, dtype=bool)
+            shape = (self.num_states, self.num_actions, self.num_states)
+            if support.shape != shape:
+                raise InputError(f"support must have shape {shape}, got {support.shape}")
+            if not support.any(axis=2).all():
+                s, a = np.argwhere(~support.any(axis=2))[0]
+                raise InputError(f"support of ({s}, {a}) is empty")
+            object.__setattr__(self, "support", support)
+
+    @classmethod
+    def from_mdp(cls, mdp: TabularMDP) -> MDPStructure:
+        """The structure of ``mdp``, with its transitions' non-zeros as the support."""
+        return cls(mdp.num_states, mdp.num_actions, mdp.discount, mdp.terminal,
+                   mdp.transitions > 0)
+
+    @property
+    def continuation(self) -> np.ndarray:
         return self.discount * (~self.terminal).astype(np.float64)
 
 

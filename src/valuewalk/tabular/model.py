@@ -22,8 +22,8 @@ from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.priors import RewardLogPrior, make_prior
 
-RewardType = Literal["state", "state-action"]
-REWARD_TYPES = ("state", "state-action")
+RewardType = Literal["state", "state-action", "state-action-state"]
+REWARD_TYPES = ("state", "state-action", "state-action-state")
 PRIORS = ("normal", "laplace")
 
 
@@ -33,14 +33,16 @@ class ModelConfig:
 
     Attributes
     ----------
-    reward_type : ``"state"`` (rewards R [S]) or ``"state-action"`` (R [S, A]).
+    reward_type : ``"state"`` (rewards R [S]), ``"state-action"`` (R [S, A]) or
+        ``"state-action-state"`` (R [S, A, S'] on the transitions' support; ValueWalk only).
     rationality : alpha > 0 of the Boltzmann expert, ``P[a|s] ∝ exp(alpha Q*(s, a))``.
     prior, prior_mean, prior_std : independent ``normal`` or ``laplace`` prior per reward entry.
     """
 
     reward_type: RewardType = option(
-        "state", "state-only rewards R[S] (ValueWalk's chain over V[S]) or R[S,A] (chain over "
-        "Q[S,A])", flag="--reward", choices=REWARD_TYPES)
+        "state", "state-only rewards R[S] (ValueWalk's chain over V[S]), R[S,A] (chain over "
+        "Q[S,A]) or R[S,A,S'] (chain over U = R + gamma V(s') on the transitions' support)",
+        flag="--reward", choices=REWARD_TYPES)
     rationality: float = option(
         3.0, "expert rationality alpha in P[a|s] ∝ exp(alpha Q*(s,a))", flag="--alpha")
     prior: str = option("normal", "independent prior on every reward entry", choices=PRIORS)
@@ -49,14 +51,21 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         if self.reward_type not in REWARD_TYPES:
-            raise InputError(f"reward type must be state or state-action, got {self.reward_type!r}")
+            raise InputError("reward type must be state, state-action or state-action-state, "
+                             f"got {self.reward_type!r}")
         if not (math.isfinite(self.rationality) and self.rationality > 0):
             raise InputError(f"alpha must be positive and finite, got {self.rationality}")
         make_prior(self.prior, self.prior_mean, self.prior_std)  # validates
 
     def reward_shape(self, mdp: TabularMDP) -> tuple[int, ...]:
-        return ((mdp.num_states,) if self.reward_type == "state"
-                else (mdp.num_states, mdp.num_actions))
+        """Shape of the reward the methods work with: ``(S,)``, ``(S, A)``, or for
+        state-action-state rewards ``(E,)``, one entry per (s, a, s') with P(s'|s,a) > 0 (in
+        the order of :func:`valuewalk.tabular.bellman.support_entries`)."""
+        if self.reward_type == "state":
+            return (mdp.num_states,)
+        if self.reward_type == "state-action":
+            return (mdp.num_states, mdp.num_actions)
+        return (int(np.count_nonzero(mdp.transitions)),)
 
 
 def log_prior_of(model: ModelConfig, log_prior: RewardLogPrior | None = None) -> RewardLogPrior:

@@ -1,5 +1,10 @@
-"""The posterior file of a tabular run: ``reward`` ``[chain, draw, state(, action)]``, the chain
-variable (``value`` [.., state] or ``q`` [.., state, action]) and the sampler's statistics."""
+"""The posterior file of a tabular run: ``reward`` ``[chain, draw, state(, action(, next_state))]``,
+the chain variable (``value`` [.., state], ``q`` [.., state, action] or ``transition_value``
+[.., state, action, next_state]) and the sampler's statistics.
+
+State-action-state arrays are dense ``(state, action, next_state)`` with NaN where
+``P(s'|s,a) = 0`` (such a reward never enters the model); ArviZ's reductions skip them.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +14,22 @@ from valuewalk.core.driver import ChainRun
 from valuewalk.core.results import convergence_attrs, inference_data, sample_stats_of
 
 
+DIMS = {3: ["state"], 4: ["state", "action"], 5: ["state", "action", "next_state"]}
+
+
 def _dims(array: np.ndarray) -> list[str]:
-    return ["state"] if array.ndim == 3 else ["state", "action"]
+    return DIMS[array.ndim]
+
+
+def dense_transition_array(mdp, entries_next_states, flat: np.ndarray) -> np.ndarray:
+    """``[C, N, E]`` values on the support entries -> ``[C, N, S, A, S]``, NaN off the support.
+
+    ``entries_next_states`` is ``(s, a, s')`` int arrays [E] of the entries.
+    """
+    s, a, t = entries_next_states
+    dense = np.full(flat.shape[:2] + (mdp.num_states, mdp.num_actions, mdp.num_states), np.nan)
+    dense[:, :, s, a, t] = flat
+    return dense
 
 
 def tabular_inference_data(
@@ -25,6 +44,8 @@ def tabular_inference_data(
     setup_seconds: float = 0.0,
     sample_stats: dict | None = None,
     extra_attrs: dict | None = None,
+    constant_data: dict | None = None,
+    constant_dims: dict | None = None,
 ):
     """InferenceData of a tabular run.
 
@@ -32,8 +53,9 @@ def tabular_inference_data(
     ----------
     run : the driver's run (its non-position records become ``sample_stats``), or None for a
         method that is not a chain (AVRIL: pass ``sample_stats`` and no run).
-    rewards : [C, N, S] or [C, N, S, A].
-    chain_variable : [C, N, S] or [C, N, S, A], or None.
+    rewards : [C, N, S], [C, N, S, A] or [C, N, S, A, S].
+    chain_variable : of the same kind, or None.
+    constant_data, constant_dims : extra per-run arrays (no chain or draw axis) and their dims.
     """
     posterior, dims = {"reward": rewards}, {"reward": _dims(rewards)}
     if chain_variable is not None:
@@ -44,4 +66,5 @@ def tabular_inference_data(
     draws = run.sampling_seconds if run is not None else 0.0
     return inference_data(posterior, dims, sample_stats=stats, method=method, configs=configs,
                           seed=seed, warmup_seconds=warmup, draw_seconds=draws,
-                          extra_attrs={**convergence_attrs(run), **(extra_attrs or {})})
+                          extra_attrs={**convergence_attrs(run), **(extra_attrs or {})},
+                          constant_data=constant_data, constant_dims=constant_dims)

@@ -14,16 +14,21 @@ from valuewalk.core.driver import ChainConfig, run_chains
 from valuewalk.core.kernels import build_kernel
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
+from valuewalk.tabular.bellman import SparseMDP, support_entries
 from valuewalk.tabular.demos import Demonstrations
-from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.dynamics import DynamicsConfig, dynamics_record, model_for
+from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 from valuewalk.tabular.model import ModelConfig, fingerprint
 from valuewalk.tabular.priors import RewardLogPrior
-from valuewalk.tabular.results import tabular_inference_data
+from valuewalk.tabular.results import dense_transition_array, tabular_inference_data
 from valuewalk.tabular.valuewalk import ValueWalkConfig, build_target
+
+CHAIN_VARIABLE_NAMES = {"state": "value", "state-action": "q",
+                        "state-action-state": "transition_value"}
 
 
 def sample_posterior(
-    mdp: TabularMDP,
+    mdp: TabularMDP | MDPStructure,
     demos: Demonstrations,
     model: ModelConfig = ModelConfig(),
     valuewalk: ValueWalkConfig = ValueWalkConfig(),
@@ -31,14 +36,21 @@ def sample_posterior(
     nuts: NUTSConfig = NUTSConfig(),
     log_prior: RewardLogPrior | None = None,
     checkpoint_path: str | os.PathLike | None = None,
+    dynamics: DynamicsConfig = DynamicsConfig(),
 ) -> az.InferenceData:
     """Sample the ValueWalk reward posterior.
 
     Returns an InferenceData whose ``posterior`` holds ``reward`` ``[chain, draw, state]`` (or
-    ``[..., state, action]``) and the chain variable ``value`` ``[chain, draw, state]`` (or ``q``
-    ``[chain, draw, state, action]``); ``sample_stats`` holds the NUTS statistics and
-    ``posterior.attrs["sampling_time"]`` the seconds of the whole run, set-up and compilation
-    included.
+    ``[..., state, action]``, or ``[..., state, action, next_state]``) and the chain variable
+    ``value`` (or ``q``, or ``transition_value``) of the same dims; ``sample_stats`` holds the
+    NUTS statistics and ``posterior.attrs["sampling_time"]`` the seconds of the whole run, set-up
+    and compilation included.
+
+    ``dynamics`` says where the transition probabilities come from
+    (:mod:`valuewalk.tabular.dynamics`): ``mdp`` may then be an
+    :class:`~valuewalk.tabular.mdp.MDPStructure` (sizes, discount, terminal states) and the
+    demonstrations must carry ``next_states``. With ``bayesian`` dynamics the file also holds
+    ``transitions`` draws (see :func:`valuewalk.tabular.bayesian_dynamics.sample_joint_posterior`).
 
     Example
     -------
@@ -51,7 +63,13 @@ def sample_posterior(
     >>> posterior.posterior["reward"].mean(("chain", "draw"))  # doctest: +SKIP
     """
     require_x64()
+    if dynamics.transitions == "bayesian":
+        from valuewalk.tabular.bayesian_dynamics import sample_joint_posterior
+
+        return sample_joint_posterior(mdp, demos, model, valuewalk, chains, nuts, dynamics,
+                                      log_prior, checkpoint_path)
     start = time.perf_counter()
+    mdp, counts = model_for(mdp, demos, dynamics)
     target = build_target(mdp, demos, model, valuewalk, log_prior=log_prior)
     shape = target.map_variable.shape
     dimension = int(np.prod(shape))
@@ -63,29 +81,45 @@ def sample_posterior(
     rng = np.random.default_rng(chains.seed)
     center = np.asarray(target.position_fn(target.map_variable)).ravel()
     initial = center[None] + rng.normal(size=(chains.num_chains, dimension))
-    per_draw = valuewalk.correction == "draw" and target.log_correction_fn is not None
+    draw_correction = valuewalk.correction == "draw" and target.log_correction_fn is not None
     kernel = build_kernel(
         "nuts", flat(target.logdensity_fn), nuts,
         guide_logdensity_fn=flat(target.guide_logdensity_fn),
-        log_correction_fn=flat(target.log_correction_fn) if per_draw else None)
+        log_correction_fn=flat(target.log_correction_fn) if draw_correction else None)
+
     def per_draw(fn):
         """``fn`` of a position, over ``[C, N, D]`` flat positions."""
         mapped = jax.jit(jax.vmap(jax.vmap(fn)))
         return lambda flat: np.asarray(mapped(jnp.asarray(flat).reshape(flat.shape[:2] + shape)))
 
     reward_of, chain_variable_of = per_draw(target.reward_fn), per_draw(target.chain_variable_fn)
+    to_file = _file_layout(mdp, model)
 
     def rewards_of(draws):  # the quantities whose convergence counts
         return reward_of(draws["position"])
 
     setup_seconds = time.perf_counter() - start
     run = run_chains(kernel, initial, chains, checkpoint_path=checkpoint_path,
-                     fingerprint=fingerprint(mdp, demos, model, log_prior, valuewalk),
+                     fingerprint=fingerprint(mdp, demos, model, log_prior, valuewalk, dynamics),
                      monitor=rewards_of)
+    attrs, constant, constant_dims = ({}, None, None) if counts is None else dynamics_record(
+        counts, dynamics)
     return tabular_inference_data(
-        run, run.monitored, chain_variable_of(run.draws["position"]),
-        "value" if model.reward_type == "state" else "q",
+        run, to_file(run.monitored), to_file(chain_variable_of(run.draws["position"])),
+        CHAIN_VARIABLE_NAMES[model.reward_type],
         method="valuewalk", configs={"model": model, "valuewalk": valuewalk, "chains": chains,
-                                     "nuts": nuts},
+                                     "nuts": nuts, "dynamics": dynamics},
         seed=chains.seed, setup_seconds=setup_seconds,
-        extra_attrs={"reference_policy": target.reference_policy.tolist()})
+        extra_attrs={"reference_policy": target.reference_policy.tolist(), **attrs},
+        constant_data=constant, constant_dims=constant_dims)
+
+
+def _file_layout(mdp: TabularMDP, model: ModelConfig):
+    """``[C, N, ...]`` draws of the chain's shape -> the posterior file's (dense for
+    state-action-state rewards, see :mod:`valuewalk.tabular.results`)."""
+    if model.reward_type != "state-action-state":
+        return lambda draws: draws
+    sparse = SparseMDP.from_mdp(mdp)
+    s, a, k = support_entries(sparse)
+    next_states = np.asarray(sparse.successor_indices)[s, a, k]
+    return lambda draws: dense_transition_array(mdp, (s, a, next_states), draws)

@@ -1,7 +1,9 @@
 """Tabular ValueWalk log densities.
 
-The chain variable is the state values ``V [S]`` (state rewards) or Q-values ``Q [S, A]``
-(state-action rewards); the reward follows from the inverse Bellman map. NUTS moves over a
+The chain variable is the state values ``V [S]`` (state rewards), Q-values ``Q [S, A]``
+(state-action rewards) or transition values ``U [E]`` on the support entries (state-action-state
+rewards, see :func:`valuewalk.tabular.bellman.reward_from_transition_values`); the reward follows
+from the inverse Bellman map. NUTS moves over a
 whitened position ``u`` of the same shape, related to the chain variable by a fixed linear map
 (a fixed linear change of variables has a constant Jacobian, so the target is unchanged):
 
@@ -46,6 +48,8 @@ from valuewalk.tabular.bellman import (
     policy_evaluation_matrix,
     reward_from_q_values,
     reward_from_state_values,
+    reward_from_transition_values,
+    support_entries,
 )
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
@@ -180,11 +184,20 @@ def build_target(
             reward, q_values, weights = reward_from_state_values(sparse, values, temperature)
             return reward, q_values, weights
 
-    else:
+    elif model.reward_type == "state-action":
 
         def pieces(q_values):
             reward, weights = reward_from_q_values(sparse, q_values, temperature)
             return reward, q_values, weights
+
+    else:
+        entries = support_entries(sparse)
+        if config.preconditioner == "policy":
+            raise InputError("--preconditioner policy supports state and state-action rewards; "
+                             "use laplace for state-action-state")
+
+        def pieces(transition_values):
+            return reward_from_transition_values(sparse, transition_values, entries, temperature)
 
     surrogate = _jacobian_surrogate(mdp, sparse, model, config)
 
@@ -348,9 +361,16 @@ def _jacobian_surrogate(mdp: TabularMDP, sparse: SparseMDP, model: ModelConfig,
             continuation = sparse.continuation[:, None] * expected_next(sparse, values)
             return log_det_approximation(jax.nn.softmax(beta * continuation, axis=-1))
 
-    else:
+    elif model.reward_type == "state-action":
 
         def surrogate(q_values):
+            return log_det_approximation(jax.nn.softmax(beta * q_values, axis=-1))
+
+    else:
+        entries = support_entries(sparse)
+
+        def surrogate(transition_values):
+            q_values = reward_from_transition_values(sparse, transition_values, entries)[1]
             return log_det_approximation(jax.nn.softmax(beta * q_values, axis=-1))
 
     return surrogate
