@@ -4,6 +4,9 @@
 - ``quadrature_moments``: posterior mean and sd of a 2-state state-reward problem on a grid.
 - ``random_walk_metropolis``: a plain Gaussian random-walk Metropolis over rewards, with Q*
   recomputed exactly at every step, vectorised over many chains.
+- ``joint_dynamics_metropolis``: the joint posterior of rewards and Dirichlet transitions,
+  Metropolis within Gibbs with exact planning.
+- ``transition_reward_metropolis``: random-walk Metropolis over state-action-state rewards.
 """
 
 from __future__ import annotations
@@ -108,3 +111,93 @@ def random_walk_metropolis(transitions, discount, terminal, counts, rationality,
             kept.append(current.copy())
     draws = np.stack(kept, axis=1)  # [C, N, D]
     return draws.reshape((num_chains, -1) + tuple(reward_shape))
+
+
+def joint_dynamics_metropolis(num_states, num_actions, discount, terminal, transition_counts,
+                              counts, rationality, prior_std, concentration, num_chains=64,
+                              num_steps=6000, burn_in=1000, step=None, seed=0):
+    """Draws of the joint posterior of state rewards and transitions (support: every state).
+
+    ``p(R, P | D) ∝ N(R; 0, prior_std^2) prod_sa Dir(P_sa; concentration + xi_sa)
+    prod_n softmax(alpha Q*_{R,P}(s_n, .))[a_n]``, by Metropolis within Gibbs: a Gaussian random
+    walk on R, then an independence proposal of every P_sa from its Dirichlet factor (so its
+    acceptance ratio is the action likelihood's). Q* by policy enumeration, vectorised over the
+    chains. Returns ``rewards [C, N, S]`` and ``transitions [C, N, S, A, S]``.
+    """
+    rng = np.random.default_rng(seed)
+    step = step or 0.8 * prior_std / np.sqrt(num_states)
+    alphas = concentration + np.asarray(transition_counts, dtype=float)  # [S, A, S]
+    keep = discount * (1.0 - np.asarray(terminal, dtype=float))
+    policies = np.array(list(itertools.product(range(num_actions), repeat=num_states)))
+
+    def draw_transitions(size):
+        gammas = rng.gamma(alphas[None], size=(size,) + alphas.shape)
+        return gammas / gammas.sum(axis=3, keepdims=True)
+
+    def action_log_likelihood(rewards, transitions):  # [B, S], [B, S, A, S] -> [B]
+        best = np.full(rewards.shape, -np.inf)
+        rows = np.arange(num_states)
+        for policy in policies:
+            p_pi = transitions[:, rows, policy] * keep[None, :, None]  # [B, S, S]
+            values = np.linalg.solve(np.eye(num_states)[None] - p_pi, rewards[..., None])[..., 0]
+            best = np.maximum(best, values)
+        q_values = rewards[:, :, None] + keep[None, :, None] * np.einsum(
+            "bsat,bt->bsa", transitions, best)
+        return log_likelihood(q_values, counts, rationality)
+
+    rewards = rng.normal(scale=prior_std * 0.3, size=(num_chains, num_states))
+    transitions = draw_transitions(num_chains)
+    current = action_log_likelihood(rewards, transitions)
+    kept_r, kept_p = [], []
+    for index in range(num_steps):
+        proposal = rewards + step * rng.normal(size=rewards.shape)
+        proposal_ll = action_log_likelihood(proposal, transitions)
+        log_ratio = proposal_ll - current - 0.5 * np.sum(proposal**2 - rewards**2,
+                                                         axis=1) / prior_std**2
+        accept = np.log(rng.uniform(size=num_chains)) < log_ratio
+        rewards = np.where(accept[:, None], proposal, rewards)
+        current = np.where(accept, proposal_ll, current)
+        proposal_p = draw_transitions(num_chains)
+        proposal_ll = action_log_likelihood(rewards, proposal_p)
+        accept = np.log(rng.uniform(size=num_chains)) < proposal_ll - current
+        transitions = np.where(accept[:, None, None, None], proposal_p, transitions)
+        current = np.where(accept, proposal_ll, current)
+        if index >= burn_in:
+            kept_r.append(rewards.copy())
+            kept_p.append(transitions.copy())
+    return np.stack(kept_r, axis=1), np.stack(kept_p, axis=1)
+
+
+def transition_reward_metropolis(transitions, discount, terminal, counts, rationality, prior_std,
+                                 num_chains=64, num_steps=6000, burn_in=1000, step=None, seed=0):
+    """Draws ``[C, N, E]`` of state-action-state rewards R(s, a, s') on the entries with
+    P(s'|s,a) > 0 (row-major order), under independent Normal(0, prior_std^2) priors.
+
+    The expert's Q* depends on R only through ``r(s, a) = sum_s' P(s'|s,a) R(s, a, s')``, the
+    expected reward of a pair, so Q* is that of the state-action reward r (policy enumeration).
+    """
+    rng = np.random.default_rng(seed)
+    entries = np.nonzero(transitions > 0)
+    dimension = entries[0].size
+    step = step or 2.4 / np.sqrt(dimension) * prior_std * 0.35
+
+    def log_post(flat):  # [B, E]
+        dense = np.zeros((flat.shape[0],) + transitions.shape)
+        dense[(slice(None),) + entries] = flat
+        expected = np.einsum("sat,bsat->bsa", transitions, dense)
+        q_values = optimal_q(transitions, discount, terminal, expected)
+        return log_likelihood(q_values, counts, rationality) - 0.5 * np.sum(
+            flat**2, axis=1) / prior_std**2
+
+    current = rng.normal(scale=prior_std * 0.3, size=(num_chains, dimension))
+    current_lp = log_post(current)
+    kept = []
+    for index in range(num_steps):
+        proposal = current + step * rng.normal(size=current.shape)
+        proposal_lp = log_post(proposal)
+        accept = np.log(rng.uniform(size=num_chains)) < proposal_lp - current_lp
+        current = np.where(accept[:, None], proposal, current)
+        current_lp = np.where(accept, proposal_lp, current_lp)
+        if index >= burn_in:
+            kept.append(current.copy())
+    return np.stack(kept, axis=1)

@@ -9,6 +9,7 @@ from valuewalk.cli.options import add_options, config_from_args
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.tabular.avril import AvrilConfig
+from valuewalk.tabular.dynamics import DynamicsConfig
 from valuewalk.tabular.experiment import GridworldConfig
 from valuewalk.tabular.methods import METHODS, MethodConfigs
 from valuewalk.tabular.model import ModelConfig
@@ -22,9 +23,13 @@ def add_commands(commands) -> None:
         description="Sample the reward posterior p(R | D) of a finite MDP given expert "
                     "(state, action) pairs, and write it as an ArviZ netCDF file.")
     sample.add_argument("--mdp", required=True,
-                        help="MDP .npz: transitions (S,A,S), gamma, optional terminal (S,)")
+                        help="MDP .npz: transitions (S,A,S), gamma, optional terminal (S,); with "
+                             "--transitions empirical|bayesian only gamma, num_states, "
+                             "num_actions, optional terminal and transitions (as the support)")
     sample.add_argument("--demos", required=True,
-                        help="demonstrations .npz: states (N,), actions (N,), optional episode")
+                        help="demonstrations .npz: states (N,), actions (N,), optional episode "
+                             "(N,) and next_states (N,) (needed by --transitions "
+                             "empirical|bayesian; -1 where not recorded)")
     sample.add_argument("--out", required=True, help="posterior file to write (.nc)")
     sample.add_argument(
         "--method", choices=list(METHODS), default="valuewalk",
@@ -49,6 +54,8 @@ def add_commands(commands) -> None:
 def _add_method_options(parser, default_alpha: float | None) -> None:
     add_options(parser, ModelConfig, "model",
                 defaults=None if default_alpha is None else {"rationality": default_alpha})
+    add_options(parser, DynamicsConfig, "dynamics (known, or estimated from the demonstrations' "
+                                        "next states)")
     add_options(parser, ValueWalkConfig, "ValueWalk (--method valuewalk)")
     add_options(parser, ChainConfig, "chains (every method; AVRIL writes --chains x --samples "
                                      "draws; PolicyWalk counts its own steps)")
@@ -73,6 +80,7 @@ def method_configs(args, method: str) -> MethodConfigs:
         nuts=config_from_args(NUTSConfig, args),
         policywalk=config_from_args(PolicyWalkConfig, args),
         avril=config_from_args(AvrilConfig, args),
+        dynamics=config_from_args(DynamicsConfig, args),
     )
 
 
@@ -97,6 +105,9 @@ def run_line(posterior) -> str:
     attrs = posterior.posterior.attrs
     line = f"sampling time {attrs['sampling_time']:.1f} s"
     stats = posterior.get("sample_stats")
+    if "transitions" in attrs:
+        line += (f"; {attrs['transitions']} dynamics from {attrs['observed_transitions']} "
+                 f"observed transitions")
     if attrs["method"] in ("valuewalk", "policywalk-hmc"):
         line += (f"; leapfrog steps per draw {float(stats['n_steps'].mean()):.1f}; "
                  f"step size {float(stats['step_size'].mean()):.3g}; "
@@ -110,11 +121,12 @@ def run_line(posterior) -> str:
 
 def command_sample(args) -> None:
     from valuewalk.core.errors import InputError
-    from valuewalk.tabular.io import load_demonstrations, load_mdp
+    from valuewalk.tabular.io import load_demonstrations, load_mdp, load_mdp_structure
     from valuewalk.tabular.methods import sample_to_file
 
     configs = method_configs(args, args.method)  # validates options before reading files
-    mdp = load_mdp(args.mdp)
+    mdp = (load_mdp(args.mdp) if configs.dynamics.is_known
+           else load_mdp_structure(args.mdp))
     demos = load_demonstrations(args.demos)
     try:
         demos.check_against(mdp.num_states, mdp.num_actions)

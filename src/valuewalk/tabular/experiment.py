@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 from valuewalk.core.errors import InputError
 from valuewalk.core.options import option
+from valuewalk.tabular.dynamics import TRANSITION_MODES, DynamicsConfig
+from valuewalk.tabular.mdp import MDPStructure
 from valuewalk.tabular.methods import MethodConfigs, sample_to_file
 
 COMPARED_METHODS = ("policywalk", "avril", "mb-avril")
@@ -52,6 +54,12 @@ def gridworld_experiment(config: GridworldConfig, configs: MethodConfigs = Metho
     ``report(method, posterior, path)`` is called after each posterior is written. Returns
     ``{"posteriors": method -> InferenceData, "files": [paths written], "ks_table": DataFrame
     or None}``.
+
+    With ``configs.dynamics.transitions`` empirical or bayesian, ValueWalk runs three times:
+    with the known dynamics, and with the dynamics estimated from the demonstrations' triples
+    alone in both unknown modes (posteriors ``empirical`` and ``bayesian``), and two figures
+    compare them: the per-state reward histograms of the three on the same axes, and the
+    bayesian posterior of ``P(.|s,a)`` for the most demonstrated pairs.
     """
     from valuewalk.tabular import plots
     from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
@@ -75,9 +83,13 @@ def gridworld_experiment(config: GridworldConfig, configs: MethodConfigs = Metho
             report(method, posterior, path)
         return posterior
 
-    posteriors = {"valuewalk": run("valuewalk", configs)}
+    known = dataclasses.replace(configs, dynamics=DynamicsConfig())
+    posteriors = {"valuewalk": run("valuewalk", known)}
     files += plots.gridworld_figures(posteriors["valuewalk"], true_reward, config.size, demos,
                                      prefix)
+    if not configs.dynamics.is_known:
+        files += _unknown_dynamics(mdp, demos, configs, prefix, posteriors, true_reward,
+                                   config.size, report)
     table = None
     if config.compare:
         from valuewalk.core.diagnostics import ks_table
@@ -93,3 +105,26 @@ def gridworld_experiment(config: GridworldConfig, configs: MethodConfigs = Metho
         files += [table_path, plots.comparison_figure(
             posteriors["valuewalk"], others, config.size, f"{prefix}_compare.png", true_reward)]
     return {"posteriors": posteriors, "files": files, "ks_table": table, "demos": demos}
+
+
+def _unknown_dynamics(mdp, demos, configs: MethodConfigs, prefix: str, posteriors: dict,
+                      true_reward, size: int, report) -> list[str]:
+    from valuewalk.tabular import plots
+
+    structure = MDPStructure.from_mdp(mdp)  # the transitions' non-zeros serve --support mdp
+    files = []
+    for mode in TRANSITION_MODES[1:]:
+        mode_configs = dataclasses.replace(
+            configs, dynamics=dataclasses.replace(configs.dynamics, transitions=mode))
+        path = f"{prefix}_{mode}_posterior.nc"
+        posteriors[mode] = sample_to_file("valuewalk", structure, demos, path, mode_configs)
+        files.append(path)
+        if report is not None:
+            report(f"valuewalk, {mode} dynamics", posteriors[mode], path)
+    by_mode = {"known": posteriors["valuewalk"], "empirical": posteriors["empirical"],
+               "bayesian": posteriors["bayesian"]}
+    files.append(plots.dynamics_histograms(by_mode, size, f"{prefix}_dynamics_histograms.png",
+                                           true_reward))
+    files.append(plots.transition_posterior_figure(posteriors["bayesian"], mdp.transitions,
+                                                   f"{prefix}_transition_posterior.png"))
+    return files

@@ -4,9 +4,11 @@
 one line for ``--help``). ``valuewalk`` (this package's sampler), ``policywalk``,
 ``policywalk-hmc`` (reward-space samplers of the exact posterior), ``avril`` and ``mb-avril``
 (variational baselines; their files hold draws from the Gaussian variational posterior, so
-every downstream tool reads them alike). Adding a method is a module with a ``sample_...``
-function, its name here and its call in :func:`run_method` (and, for a new MCMC sampler, a
-kernel run through :func:`valuewalk.core.driver.run_chains`).
+every downstream tool reads them alike). With empirical dynamics every method plans in the
+estimated MDP; bayesian dynamics and state-action-state rewards are ValueWalk's alone.
+Adding a method is a module with a ``sample_...`` function, its name here and its call in
+:func:`run_method` (and, for a new MCMC sampler, a kernel run through
+:func:`valuewalk.core.driver.run_chains`).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.tabular.avril import AvrilConfig, sample_avril
+from valuewalk.tabular.dynamics import DynamicsConfig, model_for
 from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.policywalk import PolicyWalkConfig, sample_policywalk
 from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
@@ -45,6 +48,7 @@ class MethodConfigs:
     nuts: NUTSConfig = field(default_factory=NUTSConfig)
     policywalk: PolicyWalkConfig = field(default_factory=PolicyWalkConfig)
     avril: AvrilConfig = field(default_factory=AvrilConfig)
+    dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
 
 
 def run_method(method: str, mdp, demos, configs: MethodConfigs | None = None, log_prior=None,
@@ -55,7 +59,14 @@ def run_method(method: str, mdp, demos, configs: MethodConfigs | None = None, lo
     c = configs or MethodConfigs()
     if method == "valuewalk":
         return sample_posterior(mdp, demos, c.model, c.valuewalk, c.chains, c.nuts, log_prior,
-                                checkpoint_path)
+                                checkpoint_path, c.dynamics)
+    if c.model.reward_type == "state-action-state":
+        raise InputError(f"{method} supports state and state-action rewards; "
+                         "state-action-state rewards are sampled by valuewalk")
+    if c.dynamics.transitions == "bayesian":
+        raise InputError(f"{method} needs transition probabilities: use --transitions known or "
+                         "empirical (bayesian dynamics are sampled by valuewalk)")
+    mdp, _ = model_for(mdp, demos, c.dynamics)  # empirical: the estimated MDP
     if method == "policywalk":
         return sample_policywalk(mdp, demos, c.model, c.policywalk, c.chains, log_prior,
                                  checkpoint_path)

@@ -140,3 +140,68 @@ def gridworld_figures(posterior, true_reward: np.ndarray, size: int, demos,
         reward_histograms(posterior, size, f"{prefix}_reward_histograms.png", true_reward),
         pairwise_histograms(posterior, f"{prefix}_pairwise.png"),
     ]
+
+
+DYNAMICS_STYLES = {"known": "tab:blue", "empirical": "tab:orange", "bayesian": "tab:green"}
+
+
+def dynamics_histograms(posteriors: dict, size: int, path: str,
+                        true_reward: np.ndarray | None = None) -> str:
+    """Per state, the reward histograms of the known, empirical and bayesian dynamics
+    posteriors on the same axes, laid out as the grid (``posteriors``: mode -> result)."""
+    draws = {mode: _draws(result) for mode, result in posteriors.items()}
+    pooled = np.concatenate(list(draws.values()))
+    low, high = np.percentile(pooled, [0.5, 99.5])
+    bins = np.linspace(low, high, 40)
+    fig, axes = plt.subplots(size, size, figsize=(1.9 * size + 1, 1.5 * size + 1),
+                             sharex=True, squeeze=False)
+    for state in range(size * size):
+        ax = axes[state // size, state % size]
+        for mode, values in draws.items():
+            ax.hist(values[:, state], bins=bins, density=True, histtype="step", lw=1.1,
+                    color=DYNAMICS_STYLES.get(mode), label=f"{mode} dynamics")
+        if true_reward is not None:
+            ax.axvline(true_reward[state], color="tab:red", lw=1, ls=":", label="true")
+        ax.set_yticks([])
+        ax.tick_params(labelsize=6)
+    axes[0, 0].legend(fontsize=5, loc="upper left")
+    fig.suptitle("posterior reward per state with known, empirical and bayesian dynamics")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def transition_posterior_figure(bayesian, true_transitions: np.ndarray, path: str,
+                                max_pairs: int = 12) -> str:
+    """For the most demonstrated (s, a) pairs: the true ``P(.|s,a)`` beside the bayesian
+    posterior mean with +-1 sd, over the states that either puts mass on."""
+    from valuewalk.tabular.bayesian_dynamics import dense_transitions
+
+    transitions = dense_transitions(bayesian)
+    draws = transitions.reshape(-1, *transitions.shape[2:])  # [N, S, A, S]
+    observed = bayesian.constant_data["observed_pairs"].values  # [S, A]
+    order = np.argsort(observed, axis=None)[::-1]
+    pairs = [np.unravel_index(i, observed.shape) for i in order[:max_pairs] if observed.flat[i]]
+    columns = min(4, len(pairs))
+    rows = int(np.ceil(len(pairs) / columns))
+    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 2.3 * rows), squeeze=False)
+    for ax, (s, a) in zip(axes.flat, pairs):
+        mean, sd = draws[:, s, a].mean(axis=0), draws[:, s, a].std(axis=0)
+        shown = np.nonzero((true_transitions[s, a] > 0) | (mean > 0.02))[0]
+        x = np.arange(shown.size)
+        ax.bar(x - 0.2, true_transitions[s, a, shown], 0.4, color="0.7", label="true")
+        ax.errorbar(x + 0.2, mean[shown], yerr=sd[shown], fmt="o", color="tab:green", ms=3,
+                    label="bayesian mean ± sd")
+        ax.set_xticks(x, [str(t) for t in shown], fontsize=6)
+        ax.set_title(f"P(. | s={s}, a={a}), {int(observed[s, a])} observed", fontsize=7)
+        ax.set_ylim(0, 1)
+        ax.tick_params(labelsize=6)
+    for ax in list(axes.flat)[len(pairs):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=6)
+    fig.suptitle("transition posterior of the most demonstrated pairs")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

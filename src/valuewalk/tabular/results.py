@@ -13,7 +13,6 @@ import numpy as np
 from valuewalk.core.driver import ChainRun
 from valuewalk.core.results import convergence_attrs, inference_data, sample_stats_of
 
-
 DIMS = {3: ["state"], 4: ["state", "action"], 5: ["state", "action", "next_state"]}
 
 
