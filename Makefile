@@ -31,6 +31,7 @@ bench: install
 	$(BIN)/python benchmarks/speed.py
 	$(BIN)/python benchmarks/table1.py
 	$(BIN)/python benchmarks/continuous_speed.py
+	$(BIN)/python benchmarks/dynamics_speed.py
 
 clean:
 	rm -rf $(VENV) out

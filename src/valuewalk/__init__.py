@@ -37,6 +37,10 @@ _API = {
     "min_bulk_ess": "valuewalk.core.diagnostics",
     # tabular
     "TabularMDP": "valuewalk.tabular.mdp",
+    "MDPStructure": "valuewalk.tabular.mdp",
+    "DynamicsConfig": "valuewalk.tabular.dynamics",
+    "load_mdp_structure": "valuewalk.tabular.io",
+    "dense_transitions": "valuewalk.tabular.bayesian_dynamics",
     "Demonstrations": "valuewalk.tabular.demos",
     "load_mdp": "valuewalk.tabular.io",
     "save_mdp": "valuewalk.tabular.io",

@@ -310,3 +310,79 @@ def test_gridworld_compare_writes_figure_and_ks_table(tmp_path):
     assert (tmp_path / "gridworld2_compare.png").exists()
     for method in ("policywalk", "avril", "mb-avril"):
         assert load_posterior(tmp_path / f"gridworld2_{method}_posterior.nc")
+
+
+# ---------------------------------------------------------------- unknown dynamics
+
+def _structure_file(tmp_path, mdp, with_transitions=False):
+    arrays = {"gamma": mdp.discount, "num_states": mdp.num_states,
+              "num_actions": mdp.num_actions, "terminal": mdp.terminal}
+    if with_transitions:
+        arrays["transitions"] = mdp.transitions
+    np.savez(tmp_path / "structure.npz", **arrays)
+    return tmp_path / "structure.npz"
+
+
+@pytest.mark.parametrize("mode", ["bayesian"])  # empirical: the gridworld test below
+def test_unknown_dynamics_from_a_file_without_transitions(files, capsys, mode):
+    tmp_path, mdp = files
+    code, captured, out = _run_sample(tmp_path, capsys, mdp_path=_structure_file(tmp_path, mdp),
+                                      extra=["--transitions", mode])
+    assert code == 0, captured.err
+    assert f"{mode} dynamics from" in captured.out
+    data = load_posterior(out)
+    assert data.posterior.attrs["transitions"] == mode
+    assert data.constant_data["observed_pairs"].shape == (9, 5)
+    if mode == "bayesian":
+        transitions = data.posterior["transitions"]
+        assert transitions.dims[2:] == ("state", "action", "successor")
+        np.testing.assert_allclose(transitions.sum("successor"), 1.0, atol=1e-5)
+
+
+def _demos_with_next_states(tmp_path, next_states):
+    np.savez(tmp_path / "triples.npz", states=np.array([0, 1, 4]), actions=np.array([2, 1, 2]),
+             next_states=np.array(next_states))
+    return tmp_path / "triples.npz"
+
+
+@pytest.mark.parametrize("extra, next_states, message", [
+    (["--transitions", "bayesian"], [1, 9, 5], "next state index 9 out of range"),
+    (["--transitions", "bayesian", "--dirichlet-concentration", "-1"], [1, 4, 5],
+     "Dirichlet concentration must be positive and finite"),
+    (["--transitions", "bayesian", "--dirichlet-concentration", "inf"], [1, 4, 5],
+     "Dirichlet concentration must be positive and finite"),
+    (["--transitions", "empirical", "--support", "mdp"], [1, 8, 5], "outside the support"),
+    (["--transitions", "empirical", "--support", "mdp"], None, "carry no next_states"),
+    (["--method", "policywalk", "--transitions", "bayesian"], [1, 4, 5], "valuewalk"),
+    (["--method", "avril", "--reward", "state-action-state"], [1, 4, 5], "valuewalk"),
+])
+def test_bad_unknown_dynamics_input_exits_2_with_one_line(files, capsys, extra, next_states,
+                                                         message):
+    tmp_path, mdp = files
+    demos = (tmp_path / "demos.npz" if next_states is None
+             else _demos_with_next_states(tmp_path, next_states))
+    if next_states is None:
+        np.savez(demos, states=np.array([0, 1]), actions=np.array([2, 1]))
+    code, captured, out = _run_sample(tmp_path, capsys, demos_path=demos, extra=extra,
+                                      mdp_path=_structure_file(tmp_path, mdp, True))
+    assert code == 2
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], captured.err
+    assert not out.exists()
+
+
+def test_known_dynamics_need_transitions_in_the_file(files, capsys):
+    tmp_path, mdp = files
+    code, captured, _ = _run_sample(tmp_path, capsys, mdp_path=_structure_file(tmp_path, mdp))
+    assert code == 2 and "lacks key(s) transitions" in captured.err
+
+
+def test_gridworld_without_a_model_draws_the_three_modes(tmp_path):
+    code = main(["gridworld", "--size", "2", "--out", str(tmp_path), "--transitions",
+                 "bayesian", "--support", "mdp", *TINY])
+    assert code == 0
+    for mode in ("empirical", "bayesian"):
+        data = load_posterior(tmp_path / f"gridworld2_{mode}_posterior.nc")
+        assert data.posterior.attrs["transitions"] == mode
+    assert (tmp_path / "gridworld2_dynamics_histograms.png").exists()
+    assert (tmp_path / "gridworld2_transition_posterior.png").exists()

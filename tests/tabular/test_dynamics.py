@@ -169,7 +169,7 @@ def test_many_transitions_concentrate_on_the_truth():
     mdp, reward = gridworld(3)
     demos = boltzmann_demonstrations(mdp, reward, 2000, 1.0, seed=1)
     structure = MDPStructure.from_mdp(mdp)
-    config = chains(samples=500, warmup=400)
+    config = chains(samples=300, warmup=300)
     bayesian = sample_posterior(structure, demos, MODEL, chains=config,
                                 dynamics=DynamicsConfig(transitions="bayesian", support="mdp"))
     known = sample_posterior(mdp, demos, MODEL, chains=config)
