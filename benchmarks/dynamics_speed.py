@@ -8,7 +8,11 @@ whitening, compilation, warmup, sampling), min bulk ESS and max R-hat of the rew
 per effective sample and its ratio to the known-dynamics row, and leapfrog steps per draw.
 
 Usage: python benchmarks/dynamics_speed.py [--sizes 3,6,12] [--warmup 1000] [--samples 1000]
-       [--modes known,empirical,bayesian-mdp,bayesian-all] [--pairs 100] [--out ...]
+       [--modes known,empirical,bayesian-mdp,bayesian-all] [--all-support-sizes 3]
+       [--pairs 100] [--out ...]
+
+``bayesian-all`` (support: every state, S A (S - 1) free probabilities) runs only at the
+``--all-support-sizes``: at 36 states (6,300 dimensions) it had not finished within 15 minutes.
 """
 
 from __future__ import annotations
@@ -76,31 +80,36 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="3,6,12")
     parser.add_argument("--modes", default=",".join(MODES))
+    parser.add_argument("--all-support-sizes", default="3",
+                        help="grid widths at which bayesian-all runs")
     parser.add_argument("--pairs", type=int, default=100)
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
     args = parser.parse_args(argv)
-    rows = []
-    for size in (int(s) for s in args.sizes.split(",")):
-        for mode in args.modes.split(","):
-            rows.append(run_one(size, mode, args.pairs, args.warmup, args.samples, args.seed))
-            print(markdown(rows[-1:], "").strip().splitlines()[-1], flush=True)
     header = (
         f"## Tabular ValueWalk with unknown dynamics, gridworld, 4 chains x ({args.warmup} "
         f"warmup + {args.samples} draws)\n\nMachine: {machine()}. Date: "
         f"{time.strftime('%Y-%m-%d')}. Command: `python benchmarks/dynamics_speed.py --sizes "
-        f"{args.sizes} --modes {args.modes} --pairs {args.pairs} --warmup {args.warmup} "
-        f"--samples {args.samples}`.\nExact target (hard policy + Jacobian), state rewards, "
-        "alpha = 1, demonstrations of whole episodes (up to --pairs pairs) with next states. "
-        "× known: s / ESS over the known-dynamics row of the same size. Converged: max R-hat "
-        "≤ 1.01 and min bulk ESS ≥ 400."
+        f"{args.sizes} --modes {args.modes} --all-support-sizes {args.all_support_sizes} "
+        f"--pairs {args.pairs} --warmup {args.warmup} --samples {args.samples}`.\nExact target "
+        "(hard policy + Jacobian), state rewards, alpha = 1, demonstrations of whole episodes "
+        "(up to --pairs pairs) with next states. × known: s / ESS over the known-dynamics row "
+        "of the same size. Converged: max R-hat ≤ 1.01 and min bulk ESS ≥ 400. The section is "
+        "rewritten after every row, so an interrupted run keeps the rows it finished."
     )
-    table = markdown(rows, header)
-    print(table)
-    if args.out:
-        write_section(args.out, "dynamics speed", table)
+    rows = []
+    all_support_sizes = {int(s) for s in args.all_support_sizes.split(",") if s}
+    for size in (int(s) for s in args.sizes.split(",")):
+        for mode in args.modes.split(","):
+            if mode == "bayesian-all" and size not in all_support_sizes:
+                continue
+            rows.append(run_one(size, mode, args.pairs, args.warmup, args.samples, args.seed))
+            print(markdown(rows, "").strip().splitlines()[-1], flush=True)
+            if args.out:
+                write_section(args.out, "dynamics speed", markdown(rows, header))
+    print(markdown(rows, header))
     return 0
 
 

@@ -353,6 +353,7 @@ def _demos_with_next_states(tmp_path, next_states):
      "Dirichlet concentration must be positive and finite"),
     (["--transitions", "empirical", "--support", "mdp"], [1, 8, 5], "outside the support"),
     (["--transitions", "empirical", "--support", "mdp"], None, "carry no next_states"),
+    (["--transitions", "bayesian"], [1, -1, 5], "pair 1 (state 1, action 1) has no next state"),
     (["--method", "policywalk", "--transitions", "bayesian"], [1, 4, 5], "valuewalk"),
     (["--method", "avril", "--reward", "state-action-state"], [1, 4, 5], "valuewalk"),
 ])

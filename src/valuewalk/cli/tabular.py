@@ -29,7 +29,7 @@ def add_commands(commands) -> None:
     sample.add_argument("--demos", required=True,
                         help="demonstrations .npz: states (N,), actions (N,), optional episode "
                              "(N,) and next_states (N,) (needed by --transitions "
-                             "empirical|bayesian; -1 where not recorded)")
+                             "empirical|bayesian for every pair; -1 where not recorded)")
     sample.add_argument("--out", required=True, help="posterior file to write (.nc)")
     sample.add_argument(
         "--method", choices=list(METHODS), default="valuewalk",

@@ -35,8 +35,8 @@ class Demonstrations:
     actions : int array [N]
     episode : int array [N], optional episode index of each pair.
     next_states : int array [N], optional state reached after each pair; ``-1`` marks a pair
-        whose next state was not recorded (such pairs still count for the policy likelihood,
-        but not as observed transitions).
+        whose next state was not recorded (fine with known dynamics; the unknown-dynamics modes
+        refuse it, see :meth:`transition_counts`).
     """
 
     states: np.ndarray
@@ -110,15 +110,22 @@ class Demonstrations:
                           terminal: np.ndarray) -> np.ndarray:
         """``[S, A, S]`` number of observed transitions ``(s, a, s')``.
 
-        Pairs without a recorded next state and pairs in terminal states (whose "next state"
-        carries no dynamics) are left out. Raises :class:`InputError` when the demonstrations
-        carry no next states at all.
+        Pairs in terminal states (whose "next state" carries no dynamics) are left out. Raises
+        :class:`InputError` when the demonstrations carry no next states, or when a pair outside
+        a terminal state lacks its next state (``-1``).
         """
         if self.next_states is None:
             raise InputError("the demonstrations carry no next_states: unknown dynamics are "
                              "estimated from observed (state, action, next state) triples")
         self.check_against(num_states, num_actions)
-        keep = (self.next_states != -1) & ~terminal[self.states]
+        keep = ~terminal[self.states]
+        missing = keep & (self.next_states == -1)
+        if missing.any():
+            index = int(np.flatnonzero(missing)[0])
+            raise InputError(
+                f"pair {index} (state {self.states[index]}, action {self.actions[index]}) has no "
+                f"next state (-1), and {int(missing.sum())} pair(s) in all: unknown dynamics need "
+                "the next state of every pair outside terminal states")
         counts = np.zeros((num_states, num_actions, num_states))
         np.add.at(counts, (self.states[keep], self.actions[keep], self.next_states[keep]), 1.0)
         return counts

@@ -65,6 +65,9 @@ def gridworld_experiment(config: GridworldConfig, configs: MethodConfigs = Metho
     from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
     from valuewalk.tabular.io import save_demonstrations, save_mdp
 
+    if configs.model.reward_type == "state-action-state":
+        raise InputError("the gridworld figures are drawn per state; sample state-action-state "
+                         "rewards with valuewalk sample")
     os.makedirs(config.out_dir, exist_ok=True)
     mdp, true_reward = gridworld(config.size)
     demos = boltzmann_demonstrations(mdp, true_reward, config.num_pairs,
