@@ -32,6 +32,7 @@ bench: install
 	$(BIN)/python benchmarks/table1.py
 	$(BIN)/python benchmarks/continuous_speed.py
 	$(BIN)/python benchmarks/dynamics_speed.py
+	$(BIN)/python benchmarks/determinant.py
 
 clean:
 	rm -rf $(VENV) out

@@ -43,34 +43,37 @@ MODES = {
 }
 
 
-def run_one(size: int, mode: str, pairs: int, warmup: int, samples: int, seed: int) -> dict:
+def run_one(size: int, mode: str, pairs: int, warmup: int, samples: int, seed: int,
+            max_minutes: float | None = None) -> dict:
     mdp, reward = vw.gridworld(size)
     demos = vw.boltzmann_demonstrations(mdp, reward, pairs, 1.0, seed=seed)
     dynamics = MODES[mode]
     model_input = mdp if dynamics.is_known else MDPStructure.from_mdp(mdp)
     chains = vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
-                            progress=False)
+                            progress=False, max_minutes=max_minutes)
     start = time.perf_counter()
     data = vw.sample_posterior(model_input, demos, vw.ModelConfig(rationality=1.0),
                                chains=chains, dynamics=dynamics)
     wall = time.perf_counter() - start
     ess = min_bulk_ess(data)
     return {"states": size * size, "mode": mode, "pairs": len(demos), "wall_s": wall,
+            "draws": int(data.posterior.sizes["draw"]),
             "min_ess": ess, "s_per_ess": wall / ess, "rhat": max_rhat(data),
             "leapfrog": float(data.sample_stats["n_steps"].mean())}
 
 
 def markdown(rows: list[dict], header: str) -> str:
     lines = [header, "",
-             "| states | mode | demo pairs | wall s | min bulk ESS | s / ESS | × known "
-             "| leapfrog / draw | max R-hat | converged |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| states | mode | demo pairs | draws / chain | wall s | min bulk ESS | s / ESS "
+             "| × known | leapfrog / draw | max R-hat | converged |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     baseline = {row["states"]: row["s_per_ess"] for row in rows if row["mode"] == "known"}
     for row in rows:
         ratio = row["s_per_ess"] / baseline[row["states"]] if row["states"] in baseline else np.nan
         converged = "yes" if row["rhat"] <= 1.01 and row["min_ess"] >= 400 else "**no**"
         lines.append(
-            f"| {row['states']} | {row['mode']} | {row['pairs']} | {row['wall_s']:.1f} | "
+            f"| {row['states']} | {row['mode']} | {row['pairs']} | {row['draws']} | "
+            f"{row['wall_s']:.1f} | "
             f"{row['min_ess']:.0f} | {row['s_per_ess']:.3f} | {ratio:.2f} | "
             f"{row['leapfrog']:.1f} | {row['rhat']:.3f} | {converged} |")
     return "\n".join(lines) + "\n"
@@ -86,6 +89,10 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--max-minutes", type=float, default=None,
+                        help="wall-time budget of each row; a row stopped by it is marked")
+    parser.add_argument("--section", default="dynamics speed",
+                        help="RESULTS.md section this run rewrites")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
     args = parser.parse_args(argv)
     header = (
@@ -93,11 +100,16 @@ def main(argv=None) -> int:
         f"warmup + {args.samples} draws)\n\nMachine: {machine()}. Date: "
         f"{time.strftime('%Y-%m-%d')}. Command: `python benchmarks/dynamics_speed.py --sizes "
         f"{args.sizes} --modes {args.modes} --all-support-sizes {args.all_support_sizes} "
-        f"--pairs {args.pairs} --warmup {args.warmup} --samples {args.samples}`.\nExact target "
+        f"--pairs {args.pairs} --warmup {args.warmup} --samples {args.samples}"
+        + (f" --max-minutes {args.max_minutes:g}" if args.max_minutes else "")
+        + (f" --section '{args.section}'" if args.section != "dynamics speed" else "")
+        + "`.\nExact target "
         "(hard policy + Jacobian), state rewards, alpha = 1, demonstrations of whole episodes "
         "(up to --pairs pairs) with next states. × known: s / ESS over the known-dynamics row "
         "of the same size. Converged: max R-hat ≤ 1.01 and min bulk ESS ≥ 400. The section is "
         "rewritten after every row, so an interrupted run keeps the rows it finished."
+        + (" Each row had a wall-time budget of --max-minutes (warmup included): a row with "
+           "fewer draws / chain than --samples was stopped by it." if args.max_minutes else "")
     )
     rows = []
     all_support_sizes = {int(s) for s in args.all_support_sizes.split(",") if s}
@@ -105,10 +117,11 @@ def main(argv=None) -> int:
         for mode in args.modes.split(","):
             if mode == "bayesian-all" and size not in all_support_sizes:
                 continue
-            rows.append(run_one(size, mode, args.pairs, args.warmup, args.samples, args.seed))
+            rows.append(run_one(size, mode, args.pairs, args.warmup, args.samples, args.seed,
+                                args.max_minutes))
             print(markdown(rows, "").strip().splitlines()[-1], flush=True)
             if args.out:
-                write_section(args.out, "dynamics speed", markdown(rows, header))
+                write_section(args.out, args.section, markdown(rows, header))
     print(markdown(rows, header))
     return 0
 

@@ -98,20 +98,56 @@ def test_per_draw_correction_matches_independent_metropolis(five_state_reference
     assert _five_state_gap(five_state_reference, correction="draw") < K
 
 
+@pytest.fixture(scope="module")
+def state_action_reference():
+    mdp, demos, counts = three_state_action_problem()
+    return mdp, demos, rwm_reference(mdp, counts, (3, 2), seed=3)
+
+
+def _state_action_gap(state_action_reference):
+    mdp, demos, (mean, sd, mcse_mean, mcse_sd) = state_action_reference
+    model = ModelConfig(reward_type="state-action", rationality=1.0, prior_std=PRIOR_STD)
+    chains = ChainConfig(num_chains=4, num_warmup=500, num_samples=2000, seed=1, progress=False)
+    data = sample_posterior(mdp, demos, model, chains=chains)
+    return moments_gap(data, mean, sd, mcse_mean.ravel(), mcse_sd.ravel())
+
+
 def test_diagonal_whitening_above_the_dense_limit_matches_independent_metropolis(
+        state_action_reference, monkeypatch):
+    """The whitening that large state-action chains get (the Hessian's diagonal), forced at
+    3 x 2 Q-values."""
+    from valuewalk.tabular import valuewalk
+
+    monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
+    mdp, demos, _ = state_action_reference
+    model = ModelConfig(reward_type="state-action", rationality=1.0, prior_std=PRIOR_STD)
+    target = valuewalk.build_target(mdp, demos, model)
+    zero = np.asarray(target.chain_variable_fn(np.zeros((3, 2)))).ravel()
+    for index in range(6):
+        moved = np.asarray(target.chain_variable_fn(np.eye(6)[index].reshape(3, 2))).ravel()
+        moved = moved - zero
+        assert np.count_nonzero(np.abs(moved) > 1e-12) == 1 and moved[index] > 0  # diagonal
+    assert _state_action_gap(state_action_reference) < K
+
+
+def test_sparse_bellman_whitening_above_the_dense_limit_matches_independent_metropolis(
         five_state_reference, monkeypatch):
-    """The whitening that large MDPs get (the Hessian's diagonal), forced at 5 states."""
+    """The whitening that large state-value chains get (the MAP policy's Bellman operator by a
+    sparse LU, then the Laplace diagonal), forced at 5 states."""
     from valuewalk.tabular import valuewalk
 
     monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
     mdp, demos, _ = five_state_reference
     target = valuewalk.build_target(mdp, demos, ModelConfig(rationality=1.0,
                                                             prior_std=PRIOR_STD))
-    zero = target.chain_variable_fn(np.zeros(5))
-    for index in range(5):
-        moved = np.asarray(target.chain_variable_fn(np.eye(5)[index]) - zero)
-        assert np.count_nonzero(np.abs(moved) > 1e-12) == 1 and moved[index] > 0  # diagonal
+    values = target.chain_variable_fn(np.ones(5))
+    np.testing.assert_allclose(target.position_fn(values), np.ones(5), atol=1e-10)
     assert _five_state_gap(five_state_reference) < K
+
+
+def test_sparse_determinant_matches_independent_metropolis(five_state_reference):
+    """The host-side sparse LU with low-rank updates, forced at 5 states."""
+    assert _five_state_gap(five_state_reference, determinant="sparse") < K
 
 
 def test_dropping_jacobian_changes_target(five_state_reference):
@@ -122,13 +158,8 @@ def test_soft_policy_with_small_beta_differs(five_state_reference):
     assert _five_state_gap(five_state_reference, policy="soft", policy_temperature=0.5) > K
 
 
-def test_exact_target_matches_independent_metropolis_state_action():
-    mdp, demos, counts = three_state_action_problem()
-    mean, sd, mcse_mean, mcse_sd = rwm_reference(mdp, counts, (3, 2), seed=3)
-    model = ModelConfig(reward_type="state-action", rationality=1.0, prior_std=PRIOR_STD)
-    chains = ChainConfig(num_chains=4, num_warmup=500, num_samples=2000, seed=1, progress=False)
-    data = sample_posterior(mdp, demos, model, chains=chains)
-    assert moments_gap(data, mean, sd, mcse_mean.ravel(), mcse_sd.ravel()) < K
+def test_exact_target_matches_independent_metropolis_state_action(state_action_reference):
+    assert _state_action_gap(state_action_reference) < K
 
 
 @pytest.mark.slow

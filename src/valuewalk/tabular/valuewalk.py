@@ -52,6 +52,7 @@ from valuewalk.tabular.bellman import (
     support_entries,
 )
 from valuewalk.tabular.demos import Demonstrations
+from valuewalk.tabular.determinant import DETERMINANTS, policy_log_abs_det_fn, uses_sparse
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig, boltzmann_log_likelihood_fn, log_prior_of
 from valuewalk.tabular.priors import RewardLogPrior
@@ -81,14 +82,21 @@ class ValueWalkConfig:
         and the exact weighting removes it again.
     preconditioner : the fixed linear map from the chain's position to the chain variable:
         ``laplace`` whitens by the Cholesky factor of the negative Hessian of the smooth density
-        at its MAP (likelihood and prior curvature; its diagonal only above
-        ``DENSE_WHITENING_MAX_DIMENSION`` dimensions); ``policy`` by the Bellman operator of the
-        MAP's greedy policy, ``V = (I - diag(c) P_pi0)^-1 z`` (prior curvature only).
+        at its MAP (likelihood and prior curvature; above ``DENSE_WHITENING_MAX_DIMENSION``
+        dimensions the MAP policy's Bellman operator by a sparse LU and the Laplace diagonal
+        for state values, the Hessian's diagonal otherwise); ``policy`` by the Bellman
+        operator of the MAP's greedy policy, ``V = (I - diag(c) P_pi0)^-1 z`` (prior curvature
+        only).
     correction : how the exact target's piecewise-constant Jacobian enters (see
         :mod:`valuewalk.core.kernels.nuts`): ``trajectory`` weights every point of every NUTS
         trajectory by the exact density; ``draw`` runs NUTS on the smooth guide and accepts
         each draw by a Metropolis step on the remainder (one determinant per draw, but the
         acceptance falls as the state space grows).
+    determinant : how the hard policy's piecewise-constant log determinant is computed (see
+        :mod:`valuewalk.tabular.determinant`): ``dense`` (``slogdet`` in JAX, the default) or
+        ``sparse`` (SuperLU on the host with low-rank updates; experimental: memory grows
+        during long runs). The value is the same either way; the soft policy's
+        differentiated term is always dense.
     """
 
     policy: Literal["hard", "soft"] = option(
@@ -106,6 +114,10 @@ class ValueWalkConfig:
     correction: str = option(
         "trajectory", "exact target: weight every trajectory point by the exact density, or "
         "Metropolis-correct each draw", choices=CORRECTIONS)
+    determinant: str = option(
+        "dense", "log determinant of the hard policy: dense LU in JAX, or sparse LU on the host "
+        "with low-rank updates (experimental: faster from ~500 states, but memory grows "
+        "during long runs)", choices=DETERMINANTS)
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
@@ -113,6 +125,9 @@ class ValueWalkConfig:
         if self.preconditioner not in PRECONDITIONERS:
             raise InputError(
                 f"preconditioner must be laplace or policy, got {self.preconditioner!r}")
+        if self.determinant not in DETERMINANTS:
+            raise InputError(f"determinant must be one of {', '.join(DETERMINANTS)}, "
+                             f"got {self.determinant!r}")
         if self.correction not in CORRECTIONS:
             raise InputError(f"correction must be trajectory or draw, got {self.correction!r}")
         if not (np.isfinite(self.policy_temperature) and self.policy_temperature > 0):
@@ -200,6 +215,15 @@ def build_target(
             return reward_from_transition_values(sparse, transition_values, entries, temperature)
 
     surrogate = _jacobian_surrogate(mdp, sparse, model, config)
+    if config.is_exact and uses_sparse(config.determinant):
+        policy_log_det = policy_log_abs_det_fn(mdp)
+
+        def hard_log_det(weights):
+            return policy_log_det(jnp.argmax(weights, axis=-1))
+    else:
+
+        def hard_log_det(weights):
+            return log_abs_det_jacobian(sparse, weights)
 
     def guide_and_correction(variable):
         """(smooth density NUTS integrates, piecewise-constant remainder of the target)."""
@@ -209,7 +233,7 @@ def build_target(
         if config.jacobian and temperature is not None:
             guide = guide + log_abs_det_jacobian(sparse, weights)  # smooth: differentiated
         elif config.jacobian:
-            correction = log_abs_det_jacobian(sparse, weights)  # piecewise constant in V
+            correction = hard_log_det(weights)  # piecewise constant in V
             if surrogate is not None:
                 smooth_part = surrogate(variable)
                 guide, correction = guide + smooth_part, correction - smooth_part
@@ -230,7 +254,11 @@ def build_target(
     if reference_policy is None:
         reference_policy = np.asarray(jnp.argmax(pieces(map_variable)[1], axis=-1))
     reference_policy = np.asarray(reference_policy, dtype=np.int64)
-    if config.preconditioner == "laplace":
+    if config.preconditioner == "laplace" and (
+            map_variable.size > DENSE_WHITENING_MAX_DIMENSION and model.reward_type == "state"):
+        chain_variable_fn, position_fn = _sparse_bellman_whitening(
+            mdp, sparse, reference_policy, smooth_logdensity_of, map_variable)
+    elif config.preconditioner == "laplace":
         chain_variable_fn, position_fn = _laplace_whitening(
             smooth_logdensity_of, map_variable, shape
         )
@@ -277,7 +305,8 @@ def _laplace_whitening(smooth_logdensity, map_variable, shape):
     """``variable = map + L^-T u`` with ``L L^T`` the negative Hessian at the MAP.
 
     Above ``DENSE_WHITENING_MAX_DIMENSION`` dimensions only the Hessian's diagonal is used: the
-    dense map costs ``D^2`` per gradient (5.3M multiply-adds at 2,304 states).
+    dense map costs ``D^2`` per gradient (5.3M multiply-adds at 2,304 states). (State values
+    there get :func:`_sparse_bellman_whitening` instead.)
     """
     flat_map = map_variable.ravel()
     hessian = jax.hessian(lambda flat: smooth_logdensity(flat.reshape(shape)))(flat_map)
@@ -305,6 +334,55 @@ def _laplace_whitening(smooth_logdensity, map_variable, shape):
 
     def position_fn(variable):
         return (root.T @ (variable.ravel() - flat_map)).reshape(shape)
+
+    return chain_variable_fn, position_fn
+
+
+WHITENING_BLOCK = 256
+
+
+def _sparse_bellman_whitening(mdp, sparse, reference_policy, smooth_logdensity, map_variable):
+    """State values above ``DENSE_WHITENING_MAX_DIMENSION`` states:
+    ``V = M0^-1 (z_map + d * u)`` with ``M0 = I - diag(c) P_pi0`` (pi0 the MAP's greedy policy)
+    applied by a sparse LU (:mod:`valuewalk.tabular.policy_solve`), ``z_map = M0 V_map``, and
+    ``d = 1 / sqrt(diag(-J^T H J))`` the Laplace scales in ``z`` (``J = M0^-1``, ``H`` the
+    Hessian of the smooth density at the MAP in ``V``).
+
+    ``z`` is the reward wherever the greedy policy is pi0, so this removes the prior's value
+    correlations (the dense Laplace map's main work) at the cost of two sparse solves per
+    gradient, and the diagonal scales the likelihood's curvature. ``diag(J^T H J)`` is computed
+    from ``WHITENING_BLOCK`` columns of ``J`` at a time, by Hessian-vector products in ``V``.
+    """
+    from valuewalk.tabular.policy_solve import policy_solve_fn
+
+    solve, host_solve = policy_solve_fn(mdp, reference_policy)
+    num_states = mdp.num_states
+    states = jnp.arange(num_states)
+    pi0 = jnp.asarray(reference_policy)
+
+    def bellman(values):  # M0 V, a sparse product
+        return values - sparse.continuation * expected_next(sparse, values)[states, pi0]
+
+    gradient = jax.grad(smooth_logdensity)
+    hessian_columns = jax.jit(jax.vmap(
+        lambda direction: jax.jvp(gradient, (map_variable,), (direction,))[1]))
+    curvature = np.zeros(num_states)
+    for begin in range(0, num_states, WHITENING_BLOCK):
+        end = min(begin + WHITENING_BLOCK, num_states)
+        unit = np.zeros((num_states, end - begin))
+        unit[np.arange(begin, end), np.arange(end - begin)] = 1.0
+        columns = host_solve(unit)  # [S, block] columns of J
+        curvature[begin:end] = -np.sum(
+            np.asarray(hessian_columns(jnp.asarray(columns.T))) * columns.T, axis=1)
+    curvature = np.maximum(curvature, 1e-9 * curvature.max())
+    scale = jnp.asarray(1.0 / np.sqrt(curvature))
+    center = bellman(map_variable)
+
+    def chain_variable_fn(u):
+        return solve(center + scale * u)
+
+    def position_fn(values):
+        return (bellman(values) - center) / scale
 
     return chain_variable_fn, position_fn
 
