@@ -8,9 +8,10 @@ leapfrog point). That sequence is then replayed through
 
 * ``dense``: ``slogdet`` of the dense ``S x S`` matrix in JAX (compiled, the 4 chains vmapped),
   the default;
-* ``sparse LU``: a SuperLU factorisation at every point;
-* ``sparse + updates``: ``--determinant sparse``: factors kept per chain and the matrix
-  determinant lemma while at most ``MAX_UPDATE_RANK`` states' actions differ from one.
+* ``sparse LU``: a SuperLU factorisation at every point (``--determinant sparse``);
+* ``sparse + updates``: 4 factors kept per chain and the matrix determinant lemma while at most
+  ``MAX_UPDATE_RANK`` states' actions differ from one (not what the sampler uses: kept factors
+  leak memory inside it, see :mod:`valuewalk.tabular.determinant`).
 
 The table gives microseconds per leapfrog point (4 chains), the ratio to dense, the share of
 points that needed a factorisation, and the largest difference from the dense value (which
@@ -83,7 +84,8 @@ def run_one(size: int, warmup: int, samples: int, points: int, dense_points: int
     fresh = determinant.policy_log_abs_det_fn(mdp, max_rank=-1)
     fresh_us, fresh_values = replay(lambda batch: fresh(jnp.asarray(batch)), sequence)
     statistics = determinant.DeterminantStatistics()
-    updated = jax.jit(determinant.policy_log_abs_det_fn(mdp, statistics=statistics))
+    updated = jax.jit(determinant.policy_log_abs_det_fn(mdp, references_per_slot=4,
+                                                         statistics=statistics))
     updated_us, updated_values = replay(lambda batch: updated(jnp.asarray(batch)), sequence)
     error = max(np.max(np.abs(fresh_values[:len(dense_values)] - dense_values)),
                 np.max(np.abs(updated_values[:len(dense_values)] - dense_values)),

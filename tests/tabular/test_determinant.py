@@ -36,8 +36,8 @@ def test_updates_repeats_and_factorizations_all_match_dense(rng):
     back (repeats), in two vmapped slots, under jit."""
     mdp = vw.gridworld(6)[0]
     statistics = determinant.DeterminantStatistics()
-    fn = jax.jit(jax.vmap(determinant.policy_log_abs_det_fn(mdp, max_rank=4,
-                                                            statistics=statistics)))
+    fn = jax.jit(jax.vmap(determinant.policy_log_abs_det_fn(
+        mdp, max_rank=4, references_per_slot=4, statistics=statistics)))
     policies = rng.integers(0, 5, (2, 36)).astype(np.int32)
     for step in range(40):
         if step % 10 == 9:

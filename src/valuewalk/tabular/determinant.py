@@ -17,11 +17,13 @@ greedy policy ``pi [S]`` alone. That allows two things a dense ``slogdet`` in JA
 The densities stay pure functions of the position: the kept factors change the cost, never a
 value. Below a few hundred states a dense LU in JAX is cheaper than SuperLU's fixed overhead.
 
-**Experimental** (``determinant="sparse"``, not the default): inside a sampling run the
-process's memory grows by about 1 MB per sparse factorisation (measured at 576 and 2,304
-states; several GB within minutes), although the same factorisations, through the same JAX
-callback or from the same recorded policies, do not grow it outside the sampler. The cause is
-not found yet (issue 11); use it for short runs only.
+**Experimental** (``determinant="sparse"``, not the default). With factors kept between
+calls (``references_per_slot > 0``), the process's memory grew by about 1 MB per factorisation
+inside a sampling run (576 and 2,304 states; several GB within minutes), although the same
+calls outside the sampler do not grow it; without kept factors it stayed flat. The cause is not
+found (issue 11), so the sampler keeps no factors (``REFERENCES_PER_SLOT = 0``: a fresh
+factorisation at every point) and the low-rank updates are measured by
+``benchmarks/determinant.py`` only.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from valuewalk.tabular.mdp import TabularMDP, sparse_successors
 
 DETERMINANTS = ("dense", "sparse")
 MAX_UPDATE_RANK = 16
-REFERENCES_PER_SLOT = 4
+REFERENCES_PER_SLOT = 0  # kept factors leak memory inside the sampler (module docstring)
 
 
 def uses_sparse(determinant: str) -> bool:

@@ -94,9 +94,8 @@ class ValueWalkConfig:
         acceptance falls as the state space grows).
     determinant : how the hard policy's piecewise-constant log determinant is computed (see
         :mod:`valuewalk.tabular.determinant`): ``dense`` (``slogdet`` in JAX, the default) or
-        ``sparse`` (SuperLU on the host with low-rank updates; experimental: memory grows
-        during long runs). The value is the same either way; the soft policy's
-        differentiated term is always dense.
+        ``sparse`` (SuperLU on the host at every leapfrog point; experimental). The value is
+        the same either way; the soft policy's differentiated term is always dense.
     """
 
     policy: Literal["hard", "soft"] = option(
@@ -116,8 +115,7 @@ class ValueWalkConfig:
         "Metropolis-correct each draw", choices=CORRECTIONS)
     determinant: str = option(
         "dense", "log determinant of the hard policy: dense LU in JAX, or sparse LU on the host "
-        "with low-rank updates (experimental: faster from ~500 states, but memory grows "
-        "during long runs)", choices=DETERMINANTS)
+        "(experimental; faster from about 500 states)", choices=DETERMINANTS)
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
