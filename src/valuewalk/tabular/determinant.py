@@ -38,20 +38,11 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from valuewalk.core.errors import InputError
 from valuewalk.tabular.mdp import TabularMDP, sparse_successors
 
 DETERMINANTS = ("dense", "sparse")
 MAX_UPDATE_RANK = 16
 REFERENCES_PER_SLOT = 0  # kept factors leak memory inside the sampler (module docstring)
-
-
-def uses_sparse(determinant: str) -> bool:
-    """Whether ``determinant`` ("dense" or "sparse") means the sparse path."""
-    if determinant not in DETERMINANTS:
-        raise InputError(f"determinant must be one of {', '.join(DETERMINANTS)}, "
-                         f"got {determinant!r}")
-    return determinant == "sparse"
 
 
 class PolicyRows:

@@ -52,7 +52,7 @@ from valuewalk.tabular.bellman import (
     support_entries,
 )
 from valuewalk.tabular.demos import Demonstrations
-from valuewalk.tabular.determinant import DETERMINANTS, policy_log_abs_det_fn, uses_sparse
+from valuewalk.tabular.determinant import DETERMINANTS, policy_log_abs_det_fn
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig, boltzmann_log_likelihood_fn, log_prior_of
 from valuewalk.tabular.priors import RewardLogPrior
@@ -213,7 +213,7 @@ def build_target(
             return reward_from_transition_values(sparse, transition_values, entries, temperature)
 
     surrogate = _jacobian_surrogate(mdp, sparse, model, config)
-    if config.is_exact and uses_sparse(config.determinant):
+    if config.is_exact and config.determinant == "sparse":
         policy_log_det = policy_log_abs_det_fn(mdp)
 
         def hard_log_det(weights):
