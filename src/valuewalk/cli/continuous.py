@@ -72,6 +72,44 @@ def add_commands(commands) -> None:
     _add_sampler_options(sweep)
     sweep.set_defaults(handler=command_control_sweep)
 
+    from valuewalk.continuous.navigation_experiment import NAVIGATION_CHAINS, NavigationConfig
+
+    navigation = commands.add_parser(
+        "navigation", help="the safe-navigation task: continuous actions, end to end",
+        description="Demonstrations of the navigation expert, continuous-action ValueWalk, the "
+                    "Q-median apprentice, the reward posterior over the whole state space (a "
+                    "GP fitted to the reward draws) with its held-out calibration, value-"
+                    "iteration apprentices on that reward (mean and risk-averse), heat maps "
+                    "(DIR/navigation.png) and DIR/report.json.")
+    add_options(navigation, NavigationConfig, required=("out_dir",))
+    add_options(navigation, ChainConfig, "chains (drawn on until --target-ess and --max-rhat "
+                                         "hold, within --max-minutes)",
+                exclude=("seed", "progress"),
+                defaults={name: getattr(NAVIGATION_CHAINS, name) for name in (
+                    "num_chains", "num_warmup", "num_samples", "target_ess", "max_rhat",
+                    "max_minutes")})
+    add_options(navigation, NUTSConfig, "NUTS")
+    navigation.set_defaults(handler=command_navigation)
+
+    reward = commands.add_parser(
+        "reward", help="the reward posterior at new states and actions (continuous ValueWalk)")
+    reward_commands = reward.add_subparsers(dest="reward_command", metavar="ACTION",
+                                            required=True)
+    predict = reward_commands.add_parser(
+        "predict", help="predict the reward posterior from a posterior file",
+        description="Fit a (warped) Gaussian process to the reward draws stored in a "
+                    "continuous ValueWalk posterior file and write the predicted reward "
+                    "posterior (mean, sd, 5/25/50/75/95% quantiles, draws) at the states and "
+                    "actions of --inputs (an .npz with 'states' [B, d] and 'actions' [B] "
+                    "integers or [B, k]).")
+    predict.add_argument("--posterior", required=True, help="posterior file (posterior.nc)")
+    predict.add_argument("--inputs", required=True, help=".npz with states and actions")
+    predict.add_argument("--warp", default="auto", choices=("auto", "yeo-johnson", "none"),
+                         help="warp of the GP (default: auto)")
+    predict.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    predict.add_argument("--out", required=True, help="predictions file to write (.npz)")
+    predict.set_defaults(handler=command_reward_predict)
+
 
 def _add_sampler_options(parser) -> None:
     add_options(parser, ChainConfig, "ValueWalk chains (default: the environment preset's "
@@ -147,3 +185,48 @@ def command_control_sweep(args) -> None:
                        out_dir=args.out)
     sweep(base, methods, counts, args.splits, args.ray_address, args.workers)
     print(f"wrote {os.path.join(args.out, 'results.csv')}")
+
+
+def command_navigation(args) -> None:
+    from valuewalk.continuous.navigation_experiment import NavigationConfig, run_navigation
+
+    chains = config_from_args(ChainConfig, args, seed=option_value(NavigationConfig, args, "seed"),
+                              progress=option_value(NavigationConfig, args, "progress"))
+    config = config_from_args(NavigationConfig, args, chains=chains,
+                              nuts=config_from_args(NUTSConfig, args))
+    report = run_navigation(config)
+    status = "converged" if report["converged"] else (
+        f"NOT CONVERGED (max R-hat {report['max_rhat_reward']:.3f}, min ESS "
+        f"{report['min_ess_reward']:.0f})")
+    print(f"posterior: {report['draws_per_chain']} draws per chain, {status}")
+    print(f"{'policy':<16} {'return':>10} {'hazard rate':>12}")
+    for name, row in report["apprentices"].items():
+        print(f"{name:<16} {row['mean_return']:>10.1f} {row['hazard_rate']:>12.2f}")
+    gp = report["reward_gp"]
+    print(f"reward GP: coverage of the 50% / 90% intervals at held-out points "
+          f"{gp['coverage_50']:.2f} / {gp['coverage_90']:.2f}")
+    print(f"wrote {os.path.join(config.out_dir, 'report.json')} and navigation.png")
+
+
+def command_reward_predict(args) -> None:
+    import numpy as np
+
+    from valuewalk.continuous.reward_gp import QUANTILES, reward_gp_from_posterior
+    from valuewalk.core.errors import InputError
+    from valuewalk.core.results import load_posterior
+    from valuewalk.tabular.io import _read_npz, _require
+
+    if not args.out.endswith(".npz"):
+        raise InputError(f"--out must name a .npz file, got {args.out}")
+    inputs = _read_npz(args.inputs, "inputs")
+    _require(inputs, ("states", "actions"), "inputs", args.inputs)
+    gp = reward_gp_from_posterior(load_posterior(args.posterior), args.warp, seed=args.seed)
+    prediction = gp.predict_reward(inputs["states"], inputs["actions"], seed=args.seed)
+    temporary = f"{args.out}.partial.npz"
+    np.savez(temporary, mean=prediction.mean, sd=prediction.sd, draws=prediction.draws,
+             quantiles=prediction.quantiles, quantile_levels=np.asarray(QUANTILES),
+             states=inputs["states"], actions=inputs["actions"])
+    os.replace(temporary, args.out)
+    print(f"predicted the reward posterior at {len(prediction.mean)} inputs "
+          f"({'warped' if gp.warp.lam is not None else 'unwarped'} GP, length-scale "
+          f"{gp.lengthscale:.3g}); wrote {args.out}")

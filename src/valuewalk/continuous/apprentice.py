@@ -6,11 +6,16 @@
   ``softmax(alpha Q_theta(s, .))``; BC and AVRIL give one probability table each.
 * Held-out metrics on test trajectories: mean log-likelihood of the expert's actions and mean
   entropy of the predictive, each with a 90% bootstrap interval over test trajectories.
+* Box actions: the apprentice maximises the statistic of ``Q_theta(s, a)`` over a dense action
+  set (a regular grid over the box); the held-out log-likelihood is a density over the box,
+  with the Boltzmann normaliser estimated on the run's own fixed action set, as in the
+  likelihood it was fitted with.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -55,6 +60,56 @@ def greedy_action_fn(posterior_q, statistic: str = "median", quantile: float = 0
     return lambda observations: np.asarray(act(jnp.asarray(observations, dtype=jnp.float64)))
 
 
+def box_greedy_action_fn(target, theta: np.ndarray, dense_actions: np.ndarray,
+                         statistic: str = "median", quantile: float = 0.1,
+                         max_draws: int = 100):
+    """Box actions: ``observations [B, d] -> actions [B, k]``, the action of ``dense_actions
+    [J, k]`` that maximises a statistic over draws of ``Q_theta(s, a)`` (median, mean or a lower
+    quantile). One state at a time, so memory stays at ``[D, J, hidden]``."""
+    if statistic not in ("median", "mean", "quantile"):
+        raise InputError(f"apprentice statistic must be median, mean or quantile, got {statistic}")
+    draws = jnp.asarray(thinned_draws(theta, max_draws))
+    dense = jnp.asarray(dense_actions)
+
+    def one(observation):
+        q_values = jax.vmap(lambda flat: target.q_on_set(target.unravel(flat), observation,
+                                                         dense))(draws)  # [D, J]
+        if statistic == "median":
+            summary = jnp.median(q_values, axis=0)
+        elif statistic == "mean":
+            summary = q_values.mean(axis=0)
+        else:
+            summary = jnp.quantile(q_values, quantile, axis=0)
+        return dense[jnp.argmax(summary)]
+
+    act = jax.jit(lambda observations: jax.lax.map(one, observations))
+    return lambda observations: np.asarray(act(jnp.asarray(observations, dtype=jnp.float64)))
+
+
+def box_log_likelihood_fn(target, theta: np.ndarray, max_draws: int = MAX_DRAWS):
+    """Box actions: ``(observations [B, d], actions [B, k]) -> [B]``, the log posterior
+    predictive density of the actions, ``log mean_d exp(alpha Q_d(s, a) - log Z_d(s))``, with
+    ``Z`` estimated on the run's own fixed normaliser set (as in the likelihood)."""
+    from valuewalk.continuous.box_actions import log_normaliser
+
+    draws = jnp.asarray(thinned_draws(theta, max_draws))
+    alpha, log_volume = target.config.rationality, target.box.log_volume
+    action_set = jnp.asarray(target.action_set)
+
+    def one_draw(flat, observations, actions):
+        params = target.unravel(flat)
+        return alpha * target.q_pairs(params, observations, actions) - log_normaliser(
+            alpha, target.q_on_set(params, observations, action_set), log_volume)
+
+    @jax.jit
+    def log_predictive(observations, actions):
+        per_draw = jax.vmap(one_draw, in_axes=(0, None, None))(draws, observations, actions)
+        return jax.scipy.special.logsumexp(per_draw, axis=0) - jnp.log(draws.shape[0])
+
+    return lambda observations, actions: np.asarray(log_predictive(
+        jnp.asarray(observations, dtype=jnp.float64), jnp.asarray(actions, dtype=jnp.float64)))
+
+
 def predictive_probabilities_fn(posterior_q, rationality: float):
     """``observations [B, d] -> [B, A]``: mean over draws of ``softmax(alpha Q)``."""
     return jax.jit(lambda obs: jax.nn.softmax(rationality * posterior_q(obs), axis=-1).mean(0))
@@ -62,7 +117,23 @@ def predictive_probabilities_fn(posterior_q, rationality: float):
 
 def evaluate_policy(env_id: str, act: Callable[[np.ndarray], np.ndarray], episodes: int,
                     seed: int, progress: bool = True) -> np.ndarray:
-    """Returns ``[episodes]`` of the batched policy ``act(observations [B, d]) -> [B]``.
+    """Returns ``[episodes]`` of the batched policy ``act(observations [B, d]) -> [B]`` (or
+    ``[B, k]`` for Box actions); see :func:`rollouts`."""
+    return rollouts(env_id, act, episodes, seed, progress).returns
+
+
+class Rollouts(NamedTuple):
+    """``returns [E]``; ``hazard [E]`` True where a step's ``info["hazard"]`` was (False for
+    environments without it); ``paths``: each episode's observations ``[T_e + 1, d]``."""
+
+    returns: np.ndarray
+    hazard: np.ndarray
+    paths: list
+
+
+def rollouts(env_id: str, act: Callable[[np.ndarray], np.ndarray], episodes: int, seed: int,
+             progress: bool = True) -> Rollouts:
+    """Run the batched policy ``act(observations [B, d]) -> actions [B] or [B, k]``.
 
     Episode ``i`` is reset with seed ``10**6 + seed * 10**4 + i`` (disjoint from the
     demonstration seeds). All episodes run side by side, one environment each, with one policy
@@ -70,12 +141,14 @@ def evaluate_policy(env_id: str, act: Callable[[np.ndarray], np.ndarray], episod
     observations (finished episodes keep their last one, and their actions are ignored), so a
     compiled policy sees one shape.
     """
-    import gymnasium as gym
+    from valuewalk.continuous.environments import make_env
 
-    envs = [gym.make(env_id) for _ in range(episodes)]
+    envs = [make_env(env_id) for _ in range(episodes)]
     observations = [env.reset(seed=10**6 + seed * 10**4 + index)[0]
                     for index, env in enumerate(envs)]
+    paths = [[observation] for observation in observations]
     returns = np.zeros(episodes)
+    hazard = np.zeros(episodes, bool)
     running = list(range(episodes))
     bar = None
     if progress:
@@ -83,12 +156,15 @@ def evaluate_policy(env_id: str, act: Callable[[np.ndarray], np.ndarray], episod
 
         bar = tqdm(total=episodes, desc="evaluation episodes", unit="episode")
     while running:
-        actions = act(np.stack(observations))
+        actions = np.asarray(act(np.stack(observations)))
         still = []
         for index in running:
-            observation, reward, terminated, truncated, _ = envs[index].step(int(actions[index]))
+            action = actions[index] if actions.ndim == 2 else int(actions[index])
+            observation, reward, terminated, truncated, info = envs[index].step(action)
             returns[index] += float(reward)
+            hazard[index] |= bool(info.get("hazard", False))
             observations[index] = observation
+            paths[index].append(observation)
             if terminated or truncated:
                 envs[index].close()
                 if bar is not None:
@@ -98,7 +174,7 @@ def evaluate_policy(env_id: str, act: Callable[[np.ndarray], np.ndarray], episod
         running = still
     if bar is not None:
         bar.close()
-    return returns
+    return Rollouts(returns, hazard, [np.asarray(path) for path in paths])
 
 
 def held_out_metrics(probabilities_fn, test: Transitions, seed: int = 0,
@@ -113,17 +189,34 @@ def held_out_metrics(probabilities_fn, test: Transitions, seed: int = 0,
     probabilities = np.clip(probabilities, 1e-300, 1.0)
     log_likelihood = np.log(probabilities[np.arange(len(test)), test.actions])
     entropy = -np.sum(probabilities * np.log(probabilities), axis=1)
+    return _bootstrap({"test_log_likelihood": log_likelihood, "predictive_entropy": entropy},
+                      test, seed, num_bootstrap)
+
+
+def held_out_box_metrics(log_likelihood_fn, test: Transitions, seed: int = 0,
+                         num_bootstrap: int = 2000, batch: int = 4096) -> dict:
+    """Box actions: the mean test log-likelihood (a density over the action box, normaliser on
+    the run's fixed action set) with its 90% bootstrap interval. The predictive entropy is not
+    computed for Box actions (NaN)."""
+    log_likelihood = np.concatenate([
+        log_likelihood_fn(test.observations[i:i + batch], test.actions[i:i + batch])
+        for i in range(0, len(test), batch)])
+    result = _bootstrap({"test_log_likelihood": log_likelihood}, test, seed, num_bootstrap)
+    return {**result, "predictive_entropy": float("nan"),
+            "predictive_entropy_ci": [float("nan"), float("nan")]}
+
+
+def _bootstrap(per_pair: dict, test: Transitions, seed: int, num_bootstrap: int) -> dict:
+    """Each metric's mean over pairs and its 90% interval, resampling whole trajectories."""
     rng = np.random.default_rng(seed)
-    sums = np.zeros((2, test.num_episodes))
-    np.add.at(sums[0], test.episode, log_likelihood)
-    np.add.at(sums[1], test.episode, entropy)
     counts = np.bincount(test.episode, minlength=test.num_episodes)
     resampled = rng.integers(test.num_episodes, size=(num_bootstrap, test.num_episodes))
-    boot = sums[:, resampled].sum(axis=2) / counts[resampled].sum(axis=1)  # [2, B]
-    intervals = np.percentile(boot, [5, 95], axis=1)  # [2 quantiles, 2 metrics]
-    return {
-        "test_log_likelihood": float(log_likelihood.mean()),
-        "test_log_likelihood_ci": [float(intervals[0, 0]), float(intervals[1, 0])],
-        "predictive_entropy": float(entropy.mean()),
-        "predictive_entropy_ci": [float(intervals[0, 1]), float(intervals[1, 1])],
-    }
+    result = {}
+    for name, values in per_pair.items():
+        sums = np.zeros(test.num_episodes)
+        np.add.at(sums, test.episode, values)
+        boot = sums[resampled].sum(axis=1) / counts[resampled].sum(axis=1)
+        low, high = np.percentile(boot, [5, 95])
+        result[name] = float(values.mean())
+        result[f"{name}_ci"] = [float(low), float(high)]
+    return result

@@ -2,7 +2,8 @@
 
 File format (``.npz``, pinned)
 ------------------------------
-``observations`` float (T, obs_dim), ``actions`` int (T,), ``next_observations`` float
+``observations`` float (T, obs_dim), ``actions`` int (T,) for a Discrete action space or
+float (T, action_dim) for a Box, ``next_observations`` float
 (T, obs_dim), ``terminated`` bool (T,), ``truncated`` bool (T,), ``episode`` int (T,) (episodes
 contiguous, numbered 0, 1, ...), ``returns`` float (n_episodes,).
 """
@@ -44,9 +45,14 @@ class Transitions:
         if next_observations.shape != observations.shape:
             raise InputError(f"next_observations has shape {next_observations.shape}, "
                              f"observations {observations.shape}")
-        actions = _int_array(self.actions, "actions", length)
-        if np.any(actions < 0):
-            raise InputError(f"actions must be non-negative, found {actions.min()}")
+        if np.ndim(self.actions) == 2:  # a Box action space
+            actions = _float_array(self.actions, "actions", 2)
+            if actions.shape[0] != length or actions.shape[1] == 0:
+                raise InputError(f"actions has shape {actions.shape} for {length} observations")
+        else:
+            actions = _int_array(self.actions, "actions", length)
+            if np.any(actions < 0):
+                raise InputError(f"actions must be non-negative, found {actions.min()}")
         episode = _int_array(self.episode, "episode", length)
         if episode[0] != 0 or np.any(np.diff(episode) < 0) or np.any(np.diff(episode) > 1):
             raise InputError("episode must number contiguous episodes 0, 1, 2, ... in order")
@@ -78,6 +84,11 @@ class Transitions:
         return int(self.episode[-1]) + 1
 
     @property
+    def action_dim(self) -> int | None:
+        """The dimension of Box actions; None for Discrete actions."""
+        return None if self.actions.ndim == 1 else int(self.actions.shape[1])
+
+    @property
     def observation_dim(self) -> int:
         return int(self.observations.shape[1])
 
@@ -95,9 +106,26 @@ class Transitions:
                            self.truncated[index], renumbered, self.returns[episodes])
 
     def check_actions(self, num_actions: int) -> None:
+        """Discrete actions in ``[0, num_actions)``."""
+        if self.action_dim is not None:
+            raise InputError(f"these demonstrations have {self.action_dim}-dimensional "
+                             "continuous actions; the environment's are Discrete")
         if self.actions.max() >= num_actions:
             raise InputError(f"action {self.actions.max()} out of range for an environment with "
                              f"{num_actions} actions")
+
+    def check_action_box(self, low: np.ndarray, high: np.ndarray) -> None:
+        """Box actions of the box's dimension, inside ``[low, high]``."""
+        if self.action_dim is None:
+            raise InputError("these demonstrations have Discrete actions; the environment's "
+                             "are continuous (Box)")
+        if self.action_dim != len(low):
+            raise InputError(f"actions are {self.action_dim}-dimensional, the environment's "
+                             f"{len(low)}-dimensional")
+        outside = np.any((self.actions < low - 1e-9) | (self.actions > high + 1e-9), axis=1)
+        if np.any(outside):
+            raise InputError(f"action {np.flatnonzero(outside)[0]} lies outside the action box "
+                             f"[{low.tolist()}, {high.tolist()}]")
 
 
 def _float_array(values, name: str, ndim: int) -> np.ndarray:

@@ -7,9 +7,13 @@ here, deterministically from a seed, so every dataset can be regenerated:
   ``K @ obs > 0``.
 * ``Acrobot-v1``: energy pumping, torque ``sign(d theta_2 / dt)``.
 * ``LunarLander-v3``: gymnasium's built-in heuristic controller.
+* ``valuewalk/SafeNavigation-v0`` (continuous actions): full speed to the goal around the
+  hazard, with Gaussian noise on every action
+  (:func:`valuewalk.continuous.navigation.navigation_expert`).
 
 Each is made stochastic by epsilon-random actions (a uniformly random action with probability
-epsilon), so that the Boltzmann model of the expert is not degenerate.
+epsilon), so that the Boltzmann model of the expert is not degenerate; the navigation expert
+is stochastic already (its epsilon is 0).
 """
 
 from __future__ import annotations
@@ -24,26 +28,33 @@ from valuewalk.core.errors import InputError
 CARTPOLE_GAINS = np.array([0.5, 1.0, 20.0, 3.0])  # x, x_dot, theta, theta_dot
 
 
-def cartpole_expert(observation: np.ndarray, env) -> int:
+def cartpole_expert(observation: np.ndarray, env, rng) -> int:
     return int(CARTPOLE_GAINS @ observation > 0)
 
 
-def acrobot_expert(observation: np.ndarray, env) -> int:
+def acrobot_expert(observation: np.ndarray, env, rng) -> int:
     # actions 0, 1, 2 apply torque -1, 0, +1; pump energy along the second joint's motion
     return 2 if observation[5] > 0 else 0
 
 
-def lunar_lander_expert(observation: np.ndarray, env) -> int:
+def lunar_lander_expert(observation: np.ndarray, env, rng) -> int:
     from gymnasium.envs.box2d.lunar_lander import heuristic
 
     return int(heuristic(env.unwrapped, observation))
 
 
+def safe_navigation_expert(observation: np.ndarray, env, rng) -> np.ndarray:
+    from valuewalk.continuous.navigation import navigation_expert
+
+    return navigation_expert(observation, rng)
+
+
 @dataclass(frozen=True)
 class ExpertPreset:
-    """A scripted controller and the epsilon of its random actions."""
+    """A scripted controller ``(observation, env, rng) -> action`` and the epsilon of its
+    random actions."""
 
-    controller: Callable[[np.ndarray, object], int]
+    controller: Callable[[np.ndarray, object, np.random.Generator], int | np.ndarray]
     epsilon: float
 
 
@@ -53,6 +64,7 @@ EXPERTS = {
     "CartPole-v1": ExpertPreset(cartpole_expert, 0.2),
     "Acrobot-v1": ExpertPreset(acrobot_expert, 0.02),
     "LunarLander-v3": ExpertPreset(lunar_lander_expert, 0.01),
+    "valuewalk/SafeNavigation-v0": ExpertPreset(safe_navigation_expert, 0.0),
 }
 
 
@@ -66,7 +78,8 @@ def expert_for(env_id: str) -> ExpertPreset:
 
 
 def rollout(env, policy: Callable[[np.ndarray], int], seed: int) -> dict:
-    """One episode; returns arrays ``observations [T, d]``, ``actions [T]``,
+    """One episode; returns arrays ``observations [T, d]``, ``actions [T]`` (``[T, k]`` for
+    Box actions),
     ``next_observations [T, d]``, ``terminated [T]``, ``truncated [T]`` and the ``return``."""
     observation, _ = env.reset(seed=seed)
     record = {key: [] for key in ("observations", "actions", "next_observations", "terminated",
@@ -92,7 +105,7 @@ def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
     """Flat transitions of ``num_trajectories`` expert episodes (see
     :class:`valuewalk.continuous.data.Transitions` for the keys). Episode ``i`` is reset with
     seed ``seed * 100_000 + i`` and its random actions come from ``default_rng((seed, i))``."""
-    import gymnasium as gym
+    from valuewalk.continuous.environments import action_space_kind, make_env
 
     if num_trajectories < 1:
         raise InputError(f"--trajectories must be at least 1, got {num_trajectories}")
@@ -100,7 +113,8 @@ def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
     epsilon = preset.epsilon if epsilon is None else epsilon
     if not 0.0 <= epsilon <= 1.0:
         raise InputError(f"epsilon must lie in [0, 1], got {epsilon}")
-    env = gym.make(env_id)
+    env = make_env(env_id)
+    discrete = action_space_kind(env, env_id) == "discrete"
     episodes = []
     iterator = range(num_trajectories)
     if progress:
@@ -112,8 +126,10 @@ def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
 
         def policy(observation, rng=rng):
             if rng.uniform() < epsilon:
-                return int(rng.integers(env.action_space.n))
-            return preset.controller(observation, env)
+                if discrete:
+                    return int(rng.integers(env.action_space.n))
+                return rng.uniform(env.action_space.low, env.action_space.high)
+            return preset.controller(observation, env, rng)
 
         episodes.append(rollout(env, policy, seed * 100_000 + index))
     env.close()
@@ -121,7 +137,7 @@ def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
             ("observations", "actions", "next_observations", "terminated", "truncated")}
     data["observations"] = data["observations"].astype(np.float64)
     data["next_observations"] = data["next_observations"].astype(np.float64)
-    data["actions"] = data["actions"].astype(np.int64)
+    data["actions"] = data["actions"].astype(np.int64 if discrete else np.float64)
     data["episode"] = np.concatenate([np.full(len(e["actions"]), i) for i, e in
                                       enumerate(episodes)])
     data["returns"] = np.array([e["return"] for e in episodes])

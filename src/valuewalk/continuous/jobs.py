@@ -23,7 +23,8 @@ from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.options import option
 
 CONTROL_METHODS = ("valuewalk", "avril", "bc")
-SUCCESSOR_SETS = ("empirical", "simulator")
+SUCCESSOR_SETS = ("empirical", "simulator", "importance")
+BOX_APPRENTICE_GRID = 21  # points per action dimension of the Box apprentice's dense set
 APPRENTICES = ("median", "mean", "quantile")
 
 
@@ -41,8 +42,11 @@ class JobConfig:
         budgets, :func:`valuewalk.continuous.valuewalk.preset_chains`) with ``seed``.
     nuts : ValueWalk's NUTS settings.
     apprentice : ``median`` (the paper's), ``mean`` or ``quantile`` (risk-averse).
-    successors : ValueWalk's successor set, ``empirical`` (the strictly batch setting) or
-        ``simulator`` (every demonstrated state with every action, stepped in the simulator).
+    successors : ValueWalk's successor set, ``empirical`` (the strictly batch setting),
+        ``simulator`` (every demonstrated state with every action, stepped in the simulator) or
+        ``importance`` (the same points, successors from a proposal with weights p / q; needs
+        the environment's transition density); see :mod:`valuewalk.continuous.successors`.
+    num_successors : successors per point of the simulator and importance sets.
     training_steps : Adam steps of BC / AVRIL (None: their defaults).
     progress : show progress bars.
     """
@@ -64,7 +68,9 @@ class JobConfig:
     successors: str = option(
         "empirical", "the one recorded successor of each pair (the strictly batch setting), "
         "or every demonstrated state with every action and successors from the simulator "
-        "(CartPole, Acrobot)", choices=SUCCESSOR_SETS)
+        "(CartPole, Acrobot, SafeNavigation), or importance-weighted successors from a "
+        "proposal (SafeNavigation, whose density is known)", choices=SUCCESSOR_SETS)
+    num_successors: int = option(1, "successors per point of the simulator and importance sets")
     training_steps: int | None = option(None, "Adam steps of BC / AVRIL (default: 10000)")
     progress: bool = option(True, "hide progress bars", flag="--no-progress")
 
@@ -80,6 +86,8 @@ class JobConfig:
                              f"got {self.apprentice!r}")
         if self.episodes < 1:
             raise InputError(f"--episodes must be at least 1, got {self.episodes}")
+        if self.num_successors < 1:
+            raise InputError(f"--num-successors must be at least 1, got {self.num_successors}")
 
 
 def run_job(config: JobConfig) -> dict:
@@ -89,54 +97,63 @@ def run_job(config: JobConfig) -> dict:
     from valuewalk.continuous.apprentice import (
         evaluate_policy,
         greedy_action_fn,
+        held_out_box_metrics,
         held_out_metrics,
         posterior_q_fn,
         predictive_probabilities_fn,
     )
+    from valuewalk.continuous.box_actions import ActionBox
     from valuewalk.continuous.data import load_transitions, training_and_test
+    from valuewalk.continuous.environments import action_space_kind, make_env
 
     data = load_transitions(config.demos_path)
     train, test = training_and_test(data, config.trajectories, config.split)
-    try:
-        env = gym.make(config.env_id)
-    except Exception as error:  # gymnasium raises several types for unknown ids
-        raise InputError(f"cannot make environment {config.env_id!r}: "
-                         f"{type(error).__name__}") from None
-    if not isinstance(env.action_space, gym.spaces.Discrete) or not isinstance(
-            env.observation_space, gym.spaces.Box):
-        raise InputError(f"{config.env_id} must have Box observations and Discrete actions")
-    num_actions = int(env.action_space.n)
+    env = make_env(config.env_id)
+    if not isinstance(env.observation_space, gym.spaces.Box):
+        raise InputError(f"{config.env_id} must have Box observations")
+    box = None
+    if action_space_kind(env, config.env_id) == "box":
+        if config.method != "valuewalk":
+            raise InputError(f"{config.method} takes Discrete actions; {config.env_id} has a Box "
+                             "action space (valuewalk takes both)")
+        box = ActionBox.of(env.action_space)
+        data.check_action_box(np.asarray(box.low), np.asarray(box.high))
+        num_actions = None
+    else:
+        num_actions = int(env.action_space.n)
+        data.check_actions(num_actions)
     if env.observation_space.shape != (data.observation_dim,):
         raise InputError(f"{config.demos_path} has {data.observation_dim}-dimensional "
                          f"observations, {config.env_id} {env.observation_space.shape}")
     env.close()
-    data.check_actions(num_actions)
     os.makedirs(config.out_dir, exist_ok=True)
     start = time.perf_counter()
     extra = {}
     if config.method == "valuewalk":
-        from valuewalk.continuous.valuewalk import (
-            preset_chains,
-            preset_for,
-            sample_continuous,
-            simulator_successor_set,
-        )
+        from valuewalk.continuous.apprentice import box_greedy_action_fn, box_log_likelihood_fn
+        from valuewalk.continuous.successors import successor_set
+        from valuewalk.continuous.valuewalk import preset_chains, preset_for, sample_continuous
         from valuewalk.core.results import save_posterior
 
         preset = preset_for(config.env_id, train)
         chains = config.chains or preset_chains(config.env_id, seed=config.seed,
                                                 progress=config.progress)
-        successors = (None if config.successors == "empirical" else
-                      simulator_successor_set(config.env_id, train, num_actions))
+        successors = successor_set(config.successors, config.env_id, train, num_actions,
+                                   config.num_successors, config.seed)
         posterior, run = sample_continuous(
-            train, num_actions, preset.model, chains, config.nuts,
+            train, num_actions if box is None else box, preset.model, chains, config.nuts,
             checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
             extra_attrs={"env_id": config.env_id, "trajectories": config.trajectories,
                          "split": config.split}, successors=successors)
         save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
-        posterior_q = posterior_q_fn(run.target.q_values_fn, run.target.unravel, run.theta)
-        act = greedy_action_fn(posterior_q, config.apprentice)
-        probabilities = predictive_probabilities_fn(posterior_q, preset.model.rationality)
+        if box is None:
+            posterior_q = posterior_q_fn(run.target.q_values_fn, run.target.unravel, run.theta)
+            act = greedy_action_fn(posterior_q, config.apprentice)
+            probabilities = predictive_probabilities_fn(posterior_q, preset.model.rationality)
+        else:
+            act = box_greedy_action_fn(run.target, run.theta, box.grid(BOX_APPRENTICE_GRID),
+                                       config.apprentice)
+            probabilities = box_log_likelihood_fn(run.target, run.theta)
         stats = posterior.sample_stats
         attrs = posterior.posterior.attrs
         extra = {"converged": bool(attrs["converged"]),
@@ -174,7 +191,8 @@ def run_job(config: JobConfig) -> dict:
         "split": config.split, "seed": config.seed,
         "mean_return": float(returns.mean()), "std_return": float(returns.std()),
         "episodes": config.episodes,
-        **held_out_metrics(probabilities, test, seed=config.seed),
+        **(held_out_metrics(probabilities, test, seed=config.seed) if box is None else
+           held_out_box_metrics(probabilities, test, seed=config.seed)),
         "wall_time_s": float(time.perf_counter() - start), "fit_time_s": float(fit_seconds),
         "expert_train_return": float(train.returns.mean()),
         **extra,
@@ -294,13 +312,15 @@ def collect(out_dir: str) -> list[dict]:
 
 def random_policy_return(env_id: str, episodes: int = 100, seed: int = 0) -> float:
     """Mean return of uniformly random actions (the figures' lower reference line)."""
-    import gymnasium as gym
-
     from valuewalk.continuous.apprentice import evaluate_policy
+    from valuewalk.continuous.environments import make_env
 
     rng = np.random.default_rng(seed)
-    env = gym.make(env_id)
-    num_actions = int(env.action_space.n)
+    env = make_env(env_id)
+    space = env.action_space
     env.close()
-    return float(evaluate_policy(env_id, lambda obs: rng.integers(num_actions, size=len(obs)),
-                                 episodes, seed, progress=False).mean())
+    if hasattr(space, "n"):
+        policy = lambda obs: rng.integers(space.n, size=len(obs))  # noqa: E731
+    else:
+        policy = lambda obs: rng.uniform(space.low, space.high, (len(obs), len(space.low)))  # noqa: E731
+    return float(evaluate_policy(env_id, policy, episodes, seed, progress=False).mean())

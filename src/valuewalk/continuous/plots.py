@@ -1,4 +1,5 @@
-"""Figures 2 and 3 from a sweep's results table; nothing here runs inference."""
+"""Figures from results: the control sweep (Figures 2 and 3), the navigation heat maps and
+reward slices. Nothing here runs inference."""
 
 from __future__ import annotations
 
@@ -64,3 +65,55 @@ def control_figures(table, out_dir: str, random_returns: dict | None = None) -> 
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def _outline_navigation(ax) -> None:
+    from matplotlib.patches import Rectangle
+
+    from valuewalk.continuous import navigation
+
+    low, high = navigation.HAZARD
+    ax.add_patch(Rectangle((low, low), high - low, high - low, fill=False, ec="red", lw=1.5,
+                           label="hazard"))
+    ax.add_patch(Rectangle((navigation.GOAL_LOW, navigation.GOAL_LOW),
+                           navigation.BOUND - navigation.GOAL_LOW,
+                           navigation.BOUND - navigation.GOAL_LOW, fill=False, ec="lime", lw=1.5,
+                           label="goal"))
+    ax.set_xlim(-navigation.BOUND, navigation.BOUND)
+    ax.set_ylim(-navigation.BOUND, navigation.BOUND)
+    ax.set_aspect("equal")
+
+
+def navigation_figure(mean: np.ndarray, sd: np.ndarray, grid, paths: dict, train,
+                      path: str, converged: bool, max_paths: int = 15) -> str:
+    """Heat maps of the predicted reward's posterior mean and sd over the state space
+    (``mean, sd [per_axis, per_axis]``, row = first coordinate, each averaged over the grid
+    actions), hazard and goal outlined, the demonstrations on the mean and up to
+    ``max_paths`` trajectories of each apprentice (``paths``: name -> list of ``[T, 2]``)."""
+    extent = (-grid.bound, grid.bound, -grid.bound, grid.bound)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    for ax, values, title in ((axes[0], mean, "reward posterior mean"),
+                              (axes[1], sd, "reward posterior sd")):
+        image = ax.imshow(values.T, origin="lower", extent=extent, cmap="viridis")
+        fig.colorbar(image, ax=ax, shrink=0.8)
+        _outline_navigation(ax)
+        ax.set_title(title)
+    for episode in range(train.num_episodes):
+        states = train.observations[train.episode == episode]
+        axes[0].plot(states[:, 0], states[:, 1], color="white", lw=0.6, alpha=0.7)
+    colors = {"q_median": "tab:blue", "rl_mean_reward": "tab:orange",
+              "rl_risk_averse": "tab:green"}
+    ax = axes[2]
+    _outline_navigation(ax)
+    for name, trajectories in paths.items():
+        for index, states in enumerate(trajectories[:max_paths]):
+            ax.plot(states[:, 0], states[:, 1], color=colors.get(name, "grey"), lw=0.8,
+                    alpha=0.7, label=name if index == 0 else None)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title("apprentice trajectories")
+    status = "" if converged else "  (NOT CONVERGED: see report.json)"
+    fig.suptitle(f"SafeNavigation: reward posterior (GP over the evaluation points){status}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

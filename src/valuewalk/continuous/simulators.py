@@ -18,7 +18,7 @@ import numpy as np
 from valuewalk.core.errors import InputError
 
 
-def _cartpole_state(observation: np.ndarray) -> np.ndarray:
+def _observation_is_state(observation: np.ndarray) -> np.ndarray:
     return np.asarray(observation, dtype=np.float64)
 
 
@@ -28,8 +28,9 @@ def _acrobot_state(observation: np.ndarray) -> np.ndarray:
 
 
 STATE_FROM_OBSERVATION: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-    "CartPole-v1": _cartpole_state,
+    "CartPole-v1": _observation_is_state,
     "Acrobot-v1": _acrobot_state,
+    "valuewalk/SafeNavigation-v0": _observation_is_state,  # its observation is its state too
 }
 
 
@@ -48,9 +49,9 @@ def simulator_successors(env_id: str, observations: np.ndarray, num_actions: int
                          f"{', '.join(STATE_FROM_OBSERVATION)}, not {env_id}")
     if num_successors < 1:
         raise InputError(f"successors per pair must be at least 1, got {num_successors}")
-    import gymnasium as gym
+    from valuewalk.continuous.environments import make_env
 
-    env = gym.make(env_id)
+    env = make_env(env_id)
     env.reset(seed=seed)
     simulator = env.unwrapped
     to_state = STATE_FROM_OBSERVATION[env_id]

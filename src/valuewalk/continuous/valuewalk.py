@@ -207,6 +207,37 @@ def gp_inputs(data: Transitions, num_actions: int) -> np.ndarray:
     return np.concatenate([data.observations, np.eye(num_actions)[data.actions]], axis=1)
 
 
+def standardisation(data: Transitions, config: ContinuousConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``(shift [d], scale [d])`` of the network's input: the demonstrations' mean and sd
+    (a constant dimension keeps scale 1), or 0 and 1 without ``standardize_inputs``."""
+    if not config.standardize_inputs:
+        return np.zeros(data.observation_dim), np.ones(data.observation_dim)
+    scale = data.observations.std(axis=0)
+    return data.observations.mean(axis=0), np.where(scale > 1e-8, scale, 1.0)
+
+
+def fit_map(logdensity_fn, init_params, num_chains: int, seed: int, steps: int) -> np.ndarray:
+    """``[C, P]`` independent MAP fits by Adam (1e-2, ``steps`` steps) from ``init_params`` of
+    different keys."""
+    optimizer = optax.adam(1e-2)
+    loss = lambda flat: -logdensity_fn(flat)  # noqa: E731
+
+    def fit(key):
+        flat, _ = ravel_pytree(init_params(key))
+
+        def step(carry, _):
+            flat, state = carry
+            grad = jax.grad(loss)(flat)
+            updates, state = optimizer.update(grad, state, flat)
+            return (optax.apply_updates(flat, updates), state), None
+
+        (flat, _), _ = jax.lax.scan(step, (flat, optimizer.init(flat)), None, length=steps)
+        return flat
+
+    keys = jax.random.split(jax.random.key(seed + 1), num_chains)
+    return np.asarray(jax.jit(jax.vmap(fit))(keys))
+
+
 class SuccessorSet(NamedTuple):
     """Evaluation points at demonstrated states and their successors:
     ``R_m = Q(s_m, a_m) - gamma mean_k continues_mk max_a' Q(s'_mk, a')``.
@@ -215,15 +246,21 @@ class SuccessorSet(NamedTuple):
     ----------
     state_index : ``[M]`` each point's state, an index into the demonstrations' observations
         (so Q at the points comes from the Q-values the likelihood computes anyway).
-    actions : ``[M]`` their actions.
+    actions : ``[M]`` their actions (``[M, k]`` for Box actions).
     next_observations : ``[M, K, d]`` K successors of each.
     continues : ``[M, K]`` False where the successor ended the episode (terminated).
+    weights : ``[M, K]`` importance weights ``p / q`` of the successors (None: all 1, the
+        successors were drawn from the dynamics themselves); the expectation is
+        ``mean_k weights_mk continues_mk V(s'_mk)``.
+    kind : where the successors came from (``simulator`` or ``importance``).
     """
 
     state_index: np.ndarray
     actions: np.ndarray
     next_observations: np.ndarray
     continues: np.ndarray
+    weights: np.ndarray | None = None
+    kind: str = "simulator"
 
 
 def simulator_successor_set(env_id: str, data: Transitions, num_actions: int,
@@ -256,13 +293,7 @@ class ContinuousTarget:
         data.check_actions(num_actions)
         self.config, self.data, self.num_actions = config, data, num_actions
         self.successors = successors
-        if config.standardize_inputs:
-            scale = data.observations.std(axis=0)
-            self.input_shift = data.observations.mean(axis=0)
-            self.input_scale = np.where(scale > 1e-8, scale, 1.0)
-        else:
-            self.input_shift = np.zeros(data.observation_dim)
-            self.input_scale = np.ones(data.observation_dim)
+        self.input_shift, self.input_scale = standardisation(data, config)
         init, self.q_values_fn = q_network(config, data.observation_dim, num_actions,
                                            self.input_shift, self.input_scale)
         self.init_params = init
@@ -270,6 +301,7 @@ class ContinuousTarget:
         evaluation = (gp_inputs(data, num_actions) if successors is None else np.concatenate(
             [data.observations[successors.state_index], np.eye(num_actions)[successors.actions]],
             axis=1))
+        self.evaluation_inputs = evaluation  # [M, d + A]: the GP's inputs at the points
         self.prior = gp_prior(evaluation, config.lengthscale, config.gp_variance,
                               config.gp_jitter, config.num_inducing)
         size = len(data)
@@ -292,6 +324,8 @@ class ContinuousTarget:
             point_actions = jnp.asarray(successors.actions)
             following = jnp.asarray(successors.next_observations)
             continues = gamma * jnp.asarray(successors.continues, dtype=jnp.float64)
+            if successors.weights is not None:
+                continues = continues * jnp.asarray(successors.weights)
 
             def q_and_rewards(params):
                 q_now = q_fn(params, observations)
@@ -316,24 +350,20 @@ class ContinuousTarget:
 
     def map_fits(self, num_chains: int, seed: int) -> np.ndarray:
         """``[C, P]`` independent MAP fits by Adam from different initialisations."""
-        optimizer = optax.adam(1e-2)
-        loss = lambda flat: -self.logdensity_fn(flat)  # noqa: E731
+        return fit_map(self.logdensity_fn, self.init_params, num_chains, seed,
+                       self.config.map_steps)
 
-        def fit(key):
-            flat, _ = ravel_pytree(self.init_params(key))
 
-            def step(carry, _):
-                flat, state = carry
-                grad = jax.grad(loss)(flat)
-                updates, state = optimizer.update(grad, state, flat)
-                return (optax.apply_updates(flat, updates), state), None
+def build_target(data: Transitions, action_space, config: ContinuousConfig,
+                 successors: SuccessorSet | None = None):
+    """:class:`ContinuousTarget` for ``action_space`` an int (the number of Discrete actions),
+    :class:`~valuewalk.continuous.box_actions.ContinuousActionTarget` for an
+    :class:`~valuewalk.continuous.box_actions.ActionBox`."""
+    from valuewalk.continuous.box_actions import ActionBox, ContinuousActionTarget
 
-            (flat, _), _ = jax.lax.scan(step, (flat, optimizer.init(flat)), None,
-                                        length=self.config.map_steps)
-            return flat
-
-        keys = jax.random.split(jax.random.key(seed + 1), num_chains)
-        return np.asarray(jax.jit(jax.vmap(fit))(keys))
+    if isinstance(action_space, ActionBox):
+        return ContinuousActionTarget(data, action_space, config, successors)
+    return ContinuousTarget(data, int(action_space), config, successors)
 
 
 @dataclass(frozen=True)
@@ -341,32 +371,36 @@ class ContinuousRun:
     """What :func:`sample_continuous` returns besides the InferenceData."""
 
     theta: np.ndarray  # [C, N, P]
-    target: ContinuousTarget = field(repr=False)
+    target: ContinuousTarget = field(repr=False)  # or a ContinuousActionTarget
 
 
-def sample_continuous(data: Transitions, num_actions: int, config: ContinuousConfig,
+def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
                       chains: ChainConfig = ChainConfig(), nuts: NUTSConfig = NUTSConfig(),
                       checkpoint_path: str | os.PathLike | None = None,
                       extra_attrs: dict | None = None,
                       successors: SuccessorSet | None = None,
+                      stored_reward_points: int = MAX_STORED_REWARD_POINTS,
                       ) -> tuple[az.InferenceData, ContinuousRun]:
     """NUTS draws of the Q-network weights.
 
     Returns an InferenceData whose ``posterior`` holds ``theta [chain, draw, weight]`` and
-    ``reward [chain, draw, point]`` at up to ``MAX_STORED_REWARD_POINTS`` evaluation points
-    spread evenly through them (their indices in ``posterior.attrs["reward_points"]``), and the
-    run itself. ``successors``: see :class:`ContinuousTarget` (None: the empirical successors).
+    ``reward [chain, draw, point]`` at up to ``stored_reward_points`` evaluation points
+    spread evenly through them (their indices in ``posterior.attrs["reward_points"]``, their
+    GP inputs, state ⊕ action, in ``constant_data["reward_inputs"] [point, input]``), and the
+    run itself. ``action_space``: the number of Discrete actions, or an
+    :class:`~valuewalk.continuous.box_actions.ActionBox`. ``successors``: see
+    :class:`ContinuousTarget` (None: the empirical successors).
     """
     require_x64()
     start = time.perf_counter()
-    target = ContinuousTarget(data, num_actions, config, successors)
+    target = build_target(data, action_space, config, successors)
     initial = target.map_fits(chains.num_chains, chains.seed)
     setup_seconds = time.perf_counter() - start
     fingerprint = digest(data.observations, data.actions, data.next_observations,
-                         data.terminated, config, num_actions,
+                         data.terminated, config, action_space,
                          *(() if successors is None else tuple(successors)))
     count = target.num_evaluation_points
-    points = np.unique(np.linspace(0, count - 1, min(MAX_STORED_REWARD_POINTS, count))
+    points = np.unique(np.linspace(0, count - 1, min(stored_reward_points, count))
                        .astype(int))
     reward_fn = jax.jit(jax.vmap(jax.vmap(lambda flat: target.reward_fn(flat)[points])))
     run = run_chains(build_kernel("nuts", target.logdensity_fn, nuts), initial, chains,
@@ -376,14 +410,19 @@ def sample_continuous(data: Transitions, num_actions: int, config: ContinuousCon
     posterior = inference_data(
         {"theta": theta, "reward": run.monitored}, {"theta": ["weight"], "reward": ["point"]},
         sample_stats=sample_stats_of(run.draws), method="valuewalk",
+        constant_data={"reward_inputs": target.evaluation_inputs[points]},
+        constant_dims={"reward_inputs": ["point", "input"]},
         configs={"model": config, "chains": chains, "nuts": nuts}, seed=chains.seed,
         warmup_seconds=setup_seconds + run.warmup_seconds, draw_seconds=run.sampling_seconds,
         extra_attrs={
             "reward_points": json.dumps(points.tolist()),
             "successors": "empirical" if successors is None else
-                          f"simulator, {successors.next_observations.shape[1]} per pair",
+                          f"{successors.kind}, {successors.next_observations.shape[1]} per pair",
             "input_shift": json.dumps(target.input_shift.tolist()),
             "input_scale": json.dumps(target.input_scale.tolist()),
+            "action_space": json.dumps(
+                {"discrete": int(action_space)} if isinstance(action_space, (int, np.integer))
+                else {"low": list(action_space.low), "high": list(action_space.high)}),
             **convergence_attrs(run),
             **(extra_attrs or {}),
         })

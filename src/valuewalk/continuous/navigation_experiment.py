@@ -1,0 +1,275 @@
+"""``valuewalk navigation``: the safe-navigation task end to end.
+
+From one command (:func:`run_navigation`):
+
+1. demonstrations of the navigation expert (``trajectories`` for training, 100 held out), with
+   the same seeds every time;
+2. continuous-action ValueWalk (:mod:`valuewalk.continuous.box_actions`) through the one
+   driver, to the convergence rule of ``chains`` (R-hat and ESS of the rewards at the
+   evaluation points; a run that stops short says so in the terminal, the report and the file);
+3. the Q-median apprentice (the paper's shortcut): the action of a dense grid that maximises
+   the posterior median of Q;
+4. the reward posterior beyond the evaluation points (:mod:`valuewalk.continuous.reward_gp`),
+   its held-out calibration, and two apprentices by value iteration on a grid over the state
+   space with that reward: the posterior mean (risk-neutral) and a low quantile
+   (risk-averse, ``risk_quantile``);
+5. heat maps of the posterior mean and sd of the reward over the state space (hazard and goal
+   outlined, the apprentices' trajectories drawn), and ``report.json`` with every figure.
+
+The discretised apprentice (:func:`grid_apprentice`): cells of side ``grid_spacing`` over the
+box, the 25 actions of ``{-1, -0.5, 0, 0.5, 1}^2``, each moving a cell's centre to the cell
+nearest ``clip(centre + action)`` (the noise, sd 0.1, is ignored), goal cells terminal (the
+termination is part of the known dynamics), ``gamma`` the model's; the reward of (cell, action)
+is the statistic of the predicted reward posterior there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from valuewalk.core.driver import ChainConfig
+from valuewalk.core.errors import InputError
+from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.core.options import option
+
+NUM_TEST_TRAJECTORIES = 100
+GRID_ACTIONS = np.stack(np.meshgrid(*[np.linspace(-1, 1, 5)] * 2, indexing="ij"), -1).reshape(
+    -1, 2)
+NAVIGATION_CHAINS = ChainConfig(num_chains=4, num_warmup=500, num_samples=500,
+                                target_ess=400.0, max_rhat=1.01, max_minutes=30.0)
+
+
+@dataclass(frozen=True)
+class NavigationConfig:
+    """One navigation experiment; see the module docstring.
+
+    Attributes
+    ----------
+    out_dir : where demonstrations, posterior, figures and ``report.json`` go.
+    trajectories : expert trajectories to learn from.
+    seed : demonstrations, sampler and evaluation.
+    rationality, hidden_sizes, lengthscale : the model (alpha, the Q-network, the GP prior's
+        length-scale over state ⊕ action).
+    normaliser_size, value_size : the fixed action sets (:class:`ActionBox`).
+    successors, num_successors : the successor set (``empirical``, ``simulator``,
+        ``importance``) and its size per evaluation point.
+    episodes : evaluation episodes of each apprentice.
+    risk_quantile : the risk-averse apprentice's quantile of the reward.
+    grid_spacing : the discretised apprentice's cell side.
+    warp : the reward GP's warp (``auto``, ``yeo-johnson``, ``none``).
+    chains, nuts : the sampler.
+    """
+
+    out_dir: str = option(None, "output directory", flag="--out")
+    trajectories: int = option(10, "expert trajectories to learn from")
+    seed: int = option(0, "random seed")
+    rationality: float = option(5.0, "alpha of the Boltzmann expert", flag="--alpha")
+    hidden_sizes: tuple[int, ...] = option((16,), "hidden layers of the Q-network", cli=False)
+    lengthscale: float = option(1.0, "length-scale of the GP prior over state + action")
+    normaliser_size: int = option(256, "actions in the fixed set of the Boltzmann normaliser")
+    value_size: int = option(64, "first actions of that set over which V = max Q is taken")
+    successors: str = option("empirical", "successor set",
+                             choices=("empirical", "simulator", "importance"))
+    num_successors: int = option(4, "successors per evaluation point (simulator, importance)")
+    episodes: int = option(100, "evaluation episodes of each apprentice")
+    risk_quantile: float = option(0.1, "quantile of the reward for the risk-averse apprentice")
+    grid_spacing: float = option(0.5, "cell side of the discretised apprentice")
+    warp: str = option("auto", "warp of the reward GP", choices=("auto", "yeo-johnson", "none"))
+    chains: ChainConfig = option(NAVIGATION_CHAINS, "chains", cli=False)
+    nuts: NUTSConfig = option(NUTSConfig(), "NUTS", cli=False)
+    progress: bool = option(True, "hide progress bars", flag="--no-progress")
+
+    def __post_init__(self) -> None:
+        if self.trajectories < 1:
+            raise InputError(f"--trajectories must be at least 1, got {self.trajectories}")
+        if self.episodes < 1:
+            raise InputError(f"--episodes must be at least 1, got {self.episodes}")
+        if not 0 < self.risk_quantile < 1:
+            raise InputError(f"--risk-quantile must lie in (0, 1), got {self.risk_quantile}")
+        if not 0 < self.grid_spacing <= 5:
+            raise InputError(f"--grid-spacing must lie in (0, 5], got {self.grid_spacing}")
+        if self.num_successors < 1:
+            raise InputError(f"--num-successors must be at least 1, got {self.num_successors}")
+        from valuewalk.continuous.box_actions import ActionBox
+        from valuewalk.continuous.valuewalk import ContinuousConfig
+
+        ActionBox((-1.0, -1.0), (1.0, 1.0), self.normaliser_size, self.value_size)  # validates
+        ContinuousConfig(hidden_sizes=self.hidden_sizes, rationality=self.rationality,
+                         lengthscale=self.lengthscale)  # validates
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Cells of side ``spacing`` over ``[-bound, bound]^2``: ``centres [C, 2]``, row-major
+    over ``per_axis`` cells on each axis."""
+
+    spacing: float
+    bound: float
+    centres: np.ndarray = field(repr=False)
+    per_axis: int
+
+    @classmethod
+    def over(cls, bound: float, spacing: float) -> Grid:
+        per_axis = int(round(2 * bound / spacing)) + 1
+        axis = np.linspace(-bound, bound, per_axis)
+        centres = np.stack(np.meshgrid(axis, axis, indexing="ij"), -1).reshape(-1, 2)
+        return cls(2 * bound / (per_axis - 1), bound, centres, per_axis)
+
+    def nearest(self, states: np.ndarray) -> np.ndarray:
+        """``[B]`` cell index of ``states [B, 2]`` (clipped to the box)."""
+        index = np.rint((np.clip(states, -self.bound, self.bound) + self.bound) / self.spacing)
+        index = np.clip(index.astype(int), 0, self.per_axis - 1)
+        return index[:, 0] * self.per_axis + index[:, 1]
+
+
+def grid_apprentice(reward: np.ndarray, grid: Grid, actions: np.ndarray, discount: float,
+                    terminal: np.ndarray, tolerance: float = 1e-8, max_iterations: int = 5000):
+    """Value iteration on the grid; returns ``(act(observations [B, 2]) -> [B, 2], Q [C, A])``.
+
+    ``reward [C, A]``, ``actions [A, 2]``, ``terminal [C]`` bool (no value after entering).
+    """
+    successor = grid.nearest((grid.centres[:, None, :] + actions[None]).reshape(-1, 2)).reshape(
+        len(grid.centres), len(actions))
+    continues = discount * ~terminal[successor]
+    value = np.zeros(len(grid.centres))
+    for _ in range(max_iterations):
+        q_values = reward + continues * value[successor]
+        updated = q_values.max(axis=1)
+        if np.max(np.abs(updated - value)) < tolerance:
+            break
+        value = updated
+    q_values = reward + continues * value[successor]
+
+    def act(observations):
+        return actions[np.argmax(q_values[grid.nearest(np.asarray(observations))], axis=1)]
+
+    return act, q_values
+
+
+def _summary(rollouts) -> dict:
+    return {"mean_return": float(rollouts.returns.mean()),
+            "std_return": float(rollouts.returns.std()),
+            "hazard_rate": float(rollouts.hazard.mean()),
+            "episodes": int(len(rollouts.returns))}
+
+
+def run_navigation(config: NavigationConfig) -> dict:
+    """Run the experiment of the module docstring; returns the report (also in
+    ``out_dir/report.json``)."""
+    import jax.numpy as jnp
+
+    from valuewalk.continuous import navigation
+    from valuewalk.continuous.apprentice import (
+        box_greedy_action_fn,
+        box_log_likelihood_fn,
+        rollouts,
+        thinned_draws,
+    )
+    from valuewalk.continuous.box_actions import ActionBox, normaliser_error
+    from valuewalk.continuous.data import Transitions, save_transitions
+    from valuewalk.continuous.experts import generate_demonstrations
+    from valuewalk.continuous.plots import navigation_figure
+    from valuewalk.continuous.reward_gp import fit_reward_gp, held_out_calibration
+    from valuewalk.continuous.successors import successor_set, weight_effective_size
+    from valuewalk.continuous.valuewalk import ContinuousConfig, sample_continuous
+    from valuewalk.core.results import save_posterior
+
+    if config.out_dir is None:
+        raise InputError("--out is required")
+    os.makedirs(config.out_dir, exist_ok=True)
+    start = time.perf_counter()
+    env_id = navigation.ENV_ID
+    demos = Transitions(**generate_demonstrations(
+        env_id, config.trajectories + NUM_TEST_TRAJECTORIES, config.seed,
+        progress=config.progress))
+    save_transitions(os.path.join(config.out_dir, "demonstrations.npz"), demos)
+    train = demos.select_episodes(np.arange(config.trajectories))
+    test = demos.select_episodes(np.arange(config.trajectories, demos.num_episodes))
+    box = ActionBox((-1.0, -1.0), (1.0, 1.0), config.normaliser_size, config.value_size,
+                    seed=config.seed)
+    model = ContinuousConfig(hidden_sizes=config.hidden_sizes, rationality=config.rationality,
+                             lengthscale=config.lengthscale)
+    successors = successor_set(config.successors, env_id, train, None, config.num_successors,
+                               config.seed)
+    chains = dataclasses.replace(config.chains, seed=config.seed, progress=config.progress)
+    posterior, run = sample_continuous(
+        train, box, model, chains, config.nuts,
+        checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
+        extra_attrs={"env_id": env_id, "trajectories": config.trajectories},
+        successors=successors, stored_reward_points=1000)
+    save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
+    sampling_seconds = time.perf_counter() - start
+    attrs = posterior.posterior.attrs
+    target = run.target
+
+    draws = thinned_draws(run.theta, 200)
+    rewards = np.stack([np.asarray(target.reward_fn(jnp.asarray(flat))) for flat in draws])
+    gp = fit_reward_gp(target.evaluation_inputs, rewards, config.lengthscale, config.warp,
+                       seed=config.seed)
+    calibration = held_out_calibration(target.evaluation_inputs, rewards, config.lengthscale,
+                                       config.warp, seed=config.seed)
+
+    grid = Grid.over(navigation.BOUND, config.grid_spacing)
+    cells, actions = len(grid.centres), len(GRID_ACTIONS)
+    prediction = gp.predict_reward(np.repeat(grid.centres, actions, axis=0),
+                                   np.tile(GRID_ACTIONS, (cells, 1)), seed=config.seed)
+    mean_reward = prediction.mean.reshape(cells, actions)
+    low_reward = np.quantile(prediction.draws, config.risk_quantile, axis=0).reshape(
+        cells, actions)
+    terminal = navigation.in_goal(grid.centres)
+
+    apprentices = {}
+    paths = {}
+    median_act = box_greedy_action_fn(target, run.theta, box.grid(21))
+    for name, act in (("q_median", median_act),
+                      ("rl_mean_reward", grid_apprentice(mean_reward, grid, GRID_ACTIONS,
+                                                         model.discount, terminal)[0]),
+                      ("rl_risk_averse", grid_apprentice(low_reward, grid, GRID_ACTIONS,
+                                                         model.discount, terminal)[0])):
+        result = rollouts(env_id, act, config.episodes, config.seed, config.progress)
+        apprentices[name], paths[name] = _summary(result), result.paths
+    expert_noise = [np.random.default_rng((config.seed, 7, i)) for i in range(config.episodes)]
+    expert = rollouts(env_id, lambda obs: np.stack([
+        navigation.navigation_expert(o, rng) for o, rng in zip(obs, expert_noise, strict=True)]),
+        config.episodes, config.seed, False)
+    apprentices["expert"] = _summary(expert)
+
+    log_likelihood = box_log_likelihood_fn(target, run.theta)(test.observations, test.actions)
+    error = normaliser_error(target, thinned_draws(run.theta, 20))
+    report = {
+        "env_id": env_id, "trajectories": config.trajectories, "pairs": len(train),
+        "converged": bool(attrs.get("converged", 0)), "max_rhat_reward": attrs.get("max_rhat"),
+        "min_ess_reward": attrs.get("min_ess"),
+        "draws_per_chain": int(posterior.posterior.sizes["draw"]),
+        "leapfrog_per_draw": float(posterior.sample_stats["n_steps"].mean()),
+        "successors": config.successors,
+        **({"importance_weight_ess_mean": float(weight_effective_size(
+            successors.weights).mean())} if successors is not None and
+           successors.weights is not None else {}),
+        "apprentices": apprentices,
+        "test_log_likelihood": float(log_likelihood.mean()),
+        "test_log_likelihood_note": (
+            f"density over the action box, Boltzmann normaliser on the run's fixed "
+            f"{config.normaliser_size}-action set"),
+        "normaliser_error": error,
+        "reward_gp": {"warped": gp.warp.lam is not None, "warp_lambda": gp.warp.lam,
+                      "lengthscale": gp.lengthscale, **calibration},
+        "sampling_seconds": float(sampling_seconds),
+        "wall_seconds": float(time.perf_counter() - start),
+    }
+    state_mean = mean_reward.mean(axis=1).reshape(grid.per_axis, grid.per_axis)
+    state_sd = prediction.sd.reshape(cells, actions).mean(axis=1).reshape(grid.per_axis,
+                                                                          grid.per_axis)
+    navigation_figure(state_mean, state_sd, grid, paths, train,
+                      os.path.join(config.out_dir, "navigation.png"), report["converged"])
+    with open(os.path.join(config.out_dir, "report.json.partial"), "w") as handle:
+        json.dump(report, handle, indent=2)
+    os.replace(os.path.join(config.out_dir, "report.json.partial"),
+               os.path.join(config.out_dir, "report.json"))
+    return report
