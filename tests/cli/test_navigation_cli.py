@@ -1,0 +1,103 @@
+"""``valuewalk navigation``, ``valuewalk reward predict`` and Box actions in ``control run``."""
+
+import json
+
+import numpy as np
+import pytest
+
+from valuewalk.cli import main
+
+TINY = ["--trajectories", "2", "--chains", "2", "--warmup", "20", "--samples", "20",
+        "--max-tree-depth", "4", "--episodes", "3", "--grid-spacing", "2.0",
+        "--normaliser-size", "32", "--value-size", "16", "--max-minutes", "0.5",
+        "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def navigation_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("navigation")
+    code = main(["navigation", "--out", str(out), *TINY])
+    assert code == 0
+    return out
+
+
+def test_navigation_writes_its_report_figure_and_posterior(navigation_run, capsys):
+    report = json.loads((navigation_run / "report.json").read_text())
+    assert (navigation_run / "navigation.png").stat().st_size > 10_000
+    assert (navigation_run / "posterior.nc").exists()
+    assert set(report["apprentices"]) == {"q_median", "rl_mean_reward", "rl_risk_averse",
+                                          "expert"}
+    for row in report["apprentices"].values():
+        assert row["episodes"] == 3 and 0 <= row["hazard_rate"] <= 1
+    assert report["converged"] is False  # 20 + 20 draws: reported as not converged
+    assert 0 <= report["reward_gp"]["coverage_50"] <= report["reward_gp"]["coverage_90"] <= 1
+    assert report["normaliser_error"]["normaliser_size"] == 32
+    assert "normaliser" in report["test_log_likelihood_note"]
+
+
+def test_reward_predict_from_the_navigation_posterior(navigation_run, tmp_path, capsys):
+    inputs = tmp_path / "inputs.npz"
+    np.savez(inputs, states=np.array([[0.0, 0.0], [5.0, 5.0]]),
+             actions=np.array([[1.0, 1.0], [0.0, 0.0]]))
+    out = tmp_path / "predicted.npz"
+    code = main(["reward", "predict", "--posterior", str(navigation_run / "posterior.nc"),
+                 "--inputs", str(inputs), "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    predicted = np.load(out)
+    assert predicted["mean"].shape == (2,) and predicted["quantiles"].shape == (5, 2)
+    assert np.all(np.diff(predicted["quantiles"], axis=0) >= 0)
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, states=np.array([[0.0, 0.0]]), actions=np.array([1]))
+    code = main(["reward", "predict", "--posterior", str(navigation_run / "posterior.nc"),
+                 "--inputs", str(bad), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "actions" in err
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["--normaliser-size", "0"], "normaliser size must be a positive integer"),
+    (["--normaliser-size", "ten"], "invalid int value"),
+    (["--value-size", "600"], "at most the normaliser size"),
+    (["--risk-quantile", "1.5"], "risk-quantile"),
+    (["--alpha", "-1"], "rationality must be positive")])
+def test_navigation_refuses_bad_settings(tmp_path, capsys, arguments, message):
+    try:
+        code = main(["navigation", "--out", str(tmp_path / "x"), *arguments])
+    except SystemExit as exit_:  # argparse's own usage errors
+        code = exit_.code
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+
+
+def test_control_run_with_box_actions(tmp_path, capsys):
+    demos = tmp_path / "navigation.npz"
+    assert main(["demos", "generate", "--env", "valuewalk/SafeNavigation-v0", "--trajectories",
+                 "101", "--out", str(demos), "--no-progress"]) == 0
+    common = ["--env", "valuewalk/SafeNavigation-v0", "--demos", str(demos), "--trajectories",
+              "1", "--episodes", "2", "--no-progress"]
+    code = main(["control", "run", "--method", "valuewalk", "--out", str(tmp_path / "vw"),
+                 "--chains", "2", "--warmup", "5", "--samples", "5", "--max-tree-depth", "3",
+                 "--max-minutes", "0.05", "--successors", "importance", "--num-successors", "2",
+                 *common])
+    assert code == 0, capsys.readouterr().err
+    metrics = json.loads((tmp_path / "vw" / "metrics.json").read_text())
+    assert np.isfinite(metrics["test_log_likelihood"]) and metrics["successors"] == "importance"
+    code = main(["control", "run", "--method", "bc", "--out", str(tmp_path / "bc"), *common])
+    err = capsys.readouterr().err
+    assert code == 2 and "Discrete actions" in err
+
+
+def test_other_action_spaces_are_refused():
+    from types import SimpleNamespace
+
+    import gymnasium as gym
+
+    from valuewalk.continuous.environments import action_space_kind, make_env
+    from valuewalk.core.errors import InputError
+
+    assert action_space_kind(SimpleNamespace(action_space=gym.spaces.Discrete(3)), "e") == \
+        "discrete"
+    with pytest.raises(InputError, match="MultiDiscrete action space"):
+        action_space_kind(SimpleNamespace(action_space=gym.spaces.MultiDiscrete([2, 3])), "e")
+    with pytest.raises(InputError, match="cannot make environment"):
+        make_env("valuewalk/NoSuchTask-v0")
