@@ -201,3 +201,72 @@ def transition_reward_metropolis(transitions, discount, terminal, counts, ration
         if index >= burn_in:
             kept.append(current.copy())
     return np.stack(kept, axis=1)
+
+
+def optimal_q_policy_iteration(transitions, discount, terminal, rewards, policy=None,
+                               max_iterations=100):
+    """Q* [B, S, A] and the greedy policy [B, S] by policy iteration for state rewards
+    [B, S], warm-started from ``policy`` [B, S] (one linear solve per iteration; a policy that
+    does not change ends it)."""
+    num_states = transitions.shape[0]
+    keep = discount * (1.0 - np.asarray(terminal, dtype=float))
+    batch = rewards.shape[0]
+    policy = np.zeros((batch, num_states), int) if policy is None else policy.copy()
+    states = np.arange(num_states)
+    identity = np.eye(num_states)
+    for _ in range(max_iterations):
+        p_pi = transitions[states[None, :], policy] * keep[None, :, None]  # [B, S, S]
+        values = np.linalg.solve(identity - p_pi, rewards[..., None])[..., 0]
+        q_values = rewards[:, :, None] + keep[None, :, None] * np.einsum(
+            "sat,bt->bsa", transitions, values)
+        improved = q_values.argmax(axis=2)
+        current = np.take_along_axis(q_values, policy[..., None], 2)[..., 0]
+        # keep the current action unless another is strictly better (no cycling on ties)
+        better = q_values.max(axis=2) > current + 1e-10
+        if not better.any():
+            return q_values, policy
+        policy = np.where(better, improved, policy)
+    raise RuntimeError("policy iteration did not converge")
+
+
+def adaptive_metropolis_state_rewards(transitions, discount, terminal, counts, rationality,
+                                      prior_std, num_chains=32, num_adapt=6000,
+                                      num_steps=20000, thin=10, seed=0):
+    """Draws [C, N, S] of the exact state-reward posterior (Normal(0, prior_std^2) prior,
+    Boltzmann likelihood with Q* by policy iteration) by random-walk Metropolis whose Gaussian
+    proposal covariance is learnt from the pooled chains during ``num_adapt`` steps (Haario
+    et al.'s scaling 2.38^2 / d, tuned towards 25% acceptance), then fixed for ``num_steps``
+    steps, every ``thin``-th kept."""
+    rng = np.random.default_rng(seed)
+    num_states = transitions.shape[0]
+    policies = np.zeros((num_chains, num_states), int)
+
+    def log_post(rewards, policy):
+        q_values, policy = optimal_q_policy_iteration(transitions, discount, terminal, rewards,
+                                                      policy)
+        return (log_likelihood(q_values, counts, rationality)
+                - 0.5 * np.sum(rewards**2, axis=1) / prior_std**2), policy
+
+    current = rng.normal(scale=prior_std * 0.1, size=(num_chains, num_states))
+    current_lp, policies = log_post(current, policies)
+    factor = np.eye(num_states) * prior_std * 0.05
+    scale = 2.38 / np.sqrt(num_states)
+    history, kept = [], []
+    for index in range(num_adapt + num_steps):
+        proposal = current + scale * rng.normal(size=current.shape) @ factor.T
+        proposal_lp, proposal_policies = log_post(proposal, policies)
+        accept = np.log(rng.uniform(size=num_chains)) < proposal_lp - current_lp
+        current = np.where(accept[:, None], proposal, current)
+        current_lp = np.where(accept, proposal_lp, current_lp)
+        policies = np.where(accept[:, None], proposal_policies, policies)
+        if index < num_adapt:
+            history.append(current.copy())
+            scale *= np.exp((accept.mean() - 0.25) / np.sqrt(index + 1.0) * 0.5)
+            if index % 500 == 499:
+                recent = np.concatenate(history[len(history) // 2:])
+                covariance = np.cov(recent.T) + 1e-8 * np.eye(num_states)
+                factor = np.linalg.cholesky(covariance)
+                scale = 2.38 / np.sqrt(num_states)
+        elif (index - num_adapt) % thin == 0:
+            kept.append(current.copy())
+    return np.stack(kept, axis=1)

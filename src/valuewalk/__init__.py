@@ -69,6 +69,13 @@ _API = {
     "sample_continuous": "valuewalk.continuous.valuewalk",
     "JobConfig": "valuewalk.continuous.jobs",
     "run_job": "valuewalk.continuous.jobs",
+    "ActionBox": "valuewalk.continuous.box_actions",
+    "make_env": "valuewalk.continuous.environments",
+    "successor_set": "valuewalk.continuous.successors",
+    "fit_reward_gp": "valuewalk.continuous.reward_gp",
+    "reward_gp_from_posterior": "valuewalk.continuous.reward_gp",
+    "NavigationConfig": "valuewalk.continuous.navigation_experiment",
+    "run_navigation": "valuewalk.continuous.navigation_experiment",
 }
 
 __all__ = ["__version__", *_API]

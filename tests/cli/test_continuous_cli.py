@@ -50,6 +50,17 @@ def test_control_run_writes_metrics(tmp_path, capsys, cartpole_file, method):
         assert metrics["converged"] is False and metrics["target_ess"] == 100
         assert metrics["num_draws"] >= 5 and metrics["gradient_evaluations_sampling"] > 0
         assert metrics["max_rhat_reward"] > 1 and metrics["min_ess_reward"] < 100
+        # the reward GP on Discrete actions: a 2-D slice of CartPole and its calibration
+        figure = tmp_path / "slice.png"
+        code = main(["reward", "slice", "--posterior", str(out / "posterior.nc"), "--dims",
+                     "2,3", "--action", "1", "--resolution", "12", "--out", str(figure)])
+        captured = capsys.readouterr()
+        assert code == 0, captured.err
+        assert figure.stat().st_size > 5_000 and "coverage_90" in captured.out
+        code = main(["reward", "slice", "--posterior", str(out / "posterior.nc"), "--dims",
+                     "2,4", "--out", str(figure)])
+        err = capsys.readouterr().err
+        assert code == 2 and "two different state dimensions in [0, 4)" in err
 
 
 def test_control_sweep_skips_finished_jobs_and_collects(tmp_path, capsys, cartpole_file):

@@ -9,7 +9,7 @@ from valuewalk.cli import main
 
 TINY = ["--trajectories", "2", "--chains", "2", "--warmup", "20", "--samples", "20",
         "--max-tree-depth", "4", "--episodes", "3", "--grid-spacing", "2.0",
-        "--normaliser-size", "32", "--value-size", "16", "--max-minutes", "0.5",
+        "--normaliser-size", "32", "--value-size", "16", "--max-minutes", "0.05",
         "--no-progress"]
 
 
@@ -26,7 +26,7 @@ def test_navigation_writes_its_report_figure_and_posterior(navigation_run, capsy
     assert (navigation_run / "navigation.png").stat().st_size > 10_000
     assert (navigation_run / "posterior.nc").exists()
     assert set(report["apprentices"]) == {"q_median", "rl_mean_reward", "rl_risk_averse",
-                                          "expert"}
+                                          "rl_true_reward", "expert"}
     for row in report["apprentices"].values():
         assert row["episodes"] == 3 and 0 <= row["hazard_rate"] <= 1
     assert report["converged"] is False  # 20 + 20 draws: reported as not converged
@@ -52,6 +52,11 @@ def test_reward_predict_from_the_navigation_posterior(navigation_run, tmp_path, 
                  "--inputs", str(bad), "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and "actions" in err
+    figure = tmp_path / "slice.png"
+    code = main(["reward", "slice", "--posterior", str(navigation_run / "posterior.nc"),
+                 "--action", "0.5,0.5", "--resolution", "10", "--out", str(figure)])
+    assert code == 0, capsys.readouterr().err
+    assert figure.stat().st_size > 5_000
 
 
 @pytest.mark.parametrize("arguments, message", [

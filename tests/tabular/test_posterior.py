@@ -190,6 +190,44 @@ def test_exact_target_on_3x3_gridworld_matches_independent_metropolis():
     assert gap < K
 
 
+@pytest.fixture(scope="module")
+def six_by_six_reference():
+    """The exact posterior of a 6 x 6 gridworld (36 states, 5 actions, 50 Boltzmann pairs,
+    alpha 1, prior N(0, 10^2)) by adaptive random-walk Metropolis in reward space with exact
+    policy iteration (tests/reference.py): 32 chains x 2,000 kept draws."""
+    from reference import adaptive_metropolis_state_rewards
+
+    from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
+
+    mdp, reward = gridworld(6)
+    demos = boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    counts = demos.counts(36, 5, mdp.terminal)
+    draws = adaptive_metropolis_state_rewards(mdp.transitions, mdp.discount, mdp.terminal,
+                                              counts, 1.0, 10.0, num_chains=32,
+                                              num_adapt=10_000, num_steps=50_000, thin=25,
+                                              seed=11)
+    data = az.convert_to_dataset({"reward": draws})
+    return mdp, demos, draws, data
+
+
+@pytest.mark.slow
+def test_exact_target_on_6x6_gridworld_matches_independent_metropolis(six_by_six_reference):
+    """36 states against a sampler that shares no code (make test-slow). The reference must
+    itself have mixed; the paper's Jacobian-free variant, a negative control, must not match."""
+    mdp, demos, draws, data = six_by_six_reference
+    assert float(az.rhat(data)["reward"].max()) < 1.05
+    reference = (draws.mean((0, 1)), draws.std((0, 1)),
+                 az.mcse(data, method="mean")["reward"].values,
+                 az.mcse(data, method="sd")["reward"].values)
+    chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=3, progress=False)
+    exact = sample_posterior(mdp, demos, ModelConfig(rationality=1.0), chains=chains)
+    assert float(az.rhat(exact)["reward"].max()) < 1.01
+    assert moments_gap(exact, *reference) < K
+    paper = sample_posterior(mdp, demos, ModelConfig(rationality=1.0),
+                             ValueWalkConfig(policy="soft", jacobian=False), chains=chains)
+    assert moments_gap(paper, *reference) > 2 * K
+
+
 def test_a_user_prior_enters_the_checkpoint_key(tmp_path):
     """A resume with another user log prior is refused; the same prior (a new function object
     with the same values) resumes."""

@@ -109,6 +109,25 @@ def add_commands(commands) -> None:
     predict.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     predict.add_argument("--out", required=True, help="predictions file to write (.npz)")
     predict.set_defaults(handler=command_reward_predict)
+    slice_ = reward_commands.add_parser(
+        "slice", help="a 2-D slice of the predicted reward posterior, and its calibration",
+        description="Fit the reward GP to a continuous ValueWalk posterior file, draw the "
+                    "posterior mean and sd of the reward over two state dimensions (the others "
+                    "at the evaluation points' mean, the action fixed) and print the coverage "
+                    "of its 50%% and 90%% intervals at held-out evaluation points.")
+    slice_.add_argument("--posterior", required=True, help="posterior file (posterior.nc)")
+    slice_.add_argument("--dims", default="0,1",
+                        help="the two state dimensions, comma-separated (default: 0,1)")
+    slice_.add_argument("--action", default="0",
+                        help="the action: an integer for Discrete actions, comma-separated "
+                             "numbers for Box actions (default: 0)")
+    slice_.add_argument("--resolution", type=int, default=60,
+                        help="grid points per axis (default: 60)")
+    slice_.add_argument("--warp", default="auto", choices=("auto", "yeo-johnson", "none"),
+                        help="warp of the GP (default: auto)")
+    slice_.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    slice_.add_argument("--out", required=True, help="figure to write (.png)")
+    slice_.set_defaults(handler=command_reward_slice)
 
 
 def _add_sampler_options(parser) -> None:
@@ -230,3 +249,59 @@ def command_reward_predict(args) -> None:
     print(f"predicted the reward posterior at {len(prediction.mean)} inputs "
           f"({'warped' if gp.warp.lam is not None else 'unwarped'} GP, length-scale "
           f"{gp.lengthscale:.3g}); wrote {args.out}")
+
+
+def command_reward_slice(args) -> None:
+    import numpy as np
+
+    from valuewalk.continuous.plots import reward_slice_figure
+    from valuewalk.continuous.reward_gp import (
+        fit_reward_gp,
+        held_out_calibration,
+        stored_rewards,
+    )
+    from valuewalk.core.errors import InputError
+    from valuewalk.core.results import load_posterior
+
+    if not args.out.endswith(".png"):
+        raise InputError(f"--out must name a .png file, got {args.out}")
+    if args.resolution < 2:
+        raise InputError(f"--resolution must be at least 2, got {args.resolution}")
+    stored = stored_rewards(load_posterior(args.posterior))
+    try:
+        dims = [int(d) for d in args.dims.split(",")]
+        action = [float(a) for a in args.action.split(",")]
+    except ValueError:
+        raise InputError("--dims and --action must be comma-separated numbers") from None
+    action_width = len(action) if stored.num_actions is None else stored.num_actions
+    state_dim = stored.points.shape[1] - action_width
+    if len(dims) != 2 or dims[0] == dims[1] or not all(0 <= d < state_dim for d in dims):
+        raise InputError(f"--dims must name two different state dimensions in "
+                         f"[0, {state_dim}), got {args.dims}")
+    gp = fit_reward_gp(stored.points, stored.draws, stored.lengthscale, args.warp,
+                       stored.num_actions, seed=args.seed)
+    states = stored.points[:, :state_dim]
+    axes = [np.linspace(states[:, d].min(), states[:, d].max(), args.resolution) for d in dims]
+    grid = np.tile(states.mean(axis=0), (args.resolution**2, 1))
+    mesh_y, mesh_x = np.meshgrid(axes[1], axes[0], indexing="ij")
+    grid[:, dims[0]], grid[:, dims[1]] = mesh_x.ravel(), mesh_y.ravel()
+    if stored.num_actions is not None:
+        if len(action) != 1 or action[0] != int(action[0]):
+            raise InputError(f"--action must be one integer for Discrete actions, got "
+                             f"{args.action}")
+        actions = np.full(len(grid), int(action[0]))
+    else:
+        actions = np.tile(action, (len(grid), 1))
+    prediction = gp.predict_reward(grid, actions, seed=args.seed)
+    shape = (args.resolution, args.resolution)
+    calibration = held_out_calibration(stored.points, stored.draws, stored.lengthscale,
+                                       args.warp, seed=args.seed)
+    title = (f"{args.posterior}: action {args.action}, other dimensions at the points' mean; "
+             f"held-out coverage 50%: {calibration['coverage_50']:.2f}, 90%: "
+             f"{calibration['coverage_90']:.2f}")
+    reward_slice_figure(axes[0], axes[1], prediction.mean.reshape(shape),
+                        prediction.sd.reshape(shape), states[:, dims],
+                        (f"state[{dims[0]}]", f"state[{dims[1]}]"), title, args.out)
+    print(json.dumps({"held_out_calibration": calibration, "lengthscale": gp.lengthscale,
+                      "warped": gp.warp.lam is not None}, indent=2))
+    print(f"wrote {args.out}")

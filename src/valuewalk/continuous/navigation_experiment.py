@@ -12,7 +12,8 @@ From one command (:func:`run_navigation`):
 4. the reward posterior beyond the evaluation points (:mod:`valuewalk.continuous.reward_gp`),
    its held-out calibration, and two apprentices by value iteration on a grid over the state
    space with that reward: the posterior mean (risk-neutral) and a low quantile
-   (risk-averse, ``risk_quantile``);
+   (risk-averse, ``risk_quantile``); and, for reference, the same planner with the true
+   expected reward (what the discretisation itself can reach);
 5. heat maps of the posterior mean and sd of the reward over the state space (hazard and goal
    outlined, the apprentices' trajectories drawn), and ``report.json`` with every figure.
 
@@ -41,7 +42,7 @@ from valuewalk.core.options import option
 NUM_TEST_TRAJECTORIES = 100
 GRID_ACTIONS = np.stack(np.meshgrid(*[np.linspace(-1, 1, 5)] * 2, indexing="ij"), -1).reshape(
     -1, 2)
-NAVIGATION_CHAINS = ChainConfig(num_chains=4, num_warmup=500, num_samples=500,
+NAVIGATION_CHAINS = ChainConfig(num_chains=4, num_warmup=300, num_samples=300,
                                 target_ess=400.0, max_rhat=1.01, max_minutes=30.0)
 
 
@@ -67,7 +68,7 @@ class NavigationConfig:
     """
 
     out_dir: str = option(None, "output directory", flag="--out")
-    trajectories: int = option(10, "expert trajectories to learn from")
+    trajectories: int = option(5, "expert trajectories to learn from")
     seed: int = option(0, "random seed")
     rationality: float = option(5.0, "alpha of the Boltzmann expert", flag="--alpha")
     hidden_sizes: tuple[int, ...] = option((16,), "hidden layers of the Q-network", cli=False)
@@ -223,6 +224,9 @@ def run_navigation(config: NavigationConfig) -> dict:
     low_reward = np.quantile(prediction.draws, config.risk_quantile, axis=0).reshape(
         cells, actions)
     terminal = navigation.in_goal(grid.centres)
+    true_reward = navigation.expected_reward(np.repeat(grid.centres, actions, axis=0),
+                                             np.tile(GRID_ACTIONS, (cells, 1)), 64,
+                                             config.seed).reshape(cells, actions)
 
     apprentices = {}
     paths = {}
@@ -231,6 +235,8 @@ def run_navigation(config: NavigationConfig) -> dict:
                       ("rl_mean_reward", grid_apprentice(mean_reward, grid, GRID_ACTIONS,
                                                          model.discount, terminal)[0]),
                       ("rl_risk_averse", grid_apprentice(low_reward, grid, GRID_ACTIONS,
+                                                         model.discount, terminal)[0]),
+                      ("rl_true_reward", grid_apprentice(true_reward, grid, GRID_ACTIONS,
                                                          model.discount, terminal)[0])):
         result = rollouts(env_id, act, config.episodes, config.seed, config.progress)
         apprentices[name], paths[name] = _summary(result), result.paths
@@ -241,7 +247,8 @@ def run_navigation(config: NavigationConfig) -> dict:
     apprentices["expert"] = _summary(expert)
 
     log_likelihood = box_log_likelihood_fn(target, run.theta)(test.observations, test.actions)
-    error = normaliser_error(target, thinned_draws(run.theta, 20))
+    error = normaliser_error(target, thinned_draws(run.theta, 20),
+                             reference_size=min(16384, 64 * config.normaliser_size))
     report = {
         "env_id": env_id, "trajectories": config.trajectories, "pairs": len(train),
         "converged": bool(attrs.get("converged", 0)), "max_rhat_reward": attrs.get("max_rhat"),

@@ -102,7 +102,7 @@ def navigation_figure(mean: np.ndarray, sd: np.ndarray, grid, paths: dict, train
         states = train.observations[train.episode == episode]
         axes[0].plot(states[:, 0], states[:, 1], color="white", lw=0.6, alpha=0.7)
     colors = {"q_median": "tab:blue", "rl_mean_reward": "tab:orange",
-              "rl_risk_averse": "tab:green"}
+              "rl_risk_averse": "tab:green", "rl_true_reward": "tab:grey"}
     ax = axes[2]
     _outline_navigation(ax)
     for name, trajectories in paths.items():
@@ -113,6 +113,29 @@ def navigation_figure(mean: np.ndarray, sd: np.ndarray, grid, paths: dict, train
     ax.set_title("apprentice trajectories")
     status = "" if converged else "  (NOT CONVERGED: see report.json)"
     fig.suptitle(f"SafeNavigation: reward posterior (GP over the evaluation points){status}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def reward_slice_figure(grid_x: np.ndarray, grid_y: np.ndarray, mean: np.ndarray,
+                        sd: np.ndarray, points: np.ndarray, labels: tuple[str, str],
+                        title: str, path: str) -> str:
+    """Posterior mean and sd of the predicted reward on a 2-D slice (``mean, sd [Y, X]`` over
+    ``grid_x [X]``, ``grid_y [Y]``), with the evaluation points' projections ``points [M, 2]``."""
+    extent = (grid_x[0], grid_x[-1], grid_y[0], grid_y[-1])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    for ax, values, name in ((axes[0], mean, "posterior mean"), (axes[1], sd, "posterior sd")):
+        image = ax.imshow(values, origin="lower", extent=extent, aspect="auto", cmap="viridis")
+        fig.colorbar(image, ax=ax, shrink=0.85)
+        ax.scatter(points[:, 0], points[:, 1], s=3, c="white", alpha=0.5,
+                   label="evaluation points")
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        ax.set_title(f"reward {name}")
+    axes[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -114,7 +114,8 @@ def fit_warp(draws: np.ndarray, warp: str = "auto") -> Warp:
 
 class RewardPrediction(NamedTuple):
     """The predicted reward posterior at ``B`` inputs: ``draws [D, B]`` (one per posterior
-    draw), their ``mean``, ``sd`` and ``quantiles [5, B]`` at :data:`QUANTILES`."""
+    draw), the predictive ``mean`` and ``sd`` (in closed form without a warp, from the draws
+    with one) and ``quantiles [5, B]`` of the draws at :data:`QUANTILES`."""
 
     draws: np.ndarray
     mean: np.ndarray
@@ -185,18 +186,23 @@ class RewardGP:
                           batch: int = 4096) -> RewardPrediction:
         """As :meth:`predict_reward`, at encoded ``inputs [B, p]``."""
         rng = np.random.default_rng(seed)
-        parts = []
+        means, variances = [], []
         for start in range(0, len(inputs), batch):
             cross = self.signal_variance * _rbf(inputs[start:start + batch], self.points,
                                                 self.lengthscale)  # [b, M]
-            mean = cross @ self.weights  # [b, D]
+            means.append(cross @ self.weights)  # [b, D]
             solved = solve_triangular(self.factor[0], cross.T, lower=self.factor[1])
-            variance = np.maximum(self.signal_variance + self.nugget
-                                  - np.sum(solved**2, axis=0), 1e-12)
-            parts.append(mean + np.sqrt(variance)[:, None] * rng.standard_normal(mean.shape))
-        draws = self.warp.inverse(np.concatenate(parts).T)  # [D, B]
-        return RewardPrediction(draws, draws.mean(0), draws.std(0),
-                                np.quantile(draws, QUANTILES, axis=0))
+            variances.append(np.maximum(self.signal_variance + self.nugget
+                                        - np.sum(solved**2, axis=0), 1e-12))
+        mean, variance = np.concatenate(means).T, np.concatenate(variances)  # [D, B], [B]
+        draws = self.warp.inverse(mean + np.sqrt(variance) * rng.standard_normal(mean.shape))
+        if self.warp.lam is None:  # the mixture's moments in closed form, free of MC noise
+            scale = self.warp.scale
+            centre = self.warp.shift + scale * mean.mean(0)
+            spread = scale * np.sqrt(mean.var(0) + variance)
+        else:
+            centre, spread = draws.mean(0), draws.std(0)
+        return RewardPrediction(draws, centre, spread, np.quantile(draws, QUANTILES, axis=0))
 
 
 def _factor(points, lengthscale, signal, nugget):
@@ -267,12 +273,20 @@ def held_out_calibration(points: np.ndarray, draws: np.ndarray, lengthscale: flo
     return result
 
 
-def reward_gp_from_posterior(posterior, warp: str = "auto", max_draws: int = 200,
-                             seed: int = 0) -> RewardGP:
-    """:func:`fit_reward_gp` on a continuous ValueWalk posterior (an InferenceData from
-    :func:`valuewalk.continuous.valuewalk.sample_continuous`, or read back from its file):
-    the stored reward draws (chains pooled, thinned evenly to ``max_draws``) at the stored
-    points, centred on the model's own length-scale."""
+class StoredRewards(NamedTuple):
+    """A posterior file's reward draws: ``points [M, p]``, ``draws [D, M]``, the model's GP
+    ``lengthscale`` and ``num_actions`` (None for Box actions)."""
+
+    points: np.ndarray
+    draws: np.ndarray
+    lengthscale: float
+    num_actions: int | None
+
+
+def stored_rewards(posterior, max_draws: int = 200) -> StoredRewards:
+    """The reward draws of a continuous ValueWalk posterior (an InferenceData from
+    :func:`valuewalk.continuous.valuewalk.sample_continuous`, or read back from its file) at
+    its stored points, chains pooled and thinned evenly to ``max_draws``."""
     import json
 
     attrs = posterior.posterior.attrs
@@ -285,5 +299,14 @@ def reward_gp_from_posterior(posterior, warp: str = "auto", max_draws: int = 200
     rewards = rewards.reshape(-1, rewards.shape[-1])
     rewards = rewards[np.linspace(0, len(rewards) - 1, min(max_draws, len(rewards))).astype(int)]
     lengthscale = json.loads(attrs["configuration"])["model"]["lengthscale"]
-    space = json.loads(attrs["action_space"])
-    return fit_reward_gp(points, rewards, lengthscale, warp, space.get("discrete"), seed=seed)
+    return StoredRewards(points, rewards, float(lengthscale),
+                         json.loads(attrs["action_space"]).get("discrete"))
+
+
+def reward_gp_from_posterior(posterior, warp: str = "auto", max_draws: int = 200,
+                             seed: int = 0) -> RewardGP:
+    """:func:`fit_reward_gp` on the stored reward draws of a posterior (see
+    :func:`stored_rewards`), centred on the model's own length-scale."""
+    stored = stored_rewards(posterior, max_draws)
+    return fit_reward_gp(stored.points, stored.draws, stored.lengthscale, warp,
+                         stored.num_actions, seed=seed)
