@@ -231,12 +231,17 @@ def optimal_q_policy_iteration(transitions, discount, terminal, rewards, policy=
 
 def adaptive_metropolis_state_rewards(transitions, discount, terminal, counts, rationality,
                                       prior_std, num_chains=32, num_adapt=6000,
-                                      num_steps=20000, thin=10, seed=0):
+                                      num_steps=20000, thin=10, seed=0, wide=4.0,
+                                      wide_share=0.2):
     """Draws [C, N, S] of the exact state-reward posterior (Normal(0, prior_std^2) prior,
     Boltzmann likelihood with Q* by policy iteration) by random-walk Metropolis whose Gaussian
     proposal covariance is learnt from the pooled chains during ``num_adapt`` steps (Haario
     et al.'s scaling 2.38^2 / d, tuned towards 25% acceptance), then fixed for ``num_steps``
-    steps, every ``thin``-th kept."""
+    steps, every ``thin``-th kept.
+
+    One proposal in ``wide_share`` is ``wide`` times larger (a symmetric mixture, so the
+    Metropolis ratio is unchanged): rewards of states the expert avoids have tails as wide as
+    the prior, where the likelihood is flat, and steps tuned to the bulk cross them slowly."""
     rng = np.random.default_rng(seed)
     num_states = transitions.shape[0]
     policies = np.zeros((num_chains, num_states), int)
@@ -253,7 +258,8 @@ def adaptive_metropolis_state_rewards(transitions, discount, terminal, counts, r
     scale = 2.38 / np.sqrt(num_states)
     history, kept = [], []
     for index in range(num_adapt + num_steps):
-        proposal = current + scale * rng.normal(size=current.shape) @ factor.T
+        widths = np.where(rng.uniform(size=(num_chains, 1)) < wide_share, wide, 1.0)
+        proposal = current + scale * widths * (rng.normal(size=current.shape) @ factor.T)
         proposal_lp, proposal_policies = log_post(proposal, policies)
         accept = np.log(rng.uniform(size=num_chains)) < proposal_lp - current_lp
         current = np.where(accept[:, None], proposal, current)

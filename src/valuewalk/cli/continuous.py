@@ -10,6 +10,7 @@ import os
 from valuewalk.cli.options import add_options, config_from_args, option_value
 from valuewalk.continuous.jobs import CONTROL_METHODS, JobConfig
 from valuewalk.core.driver import ChainConfig
+from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 
 JOB_REQUIRED = ("env_id", "demos_path")
@@ -89,6 +90,7 @@ def add_commands(commands) -> None:
                     "num_chains", "num_warmup", "num_samples", "target_ess", "max_rhat",
                     "max_minutes")})
     add_options(navigation, NUTSConfig, "NUTS")
+    add_options(navigation, MAMSConfig, "MAMS (--sampler mams)")
     navigation.set_defaults(handler=command_navigation)
 
     reward = commands.add_parser(
@@ -136,6 +138,7 @@ def _add_sampler_options(parser) -> None:
                                      "10000, as a minimum; then on to convergence)",
                 exclude=("seed", "progress"), defaults=CONTROL_CHAIN_DEFAULTS)
     add_options(parser, NUTSConfig, "ValueWalk NUTS")
+    add_options(parser, MAMSConfig, "ValueWalk MAMS (--sampler mams)")
 
 
 def _job_config(args, **per_job) -> JobConfig:
@@ -153,7 +156,7 @@ def _job_config(args, **per_job) -> JobConfig:
     chains = dataclasses.replace(chains, **rule,
                                  **{k: v for k, v in budget.items() if v is not None})
     return config_from_args(JobConfig, args, chains=chains, nuts=config_from_args(NUTSConfig, args),
-                            **per_job)
+                            mams=config_from_args(MAMSConfig, args), **per_job)
 
 
 def command_demos(args) -> None:
@@ -212,7 +215,8 @@ def command_navigation(args) -> None:
     chains = config_from_args(ChainConfig, args, seed=option_value(NavigationConfig, args, "seed"),
                               progress=option_value(NavigationConfig, args, "progress"))
     config = config_from_args(NavigationConfig, args, chains=chains,
-                              nuts=config_from_args(NUTSConfig, args))
+                              nuts=config_from_args(NUTSConfig, args),
+                              mams=config_from_args(MAMSConfig, args))
     report = run_navigation(config)
     status = "converged" if report["converged"] else (
         f"NOT CONVERGED (max R-hat {report['max_rhat_reward']:.3f}, min ESS "

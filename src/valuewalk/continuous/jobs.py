@@ -19,6 +19,7 @@ import numpy as np
 
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
+from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.options import option
 
@@ -40,7 +41,8 @@ class JobConfig:
     seed : of the sampler / training and of the evaluation episodes.
     chains : ValueWalk's chains and budget; None takes the environment's preset (the paper's
         budgets, :func:`valuewalk.continuous.valuewalk.preset_chains`) with ``seed``.
-    nuts : ValueWalk's NUTS settings.
+    sampler : ValueWalk's sampler, ``nuts`` or ``mams`` (BlackJAX's adjusted MCLMC).
+    nuts, mams : their settings.
     apprentice : ``median`` (the paper's), ``mean`` or ``quantile`` (risk-averse).
     successors : ValueWalk's successor set, ``empirical`` (the strictly batch setting),
         ``simulator`` (every demonstrated state with every action, stepped in the simulator) or
@@ -61,7 +63,10 @@ class JobConfig:
     episodes: int = option(300, "evaluation episodes of the apprentice")
     seed: int = option(0, "random seed")
     chains: ChainConfig | None = option(None, "ValueWalk chains", cli=False)
+    sampler: str = option("nuts", "ValueWalk's sampler: NUTS, or MAMS (adjusted MCLMC)",
+                          choices=("nuts", "mams"))
     nuts: NUTSConfig = option(NUTSConfig(), "ValueWalk NUTS settings", cli=False)
+    mams: MAMSConfig = option(MAMSConfig(), "ValueWalk MAMS settings", cli=False)
     apprentice: str = option(
         "median", "greedy in the posterior median of Q (the paper's), the mean, or the 10%% "
         "quantile (risk-averse)", choices=APPRENTICES)
@@ -141,7 +146,8 @@ def run_job(config: JobConfig) -> dict:
         successors = successor_set(config.successors, config.env_id, train, num_actions,
                                    config.num_successors, config.seed)
         posterior, run = sample_continuous(
-            train, num_actions if box is None else box, preset.model, chains, config.nuts,
+            train, num_actions if box is None else box, preset.model, chains,
+            config.mams if config.sampler == "mams" else config.nuts,
             checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
             extra_attrs={"env_id": config.env_id, "trajectories": config.trajectories,
                          "split": config.split}, successors=successors)
@@ -160,7 +166,9 @@ def run_job(config: JobConfig) -> dict:
                  "max_rhat_reward": float(attrs["max_rhat"]),
                  "min_ess_reward": float(attrs["min_ess"]),
                  "num_draws": int(posterior.posterior.sizes["draw"]),
-                 "gradient_evaluations_sampling": int(stats["n_steps"].sum()),
+                 "gradient_evaluations_sampling": int(stats["n_steps"].sum()) * (
+                     2 if config.sampler == "mams" else 1),  # MAMS: 2 per step
+                 "sampler": config.sampler,
                  "target_ess": chains.target_ess, "max_rhat": chains.max_rhat,
                  "max_minutes": chains.max_minutes,
                  "leapfrog_per_draw": float(stats["n_steps"].mean()),

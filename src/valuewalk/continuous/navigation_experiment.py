@@ -36,6 +36,7 @@ import numpy as np
 
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
+from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.options import option
 
@@ -64,7 +65,7 @@ class NavigationConfig:
     risk_quantile : the risk-averse apprentice's quantile of the reward.
     grid_spacing : the discretised apprentice's cell side.
     warp : the reward GP's warp (``auto``, ``yeo-johnson``, ``none``).
-    chains, nuts : the sampler.
+    sampler : ``nuts`` or ``mams``; chains, nuts, mams : their settings.
     """
 
     out_dir: str = option(None, "output directory", flag="--out")
@@ -83,7 +84,10 @@ class NavigationConfig:
     grid_spacing: float = option(0.5, "cell side of the discretised apprentice")
     warp: str = option("auto", "warp of the reward GP", choices=("auto", "yeo-johnson", "none"))
     chains: ChainConfig = option(NAVIGATION_CHAINS, "chains", cli=False)
+    sampler: str = option("nuts", "sampler: NUTS, or MAMS (adjusted MCLMC)",
+                          choices=("nuts", "mams"))
     nuts: NUTSConfig = option(NUTSConfig(), "NUTS", cli=False)
+    mams: MAMSConfig = option(MAMSConfig(), "MAMS", cli=False)
     progress: bool = option(True, "hide progress bars", flag="--no-progress")
 
     def __post_init__(self) -> None:
@@ -200,7 +204,7 @@ def run_navigation(config: NavigationConfig) -> dict:
                                config.seed)
     chains = dataclasses.replace(config.chains, seed=config.seed, progress=config.progress)
     posterior, run = sample_continuous(
-        train, box, model, chains, config.nuts,
+        train, box, model, chains, config.mams if config.sampler == "mams" else config.nuts,
         checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
         extra_attrs={"env_id": env_id, "trajectories": config.trajectories},
         successors=successors, stored_reward_points=1000)
@@ -255,7 +259,7 @@ def run_navigation(config: NavigationConfig) -> dict:
         "min_ess_reward": attrs.get("min_ess"),
         "draws_per_chain": int(posterior.posterior.sizes["draw"]),
         "leapfrog_per_draw": float(posterior.sample_stats["n_steps"].mean()),
-        "successors": config.successors,
+        "successors": config.successors, "sampler": config.sampler,
         **({"importance_weight_ess_mean": float(weight_effective_size(
             successors.weights).mean())} if successors is not None and
            successors.weights is not None else {}),

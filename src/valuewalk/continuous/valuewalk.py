@@ -50,6 +50,7 @@ from valuewalk.core.checkpoints import digest
 from valuewalk.core.driver import ChainConfig, run_chains
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import build_kernel
+from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
 from valuewalk.core.results import convergence_attrs, inference_data, sample_stats_of
@@ -375,13 +376,15 @@ class ContinuousRun:
 
 
 def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
-                      chains: ChainConfig = ChainConfig(), nuts: NUTSConfig = NUTSConfig(),
+                      chains: ChainConfig = ChainConfig(),
+                      sampler: NUTSConfig | MAMSConfig = NUTSConfig(),
                       checkpoint_path: str | os.PathLike | None = None,
                       extra_attrs: dict | None = None,
                       successors: SuccessorSet | None = None,
                       stored_reward_points: int = MAX_STORED_REWARD_POINTS,
                       ) -> tuple[az.InferenceData, ContinuousRun]:
-    """NUTS draws of the Q-network weights.
+    """Draws of the Q-network weights by NUTS, or MAMS when ``sampler`` is a
+    :class:`~valuewalk.core.kernels.mams.MAMSConfig`.
 
     Returns an InferenceData whose ``posterior`` holds ``theta [chain, draw, weight]`` and
     ``reward [chain, draw, point]`` at up to ``stored_reward_points`` evaluation points
@@ -403,7 +406,8 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
     points = np.unique(np.linspace(0, count - 1, min(stored_reward_points, count))
                        .astype(int))
     reward_fn = jax.jit(jax.vmap(jax.vmap(lambda flat: target.reward_fn(flat)[points])))
-    run = run_chains(build_kernel("nuts", target.logdensity_fn, nuts), initial, chains,
+    kernel_name = "mams" if isinstance(sampler, MAMSConfig) else "nuts"
+    run = run_chains(build_kernel(kernel_name, target.logdensity_fn, sampler), initial, chains,
                      checkpoint_path=checkpoint_path, fingerprint=fingerprint,
                      monitor=lambda draws: np.asarray(reward_fn(jnp.asarray(draws["position"]))))
     theta = run.draws["position"]
@@ -412,10 +416,11 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
         sample_stats=sample_stats_of(run.draws), method="valuewalk",
         constant_data={"reward_inputs": target.evaluation_inputs[points]},
         constant_dims={"reward_inputs": ["point", "input"]},
-        configs={"model": config, "chains": chains, "nuts": nuts}, seed=chains.seed,
+        configs={"model": config, "chains": chains, kernel_name: sampler}, seed=chains.seed,
         warmup_seconds=setup_seconds + run.warmup_seconds, draw_seconds=run.sampling_seconds,
         extra_attrs={
             "reward_points": json.dumps(points.tolist()),
+            "sampler": kernel_name,
             "successors": "empirical" if successors is None else
                           f"{successors.kind}, {successors.next_observations.shape[1]} per pair",
             "input_shift": json.dumps(target.input_shift.tolist()),

@@ -22,6 +22,7 @@ from typing import Any, NamedTuple
 # name -> (module, config class name): each module has build_kernel(logdensity_fn, config, ...).
 KERNELS = {
     "nuts": ("valuewalk.core.kernels.nuts", "NUTSConfig"),
+    "mams": ("valuewalk.core.kernels.mams", "MAMSConfig"),
 }
 
 

@@ -1,0 +1,130 @@
+"""NUTS against MAMS on continuous ValueWalk targets: effective samples per second and per gradient.
+
+Each row is one ``sample_continuous`` run through the library (MAP starts, the driver, the
+rewards at the stored evaluation points as the monitored quantities), 2 chains vmapped, the
+same data and seed for both samplers; ratios are against NUTS in the same process.
+
+* CartPole-v1, 1 trajectory of split 0 (Discrete actions, the preset network).
+* SafeNavigation-v0, 3 expert trajectories (Box actions, the navigation command's model).
+
+Gradients: NUTS takes one per leapfrog step, MAMS two per isokinetic McLachlan step.
+
+Usage: python benchmarks/continuous_samplers.py [--nuts 300,300] [--mams 1000,2000]
+       [--mams-steps 32] [--out benchmarks/RESULTS.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import speed  # noqa: E402  (the machine line)
+
+import valuewalk as vw  # noqa: E402
+from valuewalk.continuous.box_actions import ActionBox  # noqa: E402
+from valuewalk.continuous.data import Transitions, training_and_test  # noqa: E402
+from valuewalk.continuous.experts import generate_demonstrations  # noqa: E402
+from valuewalk.continuous.navigation_experiment import NavigationConfig  # noqa: E402
+from valuewalk.continuous.valuewalk import PRESETS, ContinuousConfig, sample_continuous  # noqa: E402
+from valuewalk.core.diagnostics import max_rhat, min_bulk_ess  # noqa: E402
+from valuewalk.core.kernels.mams import MAMSConfig  # noqa: E402
+from valuewalk.core.sections import write_section  # noqa: E402
+
+CHAINS = 2
+
+
+def problems():
+    """(name, data, action space, model) of each benchmarked target."""
+    cartpole = Transitions(**generate_demonstrations("CartPole-v1", 110, seed=0, progress=False))
+    train, _ = training_and_test(cartpole, 1, 0, num_test=100)
+    navigation = Transitions(**generate_demonstrations("valuewalk/SafeNavigation-v0", 3,
+                                                       seed=0, progress=False))
+    defaults = NavigationConfig(out_dir="unused")
+    navigation_model = ContinuousConfig(hidden_sizes=defaults.hidden_sizes,
+                                        rationality=defaults.rationality,
+                                        lengthscale=defaults.lengthscale)
+    box = ActionBox((-1.0, -1.0), (1.0, 1.0), defaults.normaliser_size, defaults.value_size)
+    return [("CartPole-v1, 1 trajectory", train, 2, PRESETS["CartPole-v1"].model),
+            ("SafeNavigation-v0, 3 trajectories", navigation, box, navigation_model)]
+
+
+def run_row(name, data, action_space, model, sampler, budget, seed=0) -> dict:
+    warmup, samples = budget
+    posterior, _ = sample_continuous(
+        data, action_space, model,
+        vw.ChainConfig(num_chains=CHAINS, num_warmup=warmup, num_samples=samples, seed=seed,
+                       progress=False), sampler)
+    attrs, stats = posterior.posterior.attrs, posterior.sample_stats
+    mams = isinstance(sampler, MAMSConfig)
+    steps = float(stats["n_steps"].mean())
+    gradients = steps * (2 if mams else 1)
+    ess = min_bulk_ess(posterior)
+    total_gradients = gradients * samples * CHAINS
+    return {"problem": name, "pairs": len(data),
+            "sampler": f"MAMS ({sampler.target_num_integration_steps:g} steps)" if mams
+            else "NUTS", "budget": f"{warmup} + {samples}", "steps": steps,
+            "gradients": gradients,
+            "acceptance": float(stats["acceptance_rate"].mean()), "ess": ess,
+            "rhat": max_rhat(posterior), "seconds": attrs["sampling_time"],
+            "s_per_ess": attrs["sampling_time"] / max(ess, 1e-9),
+            "ess_per_1000_gradients": 1000 * ess / max(total_gradients, 1)}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--nuts", default="300,300", help="NUTS warmup,samples per chain")
+    parser.add_argument("--mams", default="1000,2000", help="MAMS tuning,samples per chain")
+    parser.add_argument("--mams-steps", type=float, default=32.0)
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
+    args = parser.parse_args(argv)
+    vw.enable_x64()
+    nuts_budget = tuple(int(x) for x in args.nuts.split(","))
+    mams_budget = tuple(int(x) for x in args.mams.split(","))
+    rows = []
+    for name, data, action_space, model in problems():
+        for sampler, budget in ((vw.NUTSConfig(), nuts_budget),
+                                (MAMSConfig(target_num_integration_steps=args.mams_steps),
+                                 mams_budget)):
+            rows.append(run_row(name, data, action_space, model, sampler, budget))
+            print(rows[-1], flush=True)
+    text = section(rows, args)
+    print(text)
+    if args.out:
+        write_section(args.out, "continuous samplers", text)
+    return 0
+
+
+def section(rows, args) -> str:
+    lines = [
+        f"Machine: {speed.machine()}. Command: `python benchmarks/continuous_samplers.py "
+        f"--nuts {args.nuts} --mams {args.mams} --mams-steps {args.mams_steps:g}`. "
+        f"{CHAINS} chains, MAP starts, the same data and seed per problem; ESS and R-hat are "
+        "the min bulk ESS and max R-hat of the rewards at the stored evaluation points; a row "
+        "with R-hat above 1.01 or ESS below 400 is marked not converged. Gradients per draw: "
+        "NUTS 1 per leapfrog step, MAMS 2 per integration step. Ratios are against NUTS on "
+        "the same problem.",
+        "",
+        "| problem | pairs | sampler | warmup + draws | steps / draw | gradients / draw | "
+        "accept | min ESS | max R-hat | converged | wall s | s / ESS | ESS / 1000 gradients "
+        "| s / ESS vs NUTS |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    baseline = {row["problem"]: row["s_per_ess"] for row in rows if row["sampler"] == "NUTS"}
+    for row in rows:
+        converged = row["rhat"] <= 1.01 and row["ess"] >= 400
+        lines.append(
+            f"| {row['problem']} | {row['pairs']} | {row['sampler']} | {row['budget']} | "
+            f"{row['steps']:.1f} | {row['gradients']:.1f} | {row['acceptance']:.2f} | "
+            f"{row['ess']:.0f} | {row['rhat']:.3f} | {'yes' if converged else '**no**'} | "
+            f"{row['seconds']:.0f} | {row['s_per_ess']:.2f} | "
+            f"{row['ess_per_1000_gradients']:.2f} | "
+            f"{row['s_per_ess'] / baseline[row['problem']]:.2f} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

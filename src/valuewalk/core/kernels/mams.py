@@ -1,0 +1,159 @@
+"""MAMS: BlackJAX's Metropolis-adjusted microcanonical sampler, in the driver's kernel shape.
+
+The step is ``blackjax.adjusted_mclmc_dynamic`` (isokinetic McLachlan integration, two
+gradients per step, a Metropolis-Hastings accept at the end of each trajectory) with a random
+number of integration steps per proposal, ``ceil(2 avg U(0, 1))`` clipped to
+``[1, max_integration_steps]``, ``avg = L / step_size``. The warmup is
+``blackjax.adjusted_mclmc_find_L_and_step_size`` (step size by dual averaging towards
+``target_acceptance_rate``, a diagonal preconditioner, ``L`` from the chain's autocorrelation).
+
+``target_num_integration_steps``: the tuner calibrates the step size at this average trajectory
+length. BlackJAX's default, 2, is close to a random walk on the continuous ValueWalk targets
+(measured in ``../shared/notes/continuous-sampler-probe.md``: min ESS 4 of 4,000 draws on
+CartPole against 278 at 32 steps), so the default here is 32.
+
+The driver records ``n_steps`` (integration steps, two gradients each), ``acceptance_rate``,
+``diverging``, ``energy`` (the energy change of the proposal), ``lp`` and ``step_size``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import NamedTuple
+
+import blackjax
+import jax
+import jax.numpy as jnp
+
+from valuewalk.core.errors import InputError
+from valuewalk.core.kernels import Kernel
+from valuewalk.core.options import option
+
+
+@dataclass(frozen=True)
+class MAMSConfig:
+    """MAMS settings; see the module docstring.
+
+    Attributes
+    ----------
+    target_acceptance_rate : of the step-size dual averaging.
+    target_num_integration_steps : average integration steps per proposal during tuning.
+    max_integration_steps : cap on the steps of one proposal.
+    """
+
+    target_acceptance_rate: float = option(0.9, "target acceptance rate of the MAMS tuner",
+                                           flag="--mams-acceptance")
+    target_num_integration_steps: float = option(
+        32.0, "average integration steps per MAMS proposal the tuner calibrates at",
+        flag="--mams-steps")
+    max_integration_steps: int = option(1024, "cap on the integration steps of one proposal",
+                                        cli=False)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.target_acceptance_rate < 1:
+            raise InputError("MAMS target acceptance rate must lie in (0, 1)")
+        if not 1.1 < self.target_num_integration_steps <= self.max_integration_steps:
+            raise InputError(f"MAMS integration steps must lie in (1.1, "
+                             f"{self.max_integration_steps}], got "
+                             f"{self.target_num_integration_steps}")
+
+
+class MAMSState(NamedTuple):
+    """BlackJAX's dynamic-HMC state (position, log density, its gradient, the random argument
+    that draws the trajectory length: each step draws it from its own key)."""
+
+    inner: blackjax.mcmc.dynamic_hmc.DynamicHMCState
+
+
+class MAMSParameters(NamedTuple):
+    """Tuned per chain: ``step_size``, ``L`` (trajectory length) scalars,
+    ``inverse_mass_matrix [D]``."""
+
+    step_size: jax.Array
+    L: jax.Array
+    inverse_mass_matrix: jax.Array
+
+
+class MAMSInfo(NamedTuple):
+    """Recorded at every draw (names of the posterior file's ``sample_stats``)."""
+
+    diverging: jax.Array
+    n_steps: jax.Array
+    acceptance_rate: jax.Array
+    energy: jax.Array
+    lp: jax.Array
+    step_size: jax.Array
+
+
+UNTUNED_STEP_SIZE = 0.1
+
+
+def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
+                 config: MAMSConfig | None = None) -> Kernel:
+    """MAMS on a flat position ``[D]``."""
+    config = config or MAMSConfig()
+    cap = int(config.max_integration_steps)
+
+    def integration_steps(random_arg, average):
+        draw = jnp.ceil(2.0 * average * jax.random.uniform(random_arg))
+        return jnp.clip(draw, 1, cap).astype(jnp.int32)
+
+    inner_kernel = blackjax.adjusted_mclmc_dynamic.build_kernel(
+        integration_steps_fn=integration_steps)
+
+    def tuning_kernel(rng_key, state, logdensity_fn, step_size, inverse_mass_matrix,
+                      integration_steps_params):
+        return inner_kernel(rng_key, state, logdensity_fn, step_size,
+                            inverse_mass_matrix=inverse_mass_matrix,
+                            integration_steps_params=integration_steps_params)
+
+    def init_inner(position, key):
+        return blackjax.adjusted_mclmc_dynamic.init(position, logdensity_fn, key)
+
+    def raw(key):  # checkpoints store arrays: the state holds the key's raw bits
+        return jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) \
+            else key
+
+    def init(position):
+        # the random argument is replaced by a fresh key at every step (below)
+        return MAMSState(init_inner(position, raw(jax.random.key(0))))
+
+    def step(rng_key, state: MAMSState, parameters: MAMSParameters):
+        move_key, length_key = jax.random.split(rng_key)
+        inner, info = inner_kernel(
+            move_key, state.inner._replace(random_generator_arg=raw(length_key)), logdensity_fn,
+            parameters.step_size,
+            inverse_mass_matrix=parameters.inverse_mass_matrix,
+            integration_steps_params=(parameters.L / parameters.step_size,))
+        return MAMSState(inner), MAMSInfo(
+            diverging=info.is_divergent, n_steps=info.num_integration_steps,
+            acceptance_rate=info.acceptance_rate, energy=info.energy, lp=inner.logdensity,
+            step_size=parameters.step_size)
+
+    def warmup(rng_key, position, num_steps: int, tick: Callable[[], None]):
+        init_key, tune_key = jax.random.split(rng_key)
+        state = init_inner(position, raw(init_key))
+
+        def ticking_kernel(*args, **kwargs):
+            jax.debug.callback(tick)
+            return tuning_kernel(*args, **kwargs)
+
+        # the tuner runs (frac_tune1 + frac_tune2) * its num_steps steps: 0.2 of it
+        state, parameters, _ = blackjax.adjusted_mclmc_find_L_and_step_size(
+            mclmc_kernel=ticking_kernel, logdensity_fn=logdensity_fn,
+            num_steps=max(int(num_steps / 0.2), 10), state=state, rng_key=tune_key,
+            target=config.target_acceptance_rate, diagonal_preconditioning=True,
+            target_num_integration_steps=config.target_num_integration_steps)
+        return state.position, MAMSParameters(jnp.asarray(parameters.step_size),
+                                              jnp.asarray(parameters.L),
+                                              jnp.asarray(parameters.inverse_mass_matrix))
+
+    def default_parameters(position):
+        return MAMSParameters(jnp.asarray(UNTUNED_STEP_SIZE),
+                              jnp.asarray(UNTUNED_STEP_SIZE * config.target_num_integration_steps),
+                              jnp.ones(position.shape[-1]))
+
+    return Kernel(name="mams", settings=asdict(config), init=init, step=step,
+                  position=lambda state: state.inner.position, warmup=warmup,
+                  default_parameters=default_parameters)
