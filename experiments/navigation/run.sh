@@ -6,12 +6,11 @@ set -euo pipefail
 cd "$(dirname "$0")"
 VW=${VW:-../../.venv/bin/valuewalk}
 export OPENBLAS_NUM_THREADS=1
-$VW navigation --out run --no-progress
-$VW navigation --out run_importance --successors importance --no-progress
+[ -f run/report.json ] || $VW navigation --out run --no-progress
 [ -f ../CartPole-v1.npz ] || $VW demos generate --env CartPole-v1 --trajectories 1000 \
     --seed 0 --out ../CartPole-v1.npz --no-progress
-$VW control run --env CartPole-v1 --demos ../CartPole-v1.npz --method valuewalk \
-    --trajectories 1 --chains 4 --warmup 300 --samples 300 --target-ess 400 --max-rhat 1.01 \
-    --max-minutes 30 --episodes 100 --no-progress --out cartpole_n1
+[ -f cartpole_n1/metrics.json ] || $VW control run --env CartPole-v1 \
+    --demos ../CartPole-v1.npz --method valuewalk --trajectories 1 --chains 2 --warmup 300 \
+    --samples 300 --episodes 100 --max-minutes 20 --no-progress --out cartpole_n1
 $VW reward slice --posterior cartpole_n1/posterior.nc --dims 2,3 --action 1 \
     --out cartpole_reward_slice.png

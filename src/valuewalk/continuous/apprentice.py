@@ -103,7 +103,8 @@ def box_log_likelihood_fn(target, theta: np.ndarray, max_draws: int = MAX_DRAWS)
 
     @jax.jit
     def log_predictive(observations, actions):
-        per_draw = jax.vmap(one_draw, in_axes=(0, None, None))(draws, observations, actions)
+        # one draw at a time: memory [B, J, hidden], not [D, B, J, hidden]
+        per_draw = jax.lax.map(lambda flat: one_draw(flat, observations, actions), draws)
         return jax.scipy.special.logsumexp(per_draw, axis=0) - jnp.log(draws.shape[0])
 
     return lambda observations, actions: np.asarray(log_predictive(

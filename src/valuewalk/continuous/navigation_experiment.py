@@ -209,7 +209,6 @@ def run_navigation(config: NavigationConfig) -> dict:
         extra_attrs={"env_id": env_id, "trajectories": config.trajectories},
         successors=successors, stored_reward_points=1000)
     save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
-    sampling_seconds = time.perf_counter() - start
     attrs = posterior.posterior.attrs
     target = run.target
 
@@ -250,7 +249,10 @@ def run_navigation(config: NavigationConfig) -> dict:
         config.episodes, config.seed, False)
     apprentices["expert"] = _summary(expert)
 
-    log_likelihood = box_log_likelihood_fn(target, run.theta)(test.observations, test.actions)
+    log_likelihood_fn = box_log_likelihood_fn(target, run.theta)
+    log_likelihood = np.concatenate([
+        log_likelihood_fn(test.observations[i:i + 512], test.actions[i:i + 512])
+        for i in range(0, len(test), 512)])
     error = normaliser_error(target, thinned_draws(run.theta, 20),
                              reference_size=min(16384, 64 * config.normaliser_size))
     report = {
@@ -271,7 +273,8 @@ def run_navigation(config: NavigationConfig) -> dict:
         "normaliser_error": error,
         "reward_gp": {"warped": gp.warp.lam is not None, "warp_lambda": gp.warp.lam,
                       "lengthscale": gp.lengthscale, **calibration},
-        "sampling_seconds": float(sampling_seconds),
+        # the posterior's own time (MAP fits, warmup, draws; carried over a resume)
+        "sampling_seconds": float(attrs["sampling_time"]),
         "wall_seconds": float(time.perf_counter() - start),
     }
     state_mean = mean_reward.mean(axis=1).reshape(grid.per_axis, grid.per_axis)
