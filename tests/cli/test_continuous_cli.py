@@ -90,18 +90,9 @@ def test_control_run_rejects_bad_input(tmp_path, capsys, cartpole_file):
     assert code == 2 and "4-dimensional observations" in err
 
 
-def test_control_run_with_the_mams_sampler(tmp_path, capsys, cartpole_file):
-    import json
-
-    out = tmp_path / "mams"
-    code = main(["control", "run", "--method", "valuewalk", "--sampler", "mams", "--mams-steps",
-                 "4", "--demos", str(cartpole_file), "--trajectories", "1", "--split", "2",
-                 "--out", str(out), *CONTROL_TINY])
-    assert code == 0, capsys.readouterr().err
-    metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["sampler"] == "mams" and metrics["gradient_evaluations_sampling"] % 2 == 0
+def test_control_run_refuses_bad_mams_settings(tmp_path, capsys, cartpole_file):
     code = main(["control", "run", "--method", "valuewalk", "--sampler", "mams", "--mams-steps",
                  "1", "--demos", str(cartpole_file), "--trajectories", "1", "--out",
-                 str(out), *CONTROL_TINY])
+                 str(tmp_path / "mams"), *CONTROL_TINY])
     err = capsys.readouterr().err
-    assert code == 2 and "integration steps" in err
+    assert code == 2 and "integration steps" in err and len(err.strip().splitlines()) == 1

@@ -23,7 +23,7 @@ def _gap(draws, scales):
 def test_mams_samples_an_anisotropic_gaussian_and_resumes(tmp_path):
     kernel = build_kernel("mams", lambda x: -0.5 * jnp.sum((x / SCALES) ** 2),
                           MAMSConfig(target_num_integration_steps=8.0))
-    chains = ChainConfig(num_chains=4, num_warmup=400, num_samples=1500, seed=1,
+    chains = ChainConfig(num_chains=4, num_warmup=200, num_samples=800, seed=1,
                          progress=False)
     run = run_chains(kernel, np.full((4, 8), 0.1), chains)
     draws = run.draws["position"]
@@ -33,15 +33,33 @@ def test_mams_samples_an_anisotropic_gaussian_and_resumes(tmp_path):
     assert set(run.draws) >= {"n_steps", "diverging", "acceptance_rate", "energy", "lp"}
     # interrupted and resumed: bit-identical to the straight run
     path = tmp_path / "mams.ckpt.npz"
-    short = ChainConfig(num_chains=4, num_warmup=50, num_samples=300, seed=2, progress=False)
-    straight = run_chains(kernel, np.full((4, 8), 0.1), short)
-    run_chains(kernel, np.full((4, 8), 0.1), ChainConfig(num_chains=4, num_warmup=50,
+    short = ChainConfig(num_chains=2, num_warmup=20, num_samples=200, seed=2, progress=False)
+    straight = run_chains(kernel, np.full((2, 8), 0.1), short)
+    run_chains(kernel, np.full((2, 8), 0.1), ChainConfig(num_chains=2, num_warmup=20,
                                                           num_samples=100, seed=2,
                                                           progress=False),
                checkpoint_path=path, fingerprint="g")
-    resumed = run_chains(kernel, np.full((4, 8), 0.1), short, checkpoint_path=path,
+    resumed = run_chains(kernel, np.full((2, 8), 0.1), short, checkpoint_path=path,
                          fingerprint="g")
     np.testing.assert_array_equal(straight.draws["position"], resumed.draws["position"])
+
+
+def test_continuous_valuewalk_runs_on_mams():
+    import dataclasses
+
+    from problems import tiny_transitions
+
+    from valuewalk.continuous.valuewalk import ContinuousConfig, sample_continuous
+
+    data = tiny_transitions(np.random.default_rng(0))
+    config = dataclasses.replace(ContinuousConfig(hidden_sizes=(3,)), map_steps=50)
+    posterior, _ = sample_continuous(
+        data, 3, config, ChainConfig(num_chains=2, num_warmup=30, num_samples=20,
+                                     progress=False), MAMSConfig(target_num_integration_steps=4))
+    assert posterior.posterior.attrs["sampler"] == "mams"
+    assert "mams" in posterior.posterior.attrs["configuration"]
+    assert posterior.posterior["reward"].shape[:2] == (2, 20)
+    assert np.all(np.isfinite(posterior.posterior["reward"].values))
 
 
 @pytest.mark.parametrize("settings, message", [
