@@ -7,6 +7,11 @@ number of integration steps per proposal, ``ceil(2 avg U(0, 1))`` clipped to
 ``blackjax.adjusted_mclmc_find_L_and_step_size`` (step size by dual averaging towards
 ``target_acceptance_rate``, a diagonal preconditioner, ``L`` from the chain's autocorrelation).
 
+The tuner starts from a step size of ``0.01 sqrt(D)`` instead of BlackJAX's ``0.2 sqrt(D)``:
+its first pass holds ``L`` at ``target_num_integration_steps`` times the initial step while the
+step adapts, so a large start means long trajectories there (on CartPole the warmup fell from
+104 s to 28 s for 100 tuning steps, with the same steps per draw afterwards).
+
 ``target_num_integration_steps``: the tuner calibrates the step size at this average trajectory
 length. BlackJAX's default, 2, is close to a random walk on the continuous ValueWalk targets
 (measured in ``../shared/notes/continuous-sampler-probe.md``: min ESS 4 of 4,000 draws on
@@ -25,6 +30,7 @@ from typing import NamedTuple
 import blackjax
 import jax
 import jax.numpy as jnp
+from blackjax.adaptation.mclmc_adaptation import MCLMCAdaptationState
 
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import Kernel
@@ -87,6 +93,7 @@ class MAMSInfo(NamedTuple):
 
 
 UNTUNED_STEP_SIZE = 0.1
+INITIAL_STEP_PER_SQRT_DIMENSION = 0.01
 
 
 def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
@@ -139,12 +146,22 @@ def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
             jax.debug.callback(tick)
             return tuning_kernel(*args, **kwargs)
 
+        # The tuner's first pass keeps L at target_num_integration_steps * the initial step
+        # size while dual averaging moves the step, so a trajectory there has L / step steps.
+        # BlackJAX starts the step at 0.2 sqrt(D), far above the tuned steps of our targets:
+        # on CartPole (D = 65) the first pass then ran about 300 steps per proposal and the
+        # warmup cost 10x the draws. Starting small keeps the first pass short; the second
+        # pass re-pins L = target * step.
+        dimension = position.shape[-1]
+        start = INITIAL_STEP_PER_SQRT_DIMENSION * jnp.sqrt(dimension)
+        params = MCLMCAdaptationState(config.target_num_integration_steps * start, start,
+                                      jnp.ones(dimension))
         # the tuner runs (frac_tune1 + frac_tune2) * its num_steps steps: 0.2 of it
         state, parameters, _ = blackjax.adjusted_mclmc_find_L_and_step_size(
             mclmc_kernel=ticking_kernel, logdensity_fn=logdensity_fn,
             num_steps=max(int(num_steps / 0.2), 10), state=state, rng_key=tune_key,
             target=config.target_acceptance_rate, diagonal_preconditioning=True,
-            target_num_integration_steps=config.target_num_integration_steps)
+            params=params, target_num_integration_steps=config.target_num_integration_steps)
         return state.position, MAMSParameters(jnp.asarray(parameters.step_size),
                                               jnp.asarray(parameters.L),
                                               jnp.asarray(parameters.inverse_mass_matrix))
