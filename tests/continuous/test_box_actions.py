@@ -150,3 +150,9 @@ def test_box_actions_are_validated(navigation_demos):
         navigation_demos.check_action_box(np.array([-0.5, -0.5]), np.array([0.5, 0.5]))
     with pytest.raises(InputError, match="2-dimensional"):
         navigation_demos.check_action_box(np.array([-1.0]), np.array([1.0]))
+
+
+def test_the_apprentice_set_stays_bounded_in_many_dimensions():
+    assert ActionBox((-1.0, -1.0), (1.0, 1.0)).dense_set(21).shape == (441, 2)
+    many = ActionBox((-1.0,) * 6, (2.0,) * 6).dense_set(21, max_size=1024)
+    assert many.shape == (1024, 6) and np.all((many >= -1) & (many <= 2))

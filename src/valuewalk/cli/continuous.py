@@ -245,7 +245,7 @@ def command_reward_predict(args) -> None:
     _require(inputs, ("states", "actions"), "inputs", args.inputs)
     gp = reward_gp_from_posterior(load_posterior(args.posterior), args.warp, seed=args.seed)
     prediction = gp.predict_reward(inputs["states"], inputs["actions"], seed=args.seed)
-    temporary = f"{args.out}.partial.npz"
+    temporary = f"{args.out}.partial.{os.getpid()}.npz"  # two runs never share a partial file
     np.savez(temporary, mean=prediction.mean, sd=prediction.sd, draws=prediction.draws,
              quantiles=prediction.quantiles, quantile_levels=np.asarray(QUANTILES),
              states=inputs["states"], actions=inputs["actions"])

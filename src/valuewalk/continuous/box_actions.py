@@ -107,6 +107,14 @@ class ActionBox:
             unit = np.random.default_rng(seed).uniform(size=(size, self.dimension))
         return np.asarray(self.low) + unit * np.subtract(self.high, self.low)
 
+    def dense_set(self, per_axis: int = 21, max_size: int = 4096) -> np.ndarray:
+        """The apprentice's candidate actions: a regular grid of ``per_axis`` points per
+        dimension while that has at most ``max_size`` actions, else ``max_size`` Sobol points
+        (a grid grows as ``per_axis^k``)."""
+        if per_axis ** self.dimension <= max_size:
+            return self.grid(per_axis)
+        return self.action_set(max_size, seed=self.seed + 3)
+
     def grid(self, per_axis: int) -> np.ndarray:
         """``[per_axis^k, k]``: a regular grid over the box (the apprentice's dense set)."""
         axes = [np.linspace(lo, hi, per_axis) for lo, hi in zip(self.low, self.high, strict=True)]

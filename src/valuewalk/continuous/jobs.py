@@ -25,7 +25,7 @@ from valuewalk.core.options import option
 
 CONTROL_METHODS = ("valuewalk", "avril", "bc")
 SUCCESSOR_SETS = ("empirical", "simulator", "importance")
-BOX_APPRENTICE_GRID = 21  # points per action dimension of the Box apprentice's dense set
+BOX_APPRENTICE_GRID = 21  # grid points per action dimension of the Box apprentice (dense_set)
 APPRENTICES = ("median", "mean", "quantile")
 
 
@@ -157,9 +157,9 @@ def run_job(config: JobConfig) -> dict:
             act = greedy_action_fn(posterior_q, config.apprentice)
             probabilities = predictive_probabilities_fn(posterior_q, preset.model.rationality)
         else:
-            act = box_greedy_action_fn(run.target, run.theta, box.grid(BOX_APPRENTICE_GRID),
-                                       config.apprentice)
-            probabilities = box_log_likelihood_fn(run.target, run.theta)
+            act = box_greedy_action_fn(run.target, run.theta,
+                                       box.dense_set(BOX_APPRENTICE_GRID), config.apprentice)
+            probabilities = box_log_likelihood_fn(run.target, run.theta)  # log densities
         stats = posterior.sample_stats
         attrs = posterior.posterior.attrs
         extra = {"converged": bool(attrs["converged"]),

@@ -233,7 +233,7 @@ def run_navigation(config: NavigationConfig) -> dict:
 
     apprentices = {}
     paths = {}
-    median_act = box_greedy_action_fn(target, run.theta, box.grid(21))
+    median_act = box_greedy_action_fn(target, run.theta, box.dense_set(21))
     for name, act in (("q_median", median_act),
                       ("rl_mean_reward", grid_apprentice(mean_reward, grid, GRID_ACTIONS,
                                                          model.discount, terminal)[0]),
@@ -282,8 +282,8 @@ def run_navigation(config: NavigationConfig) -> dict:
                                                                           grid.per_axis)
     navigation_figure(state_mean, state_sd, grid, paths, train,
                       os.path.join(config.out_dir, "navigation.png"), report["converged"])
-    with open(os.path.join(config.out_dir, "report.json.partial"), "w") as handle:
+    partial = os.path.join(config.out_dir, f"report.json.partial.{os.getpid()}")
+    with open(partial, "w") as handle:
         json.dump(report, handle, indent=2)
-    os.replace(os.path.join(config.out_dir, "report.json.partial"),
-               os.path.join(config.out_dir, "report.json"))
+    os.replace(partial, os.path.join(config.out_dir, "report.json"))
     return report
