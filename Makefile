@@ -33,6 +33,7 @@ bench: install
 	$(BIN)/python benchmarks/continuous_speed.py
 	$(BIN)/python benchmarks/dynamics_speed.py
 	$(BIN)/python benchmarks/determinant.py
+	$(BIN)/python benchmarks/continuous_samplers.py
 
 clean:
 	rm -rf $(VENV) out
