@@ -87,6 +87,7 @@ def test_control_run_with_box_actions(tmp_path, capsys):
     assert code == 0, capsys.readouterr().err
     metrics = json.loads((tmp_path / "vw" / "metrics.json").read_text())
     assert np.isfinite(metrics["test_log_likelihood"]) and metrics["successors"] == "importance"
+    assert "normaliser" in metrics["test_log_likelihood_note"]
     code = main(["control", "run", "--method", "bc", "--out", str(tmp_path / "bc"), *common])
     err = capsys.readouterr().err
     assert code == 2 and "Discrete actions" in err

@@ -169,6 +169,9 @@ def run_job(config: JobConfig) -> dict:
                  "gradient_evaluations_sampling": int(stats["n_steps"].sum()) * (
                      2 if config.sampler == "mams" else 1),  # MAMS: 2 per step
                  "sampler": config.sampler,
+                 **({} if box is None else {"test_log_likelihood_note": (
+                     f"density over the action box, Boltzmann normaliser on the run's fixed "
+                     f"{box.normaliser_size}-action set")}),
                  "target_ess": chains.target_ess, "max_rhat": chains.max_rhat,
                  "max_minutes": chains.max_minutes,
                  "leapfrog_per_draw": float(stats["n_steps"].mean()),
