@@ -20,21 +20,29 @@ def _gap(draws, scales):
     return float(max(mean_gap.max(), sd_gap.max()))
 
 
-def test_mams_samples_an_anisotropic_gaussian_and_resumes(tmp_path):
-    kernel = build_kernel("mams", lambda x: -0.5 * jnp.sum((x / SCALES) ** 2),
-                          MAMSConfig(target_num_integration_steps=8.0))
+def _kernel():
+    return build_kernel("mams", lambda x: -0.5 * jnp.sum((x / SCALES) ** 2),
+                        MAMSConfig(target_num_integration_steps=8.0))
+
+
+@pytest.mark.slow
+def test_mams_samples_an_anisotropic_gaussian():
+    """Means and sds within 4 MCSEs (make test-slow); the wrong scales are told apart."""
     chains = ChainConfig(num_chains=4, num_warmup=200, num_samples=800, seed=1,
                          progress=False)
-    run = run_chains(kernel, np.full((4, 8), 0.1), chains)
+    run = run_chains(_kernel(), np.full((4, 8), 0.1), chains)
     draws = run.draws["position"]
     assert _gap(draws, SCALES) < 4
-    assert _gap(draws, SCALES * 1.3) > 8  # negative control: the wrong scales are told apart
+    assert _gap(draws, SCALES * 1.3) > 8  # negative control
     assert 0.6 < float(run.draws["acceptance_rate"].mean()) <= 1
-    assert set(run.draws) >= {"n_steps", "diverging", "acceptance_rate", "energy", "lp"}
-    # interrupted and resumed: bit-identical to the straight run
+
+
+def test_mams_records_its_statistics_and_resumes_bit_identically(tmp_path):
+    kernel = _kernel()
     path = tmp_path / "mams.ckpt.npz"
     short = ChainConfig(num_chains=2, num_warmup=20, num_samples=200, seed=2, progress=False)
     straight = run_chains(kernel, np.full((2, 8), 0.1), short)
+    assert set(straight.draws) >= {"n_steps", "diverging", "acceptance_rate", "energy", "lp"}
     run_chains(kernel, np.full((2, 8), 0.1), ChainConfig(num_chains=2, num_warmup=20,
                                                           num_samples=100, seed=2,
                                                           progress=False),

@@ -40,22 +40,29 @@ def posterior_q_fn(q_values_fn, unravel, theta: np.ndarray) -> Callable[[jax.Arr
     return jax.jit(lambda obs: jax.vmap(lambda flat: q_values_fn(unravel(flat), obs))(draws))
 
 
+def _check_statistic(statistic: str) -> None:
+    if statistic not in ("median", "mean", "quantile"):
+        raise InputError(f"apprentice statistic must be median, mean or quantile, got {statistic}")
+
+
+def _over_draws(q_values: jax.Array, statistic: str, quantile: float) -> jax.Array:
+    """The apprentice's statistic of ``q_values [D, ...]`` over draws (axis 0)."""
+    if statistic == "median":
+        return jnp.median(q_values, axis=0)
+    if statistic == "mean":
+        return q_values.mean(axis=0)
+    return jnp.quantile(q_values, quantile, axis=0)
+
+
 def greedy_action_fn(posterior_q, statistic: str = "median", quantile: float = 0.1):
     """``observations [B, d] -> actions [B]``: argmax over actions of a statistic of ``Q``
     over draws."""
-    if statistic not in ("median", "mean", "quantile"):
-        raise InputError(f"apprentice statistic must be median, mean or quantile, got {statistic}")
+    _check_statistic(statistic)
 
     @jax.jit
     def act(observations):
         q_values = posterior_q(observations)  # [D, B, A]
-        if statistic == "median":
-            summary = jnp.median(q_values, axis=0)
-        elif statistic == "mean":
-            summary = q_values.mean(axis=0)
-        else:
-            summary = jnp.quantile(q_values, quantile, axis=0)
-        return jnp.argmax(summary, axis=-1)
+        return jnp.argmax(_over_draws(q_values, statistic, quantile), axis=-1)
 
     return lambda observations: np.asarray(act(jnp.asarray(observations, dtype=jnp.float64)))
 
@@ -66,21 +73,14 @@ def box_greedy_action_fn(target, theta: np.ndarray, dense_actions: np.ndarray,
     """Box actions: ``observations [B, d] -> actions [B, k]``, the action of ``dense_actions
     [J, k]`` that maximises a statistic over draws of ``Q_theta(s, a)`` (median, mean or a lower
     quantile). One state at a time, so memory stays at ``[D, J, hidden]``."""
-    if statistic not in ("median", "mean", "quantile"):
-        raise InputError(f"apprentice statistic must be median, mean or quantile, got {statistic}")
+    _check_statistic(statistic)
     draws = jnp.asarray(thinned_draws(theta, max_draws))
     dense = jnp.asarray(dense_actions)
 
     def one(observation):
         q_values = jax.vmap(lambda flat: target.q_on_set(target.unravel(flat), observation,
                                                          dense))(draws)  # [D, J]
-        if statistic == "median":
-            summary = jnp.median(q_values, axis=0)
-        elif statistic == "mean":
-            summary = q_values.mean(axis=0)
-        else:
-            summary = jnp.quantile(q_values, quantile, axis=0)
-        return dense[jnp.argmax(summary)]
+        return dense[jnp.argmax(_over_draws(q_values, statistic, quantile))]
 
     act = jax.jit(lambda observations: jax.lax.map(one, observations))
     return lambda observations: np.asarray(act(jnp.asarray(observations, dtype=jnp.float64)))
