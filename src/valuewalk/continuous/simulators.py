@@ -43,6 +43,21 @@ def simulator_successors(env_id: str, observations: np.ndarray, num_actions: int
     num_successors`` draws each (identical for deterministic environments such as CartPole
     and Acrobot with their default settings).
     """
+    size, dimension = observations.shape
+    following, terminated = simulate_steps(
+        env_id, np.repeat(observations, num_actions, axis=0),
+        np.tile(np.arange(num_actions), size), num_successors, seed)
+    return (following.reshape(size, num_actions, num_successors, dimension),
+            terminated.reshape(size, num_actions, num_successors))
+
+
+def simulate_steps(env_id: str, observations: np.ndarray, actions: np.ndarray,
+                   num_successors: int = 1, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Step the simulator ``K = num_successors`` times from each ``observations[m]`` with
+    ``actions[m]`` (``[M]`` Discrete or ``[M, k]`` Box).
+
+    Returns ``(next_observations [M, K, d], terminated [M, K])``.
+    """
     if env_id not in STATE_FROM_OBSERVATION:
         raise InputError(f"the simulator successor set needs an environment whose state can be "
                          f"set from an observation; valuewalk knows "
@@ -55,18 +70,17 @@ def simulator_successors(env_id: str, observations: np.ndarray, num_actions: int
     env.reset(seed=seed)
     simulator = env.unwrapped
     to_state = STATE_FROM_OBSERVATION[env_id]
-    size, dimension = observations.shape
-    next_observations = np.zeros((size, num_actions, num_successors, dimension))
-    terminated = np.zeros((size, num_actions, num_successors), bool)
-    for n in range(size):
-        state = to_state(observations[n])
-        for action in range(num_actions):
-            for k in range(num_successors):
-                simulator.state = state.copy()
-                if hasattr(simulator, "steps_beyond_terminated"):
-                    simulator.steps_beyond_terminated = None
-                observation, _, done, _, _ = simulator.step(action)
-                next_observations[n, action, k] = observation
-                terminated[n, action, k] = done
+    count, dimension = observations.shape
+    following = np.zeros((count, num_successors, dimension))
+    terminated = np.zeros((count, num_successors), bool)
+    for m in range(count):
+        state = to_state(observations[m])
+        action = actions[m] if np.ndim(actions) == 2 else int(actions[m])
+        for k in range(num_successors):
+            simulator.state = state.copy()
+            if hasattr(simulator, "steps_beyond_terminated"):
+                simulator.steps_beyond_terminated = None
+            observation, _, done, _, _ = simulator.step(action)
+            following[m, k], terminated[m, k] = observation, done
     env.close()
-    return next_observations, terminated
+    return following, terminated

@@ -93,29 +93,12 @@ def box_simulator_successor_set(env_id: str, data: Transitions, num_successors: 
                                 seed: int = 0):
     """The simulator set for Box actions: each demonstrated pair stepped ``K`` times from its
     state with its action."""
-    from valuewalk.continuous.environments import make_env
-    from valuewalk.continuous.simulators import STATE_FROM_OBSERVATION
+    from valuewalk.continuous.simulators import simulate_steps
     from valuewalk.continuous.valuewalk import SuccessorSet
 
-    if env_id not in STATE_FROM_OBSERVATION:
-        raise InputError(f"the simulator successor set needs an environment whose state can be "
-                         f"set from an observation; valuewalk knows "
-                         f"{', '.join(STATE_FROM_OBSERVATION)}, not {env_id}")
-    if num_successors < 1:
-        raise InputError(f"successors per pair must be at least 1, got {num_successors}")
-    env = make_env(env_id)
-    env.reset(seed=seed)
-    simulator = env.unwrapped
-    to_state = STATE_FROM_OBSERVATION[env_id]
-    size, dimension = data.observations.shape
-    following = np.zeros((size, num_successors, dimension))
-    terminated = np.zeros((size, num_successors), bool)
-    for n in range(size):
-        for k in range(num_successors):
-            simulator.state = to_state(data.observations[n]).copy()
-            observation, _, done, _, _ = simulator.step(data.actions[n])
-            following[n, k], terminated[n, k] = observation, done
-    env.close()
+    following, terminated = simulate_steps(env_id, data.observations, data.actions,
+                                           num_successors, seed)
+    size = len(data)
     return SuccessorSet(np.arange(size), data.actions, following, ~terminated, None, "simulator")
 
 
