@@ -26,8 +26,8 @@ import speed  # noqa: E402  (the machine line)
 
 import valuewalk as vw  # noqa: E402
 from valuewalk.continuous.box_actions import ActionBox  # noqa: E402
-from valuewalk.continuous.data import Transitions, training_and_test  # noqa: E402
-from valuewalk.continuous.experts import generate_demonstrations  # noqa: E402
+from valuewalk.continuous.data import training_and_test  # noqa: E402
+from valuewalk.continuous.experts import generate_demonstrations, transitions_of  # noqa: E402
 from valuewalk.continuous.navigation_experiment import NavigationConfig  # noqa: E402
 from valuewalk.continuous.valuewalk import PRESETS, ContinuousConfig, sample_continuous  # noqa: E402
 from valuewalk.core.diagnostics import max_rhat, min_bulk_ess  # noqa: E402
@@ -39,9 +39,9 @@ CHAINS = 2
 
 def problems():
     """(name, data, action space, model) of each benchmarked target."""
-    cartpole = Transitions(**generate_demonstrations("CartPole-v1", 110, seed=0, progress=False))
+    cartpole = transitions_of(generate_demonstrations("CartPole-v1", 110, seed=0, progress=False))
     train, _ = training_and_test(cartpole, 1, 0, num_test=100)
-    navigation = Transitions(**generate_demonstrations("valuewalk/SafeNavigation-v0", 3,
+    navigation = transitions_of(generate_demonstrations("valuewalk/SafeNavigation-v0", 3,
                                                        seed=0, progress=False))
     defaults = NavigationConfig(out_dir="unused")
     navigation_model = ContinuousConfig(hidden_sizes=defaults.hidden_sizes,

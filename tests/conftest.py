@@ -33,10 +33,9 @@ def rng():
 @pytest.fixture(scope="session")
 def cartpole():
     """3 CartPole episodes of the noiseless scripted expert."""
-    from valuewalk.continuous.data import Transitions
-    from valuewalk.continuous.experts import generate_demonstrations
+    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
 
-    return Transitions(**generate_demonstrations("CartPole-v1", 3, seed=0, epsilon=0.0,
+    return transitions_of(generate_demonstrations("CartPole-v1", 3, seed=0, epsilon=0.0,
                                                  progress=False))
 
 

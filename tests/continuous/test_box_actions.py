@@ -21,9 +21,9 @@ from valuewalk.core.errors import InputError
 
 @pytest.fixture(scope="module")
 def navigation_demos():
-    from valuewalk.continuous.experts import generate_demonstrations
+    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
 
-    return Transitions(**generate_demonstrations(navigation.ENV_ID, 2, seed=0, progress=False))
+    return transitions_of(generate_demonstrations(navigation.ENV_ID, 2, seed=0, progress=False))
 
 
 @pytest.mark.parametrize("kwargs, message", [

@@ -104,12 +104,11 @@ def test_importance_set_agrees_with_the_simulator_set_in_the_model():
     from jax.flatten_util import ravel_pytree
 
     from valuewalk.continuous.box_actions import ActionBox, ContinuousActionTarget
-    from valuewalk.continuous.data import Transitions
-    from valuewalk.continuous.experts import generate_demonstrations
+    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
     from valuewalk.continuous.successors import successor_set
     from valuewalk.continuous.valuewalk import ContinuousConfig
 
-    data = Transitions(**generate_demonstrations(navigation.ENV_ID, 1, seed=0, progress=False))
+    data = transitions_of(generate_demonstrations(navigation.ENV_ID, 1, seed=0, progress=False))
     config = ContinuousConfig(hidden_sizes=(4,), lengthscale=1.0)
     box = ActionBox((-1.0, -1.0), (1.0, 1.0), 64, 64)
     sets = {kind: successor_set(kind, navigation.ENV_ID, data, None, 512, seed=1)

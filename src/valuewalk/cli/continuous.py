@@ -27,8 +27,9 @@ def add_commands(commands) -> None:
     generate = demos_commands.add_parser(
         "generate", help="roll out a scripted expert and write its transitions",
         description="Roll out the scripted, epsilon-random expert of ENV_ID (CartPole-v1, "
-                    "Acrobot-v1, LunarLander-v3) and write flat transitions: observations, "
-                    "actions, next_observations, terminated, truncated, episode, returns.")
+                    "Acrobot-v1, LunarLander-v3, valuewalk/SafeNavigation-v0) and write flat "
+                    "transitions (observations, actions, next_observations, terminated, "
+                    "truncated, episode, returns), or a Minari dataset (--format minari).")
     generate.add_argument("--env", required=True, help="gymnasium environment id")
     generate.add_argument("--trajectories", type=int, default=1000,
                           help="number of episodes (default: 1000)")
@@ -36,7 +37,15 @@ def add_commands(commands) -> None:
     generate.add_argument("--epsilon", type=float, default=None,
                           help="probability of a uniformly random action (default: the "
                                "environment's preset)")
-    generate.add_argument("--out", required=True, help="demonstrations file to write (.npz)")
+    generate.add_argument("--out", required=True,
+                          help="demonstrations file to write (.npz), or the directory of the "
+                               "Minari dataset (--format minari)")
+    generate.add_argument("--format", default="npz", choices=("npz", "minari"),
+                          help="valuewalk's .npz (default) or a local Minari dataset (HDF5), "
+                               "which control run --demos reads as well")
+    generate.add_argument("--dataset-id", default=None,
+                          help="the Minari dataset id (default: "
+                               "valuewalk/<env>/expert-seed<seed>-v0)")
     generate.add_argument("--no-progress", action="store_true", help="hide progress bars")
     generate.set_defaults(handler=command_demos)
 
@@ -162,23 +171,34 @@ def _job_config(args, **per_job) -> JobConfig:
 def command_demos(args) -> None:
     import numpy as np
 
-    from valuewalk.continuous.data import Transitions, save_transitions
-    from valuewalk.continuous.experts import generate_demonstrations
+    from valuewalk.continuous.data import save_transitions
+    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+    from valuewalk.continuous.minari_format import default_dataset_id, write_minari
     from valuewalk.core.errors import InputError
 
-    if not args.out.endswith(".npz"):
-        raise InputError(f"--out must name a .npz file, got {args.out}")
+    minari = args.format == "minari"
+    if not minari and not args.out.endswith(".npz"):
+        raise InputError(f"--out must name a .npz file, got {args.out} (or use --format minari "
+                         "for a dataset directory)")
+    if minari and os.path.exists(args.out):
+        raise InputError(f"{args.out} exists; a Minari dataset is written to a new directory")
     out_dir = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(out_dir):
         raise InputError(f"output directory {out_dir} does not exist")
-    data = Transitions(**generate_demonstrations(args.env, args.trajectories, args.seed,
-                                                 args.epsilon, progress=not args.no_progress))
-    save_transitions(args.out, data)
+    episodes = generate_demonstrations(args.env, args.trajectories, args.seed, args.epsilon,
+                                       progress=not args.no_progress)
+    data = transitions_of(episodes)
+    if minari:
+        dataset_id = args.dataset_id or default_dataset_id(args.env, args.seed)
+        write_minari(args.out, episodes, args.env, dataset_id,
+                     algorithm_name=f"valuewalk scripted expert, seed {args.seed}")
+    else:
+        save_transitions(args.out, data)
     returns = data.returns
     print(f"{args.env}: {data.num_episodes} episodes, {len(data)} transitions; expert return "
-          f"{np.mean(returns):.1f} +- {np.std(returns):.1f} (min {np.min(returns):.1f}, max "
-          f"{np.max(returns):.1f})")
-    print(f"wrote {args.out}")
+          f"{np.mean(returns):.1f} +- {np.std(returns):.1f} (worst episode "
+          f"{np.min(returns):.1f}, best {np.max(returns):.1f})")
+    print(f"wrote {args.out}" + (f" (Minari dataset {dataset_id})" if minari else ""))
 
 
 def command_control_run(args) -> None:

@@ -1,6 +1,7 @@
 """Continuous-state demonstrations: flat transitions, validated on load, and the paper's splits.
 
-File format (``.npz``, pinned)
+File format (``.npz``, pinned; Minari datasets are read too, see
+:mod:`valuewalk.continuous.minari_format`)
 ------------------------------
 ``observations`` float (T, obs_dim), ``actions`` int (T,) for a Discrete action space or
 float (T, action_dim) for a Box, ``next_observations`` float
@@ -152,7 +153,21 @@ def _int_array(values, name: str, length: int) -> np.ndarray:
     return array.astype(np.int64)
 
 
-def load_transitions(path: str | os.PathLike) -> Transitions:
+def load_transitions(path: str | os.PathLike, env_id: str | None = None) -> Transitions:
+    """Read and validate demonstrations: an ``.npz`` file (the module docstring), or a Minari
+    dataset (a directory, or ``minari:DATASET_ID``; see
+    :mod:`valuewalk.continuous.minari_format`), which must then have been recorded in ``env_id``
+    when that is given."""
+    from valuewalk.continuous.minari_format import is_minari_source, read_minari
+
+    if is_minari_source(path):
+        try:
+            return Transitions(**read_minari(path, env_id))
+        except InputError as error:
+            message = str(error)
+            if message.startswith(("Minari dataset", "cannot read")):
+                raise
+            raise InputError(f"Minari dataset {path}: {message}") from None
     data = _read_npz(path, "demonstrations")
     _require(data, KEYS, "demonstrations", path)
     try:

@@ -79,31 +79,30 @@ def expert_for(env_id: str) -> ExpertPreset:
 
 def rollout(env, policy: Callable[[np.ndarray], int], seed: int) -> dict:
     """One episode; returns arrays ``observations [T, d]``, ``actions [T]`` (``[T, k]`` for
-    Box actions),
-    ``next_observations [T, d]``, ``terminated [T]``, ``truncated [T]`` and the ``return``."""
+    Box actions), ``next_observations [T, d]``, ``terminated [T]``, ``truncated [T]``,
+    ``rewards [T]`` and the ``return``."""
     observation, _ = env.reset(seed=seed)
     record = {key: [] for key in ("observations", "actions", "next_observations", "terminated",
-                                  "truncated")}
-    total = 0.0
+                                  "truncated", "rewards")}
     while True:
         action = policy(observation)
         next_observation, reward, terminated, truncated, _ = env.step(action)
         for key, value in zip(record, (observation, action, next_observation, terminated,
-                                       truncated), strict=True):
+                                       truncated, float(reward)), strict=True):
             record[key].append(value)
-        total += float(reward)
         observation = next_observation
         if terminated or truncated:
             break
     arrays = {key: np.asarray(value) for key, value in record.items()}
-    arrays["return"] = total
+    arrays["return"] = float(np.sum(arrays["rewards"]))
     return arrays
 
 
 def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
                             epsilon: float | None = None, progress: bool = True) -> dict:
-    """Flat transitions of ``num_trajectories`` expert episodes (see
-    :class:`valuewalk.continuous.data.Transitions` for the keys). Episode ``i`` is reset with
+    """Flat transitions of ``num_trajectories`` expert episodes: the keys of
+    :class:`valuewalk.continuous.data.Transitions` and the per-step ``rewards [T]`` (which the
+    Minari writer needs; :func:`transitions_of` drops them). Episode ``i`` is reset with
     seed ``seed * 100_000 + i`` and its random actions come from ``default_rng((seed, i))``."""
     from valuewalk.continuous.environments import action_space_kind, make_env
 
@@ -134,7 +133,8 @@ def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
         episodes.append(rollout(env, policy, seed * 100_000 + index))
     env.close()
     data = {key: np.concatenate([e[key] for e in episodes]) for key in
-            ("observations", "actions", "next_observations", "terminated", "truncated")}
+            ("observations", "actions", "next_observations", "terminated", "truncated",
+             "rewards")}
     data["observations"] = data["observations"].astype(np.float64)
     data["next_observations"] = data["next_observations"].astype(np.float64)
     data["actions"] = data["actions"].astype(np.int64 if discrete else np.float64)
@@ -142,3 +142,11 @@ def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
                                       enumerate(episodes)])
     data["returns"] = np.array([e["return"] for e in episodes])
     return data
+
+
+def transitions_of(data: dict):
+    """The :class:`~valuewalk.continuous.data.Transitions` of
+    :func:`generate_demonstrations`' output."""
+    from valuewalk.continuous.data import KEYS, Transitions
+
+    return Transitions(**{key: data[key] for key in KEYS})

@@ -56,7 +56,9 @@ class JobConfig:
     env_id: str = option(None, "gymnasium environment id (Box observations, Discrete actions)",
                          flag="--env")
     method: str = option(None, "method to fit", choices=CONTROL_METHODS)
-    demos_path: str = option(None, "demonstrations file (demos generate)", flag="--demos")
+    demos_path: str = option(
+        None, "demonstrations: an .npz file (demos generate), a Minari dataset directory, or "
+        "minari:DATASET_ID (the local Minari database)", flag="--demos")
     trajectories: int = option(None, "number of training trajectories")
     split: int = option(0, "training split 0..4")
     out_dir: str = option(None, "output directory", flag="--out")
@@ -111,7 +113,7 @@ def run_job(config: JobConfig) -> dict:
     from valuewalk.continuous.data import load_transitions, training_and_test
     from valuewalk.continuous.environments import action_space_kind, make_env
 
-    data = load_transitions(config.demos_path)
+    data = load_transitions(config.demos_path, config.env_id)
     train, test = training_and_test(data, config.trajectories, config.split)
     env = make_env(config.env_id)
     if not isinstance(env.observation_space, gym.spaces.Box):
@@ -251,7 +253,7 @@ def sweep(base: JobConfig, methods: list[str], trajectories: list[int], splits: 
     """
     from valuewalk.continuous.data import load_transitions, paper_splits
 
-    _, split_episodes = paper_splits(load_transitions(base.demos_path))
+    _, split_episodes = paper_splits(load_transitions(base.demos_path, base.env_id))
     if splits > len(split_episodes):
         raise InputError(f"--splits must be at most {len(split_episodes)}, got {splits}")
     shortest = min(len(episodes) for episodes in split_episodes[:splits])

@@ -149,11 +149,15 @@ def _environment_class():
     return SafeNavigationEnv
 
 
+SafeNavigationEnv = _environment_class()
+
+
 def _register() -> None:
     import gymnasium as gym
 
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point=_environment_class(), max_episode_steps=MAX_STEPS)
+    if ENV_ID not in gym.registry:  # a string entry point: the spec serialises (Minari)
+        gym.register(id=ENV_ID, entry_point=f"{__name__}:SafeNavigationEnv",
+                     max_episode_steps=MAX_STEPS)
 
 
 _register()

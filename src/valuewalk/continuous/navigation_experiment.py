@@ -177,8 +177,8 @@ def run_navigation(config: NavigationConfig) -> dict:
         thinned_draws,
     )
     from valuewalk.continuous.box_actions import ActionBox, normaliser_error
-    from valuewalk.continuous.data import Transitions, save_transitions
-    from valuewalk.continuous.experts import generate_demonstrations
+    from valuewalk.continuous.data import save_transitions
+    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
     from valuewalk.continuous.plots import navigation_figure
     from valuewalk.continuous.reward_gp import fit_reward_gp, held_out_calibration
     from valuewalk.continuous.successors import successor_set, weight_effective_size
@@ -190,7 +190,7 @@ def run_navigation(config: NavigationConfig) -> dict:
     os.makedirs(config.out_dir, exist_ok=True)
     start = time.perf_counter()
     env_id = navigation.ENV_ID
-    demos = Transitions(**generate_demonstrations(
+    demos = transitions_of(generate_demonstrations(
         env_id, config.trajectories + NUM_TEST_TRAJECTORIES, config.seed,
         progress=config.progress))
     save_transitions(os.path.join(config.out_dir, "demonstrations.npz"), demos)
