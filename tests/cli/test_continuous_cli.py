@@ -30,7 +30,7 @@ CONTROL_TINY = ["--env", "CartPole-v1", "--episodes", "2", "--chains", "2", "--w
                 "--max-minutes", "0.05", "--no-progress"]
 
 
-@pytest.mark.parametrize("method", ["valuewalk", "avril", "bc"])
+@pytest.mark.parametrize("method", ["valuewalk", "avril", "bc", "edm"])
 def test_control_run_writes_metrics(tmp_path, capsys, cartpole_file, method):
     import json
 

@@ -1,4 +1,4 @@
-"""Continuous-state baselines on the same demonstrations: behavioural cloning and AVRIL.
+"""Continuous-state baselines on the same demonstrations: behavioural cloning, AVRIL and EDM.
 
 * **BC**: an MLP policy (2 hidden layers of 64, ELU, as in AVRIL's setup) trained by
   cross-entropy on the expert's actions.
@@ -11,7 +11,23 @@
   successor pair and enters the TD term with ``Q(s', a') = 0``; a transition whose episode was
   truncated after it has no next action and is left out of the TD term (not of the likelihood).
 
-Both return a function ``observations [B, d] -> action probabilities [B, A]``, which the
+* **EDM** (energy-based distribution matching, Jarrett, Hüyük & van der Schaar 2020): one
+  network ``f: s -> logits [A]`` is both the policy ``softmax f(s)`` and, through
+  ``log rho(s) = logsumexp_a f(s)[a] - log Z``, an energy-based model of the expert's state
+  occupancy. The loss is BC's cross-entropy plus ``occupancy_weight`` times the occupancy
+  term ``-mean logsumexp f(s_data) + mean logsumexp f(s_model)``, the contrastive
+  estimate of ``-log rho`` whose gradient is exact when ``s_model ~ rho``. The model's states come
+  from persistent SGLD chains as in JEM (Grathwohl et al. 2020), the sampler EDM's code uses:
+  a buffer of ``buffer_size`` chains started uniform in ``[-3, 3]^d`` (standardised states),
+  ``sgld_steps`` steps ``x <- x + sgld_step_size * grad logsumexp f(x) + sgld_noise * N(0, I)``
+  per batch, 5% of the batch restarted each time. States are standardised by the training
+  mean and sd (the SGLD scales are in those units), and the occupancy model lives on the box
+  ``[-support, support]^d`` that holds every training state and ``[-3, 3]^d``: SGLD steps are
+  clipped to it. Two stabilisers keep the energies finite (without them the loss ran to
+  ``-5e10`` on Acrobot with one trajectory): that box, and Du & Mordatch's (2019) penalty
+  ``energy_penalty * mean(logsumexp f(s)^2)`` over the data and model states.
+
+All three return a function ``observations [B, d] -> action probabilities [B, A]``, which the
 apprentice and the held-out metrics use exactly as they use ValueWalk's posterior predictive.
 """
 
@@ -136,3 +152,113 @@ def fit_avril(data: Transitions, num_actions: int, config: TrainingConfig = AVRI
         return encoded[..., 0], jnp.exp(encoded[..., 1])
 
     return probabilities, np.asarray(losses), reward
+
+
+@dataclass(frozen=True)
+class EDMConfig:
+    """EDM's training and its SGLD sampler (JEM's settings: 20 steps of size 1, noise 0.01,
+    10,000 persistent chains, 5% restarts).
+
+    Attributes
+    ----------
+    training : Adam settings and the network (AVRIL's setup).
+    occupancy_weight : weight of the occupancy term against the cross-entropy.
+    sgld_steps, sgld_step_size, sgld_noise : SGLD per batch.
+    buffer_size, restart_probability : the persistent chains.
+    init_range : half-width of the uniform start, in standardised units (the support box is
+        at least this wide).
+    energy_penalty : weight of the squared log occupancies (a stabiliser).
+    """
+
+    training: TrainingConfig = TrainingConfig(learning_rate=1e-3)
+    occupancy_weight: float = 1.0
+    sgld_steps: int = 20
+    sgld_step_size: float = 1.0
+    sgld_noise: float = 0.01
+    buffer_size: int = 10_000
+    restart_probability: float = 0.05
+    init_range: float = 3.0
+    energy_penalty: float = 0.1
+
+
+EDM_CONFIG = EDMConfig()
+
+
+def fit_edm(data: Transitions, num_actions: int, config: EDMConfig = EDM_CONFIG):
+    """EDM; returns ``(probabilities_fn, losses [num_steps], log_occupancy_fn)`` where
+    ``log_occupancy_fn`` maps observations ``[B, d]`` to the unnormalised log occupancy
+    ``logsumexp_a f(s)[a]`` ``[B]``."""
+    training = config.training
+    mean = data.observations.mean(axis=0)
+    scale = np.maximum(data.observations.std(axis=0), 1e-6)
+    states = jnp.asarray((data.observations - mean) / scale)
+    actions = jnp.asarray(data.actions)
+    dimension, act = data.observation_dim, training.activation
+    support = max(config.init_range, float(jnp.max(jnp.abs(states))))
+    keys = jax.random.split(jax.random.key(training.seed), 3)
+    params = init_mlp(keys[0], (dimension, *training.hidden_sizes, num_actions))
+    optimizer = optax.adam(training.learning_rate)
+    batch = min(training.batch_size, len(data))
+
+    def uniform(key, shape):
+        return jax.random.uniform(key, shape, minval=-config.init_range,
+                                  maxval=config.init_range)
+
+    def log_occupancy(params, x):
+        return jax.nn.logsumexp(mlp(params, x, act), axis=-1)
+
+    grad_log_occupancy = jax.grad(lambda params, x: log_occupancy(params, x).sum(), argnums=1)
+
+    def sgld(params, x, key):
+        def step(x, key):
+            x = x + config.sgld_step_size * grad_log_occupancy(params, x)
+            x = x + config.sgld_noise * jax.random.normal(key, x.shape)
+            return jnp.clip(x, -support, support), None
+
+        x, _ = jax.lax.scan(step, x, jax.random.split(key, config.sgld_steps))
+        return x
+
+    def loss_fn(params, index, model_states):
+        logits = mlp(params, states[index], act)
+        cross_entropy = -jnp.mean(jnp.take_along_axis(jax.nn.log_softmax(logits),
+                                                      actions[index, None], 1))
+        data_energy = jax.nn.logsumexp(logits, axis=-1)
+        model_energy = log_occupancy(params, model_states)
+        occupancy = -jnp.mean(data_energy) + jnp.mean(model_energy)
+        penalty = jnp.mean(data_energy**2) + jnp.mean(model_energy**2)
+        return cross_entropy + config.occupancy_weight * (occupancy
+                                                          + config.energy_penalty * penalty)
+
+    @jax.jit
+    def run(params, buffer, key):
+        def step(carry, key):
+            params, state, buffer = carry
+            data_key, chain_key, restart_key, fresh_key, sgld_key = jax.random.split(key, 5)
+            index = jax.random.choice(data_key, len(data), (batch,), replace=False)
+            chains = jax.random.choice(chain_key, config.buffer_size, (batch,), replace=False)
+            restart = jax.random.uniform(restart_key, (batch, 1)) < config.restart_probability
+            start = jnp.where(restart, uniform(fresh_key, (batch, dimension)), buffer[chains])
+            model_states = jax.lax.stop_gradient(sgld(params, start, sgld_key))
+            loss, grads = jax.value_and_grad(loss_fn)(params, index, model_states)
+            updates, state = optimizer.update(grads, state, params)
+            buffer = buffer.at[chains].set(model_states)
+            return (optax.apply_updates(params, updates), state, buffer), loss
+
+        carry = (params, optimizer.init(params), buffer)
+        (params, _, _), losses = jax.lax.scan(step, carry,
+                                              jax.random.split(key, training.num_steps))
+        return params, losses
+
+    buffer = uniform(keys[1], (config.buffer_size, dimension))
+    params, losses = run(params, buffer, keys[2])
+
+    def standardise(obs):
+        return (obs - mean) / scale
+
+    def probabilities(obs):
+        return jax.nn.softmax(mlp(params, standardise(obs), act))
+
+    def log_occupancy_fn(obs):
+        return log_occupancy(params, standardise(obs))
+
+    return probabilities, np.asarray(losses), log_occupancy_fn

@@ -23,7 +23,7 @@ from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.options import option
 
-CONTROL_METHODS = ("valuewalk", "avril", "bc")
+CONTROL_METHODS = ("valuewalk", "avril", "bc", "edm")
 SUCCESSOR_SETS = ("empirical", "simulator", "importance")
 BOX_APPRENTICE_GRID = 21  # grid points per action dimension of the Box apprentice (dense_set)
 APPRENTICES = ("median", "mean", "quantile")
@@ -49,7 +49,7 @@ class JobConfig:
         ``importance`` (the same points, successors from a proposal with weights p / q; needs
         the environment's transition density); see :mod:`valuewalk.continuous.successors`.
     num_successors : successors per point of the simulator and importance sets.
-    training_steps : Adam steps of BC / AVRIL (None: their defaults).
+    training_steps : Adam steps of BC / AVRIL / EDM (None: their defaults).
     progress : show progress bars.
     """
 
@@ -78,7 +78,7 @@ class JobConfig:
         "(CartPole, Acrobot, SafeNavigation), or importance-weighted successors from a "
         "proposal (SafeNavigation, whose density is known)", choices=SUCCESSOR_SETS)
     num_successors: int = option(1, "successors per point of the simulator and importance sets")
-    training_steps: int | None = option(None, "Adam steps of BC / AVRIL (default: 10000)")
+    training_steps: int | None = option(None, "Adam steps of BC / AVRIL / EDM (default: 10000)")
     progress: bool = option(True, "hide progress bars", flag="--no-progress")
 
     def __post_init__(self) -> None:
@@ -186,12 +186,19 @@ def run_job(config: JobConfig) -> dict:
 
         from valuewalk.continuous import imitation
 
-        defaults = imitation.BC_CONFIG if config.method == "bc" else imitation.AVRIL_CONFIG
-        training = dataclasses.replace(
-            defaults, seed=config.seed,
-            num_steps=config.training_steps or defaults.num_steps)
-        fit = imitation.fit_bc if config.method == "bc" else imitation.fit_avril
-        probabilities, losses, *_ = fit(train, num_actions, training)
+        if config.method == "edm":
+            training = dataclasses.replace(imitation.EDM_CONFIG.training, seed=config.seed,
+                                           num_steps=config.training_steps or
+                                           imitation.EDM_CONFIG.training.num_steps)
+            probabilities, losses, _ = imitation.fit_edm(
+                train, num_actions, dataclasses.replace(imitation.EDM_CONFIG, training=training))
+        else:
+            defaults = imitation.BC_CONFIG if config.method == "bc" else imitation.AVRIL_CONFIG
+            training = dataclasses.replace(
+                defaults, seed=config.seed,
+                num_steps=config.training_steps or defaults.num_steps)
+            fit = imitation.fit_bc if config.method == "bc" else imitation.fit_avril
+            probabilities, losses, *_ = fit(train, num_actions, training)
 
         def act(observations):
             return np.asarray(jnp.argmax(probabilities(jnp.asarray(observations)), axis=-1))

@@ -22,7 +22,7 @@ def control_figures(table, out_dir: str, random_returns: dict | None = None) -> 
     (averaged over splits).
     """
     paths = []
-    colors = {"valuewalk": "tab:blue", "avril": "tab:orange", "bc": "tab:green"}
+    colors = {"valuewalk": "tab:blue", "avril": "tab:orange", "bc": "tab:green", "edm": "tab:red"}
     for env_id, env_rows in table.groupby("env_id"):
         grouped = env_rows.groupby(["method", "trajectories"])
         fig, ax = plt.subplots(figsize=(5, 3.5))
