@@ -26,7 +26,7 @@ def add_commands(commands) -> None:
     demos_commands = demos.add_subparsers(dest="demos_command", metavar="ACTION", required=True)
     generate = demos_commands.add_parser(
         "generate", help="roll out a scripted expert and write its transitions",
-        description="Roll out the scripted, epsilon-random expert of ENV_ID (CartPole-v1, "
+        description="Roll out the scripted, Boltzmann-rational expert of ENV_ID (CartPole-v1, "
                     "Acrobot-v1, LunarLander-v3, valuewalk/SafeNavigation-v0) and write flat "
                     "transitions (observations, actions, next_observations, terminated, "
                     "truncated, episode, returns), or a Minari dataset (--format minari).")
@@ -34,9 +34,12 @@ def add_commands(commands) -> None:
     generate.add_argument("--trajectories", type=int, default=1000,
                           help="number of episodes (default: 1000)")
     generate.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    generate.add_argument("--rationality", type=float, default=None,
+                          help="the Boltzmann expert's rationality, softmax(rationality * "
+                               "preferences) (default: the environment's preset)")
     generate.add_argument("--epsilon", type=float, default=None,
-                          help="probability of a uniformly random action (default: the "
-                               "environment's preset)")
+                          help="probability of an extra uniformly random action (default: "
+                               "0)")
     generate.add_argument("--out", required=True,
                           help="demonstrations file to write (.npz), or the directory of the "
                                "Minari dataset (--format minari)")
@@ -186,7 +189,8 @@ def command_demos(args) -> None:
     if not os.path.isdir(out_dir):
         raise InputError(f"output directory {out_dir} does not exist")
     episodes = generate_demonstrations(args.env, args.trajectories, args.seed, args.epsilon,
-                                       progress=not args.no_progress)
+                                       progress=not args.no_progress,
+                                       rationality=args.rationality)
     data = transitions_of(episodes)
     if minari:
         dataset_id = args.dataset_id or default_dataset_id(args.env, args.seed)

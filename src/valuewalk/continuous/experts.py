@@ -1,19 +1,27 @@
 """Scripted experts for the continuous-control experiments, and demonstration generation.
 
 The paper reused AVRIL's PPO demonstrations, which cannot be obtained; these experts are made
-here, deterministically from a seed, so every dataset can be regenerated:
+here, deterministically from a seed, so every dataset can be regenerated. Each Discrete expert
+is Boltzmann-rational in a scripted preference ``u(s, a)``: it draws ``a`` with probability
+``softmax(rationality * u(s, .))``, so it errs at every step, more often where the actions'
+preferences are close, as the model ValueWalk fits assumes.
 
-* ``CartPole-v1``: a linear state-feedback (LQR-style) controller, push right when
-  ``K @ obs > 0``.
-* ``Acrobot-v1``: energy pumping, torque ``sign(d theta_2 / dt)``.
-* ``LunarLander-v3``: gymnasium's built-in heuristic controller.
+* ``CartPole-v1``: ``u(s, right) - u(s, left) = K @ s``, a linear state feedback (LQR-style),
+  rationality 2 (26% of its actions are not the greedy one; every episode reaches 500).
+* ``Acrobot-v1``: ``u(s, torque) = torque * w @ phi(s)``, energy pumping along the second
+  joint's motion with a phase correction (``phi``: the angular velocities, sines and cosines of
+  both joint angles and of their sum, and a constant), ``w`` found by the cross-entropy method
+  over 30-episode returns, rationality 2.
+* ``LunarLander-v3``: gymnasium's heuristic controller (its target angle and hover terms, with
+  gains re-tuned by the cross-entropy method) turned into preferences: ``u(noop) = 0``,
+  ``u(main) = hover - max(|angle|, t)``, ``u(left) = angle - t``, ``u(right) = -angle - t``,
+  rationality 100 (the terms are of order 0.1).
 * ``valuewalk/SafeNavigation-v0`` (continuous actions): full speed to the goal around the
   hazard, with Gaussian noise on every action
   (:func:`valuewalk.continuous.navigation.navigation_expert`).
 
-Each is made stochastic by epsilon-random actions (a uniformly random action with probability
-epsilon), so that the Boltzmann model of the expert is not degenerate; the navigation expert
-is stochastic already (its epsilon is 0).
+``epsilon`` (default 0) mixes in uniformly random actions as well. The returns over 1,000
+episodes are in ``experiments/README.md`` (``valuewalk demos generate`` prints them).
 """
 
 from __future__ import annotations
@@ -26,21 +34,44 @@ import numpy as np
 from valuewalk.core.errors import InputError
 
 CARTPOLE_GAINS = np.array([0.5, 1.0, 20.0, 3.0])  # x, x_dot, theta, theta_dot
+# theta1_dot, theta2_dot, sin t1, cos t1, sin t2, cos t2, sin(t1 + t2), cos(t1 + t2), 1
+ACROBOT_WEIGHTS = np.array([-0.77, 1.05, 0.62, 0.31, -0.38, 0.05, -1.46, -0.81, 0.51])
+# gymnasium's heuristic has 0.5, 1.0, 0.4, 0.55, 0.5, 1.0, 0.5, 0.5, 0.05, 0.5
+# (cross-entropy method at rationality 100: 15 rounds of 24 candidates x 24 episodes)
+LUNAR_LANDER_GAINS = np.array([0.45, 0.75, 0.40, 0.48, 0.72, 0.77, 0.34, 0.45, 0.06, 0.83])
 
 
-def cartpole_expert(observation: np.ndarray, env, rng) -> int:
-    return int(CARTPOLE_GAINS @ observation > 0)
+def cartpole_preferences(observation: np.ndarray, env) -> np.ndarray:
+    return np.array([0.0, CARTPOLE_GAINS @ observation])
 
 
-def acrobot_expert(observation: np.ndarray, env, rng) -> int:
-    # actions 0, 1, 2 apply torque -1, 0, +1; pump energy along the second joint's motion
-    return 2 if observation[5] > 0 else 0
+def acrobot_features(observation: np.ndarray) -> np.ndarray:
+    theta1 = np.arctan2(observation[1], observation[0])
+    theta2 = np.arctan2(observation[3], observation[2])
+    return np.array([observation[4], observation[5], observation[1], observation[0],
+                     observation[3], observation[2], np.sin(theta1 + theta2),
+                     np.cos(theta1 + theta2), 1.0])
 
 
-def lunar_lander_expert(observation: np.ndarray, env, rng) -> int:
-    from gymnasium.envs.box2d.lunar_lander import heuristic
+def acrobot_preferences(observation: np.ndarray, env) -> np.ndarray:
+    # actions 0, 1, 2 apply torque -1, 0, +1
+    return np.array([-1.0, 0.0, 1.0]) * (ACROBOT_WEIGHTS @ acrobot_features(observation))
 
-    return int(heuristic(env.unwrapped, observation))
+
+def lunar_lander_preferences(observation: np.ndarray, env) -> np.ndarray:
+    """Gymnasium's heuristic (``gymnasium.envs.box2d.lunar_lander.heuristic``) as preferences,
+    with the gains of ``LUNAR_LANDER_GAINS``: angle target ``g0 x + g1 vx`` clipped to
+    ``[-g2, g2]``, hover target ``g3 |x|``, angle term ``g4 (target - angle) - g5 omega``,
+    hover term ``g6 (target - y) - g7 vy``, threshold ``g8``, after leg contact the hover term
+    ``-g9 vy`` and no angle term."""
+    g, s = LUNAR_LANDER_GAINS, observation
+    angle_target = np.clip(s[0] * g[0] + s[2] * g[1], -g[2], g[2])
+    hover_target = g[3] * abs(s[0])
+    angle = (angle_target - s[4]) * g[4] - s[5] * g[5]
+    hover = (hover_target - s[1]) * g[6] - s[3] * g[7]
+    if s[6] or s[7]:  # a leg touches the ground
+        angle, hover = 0.0, -s[3] * g[9]
+    return np.array([0.0, angle - g[8], hover - max(abs(angle), g[8]), -angle - g[8]])
 
 
 def safe_navigation_expert(observation: np.ndarray, env, rng) -> np.ndarray:
@@ -51,21 +82,30 @@ def safe_navigation_expert(observation: np.ndarray, env, rng) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ExpertPreset:
-    """A scripted controller ``(observation, env, rng) -> action`` and the epsilon of its
-    random actions."""
+    """A Boltzmann-rational expert, ``preferences(observation, env) -> u [A]`` drawn by
+    ``softmax(rationality * u)``, or (Box actions) a stochastic ``controller(observation, env,
+    rng) -> action``; and the ``epsilon`` of extra uniformly random actions."""
 
-    controller: Callable[[np.ndarray, object, np.random.Generator], int | np.ndarray]
-    epsilon: float
+    preferences: Callable[[np.ndarray, object], np.ndarray] | None = None
+    rationality: float = 1.0
+    controller: Callable[[np.ndarray, object, np.random.Generator], np.ndarray] | None = None
+    epsilon: float = 0.0
 
 
 EXPERTS = {
-    # epsilon: as random as each controller tolerates before its return falls visibly
-    # (`valuewalk demos generate --epsilon E` prints the return for any other choice)
-    "CartPole-v1": ExpertPreset(cartpole_expert, 0.2),
-    "Acrobot-v1": ExpertPreset(acrobot_expert, 0.02),
-    "LunarLander-v3": ExpertPreset(lunar_lander_expert, 0.01),
-    "valuewalk/SafeNavigation-v0": ExpertPreset(safe_navigation_expert, 0.0),
+    "CartPole-v1": ExpertPreset(cartpole_preferences, rationality=2.0),
+    "Acrobot-v1": ExpertPreset(acrobot_preferences, rationality=2.0),
+    "LunarLander-v3": ExpertPreset(lunar_lander_preferences, rationality=100.0),
+    "valuewalk/SafeNavigation-v0": ExpertPreset(controller=safe_navigation_expert),
 }
+
+
+def boltzmann_action(preferences: np.ndarray, rationality: float,
+                     rng: np.random.Generator) -> int:
+    """A draw from ``softmax(rationality * preferences)``."""
+    logits = rationality * np.asarray(preferences, dtype=np.float64)
+    weights = np.exp(logits - logits.max())
+    return int(rng.choice(len(weights), p=weights / weights.sum()))
 
 
 def expert_for(env_id: str) -> ExpertPreset:
@@ -99,7 +139,8 @@ def rollout(env, policy: Callable[[np.ndarray], int], seed: int) -> dict:
 
 
 def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
-                            epsilon: float | None = None, progress: bool = True) -> dict:
+                            epsilon: float | None = None, progress: bool = True,
+                            rationality: float | None = None) -> dict:
     """Flat transitions of ``num_trajectories`` expert episodes: the keys of
     :class:`valuewalk.continuous.data.Transitions` and the per-step ``rewards [T]`` (which the
     Minari writer needs; :func:`transitions_of` drops them). Episode ``i`` is reset with
@@ -112,6 +153,13 @@ def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
     epsilon = preset.epsilon if epsilon is None else epsilon
     if not 0.0 <= epsilon <= 1.0:
         raise InputError(f"epsilon must lie in [0, 1], got {epsilon}")
+    if rationality is not None:
+        if preset.preferences is None:
+            raise InputError(f"the {env_id} expert is not Boltzmann-rational; --rationality "
+                             "applies to the Discrete experts")
+        if not np.isfinite(rationality) or rationality <= 0:
+            raise InputError(f"rationality must be positive and finite, got {rationality}")
+    rationality = preset.rationality if rationality is None else rationality
     env = make_env(env_id)
     discrete = action_space_kind(env, env_id) == "discrete"
     episodes = []
@@ -128,7 +176,9 @@ def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
                 if discrete:
                     return int(rng.integers(env.action_space.n))
                 return rng.uniform(env.action_space.low, env.action_space.high)
-            return preset.controller(observation, env, rng)
+            if preset.controller is not None:
+                return preset.controller(observation, env, rng)
+            return boltzmann_action(preset.preferences(observation, env), rationality, rng)
 
         episodes.append(rollout(env, policy, seed * 100_000 + index))
     env.close()
