@@ -5,6 +5,7 @@ rewards at the stored evaluation points as the monitored quantities), 2 chains v
 same data and seed for both samplers; ratios are against NUTS in the same process.
 
 * CartPole-v1, 1 trajectory of split 0 (Discrete actions, the preset network).
+* Acrobot-v1 and LunarLander-v3, 3 trajectories of split 0 (the preset networks and priors).
 * SafeNavigation-v0, 3 expert trajectories (Box actions, the navigation command's model).
 
 Gradients: NUTS takes one per leapfrog step, MAMS two per isokinetic McLachlan step.
@@ -41,6 +42,11 @@ def problems():
     """(name, data, action space, model) of each benchmarked target."""
     cartpole = transitions_of(generate_demonstrations("CartPole-v1", 110, seed=0, progress=False))
     train, _ = training_and_test(cartpole, 1, 0, num_test=100)
+    rows = [("CartPole-v1, 1 trajectory", train, 2, PRESETS["CartPole-v1"].model)]
+    for env_id, num_actions in (("Acrobot-v1", 3), ("LunarLander-v3", 4)):
+        data = transitions_of(generate_demonstrations(env_id, 115, seed=0, progress=False))
+        train, _ = training_and_test(data, 3, 0, num_test=100)
+        rows.append((f"{env_id}, 3 trajectories", train, num_actions, PRESETS[env_id].model))
     navigation = transitions_of(generate_demonstrations("valuewalk/SafeNavigation-v0", 3,
                                                        seed=0, progress=False))
     defaults = NavigationConfig(out_dir="unused")
@@ -48,8 +54,7 @@ def problems():
                                         rationality=defaults.rationality,
                                         lengthscale=defaults.lengthscale)
     box = ActionBox((-1.0, -1.0), (1.0, 1.0), defaults.normaliser_size, defaults.value_size)
-    return [("CartPole-v1, 1 trajectory", train, 2, PRESETS["CartPole-v1"].model),
-            ("SafeNavigation-v0, 3 trajectories", navigation, box, navigation_model)]
+    return [*rows, ("SafeNavigation-v0, 3 trajectories", navigation, box, navigation_model)]
 
 
 def run_row(name, data, action_space, model, sampler, budget, seed=0) -> dict:

@@ -1,0 +1,130 @@
+"""Tables of issue 10's grid, next to the paper's numbers, and how far it has got.
+
+Reads ``experiments/grid/<env>/results.csv`` (written by ``valuewalk control sweep``) and
+rewrites the section between the markers of ``experiments/grid/README.md``: per environment
+the return, held-out log-likelihood and entropy (5-split means ± sd, with the number of splits
+in), every ValueWalk job's convergence, the goals of the issue, and the compute spent.
+
+Usage: python experiments/grid/summarize.py
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+import pandas as pd
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+from summarize import COUNTS, ENVIRONMENTS, PAPER, cell, read_results  # noqa: E402
+
+from valuewalk.core.sections import write_section  # noqa: E402
+
+METHODS = ("valuewalk", "avril", "bc", "edm")
+NUM_SPLITS = 5
+JOBS = len(ENVIRONMENTS) * len(COUNTS) * NUM_SPLITS * len(METHODS)
+
+
+def table(results: pd.DataFrame, column: str, digits: int, paper: dict | None) -> list[str]:
+    lines = ["| method | " + " | ".join(f"n = {n}" for n in COUNTS) + " |",
+             "|---|" + "---|" * len(COUNTS)]
+    for method in METHODS:
+        rows = results[results["method"] == method]
+        cells = []
+        for n in COUNTS:
+            values = rows[rows["trajectories"] == n][column]
+            text = cell(values, digits)
+            cells.append(text if len(values) in (0, NUM_SPLITS) else
+                         f"{text} ({len(values)} split{'s' if len(values) > 1 else ''})")
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+        if paper is not None and method in paper:
+            lines.append(f"| {method}, paper | " + " | ".join(str(v) for v in paper[method])
+                         + " |")
+    return lines
+
+
+def convergence(results: pd.DataFrame) -> list[str]:
+    jobs = results[results["method"] == "valuewalk"].sort_values(["split", "trajectories"])
+    lines = ["| n | split | converged | max R-hat | min ESS | draws per chain | "
+             "gradients | fit s |", "|---|---|---|---|---|---|---|---|"]
+    for _, job in jobs.iterrows():
+        lines.append(
+            f"| {int(job['trajectories'])} | {int(job['split'])} | "
+            f"{'yes' if job['converged'] else '**NOT CONVERGED**'} | "
+            f"{job['max_rhat_reward']:.3f} | {job['min_ess_reward']:.0f} | "
+            f"{int(job['num_draws'])} | {int(job['gradient_evaluations_sampling']):,} | "
+            f"{job['fit_time_s']:.0f} |")
+    return lines
+
+
+def goals(env_id: str, results: pd.DataFrame) -> list[str]:
+    """The issue's goals, checked on the counts whose 5 splits are all in."""
+    lines = []
+    for n, paper_value in zip(COUNTS, PAPER[env_id]["valuewalk"], strict=True):
+        at_n = results[results["trajectories"] == n]
+        per_method = {m: at_n[at_n["method"] == m] for m in METHODS}
+        if any(len(rows) < NUM_SPLITS for rows in per_method.values()):
+            lines.append(f"- n = {n}: not all splits of every method are in yet.")
+            continue
+        vw = per_method["valuewalk"]
+        returns = vw["mean_return"].to_numpy()
+        standard_error = returns.std(ddof=1) / np.sqrt(len(returns))
+        at_paper = returns.mean() >= paper_value - 2 * max(standard_error, 1e-9)
+        likelihoods = {m: rows["test_log_likelihood"].mean() for m, rows in per_method.items()}
+        best = max(likelihoods, key=likelihoods.get)
+        line = (f"- n = {n}: ValueWalk return {returns.mean():.1f} ± {standard_error:.1f} (SE) "
+                f"against the paper's {paper_value}: "
+                f"{'at or above' if at_paper else '**below**'} within 2 SE; the best held-out "
+                f"log-likelihood is {best}'s ({likelihoods[best]:.3f})"
+                f"{'' if best == 'valuewalk' else ' (**not ValueWalk**)'}")
+        if env_id == "LunarLander-v3" and n >= 3:
+            bc = per_method["bc"]["mean_return"].mean()
+            line += (f"; against BC ({bc:.1f}): "
+                     f"{'level or ahead' if returns.mean() >= bc - 2 * standard_error else '**behind**'}")
+        lines.append(line + ".")
+    return lines
+
+
+def section() -> str:
+    lines = []
+    total_seconds, finished = 0.0, 0
+    for env_id, directory in ENVIRONMENTS:
+        path = os.path.join(HERE, directory, "results.csv")
+        if not os.path.exists(path):
+            lines += [f"### {env_id}\n", "Not started.\n"]
+            continue
+        results = read_results(path)
+        finished += len(results)
+        total_seconds += results["wall_time_s"].sum()
+        expert = results["expert_train_return"].mean()
+        lines += [f"### {env_id} ({results['split'].nunique()} of {NUM_SPLITS} splits in; "
+                  "mean ± sd over splits)\n",
+                  f"Mean return of the apprentice over {int(results['episodes'].iloc[0])} "
+                  f"episodes (expert's training trajectories: {expert:.1f} on average):\n"]
+        lines += table(results, "mean_return", 1, PAPER[env_id])
+        lines += ["", "Held-out log-likelihood of the expert's actions (higher is better):\n"]
+        lines += table(results, "test_log_likelihood", 3, None)
+        lines += ["", "Predictive entropy on the held-out states:\n"]
+        lines += table(results, "predictive_entropy", 3, None)
+        lines += ["", "ValueWalk's convergence, job by job (rewards at the evaluation points; "
+                      "the rule is R-hat ≤ 1.05 and ESS ≥ 100):\n"]
+        lines += convergence(results)
+        lines += ["", "Goals (5-split means):\n"]
+        lines += goals(env_id, results)
+        lines.append("")
+    lines.insert(0, f"{finished} of {JOBS} jobs finished; compute so far "
+                    f"{total_seconds / 3600:.1f} h (the jobs' wall time, one job at a time on "
+                    "a 2-core machine).\n")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    text = section()
+    write_section(os.path.join(HERE, "README.md"), "grid", text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
