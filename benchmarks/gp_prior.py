@@ -23,11 +23,10 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import speed  # noqa: E402  (the machine line)
-
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+import speed  # noqa: E402  (the machine line)
 
 import valuewalk as vw  # noqa: E402
 from valuewalk.continuous import gp  # noqa: E402

@@ -81,8 +81,8 @@ def goals(env_id: str, results: pd.DataFrame) -> list[str]:
                 f"{'' if best == 'valuewalk' else ' (**not ValueWalk**)'}")
         if env_id == "LunarLander-v3" and n >= 3:
             bc = per_method["bc"]["mean_return"].mean()
-            line += (f"; against BC ({bc:.1f}): "
-                     f"{'level or ahead' if returns.mean() >= bc - 2 * standard_error else '**behind**'}")
+            level = returns.mean() >= bc - 2 * standard_error
+            line += f"; against BC ({bc:.1f}): {'level or ahead' if level else '**behind**'}"
         lines.append(line + ".")
     return lines
 
