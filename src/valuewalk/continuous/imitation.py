@@ -17,7 +17,7 @@
   occupancy. The loss is BC's cross-entropy plus ``occupancy_weight`` times the occupancy
   term ``-mean logsumexp f(s_data) + mean logsumexp f(s_model)``, the contrastive
   estimate of ``-log rho`` whose gradient is exact when ``s_model ~ rho``. The model's states come
-  from persistent SGLD chains as in JEM (Grathwohl et al. 2020), the sampler EDM's code uses:
+  from persistent SGLD chains as in JEM (Grathwohl et al. 2020), on which EDM builds:
   a buffer of ``buffer_size`` chains started uniform in ``[-3, 3]^d`` (standardised states),
   ``sgld_steps`` steps ``x <- x + sgld_step_size * grad logsumexp f(x) + sgld_noise * N(0, I)``
   per batch, 5% of the batch restarted each time. States are standardised by the training
@@ -27,7 +27,7 @@
   ``-5e10`` on Acrobot with one trajectory): that box, and Du & Mordatch's (2019) penalty
   ``energy_penalty * mean(logsumexp f(s)^2)`` over the data and model states.
 
-All three return a function ``observations [B, d] -> action probabilities [B, A]``, which the
+All four return a function ``observations [B, d] -> action probabilities [B, A]``, which the
 apprentice and the held-out metrics use exactly as they use ValueWalk's posterior predictive.
 """
 
