@@ -3,22 +3,31 @@
 # ValueWalk (converged: R-hat <= 1.05 and ESS >= 100 on the rewards, within 45 minutes a job),
 # AVRIL, BC and EDM, on the Boltzmann-rational experts' demonstrations.
 #
-# Resumable: a sweep skips every job whose metrics.json exists, and the splits are added one
-# at a time (each sweep ends by rewriting results.csv and the figures), so an interrupted run
-# loses at most the job in progress. Usage: experiments/grid/run.sh [ENV ...]
+# Resumable: a sweep skips every job whose metrics.json exists and ends by rewriting
+# results.csv and the figures, so an interrupted run loses at most the job in progress.
+#   experiments/grid/run.sh baselines [ENV ...]   AVRIL, BC and EDM, all 5 splits (minutes a job)
+#   experiments/grid/run.sh valuewalk [ENV ...]   ValueWalk, one split after another (up to
+#                                                 45 minutes a job)
+# Both parts may run at once (one per core); ENV defaults to all three.
 set -euo pipefail
 cd "$(dirname "$0")"
 VW=${VW:-../../.venv/bin/valuewalk}
+PART=${1:?usage: run.sh baselines|valuewalk [ENV ...]}
+shift
+ENVS=${*:-Acrobot-v1 CartPole-v1 LunarLander-v3}
 VALUEWALK="--sampler mams --chains 4 --warmup 200 --samples 200 --target-ess 100 \
   --max-rhat 1.05 --max-minutes 45"
 declare -A DIRECTORY=([CartPole-v1]=cartpole [Acrobot-v1]=acrobot [LunarLander-v3]=lunarlander)
-for env in "${@:-Acrobot-v1 CartPole-v1 LunarLander-v3}"; do
-  for name in $env; do
-    [ -f "$name.npz" ] || $VW demos generate --env "$name" --trajectories 1000 --seed 0 \
-                            --out "$name.npz" --no-progress
+for env in $ENVS; do
+  [ -f "$env.npz" ] || $VW demos generate --env "$env" --trajectories 1000 --seed 0 \
+                          --out "$env.npz" --no-progress
+  if [ "$PART" = baselines ]; then
+    $VW control sweep --env "$env" --demos "$env.npz" --splits 5 --methods avril,bc,edm \
+        --no-progress --out "${DIRECTORY[$env]}"
+  else
     for splits in 1 2 3 4 5; do
-      $VW control sweep --env "$name" --demos "$name.npz" --splits "$splits" \
-          --methods valuewalk,avril,bc,edm $VALUEWALK --no-progress --out "${DIRECTORY[$name]}"
+      $VW control sweep --env "$env" --demos "$env.npz" --splits "$splits" \
+          --methods valuewalk $VALUEWALK --no-progress --out "${DIRECTORY[$env]}"
     done
-  done
+  fi
 done

@@ -324,7 +324,10 @@ def collect(out_dir: str) -> list[dict]:
         table[f"{column}_low"] = [v[0] for v in table[column]]
         table[f"{column}_high"] = [v[1] for v in table[column]]
     table = table.drop(columns=["test_log_likelihood_ci", "predictive_entropy_ci"])
-    table.to_csv(os.path.join(out_dir, "results.csv"), index=False)
+    path = os.path.join(out_dir, "results.csv")
+    temporary = f"{path}.partial.{os.getpid()}"  # two sweeps into one directory: no torn file
+    table.to_csv(temporary, index=False)
+    os.replace(temporary, path)
     random_returns = {env_id: random_policy_return(env_id) for env_id in table["env_id"].unique()}
     control_figures(table, out_dir, random_returns)
     return rows

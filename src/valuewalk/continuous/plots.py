@@ -12,6 +12,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 
+def _save_atomically(fig, path: str, dpi: int) -> None:
+    """Two sweeps collecting into one directory never leave a half-written figure."""
+    temporary = f"{path}.partial.{os.getpid()}.png"
+    fig.savefig(temporary, dpi=dpi)
+    os.replace(temporary, path)
+
+
 def control_figures(table, out_dir: str, random_returns: dict | None = None) -> list[str]:
     """The paper's Figures 2 and 3 from a sweep's ``results.csv`` table, one file per env.
 
@@ -42,7 +49,7 @@ def control_figures(table, out_dir: str, random_returns: dict | None = None) -> 
         ax.legend(fontsize=7)
         fig.tight_layout()
         path = os.path.join(out_dir, f"{env_id}_returns.png")
-        fig.savefig(path, dpi=120)
+        _save_atomically(fig, path, dpi=120)
         plt.close(fig)
         paths.append(path)
 
@@ -61,7 +68,7 @@ def control_figures(table, out_dir: str, random_returns: dict | None = None) -> 
         fig.suptitle(f"{env_id}: held-out metrics (90% bootstrap intervals)")
         fig.tight_layout()
         path = os.path.join(out_dir, f"{env_id}_held_out.png")
-        fig.savefig(path, dpi=120)
+        _save_atomically(fig, path, dpi=120)
         plt.close(fig)
         paths.append(path)
     return paths
