@@ -34,6 +34,7 @@ bench: install
 	$(BIN)/python benchmarks/dynamics_speed.py
 	$(BIN)/python benchmarks/determinant.py
 	$(BIN)/python benchmarks/continuous_samplers.py
+	$(BIN)/python benchmarks/gp_prior.py
 
 clean:
 	rm -rf $(VENV) out

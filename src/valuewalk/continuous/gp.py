@@ -3,9 +3,14 @@
 Kernel: RBF over ``x = state ⊕ one_hot(action)``, ``k(x, x') = variance * exp(-|x - x'|^2 /
 (2 lengthscale^2)) + jitter * [x = x']`` (the paper: variance 1, jitter 0.1), zero mean.
 
-Up to ``EXACT_MAX_POINTS`` points the covariance is Cholesky-factorised exactly. Above that a
-dense ``N x N`` solve per gradient is memory-bound (7,500 CartPole points: 450 MB read per
-evaluation), so the prior becomes a Nystrom approximation on ``num_inducing`` points spread
+Up to ``EXACT_MAX_POINTS`` (4,000) points the covariance is Cholesky-factorised exactly. That
+covers every training set of the LunarLander and Acrobot grids (at most 3,219 points), where a
+short length-scale leaves the kernel with nearly full rank and the low-rank prior below lost
+31% of the covariance between consecutive steps on LunarLander (``benchmarks/gp_prior.py``,
+section "gp prior" of ``benchmarks/RESULTS.md``, which gives the KL divergence and the cost of
+each prior per environment). Above that a dense ``N x N`` solve per gradient is memory-bound
+(7,500 CartPole points: 450 MB read per evaluation, 17x the low-rank gradient), so the prior
+becomes a Nystrom approximation on ``num_inducing`` points spread
 evenly through the data with the diagonal corrected (FITC):
 ``K ~ U U^T + diag(k(x, x) - (U U^T)_xx) + jitter I`` with ``U = K_nm K_mm^-1/2``. The
 correction keeps every reward's prior variance exact, so a point far from all inducing points
@@ -28,7 +33,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 
-EXACT_MAX_POINTS = 2000
+EXACT_MAX_POINTS = 4000
 
 
 def rbf_kernel(first: jax.Array, second: jax.Array, lengthscale: float,

@@ -72,7 +72,7 @@ class ContinuousConfig:
     weight_prior_std : sd of the weak Gaussian prior on every weight (see module docstring).
     standardize_inputs : feed the network the state standardised by the demonstrations'
         mean and sd (see module docstring).
-    num_inducing : inducing points of the low-rank GP above 2,000 evaluation points.
+    num_inducing : inducing points of the low-rank GP above 4,000 evaluation points.
     map_steps : Adam steps of each chain's starting MAP fit.
     """
 
