@@ -21,7 +21,8 @@ preferences are close, as the model ValueWalk fits assumes.
   (:func:`valuewalk.continuous.navigation.navigation_expert`).
 
 ``epsilon`` (default 0) mixes in uniformly random actions as well. The returns over 1,000
-episodes are in ``experiments/README.md`` (``valuewalk demos generate`` prints them).
+episodes are in ``experiments/grid/README.md`` (``valuewalk demos generate`` prints them);
+``experiments/experts/`` holds the searches that set the Acrobot and LunarLander constants.
 """
 
 from __future__ import annotations
