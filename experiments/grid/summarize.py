@@ -34,10 +34,15 @@ def table(results: pd.DataFrame, column: str, digits: int, paper: dict | None) -
         rows = results[results["method"] == method]
         cells = []
         for n in COUNTS:
-            values = rows[rows["trajectories"] == n][column]
+            jobs = rows[rows["trajectories"] == n]
+            values = jobs[column]
             text = cell(values, digits)
-            cells.append(text if len(values) in (0, NUM_SPLITS) else
-                         f"{text} ({len(values)} split{'s' if len(values) > 1 else ''})")
+            if len(values) not in (0, NUM_SPLITS):
+                text += f" ({len(values)} split{'s' if len(values) > 1 else ''})"
+            if "converged" in jobs and (~jobs["converged"].fillna(True).astype(bool)).any():
+                unconverged = int((~jobs["converged"].fillna(True).astype(bool)).sum())
+                text += f" **({unconverged} NOT CONVERGED)**"
+            cells.append(text)
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
         if paper is not None and method in paper:
             lines.append(f"| {method}, paper | " + " | ".join(str(v) for v in paper[method])
