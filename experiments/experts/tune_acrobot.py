@@ -4,8 +4,9 @@ The cross-entropy method over the weights ``w`` of the greedy policy ``torque = 
 (``phi``: ``valuewalk.continuous.experts.acrobot_features``), started at pure energy pumping
 (``sign(theta2_dot)``), 12 rounds of 30 candidates scored on 30 episodes, the 6 best kept. The
 rationality (2) was then chosen as the smallest of 1, 2, 4 whose Boltzmann expert averaged
-better than -90 over 200 episodes (1: -90.8, 2: -85.9, 4: -83.7); ``demos generate
---trajectories 1000 --seed 0`` gives -87.1.
+better than -90 (an ad-hoc 200-episode check, not kept: 1: -90.8, 2: -85.9, 4: -83.7;
+``valuewalk demos generate --env Acrobot-v1 --rationality R`` makes the same comparison);
+``demos generate --trajectories 1000 --seed 0`` gives -87.1.
 
 Usage: python experiments/experts/tune_acrobot.py   (about 2 minutes on one core)
 """
@@ -13,22 +14,15 @@ Usage: python experiments/experts/tune_acrobot.py   (about 2 minutes on one core
 import gymnasium as gym
 import numpy as np
 
-from valuewalk.continuous.experts import acrobot_features
+from valuewalk.continuous.experts import acrobot_features, rollout
 
 
 def mean_return(env, weights, episodes, seed):
-    total = []
-    for index in range(episodes):
-        observation, _ = env.reset(seed=seed * 1000 + index)
-        score = 0.0
-        while True:
-            action = 2 if acrobot_features(observation) @ weights > 0 else 0
-            observation, reward, terminated, truncated, _ = env.step(action)
-            score += reward
-            if terminated or truncated:
-                break
-        total.append(score)
-    return float(np.mean(total))
+    def policy(observation):
+        return 2 if acrobot_features(observation) @ weights > 0 else 0
+
+    return float(np.mean([rollout(env, policy, seed * 1000 + index)["return"]
+                          for index in range(episodes)]))
 
 
 def main():

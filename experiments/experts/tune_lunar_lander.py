@@ -6,8 +6,10 @@ The cross-entropy method over the ten gains of the Boltzmann heuristic
 gymnasium's heuristic (which averaged 256.8 over 300 episodes as this Boltzmann expert), 15
 rounds of 24 candidates scored on 24 episodes, the 5 best kept; the last round's mean,
 rounded to two decimals, is the preset. ``demos generate --trajectories 1000 --seed 0`` gives
-279.1 ± 37.0. (At rationality 30 the heuristic averaged 111, at 60 247, at 100 261 over 60
-episodes: 100 is the least rational setting that keeps the paper's level.)
+279.1 ± 37.0. (An ad-hoc 60-episode check of the untuned heuristic, not kept, gave 111 at
+rationality 30, 247 at 60 and 261 at 100: 100 is the least rational setting tried that keeps
+the paper's level. ``valuewalk demos generate --env LunarLander-v3 --rationality R`` makes the
+same comparison with the tuned gains.)
 
 Usage: python experiments/experts/tune_lunar_lander.py   (about 3 minutes on one core)
 """
@@ -24,19 +26,13 @@ HEURISTIC = np.array([0.5, 1.0, 0.4, 0.55, 0.5, 1.0, 0.5, 0.5, 0.05, 0.5])
 def mean_return(env, gains, episodes, seed):
     experts.LUNAR_LANDER_GAINS = gains  # the preferences read the module's gains
     rng = np.random.default_rng(seed)
-    total = []
-    for index in range(episodes):
-        observation, _ = env.reset(seed=seed * 1000 + index)
-        score = 0.0
-        while True:
-            action = experts.boltzmann_action(
-                experts.lunar_lander_preferences(observation, env), RATIONALITY, rng)
-            observation, reward, terminated, truncated, _ = env.step(action)
-            score += reward
-            if terminated or truncated:
-                break
-        total.append(score)
-    return float(np.mean(total))
+
+    def policy(observation):
+        return experts.boltzmann_action(experts.lunar_lander_preferences(observation, env),
+                                        RATIONALITY, rng)
+
+    return float(np.mean([experts.rollout(env, policy, seed * 1000 + index)["return"]
+                          for index in range(episodes)]))
 
 
 def main():
