@@ -22,10 +22,10 @@ demo: install
 
 test: install-test
 	$(BIN)/ruff check src tests benchmarks experiments
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2
 
 test-slow: install-test
-	$(BIN)/python -m pytest -q -m slow
+	$(BIN)/python -m pytest -q -n 2 -m slow
 
 bench: install
 	$(BIN)/python benchmarks/speed.py

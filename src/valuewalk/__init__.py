@@ -47,6 +47,7 @@ _API = {
     "load_demonstrations": "valuewalk.tabular.io",
     "save_demonstrations": "valuewalk.tabular.io",
     "gridworld": "valuewalk.tabular.gridworld",
+    "random_mdp": "valuewalk.tabular.random_mdp",
     "boltzmann_demonstrations": "valuewalk.tabular.gridworld",
     "ModelConfig": "valuewalk.tabular.model",
     "ValueWalkConfig": "valuewalk.tabular.valuewalk",

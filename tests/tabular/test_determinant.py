@@ -101,3 +101,24 @@ def test_policy_solve_and_its_gradient_match_dense_solves(rng):
                 for b in right]
     np.testing.assert_allclose(gradient, expected, atol=1e-12)
     np.testing.assert_allclose(host_solve(np.eye(20)), np.linalg.inv(matrix), atol=1e-12)
+
+
+def test_auto_determinant_is_dense_small_and_sparse_large():
+    from valuewalk.tabular.valuewalk import DENSE_DETERMINANT_MAX_STATES
+
+    config = ValueWalkConfig()
+    assert config.determinant == "auto"
+    assert config.determinant_for(DENSE_DETERMINANT_MAX_STATES) == "dense"
+    assert config.determinant_for(DENSE_DETERMINANT_MAX_STATES + 1) == "sparse"
+    assert ValueWalkConfig(determinant="dense").determinant_for(10**6) == "dense"
+
+
+def test_the_bellman_whitening_is_attempted_on_grids_not_on_expanders():
+    """The LU fill bound: a gridworld's Bellman operator has a narrow band after reverse
+    Cuthill-McKee; uniform random successors do not (and their LU fills in)."""
+    from valuewalk.tabular.valuewalk import bellman_factor_affordable
+
+    grid, _ = vw.gridworld(64)
+    assert bellman_factor_affordable(grid, np.zeros(grid.num_states, dtype=int))
+    expander, _ = vw.random_mdp(4096, seed=0)
+    assert not bellman_factor_affordable(expander, np.zeros(4096, dtype=int))

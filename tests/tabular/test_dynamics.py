@@ -163,6 +163,7 @@ def test_state_action_state_rewards_match_reference():
     assert gap < K
 
 
+@pytest.mark.slow  # a consistency check; the reference tests above cover the posterior
 def test_many_transitions_concentrate_on_the_truth():
     """With 2,000 observed transitions the Dirichlet posterior sits on the true P where a pair
     was seen often, and the reward posterior comes close to the known-dynamics one."""

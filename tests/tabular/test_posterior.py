@@ -145,6 +145,7 @@ def test_sparse_bellman_whitening_above_the_dense_limit_matches_independent_metr
     assert _five_state_gap(five_state_reference) < K
 
 
+@pytest.mark.slow  # tests/tabular/test_determinant.py checks its values against dense
 def test_sparse_determinant_matches_independent_metropolis(five_state_reference):
     """The host-side sparse LU with low-rank updates, forced at 5 states."""
     assert _five_state_gap(five_state_reference, determinant="sparse") < K

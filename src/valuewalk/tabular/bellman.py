@@ -1,7 +1,7 @@
 """Inverse Bellman maps in JAX: values -> rewards, the maps a ValueWalk chain differentiates.
 
 All functions are pure and jit-able. The MDP enters as a :class:`SparseMDP` (successor lists of
-width K, see :func:`valuewalk.tabular.mdp.sparse_successors`) so that an expectation over next
+width K, see :class:`valuewalk.tabular.mdp.TabularMDP`) so that an expectation over next
 states costs ``S * A * K`` instead of ``S * A * S``.
 
 ``temperature=None`` selects the hard greedy policy (argmax, ties broken towards the lowest
@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.tabular.mdp import TabularMDP, sparse_successors
+from valuewalk.tabular.mdp import TabularMDP
 
 
 class SparseMDP(NamedTuple):
@@ -35,7 +35,7 @@ class SparseMDP(NamedTuple):
 
     @classmethod
     def from_mdp(cls, mdp: TabularMDP) -> SparseMDP:
-        indices, probabilities = sparse_successors(mdp.transitions)
+        indices, probabilities = mdp.successors
         return cls(
             jnp.asarray(indices),
             jnp.asarray(probabilities, dtype=jnp.float64),

@@ -17,11 +17,11 @@ greedy policy ``pi [S]`` alone. That allows two things a dense ``slogdet`` in JA
 The densities stay pure functions of the position: the kept factors change the cost, never a
 value. Below a few hundred states a dense LU in JAX is cheaper than SuperLU's fixed overhead.
 
-**Experimental** (``determinant="sparse"``, not the default). With factors kept between
-calls (``references_per_slot > 0``), the process's memory grew by about 1 MB per factorisation
-inside a sampling run (576 and 2,304 states; several GB within minutes), although the same
-calls outside the sampler do not grow it; without kept factors it stayed flat. The cause is not
-found (issue 11), so the sampler keeps no factors (``REFERENCES_PER_SLOT = 0``: a fresh
+The sampler uses it above 300 states (``determinant="auto"``, the default). With factors
+kept between calls (``references_per_slot > 0``), the process's memory grew by about 1 MB per
+factorisation inside a sampling run (576 and 2,304 states; several GB within minutes), although
+the same calls outside the sampler do not grow it; without kept factors it stayed flat. The
+cause is not found (issue 11), so the sampler keeps no factors (``REFERENCES_PER_SLOT = 0``: a fresh
 factorisation at every point) and the low-rank updates are measured by
 ``benchmarks/determinant.py`` only.
 """
@@ -38,9 +38,9 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from valuewalk.tabular.mdp import TabularMDP, sparse_successors
+from valuewalk.tabular.mdp import TabularMDP
 
-DETERMINANTS = ("dense", "sparse")
+DETERMINANTS = ("auto", "dense", "sparse")
 MAX_UPDATE_RANK = 16
 REFERENCES_PER_SLOT = 0  # kept factors leak memory inside the sampler (module docstring)
 
@@ -53,7 +53,7 @@ class PolicyRows:
     """
 
     def __init__(self, mdp: TabularMDP):
-        indices, probabilities = sparse_successors(mdp.transitions)
+        indices, probabilities = mdp.successors
         num_states, num_actions, _ = indices.shape
         states = np.broadcast_to(np.arange(num_states)[:, None, None], (num_states, num_actions, 1))
         columns = np.concatenate([states, indices], axis=-1)

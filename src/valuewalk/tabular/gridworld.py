@@ -42,15 +42,14 @@ def gridworld(width: int, height: int | None = None,
     if width < 2 or height < 2:
         raise InputError(f"gridworld needs at least 2x2 cells, got {width}x{height}")
     num_states = width * height
-    transitions = np.zeros((num_states, len(_MOVES), num_states))
+    # successor lists [S, A, 6]: the intended target at 0.9, then every action's target at 0.02
+    # (merged where they coincide, summed in this order)
+    indices = np.zeros((num_states, len(_MOVES), 1 + len(_MOVES)), dtype=np.int64)
     for row in range(height):
         for col in range(width):
-            state = row * width + col
             targets = [_target(row, col, m, width, height) for m in _MOVES]
-            for action, target in enumerate(targets):
-                transitions[state, action, target] += 0.9
-                for other in targets:
-                    transitions[state, action, other] += 0.02
+            indices[row * width + col] = [[target, *targets] for target in targets]
+    probabilities = np.broadcast_to([0.9] + [0.02] * len(_MOVES), indices.shape)
     reward = np.full(num_states, STEP_REWARD)
     for row in range(height // 2):
         reward[row * width + width // 2] = OBSTACLE_REWARD
@@ -58,7 +57,7 @@ def gridworld(width: int, height: int | None = None,
     reward[goal] = GOAL_REWARD
     terminal = np.zeros(num_states, dtype=bool)
     terminal[goal] = True
-    return TabularMDP(transitions, discount, terminal), reward
+    return TabularMDP.from_successors(indices, probabilities, discount, terminal), reward
 
 
 def boltzmann_demonstrations(
@@ -91,7 +90,7 @@ def boltzmann_demonstrations(
             a = rng.choice(mdp.num_actions, p=policy[s])
             ep_states.append(s)
             ep_actions.append(a)
-            s = rng.choice(mdp.num_states, p=mdp.transitions[s, a])
+            s = mdp.sample_next_state(rng, s, a)
             ep_next.append(s)
         if len(states) + len(ep_states) > num_pairs or not mdp.terminal[s]:
             if not states:  # not even one whole episode fits: keep the start of the first

@@ -2,7 +2,9 @@
 
 File formats (pinned: other tools depend on these names)
 --------------------------------------------------------
-MDP ``.npz``: ``transitions`` float (S, A, S), ``gamma`` scalar, optional ``terminal`` bool (S,).
+MDP ``.npz``: ``transitions`` float (S, A, S), ``gamma`` scalar, optional ``terminal`` bool (S,);
+or, for a large sparse MDP, ``successor_indices`` int (S, A, K) and ``successor_probabilities``
+float (S, A, K) instead of ``transitions`` (see :class:`~valuewalk.tabular.mdp.TabularMDP`).
 When the dynamics are unknown (``--transitions empirical|bayesian``) the file needs only ``gamma``,
 ``num_states`` and ``num_actions`` (int scalars), optional ``terminal``, and optionally
 ``transitions``, whose non-zeros then serve as the support of the unknown dynamics.
@@ -21,6 +23,9 @@ import numpy as np
 from valuewalk.core.errors import InputError
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
+
+SUCCESSOR_KEYS = ("successor_indices", "successor_probabilities")
+DENSE_FILE_MAX_STATES = 1024
 
 
 def _read_npz(path: str | os.PathLike, kind: str) -> dict[str, np.ndarray]:
@@ -47,10 +52,16 @@ def _require(data: dict, keys: tuple[str, ...], kind: str, path) -> None:
 def load_mdp(path: str | os.PathLike) -> TabularMDP:
     """Read and validate an MDP file."""
     data = _read_npz(path, "MDP")
-    _require(data, ("transitions", "gamma"), "MDP", path)
-    if data["transitions"].dtype == object:
-        raise InputError(f"MDP file {path}: transitions must be a numeric array")
+    sparse = "transitions" not in data and SUCCESSOR_KEYS[0] in data
+    _require(data, (*SUCCESSOR_KEYS, "gamma") if sparse else ("transitions", "gamma"), "MDP",
+             path)
+    for key in SUCCESSOR_KEYS if sparse else ("transitions",):
+        if data[key].dtype == object:
+            raise InputError(f"MDP file {path}: {key} must be a numeric array")
     try:
+        if sparse:
+            return TabularMDP.from_successors(*(data[key] for key in SUCCESSOR_KEYS),
+                                              data["gamma"], data.get("terminal"))
         return TabularMDP(data["transitions"], data["gamma"], data.get("terminal"))
     except InputError as error:
         raise InputError(f"MDP file {path}: {error}") from None
@@ -89,7 +100,13 @@ def _scalar_int(value, name: str) -> int:
 
 
 def save_mdp(path: str | os.PathLike, mdp: TabularMDP) -> None:
-    np.savez(path, transitions=mdp.transitions, gamma=mdp.discount, terminal=mdp.terminal)
+    """Write ``mdp``: dense ``transitions`` up to ``DENSE_FILE_MAX_STATES`` states, successor
+    lists above."""
+    if mdp.num_states <= DENSE_FILE_MAX_STATES:
+        np.savez(path, transitions=mdp.transitions, gamma=mdp.discount, terminal=mdp.terminal)
+    else:
+        np.savez(path, **dict(zip(SUCCESSOR_KEYS, mdp.successors)), gamma=mdp.discount,
+                 terminal=mdp.terminal)
 
 
 def load_demonstrations(path: str | os.PathLike, mdp: TabularMDP | None = None) -> Demonstrations:

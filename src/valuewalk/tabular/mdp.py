@@ -3,14 +3,24 @@
 Conventions
 -----------
 - ``transitions [S, A, S]``: ``transitions[s, a, s']`` = P(s' | s, a), rows sum to one.
+- Successor lists, the sparse form of the same: ``successor_indices [S, A, K]`` and
+  ``successor_probabilities [S, A, K]`` with ``P(indices[s, a, k] | s, a) =
+  probabilities[s, a, k]`` (K the most successors of any pair; shorter rows are padded with
+  state 0 at probability 0).
 - ``discount``: gamma in (0, 1).
 - ``terminal [S]`` bool: in a terminal state the reward is received and the episode ends,
   so ``Q(s, a) = R(s)`` (or ``R(s, a)``) with no continuation.
 - A reward is either state-only ``reward [S]`` or state-action ``reward [S, A]``.
 
-The forward maps here are plain NumPy (policy iteration, exact to round-off); they are used to
-make demonstrations and as references in tests. The inverse maps that the sampler differentiates
-live in :mod:`valuewalk.tabular.bellman`.
+A :class:`TabularMDP` is built from either form and keeps the successor lists; the dense array is
+made on demand (and refused above ``DENSE_MAX_ENTRIES`` entries), so MDPs of tens of thousands of
+states work wherever a method needs only the successors (ValueWalk with ``--determinant sparse``
+or without the Jacobian, demonstrations, policy iteration).
+
+The forward maps here are plain NumPy and SciPy (policy iteration, exact to round-off below
+``DENSE_SOLVE_MAX_STATES`` states and to ``ITERATIVE_TOLERANCE`` above); they are used to make
+demonstrations and as references in tests. The inverse maps that the sampler differentiates live
+in :mod:`valuewalk.tabular.bellman`.
 """
 
 from __future__ import annotations
@@ -18,74 +28,205 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
 
 from valuewalk.core.errors import InputError
 
 ROW_SUM_TOLERANCE = 1e-6
+DENSE_MAX_ENTRIES = 2**27  # 1 GiB of float64: the largest dense [S, A, S] made on demand
+DENSE_SOLVE_MAX_STATES = 1024  # policy evaluation by a dense solve up to here, GMRES above
+ITERATIVE_TOLERANCE = 1e-12  # relative residual of the iterative policy evaluation
 
 
-@dataclass(frozen=True)
 class TabularMDP:
-    """A finite MDP, validated on construction.
+    """A finite MDP, validated on construction; immutable.
+
+    ``TabularMDP(transitions, discount, terminal=None)`` from a dense ``[S, A, S]`` array, or
+    :meth:`from_successors` from successor lists (see the module docstring).
 
     Attributes
     ----------
-    transitions : float array [S, A, S]
-        ``transitions[s, a, s']`` = P(s' | s, a).
-    discount : float
-        Discount factor gamma, strictly between 0 and 1.
-    terminal : bool array [S]
-        Terminal-state mask (all False when the MDP has no terminal states).
+    successor_indices : int array [S, A, K]; successor_probabilities : float array [S, A, K]
+        The canonical sparse form: each row's successors in increasing order, duplicates merged,
+        zeros dropped, padded with state 0 at probability 0. Both constructors give the same
+        arrays for the same MDP.
+    transitions : float array [S, A, S] (property; built on demand for an MDP given sparse)
+    discount : float, gamma strictly between 0 and 1.
+    terminal : bool array [S], the terminal-state mask (all False when there are none).
     """
 
-    transitions: np.ndarray
-    discount: float
-    terminal: np.ndarray = field(default=None)  # type: ignore[assignment]
-
-    def __post_init__(self) -> None:
-        transitions = np.asarray(self.transitions)
+    def __init__(self, transitions, discount, terminal=None):
+        transitions = np.asarray(transitions)
         if transitions.ndim != 3 or transitions.shape[0] != transitions.shape[2]:
             raise InputError(
                 f"transitions must have shape (S, A, S), got {transitions.shape}"
             )
         if transitions.shape[0] == 0 or transitions.shape[1] == 0:
             raise InputError(f"transitions must be non-empty, got shape {transitions.shape}")
-        if not np.issubdtype(transitions.dtype, np.number) or np.issubdtype(
-            transitions.dtype, np.complexfloating
-        ):
-            raise InputError(f"transitions must be real numbers, got dtype {transitions.dtype}")
-        transitions = transitions.astype(np.float64)
-        if not np.all(np.isfinite(transitions)):
-            raise InputError("transitions contain NaN or infinite values")
+        transitions = _checked_probabilities(transitions, "transitions")
         if np.any(transitions < 0):
             s, a, t = np.argwhere(transitions < 0)[0]
             raise InputError(f"transitions has a negative probability at [{s}, {a}, {t}]")
-        row_sums = transitions.sum(axis=2)
-        bad = np.abs(row_sums - 1.0) > ROW_SUM_TOLERANCE
-        if np.any(bad):
-            s, a = np.argwhere(bad)[0]
+        _check_row_sums(transitions.sum(axis=2), "transitions")
+        indices, probabilities = sparse_successors(transitions)
+        transitions.setflags(write=False)
+        self._set(indices, probabilities, discount, terminal, transitions)
+
+    @classmethod
+    def from_successors(cls, successor_indices, successor_probabilities, discount,
+                        terminal=None) -> TabularMDP:
+        """An MDP from successor lists ``[S, A, K]`` (indices and probabilities; see the module
+        docstring). Entries at probability 0 are ignored whatever their index; repeated
+        indices in a row are summed."""
+        indices = np.asarray(successor_indices)
+        probabilities = np.asarray(successor_probabilities)
+        if indices.ndim != 3 or indices.shape != probabilities.shape:
+            raise InputError("successor indices and probabilities must both have shape "
+                             f"(S, A, K), got {indices.shape} and {probabilities.shape}")
+        if 0 in indices.shape:
+            raise InputError(f"successor lists must be non-empty, got shape {indices.shape}")
+        if indices.dtype == bool or not np.issubdtype(indices.dtype, np.integer):
+            raise InputError(f"successor indices must be integers, got dtype {indices.dtype}")
+        num_states = indices.shape[0]
+        probabilities = _checked_probabilities(probabilities, "successor probabilities")
+        if np.any(probabilities < 0):
+            s, a, k = np.argwhere(probabilities < 0)[0]
             raise InputError(
-                f"transitions[{s}, {a}, :] sums to {row_sums[s, a]:.9g}, not 1 "
-                f"(tolerance {ROW_SUM_TOLERANCE:g})"
-            )
-        discount = _checked_discount(self.discount)
-        terminal = _checked_terminal(self.terminal, transitions.shape[0])
-        object.__setattr__(self, "transitions", transitions)
-        object.__setattr__(self, "discount", discount)
-        object.__setattr__(self, "terminal", terminal)
+                f"successor probabilities has a negative probability at [{s}, {a}, {k}]")
+        used = probabilities > 0
+        bad = used & ((indices < 0) | (indices >= num_states))
+        if np.any(bad):
+            s, a, k = np.argwhere(bad)[0]
+            raise InputError(f"successor index {indices[s, a, k]} at [{s}, {a}, {k}] out of "
+                             f"range [0, {num_states})")
+        _check_row_sums(probabilities.sum(axis=2), "successor probabilities")
+        mdp = cls.__new__(cls)
+        mdp._set(*_canonical_successors(np.where(used, indices, 0), probabilities),
+                 discount, terminal, None)
+        return mdp
+
+    def _set(self, indices, probabilities, discount, terminal, transitions) -> None:
+        indices.setflags(write=False)
+        probabilities.setflags(write=False)
+        terminal = _checked_terminal(terminal, indices.shape[0])
+        terminal.setflags(write=False)
+        values = {"successor_indices": indices, "successor_probabilities": probabilities,
+                  "discount": _checked_discount(discount), "terminal": terminal,
+                  "_transitions": transitions}
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"TabularMDP is immutable (cannot set {name})")
+
+    def __repr__(self) -> str:
+        return (f"TabularMDP(num_states={self.num_states}, num_actions={self.num_actions}, "
+                f"max_successors={self.successor_indices.shape[2]}, discount={self.discount})")
 
     @property
     def num_states(self) -> int:
-        return self.transitions.shape[0]
+        return self.successor_indices.shape[0]
 
     @property
     def num_actions(self) -> int:
-        return self.transitions.shape[1]
+        return self.successor_indices.shape[1]
+
+    @property
+    def successors(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(successor_indices, successor_probabilities)``, both ``[S, A, K]``."""
+        return self.successor_indices, self.successor_probabilities
+
+    @property
+    def transitions(self) -> np.ndarray:
+        """Dense ``[S, A, S]`` probabilities (made once, on first use, for an MDP given by
+        successor lists; an :class:`InputError` above ``DENSE_MAX_ENTRIES`` entries)."""
+        if self._transitions is None:
+            entries = self.num_states * self.num_actions * self.num_states
+            if entries > DENSE_MAX_ENTRIES:
+                raise InputError(
+                    f"this needs the dense transitions of a {self.num_states}-state MDP "
+                    f"({entries * 8 / 2**30:.1f} GiB); at this size use a method that works on "
+                    "successor lists (valuewalk with --determinant sparse or --no-jacobian)")
+            dense = np.zeros((self.num_states, self.num_actions, self.num_states))
+            s, a, _ = np.indices(self.successor_indices.shape)
+            np.add.at(dense, (s, a, self.successor_indices), self.successor_probabilities)
+            dense.setflags(write=False)
+            object.__setattr__(self, "_transitions", dense)
+        return self._transitions
 
     @property
     def continuation(self) -> np.ndarray:
         """``[S]`` float: ``discount * (1 - terminal)``, the weight of the next state's value."""
         return self.discount * (~self.terminal).astype(np.float64)
+
+    @property
+    def num_nonzero(self) -> int:
+        """Number of (s, a, s') with P(s'|s, a) > 0."""
+        return int(np.count_nonzero(self.successor_probabilities))
+
+    def policy_matrix(self, policy: np.ndarray) -> scipy.sparse.csr_matrix:
+        """``P_policy [S, S]`` as a SciPy CSR matrix for a deterministic ``policy [S]``."""
+        states = np.arange(self.num_states)
+        indices = self.successor_indices[states, policy]  # [S, K]
+        probabilities = self.successor_probabilities[states, policy]
+        return scipy.sparse.csr_matrix(
+            (probabilities.ravel(), (np.repeat(states, indices.shape[1]), indices.ravel())),
+            shape=(self.num_states, self.num_states))
+
+    def expected_next(self, values: np.ndarray) -> np.ndarray:
+        """``[S, A]``: ``sum_s' P(s'|s, a) values[s']`` for ``values [S]`` (NumPy)."""
+        return np.sum(self.successor_probabilities * values[self.successor_indices], axis=-1)
+
+    def sample_next_state(self, rng: np.random.Generator, state: int, action: int) -> int:
+        """One draw of ``s' ~ P(. | state, action)``."""
+        # the same draw as rng.choice(S, p=transitions[state, action]): the non-zeros come in
+        # the same order and zeros do not move the cumulative sums
+        probabilities = self.successor_probabilities[state, action]
+        return int(self.successor_indices[state, action][
+            rng.choice(probabilities.shape[0], p=probabilities)])
+
+
+def _checked_probabilities(array: np.ndarray, name: str) -> np.ndarray:
+    if not np.issubdtype(array.dtype, np.number) or np.issubdtype(
+            array.dtype, np.complexfloating) or array.dtype == bool:
+        raise InputError(f"{name} must be real numbers, got dtype {array.dtype}")
+    array = array.astype(np.float64)
+    if not np.all(np.isfinite(array)):
+        raise InputError(f"{name} contain NaN or infinite values")
+    return array
+
+
+def _check_row_sums(row_sums: np.ndarray, name: str) -> None:
+    bad = np.abs(row_sums - 1.0) > ROW_SUM_TOLERANCE
+    if np.any(bad):
+        s, a = np.argwhere(bad)[0]
+        raise InputError(
+            f"{name}[{s}, {a}, :] sums to {row_sums[s, a]:.9g}, not 1 "
+            f"(tolerance {ROW_SUM_TOLERANCE:g})"
+        )
+
+
+def _canonical_successors(indices: np.ndarray, probabilities: np.ndarray):
+    """Merge repeated indices, drop zeros, sort each row, pad to the widest row (see
+    :class:`TabularMDP`)."""
+    num_states, num_actions, width = indices.shape
+    rows = np.repeat(np.arange(num_states * num_actions), width)
+    keys, inverse = np.unique(rows.astype(np.int64) * num_states + indices.ravel(),
+                              return_inverse=True)
+    merged = np.bincount(inverse.ravel(), weights=probabilities.ravel(), minlength=len(keys))
+    keep = merged > 0
+    keys, merged = keys[keep], merged[keep]
+    row, column = keys // num_states, keys % num_states
+    count = np.bincount(row, minlength=num_states * num_actions)
+    new_width = max(int(count.max()), 1)
+    position = np.arange(len(keys)) - (np.cumsum(count) - count)[row]
+    out_indices = np.zeros((num_states * num_actions, new_width), dtype=np.int32)
+    out_probabilities = np.zeros((num_states * num_actions, new_width))
+    out_indices[row, position] = column
+    out_probabilities[row, position] = merged
+    shape = (num_states, num_actions, new_width)
+    return out_indices.reshape(shape), out_probabilities.reshape(shape)
 
 
 def _checked_discount(value) -> float:
@@ -198,17 +339,29 @@ def policy_q_values(mdp: TabularMDP, reward: np.ndarray, policy: np.ndarray) -> 
     """Q-values ``[S, A]`` of the deterministic ``policy [S]`` (one linear solve).
 
     Solves ``Q(s,a) = R(s,a) + c(s) sum_s' P(s'|s,a) Q(s', policy(s'))`` with
-    ``c = discount * (1 - terminal)``.
+    ``c = discount * (1 - terminal)``: by a dense solve up to ``DENSE_SOLVE_MAX_STATES`` states,
+    by GMRES on the sparse ``I - diag(c) P_policy`` (relative residual ``ITERATIVE_TOLERANCE``)
+    above. (A sparse LU is no option in general: on a random 10,000-state MDP with 5 successors
+    its factor has 24M non-zeros and takes about 50 s.)
     """
     reward_sa = state_action_reward(mdp, reward)
     states = np.arange(mdp.num_states)
     continuation = mdp.continuation
-    policy_transitions = mdp.transitions[states, policy]  # [S, S]
     policy_reward = reward_sa[states, policy]
-    values = np.linalg.solve(
-        np.eye(mdp.num_states) - continuation[:, None] * policy_transitions, policy_reward
-    )
-    return reward_sa + continuation[:, None] * (mdp.transitions @ values)
+    if mdp.num_states <= DENSE_SOLVE_MAX_STATES:
+        policy_transitions = mdp.transitions[states, policy]  # [S, S]
+        values = np.linalg.solve(
+            np.eye(mdp.num_states) - continuation[:, None] * policy_transitions, policy_reward
+        )
+    else:
+        matrix = (scipy.sparse.identity(mdp.num_states, format="csr")
+                  - scipy.sparse.diags(continuation) @ mdp.policy_matrix(policy))
+        values, info = scipy.sparse.linalg.gmres(
+            matrix, policy_reward, rtol=ITERATIVE_TOLERANCE, atol=0.0, restart=100,
+            maxiter=100)
+        if info != 0:  # pragma: no cover - (I - c P) is well conditioned for gamma < 1
+            raise RuntimeError("policy evaluation by GMRES did not converge")
+    return reward_sa + continuation[:, None] * mdp.expected_next(values)
 
 
 def optimal_q_values(

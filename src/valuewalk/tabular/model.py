@@ -65,7 +65,7 @@ class ModelConfig:
             return (mdp.num_states,)
         if self.reward_type == "state-action":
             return (mdp.num_states, mdp.num_actions)
-        return (int(np.count_nonzero(mdp.transitions)),)
+        return (mdp.num_nonzero,)
 
 
 def log_prior_of(model: ModelConfig, log_prior: RewardLogPrior | None = None) -> RewardLogPrior:
@@ -123,5 +123,5 @@ def prior_probe_values(model: ModelConfig, mdp: TabularMDP,
 def fingerprint(mdp: TabularMDP, demos: Demonstrations, model: ModelConfig,
                 log_prior: RewardLogPrior | None, *settings) -> str:
     """Digest of the MDP, the demonstrations, the model, the prior's values and ``settings``."""
-    return digest(mdp.transitions, mdp.terminal, demos.states, demos.actions, mdp.discount,
+    return digest(*mdp.successors, mdp.terminal, demos.states, demos.actions, mdp.discount,
                   model, prior_probe_values(model, mdp, log_prior), *settings)

@@ -58,6 +58,7 @@ from valuewalk.tabular.model import ModelConfig, boltzmann_log_likelihood_fn, lo
 from valuewalk.tabular.priors import RewardLogPrior
 
 POLICIES = ("hard", "soft")
+DENSE_DETERMINANT_MAX_STATES = 300  # dense LU 0.27x of sparse at 144 states, 3.1x at 576
 PRECONDITIONERS = ("laplace", "policy")
 CORRECTIONS = ("trajectory", "draw")
 
@@ -84,7 +85,8 @@ class ValueWalkConfig:
         ``laplace`` whitens by the Cholesky factor of the negative Hessian of the smooth density
         at its MAP (likelihood and prior curvature; above ``DENSE_WHITENING_MAX_DIMENSION``
         dimensions the MAP policy's Bellman operator by a sparse LU and the Laplace diagonal
-        for state values, the Hessian's diagonal otherwise); ``policy`` by the Bellman
+        for state values where that LU is affordable (:func:`bellman_factor_affordable`), the
+        Hessian's diagonal otherwise); ``policy`` by the Bellman
         operator of the MAP's greedy policy, ``V = (I - diag(c) P_pi0)^-1 z`` (prior curvature
         only).
     correction : how the exact target's piecewise-constant Jacobian enters (see
@@ -93,9 +95,11 @@ class ValueWalkConfig:
         each draw by a Metropolis step on the remainder (one determinant per draw, but the
         acceptance falls as the state space grows).
     determinant : how the hard policy's piecewise-constant log determinant is computed (see
-        :mod:`valuewalk.tabular.determinant`): ``dense`` (``slogdet`` in JAX, the default) or
-        ``sparse`` (SuperLU on the host at every leapfrog point; experimental). The value is
-        the same either way; the soft policy's differentiated term is always dense.
+        :mod:`valuewalk.tabular.determinant`): ``dense`` (``slogdet`` in JAX), ``sparse``
+        (SuperLU on the host at every leapfrog point), or ``auto`` (the default: dense up to
+        ``DENSE_DETERMINANT_MAX_STATES`` states, sparse above, where it is the faster; figures
+        in ``benchmarks/RESULTS.md``, section "determinant"). The value is the same either way;
+        the soft policy's differentiated term is always dense.
     """
 
     policy: Literal["hard", "soft"] = option(
@@ -114,8 +118,8 @@ class ValueWalkConfig:
         "trajectory", "exact target: weight every trajectory point by the exact density, or "
         "Metropolis-correct each draw", choices=CORRECTIONS)
     determinant: str = option(
-        "dense", "log determinant of the hard policy: dense LU in JAX, or sparse LU on the host "
-        "(experimental; faster from about 500 states)", choices=DETERMINANTS)
+        "auto", "log determinant of the hard policy: dense LU in JAX, sparse LU on the host, or "
+        f"auto (sparse above {DENSE_DETERMINANT_MAX_STATES} states)", choices=DETERMINANTS)
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
@@ -132,6 +136,12 @@ class ValueWalkConfig:
             raise InputError(
                 f"policy temperature must be positive and finite, got {self.policy_temperature}"
             )
+
+    def determinant_for(self, num_states: int) -> str:
+        """``dense`` or ``sparse``: the determinant used at ``num_states`` states."""
+        if self.determinant != "auto":
+            return self.determinant
+        return "dense" if num_states <= DENSE_DETERMINANT_MAX_STATES else "sparse"
 
     @property
     def temperature(self) -> float | None:
@@ -213,7 +223,7 @@ def build_target(
             return reward_from_transition_values(sparse, transition_values, entries, temperature)
 
     surrogate = _jacobian_surrogate(mdp, sparse, model, config)
-    if config.is_exact and config.determinant == "sparse":
+    if config.is_exact and config.determinant_for(mdp.num_states) == "sparse":
         policy_log_det = policy_log_abs_det_fn(mdp)
 
         def hard_log_det(weights):
@@ -253,7 +263,8 @@ def build_target(
         reference_policy = np.asarray(jnp.argmax(pieces(map_variable)[1], axis=-1))
     reference_policy = np.asarray(reference_policy, dtype=np.int64)
     if config.preconditioner == "laplace" and (
-            map_variable.size > DENSE_WHITENING_MAX_DIMENSION and model.reward_type == "state"):
+            map_variable.size > DENSE_WHITENING_MAX_DIMENSION and model.reward_type == "state"
+            and bellman_factor_affordable(mdp, reference_policy)):
         chain_variable_fn, position_fn = _sparse_bellman_whitening(
             mdp, sparse, reference_policy, smooth_logdensity_of, map_variable)
     elif config.preconditioner == "laplace":
@@ -302,15 +313,18 @@ DENSE_WHITENING_MAX_DIMENSION = 1024
 def _laplace_whitening(smooth_logdensity, map_variable, shape):
     """``variable = map + L^-T u`` with ``L L^T`` the negative Hessian at the MAP.
 
-    Above ``DENSE_WHITENING_MAX_DIMENSION`` dimensions only the Hessian's diagonal is used: the
-    dense map costs ``D^2`` per gradient (5.3M multiply-adds at 2,304 states). (State values
-    there get :func:`_sparse_bellman_whitening` instead.)
+    Above ``DENSE_WHITENING_MAX_DIMENSION`` dimensions only the Hessian's diagonal is used
+    (computed by Hessian-vector products, never the dense Hessian): the dense map costs ``D^2``
+    per gradient (5.3M multiply-adds at 2,304 states). (State values there get
+    :func:`_sparse_bellman_whitening` where its sparse LU is affordable.)
     """
     flat_map = map_variable.ravel()
-    hessian = jax.hessian(lambda flat: smooth_logdensity(flat.reshape(shape)))(flat_map)
-    precision = -0.5 * (hessian + hessian.T)
+
+    def flat_density(flat):
+        return smooth_logdensity(flat.reshape(shape))
+
     if flat_map.shape[0] > DENSE_WHITENING_MAX_DIMENSION:
-        curvature = jnp.diagonal(precision)
+        curvature = jnp.asarray(_curvature_diagonal(flat_density, flat_map))
         curvature = jnp.maximum(curvature, 1e-9 * jnp.max(curvature))
         scale = 1.0 / jnp.sqrt(curvature)
 
@@ -321,6 +335,8 @@ def _laplace_whitening(smooth_logdensity, map_variable, shape):
             return ((variable.ravel() - flat_map) / scale).reshape(shape)
 
         return chain_variable_fn, position_fn
+    hessian = jax.hessian(flat_density)(flat_map)
+    precision = -0.5 * (hessian + hessian.T)
     eigenvalues, eigenvectors = jnp.linalg.eigh(precision)
     # A kink of the hard max can leave a direction flat at the MAP: floor its curvature.
     eigenvalues = jnp.maximum(eigenvalues, 1e-9 * jnp.max(eigenvalues))
@@ -337,6 +353,51 @@ def _laplace_whitening(smooth_logdensity, map_variable, shape):
 
 
 WHITENING_BLOCK = 256
+BELLMAN_FACTOR_MAX_BAND = 2**22  # states x bandwidth: the largest LU the whitening attempts
+
+
+def _curvature_diagonal(density, at, directions_of=None) -> np.ndarray:
+    """``-diag(J^T H J)`` for ``H`` the Hessian of ``density`` at ``at [D]``, by
+    ``WHITENING_BLOCK`` Hessian-vector products at a time (D in all, no ``D x D`` array).
+
+    ``directions_of(begin, end)`` gives the columns ``begin:end`` of ``J`` as an array
+    ``[D, end - begin]``; by default ``J = I`` (the Hessian's own diagonal).
+    """
+    dimension = at.shape[0]
+    gradient = jax.grad(density)
+    hessian_products = jax.jit(jax.vmap(
+        lambda direction: jax.jvp(gradient, (at,), (direction,))[1]))
+    curvature = np.zeros(dimension)
+    for begin in range(0, dimension, WHITENING_BLOCK):
+        end = min(begin + WHITENING_BLOCK, dimension)
+        if directions_of is None:
+            columns = np.zeros((dimension, end - begin))
+            columns[np.arange(begin, end), np.arange(end - begin)] = 1.0
+        else:
+            columns = directions_of(begin, end)
+        products = np.asarray(hessian_products(jnp.asarray(columns.T)))
+        curvature[begin:end] = -np.sum(products * columns.T, axis=1)
+    return curvature
+
+
+def bellman_factor_affordable(mdp: TabularMDP, policy: np.ndarray) -> bool:
+    """Whether a sparse LU of ``I - diag(c) P_policy`` is cheap enough for the whitening: its
+    bandwidth after a reverse Cuthill-McKee ordering, times the number of states, is at most
+    ``BELLMAN_FACTOR_MAX_BAND``, a bound on the factor's fill.
+
+    Gridworlds pass (48 x 48: bandwidth about 100); a random MDP with uniform successors does
+    not (its LU fills in almost completely: 24M non-zeros at 10,000 states).
+    """
+    import scipy.sparse.csgraph
+
+    matrix = mdp.policy_matrix(np.asarray(policy)) + scipy.sparse.identity(
+        mdp.num_states, format="csr")
+    order = scipy.sparse.csgraph.reverse_cuthill_mckee(matrix.tocsr(), symmetric_mode=False)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.shape[0])
+    coordinates = matrix.tocoo()
+    bandwidth = int(np.max(np.abs(rank[coordinates.row] - rank[coordinates.col])))
+    return mdp.num_states * (bandwidth + 1) <= BELLMAN_FACTOR_MAX_BAND
 
 
 def _sparse_bellman_whitening(mdp, sparse, reference_policy, smooth_logdensity, map_variable):
@@ -361,17 +422,12 @@ def _sparse_bellman_whitening(mdp, sparse, reference_policy, smooth_logdensity, 
     def bellman(values):  # M0 V, a sparse product
         return values - sparse.continuation * expected_next(sparse, values)[states, pi0]
 
-    gradient = jax.grad(smooth_logdensity)
-    hessian_columns = jax.jit(jax.vmap(
-        lambda direction: jax.jvp(gradient, (map_variable,), (direction,))[1]))
-    curvature = np.zeros(num_states)
-    for begin in range(0, num_states, WHITENING_BLOCK):
-        end = min(begin + WHITENING_BLOCK, num_states)
+    def columns_of_inverse(begin, end):  # [S, end - begin] columns of J = M0^-1
         unit = np.zeros((num_states, end - begin))
         unit[np.arange(begin, end), np.arange(end - begin)] = 1.0
-        columns = host_solve(unit)  # [S, block] columns of J
-        curvature[begin:end] = -np.sum(
-            np.asarray(hessian_columns(jnp.asarray(columns.T))) * columns.T, axis=1)
+        return host_solve(unit)
+
+    curvature = _curvature_diagonal(smooth_logdensity, map_variable, columns_of_inverse)
     curvature = np.maximum(curvature, 1e-9 * curvature.max())
     scale = jnp.asarray(1.0 / np.sqrt(curvature))
     center = bellman(map_variable)
@@ -423,9 +479,11 @@ def _jacobian_surrogate(mdp: TabularMDP, sparse: SparseMDP, model: ModelConfig,
     """
     if not config.is_exact or config.surrogate_temperature is None:
         return None
-    states = np.arange(mdp.num_states)
+    indices, probabilities = mdp.successors
+    stays = indices == np.arange(mdp.num_states)[:, None, None]
     # [S, A]: continuation times the probability of staying
-    self_loop = jnp.asarray(mdp.transitions[states, :, states] * mdp.continuation[:, None])
+    self_loop = jnp.asarray(np.sum(np.where(stays, probabilities, 0.0), axis=-1)
+                            * mdp.continuation[:, None])
     beta = config.surrogate_temperature
 
     def log_det_approximation(weights):

@@ -1,0 +1,191 @@
+"""Tabular ValueWalk beyond the paper's 144 states (issue 11): gridworlds of 576 and 2,304 states
+and a random sparse MDP of 10,000 states, the exact target and the paper's variant, with
+PolicyWalk beside them for the ratio (``make bench`` runs the quick rows only).
+
+Each row runs 4 chains until max R-hat <= 1.01 and min bulk ESS >= 400 on the rewards
+(``--target-ess``), within ``--max-minutes`` of wall time (warmup included); a row stopped by
+the budget is marked NOT CONVERGED and its s / ESS is an upper bound on what the sampler would
+need. Finished rows are kept in ``benchmarks/scaling.json`` (by name) and skipped on the next
+run, so the table is built in pieces; the section "scaling" of RESULTS.md is rewritten after
+every row.
+
+Rows: ``grid24``, ``grid48`` (the paper's gridworld, 50 Boltzmann pairs, alpha 1) and
+``random10000`` (:func:`valuewalk.tabular.random_mdp.random_mdp`, 5 actions, 5 successors, 100
+pairs of one Boltzmann trajectory, alpha 1), each with ``exact``, ``paper`` (soft beta = 10, no
+Jacobian) or ``policywalk``. Before an exact row the script times one sparse factorisation of
+the MAP policy's ``I - gamma P``; above ``--max-factorization-seconds`` the row is recorded as not
+run, with that time.
+
+Usage: python benchmarks/scaling.py [--rows grid24:paper,grid24:exact,...] [--max-minutes 30]
+       [--warmup 1000] [--samples 1000] [--rerun] [--out benchmarks/RESULTS.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+from speed import machine
+
+import valuewalk as vw
+from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
+from valuewalk.core.sections import write_section
+from valuewalk.tabular.policywalk import PolicyWalkConfig
+from valuewalk.tabular.random_mdp import random_mdp
+
+vw.enable_x64()
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DEFAULT_ROWS = ("grid24:paper,grid24:exact,grid24:policywalk,grid48:paper,grid48:exact,"
+                "grid48:policywalk,random10000:paper,random10000:exact")
+VARIANTS = {"exact": dict(policy="hard", jacobian=True),
+            "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False)}
+TARGET_ESS, MAX_RHAT = 400.0, 1.01
+
+
+def problem(name: str):
+    """``(mdp, demonstrations)`` of a row's problem."""
+    if name.startswith("grid"):
+        mdp, reward = vw.gridworld(int(name[4:]))
+        return mdp, vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    mdp, reward = random_mdp(int(name[6:]), seed=0)
+    return mdp, vw.boltzmann_demonstrations(mdp, reward, 100, 1.0, seed=0)
+
+
+def factorization_seconds(mdp, demos) -> float:
+    """Seconds of one sparse LU of ``I - diag(c) P_pi`` (the exact target pays one at every
+    leapfrog point), for a policy that takes the demonstrated action where there is one and a
+    random action elsewhere (the fill-in depends on the successor graph far more than on the
+    policy)."""
+    from valuewalk.tabular.determinant import PolicyRows, sparse_factor
+
+    counts = demos.counts(mdp.num_states, mdp.num_actions, mdp.terminal)
+    policy = np.argmax(counts + 1e-3 * np.random.default_rng(0).random(counts.shape), axis=1)
+    rows = PolicyRows(mdp)
+    sparse_factor(rows, policy.astype(np.int32))  # warm: SciPy's first call loads code
+    start = time.perf_counter()
+    sparse_factor(rows, policy.astype(np.int32))
+    return time.perf_counter() - start
+
+
+def run_row(name: str, args) -> dict:
+    problem_name, method = name.split(":")
+    mdp, demos = problem(problem_name)
+    row = {"row": name, "states": mdp.num_states, "method": method, "pairs": len(demos),
+           "date": time.strftime("%Y-%m-%d")}
+    if method == "exact":
+        seconds = factorization_seconds(mdp, demos)
+        row["factorization_s"] = seconds
+        if seconds > args.max_factorization_seconds:
+            row["not_run"] = (f"one sparse LU of I - gamma P_pi takes {seconds:.1f} s, paid at "
+                              "every leapfrog point")
+            return row
+    chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
+                            seed=0, progress=not args.no_progress, target_ess=TARGET_ESS,
+                            max_rhat=MAX_RHAT, max_minutes=args.max_minutes)
+    model = vw.ModelConfig(rationality=1.0)
+    start = time.perf_counter()
+    if method == "policywalk":
+        from valuewalk.tabular.policywalk import sample_policywalk
+
+        steps = args.samples * args.pw_thin
+        config = PolicyWalkConfig(num_steps=steps, thin=args.pw_thin,
+                                  burn_in=args.warmup * args.pw_thin)
+        data = sample_policywalk(mdp, demos, model, config, chains)
+    else:
+        data = vw.sample_posterior(mdp, demos, model, vw.ValueWalkConfig(**VARIANTS[method]),
+                                   chains)
+    wall = time.perf_counter() - start
+    ess, rhat = min_bulk_ess(data), max_rhat(data)
+    stats = data.sample_stats
+    row.update(wall_s=wall, draws=int(data.posterior.sizes["draw"]), min_ess=ess, rhat=rhat,
+               s_per_ess=wall / ess, converged=bool(ess >= TARGET_ESS and rhat <= MAX_RHAT),
+               leapfrog=float(stats["n_steps"].mean()) if "n_steps" in stats else None,
+               max_minutes=args.max_minutes)
+    return row
+
+
+def markdown(rows: list[dict], header: str) -> str:
+    lines = [header, "",
+             "| states | method | demo pairs | draws / chain | wall s | min bulk ESS | s / ESS "
+             "| × paper variant | leapfrog / draw | max R-hat | converged | notes |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    paper = {row["states"]: row["s_per_ess"] for row in rows
+             if row["method"] == "paper" and "s_per_ess" in row}
+    for row in rows:
+        notes = []
+        if "factorization_s" in row:
+            notes.append(f"one sparse LU {row['factorization_s'] * 1e3:.0f} ms")
+        if "not_run" in row:
+            notes.append(f"not run: {row['not_run']}")
+            lines.append(f"| {row['states']} | {row['method']} | {row['pairs']} | — | — | — | — "
+                         f"| — | — | — | — | {'; '.join(notes)} |")
+            continue
+        if not row["converged"]:
+            notes.append(f"stopped by the {row['max_minutes']:g}-minute budget; s / ESS is an "
+                         "upper bound")
+        ratio = row["s_per_ess"] / paper[row["states"]] if row["states"] in paper else None
+        lines.append(
+            f"| {row['states']} | {row['method']} | {row['pairs']} | {row['draws']} | "
+            f"{row['wall_s']:.0f} | {row['min_ess']:.0f} | {row['s_per_ess']:.3f} | "
+            f"{'—' if ratio is None else format(ratio, '.1f') + 'x'} | "
+            f"{'—' if row['leapfrog'] is None else format(row['leapfrog'], '.0f')} | "
+            f"{row['rhat']:.3f} | {'yes' if row['converged'] else '**NOT CONVERGED**'} | "
+            f"{'; '.join(notes)} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rows", default=DEFAULT_ROWS)
+    parser.add_argument("--warmup", type=int, default=1000)
+    parser.add_argument("--samples", type=int, default=1000)
+    parser.add_argument("--max-minutes", type=float, default=30.0)
+    parser.add_argument("--max-factorization-seconds", type=float, default=1.0)
+    parser.add_argument("--pw-thin", type=int, default=100)
+    parser.add_argument("--rerun", action="store_true", help="rerun rows already recorded")
+    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--record", default=os.path.join(HERE, "scaling.json"))
+    parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
+    args = parser.parse_args(argv)
+    recorded = {}
+    if os.path.exists(args.record):
+        with open(args.record) as handle:
+            recorded = {row["row"]: row for row in json.load(handle)}
+    header = (
+        "## Tabular ValueWalk at scale: 576, 2,304 and 10,000 states "
+        "(`python benchmarks/scaling.py`)\n\n"
+        f"Machine: {machine()}. Rows kept in `benchmarks/scaling.json` (each with its date) and "
+        f"run in pieces by `python benchmarks/scaling.py --rows ROW,... --warmup W --samples N "
+        f"--max-minutes M`. 4 chains, seed 0, alpha 1, state rewards; each row draws past "
+        f"--samples until min bulk ESS >= {TARGET_ESS:.0f} and max R-hat <= {MAX_RHAT} on the "
+        "rewards, or until its wall-time budget (warmup included). Wall seconds include the MAP, "
+        "whitening, compilation, warmup and sampling. × paper variant: s / ESS over the paper "
+        "variant's on the same problem. PolicyWalk keeps every --pw-thin-th step of a grid "
+        "Metropolis chain.")
+    for name in args.rows.split(","):
+        if name in recorded and not args.rerun:
+            continue
+        row = run_row(name, args)
+        recorded[name] = row
+        os.makedirs(os.path.dirname(os.path.abspath(args.record)), exist_ok=True)
+        temporary = f"{args.record}.partial.{os.getpid()}"
+        with open(temporary, "w") as handle:
+            json.dump(list(recorded.values()), handle, indent=1)
+        os.replace(temporary, args.record)
+        table = markdown(sorted(recorded.values(), key=lambda r: (r["states"], r["method"])),
+                         header)
+        print(table.split("\n\n", 2)[-1], flush=True)
+        if args.out:
+            write_section(args.out, "scaling", table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
