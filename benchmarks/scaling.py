@@ -1,6 +1,7 @@
 """Tabular ValueWalk beyond the paper's 144 states (issue 11): gridworlds of 576 and 2,304 states
 and a random sparse MDP of 10,000 states, the exact target and the paper's variant, with
-PolicyWalk beside them for the ratio (``make bench`` runs the quick rows only).
+PolicyWalk beside them for the ratio. Its rows take up to ``--max-minutes`` each, so it is not
+part of ``make bench``: it is run in pieces, as below.
 
 Each row runs 4 chains until max R-hat <= 1.01 and min bulk ESS >= 400 on the rewards
 (``--target-ess``), within ``--max-minutes`` of wall time (warmup included); a row stopped by
