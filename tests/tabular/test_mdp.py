@@ -137,3 +137,20 @@ def test_next_state_draws_follow_the_transitions():
     expected = mdp.transitions[1, 0]
     assert np.all(np.abs(frequencies - expected) <= 4 * np.sqrt(expected * (1 - expected)
                                                                  / draws.size) + 1e-12)
+
+
+@pytest.mark.parametrize("width", [2, 3, 6])
+def test_gridworld_from_successor_lists_is_the_dense_construction_bit_for_bit(width):
+    """The gridworld as the authors' code builds it: a dense array, 0.9 to the intended cell and
+    0.02 to every action's cell, summed in that order."""
+    from valuewalk.tabular.gridworld import _MOVES, _target
+
+    dense = np.zeros((width * width, len(_MOVES), width * width))
+    for row in range(width):
+        for col in range(width):
+            targets = [_target(row, col, move, width, width) for move in _MOVES]
+            for action, target in enumerate(targets):
+                dense[row * width + col, action, target] += 0.9
+                for other in targets:
+                    dense[row * width + col, action, other] += 0.02
+    np.testing.assert_array_equal(vw.gridworld(width)[0].transitions, dense)

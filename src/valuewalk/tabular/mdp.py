@@ -341,8 +341,8 @@ def policy_q_values(mdp: TabularMDP, reward: np.ndarray, policy: np.ndarray) -> 
     Solves ``Q(s,a) = R(s,a) + c(s) sum_s' P(s'|s,a) Q(s', policy(s'))`` with
     ``c = discount * (1 - terminal)``: by a dense solve up to ``DENSE_SOLVE_MAX_STATES`` states,
     by GMRES on the sparse ``I - diag(c) P_policy`` (relative residual ``ITERATIVE_TOLERANCE``)
-    above. (A sparse LU is no option in general: on a random 10,000-state MDP with 5 successors
-    its factor has 24M non-zeros and takes about 50 s.)
+    above. (A sparse LU is no option in general: on a random MDP with uniform successors it
+    fills in; figures in ``benchmarks/RESULTS.md``, section "scaling".)
     """
     reward_sa = state_action_reward(mdp, reward)
     states = np.arange(mdp.num_states)

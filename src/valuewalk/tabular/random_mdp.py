@@ -6,8 +6,9 @@ standard normal. There are no terminal states, so demonstrations are one long Bo
 trajectory from state 0 (see :func:`valuewalk.tabular.gridworld.boltzmann_demonstrations`).
 
 Uniform successors make the graph an expander: a sparse LU of ``I - gamma P_pi`` fills in almost
-completely (24M non-zeros and about 50 s at 10,000 states), so the exact target's determinant is
-out of reach there, while everything that needs only the successor lists stays cheap.
+completely (its cost at 10,000 states is in ``benchmarks/RESULTS.md``, section "scaling"), so the
+exact target's determinant is out of reach there, while everything that needs only the successor
+lists stays cheap.
 """
 
 from __future__ import annotations

@@ -385,8 +385,8 @@ def bellman_factor_affordable(mdp: TabularMDP, policy: np.ndarray) -> bool:
     bandwidth after a reverse Cuthill-McKee ordering, times the number of states, is at most
     ``BELLMAN_FACTOR_MAX_BAND``, a bound on the factor's fill.
 
-    Gridworlds pass (48 x 48: bandwidth about 100); a random MDP with uniform successors does
-    not (its LU fills in almost completely: 24M non-zeros at 10,000 states).
+    A ``w x w`` gridworld passes (its band is about ``w``); a random MDP with uniform
+    successors does not (its LU fills in almost completely).
     """
     import scipy.sparse.csgraph
 
