@@ -13,9 +13,10 @@ every row.
 Rows: ``grid24``, ``grid48`` (the paper's gridworld, 50 Boltzmann pairs, alpha 1) and
 ``random10000`` (:func:`valuewalk.tabular.random_mdp.random_mdp`, 5 actions, 5 successors, 100
 pairs of one Boltzmann trajectory, alpha 1), each with ``exact``, ``paper`` (soft beta = 10, no
-Jacobian) or ``policywalk``. Before an exact row the script times one sparse factorisation of
-the MAP policy's ``I - gamma P``; above ``--max-factorization-seconds`` the row is recorded as not
-run, with that time.
+Jacobian) or ``policywalk``. Before an exact row the script times one evaluation of the log
+determinant the sampler will use (``--determinant auto``: block-tridiagonal on the gridworlds,
+a sparse LU on the random MDP); above ``--max-factorization-seconds`` the row is recorded as
+not run, with that time.
 
 Usage: python benchmarks/scaling.py [--rows grid24:paper,grid24:exact,...] [--max-minutes 30]
        [--warmup 1000] [--samples 1000] [--rerun] [--out benchmarks/RESULTS.md]
@@ -24,7 +25,6 @@ Usage: python benchmarks/scaling.py [--rows grid24:paper,grid24:exact,...] [--ma
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -32,6 +32,7 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
+from records import load_records, save_records
 from speed import machine
 
 import valuewalk as vw
@@ -59,33 +60,53 @@ def problem(name: str):
     return mdp, vw.boltzmann_demonstrations(mdp, reward, 100, 1.0, seed=0)
 
 
-def factorization_seconds(mdp, demos) -> float:
-    """Seconds of one sparse LU of ``I - diag(c) P_pi`` (the exact target pays one at every
-    leapfrog point), for a policy that takes the demonstrated action where there is one and a
-    random action elsewhere (the fill-in depends on the successor graph far more than on the
-    policy)."""
+def determinant_seconds(mdp, demos) -> tuple[str, float]:
+    """``(determinant, seconds)``: the log determinant ``--determinant auto`` takes for this MDP
+    (with the block size for ``banded``) and the seconds of one evaluation of it (the exact
+    target pays one at every leapfrog point), for a policy that takes the demonstrated action
+    where there is one and a random action elsewhere (the cost depends on the successor graph
+    far more than on the policy)."""
+    import jax
+    import jax.numpy as jnp
+
+    from valuewalk.tabular.bellman import SparseMDP, log_abs_det_jacobian
     from valuewalk.tabular.determinant import PolicyRows, sparse_factor
 
     counts = demos.counts(mdp.num_states, mdp.num_actions, mdp.terminal)
     policy = np.argmax(counts + 1e-3 * np.random.default_rng(0).random(counts.shape), axis=1)
-    rows = PolicyRows(mdp)
-    sparse_factor(rows, policy.astype(np.int32))  # warm: SciPy's first call loads code
+    indices, probabilities = mdp.successors
+    determinant, layout = vw.ValueWalkConfig().determinant_layout(indices, probabilities > 0)
+    if determinant == "sparse":
+        rows = PolicyRows(mdp)
+
+        def evaluate():
+            return sparse_factor(rows, policy.astype(np.int32))[1]
+    else:
+        weights = jax.nn.one_hot(jnp.asarray(policy), mdp.num_actions, dtype=jnp.float64)
+        compiled = jax.jit(lambda w: log_abs_det_jacobian(SparseMDP.from_mdp(mdp), w, layout))
+
+        def evaluate():
+            return compiled(weights).block_until_ready()
+    evaluate()  # warm: compilation, SciPy's first call
     start = time.perf_counter()
-    sparse_factor(rows, policy.astype(np.int32))
-    return time.perf_counter() - start
+    evaluate()
+    name = f"banded, block {layout.block_size}" if layout is not None else determinant
+    return name, time.perf_counter() - start
 
 
 def run_row(name: str, args) -> dict:
     problem_name, method = name.split(":")
     mdp, demos = problem(problem_name)
     row = {"row": name, "states": mdp.num_states, "method": method, "pairs": len(demos),
-           "date": time.strftime("%Y-%m-%d")}
+           "date": time.strftime("%Y-%m-%d"), "warmup": args.warmup, "samples": args.samples}
+    if method == "policywalk":
+        row["pw_thin"] = args.pw_thin
     if method == "exact":
-        seconds = factorization_seconds(mdp, demos)
-        row["factorization_s"] = seconds
+        determinant, seconds = determinant_seconds(mdp, demos)
+        row["determinant"], row["factorization_s"] = determinant, seconds
         if seconds > args.max_factorization_seconds:
-            row["not_run"] = (f"one sparse LU of I - gamma P_pi takes {seconds:.1f} s, paid at "
-                              "every leapfrog point")
+            row["not_run"] = (f"one log determinant ({determinant}) of I - gamma P_pi takes "
+                              f"{seconds:.1f} s, paid at every leapfrog point")
             return row
     chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
                             seed=0, progress=not args.no_progress, target_ess=TARGET_ESS,
@@ -122,12 +143,18 @@ def markdown(rows: list[dict], header: str) -> str:
     for row in rows:
         notes = []
         if "factorization_s" in row:
-            notes.append(f"one sparse LU {row['factorization_s'] * 1e3:.0f} ms")
+            notes.append(f"one log determinant ({row.get('determinant', 'sparse')}) "
+                         f"{row['factorization_s'] * 1e3:.1f} ms")
         if "not_run" in row:
             notes.append(f"not run: {row['not_run']}")
             lines.append(f"| {row['states']} | {row['method']} | {row['pairs']} | — | — | — | — "
                          f"| — | — | — | — | {'; '.join(notes)} |")
             continue
+        if "warmup" in row:
+            thin = row.get("pw_thin")
+            notes.append(f"--warmup {row['warmup']} --samples {row['samples']}"
+                         + (f" --pw-thin {thin} (steps: {row['warmup'] * thin} burn-in, "
+                            f"{thin} per draw)" if thin else ""))
         if not row["converged"]:
             notes.append(f"stopped by the {row['max_minutes']:g}-minute budget; s / ESS is an "
                          "upper bound")
@@ -155,10 +182,7 @@ def main(argv=None) -> int:
     parser.add_argument("--record", default=os.path.join(HERE, "scaling.json"))
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
     args = parser.parse_args(argv)
-    recorded = {}
-    if os.path.exists(args.record):
-        with open(args.record) as handle:
-            recorded = {row["row"]: row for row in json.load(handle)}
+    recorded = load_records(args.record, "row")
     header = (
         "## Tabular ValueWalk at scale: 576, 2,304 and 10,000 states "
         "(`python benchmarks/scaling.py`)\n\n"
@@ -175,11 +199,7 @@ def main(argv=None) -> int:
             continue
         row = run_row(name, args)
         recorded[name] = row
-        os.makedirs(os.path.dirname(os.path.abspath(args.record)), exist_ok=True)
-        temporary = f"{args.record}.partial.{os.getpid()}"
-        with open(temporary, "w") as handle:
-            json.dump(list(recorded.values()), handle, indent=1)
-        os.replace(temporary, args.record)
+        save_records(args.record, recorded)
         table = markdown(sorted(recorded.values(), key=lambda r: (r["states"], r["method"])),
                          header)
         print(table.split("\n\n", 2)[-1], flush=True)

@@ -22,6 +22,15 @@ def moments_gap(data, mean, sd, reference_mcse_mean=0.0, reference_mcse_sd=0.0):
     return float(max(gap_mean.max(), gap_sd.max()))
 
 
+def gaussian_gap(draws, scales):
+    """Largest |difference| / MCSE of the means (from 0) and sds (from ``scales``) of draws
+    ``[C, N, D]`` of a centred Gaussian."""
+    data = az.convert_to_dataset({"x": draws})
+    mean_gap = np.abs(draws.mean((0, 1))) / az.mcse(data, method="mean")["x"].values
+    sd_gap = np.abs(draws.std((0, 1)) - scales) / az.mcse(data, method="sd")["x"].values
+    return float(max(mean_gap.max(), sd_gap.max()))
+
+
 def rwm_reference(mdp, counts, reward_shape, seed):
     draws = random_walk_metropolis(mdp.transitions, mdp.discount, mdp.terminal, counts, 1.0,
                                    PRIOR_STD, reward_shape, seed=seed)

@@ -1,9 +1,9 @@
 """The MAMS kernel (BlackJAX's adjusted MCLMC) through the driver, on a known Gaussian."""
 
-import arviz as az
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from problems import gaussian_gap
 
 from valuewalk.core.driver import ChainConfig, run_chains
 from valuewalk.core.errors import InputError
@@ -11,13 +11,6 @@ from valuewalk.core.kernels import build_kernel
 from valuewalk.core.kernels.mams import MAMSConfig
 
 SCALES = np.linspace(0.5, 5.0, 8)
-
-
-def _gap(draws, scales):
-    data = az.convert_to_dataset({"x": draws})
-    mean_gap = np.abs(draws.mean((0, 1))) / az.mcse(data, method="mean")["x"].values
-    sd_gap = np.abs(draws.std((0, 1)) - scales) / az.mcse(data, method="sd")["x"].values
-    return float(max(mean_gap.max(), sd_gap.max()))
 
 
 def _kernel():
@@ -32,8 +25,8 @@ def test_mams_samples_an_anisotropic_gaussian():
                          progress=False)
     run = run_chains(_kernel(), np.full((4, 8), 0.1), chains)
     draws = run.draws["position"]
-    assert _gap(draws, SCALES) < 4
-    assert _gap(draws, SCALES * 1.3) > 8  # negative control
+    assert gaussian_gap(draws, SCALES) < 4
+    assert gaussian_gap(draws, SCALES * 1.3) > 8  # negative control
     assert 0.6 < float(run.draws["acceptance_rate"].mean()) <= 1
 
 

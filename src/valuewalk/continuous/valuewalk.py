@@ -51,6 +51,7 @@ from valuewalk.core.driver import ChainConfig, run_chains
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import build_kernel
 from valuewalk.core.kernels.mams import MAMSConfig
+from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
 from valuewalk.core.results import convergence_attrs, inference_data, sample_stats_of
@@ -377,14 +378,16 @@ class ContinuousRun:
 
 def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
                       chains: ChainConfig = ChainConfig(),
-                      sampler: NUTSConfig | MAMSConfig = NUTSConfig(),
+                      sampler: NUTSConfig | MAMSConfig | MCLMCConfig = NUTSConfig(),
                       checkpoint_path: str | os.PathLike | None = None,
                       extra_attrs: dict | None = None,
                       successors: SuccessorSet | None = None,
                       stored_reward_points: int = MAX_STORED_REWARD_POINTS,
                       ) -> tuple[az.InferenceData, ContinuousRun]:
     """Draws of the Q-network weights by NUTS, or MAMS when ``sampler`` is a
-    :class:`~valuewalk.core.kernels.mams.MAMSConfig`.
+    :class:`~valuewalk.core.kernels.mams.MAMSConfig`, or unadjusted MCLMC (biased, see
+    :mod:`valuewalk.core.kernels.mclmc`) when it is a
+    :class:`~valuewalk.core.kernels.mclmc.MCLMCConfig`.
 
     Returns an InferenceData whose ``posterior`` holds ``theta [chain, draw, weight]`` and
     ``reward [chain, draw, point]`` at up to ``stored_reward_points`` evaluation points
@@ -406,7 +409,8 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
     points = np.unique(np.linspace(0, count - 1, min(stored_reward_points, count))
                        .astype(int))
     reward_fn = jax.jit(jax.vmap(jax.vmap(lambda flat: target.reward_fn(flat)[points])))
-    kernel_name = "mams" if isinstance(sampler, MAMSConfig) else "nuts"
+    kernel_name = ("mams" if isinstance(sampler, MAMSConfig) else
+                   "mclmc" if isinstance(sampler, MCLMCConfig) else "nuts")
     run = run_chains(build_kernel(kernel_name, target.logdensity_fn, sampler), initial, chains,
                      checkpoint_path=checkpoint_path, fingerprint=fingerprint,
                      monitor=lambda draws: np.asarray(reward_fn(jnp.asarray(draws["position"]))))

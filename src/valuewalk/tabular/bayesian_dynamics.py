@@ -108,6 +108,7 @@ def build_joint_target(mdp: TabularMDP | MDPStructure, demos: Demonstrations,
     size = int(np.prod(shape))
     reference_weights = jax.nn.one_hot(jnp.asarray(values.reference_policy),
                                        structure.num_actions)
+    _, determinant_layout = config.determinant_layout(layout.successor_indices, layout.valid)
 
     def pieces(z):
         variable = values.chain_variable_fn(z[:size].reshape(shape))
@@ -125,14 +126,14 @@ def build_joint_target(mdp: TabularMDP | MDPStructure, demos: Demonstrations,
         _, _, sparse, _, weights, smooth = pieces(z)
         if not config.jacobian:
             return smooth
-        return smooth + log_abs_det_jacobian(sparse, weights)
+        return smooth + log_abs_det_jacobian(sparse, weights, determinant_layout)
 
     def guide_logdensity_fn(z):
         _, _, sparse, _, weights, smooth = pieces(z)
         if not config.jacobian:
             return smooth
         fixed = reference_weights if temperature is None else weights
-        return smooth + log_abs_det_jacobian(sparse, fixed)
+        return smooth + log_abs_det_jacobian(sparse, fixed, determinant_layout)
 
     center = np.concatenate([np.asarray(values.position_fn(values.map_variable)).ravel(),
                              np.zeros(layout.num_free)])

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from valuewalk.tabular.banded import BlockLayout, block_log_abs_det
 from valuewalk.tabular.mdp import TabularMDP
 
 
@@ -141,13 +142,18 @@ def policy_transition_matrix(model: SparseMDP, weights: jax.Array) -> jax.Array:
     ].add(mass.ravel())
 
 
-def log_abs_det_jacobian(model: SparseMDP, weights: jax.Array) -> jax.Array:
+def log_abs_det_jacobian(model: SparseMDP, weights: jax.Array,
+                         layout: BlockLayout | None = None) -> jax.Array:
     """``log |det(I - diag(c) P_pi)|``, the log Jacobian of the inverse map for policy ``weights``.
 
     For the state-action chain the ``SA x SA`` Jacobian ``I - diag(c) P E_pi`` has the same
     determinant by Sylvester's identity ``det(I - U W) = det(I - W U)``, so one ``S x S``
-    determinant serves both reward types.
+    determinant serves both reward types. With a ``layout`` (:mod:`valuewalk.tabular.banded`)
+    it is computed by block-tridiagonal elimination, else by a dense LU; the value is the same.
     """
+    if layout is not None:
+        return block_log_abs_det(layout, model.successor_probabilities, model.continuation,
+                                 weights)
     matrix = jnp.eye(model.num_states) - policy_transition_matrix(model, weights)
     return jnp.linalg.slogdet(matrix)[1]
 

@@ -17,7 +17,8 @@ greedy policy ``pi [S]`` alone. That allows two things a dense ``slogdet`` in JA
 The densities stay pure functions of the position: the kept factors change the cost, never a
 value. Below a few hundred states a dense LU in JAX is cheaper than SuperLU's fixed overhead.
 
-The sampler uses it above 300 states (``determinant="auto"``, the default). With factors
+The sampler uses it above 300 states where the MDP's band is too wide for the block-tridiagonal
+elimination of :mod:`valuewalk.tabular.banded` (``determinant="auto"``, the default). With factors
 kept between calls (``references_per_slot > 0``), the process's memory grew by about 1 MB per
 factorisation inside a sampling run (576 and 2,304 states; several GB within minutes), although
 the same calls outside the sampler do not grow it; without kept factors it stayed flat. The
@@ -40,7 +41,7 @@ import scipy.sparse.linalg
 
 from valuewalk.tabular.mdp import TabularMDP
 
-DETERMINANTS = ("auto", "dense", "sparse")
+DETERMINANTS = ("auto", "dense", "banded", "sparse")
 MAX_UPDATE_RANK = 16
 REFERENCES_PER_SLOT = 0  # kept factors leak memory inside the sampler (module docstring)
 

@@ -41,6 +41,7 @@ import scipy.optimize
 
 from valuewalk.core.errors import InputError
 from valuewalk.core.options import option
+from valuewalk.tabular.banded import BlockLayout, block_layout
 from valuewalk.tabular.bellman import (
     SparseMDP,
     expected_next,
@@ -58,7 +59,9 @@ from valuewalk.tabular.model import ModelConfig, boltzmann_log_likelihood_fn, lo
 from valuewalk.tabular.priors import RewardLogPrior
 
 POLICIES = ("hard", "soft")
-DENSE_DETERMINANT_MAX_STATES = 300  # dense LU 0.27x of sparse at 144 states, 3.1x at 576
+DENSE_DETERMINANT_MAX_STATES = 300  # dense LU vs host sparse LU (RESULTS.md, "determinant")
+BANDED_MIN_STATES = 100  # blocks vs dense LU (RESULTS.md, "determinant")
+BANDED_MAX_BLOCK_FRACTION = 0.25  # block size / states beyond which blocks lose to a dense LU
 PRECONDITIONERS = ("laplace", "policy")
 CORRECTIONS = ("trajectory", "draw")
 
@@ -94,12 +97,12 @@ class ValueWalkConfig:
         trajectory by the exact density; ``draw`` runs NUTS on the smooth guide and accepts
         each draw by a Metropolis step on the remainder (one determinant per draw, but the
         acceptance falls as the state space grows).
-    determinant : how the hard policy's piecewise-constant log determinant is computed (see
-        :mod:`valuewalk.tabular.determinant`): ``dense`` (``slogdet`` in JAX), ``sparse``
-        (SuperLU on the host at every leapfrog point), or ``auto`` (the default: dense up to
-        ``DENSE_DETERMINANT_MAX_STATES`` states, sparse above, where it is the faster; figures
-        in ``benchmarks/RESULTS.md``, section "determinant"). The value is the same either way;
-        the soft policy's differentiated term is always dense.
+    determinant : how ``log|det(I - diag(c) P_pi)|`` is computed: ``dense`` (``slogdet`` in
+        JAX), ``banded`` (block-tridiagonal elimination in JAX after a bandwidth-reducing
+        ordering, :mod:`valuewalk.tabular.banded`), ``sparse`` (SuperLU on the host,
+        :mod:`valuewalk.tabular.determinant`; hard policy only), or ``auto`` (the default,
+        :meth:`determinant_for`). The value is the same either way (to rounding). The soft
+        policy's differentiated term uses ``banded`` where chosen, else ``dense``.
     """
 
     policy: Literal["hard", "soft"] = option(
@@ -118,8 +121,11 @@ class ValueWalkConfig:
         "trajectory", "exact target: weight every trajectory point by the exact density, or "
         "Metropolis-correct each draw", choices=CORRECTIONS)
     determinant: str = option(
-        "auto", "log determinant of the hard policy: dense LU in JAX, sparse LU on the host, or "
-        f"auto (sparse above {DENSE_DETERMINANT_MAX_STATES} states)", choices=DETERMINANTS)
+        "auto", "log determinant of the policy: dense LU in JAX, block-tridiagonal in JAX, "
+        "sparse LU on the host (hard policy), or auto (banded where the MDP's bandwidth is "
+        "small, else "
+        f"dense up to {DENSE_DETERMINANT_MAX_STATES} states and sparse above)",
+        choices=DETERMINANTS)
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
@@ -137,11 +143,32 @@ class ValueWalkConfig:
                 f"policy temperature must be positive and finite, got {self.policy_temperature}"
             )
 
-    def determinant_for(self, num_states: int) -> str:
-        """``dense`` or ``sparse``: the determinant used at ``num_states`` states."""
+    def determinant_for(self, num_states: int, block_size: int | None = None) -> str:
+        """``dense``, ``banded`` or ``sparse``: the determinant used at ``num_states`` states
+        whose union pattern has ``block_size`` (:class:`~valuewalk.tabular.banded.BlockLayout`;
+        None: not known). ``auto`` takes ``banded`` from ``BANDED_MIN_STATES`` states on where
+        the block size is at most ``BANDED_MAX_BLOCK_FRACTION`` of the states, else ``dense``
+        up to ``DENSE_DETERMINANT_MAX_STATES`` states and ``sparse`` above (the crossovers
+        measured in ``benchmarks/RESULTS.md``, section "determinant")."""
         if self.determinant != "auto":
             return self.determinant
+        if (block_size is not None and num_states >= BANDED_MIN_STATES
+                and block_size <= BANDED_MAX_BLOCK_FRACTION * num_states):
+            return "banded"
         return "dense" if num_states <= DENSE_DETERMINANT_MAX_STATES else "sparse"
+
+    def determinant_layout(self, successor_indices: np.ndarray,
+                           present: np.ndarray) -> tuple[str, BlockLayout | None]:
+        """``(determinant, layout)`` for successor lists ``int [S, A, K]`` whose slots
+        ``present`` (bool [S, A, K]) carry probability: the :meth:`determinant_for` choice
+        and, for ``banded``, its block layout (None otherwise). Where the determinant must be
+        differentiable (soft policy, Bayesian dynamics) ``sparse`` means the dense LU."""
+        layout = None
+        if self.jacobian and self.determinant in ("auto", "banded"):
+            layout = block_layout(successor_indices, present)
+        determinant = self.determinant_for(np.shape(successor_indices)[0],
+                                           None if layout is None else layout.block_size)
+        return determinant, layout if determinant == "banded" else None
 
     @property
     def temperature(self) -> float | None:
@@ -223,7 +250,9 @@ def build_target(
             return reward_from_transition_values(sparse, transition_values, entries, temperature)
 
     surrogate = _jacobian_surrogate(mdp, sparse, model, config)
-    if config.is_exact and config.determinant_for(mdp.num_states) == "sparse":
+    indices, probabilities = mdp.successors
+    determinant, layout = config.determinant_layout(indices, probabilities > 0)
+    if config.is_exact and determinant == "sparse":
         policy_log_det = policy_log_abs_det_fn(mdp)
 
         def hard_log_det(weights):
@@ -231,7 +260,7 @@ def build_target(
     else:
 
         def hard_log_det(weights):
-            return log_abs_det_jacobian(sparse, weights)
+            return log_abs_det_jacobian(sparse, weights, layout)
 
     def guide_and_correction(variable):
         """(smooth density NUTS integrates, piecewise-constant remainder of the target)."""
@@ -239,7 +268,7 @@ def build_target(
         guide = prior(reward) + log_likelihood(q_values)
         correction = jnp.zeros(())
         if config.jacobian and temperature is not None:
-            guide = guide + log_abs_det_jacobian(sparse, weights)  # smooth: differentiated
+            guide = guide + log_abs_det_jacobian(sparse, weights, layout)  # differentiated
         elif config.jacobian:
             correction = hard_log_det(weights)  # piecewise constant in V
             if surrogate is not None:

@@ -23,6 +23,7 @@ from typing import Any, NamedTuple
 KERNELS = {
     "nuts": ("valuewalk.core.kernels.nuts", "NUTSConfig"),
     "mams": ("valuewalk.core.kernels.mams", "MAMSConfig"),
+    "mclmc": ("valuewalk.core.kernels.mclmc", "MCLMCConfig"),  # unadjusted: biased (see module)
 }
 
 

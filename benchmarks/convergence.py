@@ -1,0 +1,114 @@
+"""Does the exact default converge on every seed? (issue 11, item 1)
+
+For each gridworld size and seed: demonstrations from the paper's collector (whole Boltzmann
+episodes from the start state, ``--pairs`` pairs at most, alpha 1, demonstration seed = the
+seed) and the exact default sampler (hard policy, Jacobian, ``--determinant auto``) at the
+fixed budget of 4 chains x (``--warmup`` + ``--samples``), sampler seed = the seed. A run has
+converged when its max rank-normalised split R-hat is at most 1.01 and its min bulk ESS at least
+400 on the rewards.
+
+Rows are kept in ``benchmarks/convergence.json`` (by size and seed) and skipped on the next run,
+so the table is built in pieces (``--rerun`` repeats them); section "convergence" of RESULTS.md
+is rewritten after every row.
+
+Usage: python benchmarks/convergence.py [--sizes 3,6,12] [--seeds 0,1,2,3] [--pairs 142]
+       [--warmup 1000] [--samples 1000] [--out benchmarks/RESULTS.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from records import load_records, save_records
+from speed import machine
+
+import valuewalk as vw
+from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
+from valuewalk.core.sections import write_section
+
+vw.enable_x64()
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+TARGET_ESS, MAX_RHAT = 400.0, 1.01
+
+
+def run_row(size: int, seed: int, args) -> dict:
+    mdp, reward = vw.gridworld(size)
+    demos = vw.boltzmann_demonstrations(mdp, reward, args.pairs, 1.0, seed=seed)
+    chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
+                            seed=seed, progress=False)
+    start = time.perf_counter()
+    data = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0), chains=chains)
+    wall = time.perf_counter() - start
+    ess, rhat = min_bulk_ess(data), max_rhat(data)
+    return {"key": f"{size}:{seed}", "states": size * size, "seed": seed, "pairs": len(demos),
+            "warmup": args.warmup, "samples": args.samples, "wall_s": wall, "min_ess": ess,
+            "rhat": rhat, "converged": bool(ess >= TARGET_ESS and rhat <= MAX_RHAT),
+            "leapfrog": float(data.sample_stats["n_steps"].mean()),
+            "divergences": int(data.sample_stats["diverging"].sum()),
+            "date": time.strftime("%Y-%m-%d")}
+
+
+def markdown(rows: list[dict], header: str) -> str:
+    lines = [header, "",
+             "| states | seed | demo pairs | warmup + draws | wall s | min bulk ESS | max R-hat "
+             "| leapfrog / draw | divergences | converged |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        lines.append(
+            f"| {row['states']} | {row['seed']} | {row['pairs']} | {row['warmup']} + "
+            f"{row['samples']} | {row['wall_s']:.0f} | {row['min_ess']:.0f} | {row['rhat']:.3f} "
+            f"| {row['leapfrog']:.0f} | {row['divergences']} | "
+            f"{'yes' if row['converged'] else '**NOT CONVERGED**'} |")
+    by_size: dict[int, list[bool]] = {}
+    for row in rows:
+        by_size.setdefault(row["states"], []).append(row["converged"])
+    lines += ["", "Converged runs per size: " + "; ".join(
+        f"{states} states: {sum(flags)} of {len(flags)}" for states, flags in by_size.items())
+        + "."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="3,6,12")
+    parser.add_argument("--seeds", default="0,1,2,3")
+    parser.add_argument("--pairs", type=int, default=142)
+    parser.add_argument("--warmup", type=int, default=1000)
+    parser.add_argument("--samples", type=int, default=1000)
+    parser.add_argument("--rerun", action="store_true", help="rerun rows already recorded")
+    parser.add_argument("--record", default=os.path.join(HERE, "convergence.json"))
+    parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
+    args = parser.parse_args(argv)
+    recorded = load_records(args.record, "key")
+    header = (
+        "## Exact target on every seed (`python benchmarks/convergence.py`)\n\n"
+        f"Machine: {machine()}. Rows kept in `benchmarks/convergence.json` (each with its "
+        "date), run in pieces by `python benchmarks/convergence.py --sizes W,... --seeds "
+        "S,...`. Gridworld, demonstrations from the paper's collector (whole Boltzmann "
+        "episodes, alpha 1, up to --pairs pairs; demonstration seed = sampler seed = the "
+        "row's seed), the exact default (`--determinant auto`), 4 chains at a fixed budget. "
+        f"Converged: max R-hat <= {MAX_RHAT} and min bulk ESS >= {TARGET_ESS:.0f} on the "
+        "rewards.")
+    for size in (int(s) for s in args.sizes.split(",")):
+        for seed in (int(s) for s in args.seeds.split(",")):
+            key = f"{size}:{seed}"
+            if key in recorded and not args.rerun:
+                continue
+            recorded[key] = run_row(size, seed, args)
+            save_records(args.record, recorded)
+            table = markdown(sorted(recorded.values(), key=lambda r: (r["states"], r["seed"])),
+                             header)
+            print(table.split("\n\n", 2)[-1], flush=True)
+            if args.out:
+                write_section(args.out, "convergence", table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

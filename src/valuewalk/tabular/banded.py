@@ -1,0 +1,120 @@
+"""``log|det(I - diag(c) P_pi)|`` by block-tridiagonal elimination, in JAX.
+
+Every policy's ``I - diag(c) P_pi`` has its non-zeros inside the *union pattern*: the diagonal
+and every ``(s, s')`` with ``s'`` a successor slot of some ``(s, a)``. Ordered so that the
+pattern has a small bandwidth ``b`` (reverse Cuthill-McKee, or the given order when that is
+narrower), the matrix cut into ``b x b`` blocks is block tridiagonal, and
+
+    log|det M| = sum_i log|det S_i|,   S_1 = M_11,   S_i = M_ii - M_i,i-1 S_i-1^-1 M_i-1,i
+
+costs ``n_blocks`` small LUs, ``S b^2`` operations against ``S^3 / 3`` for a dense LU (a
+``w x w`` gridworld has ``b = w``). No pivoting across blocks is needed: ``M`` is strictly
+row diagonally dominant (``sum_s' c(s) P_pi(s, s') = c(s) < 1``), and so is every Schur
+complement, so every ``S_i`` is non-singular (within a block, the LU pivots).
+
+The function is an ordinary differentiable JAX function of the probabilities and the policy
+weights (soft policies, Bayesian dynamics), vmaps over chains and needs no host call.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+
+
+class BlockLayout(NamedTuple):
+    """Where each entry of ``I - diag(c) P_pi`` sits in the block-tridiagonal array
+    ``[num_blocks, 3, block_size, block_size]`` (index 0: the block left of the diagonal,
+    1: the diagonal block, 2: the block right of it), as flat indices.
+
+    Attributes
+    ----------
+    slot_positions : int [S, A, K], the flat position of successor slot ``(s, a, k)``; absent
+        slots (padding) point one past the array's end, a position that is dropped.
+    diagonal_positions : int [num_blocks * block_size], the diagonal of the padded matrix
+        (padding rows beyond ``S`` are the identity).
+    order : int [S], the states in elimination order.
+    """
+
+    slot_positions: np.ndarray
+    diagonal_positions: np.ndarray
+    order: np.ndarray
+    block_size: int
+    num_blocks: int
+
+    @property
+    def num_states(self) -> int:
+        return int(self.order.shape[0])
+
+
+def _bandwidth(pattern: scipy.sparse.coo_matrix, rank: np.ndarray) -> int:
+    return int(np.max(np.abs(rank[pattern.row] - rank[pattern.col]), initial=0))
+
+
+def block_layout(successor_indices: np.ndarray, present: np.ndarray,
+                 block_size: int | None = None) -> BlockLayout:
+    """The block-tridiagonal layout for successor lists ``int [S, A, K]`` whose slots
+    ``present`` (bool [S, A, K]) may carry probability (see the module docstring); the others
+    must have probability zero. The block size is the union pattern's bandwidth in the better
+    of the given order and reverse Cuthill-McKee (at least 1)."""
+    indices = np.asarray(successor_indices)
+    present = np.asarray(present, dtype=bool)
+    num_states = indices.shape[0]
+    rows = np.broadcast_to(np.arange(num_states)[:, None, None], indices.shape)
+    pattern = scipy.sparse.coo_matrix(
+        (np.ones(int(present.sum()) + num_states),
+         (np.concatenate([rows[present], np.arange(num_states)]),
+          np.concatenate([indices[present], np.arange(num_states)]))),
+        shape=(num_states, num_states)).tocsr()
+    pattern = (pattern + pattern.T).tocoo()
+    natural = np.arange(num_states)
+    order = scipy.sparse.csgraph.reverse_cuthill_mckee(pattern.tocsr(), symmetric_mode=True)
+    rank = np.empty(num_states, dtype=np.int64)
+    rank[order] = natural
+    if _bandwidth(pattern, rank) >= _bandwidth(pattern, natural):
+        order, rank = natural, natural.copy()
+    block = max(_bandwidth(pattern, rank), 1, block_size or 0)
+    num_blocks = -(-num_states // block)
+
+    def position(row_rank, column_rank):
+        block_row = row_rank // block
+        offset = column_rank // block - block_row + 1  # 0, 1 or 2 within the bandwidth
+        return ((block_row * 3 + offset) * block + row_rank % block) * block + column_rank % block
+
+    slot_positions = position(np.broadcast_to(rank[:, None, None], indices.shape), rank[indices])
+    slot_positions = np.where(present, slot_positions, num_blocks * 3 * block * block)
+    padded = np.arange(num_blocks * block)
+    return BlockLayout(slot_positions.astype(np.int64), position(padded, padded).astype(np.int64),
+                       order.astype(np.int64), block, num_blocks)
+
+
+def block_log_abs_det(layout: BlockLayout, successor_probabilities: jax.Array,
+                      continuation: jax.Array, weights: jax.Array) -> jax.Array:
+    """``log|det(I - diag(c) P_pi)|`` for ``P [S, A, K]`` on the layout's successor slots,
+    ``continuation`` c [S] and policy ``weights [S, A]``; float scalar, differentiable."""
+    size, count = layout.block_size, layout.num_blocks
+    mass = continuation[:, None, None] * weights[:, :, None] * successor_probabilities
+    flat = jnp.zeros(count * 3 * size * size + 1, mass.dtype)  # the last entry takes padding
+    flat = flat.at[layout.diagonal_positions].add(1.0)
+    flat = flat.at[layout.slot_positions.ravel()].add(-mass.ravel())
+    blocks = flat[:-1].reshape(count, 3, size, size)
+
+    def eliminate(carry, block_row):
+        previous_factor, previous_pivots, previous_upper = carry
+        lower, diagonal, upper = block_row[0], block_row[1], block_row[2]
+        coupling = jax.scipy.linalg.lu_solve((previous_factor, previous_pivots), previous_upper)
+        schur = diagonal - lower @ coupling
+        factor, pivots = jax.scipy.linalg.lu_factor(schur)
+        log_det = jnp.sum(jnp.log(jnp.abs(jnp.diagonal(factor))))
+        return (factor, pivots, upper), log_det
+
+    start = (jnp.eye(size, dtype=mass.dtype), jnp.arange(size, dtype=jnp.int32),
+             jnp.zeros((size, size), mass.dtype))
+    _, log_dets = jax.lax.scan(eliminate, start, blocks)
+    return jnp.sum(log_dets)
+

@@ -1,0 +1,69 @@
+"""Unadjusted MCLMC (BlackJAX) through the driver, on a known Gaussian: small bias, and a
+large energy error that must show up as bias (the negative control)."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from problems import gaussian_gap
+
+from valuewalk.core.driver import ChainConfig, run_chains
+from valuewalk.core.errors import InputError
+from valuewalk.core.kernels import build_kernel
+from valuewalk.core.kernels.mclmc import MCLMCConfig, MCLMCParameters
+
+SCALES = np.linspace(0.5, 5.0, 8)
+
+
+def logdensity(x):
+    return -0.5 * jnp.sum((x / SCALES) ** 2)
+
+
+def test_mclmc_samples_an_anisotropic_gaussian_with_small_bias():
+    chains = ChainConfig(num_chains=4, num_warmup=100, num_samples=600, seed=1, progress=False)
+    run = run_chains(build_kernel("mclmc", logdensity, MCLMCConfig()), np.full((4, 8), 0.1),
+                     chains)
+    assert gaussian_gap(run.draws["position"], SCALES) < 4
+    assert gaussian_gap(run.draws["position"], SCALES * 1.3) > 8  # the test can tell scales apart
+    assert set(run.draws) >= {"n_steps", "energy_variance", "diverging", "lp", "step_size"}
+    # the tuner reached about the energy error it aims at
+    assert 1e-5 < float(np.median(run.draws["energy_variance"])) < 5e-3
+
+
+def test_a_step_far_too_large_is_biased():
+    """Negative control: without the Metropolis correction a large step changes the law."""
+    import jax
+
+    kernel = build_kernel("mclmc", logdensity, MCLMCConfig())
+    # energy error variance about 0.2 per dimension, 400x what the tuner aims at
+    parameters = MCLMCParameters(jnp.asarray(4.0), jnp.asarray(8.0), jnp.ones(8))
+
+    def chain(key):
+        def one(state, step_key):
+            state, _ = kernel.step(step_key, state, parameters)
+            return state, kernel.position(state)
+
+        return jax.lax.scan(one, kernel.init(jnp.full(8, 0.1)), jax.random.split(key, 1500))[1]
+
+    draws = np.asarray(jax.jit(jax.vmap(chain))(jax.random.split(jax.random.key(2), 4)))
+    assert gaussian_gap(draws[:, 100:], SCALES) > 8
+
+
+def test_mclmc_resumes_bit_identically(tmp_path):
+    kernel = build_kernel("mclmc", logdensity, MCLMCConfig(tuning_steps_per_warmup=4))
+    path = tmp_path / "mclmc.ckpt.npz"
+    short = ChainConfig(num_chains=2, num_warmup=20, num_samples=60, seed=2, progress=False)
+    straight = run_chains(kernel, np.full((2, 8), 0.1), short)
+    run_chains(kernel, np.full((2, 8), 0.1), ChainConfig(num_chains=2, num_warmup=20,
+                                                          num_samples=30, seed=2,
+                                                          progress=False),
+               checkpoint_path=path, fingerprint="g")
+    resumed = run_chains(kernel, np.full((2, 8), 0.1), short, checkpoint_path=path,
+                         fingerprint="g")
+    np.testing.assert_array_equal(straight.draws["position"], resumed.draws["position"])
+
+
+@pytest.mark.parametrize("settings", [{"desired_energy_variance": 0.0},
+                                      {"tuning_steps_per_warmup": 0}])
+def test_mclmc_refuses_bad_settings(settings):
+    with pytest.raises(InputError, match="MCLMC"):
+        MCLMCConfig(**settings)

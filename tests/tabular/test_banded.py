@@ -1,0 +1,131 @@
+"""The block-tridiagonal log determinant against NumPy's dense one: values and gradients."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import random_mdp
+
+import valuewalk as vw
+from valuewalk.tabular.banded import block_layout, block_log_abs_det
+from valuewalk.tabular.bellman import SparseMDP, log_abs_det_jacobian
+from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.valuewalk import (
+    BANDED_MIN_STATES,
+    DENSE_DETERMINANT_MAX_STATES,
+    ValueWalkConfig,
+    build_target,
+)
+
+
+def layout_of(mdp, block_size=None):
+    indices, probabilities = mdp.successors
+    return block_layout(indices, probabilities > 0, block_size)
+
+
+def numpy_log_abs_det(mdp, weights):
+    policy_transitions = np.einsum("sa,sat->st", weights, mdp.transitions)
+    matrix = np.eye(mdp.num_states) - mdp.continuation[:, None] * policy_transitions
+    return np.linalg.slogdet(matrix)[1]
+
+
+def permuted(mdp, permutation):
+    """The same MDP with state ``s`` renamed ``permutation[s]``."""
+    inverse = np.argsort(permutation)
+    transitions = mdp.transitions[inverse][:, :, inverse]
+    return TabularMDP(transitions, mdp.discount, mdp.terminal[inverse])
+
+
+@pytest.mark.parametrize("case", ["gridworld", "shuffled gridworld", "random"])
+def test_blocks_match_dense_slogdet_for_hard_and_soft_policies(case, rng):
+    if case == "random":
+        mdp = random_mdp(rng, 40, 3, num_terminal=2, sparsity=0.9)
+    else:
+        mdp = vw.gridworld(7)[0]  # self-loops, a terminal state, 49 states in 7 blocks
+        if case == "shuffled gridworld":
+            mdp = permuted(mdp, rng.permutation(49))
+    layout = layout_of(mdp)
+    model = SparseMDP.from_mdp(mdp)
+    determinant = jax.jit(lambda weights: block_log_abs_det(
+        layout, model.successor_probabilities, model.continuation, weights))
+    for _ in range(4):
+        hard = np.eye(mdp.num_actions)[rng.integers(0, mdp.num_actions, mdp.num_states)]
+        soft = np.asarray(jax.nn.softmax(rng.normal(size=(mdp.num_states, mdp.num_actions)) * 3))
+        for weights in (hard, soft):
+            assert np.isclose(determinant(jnp.asarray(weights)),
+                              numpy_log_abs_det(mdp, weights), atol=1e-10)
+
+
+def test_reverse_cuthill_mckee_recovers_a_shuffled_grids_band(rng):
+    """A 12 x 12 gridworld has bandwidth 12 in row-major order; shuffled, its natural order
+    has a band of almost the whole matrix, and the ordering must find a narrow one again."""
+    grid = vw.gridworld(12)[0]
+    assert layout_of(grid).block_size == 12
+    shuffled = layout_of(permuted(grid, rng.permutation(144)))
+    assert shuffled.block_size <= 24
+    assert shuffled.num_blocks * shuffled.block_size >= 144
+
+
+def test_gradients_match_the_dense_lu(rng):
+    """In the policy weights and the transition probabilities (the Bayesian-dynamics path)."""
+    mdp = vw.gridworld(6)[0]
+    layout = layout_of(mdp)
+    model = SparseMDP.from_mdp(mdp)
+    weights = jax.nn.softmax(jnp.asarray(rng.normal(size=(36, 5))), axis=-1)
+
+    def with_probabilities(probabilities, weights, use_layout):
+        changed = model._replace(successor_probabilities=probabilities)
+        return log_abs_det_jacobian(changed, weights, layout if use_layout else None)
+
+    blocks = jax.grad(with_probabilities, argnums=(0, 1))(
+        model.successor_probabilities, weights, True)
+    dense = jax.grad(with_probabilities, argnums=(0, 1))(
+        model.successor_probabilities, weights, False)
+    present = np.asarray(model.successor_probabilities) > 0
+    np.testing.assert_allclose(np.asarray(blocks[0])[present], np.asarray(dense[0])[present],
+                               atol=1e-10)
+    np.testing.assert_allclose(blocks[1], dense[1], atol=1e-10)
+
+
+def test_absent_slots_are_dropped_and_a_larger_block_changes_nothing(rng):
+    mdp = vw.gridworld(5)[0]
+    model = SparseMDP.from_mdp(mdp)
+    weights = jnp.asarray(np.eye(5)[rng.integers(0, 5, 25)])
+    expected = numpy_log_abs_det(mdp, np.asarray(weights))
+    for block_size in (None, 7, 25):
+        layout = layout_of(mdp, block_size)
+        # padding slots point at state 0 with probability 0; give them mass that must vanish
+        probabilities = jnp.where(jnp.asarray(mdp.successors[1] > 0),
+                                  model.successor_probabilities, 0.3)
+        value = block_log_abs_det(layout, probabilities, model.continuation, weights)
+        assert np.isclose(value, expected, atol=1e-10)
+
+
+def test_auto_takes_blocks_on_narrow_bands_only():
+    config = ValueWalkConfig()
+    assert config.determinant_for(144, 12) == "banded"
+    assert config.determinant_for(BANDED_MIN_STATES - 1, 2) == "dense"
+    assert config.determinant_for(2000, 1000) == "sparse"  # a random MDP's band
+    assert config.determinant_for(DENSE_DETERMINANT_MAX_STATES, 200) == "dense"
+    grid = vw.gridworld(12)[0]
+    indices, probabilities = grid.successors
+    assert config.determinant_layout(indices, probabilities > 0)[0] == "banded"
+    expander = vw.random_mdp(400, seed=0)[0]
+    indices, probabilities = expander.successors
+    assert config.determinant_layout(indices, probabilities > 0) == ("sparse", None)
+    assert ValueWalkConfig(jacobian=False).determinant_layout(
+        *grid.successors[:1], grid.successors[1] > 0)[1] is None
+
+
+@pytest.mark.parametrize("policy", ["hard", "soft"])
+def test_banded_and_dense_targets_give_the_same_density_and_gradient(policy, rng):
+    mdp, reward = vw.gridworld(4)
+    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    model = vw.ModelConfig(rationality=1.0)
+    targets = [build_target(mdp, demos, model, ValueWalkConfig(policy=policy, determinant=mode))
+               for mode in ("dense", "banded")]
+    positions = jnp.asarray(rng.normal(size=(6, 16)) * 2)
+    (dense_value, dense_grad), (banded_value, banded_grad) = (
+        jax.jit(jax.vmap(jax.value_and_grad(t.logdensity_fn)))(positions) for t in targets)
+    np.testing.assert_allclose(banded_value, dense_value, atol=1e-9)
+    np.testing.assert_allclose(banded_grad, dense_grad, atol=1e-9)
