@@ -2,17 +2,19 @@
 
 For each gridworld size and seed: demonstrations from the paper's collector (whole Boltzmann
 episodes from the start state, ``--pairs`` pairs at most, alpha 1, demonstration seed = the
-seed) and the exact default sampler (hard policy, Jacobian, ``--determinant auto``) at the
-fixed budget of 4 chains x (``--warmup`` + ``--samples``), sampler seed = the seed. A run has
-converged when its max rank-normalised split R-hat is at most 1.01 and its min bulk ESS at least
-400 on the rewards.
+seed) and the exact default sampler (hard policy, Jacobian, ``--determinant auto``; the
+guide's Jacobian surrogate ``--surrogate``, default ``self-loop``) at the fixed budget of
+4 chains x (``--warmup`` + ``--samples``), sampler seed = the seed. A run has converged when
+its max rank-normalised split R-hat is at most 1.01 and its min bulk ESS at least 400 on the
+rewards.
 
-Rows are kept in ``benchmarks/convergence.json`` (by size and seed) and skipped on the next run,
-so the table is built in pieces (``--rerun`` repeats them); section "convergence" of RESULTS.md
-is rewritten after every row.
+Rows are kept in ``benchmarks/convergence.json`` (by size, seed and surrogate) and skipped on
+the next run, so the table is built in pieces (``--rerun`` repeats them); section
+"convergence" of RESULTS.md is rewritten after every row.
 
 Usage: python benchmarks/convergence.py [--sizes 3,6,12] [--seeds 0,1,2,3] [--pairs 142]
-       [--warmup 1000] [--samples 1000] [--out benchmarks/RESULTS.md]
+       [--surrogate self-loop|soft-determinant] [--warmup 1000] [--samples 1000]
+       [--out benchmarks/RESULTS.md]
 """
 
 from __future__ import annotations
@@ -37,16 +39,22 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 TARGET_ESS, MAX_RHAT = 400.0, 1.01
 
 
+def row_key(size: int, seed: int, surrogate: str) -> str:
+    return f"{size}:{seed}" + ("" if surrogate == "self-loop" else f":{surrogate}")
+
+
 def run_row(size: int, seed: int, args) -> dict:
     mdp, reward = vw.gridworld(size)
     demos = vw.boltzmann_demonstrations(mdp, reward, args.pairs, 1.0, seed=seed)
     chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
                             seed=seed, progress=False)
     start = time.perf_counter()
-    data = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0), chains=chains)
+    data = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0),
+                               vw.ValueWalkConfig(surrogate=args.surrogate), chains=chains)
     wall = time.perf_counter() - start
     ess, rhat = min_bulk_ess(data), max_rhat(data)
-    return {"key": f"{size}:{seed}", "states": size * size, "seed": seed, "pairs": len(demos),
+    return {"key": row_key(size, seed, args.surrogate), "states": size * size, "seed": seed,
+            "surrogate": args.surrogate, "pairs": len(demos),
             "warmup": args.warmup, "samples": args.samples, "wall_s": wall, "min_ess": ess,
             "rhat": rhat, "converged": bool(ess >= TARGET_ESS and rhat <= MAX_RHAT),
             "leapfrog": float(data.sample_stats["n_steps"].mean()),
@@ -56,21 +64,23 @@ def run_row(size: int, seed: int, args) -> dict:
 
 def markdown(rows: list[dict], header: str) -> str:
     lines = [header, "",
-             "| states | seed | demo pairs | warmup + draws | wall s | min bulk ESS | max R-hat "
-             "| leapfrog / draw | divergences | converged |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| states | surrogate | seed | demo pairs | warmup + draws | wall s | min bulk ESS "
+             "| max R-hat | leapfrog / draw | divergences | converged |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         lines.append(
-            f"| {row['states']} | {row['seed']} | {row['pairs']} | {row['warmup']} + "
+            f"| {row['states']} | {row.get('surrogate', 'self-loop')} | {row['seed']} | "
+            f"{row['pairs']} | {row['warmup']} + "
             f"{row['samples']} | {row['wall_s']:.0f} | {row['min_ess']:.0f} | {row['rhat']:.3f} "
             f"| {row['leapfrog']:.0f} | {row['divergences']} | "
             f"{'yes' if row['converged'] else '**NOT CONVERGED**'} |")
-    by_size: dict[int, list[bool]] = {}
+    by_size: dict[tuple, list[bool]] = {}
     for row in rows:
-        by_size.setdefault(row["states"], []).append(row["converged"])
+        by_size.setdefault((row["states"], row.get("surrogate", "self-loop")), []).append(
+            row["converged"])
     lines += ["", "Converged runs per size: " + "; ".join(
-        f"{states} states: {sum(flags)} of {len(flags)}" for states, flags in by_size.items())
-        + "."]
+        f"{states} states, {surrogate}: {sum(flags)} of {len(flags)}"
+        for (states, surrogate), flags in by_size.items()) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -79,6 +89,8 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", default="3,6,12")
     parser.add_argument("--seeds", default="0,1,2,3")
     parser.add_argument("--pairs", type=int, default=142)
+    parser.add_argument("--surrogate", default="self-loop",
+                        choices=("self-loop", "soft-determinant", "none"))
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--rerun", action="store_true", help="rerun rows already recorded")
@@ -97,13 +109,13 @@ def main(argv=None) -> int:
         "rewards.")
     for size in (int(s) for s in args.sizes.split(",")):
         for seed in (int(s) for s in args.seeds.split(",")):
-            key = f"{size}:{seed}"
+            key = row_key(size, seed, args.surrogate)
             if key in recorded and not args.rerun:
                 continue
             recorded[key] = run_row(size, seed, args)
             save_records(args.record, recorded)
-            table = markdown(sorted(recorded.values(), key=lambda r: (r["states"], r["seed"])),
-                             header)
+            table = markdown(sorted(recorded.values(), key=lambda r: (
+                r["states"], r.get("surrogate", "self-loop"), r["seed"])), header)
             print(table.split("\n\n", 2)[-1], flush=True)
             if args.out:
                 write_section(args.out, "convergence", table)

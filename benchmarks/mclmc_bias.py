@@ -17,7 +17,8 @@ detectable at this precision) and its largest bias below 0.1 posterior sd; the r
 itself must have converged (R-hat <= 1.01, ESS >= 400) for the row to mean anything.
 
 Usage: python benchmarks/mclmc_bias.py [--problems cartpole,acrobot] [--reference 500,3000]
-       [--mclmc 200,3000] [--mams 1000,2000] [--out benchmarks/RESULTS.md]
+       [--mclmc 200,3000] [--mams 1000,2000] [--energy-variances 5e-4,1e-4]
+       [--out benchmarks/RESULTS.md]
 """
 
 from __future__ import annotations
@@ -106,7 +107,8 @@ def section(rows, args) -> str:
         "",
         f"Machine: {machine()}. Date: {time.strftime('%Y-%m-%d')}. Command: `python "
         f"benchmarks/mclmc_bias.py --problems {args.problems} --reference {args.reference} "
-        f"--mclmc {args.mclmc} --mams {args.mams}`. {CHAINS} chains from the same MAP starts, "
+        f"--mclmc {args.mclmc} --mams {args.mams} --energy-variances {args.energy_variances}`. "
+        f"{CHAINS} chains from the same MAP starts, "
         "seed 0, the rewards at the stored evaluation points. Gap: largest |difference from "
         "the NUTS reference| of a reward's posterior mean (sd) over the combined MCSE; bias: "
         "the same difference in reference posterior sds. Negligible: gap <= 4 and bias < 0.1 "
@@ -141,6 +143,8 @@ def main(argv=None) -> int:
     parser.add_argument("--reference", default="500,3000", help="NUTS warmup,draws per chain")
     parser.add_argument("--mclmc", default="200,3000", help="MCLMC warmup,draws per chain")
     parser.add_argument("--mams", default="1000,2000", help="MAMS warmup,draws per chain")
+    parser.add_argument("--energy-variances", default="5e-4",
+                        help="MCLMC rows, one per desired energy variance per dimension")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
     args = parser.parse_args(argv)
     vw.enable_x64()
@@ -153,8 +157,10 @@ def main(argv=None) -> int:
         title, data, actions, model = problem(name)
         reference, seconds = run(data, actions, model, vw.NUTSConfig(), budget(args.reference))
         rows.append(row_of(title, "NUTS", budget(args.reference), reference, seconds))
-        for label, sampler, spec in (("MCLMC, unadjusted", MCLMCConfig(), args.mclmc),
-                                     ("MAMS", MAMSConfig(), args.mams)):
+        mclmc = [(f"MCLMC, unadjusted, energy var {variance:g}",
+                  MCLMCConfig(desired_energy_variance=variance), args.mclmc)
+                 for variance in (float(v) for v in args.energy_variances.split(","))]
+        for label, sampler, spec in (*mclmc, ("MAMS", MAMSConfig(), args.mams)):
             posterior, seconds = run(data, actions, model, sampler, budget(spec))
             rows.append(row_of(title, label, budget(spec), posterior, seconds, reference))
             print(rows[-1], flush=True)

@@ -37,7 +37,8 @@ VARIANTS = {
     "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False),
     # design alternatives for the exact target, measured against the default:
     "exact-per-draw": dict(policy="hard", jacobian=True, correction="draw"),
-    "exact-no-surrogate": dict(policy="hard", jacobian=True, surrogate_temperature=None),
+    "exact-no-surrogate": dict(policy="hard", jacobian=True, surrogate="none"),
+    "exact-soft-determinant": dict(policy="hard", jacobian=True, surrogate="soft-determinant"),
     "exact-policy-whitening": dict(policy="hard", jacobian=True, preconditioner="policy"),
     "hard-no-jacobian": dict(policy="hard", jacobian=False),
 }

@@ -96,3 +96,20 @@ def test_control_run_refuses_bad_mams_settings(tmp_path, capsys, cartpole_file):
                  str(tmp_path / "mams"), *CONTROL_TINY])
     err = capsys.readouterr().err
     assert code == 2 and "integration steps" in err and len(err.strip().splitlines()) == 1
+
+
+def test_control_run_on_unadjusted_mclmc(tmp_path, capsys, cartpole_file):
+    import json
+
+    out = tmp_path / "mclmc"
+    code = main(["control", "run", "--method", "valuewalk", "--sampler", "mclmc",
+                 "--demos", str(cartpole_file), "--trajectories", "1", "--out", str(out),
+                 *CONTROL_TINY])
+    assert code == 0, capsys.readouterr().err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["sampler"] == "mclmc"
+    code = main(["control", "run", "--method", "valuewalk", "--sampler", "mclmc",
+                 "--mclmc-energy-variance", "0", "--demos", str(cartpole_file),
+                 "--trajectories", "1", "--out", str(tmp_path / "bad"), *CONTROL_TINY])
+    err = capsys.readouterr().err
+    assert code == 2 and "energy variance" in err and len(err.strip().splitlines()) == 1

@@ -67,3 +67,21 @@ def test_mclmc_resumes_bit_identically(tmp_path):
 def test_mclmc_refuses_bad_settings(settings):
     with pytest.raises(InputError, match="MCLMC"):
         MCLMCConfig(**settings)
+
+
+def test_continuous_valuewalk_runs_on_mclmc():
+    import dataclasses
+
+    from problems import tiny_transitions
+
+    from valuewalk.continuous.valuewalk import ContinuousConfig, sample_continuous
+
+    data = tiny_transitions(np.random.default_rng(0))
+    config = dataclasses.replace(ContinuousConfig(hidden_sizes=(3,)), map_steps=50)
+    posterior, _ = sample_continuous(
+        data, 3, config, ChainConfig(num_chains=2, num_warmup=10, num_samples=20,
+                                     progress=False), MCLMCConfig(tuning_steps_per_warmup=4))
+    assert posterior.posterior.attrs["sampler"] == "mclmc"
+    assert posterior.posterior["reward"].shape[:2] == (2, 20)
+    assert np.all(np.isfinite(posterior.posterior["reward"].values))
+    assert "energy_variance" in posterior.sample_stats

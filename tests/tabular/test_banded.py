@@ -129,3 +129,20 @@ def test_banded_and_dense_targets_give_the_same_density_and_gradient(policy, rng
         jax.jit(jax.vmap(jax.value_and_grad(t.logdensity_fn)))(positions) for t in targets)
     np.testing.assert_allclose(banded_value, dense_value, atol=1e-9)
     np.testing.assert_allclose(banded_grad, dense_grad, atol=1e-9)
+
+
+def test_the_surrogate_changes_the_guide_never_the_target(rng):
+    """The exact density is the same whatever smooth surrogate the guide carries."""
+    mdp, reward = vw.gridworld(4)
+    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    model = vw.ModelConfig(rationality=1.0)
+    targets = [build_target(mdp, demos, model, ValueWalkConfig(surrogate=name))
+               for name in ("self-loop", "soft-determinant", "none")]
+    positions = jnp.asarray(rng.normal(size=(6, 16)) * 2)
+    exact = [jax.vmap(t.logdensity_fn)(positions) for t in targets]
+    guides = [jax.vmap(t.guide_logdensity_fn)(positions) for t in targets]
+    np.testing.assert_allclose(exact[1], exact[0], atol=1e-9)
+    np.testing.assert_allclose(exact[2], exact[0], atol=1e-9)
+    assert np.max(np.abs(np.asarray(guides[1]) - np.asarray(guides[0]))) > 1e-3
+    with pytest.raises(vw.InputError, match="surrogate"):
+        ValueWalkConfig(surrogate="two-cycles")

@@ -151,6 +151,10 @@ def test_sparse_determinant_matches_independent_metropolis(five_state_reference)
     assert _five_state_gap(five_state_reference, determinant="sparse") < K
 
 
+def test_soft_determinant_surrogate_matches_independent_metropolis(five_state_reference):
+    assert _five_state_gap(five_state_reference, surrogate="soft-determinant") < K
+
+
 def test_dropping_jacobian_changes_target(five_state_reference):
     assert _five_state_gap(five_state_reference, jacobian=False) > K
 

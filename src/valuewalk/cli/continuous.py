@@ -11,6 +11,7 @@ from valuewalk.cli.options import add_options, config_from_args, option_value
 from valuewalk.continuous.jobs import CONTROL_METHODS, JobConfig
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.mams import MAMSConfig
+from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 
 JOB_REQUIRED = ("env_id", "demos_path")
@@ -151,6 +152,7 @@ def _add_sampler_options(parser) -> None:
                 exclude=("seed", "progress"), defaults=CONTROL_CHAIN_DEFAULTS)
     add_options(parser, NUTSConfig, "ValueWalk NUTS")
     add_options(parser, MAMSConfig, "ValueWalk MAMS (--sampler mams)")
+    add_options(parser, MCLMCConfig, "ValueWalk unadjusted MCLMC (--sampler mclmc)")
 
 
 def _job_config(args, **per_job) -> JobConfig:
@@ -168,7 +170,8 @@ def _job_config(args, **per_job) -> JobConfig:
     chains = dataclasses.replace(chains, **rule,
                                  **{k: v for k, v in budget.items() if v is not None})
     return config_from_args(JobConfig, args, chains=chains, nuts=config_from_args(NUTSConfig, args),
-                            mams=config_from_args(MAMSConfig, args), **per_job)
+                            mams=config_from_args(MAMSConfig, args),
+                            mclmc=config_from_args(MCLMCConfig, args), **per_job)
 
 
 def command_demos(args) -> None:

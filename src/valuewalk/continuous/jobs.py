@@ -20,6 +20,7 @@ import numpy as np
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.mams import MAMSConfig
+from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.options import option
 
@@ -41,8 +42,10 @@ class JobConfig:
     seed : of the sampler / training and of the evaluation episodes.
     chains : ValueWalk's chains and budget; None takes the environment's preset (the paper's
         budgets, :func:`valuewalk.continuous.valuewalk.preset_chains`) with ``seed``.
-    sampler : ValueWalk's sampler, ``nuts`` or ``mams`` (BlackJAX's adjusted MCLMC).
-    nuts, mams : their settings.
+    sampler : ValueWalk's sampler, ``nuts``, ``mams`` (BlackJAX's adjusted MCLMC) or ``mclmc``
+        (unadjusted MCLMC: biased; its bias is measured in ``benchmarks/RESULTS.md``, section
+        "mclmc bias", on CartPole with 1 trajectory only).
+    nuts, mams, mclmc : their settings.
     apprentice : ``median`` (the paper's), ``mean`` or ``quantile`` (risk-averse).
     successors : ValueWalk's successor set, ``empirical`` (the strictly batch setting),
         ``simulator`` (every demonstrated state with every action, stepped in the simulator) or
@@ -65,10 +68,12 @@ class JobConfig:
     episodes: int = option(300, "evaluation episodes of the apprentice")
     seed: int = option(0, "random seed")
     chains: ChainConfig | None = option(None, "ValueWalk chains", cli=False)
-    sampler: str = option("nuts", "ValueWalk's sampler: NUTS, or MAMS (adjusted MCLMC)",
-                          choices=("nuts", "mams"))
+    sampler: str = option("nuts", "ValueWalk's sampler: NUTS, MAMS (adjusted MCLMC), or "
+                          "unadjusted MCLMC (biased: see benchmarks/RESULTS.md)",
+                          choices=("nuts", "mams", "mclmc"))
     nuts: NUTSConfig = option(NUTSConfig(), "ValueWalk NUTS settings", cli=False)
     mams: MAMSConfig = option(MAMSConfig(), "ValueWalk MAMS settings", cli=False)
+    mclmc: MCLMCConfig = option(MCLMCConfig(), "ValueWalk unadjusted MCLMC settings", cli=False)
     apprentice: str = option(
         "median", "greedy in the posterior median of Q (the paper's), the mean, or the 10%% "
         "quantile (risk-averse)", choices=APPRENTICES)
@@ -149,7 +154,7 @@ def run_job(config: JobConfig) -> dict:
                                    config.num_successors, config.seed)
         posterior, run = sample_continuous(
             train, num_actions if box is None else box, preset.model, chains,
-            config.mams if config.sampler == "mams" else config.nuts,
+            {"mams": config.mams, "mclmc": config.mclmc}.get(config.sampler, config.nuts),
             checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
             extra_attrs={"env_id": config.env_id, "trajectories": config.trajectories,
                          "split": config.split}, successors=successors)
@@ -169,7 +174,7 @@ def run_job(config: JobConfig) -> dict:
                  "min_ess_reward": float(attrs["min_ess"]),
                  "num_draws": int(posterior.posterior.sizes["draw"]),
                  "gradient_evaluations_sampling": int(stats["n_steps"].sum()) * (
-                     2 if config.sampler == "mams" else 1),  # MAMS: 2 per step
+                     1 if config.sampler == "nuts" else 2),  # MCLMC integrators: 2 per step
                  "sampler": config.sampler,
                  **({} if box is None else {"test_log_likelihood_note": (
                      f"density over the action box, Boltzmann normaliser on the run's fixed "

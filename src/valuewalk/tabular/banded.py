@@ -61,7 +61,8 @@ def block_layout(successor_indices: np.ndarray, present: np.ndarray,
     """The block-tridiagonal layout for successor lists ``int [S, A, K]`` whose slots
     ``present`` (bool [S, A, K]) may carry probability (see the module docstring); the others
     must have probability zero. The block size is the union pattern's bandwidth in the better
-    of the given order and reverse Cuthill-McKee (at least 1)."""
+    of the given order and reverse Cuthill-McKee (at least 1), or ``block_size`` where that is
+    larger (fewer, larger blocks: measured slower on gridworlds, kept for tests)."""
     indices = np.asarray(successor_indices)
     present = np.asarray(present, dtype=bool)
     num_states = indices.shape[0]

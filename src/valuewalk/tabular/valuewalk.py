@@ -63,6 +63,8 @@ DENSE_DETERMINANT_MAX_STATES = 300  # dense LU vs host sparse LU (RESULTS.md, "d
 BANDED_MIN_STATES = 100  # blocks vs dense LU (RESULTS.md, "determinant")
 BANDED_MAX_BLOCK_FRACTION = 0.25  # block size / states beyond which blocks lose to a dense LU
 PRECONDITIONERS = ("laplace", "policy")
+SURROGATES = ("self-loop", "soft-determinant", "none")
+SURROGATE_TEMPERATURES = {"self-loop": 2.0, "soft-determinant": 5.0}  # RESULTS.md, "Exact target"
 CORRECTIONS = ("trajectory", "draw")
 
 
@@ -80,10 +82,17 @@ class ValueWalkConfig:
         the soft policy this is the paper's term ``log|det(I - diag(c) P_soft)|``, which is not
         the log Jacobian of the soft inverse Bellman map: that one has a further term from the
         policy's dependence on V. The option computes the paper's term.
-    surrogate_temperature : exact target only; when set, the smooth density NUTS moves on
-        includes a cheap smooth approximation of the log Jacobian (the self-loop terms
-        ``sum_s log(1 - c(s) P_pi(s|s))`` under a softmax policy of this inverse temperature),
-        and the exact weighting removes it again.
+    surrogate : exact target only: the smooth approximation of the log Jacobian that the
+        density NUTS moves on includes (the exact weighting removes it again, so the target is
+        the same whatever the surrogate; only the guide's force field changes), under a softmax
+        policy of inverse temperature ``surrogate_temperature``. ``self-loop`` (default,
+        ``O(S A)``: the self-loop terms ``sum_s log(1 - c(s) P_soft(s|s))``, the determinant of
+        the diagonal), ``soft-determinant`` (``log|det(I - diag(c) P_soft)|`` itself,
+        differentiated, by the chosen determinant: several times the cost per leapfrog step,
+        better mixing per step; figures in ``benchmarks/RESULTS.md``, section "Exact target:
+        where it stands") or ``none``.
+    surrogate_temperature : its inverse temperature; None: ``SURROGATE_TEMPERATURES`` of the
+        surrogate (2 for ``self-loop``, 5 for ``soft-determinant``).
     preconditioner : the fixed linear map from the chain's position to the chain variable:
         ``laplace`` whitens by the Cholesky factor of the negative Hessian of the smooth density
         at its MAP (likelihood and prior curvature; above ``DENSE_WHITENING_MAX_DIMENSION``
@@ -112,8 +121,13 @@ class ValueWalkConfig:
     jacobian: bool = option(
         True, "drop log|det(I - gamma P_pi)| (approximate; the exact posterior needs it)",
         flag="--no-jacobian")
+    surrogate: str = option(
+        "self-loop", "smooth Jacobian surrogate of the exact target's guide: the self-loop "
+        "terms (cheap), the soft policy's log determinant (costlier per step, mixes better per "
+        "step) or none", choices=SURROGATES)
     surrogate_temperature: float | None = option(
-        2.0, "inverse temperature of the smooth Jacobian surrogate NUTS integrates", cli=False)
+        None, "inverse temperature of the surrogate's softmax policy (default: 2 for "
+        "self-loop, 5 for soft-determinant)")
     preconditioner: Literal["laplace", "policy"] = option(
         "laplace", "whitening of the chain: Laplace at the MAP, or the MAP policy's Bellman "
         "operator", choices=PRECONDITIONERS)
@@ -136,6 +150,13 @@ class ValueWalkConfig:
         if self.determinant not in DETERMINANTS:
             raise InputError(f"determinant must be one of {', '.join(DETERMINANTS)}, "
                              f"got {self.determinant!r}")
+        if self.surrogate not in SURROGATES:
+            raise InputError(f"surrogate must be one of {', '.join(SURROGATES)}, "
+                             f"got {self.surrogate!r}")
+        if self.surrogate_temperature is not None and not (
+                np.isfinite(self.surrogate_temperature) and self.surrogate_temperature > 0):
+            raise InputError("surrogate temperature must be positive and finite, got "
+                             f"{self.surrogate_temperature}")
         if self.correction not in CORRECTIONS:
             raise InputError(f"correction must be trajectory or draw, got {self.correction!r}")
         if not (np.isfinite(self.policy_temperature) and self.policy_temperature > 0):
@@ -249,9 +270,9 @@ def build_target(
         def pieces(transition_values):
             return reward_from_transition_values(sparse, transition_values, entries, temperature)
 
-    surrogate = _jacobian_surrogate(mdp, sparse, model, config)
     indices, probabilities = mdp.successors
     determinant, layout = config.determinant_layout(indices, probabilities > 0)
+    surrogate = _jacobian_surrogate(mdp, sparse, model, config, layout)
     if config.is_exact and determinant == "sparse":
         policy_log_det = policy_log_abs_det_fn(mdp)
 
@@ -498,24 +519,29 @@ def _policy_whitening(mdp, sparse, reference_policy, reward_type):
 
 
 def _jacobian_surrogate(mdp: TabularMDP, sparse: SparseMDP, model: ModelConfig,
-                        config: ValueWalkConfig):
-    """Smooth, O(S A) approximation of the log Jacobian, or None (see ``surrogate_temperature``).
+                        config: ValueWalkConfig, layout: BlockLayout | None = None):
+    """Smooth approximation of the log Jacobian under a softmax policy, or None (see
+    ``ValueWalkConfig.surrogate``).
 
-    ``sum_s log(1 - c(s) sum_a pi(a|s) P(s|s,a))`` under a softmax policy: the exact log
-    determinant of the diagonal, i.e. of the self-loops ("stay"), which carry most of the
-    variation of the Jacobian on gridworlds. (The 2x2 blocks of two-cycles were tried and not
-    kept: little gain for their cost; the figures are in ``benchmarks/RESULTS.md``.)
+    ``self-loop``: ``sum_s log(1 - c(s) sum_a pi(a|s) P(s|s,a))``, the exact log determinant of
+    the diagonal, i.e. of the self-loops ("stay"), which carry most of the variation of the
+    Jacobian on gridworlds; O(S A). (The 2x2 blocks of two-cycles were tried and not kept:
+    little gain for their cost; the figures are in ``benchmarks/RESULTS.md``.)
+    ``soft-determinant``: ``log|det(I - diag(c) P_pi)|`` for the softmax policy, by ``layout``
+    (block-tridiagonal) or a dense LU.
     """
-    if not config.is_exact or config.surrogate_temperature is None:
+    if not config.is_exact or config.surrogate == "none":
         return None
     indices, probabilities = mdp.successors
     stays = indices == np.arange(mdp.num_states)[:, None, None]
     # [S, A]: continuation times the probability of staying
     self_loop = jnp.asarray(np.sum(np.where(stays, probabilities, 0.0), axis=-1)
                             * mdp.continuation[:, None])
-    beta = config.surrogate_temperature
+    beta = config.surrogate_temperature or SURROGATE_TEMPERATURES[config.surrogate]
 
     def log_det_approximation(weights):
+        if config.surrogate == "soft-determinant":
+            return log_abs_det_jacobian(sparse, weights, layout)
         return jnp.sum(jnp.log1p(-jnp.sum(weights * self_loop, axis=-1)))
 
     if model.reward_type == "state":

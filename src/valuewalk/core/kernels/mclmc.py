@@ -8,8 +8,8 @@ error per dimension has variance ``desired_energy_variance``, a diagonal precond
 the chain's moments, and ``L`` from its autocorrelation.
 
 Because it is biased, this kernel is not a default anywhere: ``benchmarks/mclmc_bias.py``
-measures its error on the reward marginals against a long NUTS run, and the issue (10) asks
-for that measurement before it is used for results.
+measures its error on the reward marginals against a long NUTS run (issue 10 asks for that
+measurement before it is used for results); ``valuewalk control run --sampler mclmc`` offers it.
 
 One recorded draw is ``ceil(L / step_size)`` integrator steps (one decoherence length, capped
 at ``max_steps_per_draw``), so that successive draws are about as far apart as MAMS proposals.
@@ -44,13 +44,16 @@ class MCLMCConfig:
     Attributes
     ----------
     desired_energy_variance : target variance of the energy error per dimension (BlackJAX's
-        ``desired_energy_var``); smaller is less biased and slower.
+        ``desired_energy_var``, whose default is 5e-4); smaller is less biased and, per
+        integrator step, slower. The default 1e-4 is where the bias on CartPole's reward
+        marginals was measured negligible (``benchmarks/RESULTS.md``, "mclmc bias").
     tuning_steps_per_warmup : tuning integrator steps per warmup iteration.
     max_steps_per_draw : cap on the integrator steps between recorded draws.
     """
 
     desired_energy_variance: float = option(
-        5e-4, "energy error variance per dimension the unadjusted MCLMC tuner aims at",
+        1e-4, "energy error variance per dimension the unadjusted MCLMC tuner aims at "
+        "(BlackJAX's default is 5e-4; 1e-4 is where the bias was measured negligible)",
         flag="--mclmc-energy-variance")
     tuning_steps_per_warmup: int = option(32, "tuning steps per warmup iteration", cli=False)
     max_steps_per_draw: int = option(1024, "cap on integrator steps per draw", cli=False)
