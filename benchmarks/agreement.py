@@ -29,7 +29,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import arviz as az
 import numpy as np
-from records import load_records, save_records
+from records import record_row
 from speed import machine
 
 import valuewalk as vw
@@ -68,7 +68,8 @@ def run_row(size: int, args) -> dict:
     demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
     default, default_s = run(mdp, demos, args.warmup, args.samples, 0, args.max_minutes)
     long, long_s = run(mdp, demos, args.warmup, 4 * args.samples, 1, args.max_minutes)
-    row = {"states": size * size, "date": time.strftime("%Y-%m-%d")}
+    row = {"states": size * size, "date": time.strftime("%Y-%m-%d"),
+           "surrogate": default.posterior.attrs["surrogate_used"]}
     for name, data, seconds in (("default", default, default_s), ("long", long, long_s)):
         ess, rhat = min_bulk_ess(data), max_rhat(data)
         row[name] = {"draws": int(data.posterior.sizes["draw"]), "wall_s": seconds,
@@ -83,15 +84,16 @@ def run_row(size: int, args) -> dict:
 
 def markdown(rows: list[dict], header: str) -> str:
     lines = [header, "",
-             "| states | run | draws / chain | wall s | min bulk ESS | max R-hat | converged | "
-             "max gap, means (state) | max gap, sds (state) | agree (gap <= 4) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| states | surrogate | run | draws / chain | wall s | min bulk ESS | max R-hat "
+             "| converged | max gap, means (state) | max gap, sds (state) | agree (gap <= 4) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         for name in ("default", "long"):
             run_ = row[name]
             first = name == "default"
             lines.append(
-                f"| {row['states']} | {name} (seed {0 if first else 1}) | {run_['draws']} | "
+                f"| {row['states']} | {row.get('surrogate', 'self-loop')} | "
+                f"{name} (seed {0 if first else 1}) | {run_['draws']} | "
                 f"{run_['wall_s']:.0f} | {run_['min_ess']:.0f} | {run_['rhat']:.3f} | "
                 f"{'yes' if run_['converged'] else '**NOT CONVERGED**'} | "
                 + (f"{row['max_gap_mean']:.2f} ({row['worst_state_mean']}) | "
@@ -109,10 +111,7 @@ def main(argv=None) -> int:
     parser.add_argument("--record", default=os.path.join(HERE, "agreement.json"))
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
     args = parser.parse_args(argv)
-    recorded = load_records(args.record, "states")
-    row = run_row(args.size, args)
-    recorded[row["states"]] = row
-    save_records(args.record, recorded)
+    recorded = record_row(args.record, "states", run_row(args.size, args))
     header = (
         "## Independent runs of the exact target agree (`python benchmarks/agreement.py`)\n\n"
         f"Machine: {machine()}. Rows kept in `benchmarks/agreement.json` (each with its date), "

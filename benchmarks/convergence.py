@@ -3,7 +3,8 @@
 For each gridworld size and seed: demonstrations from the paper's collector (whole Boltzmann
 episodes from the start state, ``--pairs`` pairs at most, alpha 1, demonstration seed = the
 seed) and the exact default sampler (hard policy, Jacobian, ``--determinant auto``; the
-guide's Jacobian surrogate ``--surrogate``, default ``self-loop``) at the fixed budget of
+guide's Jacobian surrogate ``--surrogate``, default ``auto``: the self-loop terms below 100
+states, the soft determinant from 100 on) at the fixed budget of
 4 chains x (``--warmup`` + ``--samples``), sampler seed = the seed. A run has converged when
 its max rank-normalised split R-hat is at most 1.01 and its min bulk ESS at least 400 on the
 rewards.
@@ -13,7 +14,12 @@ the next run, so the table is built in pieces (``--rerun`` repeats them); sectio
 "convergence" of RESULTS.md is rewritten after every row.
 
 Usage: python benchmarks/convergence.py [--sizes 3,6,12] [--seeds 0,1,2,3] [--pairs 142]
-       [--surrogate self-loop|soft-determinant] [--warmup 1000] [--samples 1000]
+       [--surrogate auto|self-loop|soft-determinant] [--warmup 1000] [--samples 1000]
+       [--until-converged [--max-minutes 30]]
+
+With ``--until-converged`` a row draws past ``--samples`` (a chunk of 100 at a time) until it
+has converged, within ``--max-minutes``: the cost of convergence rather than its rate at a
+fixed budget; such rows are kept and shown apart.
        [--out benchmarks/RESULTS.md]
 """
 
@@ -26,7 +32,7 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from records import load_records, save_records
+from records import load_records, record_row
 from speed import machine
 
 import valuewalk as vw
@@ -39,23 +45,38 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 TARGET_ESS, MAX_RHAT = 400.0, 1.01
 
 
-def row_key(size: int, seed: int, surrogate: str) -> str:
-    return f"{size}:{seed}" + ("" if surrogate == "self-loop" else f":{surrogate}")
+def row_key(size: int, seed: int, surrogate: str, until_converged: bool = False) -> str:
+    return (f"{size}:{seed}" + ("" if surrogate == "self-loop" else f":{surrogate}")
+            + (":until-converged" if until_converged else ""))
+
+
+def surrogate_of(size: int, option: str) -> str:
+    """The surrogate ``--surrogate option`` resolves to on the ``size`` gridworld."""
+    mdp, _ = vw.gridworld(size)
+    config = vw.ValueWalkConfig(surrogate=option)
+    indices, probabilities = mdp.successors
+    determinant = config.determinant_layout(indices, probabilities > 0)[0]
+    return config.surrogate_for(determinant, mdp.num_states)
 
 
 def run_row(size: int, seed: int, args) -> dict:
     mdp, reward = vw.gridworld(size)
     demos = vw.boltzmann_demonstrations(mdp, reward, args.pairs, 1.0, seed=seed)
     chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
-                            seed=seed, progress=False)
+                            seed=seed, progress=False, max_rhat=MAX_RHAT,
+                            target_ess=TARGET_ESS if args.until_converged else None,
+                            max_minutes=args.max_minutes if args.until_converged else None)
     start = time.perf_counter()
     data = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0),
                                vw.ValueWalkConfig(surrogate=args.surrogate), chains=chains)
     wall = time.perf_counter() - start
     ess, rhat = min_bulk_ess(data), max_rhat(data)
-    return {"key": row_key(size, seed, args.surrogate), "states": size * size, "seed": seed,
-            "surrogate": args.surrogate, "pairs": len(demos),
-            "warmup": args.warmup, "samples": args.samples, "wall_s": wall, "min_ess": ess,
+    surrogate = data.posterior.attrs["surrogate_used"]
+    return {"key": row_key(size, seed, surrogate, args.until_converged),
+            "states": size * size, "seed": seed,
+            "surrogate": surrogate, "pairs": len(demos),
+            "warmup": args.warmup, "samples": int(data.posterior.sizes["draw"]),
+            "until_converged": args.until_converged, "wall_s": wall, "min_ess": ess,
             "rhat": rhat, "converged": bool(ess >= TARGET_ESS and rhat <= MAX_RHAT),
             "leapfrog": float(data.sample_stats["n_steps"].mean()),
             "divergences": int(data.sample_stats["diverging"].sum()),
@@ -65,18 +86,21 @@ def run_row(size: int, seed: int, args) -> dict:
 def markdown(rows: list[dict], header: str) -> str:
     lines = [header, "",
              "| states | surrogate | seed | demo pairs | warmup + draws | wall s | min bulk ESS "
-             "| max R-hat | leapfrog / draw | divergences | converged |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| max R-hat | leapfrog / draw | divergences | s / ESS | converged |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
+        budget = "until converged" if row.get("until_converged") else "fixed budget"
         lines.append(
-            f"| {row['states']} | {row.get('surrogate', 'self-loop')} | {row['seed']} | "
+            f"| {row['states']} | {row.get('surrogate', 'self-loop')}, {budget} | {row['seed']} | "
             f"{row['pairs']} | {row['warmup']} + "
             f"{row['samples']} | {row['wall_s']:.0f} | {row['min_ess']:.0f} | {row['rhat']:.3f} "
             f"| {row['leapfrog']:.0f} | {row['divergences']} | "
+            f"{row['wall_s'] / row['min_ess']:.2f} | "
             f"{'yes' if row['converged'] else '**NOT CONVERGED**'} |")
     by_size: dict[tuple, list[bool]] = {}
     for row in rows:
-        by_size.setdefault((row["states"], row.get("surrogate", "self-loop")), []).append(
+        by_size.setdefault((row["states"], row.get("surrogate", "self-loop") + (
+            ", until converged" if row.get("until_converged") else "")), []).append(
             row["converged"])
     lines += ["", "Converged runs per size: " + "; ".join(
         f"{states} states, {surrogate}: {sum(flags)} of {len(flags)}"
@@ -89,8 +113,12 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", default="3,6,12")
     parser.add_argument("--seeds", default="0,1,2,3")
     parser.add_argument("--pairs", type=int, default=142)
-    parser.add_argument("--surrogate", default="self-loop",
-                        choices=("self-loop", "soft-determinant", "none"))
+    parser.add_argument("--surrogate", default="auto",
+                        choices=("auto", "self-loop", "soft-determinant", "none"))
+    parser.add_argument("--until-converged", action="store_true",
+                        help="draw past --samples until converged or --max-minutes (rows "
+                             "kept apart from the fixed-budget ones)")
+    parser.add_argument("--max-minutes", type=float, default=30.0)
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--rerun", action="store_true", help="rerun rows already recorded")
@@ -109,13 +137,13 @@ def main(argv=None) -> int:
         "rewards.")
     for size in (int(s) for s in args.sizes.split(",")):
         for seed in (int(s) for s in args.seeds.split(",")):
-            key = row_key(size, seed, args.surrogate)
+            key = row_key(size, seed, surrogate_of(size, args.surrogate), args.until_converged)
             if key in recorded and not args.rerun:
                 continue
-            recorded[key] = run_row(size, seed, args)
-            save_records(args.record, recorded)
+            recorded = record_row(args.record, "key", run_row(size, seed, args))
             table = markdown(sorted(recorded.values(), key=lambda r: (
-                r["states"], r.get("surrogate", "self-loop"), r["seed"])), header)
+                r["states"], r.get("surrogate", "self-loop"), bool(r.get("until_converged")),
+                r["seed"])), header)
             print(table.split("\n\n", 2)[-1], flush=True)
             if args.out:
                 write_section(args.out, "convergence", table)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import os
 
+from valuewalk.core.checkpoints import waiting_lock
+
 
 def load_records(path: str, key: str) -> dict:
     """``row[key] -> row`` for the rows recorded at ``path`` (empty when there is none)."""
@@ -21,3 +23,16 @@ def save_records(path: str, records: dict) -> None:
     with open(temporary, "w") as handle:
         json.dump(list(records.values()), handle, indent=1)
     os.replace(temporary, path)
+
+
+def record_row(path: str, key: str, row: dict) -> dict:
+    """Add (or replace) ``row`` in the file at ``path`` and return all its rows by ``key``.
+
+    The file is read again under a lock, so rows that another run of the same benchmark
+    recorded meanwhile are kept.
+    """
+    with waiting_lock(path):
+        records = load_records(path, key)
+        records[row[key]] = row
+        save_records(path, records)
+    return records

@@ -1,7 +1,7 @@
 """Tabular ValueWalk beyond the paper's 144 states (issue 11): gridworlds of 576 and 2,304 states
 and a random sparse MDP of 10,000 states, the exact target and the paper's variant, with
-PolicyWalk beside them for the ratio. Its rows take up to ``--max-minutes`` each, so it is not
-part of ``make bench``: it is run in pieces, as below.
+PolicyWalk beside them for the ratio. Its rows take up to ``--max-minutes`` each; ``make bench``
+runs the rows not yet recorded, and it can be run in pieces, as below.
 
 Each row runs 4 chains until max R-hat <= 1.01 and min bulk ESS >= 400 on the rewards
 (``--target-ess``), within ``--max-minutes`` of wall time (warmup included); a row stopped by
@@ -12,7 +12,8 @@ every row.
 
 Rows: ``grid24``, ``grid48`` (the paper's gridworld, 50 Boltzmann pairs, alpha 1) and
 ``random10000`` (:func:`valuewalk.tabular.random_mdp.random_mdp`, 5 actions, 5 successors, 100
-pairs of one Boltzmann trajectory, alpha 1), each with ``exact``, ``paper`` (soft beta = 10, no
+pairs of one Boltzmann trajectory, alpha 1), each with ``exact`` (the default guide surrogate,
+``auto``), ``exact-self-loop`` (the self-loop surrogate), ``paper`` (soft beta = 10, no
 Jacobian) or ``policywalk``. Before an exact row the script times one evaluation of the log
 determinant the sampler will use (``--determinant auto``: block-tridiagonal on the gridworlds,
 a sparse LU on the random MDP); above ``--max-factorization-seconds`` the row is recorded as
@@ -32,7 +33,7 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
-from records import load_records, save_records
+from records import load_records, record_row
 from speed import machine
 
 import valuewalk as vw
@@ -46,7 +47,8 @@ vw.enable_x64()
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_ROWS = ("grid24:paper,grid24:exact,grid24:policywalk,grid48:paper,grid48:exact,"
                 "grid48:policywalk,random10000:paper,random10000:exact")
-VARIANTS = {"exact": dict(policy="hard", jacobian=True),
+VARIANTS = {"exact": dict(policy="hard", jacobian=True),  # --surrogate auto
+            "exact-self-loop": dict(policy="hard", jacobian=True, surrogate="self-loop"),
             "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False)}
 TARGET_ESS, MAX_RHAT = 400.0, 1.01
 
@@ -101,16 +103,19 @@ def run_row(name: str, args) -> dict:
            "date": time.strftime("%Y-%m-%d"), "warmup": args.warmup, "samples": args.samples}
     if method == "policywalk":
         row["pw_thin"] = args.pw_thin
-    if method == "exact":
+    if method.startswith("exact"):
         determinant, seconds = determinant_seconds(mdp, demos)
         row["determinant"], row["factorization_s"] = determinant, seconds
         if seconds > args.max_factorization_seconds:
             row["not_run"] = (f"one log determinant ({determinant}) of I - gamma P_pi takes "
                               f"{seconds:.1f} s, paid at every leapfrog point")
             return row
+    # PolicyWalk's draws are --pw-thin policy solves each: a smaller chunk lets the budget,
+    # which is checked between chunks, stop it on time at 2,304 states (draws do not change).
+    chunk = args.pw_chunk if method == "policywalk" else vw.ChainConfig().chunk_size
     chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
                             seed=0, progress=not args.no_progress, target_ess=TARGET_ESS,
-                            max_rhat=MAX_RHAT, max_minutes=args.max_minutes)
+                            max_rhat=MAX_RHAT, max_minutes=args.max_minutes, chunk_size=chunk)
     model = vw.ModelConfig(rationality=1.0)
     start = time.perf_counter()
     if method == "policywalk":
@@ -130,6 +135,8 @@ def run_row(name: str, args) -> dict:
                s_per_ess=wall / ess, converged=bool(ess >= TARGET_ESS and rhat <= MAX_RHAT),
                leapfrog=float(stats["n_steps"].mean()) if "n_steps" in stats else None,
                max_minutes=args.max_minutes)
+    if method.startswith("exact"):
+        row["surrogate"] = data.posterior.attrs["surrogate_used"]
     return row
 
 
@@ -141,7 +148,7 @@ def markdown(rows: list[dict], header: str) -> str:
     paper = {row["states"]: row["s_per_ess"] for row in rows
              if row["method"] == "paper" and "s_per_ess" in row}
     for row in rows:
-        notes = []
+        notes = [f"guide surrogate {row['surrogate']}"] if "surrogate" in row else []
         if "factorization_s" in row:
             notes.append(f"one log determinant ({row.get('determinant', 'sparse')}) "
                          f"{row['factorization_s'] * 1e3:.1f} ms")
@@ -177,6 +184,8 @@ def main(argv=None) -> int:
     parser.add_argument("--max-minutes", type=float, default=30.0)
     parser.add_argument("--max-factorization-seconds", type=float, default=1.0)
     parser.add_argument("--pw-thin", type=int, default=100)
+    parser.add_argument("--pw-chunk", type=int, default=10,
+                        help="PolicyWalk draws per compiled call (the budget is checked between)")
     parser.add_argument("--rerun", action="store_true", help="rerun rows already recorded")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--record", default=os.path.join(HERE, "scaling.json"))
@@ -197,9 +206,7 @@ def main(argv=None) -> int:
     for name in args.rows.split(","):
         if name in recorded and not args.rerun:
             continue
-        row = run_row(name, args)
-        recorded[name] = row
-        save_records(args.record, recorded)
+        recorded = record_row(args.record, "row", run_row(name, args))
         table = markdown(sorted(recorded.values(), key=lambda r: (r["states"], r["method"])),
                          header)
         print(table.split("\n\n", 2)[-1], flush=True)

@@ -7,7 +7,11 @@ of the Jacobian correction (exact target), and max R-hat. The paper's Table 1 Va
 and the authors' code measured on this kind of machine are printed beside it as anchors.
 
 Usage: python benchmarks/speed.py [--sizes 3,6,12] [--warmup 1000] [--samples 1000]
-       [--variants exact,paper] [--out benchmarks/RESULTS.md]
+       [--variants exact,exact-self-loop,exact-soft-determinant,paper]
+       [--out benchmarks/RESULTS.md]
+
+An ``exact-<guide>`` variant whose guide is the one ``exact`` (``--surrogate auto``) resolves
+to at that size is not run again: the ``exact`` row is that run.
 """
 
 from __future__ import annotations
@@ -33,11 +37,12 @@ vw.enable_x64()
 
 # name -> ValueWalkConfig options
 VARIANTS = {
-    "exact": dict(policy="hard", jacobian=True),
+    "exact": dict(policy="hard", jacobian=True),  # --surrogate auto: the soft determinant
     "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False),
     # design alternatives for the exact target, measured against the default:
     "exact-per-draw": dict(policy="hard", jacobian=True, correction="draw"),
     "exact-no-surrogate": dict(policy="hard", jacobian=True, surrogate="none"),
+    "exact-self-loop": dict(policy="hard", jacobian=True, surrogate="self-loop"),
     "exact-soft-determinant": dict(policy="hard", jacobian=True, surrogate="soft-determinant"),
     "exact-policy-whitening": dict(policy="hard", jacobian=True, preconditioner="policy"),
     "hard-no-jacobian": dict(policy="hard", jacobian=False),
@@ -65,6 +70,18 @@ def leapfrog_microseconds(target, num_states: int, repeats: int = 500) -> float:
     return (time.perf_counter() - start) / repeats * 1e6
 
 
+def guide_of(size: int, variant: str) -> str | None:
+    """The guide surrogate ``variant`` resolves to on the ``size`` gridworld (None: not a
+    guide variant)."""
+    config = vw.ValueWalkConfig(**VARIANTS[variant])
+    if "surrogate" not in VARIANTS[variant] and variant != "exact":
+        return None
+    mdp, _ = vw.gridworld(size)
+    indices, probabilities = mdp.successors
+    return config.surrogate_for(config.determinant_layout(indices, probabilities > 0)[0],
+                                mdp.num_states)
+
+
 def run_one(size: int, variant: str, warmup: int, samples: int, seed: int) -> dict:
     mdp, reward = vw.gridworld(size)
     demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
@@ -81,6 +98,7 @@ def run_one(size: int, variant: str, warmup: int, samples: int, seed: int) -> di
     return {
         "states": size * size,
         "variant": variant,
+        "surrogate": target.surrogate,
         "wall_s": wall,
         "min_ess": ess,
         "s_per_ess": wall / ess,
@@ -98,16 +116,17 @@ def markdown(rows: list[dict], header: str) -> str:
     lines = [
         header,
         "",
-        "| states | variant | wall s | min bulk ESS | s / ESS | paper s / ESS "
+        "| states | variant | guide | wall s | min bulk ESS | s / ESS | paper s / ESS "
         "| authors' code here | leapfrog / draw | µs / leapfrog | MH accept | max R-hat "
         "| divergences |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         paper = PAPER_S_PER_ESS.get(row["states"])
         authors = AUTHORS_CODE_HERE.get(row["states"])
         lines.append(
-            f"| {row['states']} | {row['variant']} | {row['wall_s']:.1f} | {row['min_ess']:.0f} | "
+            f"| {row['states']} | {row['variant']} | {row['surrogate']} | {row['wall_s']:.1f} | "
+            f"{row['min_ess']:.0f} | "
             f"{row['s_per_ess']:.4f} | {paper if paper else '—'} | {authors if authors else '—'} | "
             f"{row['leapfrog']:.1f} | {row['grad_us']:.0f} | "
             f"{'—' if np.isnan(row['mh_accept']) else format(row['mh_accept'], '.2f')} | "
@@ -137,7 +156,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="3,6,12",
                         help="grid widths; 24 and 48 run but take hours with the exact target")
-    parser.add_argument("--variants", default="exact,paper",
+    parser.add_argument("--variants", default="exact,exact-self-loop,exact-soft-determinant,paper",
                         help=f"comma-separated, from {', '.join(VARIANTS)}")
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--samples", type=int, default=1000)
@@ -147,6 +166,8 @@ def main(argv=None) -> int:
     rows = []
     for size in (int(s) for s in args.sizes.split(",")):
         for variant in args.variants.split(","):
+            if variant.startswith("exact-") and guide_of(size, variant) == guide_of(size, "exact"):
+                continue  # the exact row is this run
             row = run_one(size, variant, args.warmup, args.samples, args.seed)
             rows.append(row)
             print(markdown([row], "").strip().splitlines()[-1], flush=True)

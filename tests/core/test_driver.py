@@ -5,15 +5,17 @@ import dataclasses
 import multiprocessing
 import os
 import time
+from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from valuewalk.core.checkpoints import held_lock
 from valuewalk.core.driver import ChainConfig, convergence_of, run_chains
-from valuewalk.core.errors import InputError
-from valuewalk.core.kernels import KERNELS, build_kernel
+from valuewalk.core.errors import InputError, ValueWalkWarning
+from valuewalk.core.kernels import KERNELS, Kernel, build_kernel
 from valuewalk.core.kernels.nuts import NUTSConfig
 
 SCALES = jnp.array([1.0, 3.0, 0.3])
@@ -192,3 +194,27 @@ def test_chain_config_rejects_bad_values():
         ChainConfig(num_chains=0)
     with pytest.raises(InputError, match="warmup"):
         dataclasses.replace(ChainConfig(), num_warmup=-1)
+
+
+class SlowInfo(NamedTuple):
+    lp: jax.Array
+
+
+def test_budget_ends_a_long_burn_in_between_chunks():
+    """A kernel without a tuning warmup (PolicyWalk's shape) whose steps are slow: the budget
+    stops its burn-in after a chunk, with a warning, instead of after all of it."""
+
+    def slow_step(rng_key, state, parameters):
+        jax.debug.callback(lambda: time.sleep(0.01))
+        return state + 0.0 * jax.random.normal(rng_key, state.shape), SlowInfo(gaussian(state))
+
+    kernel = Kernel(name="slow", settings={}, init=lambda position, rng_key=None: position,
+                    step=slow_step, position=lambda state: state, warmup=None,
+                    default_parameters=lambda position: jnp.zeros(()))
+    start = time.perf_counter()
+    with pytest.warns(ValueWalkWarning, match="burn-in after 10 of 1000"):
+        run = run_chains(kernel, np.zeros((2, 3)),
+                         config(num_warmup=1000, num_samples=10, chunk_size=10,
+                                max_minutes=0.001))
+    assert time.perf_counter() - start < 8  # the whole burn-in sleeps 10 s or more
+    assert run.draws["position"].shape == (2, 10, 3)

@@ -42,7 +42,9 @@ def test_a_step_far_too_large_is_biased():
             state, _ = kernel.step(step_key, state, parameters)
             return state, kernel.position(state)
 
-        return jax.lax.scan(one, kernel.init(jnp.full(8, 0.1)), jax.random.split(key, 1500))[1]
+        init_key, steps_key = jax.random.split(key)
+        initial = kernel.init(jnp.full(8, 0.1), init_key)
+        return jax.lax.scan(one, initial, jax.random.split(steps_key, 1500))[1]
 
     draws = np.asarray(jax.jit(jax.vmap(chain))(jax.random.split(jax.random.key(2), 4)))
     assert gaussian_gap(draws[:, 100:], SCALES) > 8

@@ -1,5 +1,6 @@
 """The public API: importing valuewalk changes nothing; float64 is asked for, not imposed;
-generated Markdown sections leave hand-written text alone."""
+generated Markdown sections leave hand-written text alone, and concurrent writers keep each
+other's sections."""
 
 import os
 import subprocess
@@ -59,3 +60,22 @@ def test_sections_rewrite_only_their_own_text(tmp_path):
         path.read_text()
     with pytest.raises(InputError, match="no end marker"):
         replace_section("<!-- begin speed -->\nno end", "speed", "y")
+
+
+WRITER = """
+import sys
+from valuewalk.core.sections import write_section
+for i in range(300):
+    write_section(sys.argv[1], sys.argv[2], f"{sys.argv[2]} {i}")
+"""
+
+
+def test_two_processes_writing_sections_of_one_file_keep_both(tmp_path):
+    """Two benchmarks rewrite their sections of one RESULTS.md at once: neither is lost."""
+    path = tmp_path / "RESULTS.md"
+    path.write_text("# Results\n")
+    writers = [subprocess.Popen([sys.executable, "-c", WRITER, str(path), name])
+               for name in ("first", "second")]
+    assert [writer.wait(timeout=120) for writer in writers] == [0, 0]
+    text = path.read_text()
+    assert "first 299" in text and "second 299" in text and text.startswith("# Results")

@@ -7,7 +7,11 @@ import pytest
 from conftest import random_mdp
 
 import valuewalk as vw
-from valuewalk.tabular.banded import block_layout, block_log_abs_det
+from valuewalk.tabular.banded import (
+    block_layout,
+    block_log_abs_det,
+    block_tridiagonal_log_abs_det,
+)
 from valuewalk.tabular.bellman import SparseMDP, log_abs_det_jacobian
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.valuewalk import (
@@ -87,6 +91,31 @@ def test_gradients_match_the_dense_lu(rng):
     np.testing.assert_allclose(blocks[1], dense[1], atol=1e-10)
 
 
+
+def test_selected_inversion_gradient_is_the_inverse_transpose_on_the_blocks(rng):
+    """The hand-written reverse rule against ``slogdet``'s on a random non-symmetric
+    block-tridiagonal matrix (5 blocks of 3), under vmap; the first row's left and the last
+    row's right blocks are not part of the matrix and get no gradient."""
+    count, size = 5, 3
+    blocks = 0.3 * rng.normal(size=(2, count, 3, size, size))
+    blocks[:, :, 1] += 2 * np.eye(size)
+
+    def dense_log_det(blocks):
+        matrix = jnp.zeros((count * size, count * size))
+        for i in range(count):
+            for offset, column in ((0, i - 1), (1, i), (2, i + 1)):
+                if 0 <= column < count:
+                    matrix = matrix.at[i * size:(i + 1) * size,
+                                       column * size:(column + 1) * size].set(blocks[i, offset])
+        return jnp.linalg.slogdet(matrix)[1]
+
+    blocks = jnp.asarray(blocks)
+    ours = jax.vmap(jax.value_and_grad(block_tridiagonal_log_abs_det))(blocks)
+    dense = jax.vmap(jax.value_and_grad(dense_log_det))(blocks)
+    np.testing.assert_allclose(ours[0], dense[0], rtol=1e-12)
+    np.testing.assert_allclose(ours[1], dense[1], atol=1e-12)
+    assert float(jnp.abs(ours[1][:, 0, 0]).max()) == 0 == float(jnp.abs(ours[1][:, -1, 2]).max())
+
 def test_absent_slots_are_dropped_and_a_larger_block_changes_nothing(rng):
     mdp = vw.gridworld(5)[0]
     model = SparseMDP.from_mdp(mdp)
@@ -146,3 +175,20 @@ def test_the_surrogate_changes_the_guide_never_the_target(rng):
     assert np.max(np.abs(np.asarray(guides[1]) - np.asarray(guides[0]))) > 1e-3
     with pytest.raises(vw.InputError, match="surrogate"):
         ValueWalkConfig(surrogate="two-cycles")
+
+
+def test_auto_surrogate_is_the_soft_determinant_on_large_mdps_unless_the_lu_is_sparse():
+    config = ValueWalkConfig()
+    assert config.surrogate == "auto"
+    assert config.surrogate_for("dense", 144) == config.surrogate_for("banded", 576) \
+        == "soft-determinant"
+    assert config.surrogate_for("sparse", 10_000) == config.surrogate_for("dense", 36) \
+        == "self-loop"
+    assert ValueWalkConfig(surrogate="none").surrogate_for("banded", 576) == "none"
+    mdp, reward = vw.gridworld(10)
+    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    model = vw.ModelConfig(rationality=1.0)
+    target = build_target(mdp, demos, model, config)
+    assert (target.determinant, target.surrogate) == ("banded", "soft-determinant")
+    paper = ValueWalkConfig(policy="soft", jacobian=False)
+    assert build_target(mdp, demos, model, paper)[-2:] == ("none", "none")

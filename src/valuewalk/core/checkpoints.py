@@ -1,5 +1,6 @@
 """Checkpoint files: atomic ``.npz`` writes, a key so a run resumes only its own file, and a lock
-so two runs never write the same file."""
+so two runs never write the same file; a waiting lock for files that several runs update in
+turn (generated sections, benchmark records)."""
 
 from __future__ import annotations
 
@@ -116,3 +117,25 @@ def held_lock(path: str | os.PathLike):
                 os.remove(lock)
         return
     raise InputError(f"cannot take the lock {lock}")
+
+
+@contextlib.contextmanager
+def waiting_lock(path: str | os.PathLike):
+    """Hold an exclusive ``flock`` on ``PATH.lock``, waiting while another process holds it.
+
+    For read-modify-write updates of a file shared by runs that may overlap (two benchmarks
+    rewriting their sections of one RESULTS.md). Where the OS has no ``flock`` (Windows) it
+    only yields: the writers' atomic renames still keep the file whole, but one update may be
+    lost.
+    """
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    with open(f"{path}.lock", "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -40,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from valuewalk.core.checkpoints import digest, held_lock, load_checkpoint, save_checkpoint
-from valuewalk.core.errors import InputError
+from valuewalk.core.errors import InputError, ValueWalkWarning
 from valuewalk.core.kernels import Kernel
 from valuewalk.core.options import option
 
@@ -203,7 +204,11 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
          monitor: Monitor) -> ChainRun:
     num_chains = config.num_chains
     warmup_key, sampling_key = jax.random.split(jax.random.key(config.seed))
-    init_chains = _map_chains(kernel, kernel.init)
+    init_keys = jax.random.split(jax.random.fold_in(warmup_key, 1), num_chains)
+    init_chains_with_keys = _map_chains(kernel, kernel.init)
+
+    def init_chains(positions):
+        return init_chains_with_keys(positions, init_keys)
 
     def chunk_one(state, keys, active, parameters):
         """``len(keys)`` steps; steps where ``active`` is False leave the state as it is."""
@@ -239,8 +244,9 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
         recorded = [{str(name): resumed[f"record_{name}"][:, :done]
                      for name in resumed["record_names"]}]
     else:
+        deadline = math.inf if config.max_minutes is None else start + 60 * config.max_minutes
         states, parameters = _warmup(kernel, initial_positions, config, warmup_key, init_chains,
-                                     run_chunk, chunk)
+                                     run_chunk, chunk, deadline)
         warmup_seconds = time.perf_counter() - start
         previous_seconds, done, recorded = 0.0, 0, []
 
@@ -290,8 +296,14 @@ def _default_parameters(kernel: Kernel, initial_positions):
     return jax.vmap(kernel.default_parameters)(initial_positions)
 
 
-def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk):
-    """(states, parameters) after ``config.num_warmup`` iterations per chain."""
+def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
+            deadline=math.inf):
+    """(states, parameters) after ``config.num_warmup`` iterations per chain.
+
+    A kernel without a tuning warmup runs its discarded steps a chunk at a time and stops early
+    (after one chunk at least) at ``deadline``, so that the budget can also end a run whose
+    burn-in is longer than it; a tuning warmup is one compiled call and runs to its end.
+    """
     num_chains, num_warmup = config.num_chains, config.num_warmup
     parameters = _default_parameters(kernel, initial_positions)
     bar = progress_bar(num_warmup, "warmup", config.progress)
@@ -310,6 +322,10 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
     else:
         states = init_chains(initial_positions)
         for first in range(0, num_warmup, chunk):
+            if first and time.perf_counter() >= deadline:
+                warnings.warn(f"the time budget ended the burn-in after {first} of "
+                              f"{num_warmup} iterations", ValueWalkWarning, stacklevel=2)
+                break
             size = min(chunk, num_warmup - first)
             states, _ = run_chunk(states, warmup_key, first, size, parameters)
             if bar is not None:

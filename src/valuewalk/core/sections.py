@@ -6,13 +6,15 @@ READMEs): a script rewrites only the text between its own markers.
     <!-- end NAME -->
 
 Text outside the markers is never touched. A file without the markers gets the section
-appended at its end.
+appended at its end. Two scripts that rewrite sections of the same file at the same time take
+turns (:func:`~valuewalk.core.checkpoints.waiting_lock`), so neither loses the other's section.
 """
 
 from __future__ import annotations
 
 import os
 
+from valuewalk.core.checkpoints import waiting_lock
 from valuewalk.core.errors import InputError
 
 
@@ -33,9 +35,11 @@ def replace_section(document: str, name: str, text: str) -> str:
 
 
 def write_section(path: str | os.PathLike, name: str, text: str) -> None:
-    """Rewrite section ``name`` of the file at ``path`` (atomically)."""
-    document = open(path).read() if os.path.exists(path) else ""
-    temporary = f"{path}.partial.{os.getpid()}"
-    with open(temporary, "w") as handle:
-        handle.write(replace_section(document, name, text))
-    os.replace(temporary, path)
+    """Rewrite section ``name`` of the file at ``path`` (atomically, one writer at a time)."""
+    with waiting_lock(path):
+        document = open(path).read() if os.path.exists(path) else ""
+        temporary = f"{path}.partial.{os.getpid()}"
+        with open(temporary, "w") as handle:
+            handle.write(replace_section(document, name, text))
+        os.replace(temporary, path)
+

@@ -12,8 +12,10 @@ costs ``n_blocks`` small LUs, ``S b^2`` operations against ``S^3 / 3`` for a den
 row diagonally dominant (``sum_s' c(s) P_pi(s, s') = c(s) < 1``), and so is every Schur
 complement, so every ``S_i`` is non-singular (within a block, the LU pivots).
 
-The function is an ordinary differentiable JAX function of the probabilities and the policy
-weights (soft policies, Bayesian dynamics), vmaps over chains and needs no host call.
+The function is a differentiable JAX function of the probabilities and the policy weights
+(soft policies, the soft-determinant guide, Bayesian dynamics), vmaps over chains and needs no
+host call. Its reverse rule is written out (:func:`block_tridiagonal_log_abs_det`: selected
+inversion, ``M^-T`` on the block pattern) rather than left to reverse mode through the LUs.
 """
 
 from __future__ import annotations
@@ -104,6 +106,12 @@ def block_log_abs_det(layout: BlockLayout, successor_probabilities: jax.Array,
     flat = flat.at[layout.diagonal_positions].add(1.0)
     flat = flat.at[layout.slot_positions.ravel()].add(-mass.ravel())
     blocks = flat[:-1].reshape(count, 3, size, size)
+    return block_tridiagonal_log_abs_det(blocks)
+
+
+def _eliminate(blocks: jax.Array, keep_inverses: bool):
+    """Forward elimination: the log|det S_i| sum and, if asked, every ``S_i^-1 [n, b, b]``."""
+    size = blocks.shape[-1]
 
     def eliminate(carry, block_row):
         previous_factor, previous_pivots, previous_upper = carry
@@ -112,10 +120,62 @@ def block_log_abs_det(layout: BlockLayout, successor_probabilities: jax.Array,
         schur = diagonal - lower @ coupling
         factor, pivots = jax.scipy.linalg.lu_factor(schur)
         log_det = jnp.sum(jnp.log(jnp.abs(jnp.diagonal(factor))))
-        return (factor, pivots, upper), log_det
+        inverse = (jax.scipy.linalg.lu_solve((factor, pivots), jnp.eye(size, dtype=schur.dtype))
+                   if keep_inverses else None)
+        return (factor, pivots, upper), (log_det, inverse)
 
-    start = (jnp.eye(size, dtype=mass.dtype), jnp.arange(size, dtype=jnp.int32),
-             jnp.zeros((size, size), mass.dtype))
-    _, log_dets = jax.lax.scan(eliminate, start, blocks)
-    return jnp.sum(log_dets)
+    start = (jnp.eye(size, dtype=blocks.dtype), jnp.arange(size, dtype=jnp.int32),
+             jnp.zeros((size, size), blocks.dtype))
+    _, (log_dets, inverses) = jax.lax.scan(eliminate, start, blocks)
+    return jnp.sum(log_dets), inverses
 
+
+@jax.custom_vjp
+def block_tridiagonal_log_abs_det(blocks: jax.Array) -> jax.Array:
+    """``log|det M|`` of the block-tridiagonal ``M`` given as ``blocks [n, 3, b, b]`` (row i:
+    ``M_i,i-1``, ``M_ii``, ``M_i,i+1``; the first row's left and the last row's right blocks
+    are not part of ``M``). Float scalar.
+
+    Its gradient is ``M^-T`` on the block pattern, by selected inversion: with ``G = M^-1``,
+    ``G_nn = S_n^-1`` and, from the last block row up,
+    ``G_i,i+1 = -S_i^-1 M_i,i+1 G_i+1,i+1``, ``G_i+1,i = -G_i+1,i+1 M_i+1,i S_i^-1`` and
+    ``G_ii = S_i^-1 + S_i^-1 M_i,i+1 G_i+1,i+1 M_i+1,i S_i^-1``: a few ``b x b`` products per
+    block, where reverse-mode through the LUs costs several times more.
+    """
+    return _eliminate(blocks, keep_inverses=False)[0]
+
+
+def _log_abs_det_forward(blocks):
+    value, inverses = _eliminate(blocks, keep_inverses=True)
+    return value, (blocks, inverses)
+
+
+def _log_abs_det_backward(residuals, cotangent):
+    blocks, inverses = residuals
+    lower_next = jnp.concatenate([blocks[1:, 0], jnp.zeros_like(blocks[:1, 0])])  # M_i+1,i
+
+    def select(next_inverse_block, inputs):
+        """Carry G_i+1,i+1; give (G_ii, G_i,i+1, G_i+1,i) of block row i."""
+        inverse, upper, lower = inputs
+        right = inverse @ upper  # S_i^-1 M_i,i+1
+        left = lower @ inverse  # M_i+1,i S_i^-1
+        above = -right @ next_inverse_block  # G_i,i+1
+        below = -next_inverse_block @ left  # G_i+1,i
+        diagonal = inverse - above @ left
+        return diagonal, (diagonal, above, below)
+
+    last = inverses[-1]
+    _, (diagonal, above, below) = jax.lax.scan(
+        select, last, (inverses[:-1], blocks[:-1, 2], lower_next[:-1]), reverse=True)
+    diagonal = jnp.concatenate([diagonal, last[None]])
+    zero = jnp.zeros_like(last)[None]
+    # d log|det M| / d M_jk = G_kj: transposes, placed where each block sits in ``blocks``
+    gradient = jnp.stack([
+        jnp.concatenate([zero, jnp.swapaxes(above, -1, -2)]),  # M_i,i-1 <- G_i-1,i ^T
+        jnp.swapaxes(diagonal, -1, -2),
+        jnp.concatenate([jnp.swapaxes(below, -1, -2), zero]),  # M_i,i+1 <- G_i+1,i ^T
+    ], axis=1)
+    return (cotangent * gradient,)
+
+
+block_tridiagonal_log_abs_det.defvjp(_log_abs_det_forward, _log_abs_det_backward)

@@ -231,7 +231,7 @@ def build_kernel(mdp: TabularMDP, log_posterior, reward_shape, config: PolicyWal
         # num_steps and burn_in reach the driver as draw counts; these change the draws:
         settings={"thin": config.thin, "step": config.step, "proposal": config.proposal,
                   "start_policy": np.asarray(start_policy).tolist()},
-        init=lambda reward: refresh(reward, policy0),
+        init=lambda reward, rng_key=None: refresh(reward, policy0),
         step=step,
         position=lambda state: state.reward,
         warmup=None,

@@ -110,7 +110,9 @@ def sample_posterior(
         method="valuewalk", configs={"model": model, "valuewalk": valuewalk, "chains": chains,
                                      "nuts": nuts, "dynamics": dynamics},
         seed=chains.seed, setup_seconds=setup_seconds,
-        extra_attrs={"reference_policy": target.reference_policy.tolist(), **attrs},
+        extra_attrs={"reference_policy": target.reference_policy.tolist(),
+                     "determinant_used": target.determinant, "surrogate_used": target.surrogate,
+                     **attrs},
         constant_data=constant, constant_dims=constant_dims)
 
 

@@ -63,8 +63,9 @@ DENSE_DETERMINANT_MAX_STATES = 300  # dense LU vs host sparse LU (RESULTS.md, "d
 BANDED_MIN_STATES = 100  # blocks vs dense LU (RESULTS.md, "determinant")
 BANDED_MAX_BLOCK_FRACTION = 0.25  # block size / states beyond which blocks lose to a dense LU
 PRECONDITIONERS = ("laplace", "policy")
-SURROGATES = ("self-loop", "soft-determinant", "none")
+SURROGATES = ("auto", "self-loop", "soft-determinant", "none")
 SURROGATE_TEMPERATURES = {"self-loop": 2.0, "soft-determinant": 5.0}  # RESULTS.md, "Exact target"
+SOFT_DETERMINANT_MIN_STATES = 100  # auto's threshold (RESULTS.md, "convergence")
 CORRECTIONS = ("trajectory", "draw")
 
 
@@ -85,12 +86,16 @@ class ValueWalkConfig:
     surrogate : exact target only: the smooth approximation of the log Jacobian that the
         density NUTS moves on includes (the exact weighting removes it again, so the target is
         the same whatever the surrogate; only the guide's force field changes), under a softmax
-        policy of inverse temperature ``surrogate_temperature``. ``self-loop`` (default,
-        ``O(S A)``: the self-loop terms ``sum_s log(1 - c(s) P_soft(s|s))``, the determinant of
-        the diagonal), ``soft-determinant`` (``log|det(I - diag(c) P_soft)|`` itself,
-        differentiated, by the chosen determinant: several times the cost per leapfrog step,
-        better mixing per step; figures in ``benchmarks/RESULTS.md``, section "Exact target:
-        where it stands") or ``none``.
+        policy of inverse temperature ``surrogate_temperature``. ``self-loop`` (``O(S A)``: the
+        self-loop terms ``sum_s log(1 - c(s) P_soft(s|s))``, the determinant of the diagonal),
+        ``soft-determinant`` (``log|det(I - diag(c) P_soft)|`` itself, differentiated, by the
+        chosen determinant: several times the cost per leapfrog step, better mixing per step),
+        ``none``, or ``auto`` (the default, :meth:`surrogate_for`: ``soft-determinant`` from
+        ``SOFT_DETERMINANT_MIN_STATES`` states on where the determinant is dense or banded,
+        which converged on every seed where ``self-loop`` did not; ``self-loop`` on smaller
+        MDPs, where both converged and it is cheaper, and where the determinant is the host's
+        sparse LU, which has no gradient). Figures in ``benchmarks/RESULTS.md``, sections
+        "convergence" and "tabular speed".
     surrogate_temperature : its inverse temperature; None: ``SURROGATE_TEMPERATURES`` of the
         surrogate (2 for ``self-loop``, 5 for ``soft-determinant``).
     preconditioner : the fixed linear map from the chain's position to the chain variable:
@@ -122,9 +127,11 @@ class ValueWalkConfig:
         True, "drop log|det(I - gamma P_pi)| (approximate; the exact posterior needs it)",
         flag="--no-jacobian")
     surrogate: str = option(
-        "self-loop", "smooth Jacobian surrogate of the exact target's guide: the self-loop "
+        "auto", "smooth Jacobian surrogate of the exact target's guide: the self-loop "
         "terms (cheap), the soft policy's log determinant (costlier per step, mixes better per "
-        "step) or none", choices=SURROGATES)
+        "step), none, or auto (soft-determinant from "
+        f"{SOFT_DETERMINANT_MIN_STATES} states on unless the determinant is the sparse LU, "
+        "else self-loop)", choices=SURROGATES)
     surrogate_temperature: float | None = option(
         None, "inverse temperature of the surrogate's softmax policy (default: 2 for "
         "self-loop, 5 for soft-determinant)")
@@ -178,6 +185,21 @@ class ValueWalkConfig:
             return "banded"
         return "dense" if num_states <= DENSE_DETERMINANT_MAX_STATES else "sparse"
 
+    def surrogate_for(self, determinant: str, num_states: int) -> str:
+        """``self-loop``, ``soft-determinant`` or ``none``: the surrogate used at ``num_states``
+        states with the ``determinant`` that :meth:`determinant_for` chose. ``auto`` takes
+        ``soft-determinant`` from ``SOFT_DETERMINANT_MIN_STATES`` states on where that
+        determinant is ``dense`` or ``banded`` (differentiable in JAX), else ``self-loop``: below,
+        both guides converged on every seed measured (9 and 36 states) and the self-loop one
+        costs less per effective sample; with ``sparse`` a soft determinant would be a dense LU.
+        (At 144 states only the soft-determinant guide converged on every seed; the threshold
+        between 36 and 144 is not measured more finely.)"""
+        if self.surrogate != "auto":
+            return self.surrogate
+        if determinant == "sparse" or num_states < SOFT_DETERMINANT_MIN_STATES:
+            return "self-loop"
+        return "soft-determinant"
+
     def determinant_layout(self, successor_indices: np.ndarray,
                            present: np.ndarray) -> tuple[str, BlockLayout | None]:
         """``(determinant, layout)`` for successor lists ``int [S, A, K]`` whose slots
@@ -215,6 +237,9 @@ class ValueWalkTarget(NamedTuple):
     q_values_fn : z -> Q [S, A] (Q*_R for the exact target).
     reference_policy : int [S], the greedy policy of the MAP (used by the ``policy`` whitening).
     map_variable : V [S] or Q [S, A] at the MAP of the density without Jacobian.
+    determinant, surrogate : what computes the log determinant (``dense``, ``banded``,
+        ``sparse``; ``none`` without the Jacobian) and the exact target's guide surrogate
+        (``none`` for the other targets), as resolved from ``auto``.
     """
 
     logdensity_fn: Callable[[jax.Array], jax.Array]
@@ -226,6 +251,8 @@ class ValueWalkTarget(NamedTuple):
     q_values_fn: Callable[[jax.Array], jax.Array]
     reference_policy: np.ndarray
     map_variable: jax.Array
+    determinant: str = "dense"
+    surrogate: str = "none"
 
 
 def build_target(
@@ -272,7 +299,13 @@ def build_target(
 
     indices, probabilities = mdp.successors
     determinant, layout = config.determinant_layout(indices, probabilities > 0)
-    surrogate = _jacobian_surrogate(mdp, sparse, model, config, layout)
+    surrogate_name = config.surrogate_for(determinant, mdp.num_states)
+    if (config.is_exact and surrogate_name == "soft-determinant" and layout is None
+            and mdp.num_states > DENSE_DETERMINANT_MAX_STATES):
+        raise InputError(f"--surrogate soft-determinant needs a banded or dense determinant; "
+                         f"at {mdp.num_states} states without a narrow band it would be a dense "
+                         f"LU at every leapfrog step: use --surrogate self-loop or auto")
+    surrogate = _jacobian_surrogate(mdp, sparse, model, config, surrogate_name, layout)
     if config.is_exact and determinant == "sparse":
         policy_log_det = policy_log_abs_det_fn(mdp)
 
@@ -338,6 +371,8 @@ def build_target(
         q_values_fn=lambda z: pieces(chain_variable_fn(z))[1],
         reference_policy=reference_policy,
         map_variable=map_variable,
+        determinant=determinant if config.jacobian else "none",
+        surrogate=surrogate_name if config.is_exact else "none",
     )
 
 
@@ -519,9 +554,11 @@ def _policy_whitening(mdp, sparse, reference_policy, reward_type):
 
 
 def _jacobian_surrogate(mdp: TabularMDP, sparse: SparseMDP, model: ModelConfig,
-                        config: ValueWalkConfig, layout: BlockLayout | None = None):
-    """Smooth approximation of the log Jacobian under a softmax policy, or None (see
-    ``ValueWalkConfig.surrogate``).
+                        config: ValueWalkConfig, name: str,
+                        layout: BlockLayout | None = None):
+    """Smooth approximation ``name`` of the log Jacobian under a softmax policy (chain variable
+    -> scalar), or None (see ``ValueWalkConfig.surrogate``; ``name`` is the resolved one, never
+    ``auto``).
 
     ``self-loop``: ``sum_s log(1 - c(s) sum_a pi(a|s) P(s|s,a))``, the exact log determinant of
     the diagonal, i.e. of the self-loops ("stay"), which carry most of the variation of the
@@ -530,36 +567,36 @@ def _jacobian_surrogate(mdp: TabularMDP, sparse: SparseMDP, model: ModelConfig,
     ``soft-determinant``: ``log|det(I - diag(c) P_pi)|`` for the softmax policy, by ``layout``
     (block-tridiagonal) or a dense LU.
     """
-    if not config.is_exact or config.surrogate == "none":
+    if not config.is_exact or name == "none":
         return None
     indices, probabilities = mdp.successors
     stays = indices == np.arange(mdp.num_states)[:, None, None]
     # [S, A]: continuation times the probability of staying
     self_loop = jnp.asarray(np.sum(np.where(stays, probabilities, 0.0), axis=-1)
                             * mdp.continuation[:, None])
-    beta = config.surrogate_temperature or SURROGATE_TEMPERATURES[config.surrogate]
+    beta = config.surrogate_temperature or SURROGATE_TEMPERATURES[name]
 
     def log_det_approximation(weights):
-        if config.surrogate == "soft-determinant":
+        if name == "soft-determinant":
             return log_abs_det_jacobian(sparse, weights, layout)
         return jnp.sum(jnp.log1p(-jnp.sum(weights * self_loop, axis=-1)))
 
     if model.reward_type == "state":
 
-        def surrogate(values):
+        def soft_weights(values):
             continuation = sparse.continuation[:, None] * expected_next(sparse, values)
-            return log_det_approximation(jax.nn.softmax(beta * continuation, axis=-1))
+            return jax.nn.softmax(beta * continuation, axis=-1)
 
     elif model.reward_type == "state-action":
 
-        def surrogate(q_values):
-            return log_det_approximation(jax.nn.softmax(beta * q_values, axis=-1))
+        def soft_weights(q_values):
+            return jax.nn.softmax(beta * q_values, axis=-1)
 
     else:
         entries = support_entries(sparse)
 
-        def surrogate(transition_values):
+        def soft_weights(transition_values):
             q_values = reward_from_transition_values(sparse, transition_values, entries)[1]
-            return log_det_approximation(jax.nn.softmax(beta * q_values, axis=-1))
+            return jax.nn.softmax(beta * q_values, axis=-1)
 
-    return surrogate
+    return lambda variable: log_det_approximation(soft_weights(variable))

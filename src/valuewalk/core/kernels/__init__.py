@@ -34,7 +34,8 @@ class Kernel(NamedTuple):
     ----------
     name : the kernel's name (enters checkpoint keys).
     settings : everything besides the target that changes the draws (checkpoint keys).
-    init : position -> state.
+    init : (position, rng_key) -> state; the driver gives each chain its own key (kernels
+        whose state is a function of the position alone ignore it).
     step : (rng_key, state, parameters) -> (state, info), info a NamedTuple of arrays.
     position : state -> the array recorded as ``position`` at every draw.
     warmup : (rng_key, position, num_steps, tick) -> (state, parameters), or None. ``tick`` is a
@@ -48,7 +49,7 @@ class Kernel(NamedTuple):
 
     name: str
     settings: dict
-    init: Callable[[Any], Any]
+    init: Callable[[Any, Any], Any]
     step: Callable[[Any, Any, Any], tuple[Any, Any]]
     position: Callable[[Any], Any]
     warmup: Callable[[Any, Any, int, Callable[[], None]], tuple[Any, Any]] | None

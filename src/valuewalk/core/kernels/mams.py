@@ -122,7 +122,7 @@ def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
         return jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) \
             else key
 
-    def init(position):
+    def init(position, rng_key=None):  # deterministic: the key is not used
         # the random argument is replaced by a fresh key at every step (below)
         return MAMSState(init_inner(position, raw(jax.random.key(0))))
 

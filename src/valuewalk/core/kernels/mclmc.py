@@ -103,8 +103,8 @@ def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
         desired_energy_var=config.desired_energy_variance)
     cap = int(config.max_steps_per_draw)
 
-    def init(position):
-        return MCLMCState(blackjax.mcmc.mclmc.init(position, logdensity_fn, jax.random.key(0)))
+    def init(position, rng_key):  # the key draws the chain's initial momentum
+        return MCLMCState(blackjax.mcmc.mclmc.init(position, logdensity_fn, rng_key))
 
     def step(rng_key, state: MCLMCState, parameters: MCLMCParameters):
         count = jnp.clip(jnp.ceil(parameters.L / parameters.step_size), 1, cap).astype(jnp.int32)

@@ -121,7 +121,7 @@ def build_kernel(
     nuts_step = blackjax.nuts.build_kernel()
     depth = int(config.max_tree_depth)
 
-    def init(position):
+    def init(position, rng_key=None):  # deterministic: the key is not used
         return NUTSState(blackjax.nuts.init(position, sample_fn), correction(position))
 
     def step(rng_key, state: NUTSState, parameters: NUTSParameters):
