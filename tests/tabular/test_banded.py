@@ -192,3 +192,11 @@ def test_auto_surrogate_is_the_soft_determinant_on_large_mdps_unless_the_lu_is_s
     assert (target.determinant, target.surrogate) == ("banded", "soft-determinant")
     paper = ValueWalkConfig(policy="soft", jacobian=False)
     assert build_target(mdp, demos, model, paper)[-2:] == ("none", "none")
+
+
+def test_soft_determinant_guide_with_the_sparse_lu_is_refused():
+    mdp, reward = vw.gridworld(4)
+    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    config = ValueWalkConfig(surrogate="soft-determinant", determinant="sparse")
+    with pytest.raises(vw.InputError, match="needs a banded or dense determinant"):
+        build_target(mdp, demos, vw.ModelConfig(rationality=1.0), config)

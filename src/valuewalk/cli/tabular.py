@@ -112,6 +112,9 @@ def run_line(posterior) -> str:
         line += (f"; leapfrog steps per draw {float(stats['n_steps'].mean()):.1f}; "
                  f"step size {float(stats['step_size'].mean()):.3g}; "
                  f"divergences {int(stats['diverging'].sum())}")
+        if attrs.get("surrogate_used", "none") != "none":
+            line += (f"; log determinant {attrs['determinant_used']}, guide surrogate "
+                     f"{attrs['surrogate_used']}")
     elif attrs["method"] == "policywalk":
         line += f"; acceptance rate {float(stats['acceptance_rate'].mean()):.3f}"
     else:

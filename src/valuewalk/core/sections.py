@@ -42,4 +42,3 @@ def write_section(path: str | os.PathLike, name: str, text: str) -> None:
         with open(temporary, "w") as handle:
             handle.write(replace_section(document, name, text))
         os.replace(temporary, path)
-

@@ -140,7 +140,8 @@ def block_tridiagonal_log_abs_det(blocks: jax.Array) -> jax.Array:
     ``G_nn = S_n^-1`` and, from the last block row up,
     ``G_i,i+1 = -S_i^-1 M_i,i+1 G_i+1,i+1``, ``G_i+1,i = -G_i+1,i+1 M_i+1,i S_i^-1`` and
     ``G_ii = S_i^-1 + S_i^-1 M_i,i+1 G_i+1,i+1 M_i+1,i S_i^-1``: a few ``b x b`` products per
-    block, where reverse-mode through the LUs costs several times more.
+    block, cheaper than reverse mode through the LUs (``benchmarks/RESULTS.md``, "Development
+    measurements").
     """
     return _eliminate(blocks, keep_inverses=False)[0]
 

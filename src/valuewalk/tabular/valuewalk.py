@@ -300,11 +300,10 @@ def build_target(
     indices, probabilities = mdp.successors
     determinant, layout = config.determinant_layout(indices, probabilities > 0)
     surrogate_name = config.surrogate_for(determinant, mdp.num_states)
-    if (config.is_exact and surrogate_name == "soft-determinant" and layout is None
-            and mdp.num_states > DENSE_DETERMINANT_MAX_STATES):
-        raise InputError(f"--surrogate soft-determinant needs a banded or dense determinant; "
-                         f"at {mdp.num_states} states without a narrow band it would be a dense "
-                         f"LU at every leapfrog step: use --surrogate self-loop or auto")
+    if config.is_exact and surrogate_name == "soft-determinant" and determinant == "sparse":
+        raise InputError(f"--surrogate soft-determinant needs a banded or dense determinant, and "
+                         f"this {mdp.num_states}-state MDP gets the sparse LU: use --surrogate "
+                         f"self-loop or auto (or --determinant dense, an S x S LU per step)")
     surrogate = _jacobian_surrogate(mdp, sparse, model, config, surrogate_name, layout)
     if config.is_exact and determinant == "sparse":
         policy_log_det = policy_log_abs_det_fn(mdp)
