@@ -166,12 +166,13 @@ def markdown(rows: list[dict], header: str) -> str:
             notes.append(f"stopped by the {row['max_minutes']:g}-minute budget; s / ESS is an "
                          "upper bound")
         ratio = row["s_per_ess"] / paper[row["states"]] if row["states"] in paper else None
+        rhat = format(row["rhat"], ".3f") if row["rhat"] < 100 else "> 100"  # chains stuck
         lines.append(
             f"| {row['states']} | {row['method']} | {row['pairs']} | {row['draws']} | "
             f"{row['wall_s']:.0f} | {row['min_ess']:.0f} | {row['s_per_ess']:.3f} | "
             f"{'—' if ratio is None else format(ratio, '.1f') + 'x'} | "
             f"{'—' if row['leapfrog'] is None else format(row['leapfrog'], '.0f')} | "
-            f"{row['rhat']:.3f} | {'yes' if row['converged'] else '**NOT CONVERGED**'} | "
+            f"{rhat} | {'yes' if row['converged'] else '**NOT CONVERGED**'} | "
             f"{'; '.join(notes)} |")
     return "\n".join(lines) + "\n"
 
@@ -203,15 +204,20 @@ def main(argv=None) -> int:
         "whitening, compilation, warmup and sampling. × paper variant: s / ESS over the paper "
         "variant's on the same problem. PolicyWalk keeps every --pw-thin-th step of a grid "
         "Metropolis chain.")
-    for name in args.rows.split(","):
-        if name in recorded and not args.rerun:
-            continue
-        recorded = record_row(args.record, "row", run_row(name, args))
+
+    def write(recorded):
         table = markdown(sorted(recorded.values(), key=lambda r: (r["states"], r["method"])),
                          header)
         print(table.split("\n\n", 2)[-1], flush=True)
         if args.out:
             write_section(args.out, "scaling", table)
+
+    for name in filter(None, args.rows.split(",")):  # --rows "": only rewrite the table
+        if name in recorded and not args.rerun:
+            continue
+        recorded = record_row(args.record, "row", run_row(name, args))
+        write(recorded)
+    write(load_records(args.record, "row"))  # also when every row was recorded already
     return 0
 
 
