@@ -15,12 +15,11 @@ the next run, so the table is built in pieces (``--rerun`` repeats them); sectio
 
 Usage: python benchmarks/convergence.py [--sizes 3,6,12] [--seeds 0,1,2,3] [--pairs 142]
        [--surrogate auto|self-loop|soft-determinant] [--warmup 1000] [--samples 1000]
-       [--until-converged [--max-minutes 30]]
+       [--until-converged [--max-minutes 30]] [--out benchmarks/RESULTS.md]
 
 With ``--until-converged`` a row draws past ``--samples`` (a chunk of 100 at a time) until it
 has converged, within ``--max-minutes``: the cost of convergence rather than its rate at a
 fixed budget; such rows are kept and shown apart.
-       [--out benchmarks/RESULTS.md]
 """
 
 from __future__ import annotations

@@ -37,7 +37,7 @@ vw.enable_x64()
 
 # name -> ValueWalkConfig options
 VARIANTS = {
-    "exact": dict(policy="hard", jacobian=True),  # --surrogate auto: the soft determinant
+    "exact": dict(policy="hard", jacobian=True),  # --surrogate auto (guide by size)
     "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False),
     # design alternatives for the exact target, measured against the default:
     "exact-per-draw": dict(policy="hard", jacobian=True, correction="draw"),
