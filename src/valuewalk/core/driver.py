@@ -232,6 +232,8 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
 
     resumed = load_checkpoint(checkpoint_path, key)
     start = time.perf_counter()
+    # The budget counts from this invocation's start (a resumed run gets it afresh).
+    deadline = math.inf if config.max_minutes is None else start + 60 * config.max_minutes
     if resumed is not None:
         states = _unflatten(jax.eval_shape(init_chains, initial_positions), resumed, "state")
         parameters = _unflatten(_default_parameters(kernel, initial_positions), resumed,
@@ -244,15 +246,12 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
         recorded = [{str(name): resumed[f"record_{name}"][:, :done]
                      for name in resumed["record_names"]}]
     else:
-        deadline = math.inf if config.max_minutes is None else start + 60 * config.max_minutes
         states, parameters = _warmup(kernel, initial_positions, config, warmup_key, init_chains,
                                      run_chunk, chunk, deadline)
         warmup_seconds = time.perf_counter() - start
         previous_seconds, done, recorded = 0.0, 0, []
 
     sample_start = time.perf_counter()
-    # The budget counts from this invocation's start (a resumed run gets it afresh).
-    deadline = math.inf if config.max_minutes is None else start + 60 * config.max_minutes
     bar = progress_bar(config.num_samples, "sampling", config.progress)
     if bar is not None and done:
         bar.update(done)
