@@ -218,3 +218,27 @@ def test_budget_ends_a_long_burn_in_between_chunks():
                                 max_minutes=0.001))
     assert time.perf_counter() - start < 8  # the whole burn-in sleeps 10 s or more
     assert run.draws["position"].shape == (2, 10, 3)
+
+
+def test_budget_cuts_a_chunk_to_the_draws_that_fit():
+    """Slow steps (5 ms a chain) in 100-draw chunks (about 1 s each) under a 3-second budget:
+    once a chunk's rate is known, the next is cut to what is left of the budget, so the run
+    ends near its budget rather than up to a whole chunk past it."""
+
+    def slow_step(rng_key, state, parameters):
+        jax.debug.callback(lambda: time.sleep(0.005))
+        return state + jax.random.normal(rng_key, state.shape), SlowInfo(gaussian(state))
+
+    kernel = Kernel(name="slow", settings={}, init=lambda position, rng_key=None: position,
+                    step=slow_step, position=lambda state: state, warmup=None,
+                    default_parameters=lambda position: jnp.zeros(()))
+    budget = config(num_warmup=0, num_samples=1000, chunk_size=100, max_minutes=0.05)
+    # One unbudgeted chunk first, so that the budgeted run finds the chunk compiled.
+    run_chains(kernel, np.zeros((2, 3)), dataclasses.replace(budget, num_samples=100,
+                                                             max_minutes=None))
+    start = time.perf_counter()
+    run = run_chains(kernel, np.zeros((2, 3)), budget)
+    elapsed = time.perf_counter() - start
+    drawn = run.draws["position"].shape[1]
+    assert drawn > 100 and drawn % 100 != 0, drawn
+    assert elapsed < 3 + 0.6, elapsed

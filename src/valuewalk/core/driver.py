@@ -66,7 +66,10 @@ class ChainConfig:
     max_rhat : the R-hat bound of that rule.
     max_minutes : wall-time budget of the run (warmup included, counted afresh by a resumed
         run); at the budget the run stops with what it has (one chunk at least), even short of
-        ``num_samples``, and reports whether it converged.
+        ``num_samples``, and reports whether it converged. Once a chunk's time is known, the
+        next is cut to the draws that fit in what is left of the budget at that rate, so a
+        run overshoots its budget by about one draw's time, not one chunk's (the first chunk,
+        and a tuning warmup, are not cut).
     """
 
     num_chains: int = option(4, "number of chains", flag="--chains")
@@ -187,10 +190,27 @@ def convergence_of(values: np.ndarray, config: ChainConfig) -> Convergence:
     return Convergence(float(rhat), float(ess), converged)
 
 
-def _map_chains(kernel: Kernel, fn: Callable) -> Callable:
-    if kernel.chain_map == "sequential":
-        return jax.jit(lambda *args: jax.lax.map(lambda xs: fn(*xs), args))
-    return jax.jit(jax.vmap(fn))
+def _map_chains(kernel: Kernel, fn: Callable, shared: int = 0) -> Callable:
+    """``fn`` over the chains: the leading axis of every argument but the last ``shared``,
+    which all chains share."""
+
+    def mapped(*args):
+        split = len(args) - shared
+        per_chain, common = args[:split], args[split:]
+        if kernel.chain_map == "sequential":
+            return jax.lax.map(lambda xs: fn(*xs, *common), per_chain)
+        return jax.vmap(fn, in_axes=(0,) * split + (None,) * shared)(*args)
+
+    return jax.jit(mapped)
+
+
+def _budgeted_size(size: int, seconds_per_draw: float | None, deadline: float) -> int:
+    """``size`` cut to the draws that fit before ``deadline`` at ``seconds_per_draw`` (the
+    last chunk's rate), one at least; unchanged while no rate is known."""
+    if seconds_per_draw is None or not math.isfinite(deadline):
+        return size
+    fits = int((deadline - time.perf_counter()) / max(seconds_per_draw, 1e-9))
+    return max(1, min(size, fits))
 
 
 def _chain_keys(base_key, first: int, count: int, num_chains: int):
@@ -210,25 +230,30 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
     def init_chains(positions):
         return init_chains_with_keys(positions, init_keys)
 
-    def chunk_one(state, keys, active, parameters):
-        """``len(keys)`` steps; steps where ``active`` is False leave the state as it is."""
+    def chunk_one(state, keys, parameters, active):
+        """``len(keys)`` steps of one chain; steps where ``active`` (shared by the chains, so
+        a real branch under ``vmap``) is False are skipped: they cost nothing and leave the
+        state as it is."""
 
         def one(state, inputs):
             step_key, is_active = inputs
-            new_state, info = kernel.step(step_key, state, parameters)
-            state = jax.tree.map(lambda new, old: jnp.where(is_active, new, old), new_state, state)
+            skipped_info = jax.tree.map(lambda leaf: jnp.zeros(leaf.shape, leaf.dtype),
+                                        jax.eval_shape(kernel.step, step_key, state,
+                                                       parameters)[1])
+            state, info = jax.lax.cond(is_active,
+                                       lambda s: kernel.step(step_key, s, parameters),
+                                       lambda s: (s, skipped_info), state)
             return state, (kernel.position(state), info)
 
         return jax.lax.scan(one, state, (keys, active))
 
-    chunk_chains = _map_chains(kernel, chunk_one)
+    chunk_chains = _map_chains(kernel, chunk_one, shared=1)
     chunk = min(config.chunk_size, config.num_samples)
 
     def run_chunk(states, base_key, first, size, parameters):
-        # Keys for a whole chunk keep one compiled shape; steps past ``size`` change nothing.
+        # Keys for a whole chunk keep one compiled shape; steps past ``size`` are skipped.
         keys = _chain_keys(base_key, first, chunk, num_chains)
-        active = jnp.broadcast_to(jnp.arange(chunk) < size, (num_chains, chunk))
-        return chunk_chains(states, keys, active, parameters)
+        return chunk_chains(states, keys, parameters, jnp.arange(chunk) < size)
 
     resumed = load_checkpoint(checkpoint_path, key)
     start = time.perf_counter()
@@ -266,11 +291,16 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
             bar.set_postfix_str(f"R-hat {current.max_rhat:.3f}, ESS {current.min_ess:.0f}")
         return current.converged
 
+    seconds_per_draw = None
     while not finished() and (time.perf_counter() < deadline or not recorded):
         size = chunk if done >= config.num_samples else min(chunk, config.num_samples - done)
+        size = _budgeted_size(size, seconds_per_draw, deadline)
         if bar is not None and done + size > bar.total:
             bar.total = done + size
+        chunk_start = time.perf_counter()
         states, (positions, info) = run_chunk(states, sampling_key, done, size, parameters)
+        jax.block_until_ready(positions)
+        seconds_per_draw = (time.perf_counter() - chunk_start) / size
         record = {"position": positions, **info._asdict()}
         recorded.append({name: np.asarray(value)[:, :size] for name, value in record.items()})
         done += size
@@ -320,13 +350,18 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
         states = init_chains(jnp.asarray(np.asarray(positions)))
     else:
         states = init_chains(initial_positions)
-        for first in range(0, num_warmup, chunk):
+        first, seconds_per_draw = 0, None
+        while first < num_warmup:
             if first and time.perf_counter() >= deadline:
                 warnings.warn(f"the time budget ended the burn-in after {first} of "
                               f"{num_warmup} iterations", ValueWalkWarning, stacklevel=2)
                 break
-            size = min(chunk, num_warmup - first)
-            states, _ = run_chunk(states, warmup_key, first, size, parameters)
+            size = _budgeted_size(min(chunk, num_warmup - first), seconds_per_draw, deadline)
+            chunk_start = time.perf_counter()
+            states, _ = jax.block_until_ready(run_chunk(states, warmup_key, first, size,
+                                                        parameters))
+            seconds_per_draw = (time.perf_counter() - chunk_start) / size
+            first += size
             if bar is not None:
                 bar.update(size)
     if bar is not None:
