@@ -110,8 +110,9 @@ def run_row(name: str, args) -> dict:
             row["not_run"] = (f"one log determinant ({determinant}) of I - gamma P_pi takes "
                               f"{seconds:.1f} s, paid at every leapfrog point")
             return row
-    # PolicyWalk's draws are --pw-thin policy solves each: a smaller chunk lets the budget,
-    # which is checked between chunks, stop it on time at 2,304 states (draws do not change).
+    # PolicyWalk's draws are --pw-thin policy solves each: the budget cuts a chunk only once
+    # a chunk's rate is known, so a smaller chunk keeps the first one short at 2,304 states
+    # (the draws do not change).
     chunk = args.pw_chunk if method == "policywalk" else vw.ChainConfig().chunk_size
     chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
                             seed=0, progress=not args.no_progress, target_ess=TARGET_ESS,

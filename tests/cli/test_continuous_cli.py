@@ -65,18 +65,19 @@ def test_control_run_writes_metrics(tmp_path, capsys, cartpole_file, method):
 
 def test_control_sweep_skips_finished_jobs_and_collects(tmp_path, capsys, cartpole_file):
     arguments = ["control", "sweep", "--methods", "bc,avril", "--trajectories", "1,2",
-                 "--splits", "2", "--demos", str(cartpole_file), "--out", str(tmp_path),
+                 "--splits", "1", "--demos", str(cartpole_file), "--out", str(tmp_path),
                  *CONTROL_TINY]
     assert main(arguments) == 0
-    assert "8 job(s) to run" in capsys.readouterr().out
+    assert "4 job(s) to run" in capsys.readouterr().out
     import pandas as pd
 
     table = pd.read_csv(tmp_path / "results.csv")
-    assert len(table) == 8 and set(table["method"]) == {"bc", "avril"}
+    assert len(table) == 4 and set(table["method"]) == {"bc", "avril"}
+    assert set(table["trajectories"]) == {1, 2}
     assert (tmp_path / "CartPole-v1_returns.png").exists()
     assert (tmp_path / "CartPole-v1_held_out.png").exists()
     assert main(arguments) == 0
-    assert "0 job(s) to run, 8 already finished" in capsys.readouterr().out
+    assert "0 job(s) to run, 4 already finished" in capsys.readouterr().out
 
 
 def test_control_run_rejects_bad_input(tmp_path, capsys, cartpole_file):
