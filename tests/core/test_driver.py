@@ -233,7 +233,7 @@ def test_budget_cuts_a_chunk_to_the_draws_that_fit():
                     step=slow_step, position=lambda state: state, warmup=None,
                     default_parameters=lambda position: jnp.zeros(()))
     budget = config(num_warmup=0, num_samples=1000, chunk_size=100, max_minutes=0.05)
-    # One unbudgeted chunk first, so that the budgeted run finds the chunk compiled.
+    # An unbudgeted run first, so that JAX's start-up falls outside the budgeted one.
     run_chains(kernel, np.zeros((2, 3)), dataclasses.replace(budget, num_samples=100,
                                                              max_minutes=None))
     start = time.perf_counter()
