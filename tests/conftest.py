@@ -1,24 +1,9 @@
-"""Force CPU and float64, fixed seeds; one compilation cache per test run; helpers to build
-random MDPs."""
+"""Force CPU and float64, fixed seeds; helpers to build random MDPs."""
 
 import os
-import shutil
-import tempfile
-from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-# Many tests compile the same programs (the same sampler on the same small MDP, in this process,
-# in the other xdist worker, or in a CLI subprocess, which inherits these variables): JAX's
-# persistent compilation cache lets them compile once. It is fresh for every run (the workers
-# of one run share PYTEST_XDIST_TESTRUNUID), so a run's timings do not depend on an earlier
-# one; a size limit turns on the cache's file lock, so the two workers never read a half-
-# written entry.
-COMPILATION_CACHE = Path(tempfile.gettempdir()) / (
-    "valuewalk-tests-jax-cache-" + os.environ.get("PYTEST_XDIST_TESTRUNUID", str(os.getpid())))
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(COMPILATION_CACHE))
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
-os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 * 1024**3))
 
 import numpy as np
 import pytest
@@ -38,11 +23,6 @@ def random_mdp(rng, num_states, num_actions, discount=0.9, num_terminal=0, spars
     terminal = np.zeros(num_states, dtype=bool)
     terminal[num_states - num_terminal:] = True
     return TabularMDP(transitions, discount, terminal)
-
-
-def pytest_sessionfinish(session):
-    if not hasattr(session.config, "workerinput"):  # the controller, after the workers
-        shutil.rmtree(COMPILATION_CACHE, ignore_errors=True)
 
 
 @pytest.fixture
