@@ -221,9 +221,9 @@ def test_budget_ends_a_long_burn_in_between_chunks():
 
 
 def test_budget_cuts_a_chunk_to_the_draws_that_fit():
-    """Slow steps (5 ms a chain) in 100-draw chunks (about 1 s each) under a 3-second budget:
-    once a chunk's rate is known, the next is cut to what is left of the budget, so the run
-    ends near its budget rather than up to a whole chunk past it."""
+    """Slow steps (5 ms a chain) in 100-draw chunks (about 1 s each) under a budget of a few
+    chunks: once a chunk's rate is known, the next is cut to what is left of the budget, so the
+    run ends near its budget rather than up to a whole chunk past it."""
 
     def slow_step(rng_key, state, parameters):
         jax.debug.callback(lambda: time.sleep(0.005))
@@ -232,13 +232,16 @@ def test_budget_cuts_a_chunk_to_the_draws_that_fit():
     kernel = Kernel(name="slow", settings={}, init=lambda position, rng_key=None: position,
                     step=slow_step, position=lambda state: state, warmup=None,
                     default_parameters=lambda position: jnp.zeros(()))
-    budget = config(num_warmup=0, num_samples=1000, chunk_size=100, max_minutes=0.05)
-    # An unbudgeted run first, so that JAX's start-up falls outside the budgeted one.
-    run_chains(kernel, np.zeros((2, 3)), dataclasses.replace(budget, num_samples=100,
-                                                             max_minutes=None))
+    # An unbudgeted one-chunk run first: JAX's start-up falls outside the budgeted run, and its
+    # time (compilation and one chunk, as the budgeted run's first chunk) sets the budget.
+    start = time.perf_counter()
+    run_chains(kernel, np.zeros((2, 3)), config(num_warmup=0, num_samples=100, chunk_size=100))
+    budget_seconds = 2.5 * (time.perf_counter() - start)
+    budget = config(num_warmup=0, num_samples=100_000, chunk_size=100,
+                    max_minutes=budget_seconds / 60)
     start = time.perf_counter()
     run = run_chains(kernel, np.zeros((2, 3)), budget)
     elapsed = time.perf_counter() - start
     drawn = run.draws["position"].shape[1]
     assert drawn > 100 and drawn % 100 != 0, drawn
-    assert elapsed < 3 + 0.6, elapsed
+    assert elapsed < budget_seconds + 0.6, (elapsed, budget_seconds)
