@@ -20,12 +20,14 @@ install-test: $(BIN)/python
 demo: install
 	$(BIN)/valuewalk gridworld --size $(SIZE) --out out
 
+# --dist loadfile: each test module runs in one worker, so its module fixtures (the reference
+# posteriors) are computed once rather than once in each worker
 test: install-test
 	$(BIN)/ruff check src tests benchmarks experiments
-	$(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 test-slow: install-test
-	$(BIN)/python -m pytest -q -n 2 -m slow
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m slow
 
 bench: install
 	$(BIN)/python benchmarks/speed.py

@@ -1,6 +1,9 @@
-"""Force CPU and float64, fixed seeds; helpers to build random MDPs."""
+"""Force CPU and float64, fixed seeds; one compilation cache per test run; helpers to build
+random MDPs."""
 
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -12,6 +15,36 @@ import valuewalk as vw
 from valuewalk.tabular.mdp import TabularMDP
 
 vw.enable_x64()
+
+# Many tests compile the same programs: the same sampler on the same 3 x 3 gridworld, in this
+# process, in the other xdist worker, or in a CLI subprocess. JAX's persistent compilation cache
+# lets them compile once. The controller makes one fresh directory per run, before it starts the
+# workers, which inherit it through the environment, as the CLI subprocesses do; so a run's
+# timings never depend on an earlier run. A size limit turns on the cache's file lock (filelock),
+# so no process reads a half-written entry. Programs that compile in under 0.5 s are not kept:
+# with them (a few hundred small eager operations a process, about 60 ms each) the suite was
+# slower, since every write with a size limit scans the whole directory.
+CACHE_VARIABLES = {"JAX_COMPILATION_CACHE_MAX_SIZE": str(2 * 1024**3),
+                   "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.5"}
+
+
+def pytest_configure(config):
+    if hasattr(config, "workerinput") or "JAX_COMPILATION_CACHE_DIR" in os.environ:
+        return  # a worker (it inherited the controller's cache) or a cache the user chose
+    config.compilation_cache = tempfile.mkdtemp(prefix="valuewalk-tests-jax-cache-")
+    os.environ.update(CACHE_VARIABLES, JAX_COMPILATION_CACHE_DIR=config.compilation_cache)
+    import jax  # this process imported JAX above: tell its config too (no -n: it runs the tests)
+
+    jax.config.update("jax_compilation_cache_dir", config.compilation_cache)
+    jax.config.update("jax_compilation_cache_max_size",
+                      int(CACHE_VARIABLES["JAX_COMPILATION_CACHE_MAX_SIZE"]))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                      float(CACHE_VARIABLES["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+
+
+def pytest_unconfigure(config):
+    if getattr(config, "compilation_cache", None):
+        shutil.rmtree(config.compilation_cache, ignore_errors=True)
 
 
 def random_mdp(rng, num_states, num_actions, discount=0.9, num_terminal=0, sparsity=0.0):

@@ -200,17 +200,22 @@ class SlowInfo(NamedTuple):
     lp: jax.Array
 
 
-def test_budget_ends_a_long_burn_in_between_chunks():
-    """A kernel without a tuning warmup (PolicyWalk's shape) whose steps are slow: the budget
-    stops its burn-in after a chunk, with a warning, instead of after all of it."""
+def slow_kernel(seconds_per_step):
+    """A random walk without a tuning warmup (PolicyWalk's shape) that sleeps at every step."""
 
     def slow_step(rng_key, state, parameters):
-        jax.debug.callback(lambda: time.sleep(0.01))
-        return state + 0.0 * jax.random.normal(rng_key, state.shape), SlowInfo(gaussian(state))
+        jax.debug.callback(lambda: time.sleep(seconds_per_step))
+        return state + jax.random.normal(rng_key, state.shape), SlowInfo(gaussian(state))
 
-    kernel = Kernel(name="slow", settings={}, init=lambda position, rng_key=None: position,
-                    step=slow_step, position=lambda state: state, warmup=None,
-                    default_parameters=lambda position: jnp.zeros(()))
+    return Kernel(name="slow", settings={}, init=lambda position, rng_key=None: position,
+                  step=slow_step, position=lambda state: state, warmup=None,
+                  default_parameters=lambda position: jnp.zeros(()))
+
+
+def test_budget_ends_a_long_burn_in_between_chunks():
+    """Slow steps: the budget stops the burn-in after a chunk, with a warning, instead of after
+    all of it."""
+    kernel = slow_kernel(0.01)
     start = time.perf_counter()
     with pytest.warns(ValueWalkWarning, match="burn-in after 10 of 1000"):
         run = run_chains(kernel, np.zeros((2, 3)),
@@ -224,14 +229,7 @@ def test_budget_cuts_a_chunk_to_the_draws_that_fit():
     """Slow steps (5 ms a chain) in 100-draw chunks (about 1 s each) under a budget of a few
     chunks: once a chunk's rate is known, the next is cut to what is left of the budget, so the
     run ends near its budget rather than up to a whole chunk past it."""
-
-    def slow_step(rng_key, state, parameters):
-        jax.debug.callback(lambda: time.sleep(0.005))
-        return state + jax.random.normal(rng_key, state.shape), SlowInfo(gaussian(state))
-
-    kernel = Kernel(name="slow", settings={}, init=lambda position, rng_key=None: position,
-                    step=slow_step, position=lambda state: state, warmup=None,
-                    default_parameters=lambda position: jnp.zeros(()))
+    kernel = slow_kernel(0.005)
     # An unbudgeted one-chunk run first: JAX's start-up falls outside the budgeted run, and its
     # time (compilation and one chunk, as the budgeted run's first chunk) sets the budget.
     start = time.perf_counter()

@@ -1,5 +1,7 @@
 """The MAMS kernel (BlackJAX's adjusted MCLMC) through the driver, on a known Gaussian."""
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -33,12 +35,12 @@ def test_mams_samples_an_anisotropic_gaussian():
 def test_mams_records_its_statistics_and_resumes_bit_identically(tmp_path):
     kernel = _kernel()
     path = tmp_path / "mams.ckpt.npz"
-    short = ChainConfig(num_chains=2, num_warmup=20, num_samples=200, seed=2, progress=False)
+    # one chunk size for all three runs: one compiled chunk, and a resume across chunks
+    short = ChainConfig(num_chains=2, num_warmup=20, num_samples=200, seed=2, progress=False,
+                        chunk_size=100)
     straight = run_chains(kernel, np.full((2, 8), 0.1), short)
     assert set(straight.draws) >= {"n_steps", "diverging", "acceptance_rate", "energy", "lp"}
-    run_chains(kernel, np.full((2, 8), 0.1), ChainConfig(num_chains=2, num_warmup=20,
-                                                          num_samples=100, seed=2,
-                                                          progress=False),
+    run_chains(kernel, np.full((2, 8), 0.1), dataclasses.replace(short, num_samples=100),
                checkpoint_path=path, fingerprint="g")
     resumed = run_chains(kernel, np.full((2, 8), 0.1), short, checkpoint_path=path,
                          fingerprint="g")

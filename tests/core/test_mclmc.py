@@ -1,6 +1,8 @@
 """Unadjusted MCLMC (BlackJAX) through the driver, on a known Gaussian: small bias, and a
 large energy error that must show up as bias (the negative control)."""
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -53,11 +55,11 @@ def test_a_step_far_too_large_is_biased():
 def test_mclmc_resumes_bit_identically(tmp_path):
     kernel = build_kernel("mclmc", logdensity, MCLMCConfig(tuning_steps_per_warmup=4))
     path = tmp_path / "mclmc.ckpt.npz"
-    short = ChainConfig(num_chains=2, num_warmup=20, num_samples=60, seed=2, progress=False)
+    # one chunk size for all three runs: one compiled chunk, and a resume across chunks
+    short = ChainConfig(num_chains=2, num_warmup=20, num_samples=60, seed=2, progress=False,
+                        chunk_size=30)
     straight = run_chains(kernel, np.full((2, 8), 0.1), short)
-    run_chains(kernel, np.full((2, 8), 0.1), ChainConfig(num_chains=2, num_warmup=20,
-                                                          num_samples=30, seed=2,
-                                                          progress=False),
+    run_chains(kernel, np.full((2, 8), 0.1), dataclasses.replace(short, num_samples=30),
                checkpoint_path=path, fingerprint="g")
     resumed = run_chains(kernel, np.full((2, 8), 0.1), short, checkpoint_path=path,
                          fingerprint="g")

@@ -120,6 +120,7 @@ def test_policywalk_with_wrong_alpha_fails(five_state):
     assert _gap(five_state, sample_policywalk(mdp, demos, wrong, POLICYWALK, PW_CHAINS)) > K
 
 
+@pytest.mark.slow  # the state-reward test above runs by default
 def test_policywalk_matches_independent_metropolis_state_action(three_state_action):
     mdp, demos, _ = three_state_action
     config = PolicyWalkConfig(num_steps=200_000, thin=50, burn_in=5_000, proposal="uniform",
@@ -136,6 +137,7 @@ def test_policywalk_hmc_matches_independent_metropolis_state(five_state):
     assert _gap(five_state, data) < K
 
 
+@pytest.mark.slow  # the state-reward test above runs by default
 def test_policywalk_hmc_matches_independent_metropolis_state_action(three_state_action):
     mdp, demos, _ = three_state_action
     assert _gap(three_state_action,

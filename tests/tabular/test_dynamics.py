@@ -123,6 +123,7 @@ def test_bayesian_dynamics_matches_joint_reference(joint_posterior, joint_refere
     assert _transition_gap(joint_posterior, transitions) < K
 
 
+@pytest.mark.slow  # the test's power (make test-slow); test_posterior keeps a control
 def test_negative_control_wrong_concentration_fails(joint_reference):
     wrong = sample_posterior(TWO_STATE_STRUCTURE, TWO_STATE_DEMOS, MODEL, chains=chains(),
                              dynamics=DynamicsConfig(transitions="bayesian",

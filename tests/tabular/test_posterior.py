@@ -60,6 +60,7 @@ def test_negative_control_wrong_alpha_fails(quadrature):
     assert moments_gap(wrong, mean, sd) > K
 
 
+@pytest.mark.slow  # a variant of the exact sampler (make test-slow)
 def test_laplace_prior_matches_laplace_quadrature(quadrature):
     laplace = quadrature_moments(TWO_STATE.transitions, 0.9, TWO_STATE.terminal,
                                  TWO_STATE_COUNTS, 1.0, PRIOR_STD, prior="laplace")
@@ -70,6 +71,7 @@ def test_laplace_prior_matches_laplace_quadrature(quadrature):
     assert moments_gap(data, *quadrature) > K  # the two priors' posteriors are told apart
 
 
+@pytest.mark.slow  # a variant of the exact sampler (make test-slow)
 def test_soft_policy_with_large_beta_approaches_exact(quadrature):
     mean, sd = quadrature
     soft = sample_two_state(policy="soft", policy_temperature=200.0)
@@ -94,6 +96,7 @@ def test_exact_target_matches_independent_metropolis_state(five_state_reference)
     assert _five_state_gap(five_state_reference) < K
 
 
+@pytest.mark.slow  # a variant of the exact sampler (make test-slow)
 def test_per_draw_correction_matches_independent_metropolis(five_state_reference):
     assert _five_state_gap(five_state_reference, correction="draw") < K
 
@@ -112,36 +115,50 @@ def _state_action_gap(state_action_reference):
     return moments_gap(data, mean, sd, mcse_mean.ravel(), mcse_sd.ravel())
 
 
-def test_diagonal_whitening_above_the_dense_limit_matches_independent_metropolis(
-        state_action_reference, monkeypatch):
+def test_diagonal_whitening_above_the_dense_limit_is_diagonal(monkeypatch):
     """The whitening that large state-action chains get (the Hessian's diagonal), forced at
-    3 x 2 Q-values."""
+    3 x 2 Q-values: each chain coordinate moves one Q-value, upwards."""
     from valuewalk.tabular import valuewalk
 
     monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
-    mdp, demos, _ = state_action_reference
+    mdp, demos, _ = three_state_action_problem()
     model = ModelConfig(reward_type="state-action", rationality=1.0, prior_std=PRIOR_STD)
     target = valuewalk.build_target(mdp, demos, model)
     zero = np.asarray(target.chain_variable_fn(np.zeros((3, 2)))).ravel()
     for index in range(6):
         moved = np.asarray(target.chain_variable_fn(np.eye(6)[index].reshape(3, 2))).ravel()
         moved = moved - zero
-        assert np.count_nonzero(np.abs(moved) > 1e-12) == 1 and moved[index] > 0  # diagonal
-    assert _state_action_gap(state_action_reference) < K
+        assert np.count_nonzero(np.abs(moved) > 1e-12) == 1 and moved[index] > 0
 
 
-def test_sparse_bellman_whitening_above_the_dense_limit_matches_independent_metropolis(
-        five_state_reference, monkeypatch):
-    """The whitening that large state-value chains get (the MAP policy's Bellman operator by a
-    sparse LU, then the Laplace diagonal), forced at 5 states."""
+@pytest.mark.slow  # the sampler with that whitening (make test-slow); the map: test above
+def test_diagonal_whitening_above_the_dense_limit_matches_independent_metropolis(
+        state_action_reference, monkeypatch):
     from valuewalk.tabular import valuewalk
 
     monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
-    mdp, demos, _ = five_state_reference
+    assert _state_action_gap(state_action_reference) < K
+
+
+def test_sparse_bellman_whitening_above_the_dense_limit_is_invertible(monkeypatch):
+    """The whitening that large state-value chains get (the MAP policy's Bellman operator by a
+    sparse LU, then the Laplace diagonal), forced at 5 states: the position map inverts it."""
+    from valuewalk.tabular import valuewalk
+
+    monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
+    mdp, demos, _ = five_state_problem()
     target = valuewalk.build_target(mdp, demos, ModelConfig(rationality=1.0,
                                                             prior_std=PRIOR_STD))
     values = target.chain_variable_fn(np.ones(5))
     np.testing.assert_allclose(target.position_fn(values), np.ones(5), atol=1e-10)
+
+
+@pytest.mark.slow  # the sampler with that whitening (make test-slow); the map: test above
+def test_sparse_bellman_whitening_above_the_dense_limit_matches_independent_metropolis(
+        five_state_reference, monkeypatch):
+    from valuewalk.tabular import valuewalk
+
+    monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
     assert _five_state_gap(five_state_reference) < K
 
 
@@ -155,10 +172,12 @@ def test_soft_determinant_surrogate_matches_independent_metropolis(five_state_re
     assert _five_state_gap(five_state_reference, surrogate="soft-determinant") < K
 
 
+@pytest.mark.slow  # a variant of the exact sampler (make test-slow)
 def test_dropping_jacobian_changes_target(five_state_reference):
     assert _five_state_gap(five_state_reference, jacobian=False) > K
 
 
+@pytest.mark.slow  # a variant of the exact sampler (make test-slow)
 def test_soft_policy_with_small_beta_differs(five_state_reference):
     assert _five_state_gap(five_state_reference, policy="soft", policy_temperature=0.5) > K
 

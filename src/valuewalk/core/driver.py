@@ -339,11 +339,8 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
     if num_warmup == 0:
         return init_chains(initial_positions), parameters
     if kernel.warmup is not None:
-
-        def tick():
-            if bar is not None:
-                bar.update(1)
-
+        # no progress bar, no host callback in the compiled warmup
+        tick = None if bar is None else (lambda: bar.update(1))
         warm = _map_chains(kernel, lambda rng_key, position: kernel.warmup(
             rng_key, position, num_warmup, tick))
         positions, parameters = warm(jax.random.split(warmup_key, num_chains), initial_positions)

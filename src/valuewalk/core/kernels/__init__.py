@@ -40,7 +40,9 @@ class Kernel(NamedTuple):
     position : state -> the array recorded as ``position`` at every draw.
     warmup : (rng_key, position, num_steps, tick) -> (state, parameters), or None. ``tick`` is a
         host function to call once per warmup step (``jax.debug.callback(tick)``) for live
-        progress. None: the driver runs ``num_warmup`` discarded steps of ``step`` with
+        progress, or None when no progress is shown: then the compiled warmup holds no host
+        callback (which also lets JAX's persistent compilation cache keep it). A warmup of
+        None: the driver runs ``num_warmup`` discarded steps of ``step`` with
         ``default_parameters``.
     default_parameters : position -> parameters, used without warmup.
     chain_map : ``"vmap"`` (default) or ``"sequential"`` (``lax.map``: for chains whose step
@@ -52,7 +54,7 @@ class Kernel(NamedTuple):
     init: Callable[[Any, Any], Any]
     step: Callable[[Any, Any, Any], tuple[Any, Any]]
     position: Callable[[Any], Any]
-    warmup: Callable[[Any, Any, int, Callable[[], None]], tuple[Any, Any]] | None
+    warmup: Callable[[Any, Any, int, Callable[[], None] | None], tuple[Any, Any]] | None
     default_parameters: Callable[[Any], Any]
     chain_map: str = "vmap"
 

@@ -138,12 +138,13 @@ def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
             acceptance_rate=info.acceptance_rate, energy=info.energy, lp=inner.logdensity,
             step_size=parameters.step_size)
 
-    def warmup(rng_key, position, num_steps: int, tick: Callable[[], None]):
+    def warmup(rng_key, position, num_steps: int, tick: Callable[[], None] | None):
         init_key, tune_key = jax.random.split(rng_key)
         state = init_inner(position, raw(init_key))
 
         def ticking_kernel(*args, **kwargs):
-            jax.debug.callback(tick)
+            if tick is not None:
+                jax.debug.callback(tick)
             return tuning_kernel(*args, **kwargs)
 
         # The tuner's first pass keeps L at target_num_integration_steps * the initial step

@@ -124,7 +124,7 @@ def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
             diverging=reverted, n_steps=count, energy_variance=squared / count,
             lp=inner.logdensity, step_size=parameters.step_size)
 
-    def warmup(rng_key, position, num_steps: int, tick: Callable[[], None]):
+    def warmup(rng_key, position, num_steps: int, tick: Callable[[], None] | None):
         init_key, tune_key = jax.random.split(rng_key)
         state = blackjax.mcmc.mclmc.init(position, logdensity_fn, init_key)
         per_tick = int(config.tuning_steps_per_warmup)
@@ -136,7 +136,8 @@ def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
                 tick()
 
         def ticking_kernel(**kwargs):
-            jax.debug.callback(host_tick)
+            if tick is not None:
+                jax.debug.callback(host_tick)
             return inner_kernel(**kwargs)
 
         dimension = position.shape[-1]

@@ -147,9 +147,10 @@ def build_kernel(
             step_size=parameters.step_size,
         )
 
-    def warmup(rng_key, position, num_steps: int, tick: Callable[[], None]):
+    def warmup(rng_key, position, num_steps: int, tick: Callable[[], None] | None):
         def adaptation_info(state, info, adaptation_state):
-            jax.debug.callback(tick)  # one call per step for all chains: live progress
+            if tick is not None:
+                jax.debug.callback(tick)  # one call per step for all chains: live progress
             return None
 
         adaptation = blackjax.window_adaptation(
