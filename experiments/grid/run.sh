@@ -15,11 +15,13 @@ VW=${VW:-../../.venv/bin/valuewalk}
 PART=${1:?usage: run.sh baselines|valuewalk [ENV ...]}
 shift
 ENVS=${*:-Acrobot-v1 CartPole-v1 LunarLander-v3}
-VALUEWALK="--chains 4 --warmup 200 --samples 200 --target-ess 100 --max-rhat 1.05 \
-  --max-minutes 45"
+VALUEWALK="--chains 4 --samples 200 --target-ess 100 --max-rhat 1.05 --max-minutes 45"
 declare -A DIRECTORY=([CartPole-v1]=cartpole [Acrobot-v1]=acrobot [LunarLander-v3]=lunarlander)
 # the faster sampler per environment in benchmarks/RESULTS.md ("continuous samplers")
 declare -A SAMPLER=([CartPole-v1]=mams [Acrobot-v1]=mams [LunarLander-v3]=nuts)
+# 300 tuning steps for MAMS: until 2026-12-16 its --warmup 200 ran 1.5x the steps asked for
+# (300), so the jobs made before and after tune alike (BlackJAX tuner num_steps 1000)
+declare -A WARMUP=([CartPole-v1]=300 [Acrobot-v1]=300 [LunarLander-v3]=200)
 for env in $ENVS; do
   [ -f "$env.npz" ] || $VW demos generate --env "$env" --trajectories 1000 --seed 0 \
                           --out "$env.npz" --no-progress
@@ -29,7 +31,8 @@ for env in $ENVS; do
   else
     for splits in 1 2 3 4 5; do
       $VW control sweep --env "$env" --demos "$env.npz" --splits "$splits" \
-          --methods valuewalk --sampler "${SAMPLER[$env]}" $VALUEWALK --no-progress \
+          --methods valuewalk --sampler "${SAMPLER[$env]}" --warmup "${WARMUP[$env]}" $VALUEWALK \
+          --no-progress \
           --out "${DIRECTORY[$env]}"
     done
   fi

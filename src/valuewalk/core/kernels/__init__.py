@@ -59,6 +59,18 @@ class Kernel(NamedTuple):
     chain_map: str = "vmap"
 
 
+def host_tick(tick: Callable[[], None] | None) -> Callable[[], None]:
+    """A function to call inside compiled code that calls ``tick`` on the host each time it
+    runs (``jax.debug.callback``), or, for ``tick`` None, one that adds nothing to the program:
+    a program holding a host callback is never taken from JAX's persistent compilation cache,
+    so a warmup without progress must not compile one (see ``Kernel.warmup``)."""
+    if tick is None:
+        return lambda: None
+    import jax
+
+    return lambda: jax.debug.callback(tick)
+
+
 def build_kernel(name: str, logdensity_fn: Callable, config: Any = None, **options) -> Kernel:
     """Build the registered kernel ``name`` on ``logdensity_fn`` (flat position -> scalar)."""
     import importlib

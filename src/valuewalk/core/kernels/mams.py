@@ -33,7 +33,7 @@ import jax.numpy as jnp
 from blackjax.adaptation.mclmc_adaptation import MCLMCAdaptationState
 
 from valuewalk.core.errors import InputError
-from valuewalk.core.kernels import Kernel
+from valuewalk.core.kernels import Kernel, host_tick
 from valuewalk.core.options import option
 
 
@@ -96,6 +96,15 @@ UNTUNED_STEP_SIZE = 0.1
 INITIAL_STEP_PER_SQRT_DIMENSION = 0.01
 
 
+def tuner_num_steps(warmup_steps: int) -> int:
+    """The ``num_steps`` to give ``blackjax.adjusted_mclmc_find_L_and_step_size`` (default
+    fractions 0.1, 0.1 and 0, diagonal preconditioning) so that it runs ``3 * (warmup_steps //
+    3)`` tuning steps, at least 3: its first pass runs ``frac_tune1 + frac_tune2`` of
+    ``num_steps``, the preconditioner's second pass ``frac_tune1`` again. (Before 2026-12-16
+    this was ``warmup_steps / 0.2``, which ran 1.5 times the warmup asked for.)"""
+    return 10 * max(warmup_steps // 3, 1)
+
+
 def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
                  config: MAMSConfig | None = None) -> Kernel:
     """MAMS on a flat position ``[D]``."""
@@ -142,9 +151,10 @@ def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
         init_key, tune_key = jax.random.split(rng_key)
         state = init_inner(position, raw(init_key))
 
+        emit_tick = host_tick(tick)
+
         def ticking_kernel(*args, **kwargs):
-            if tick is not None:
-                jax.debug.callback(tick)
+            emit_tick()
             return tuning_kernel(*args, **kwargs)
 
         # The tuner's first pass keeps L at target_num_integration_steps * the initial step
@@ -157,10 +167,9 @@ def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
         start = INITIAL_STEP_PER_SQRT_DIMENSION * jnp.sqrt(dimension)
         params = MCLMCAdaptationState(config.target_num_integration_steps * start, start,
                                       jnp.ones(dimension))
-        # the tuner runs (frac_tune1 + frac_tune2) * its num_steps steps: 0.2 of it
         state, parameters, _ = blackjax.adjusted_mclmc_find_L_and_step_size(
             mclmc_kernel=ticking_kernel, logdensity_fn=logdensity_fn,
-            num_steps=max(int(num_steps / 0.2), 10), state=state, rng_key=tune_key,
+            num_steps=tuner_num_steps(num_steps), state=state, rng_key=tune_key,
             target=config.target_acceptance_rate, diagonal_preconditioning=True,
             params=params, target_num_integration_steps=config.target_num_integration_steps)
         return state.position, MAMSParameters(jnp.asarray(parameters.step_size),

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 from blackjax.adaptation.mclmc_adaptation import MCLMCAdaptationState
 
 from valuewalk.core.errors import InputError
-from valuewalk.core.kernels import Kernel
+from valuewalk.core.kernels import Kernel, host_tick
 from valuewalk.core.options import option
 
 
@@ -95,6 +95,23 @@ INITIAL_STEP_PER_SQRT_DIMENSION = 0.01
 TUNING_FRACTIONS = (0.1, 0.1, 0.1)  # BlackJAX's three tuning phases, fractions of num_steps
 
 
+def tuner_num_steps(total: int) -> int:
+    """The ``num_steps`` to give ``blackjax.mclmc_find_L_and_step_size`` (with diagonal
+    preconditioning and ``TUNING_FRACTIONS``) so that it runs at most ``total`` tuning steps
+    (at least 10 for its estimates): it runs ``round(N f1) + n2 + n2 // 3 + round(N f3)`` with
+    ``n2 = round(N f2)``, the ``n2 // 3`` being the preconditioner's extra steps."""
+    first, second, third = TUNING_FRACTIONS
+    steps = int(total / (first + second * 4 / 3 + third))
+
+    def runs(n):
+        n2 = round(n * second)
+        return round(n * first) + n2 + n2 // 3 + round(n * third)
+
+    while steps > 10 and runs(steps) > total:
+        steps -= 1
+    return max(steps, 10)
+
+
 def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
                  config: MCLMCConfig | None = None) -> Kernel:
     """Unadjusted MCLMC on a flat position ``[D]``."""
@@ -130,14 +147,15 @@ def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
         per_tick = int(config.tuning_steps_per_warmup)
         calls = [0]
 
-        def host_tick():  # one progress tick per warmup iteration's worth of tuning steps
+        def counted_tick():  # one progress tick per warmup iteration's worth of tuning steps
             calls[0] += 1
             if calls[0] % per_tick == 0:
                 tick()
 
+        emit_tick = host_tick(None if tick is None else counted_tick)
+
         def ticking_kernel(**kwargs):
-            if tick is not None:
-                jax.debug.callback(host_tick)
+            emit_tick()
             return inner_kernel(**kwargs)
 
         dimension = position.shape[-1]
@@ -145,7 +163,7 @@ def build_kernel(logdensity_fn: Callable[[jax.Array], jax.Array],
         params = MCLMCAdaptationState(jnp.sqrt(dimension) * 0.4, start, jnp.ones(dimension))
         total = num_steps * per_tick
         state, parameters, _ = blackjax.mclmc_find_L_and_step_size(
-            mclmc_kernel=ticking_kernel, num_steps=max(int(total / sum(TUNING_FRACTIONS)), 10),
+            mclmc_kernel=ticking_kernel, num_steps=tuner_num_steps(total),
             state=state, rng_key=tune_key, logdensity_fn=logdensity_fn,
             frac_tune1=TUNING_FRACTIONS[0], frac_tune2=TUNING_FRACTIONS[1],
             frac_tune3=TUNING_FRACTIONS[2],

@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from valuewalk.core.errors import InputError
-from valuewalk.core.kernels import Kernel
+from valuewalk.core.kernels import Kernel, host_tick
 from valuewalk.core.options import option
 
 
@@ -148,9 +148,10 @@ def build_kernel(
         )
 
     def warmup(rng_key, position, num_steps: int, tick: Callable[[], None] | None):
+        emit_tick = host_tick(tick)
+
         def adaptation_info(state, info, adaptation_state):
-            if tick is not None:
-                jax.debug.callback(tick)  # one call per step for all chains: live progress
+            emit_tick()  # one call per step for all chains: live progress
             return None
 
         adaptation = blackjax.window_adaptation(
