@@ -149,7 +149,9 @@ def test_sample_writes_posterior_with_pinned_layout(files, capsys):
     # 9 states: the dense LU and, below 100 states, the self-loop guide (what auto resolves to)
     assert (data.posterior.attrs["determinant_used"], data.posterior.attrs["surrogate_used"]) \
         == ("dense", "self-loop")
-    assert "log determinant dense, guide surrogate self-loop" in captured.out
+    assert "log determinant dense, guide surrogate self-loop; whitening dense-laplace" \
+        in captured.out
+    assert data.posterior.attrs["whitening_used"] == "dense-laplace"
     code, _, out = _run_sample(tmp_path, capsys, extra=["--reward", "state-action"])
     assert code == 0
     data = load_posterior(out)

@@ -191,7 +191,8 @@ def test_auto_surrogate_is_the_soft_determinant_on_large_mdps_unless_the_lu_is_s
     target = build_target(mdp, demos, model, config)
     assert (target.determinant, target.surrogate) == ("banded", "soft-determinant")
     paper = ValueWalkConfig(policy="soft", jacobian=False)
-    assert build_target(mdp, demos, model, paper)[-2:] == ("none", "none")
+    paper_target = build_target(mdp, demos, model, paper)
+    assert (paper_target.determinant, paper_target.surrogate) == ("none", "none")
 
 
 def test_soft_determinant_guide_with_the_sparse_lu_is_refused():

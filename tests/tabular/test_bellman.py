@@ -7,7 +7,9 @@ import pytest
 from conftest import random_mdp
 
 from valuewalk.tabular.bellman import (
+    SLOTWISE_MIN_STATES,
     SparseMDP,
+    expected_next,
     log_abs_det_jacobian,
     reward_from_q_values,
     reward_from_state_values,
@@ -61,6 +63,21 @@ def test_sparse_successors_reproduce_dense_expectation(rng):
     np.testing.assert_allclose(
         (probabilities * values[indices]).sum(-1), mdp.transitions @ values, atol=1e-12
     )
+
+
+@pytest.mark.parametrize("num_states", [9, SLOTWISE_MIN_STATES])
+def test_expected_next_matches_dense_transitions_on_both_paths(rng, num_states):
+    """Below SLOTWISE_MIN_STATES one [S, A, K] gather, from it K slot-wise gathers; its
+    gradient too (the transpose of P)."""
+    mdp = random_mdp(rng, num_states, 3, sparsity=1.0 - 4.0 / num_states)
+    model = SparseMDP.from_mdp(mdp)
+    values = rng.normal(size=num_states)
+    np.testing.assert_allclose(expected_next(model, jnp.asarray(values)),
+                               mdp.transitions @ values, atol=1e-12)
+    weights = rng.normal(size=(num_states, 3))
+    gradient = jax.grad(lambda v: jnp.sum(weights * expected_next(model, v)))(jnp.asarray(values))
+    np.testing.assert_allclose(gradient, np.einsum("sa,sat->t", weights, mdp.transitions),
+                               atol=1e-12)
 
 
 @pytest.mark.parametrize("num_terminal", [0, 1])

@@ -140,25 +140,34 @@ def test_diagonal_whitening_above_the_dense_limit_matches_independent_metropolis
     assert _state_action_gap(state_action_reference) < K
 
 
-def test_sparse_bellman_whitening_above_the_dense_limit_is_invertible(monkeypatch):
-    """The whitening that large state-value chains get (the MAP policy's Bellman operator by a
-    sparse LU, then the Laplace diagonal), forced at 5 states: the position map inverts it."""
+def _force_large_state_whitening(monkeypatch, whitening):
+    """At 5 states, the whitening that large state-value chains get: ``band-laplace`` (the
+    default there) or ``bellman-diagonal`` (where the band is not affordable)."""
     from valuewalk.tabular import valuewalk
 
     monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
+    if whitening == "bellman-diagonal":
+        monkeypatch.setattr(valuewalk, "band_whitening_affordable", lambda *args: False)
+    return valuewalk
+
+
+@pytest.mark.parametrize("whitening", ["band-laplace", "bellman-diagonal"])
+def test_large_state_whitening_is_invertible(monkeypatch, whitening):
+    """Forced at 5 states: the position map inverts the chain-variable map."""
+    valuewalk = _force_large_state_whitening(monkeypatch, whitening)
     mdp, demos, _ = five_state_problem()
     target = valuewalk.build_target(mdp, demos, ModelConfig(rationality=1.0,
                                                             prior_std=PRIOR_STD))
+    assert target.whitening == whitening
     values = target.chain_variable_fn(np.ones(5))
     np.testing.assert_allclose(target.position_fn(values), np.ones(5), atol=1e-10)
 
 
-@pytest.mark.slow  # the sampler with that whitening (make test-slow); the map: test above
-def test_sparse_bellman_whitening_above_the_dense_limit_matches_independent_metropolis(
-        five_state_reference, monkeypatch):
-    from valuewalk.tabular import valuewalk
-
-    monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
+@pytest.mark.slow  # the sampler with those whitenings (make test-slow); the maps: test above
+@pytest.mark.parametrize("whitening", ["band-laplace", "bellman-diagonal"])
+def test_large_state_whitening_matches_independent_metropolis(five_state_reference,
+                                                              monkeypatch, whitening):
+    _force_large_state_whitening(monkeypatch, whitening)
     assert _five_state_gap(five_state_reference) < K
 
 

@@ -115,6 +115,8 @@ def run_line(posterior) -> str:
         if attrs.get("surrogate_used", "none") != "none":
             line += (f"; log determinant {attrs['determinant_used']}, guide surrogate "
                      f"{attrs['surrogate_used']}")
+        if "whitening_used" in attrs:
+            line += f"; whitening {attrs['whitening_used']}"
     elif attrs["method"] == "policywalk":
         line += f"; acceptance rate {float(stats['acceptance_rate'].mean()):.3f}"
     else:

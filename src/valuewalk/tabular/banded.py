@@ -58,6 +58,23 @@ def _bandwidth(pattern: scipy.sparse.coo_matrix, rank: np.ndarray) -> int:
     return int(np.max(np.abs(rank[pattern.row] - rank[pattern.col]), initial=0))
 
 
+def union_pattern(successor_indices: np.ndarray, present: np.ndarray) -> scipy.sparse.csr_matrix:
+    """``[S, S]`` 0/1 matrix: the diagonal and every ``(s, s')`` with ``s'`` in a ``present``
+    successor slot of some ``(s, a)`` (``successor_indices`` int [S, A, K], ``present`` bool
+    [S, A, K]); where any policy's ``I - diag(c) P_pi`` can be non-zero."""
+    indices = np.asarray(successor_indices)
+    present = np.asarray(present, dtype=bool)
+    num_states = indices.shape[0]
+    rows = np.broadcast_to(np.arange(num_states)[:, None, None], indices.shape)
+    pattern = scipy.sparse.coo_matrix(
+        (np.ones(int(present.sum()) + num_states),
+         (np.concatenate([rows[present], np.arange(num_states)]),
+          np.concatenate([indices[present], np.arange(num_states)]))),
+        shape=(num_states, num_states)).tocsr()
+    pattern.data[:] = 1.0  # repeated entries were summed
+    return pattern
+
+
 def block_layout(successor_indices: np.ndarray, present: np.ndarray,
                  block_size: int | None = None) -> BlockLayout:
     """The block-tridiagonal layout for successor lists ``int [S, A, K]`` whose slots
@@ -68,12 +85,7 @@ def block_layout(successor_indices: np.ndarray, present: np.ndarray,
     indices = np.asarray(successor_indices)
     present = np.asarray(present, dtype=bool)
     num_states = indices.shape[0]
-    rows = np.broadcast_to(np.arange(num_states)[:, None, None], indices.shape)
-    pattern = scipy.sparse.coo_matrix(
-        (np.ones(int(present.sum()) + num_states),
-         (np.concatenate([rows[present], np.arange(num_states)]),
-          np.concatenate([indices[present], np.arange(num_states)]))),
-        shape=(num_states, num_states)).tocsr()
+    pattern = union_pattern(indices, present)
     pattern = (pattern + pattern.T).tocoo()
     natural = np.arange(num_states)
     order = scipy.sparse.csgraph.reverse_cuthill_mckee(pattern.tocsr(), symmetric_mode=True)

@@ -52,9 +52,25 @@ class SparseMDP(NamedTuple):
         return self.successor_indices.shape[1]
 
 
+SLOTWISE_MIN_STATES = 1024
+
+
 def expected_next(model: SparseMDP, values: jax.Array) -> jax.Array:
-    """``[S, A]``: ``sum_s' P(s'|s,a) values[s']`` for ``values [S]``."""
-    return jnp.sum(model.successor_probabilities * values[model.successor_indices], axis=-1)
+    """``[S, A]``: ``sum_s' P(s'|s,a) values[s']`` for ``values [S]``.
+
+    From ``SLOTWISE_MIN_STATES`` states on it is summed as ``K`` gathers of ``[S, A]`` slots,
+    one per successor slot, rather than one ``[S, A, K]`` gather reduced over its short last
+    axis, which XLA on the CPU reduces slowly. Below, the single gather stays: the ``K``
+    gathers make a Hessian's compilation about twice as long, and compilation is most of the
+    cost at small sizes (figures: RESULTS.md, "Development measurements")."""
+    if model.successor_indices.shape[0] < SLOTWISE_MIN_STATES:
+        return jnp.sum(model.successor_probabilities * values[model.successor_indices], axis=-1)
+    indices = jnp.moveaxis(model.successor_indices, -1, 0)
+    probabilities = jnp.moveaxis(model.successor_probabilities, -1, 0)
+    total = probabilities[0] * values[indices[0]]
+    for slot in range(1, indices.shape[0]):
+        total = total + probabilities[slot] * values[indices[slot]]
+    return total
 
 
 def policy_weights(q_values: jax.Array, temperature: float | None) -> jax.Array:

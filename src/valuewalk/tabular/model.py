@@ -82,12 +82,17 @@ def demonstration_counts(mdp: TabularMDP, demos: Demonstrations) -> jax.Array:
 
 
 def boltzmann_log_likelihood_fn(mdp: TabularMDP, demos: Demonstrations, model: ModelConfig):
-    """``q_values [S, A] -> scalar``: ``sum_n log softmax(alpha Q(s_n, .))[a_n]``."""
-    counts = demonstration_counts(mdp, demos)
+    """``q_values [S, A] -> scalar``: ``sum_n log softmax(alpha Q(s_n, .))[a_n]``.
+
+    Only the demonstrated states' rows enter (the others have zero counts): at 2,304 states and
+    50 pairs, the softmax over all ``S x A`` Q-values cost most of the likelihood's time."""
+    counts = np.asarray(demonstration_counts(mdp, demos))
+    rows = np.flatnonzero(counts.sum(axis=1) > 0)
+    counts = jnp.asarray(counts[rows])
     alpha = model.rationality
 
     def log_likelihood(q_values: jax.Array) -> jax.Array:
-        return jnp.sum(counts * jax.nn.log_softmax(alpha * q_values, axis=-1))
+        return jnp.sum(counts * jax.nn.log_softmax(alpha * q_values[rows], axis=-1))
 
     return log_likelihood
 

@@ -112,6 +112,7 @@ def sample_posterior(
         seed=chains.seed, setup_seconds=setup_seconds,
         extra_attrs={"reference_policy": target.reference_policy.tolist(),
                      "determinant_used": target.determinant, "surrogate_used": target.surrogate,
+                     "whitening_used": target.whitening,
                      **attrs},
         constant_data=constant, constant_dims=constant_dims)
 

@@ -41,6 +41,11 @@ import scipy.optimize
 
 from valuewalk.core.errors import InputError
 from valuewalk.core.options import option
+from valuewalk.tabular.band_whitening import (
+    band_laplace_whitening,
+    band_whitening_affordable,
+    hessian_band_order,
+)
 from valuewalk.tabular.banded import BlockLayout, block_layout
 from valuewalk.tabular.bellman import (
     SparseMDP,
@@ -101,9 +106,11 @@ class ValueWalkConfig:
     preconditioner : the fixed linear map from the chain's position to the chain variable:
         ``laplace`` whitens by the Cholesky factor of the negative Hessian of the smooth density
         at its MAP (likelihood and prior curvature; above ``DENSE_WHITENING_MAX_DIMENSION``
-        dimensions the MAP policy's Bellman operator by a sparse LU and the Laplace diagonal
-        for state values where that LU is affordable (:func:`bellman_factor_affordable`), the
-        Hessian's diagonal otherwise); ``policy`` by the Bellman
+        dimensions, for state values, the same Hessian's banded Cholesky factor where its band
+        is affordable (:mod:`valuewalk.tabular.band_whitening`; built-in priors), else the MAP
+        policy's Bellman operator by a sparse LU and the Laplace diagonal where that LU is
+        affordable (:func:`bellman_factor_affordable`), else the Hessian's diagonal; see
+        :func:`_whitening`); ``policy`` by the Bellman
         operator of the MAP's greedy policy, ``V = (I - diag(c) P_pi0)^-1 z`` (prior curvature
         only).
     correction : how the exact target's piecewise-constant Jacobian enters (see
@@ -240,6 +247,9 @@ class ValueWalkTarget(NamedTuple):
     determinant, surrogate : what computes the log determinant (``dense``, ``banded``,
         ``sparse``; ``none`` without the Jacobian) and the exact target's guide surrogate
         (``none`` for the other targets), as resolved from ``auto``.
+    whitening : the map from ``z`` to the chain variable: ``dense-laplace``, ``band-laplace``
+        (:mod:`valuewalk.tabular.band_whitening`), ``bellman-diagonal``
+        (:func:`_sparse_bellman_whitening`), ``diagonal`` (the Hessian's diagonal) or ``policy``.
     """
 
     logdensity_fn: Callable[[jax.Array], jax.Array]
@@ -253,6 +263,7 @@ class ValueWalkTarget(NamedTuple):
     map_variable: jax.Array
     determinant: str = "dense"
     surrogate: str = "none"
+    whitening: str = "dense-laplace"
 
 
 def build_target(
@@ -344,19 +355,10 @@ def build_target(
     if reference_policy is None:
         reference_policy = np.asarray(jnp.argmax(pieces(map_variable)[1], axis=-1))
     reference_policy = np.asarray(reference_policy, dtype=np.int64)
-    if config.preconditioner == "laplace" and (
-            map_variable.size > DENSE_WHITENING_MAX_DIMENSION and model.reward_type == "state"
-            and bellman_factor_affordable(mdp, reference_policy)):
-        chain_variable_fn, position_fn = _sparse_bellman_whitening(
-            mdp, sparse, reference_policy, smooth_logdensity_of, map_variable)
-    elif config.preconditioner == "laplace":
-        chain_variable_fn, position_fn = _laplace_whitening(
-            smooth_logdensity_of, map_variable, shape
-        )
-    else:
-        chain_variable_fn, position_fn = _policy_whitening(
-            mdp, sparse, reference_policy, model.reward_type
-        )
+    whitening, maps = _whitening(mdp, sparse, model, config, reference_policy,
+                                 smooth_logdensity_of, map_variable, custom_prior=log_prior
+                                 is not None)
+    chain_variable_fn, position_fn = maps
 
     return ValueWalkTarget(
         logdensity_fn=lambda z: logdensity_of(chain_variable_fn(z)),
@@ -372,6 +374,7 @@ def build_target(
         map_variable=map_variable,
         determinant=determinant if config.jacobian else "none",
         surrogate=surrogate_name if config.is_exact else "none",
+        whitening=whitening,
     )
 
 
@@ -392,6 +395,34 @@ def _map_estimate(smooth_logdensity, shape) -> jax.Array:
 
 
 DENSE_WHITENING_MAX_DIMENSION = 1024
+
+
+def _whitening(mdp, sparse, model, config, reference_policy, smooth_logdensity, map_variable,
+               custom_prior: bool):
+    """``(name, (chain_variable_fn, position_fn))``: the whitening ``config.preconditioner``
+    asks for, at this size (``ValueWalkTarget.whitening`` names them). Laplace above
+    ``DENSE_WHITENING_MAX_DIMENSION`` dimensions, for state values: the Hessian's band where it
+    is affordable and positive definite and the prior is a built-in (separable) one, else the
+    MAP policy's Bellman operator where its sparse LU is affordable, else the diagonal."""
+    if config.preconditioner == "policy":
+        return "policy", _policy_whitening(mdp, sparse, reference_policy, model.reward_type)
+    shape = map_variable.shape
+    if map_variable.size <= DENSE_WHITENING_MAX_DIMENSION or model.reward_type != "state":
+        name = "dense-laplace" if map_variable.size <= DENSE_WHITENING_MAX_DIMENSION \
+            else "diagonal"
+        return name, _laplace_whitening(smooth_logdensity, map_variable, shape)
+    if not custom_prior:
+        indices, probabilities = mdp.successors
+        order, half_bandwidth = hessian_band_order(indices, probabilities > 0)
+        if band_whitening_affordable(mdp.num_states, half_bandwidth):
+            maps = band_laplace_whitening(smooth_logdensity, map_variable, order,
+                                          half_bandwidth)
+            if maps is not None:
+                return "band-laplace", maps
+    if bellman_factor_affordable(mdp, reference_policy):
+        return "bellman-diagonal", _sparse_bellman_whitening(
+            mdp, sparse, reference_policy, smooth_logdensity, map_variable)
+    return "diagonal", _laplace_whitening(smooth_logdensity, map_variable, shape)
 
 
 def _laplace_whitening(smooth_logdensity, map_variable, shape):
@@ -419,7 +450,7 @@ def _laplace_whitening(smooth_logdensity, map_variable, shape):
             return ((variable.ravel() - flat_map) / scale).reshape(shape)
 
         return chain_variable_fn, position_fn
-    hessian = jax.hessian(flat_density)(flat_map)
+    hessian = jax.jit(jax.hessian(flat_density))(flat_map)  # eager: ~20 s of small compiles
     precision = -0.5 * (hessian + hessian.T)
     eigenvalues, eigenvectors = jnp.linalg.eigh(precision)
     # A kink of the hard max can leave a direction flat at the MAP: floor its curvature.
