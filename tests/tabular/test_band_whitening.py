@@ -79,7 +79,6 @@ def test_a_too_narrow_band_is_caught_by_the_whitening_check():
     order, half_bandwidth = hessian_band_order(indices, probabilities > 0)
     maps = band_laplace_whitening(density, at, order, half_bandwidth // 2)
     hessian = np.asarray(jax.jit(jax.hessian(density))(at))
-    if maps is not None:
-        columns = np.asarray(jax.vmap(maps[0])(jnp.eye(mdp.num_states)) - at).T
-        assert not np.allclose(columns.T @ (-hessian) @ columns, np.eye(mdp.num_states),
-                               atol=1e-3)
+    assert maps is not None  # a factor is found (of the wrong matrix), so the check below runs
+    columns = np.asarray(jax.vmap(maps[0])(jnp.eye(mdp.num_states)) - at).T
+    assert not np.allclose(columns.T @ (-hessian) @ columns, np.eye(mdp.num_states), atol=1e-3)
