@@ -216,12 +216,17 @@ def test_budget_ends_a_long_burn_in_between_chunks():
     """Slow steps: the budget stops the burn-in after a chunk, with a warning, instead of after
     all of it."""
     kernel = slow_kernel(0.01)
+    # compilation and start-up, with the one burn-in chunk and the draws the budgeted run keeps
+    start = time.perf_counter()
+    run_chains(kernel, np.zeros((2, 3)), config(num_warmup=10, num_samples=10, chunk_size=10))
+    overhead = time.perf_counter() - start
     start = time.perf_counter()
     with pytest.warns(ValueWalkWarning, match="burn-in after 10 of 1000"):
         run = run_chains(kernel, np.zeros((2, 3)),
                          config(num_warmup=1000, num_samples=10, chunk_size=10,
                                 max_minutes=0.001))
-    assert time.perf_counter() - start < 8  # the whole burn-in sleeps 10 s or more
+    # the whole burn-in sleeps 20 s (1,000 steps of 10 ms for each of 2 chains)
+    assert time.perf_counter() - start < overhead + 5, overhead
     assert run.draws["position"].shape == (2, 10, 3)
 
 
@@ -243,3 +248,21 @@ def test_budget_cuts_a_chunk_to_the_draws_that_fit():
     drawn = run.draws["position"].shape[1]
     assert drawn > 100 and drawn % 100 != 0, drawn
     assert elapsed < budget_seconds + 0.6, (elapsed, budget_seconds)
+
+
+def test_budget_measures_the_rate_on_a_short_first_chunk():
+    """A budget shorter than one chunk: the first chunk is a tenth of a chunk, so the run stops
+    near its budget instead of after a whole chunk (1,000 draws of 5 ms, 5 s or more)."""
+    kernel = slow_kernel(0.005)
+    # compilation and start-up, which every run pays before its first chunk ends
+    start = time.perf_counter()
+    run_chains(kernel, np.zeros((2, 3)), config(num_warmup=0, num_samples=10, chunk_size=10))
+    overhead = time.perf_counter() - start
+    start = time.perf_counter()
+    run = run_chains(kernel, np.zeros((2, 3)),
+                     config(num_warmup=0, num_samples=1000, chunk_size=1000,
+                            max_minutes=(overhead + 1.5) / 60))
+    elapsed = time.perf_counter() - start
+    drawn = run.draws["position"].shape[1]
+    assert 100 <= drawn < 1000, drawn
+    assert elapsed < overhead + 4.0, (elapsed, overhead)  # a whole chunk: overhead + 10 s

@@ -82,3 +82,28 @@ def test_a_too_narrow_band_is_caught_by_the_whitening_check():
     assert maps is not None  # a factor is found (of the wrong matrix), so the check below runs
     columns = np.asarray(jax.vmap(maps[0])(jnp.eye(mdp.num_states)) - at).T
     assert not np.allclose(columns.T @ (-hessian) @ columns, np.eye(mdp.num_states), atol=1e-3)
+
+
+def test_an_indefinite_hessian_is_shifted_to_a_factor_that_whitens_and_inverts():
+    """The fallback where the negative Hessian at the MAP is not positive definite: its diagonal
+    is shifted by twice the most negative eigenvalue, and the map whitens the shifted matrix."""
+    size = 12
+    precision = (np.diag(np.full(size, 1.0)) + np.diag(np.full(size - 1, 0.8), 1)
+                 + np.diag(np.full(size - 1, 0.8), -1))  # tridiagonal, eigenvalues 1 + 1.6 cos
+    smallest = np.linalg.eigvalsh(precision)[0]
+    assert smallest < 0  # indefinite, so the first banded Cholesky fails
+    at = jnp.asarray(np.random.default_rng(0).normal(size=size))
+    matrix = jnp.asarray(precision)
+
+    def density(values):
+        offset = values - at
+        return -0.5 * offset @ matrix @ offset
+
+    maps = band_laplace_whitening(density, at, np.arange(size), 1)
+    assert maps is not None
+    chain_variable_fn, position_fn = maps
+    columns = np.asarray(jax.vmap(chain_variable_fn)(jnp.eye(size)) - at).T
+    shifted = precision + 2.0 * abs(smallest) * np.eye(size)
+    np.testing.assert_allclose(columns.T @ shifted @ columns, np.eye(size), atol=1e-6)
+    values = at + jnp.asarray(np.random.default_rng(1).normal(size=size))
+    np.testing.assert_allclose(chain_variable_fn(position_fn(values)), values, atol=1e-10)

@@ -68,8 +68,9 @@ class ChainConfig:
         run); at the budget the run stops with what it has (one chunk at least), even short of
         ``num_samples``, and reports whether it converged. Once a chunk's time is known, the
         next is cut to the draws that fit in what is left of the budget at that rate, so a
-        run overshoots its budget by about one draw's time, not one chunk's (the first chunk,
-        and a tuning warmup, are not cut).
+        run overshoots its budget by about one draw's time, not one chunk's. The first chunk of
+        a budgeted run (of the burn-in, and of the draws) is a tenth of a chunk (10 draws at
+        least), to measure that rate; a tuning warmup is one compiled call and is not cut.
     """
 
     num_chains: int = option(4, "number of chains", flag="--chains")
@@ -204,11 +205,19 @@ def _map_chains(kernel: Kernel, fn: Callable, shared: int = 0) -> Callable:
     return jax.jit(mapped)
 
 
+RATE_PROBE_FRACTION = 10  # under a budget, the first chunk is this fraction of a full one
+MIN_CHUNK = 10  # ... but no fewer draws than this (or the chunk, where smaller)
+
+
 def _budgeted_size(size: int, seconds_per_draw: float | None, deadline: float) -> int:
     """``size`` cut to the draws that fit before ``deadline`` at ``seconds_per_draw`` (the
-    last chunk's rate), one at least; unchanged while no rate is known."""
-    if seconds_per_draw is None or not math.isfinite(deadline):
+    last chunk's rate), one at least. While no rate is known, a budgeted run takes a tenth of
+    ``size`` (``MIN_CHUNK`` at least) to measure it, so a slow first chunk cannot overrun the
+    budget by a whole chunk; without a budget ``size`` is kept."""
+    if not math.isfinite(deadline):
         return size
+    if seconds_per_draw is None:
+        return min(size, max(MIN_CHUNK, size // RATE_PROBE_FRACTION))
     fits = int((deadline - time.perf_counter()) / max(seconds_per_draw, 1e-9))
     return max(1, min(size, fits))
 

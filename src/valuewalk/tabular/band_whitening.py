@@ -109,9 +109,10 @@ def band_laplace_whitening(density: Callable[[jax.Array], jax.Array], map_variab
         lower = scipy.linalg.cholesky_banded(precision, lower=True)
     except np.linalg.LinAlgError:
         # Not positive definite: the soft policy's density need not be concave, and L-BFGS
-        # stops near, not at, the MAP (at 2,304 states two eigenvalues of -2e-4 against a
-        # largest of 3.4). Shift the diagonal by twice the most negative eigenvalue, so that
-        # direction keeps that curvature's size and the others change by as much.
+        # stops near, not at, the MAP (small negative eigenvalues against positive ones many
+        # orders larger, seen at 2,304 states). Shift the diagonal by twice the most negative
+        # eigenvalue, so that direction keeps that curvature's size and the others change by
+        # as much.
         smallest = float(scipy.linalg.eig_banded(precision, lower=True, eigvals_only=True,
                                                  select="i", select_range=(0, 0))[0])
         if not np.isfinite(smallest):

@@ -450,7 +450,8 @@ def _laplace_whitening(smooth_logdensity, map_variable, shape):
             return ((variable.ravel() - flat_map) / scale).reshape(shape)
 
         return chain_variable_fn, position_fn
-    hessian = jax.jit(jax.hessian(flat_density))(flat_map)  # eager: ~20 s of small compiles
+    hessian = jax.jit(jax.hessian(flat_density))(flat_map)  # jitted: eagerly it runs op by op
+    # (timed in benchmarks/RESULTS.md, "Development measurements")
     precision = -0.5 * (hessian + hessian.T)
     eigenvalues, eigenvectors = jnp.linalg.eigh(precision)
     # A kink of the hard max can leave a direction flat at the MAP: floor its curvature.

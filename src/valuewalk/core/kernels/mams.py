@@ -9,8 +9,8 @@ number of integration steps per proposal, ``ceil(2 avg U(0, 1))`` clipped to
 
 The tuner starts from a step size of ``0.01 sqrt(D)`` instead of BlackJAX's ``0.2 sqrt(D)``:
 its first pass holds ``L`` at ``target_num_integration_steps`` times the initial step while the
-step adapts, so a large start means long trajectories there (on CartPole the warmup fell from
-104 s to 28 s for 100 tuning steps, with the same steps per draw afterwards).
+step adapts, so a large start means long trajectories there (the CartPole warmup's time in
+``benchmarks/RESULTS.md``, "Development measurements").
 
 ``target_num_integration_steps``: the tuner calibrates the step size at this average trajectory
 length. BlackJAX's default, 2, is close to a random walk on the continuous ValueWalk targets
