@@ -37,6 +37,7 @@ bench: install
 	$(BIN)/python benchmarks/determinant.py
 	$(BIN)/python benchmarks/continuous_samplers.py
 	$(BIN)/python benchmarks/gp_prior.py
+	$(BIN)/python benchmarks/diagnostics_speed.py
 	$(BIN)/python benchmarks/scaling.py  # resumable: rows in scaling.json are kept, not rerun
 
 clean:

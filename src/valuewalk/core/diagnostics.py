@@ -1,11 +1,24 @@
-"""Thin wrappers over ArviZ: summaries, minimum ESS, and the warnings a user should see."""
+"""Thin wrappers over ArviZ: summaries, minimum ESS, and the warnings a user should see.
+
+The rank-normalised split R-hat and bulk ESS of many quantities at once (the convergence rule,
+checked after every chunk on every reward) are computed here, vectorised over the quantities,
+by ArviZ's own formulas (Vehtari et al. 2021, ``arviz.stats.diagnostics`` 0.23): ArviZ loops
+over the quantities in Python, which at thousands of rewards is several times slower (timed by
+``benchmarks/diagnostics_speed.py``). ``tests/core/test_diagnostics.py`` holds them equal to
+ArviZ's.
+"""
 
 from __future__ import annotations
 
 import json
+import math
 
 import arviz as az
 import numpy as np
+import scipy.fft
+import scipy.special
+
+BLOM_OFFSET = 3 / 8  # the ranks' fractional offset in the normal scores (ArviZ's)
 
 RHAT_LIMIT = 1.01
 ESS_PER_CHAIN_LIMIT = 100
@@ -16,23 +29,138 @@ def reward_summary(data: az.InferenceData):
     return az.summary(data, var_names=["reward"], round_to=3)
 
 
+def _split_chains(chains: np.ndarray) -> np.ndarray:
+    """``[K, 2C, N // 2]``: each chain of ``chains [K, C, N]`` split in halves (the middle
+    draw of an odd count dropped)."""
+    half = chains.shape[2] // 2
+    return np.concatenate([chains[:, :, :half], chains[:, :, chains.shape[2] - half:]], axis=1)
+
+
+def _average_ranks(rows: np.ndarray) -> np.ndarray:
+    """``[K, n]``: the 1-based ranks of each row of ``rows [K, n]``, ties given their mean rank
+    (``scipy.stats.rankdata(method="average")``, by an unstable sort, which is about 3x
+    faster than the stable one and gives the same averages)."""
+    count = rows.shape[1]
+    order = np.argsort(rows, axis=1)
+    ordered = np.take_along_axis(rows, order, axis=1)
+    positions = np.broadcast_to(np.arange(count, dtype=np.float64), rows.shape)
+    starts = np.ones(rows.shape, dtype=bool)
+    starts[:, 1:] = ordered[:, 1:] != ordered[:, :-1]
+    ranks = np.empty(rows.shape)
+    if starts.all():  # no ties: the rank is the sorted position
+        np.put_along_axis(ranks, order, positions + 1.0, axis=1)
+        return ranks
+    ends = np.ones(rows.shape, dtype=bool)
+    ends[:, :-1] = starts[:, 1:]
+    first = np.maximum.accumulate(np.where(starts, positions, 0), axis=1)
+    last = np.minimum.accumulate(np.where(ends, positions, count)[:, ::-1], axis=1)[:, ::-1]
+    np.put_along_axis(ranks, order, 0.5 * (first + last) + 1.0, axis=1)
+    return ranks
+
+
+def _normal_scores(chains: np.ndarray) -> np.ndarray:
+    """``chains [K, M, n]`` replaced, per quantity ``k``, by the normal scores of the ranks of
+    all its ``M n`` draws (ties averaged)."""
+    ranks = _average_ranks(chains.reshape(chains.shape[0], -1))
+    size = ranks.shape[1]
+    scores = scipy.special.ndtri((ranks - BLOM_OFFSET) / (size - 2 * BLOM_OFFSET + 1))
+    return scores.reshape(chains.shape)
+
+
+def _potential_scale_reduction(chains: np.ndarray) -> np.ndarray:
+    """``[K]``: the classic R-hat of ``chains [K, M, n]``."""
+    num_draws = chains.shape[2]
+    between = num_draws * np.var(chains.mean(axis=2), axis=1, ddof=1)
+    within = np.mean(np.var(chains, axis=2, ddof=1), axis=1)
+    return np.sqrt((between / within + num_draws - 1) / num_draws)
+
+
+def _effective_sample_size(chains: np.ndarray) -> np.ndarray:
+    """``[K]``: the ESS of ``chains [K, M, n]`` by Geyer's initial monotone sequence of
+    autocorrelations, as ``arviz.stats.diagnostics._ess`` (its loops unrolled into array
+    operations: the positive pairs are counted, then their running minimum is summed)."""
+    count, num_chains, num_draws = chains.shape
+    centred = chains - chains.mean(axis=2, keepdims=True)
+    length = scipy.fft.next_fast_len(2 * num_draws)
+    transform = np.fft.rfft(centred, n=length, axis=2)
+    autocovariance = np.fft.irfft(transform * np.conjugate(transform), n=length,
+                                  axis=2)[:, :, :num_draws] / num_draws
+    mean_variance = autocovariance[:, :, 0].mean(axis=1) * num_draws / (num_draws - 1.0)
+    variance_plus = mean_variance * (num_draws - 1.0) / num_draws
+    if num_chains > 1:
+        variance_plus = variance_plus + np.var(chains.mean(axis=2), axis=1, ddof=1)
+    rho = 1.0 - (mean_variance[:, None] - autocovariance.mean(axis=1)) / variance_plus[:, None]
+    rho[:, 0] = 1.0  # [K, n]
+    # pair sums P_j = rho_2j + rho_2j+1 for j = 0 .. last: ArviZ reads pair j >= 1 only while
+    # 2j - 1 < n - 3, that is for j <= (n - 3) // 2
+    last = max((num_draws - 3) // 2, 0)
+    pairs = rho[:, 0:2 * last + 2:2] + rho[:, 1:2 * last + 2:2]  # [K, last + 1]
+    # pairs read: J, the count of leading j = 1 .. last with P_(j-1) > 0
+    read = np.sum(np.cumprod(pairs[:, :-1] > 0.0, axis=1), axis=1).astype(int)
+    running_minimum = np.minimum.accumulate(pairs, axis=1)
+    counted = np.arange(last + 1)[None, :] < read[:, None]
+    rows = np.arange(count)
+    tail = rho[rows, 2 * read]  # rho_2J enters once: where pair J was kept, or it is positive
+    kept = (pairs[rows, read] >= 0.0) | (tail > 0.0)
+    tau = (-1.0 + 2.0 * np.sum(np.where(counted, running_minimum, 0.0), axis=1)
+           + np.where(kept, tail, 0.0))
+    total = num_chains * num_draws
+    tau = np.maximum(tau, 1.0 / np.log10(total))
+    ess = total / tau
+    ess[np.isnan(rho).any(axis=1)] = np.nan
+    return ess
+
+
+def split_rhat_and_bulk_ess(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(rank-normalised split R-hat [K], bulk ESS [K])`` of ``values [C, N, K]``, equal to
+    ``arviz.rhat`` and ``arviz.ess(method="bulk")`` per quantity: NaN where a quantity has a
+    NaN or fewer than 4 draws, R-hat NaN for one chain, and the ESS of a constant quantity is
+    ``C N``."""
+    values = np.asarray(values, dtype=np.float64)
+    num_chains, num_draws, count = values.shape
+    rhat, ess = np.full(count, np.nan), np.full(count, np.nan)
+    valid = ~np.isnan(values).any(axis=(0, 1))
+    if num_draws < 4 or not valid.any():
+        return rhat, ess
+    # quantities first, draws last: every sort, sum and transform below runs along contiguous
+    # memory (along the strided axis they were several times slower)
+    split = _split_chains(np.ascontiguousarray(np.moveaxis(values[:, :, valid], 2, 0)))
+    scores = _normal_scores(split)
+    constant = np.ptp(scores, axis=(1, 2)) < np.finfo(float).resolution
+    ess_valid = np.where(constant, float(scores.shape[1] * scores.shape[2]), 0.0)
+    if (~constant).any():
+        ess_valid[~constant] = _effective_sample_size(scores[~constant])
+    ess[valid] = ess_valid
+    if num_chains > 1:
+        folded = np.abs(split - np.median(split.reshape(split.shape[0], -1), axis=1)[:, None,
+                                                                                      None])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rhat[valid] = np.maximum(_potential_scale_reduction(scores),
+                                     _potential_scale_reduction(_normal_scores(folded)))
+    return rhat, ess
+
+
 def min_bulk_ess(data: az.InferenceData, var_name: str = "reward") -> float:
     """Smallest bulk ESS over all entries of ``var_name``."""
-    return float(az.ess(data, var_names=[var_name], method="bulk")[var_name].min())
+    return max_rhat_and_min_ess(data.posterior[var_name].values)[1]
 
 
 def max_rhat(data: az.InferenceData, var_name: str = "reward") -> float:
-    return float(az.rhat(data, var_names=[var_name])[var_name].max())
+    """Largest rank-normalised split R-hat over all entries of ``var_name``."""
+    return max_rhat_and_min_ess(data.posterior[var_name].values)[0]
 
 
 def max_rhat_and_min_ess(values: np.ndarray) -> tuple[float, float]:
     """``(max rank-normalised split R-hat, min bulk ESS)`` over the entries of ``values [C, N,
-    ...]`` (R-hat NaN for one chain)."""
+    ...]``, skipping entries where they are NaN, as the maximum and minimum of ArviZ's
+    datasets do (R-hat NaN for one chain; NaN where no entry has a value)."""
     values = np.asarray(values, dtype=np.float64)
-    dataset = az.convert_to_dataset({"x": values.reshape(values.shape[:2] + (-1,))})
-    ess = float(az.ess(dataset, method="bulk")["x"].min())
-    rhat = float(az.rhat(dataset)["x"].max()) if values.shape[0] > 1 else float("nan")
-    return rhat, ess
+    rhat, ess = split_rhat_and_bulk_ess(values.reshape(values.shape[:2] + (-1,)))
+
+    def extreme(reduce, array):
+        return float(reduce(array[~np.isnan(array)])) if (~np.isnan(array)).any() else math.nan
+
+    return extreme(np.max, rhat), extreme(np.min, ess)
 
 
 def sampler_warnings(data: az.InferenceData) -> list[str]:

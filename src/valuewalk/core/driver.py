@@ -165,7 +165,8 @@ def run_chains(
     fingerprint, kernel setting or driver setting is refused instead of resumed.
     ``monitor(draws) -> [C, N, ...]`` gives the quantities whose convergence counts (e.g. the
     rewards of every draw; default: the positions); with ``config.target_ess`` set the run
-    draws until they converge (see :class:`ChainConfig`).
+    draws until they converge (see :class:`ChainConfig`). It must act on each draw alone: the
+    driver applies it to each chunk of draws once, as the chunk comes, and joins the results.
     """
     initial_positions = jnp.asarray(initial_positions)
     if initial_positions.shape[0] != config.num_chains:
@@ -279,11 +280,12 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
             done = min(done, config.num_samples)
         recorded = [{str(name): resumed[f"record_{name}"][:, :done]
                      for name in resumed["record_names"]}]
+        monitored = [np.asarray(monitor(recorded[0]))]
     else:
         states, parameters = _warmup(kernel, initial_positions, config, warmup_key, init_chains,
                                      run_chunk, chunk, deadline)
         warmup_seconds = time.perf_counter() - start
-        previous_seconds, done, recorded = 0.0, 0, []
+        previous_seconds, done, recorded, monitored = 0.0, 0, [], []
 
     sample_start = time.perf_counter()
     bar = progress_bar(config.num_samples, "sampling", config.progress)
@@ -295,7 +297,7 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
             return False
         if config.target_ess is None:
             return True
-        current = convergence_of(monitor(_concatenate(recorded)), config)
+        current = convergence_of(np.concatenate(monitored, axis=1), config)
         if bar is not None:
             bar.set_postfix_str(f"R-hat {current.max_rhat:.3f}, ESS {current.min_ess:.0f}")
         return current.converged
@@ -312,6 +314,7 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
         seconds_per_draw = (time.perf_counter() - chunk_start) / size
         record = {"position": positions, **info._asdict()}
         recorded.append({name: np.asarray(value)[:, :size] for name, value in record.items()})
+        monitored.append(np.asarray(monitor(recorded[-1])))
         done += size
         if bar is not None:
             bar.update(size)
@@ -325,7 +328,7 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
     if checkpoint_path is not None:
         _save(checkpoint_path, key, states, parameters, recorded, done, warmup_seconds,
               sampling_seconds)
-    monitored = np.asarray(monitor(draws))
+    monitored = np.concatenate(monitored, axis=1)
     return ChainRun(draws, jax.tree.map(np.asarray, parameters), warmup_seconds,
                     sampling_seconds, convergence_of(monitored, config), monitored)
 
