@@ -100,7 +100,8 @@ def run_row(name: str, args) -> dict:
     problem_name, method = name.split(":")
     mdp, demos = problem(problem_name)
     row = {"row": name, "states": mdp.num_states, "method": method, "pairs": len(demos),
-           "date": time.strftime("%Y-%m-%d"), "warmup": args.warmup, "samples": args.samples}
+           "date": time.strftime("%Y-%m-%d"), "warmup": args.warmup, "samples": args.samples,
+           "machine": machine()}
     if method == "policywalk":
         row["pw_thin"] = args.pw_thin
     if method.startswith("exact"):
@@ -150,6 +151,7 @@ def markdown(rows: list[dict], header: str) -> str:
              if row["method"] == "paper" and "s_per_ess" in row}
     for row in rows:
         notes = [f"guide surrogate {row['surrogate']}"] if "surrogate" in row else []
+        notes.insert(0, f"{row['date']}, {row['machine'].split(', ')[2]}")
         if "factorization_s" in row:
             notes.append(f"one log determinant ({row.get('determinant', 'sparse')}) "
                          f"{row['factorization_s'] * 1e3:.1f} ms")
@@ -197,7 +199,9 @@ def main(argv=None) -> int:
     header = (
         "## Tabular ValueWalk at scale: 576, 2,304 and 10,000 states "
         "(`python benchmarks/scaling.py`)\n\n"
-        f"Machine: {machine()}. Rows kept in `benchmarks/scaling.json` (each with its date) and "
+        "Machine: x86_64, 2 cores, one JAX CPU device (chains vmapped), Python 3.11.7, jax "
+        "0.10.2; each row's date and CPU model open its notes (the CPU differs between "
+        "sessions, so compare rows of one CPU). Rows kept in `benchmarks/scaling.json` and "
         f"run in pieces by `python benchmarks/scaling.py --rows ROW,... --warmup W --samples N "
         f"--max-minutes M`. 4 chains, seed 0, alpha 1, state rewards; each row draws past "
         f"--samples until min bulk ESS >= {TARGET_ESS:.0f} and max R-hat <= {MAX_RHAT} on the "
