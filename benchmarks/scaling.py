@@ -29,6 +29,7 @@ import argparse
 import os
 import sys
 import time
+import warnings
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -120,17 +121,23 @@ def run_row(name: str, args) -> dict:
                             max_rhat=MAX_RHAT, max_minutes=args.max_minutes, chunk_size=chunk)
     model = vw.ModelConfig(rationality=1.0)
     start = time.perf_counter()
-    if method == "policywalk":
-        from valuewalk.tabular.policywalk import sample_policywalk
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", vw.ValueWalkWarning)
+        if method == "policywalk":
+            from valuewalk.tabular.policywalk import sample_policywalk
 
-        steps = args.samples * args.pw_thin
-        config = PolicyWalkConfig(num_steps=steps, thin=args.pw_thin,
-                                  burn_in=args.warmup * args.pw_thin)
-        data = sample_policywalk(mdp, demos, model, config, chains)
-    else:
-        data = vw.sample_posterior(mdp, demos, model, vw.ValueWalkConfig(**VARIANTS[method]),
-                                   chains)
+            steps = args.samples * args.pw_thin
+            config = PolicyWalkConfig(num_steps=steps, thin=args.pw_thin,
+                                      burn_in=args.warmup * args.pw_thin)
+            data = sample_policywalk(mdp, demos, model, config, chains)
+        else:
+            data = vw.sample_posterior(mdp, demos, model,
+                                       vw.ValueWalkConfig(**VARIANTS[method]), chains)
     wall = time.perf_counter() - start
+    for warning in caught:  # shown, and kept in the row (e.g. a warmup the budget ended)
+        print(f"warning: {warning.message}", file=sys.stderr, flush=True)
+        if "time budget ended" in str(warning.message):
+            row["budget_note"] = str(warning.message)
     ess, rhat = min_bulk_ess(data), max_rhat(data)
     stats = data.sample_stats
     row.update(wall_s=wall, draws=int(data.posterior.sizes["draw"]), min_ess=ess, rhat=rhat,
@@ -165,6 +172,8 @@ def markdown(rows: list[dict], header: str) -> str:
             notes.append(f"--warmup {row['warmup']} --samples {row['samples']}"
                          + (f" --pw-thin {thin} (steps: {row['warmup'] * thin} burn-in, "
                             f"{thin} per draw)" if thin else ""))
+        if "budget_note" in row:
+            notes.append(row["budget_note"])
         if not row["converged"]:
             notes.append(f"stopped by the {row['max_minutes']:g}-minute budget; s / ESS is an "
                          "upper bound")

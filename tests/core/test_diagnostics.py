@@ -77,5 +77,5 @@ def test_average_ranks_equal_scipy_with_ties():
     rows = np.round(np.random.default_rng(5).normal(size=(6, 300)), 1)  # many ties
     rows[0] = 1.0  # one tie group
     np.testing.assert_array_equal(_average_ranks(rows), rankdata(rows, method="average", axis=1))
-    rows = np.random.default_rng(6).normal(size=(3, 200))  # no ties: the fast path
+    rows = np.random.default_rng(6).normal(size=(3, 200))  # no ties
     np.testing.assert_array_equal(_average_ranks(rows), rankdata(rows, method="average", axis=1))

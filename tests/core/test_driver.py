@@ -12,10 +12,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from valuewalk.core import driver
 from valuewalk.core.checkpoints import held_lock
 from valuewalk.core.driver import ChainConfig, convergence_of, run_chains
 from valuewalk.core.errors import InputError, ValueWalkWarning
-from valuewalk.core.kernels import KERNELS, Kernel, build_kernel
+from valuewalk.core.kernels import KERNELS, Kernel, Tuning, build_kernel
 from valuewalk.core.kernels.nuts import NUTSConfig
 
 SCALES = jnp.array([1.0, 3.0, 0.3])
@@ -85,6 +86,34 @@ def test_draws_do_not_depend_on_the_chunk_size():
     second = run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=0, num_samples=30,
                                                          chunk_size=30))
     np.testing.assert_array_equal(first.draws["position"], second.draws["position"])
+
+
+def test_an_interrupted_warmup_resumes_to_the_same_draws(tmp_path, monkeypatch):
+    """Killed after its second checkpointed warmup chunk (of 20 iterations), a run resumes the
+    window adaptation from there and ends with the draws of a run that was not interrupted."""
+    straight = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50))
+    checkpoint = tmp_path / "ckpt.npz"
+    saves = []
+    save = driver.save_checkpoint
+
+    def save_then_stop(path, key, **arrays):
+        save(path, key, **arrays)
+        saves.append(int(arrays["warmup_done"]))
+        if len(saves) == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(driver, "save_checkpoint", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50), checkpoint_path=checkpoint)
+    monkeypatch.setattr(driver, "save_checkpoint", save)
+    assert saves == [20, 40]
+    with np.load(checkpoint) as data:
+        assert str(data["phase"]) == "warmup" and int(data["warmup_done"]) == 40
+    resumed = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50),
+                         checkpoint_path=checkpoint)
+    np.testing.assert_array_equal(resumed.parameters.step_size, straight.parameters.step_size)
+    for name in ("position", "tree_depth", "lp"):
+        np.testing.assert_array_equal(resumed.draws[name], straight.draws[name])
 
 
 def test_resume_gives_the_same_draws(tmp_path):
@@ -212,22 +241,38 @@ def slow_kernel(seconds_per_step):
                   default_parameters=lambda position: jnp.zeros(()))
 
 
-def test_budget_ends_a_long_burn_in_between_chunks():
-    """Slow steps: the budget stops the burn-in after a chunk, with a warning, instead of after
-    all of it."""
-    kernel = slow_kernel(0.01)
-    # compilation and start-up, with the one burn-in chunk and the draws the budgeted run keeps
+def slow_tuning_kernel(seconds_per_step):
+    """``slow_kernel`` with a tuning warmup whose parameter counts its iterations."""
+    walk = slow_kernel(seconds_per_step)
+
+    def step(rng_key, state, index):
+        position, count = state
+        return walk.step(rng_key, position, None)[0], count + 1
+
+    return walk._replace(name="slow-tuning", tuning=lambda num_steps: Tuning(
+        init=lambda position: (position, jnp.zeros((), jnp.int32)), step=step,
+        final=lambda state: (state[0], state[1].astype(float))))
+
+
+@pytest.mark.parametrize("tuned", [False, True], ids=["burn-in", "tuning"])
+def test_budget_ends_a_long_warmup_between_chunks(tuned):
+    """Slow steps: the budget stops the warmup (a burn-in, or a tuning warmup) after a chunk,
+    with a warning, instead of after all of it; a tuning warmup keeps what it has tuned."""
+    kernel = slow_tuning_kernel(0.01) if tuned else slow_kernel(0.01)
+    # compilation and start-up, with the one warmup chunk and the draws the budgeted run keeps
     start = time.perf_counter()
     run_chains(kernel, np.zeros((2, 3)), config(num_warmup=10, num_samples=10, chunk_size=10))
     overhead = time.perf_counter() - start
     start = time.perf_counter()
-    with pytest.warns(ValueWalkWarning, match="burn-in after 10 of 1000"):
+    with pytest.warns(ValueWalkWarning, match="warmup after 10 of 1000"):
         run = run_chains(kernel, np.zeros((2, 3)),
                          config(num_warmup=1000, num_samples=10, chunk_size=10,
                                 max_minutes=0.001))
-    # the whole burn-in sleeps 20 s (1,000 steps of 10 ms for each of 2 chains)
+    # the whole warmup sleeps 20 s (1,000 steps of 10 ms for each of 2 chains)
     assert time.perf_counter() - start < overhead + 5, overhead
     assert run.draws["position"].shape == (2, 10, 3)
+    if tuned:  # the parameters final() gives after the 10 iterations run
+        np.testing.assert_array_equal(run.parameters, [10.0, 10.0])
 
 
 def test_budget_cuts_a_chunk_to_the_draws_that_fit():

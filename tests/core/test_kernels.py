@@ -1,10 +1,15 @@
-"""Every registered kernel's warmup: live progress when asked, no host callback when not."""
+"""Every registered kernel's warmup: a one-call warmup gives live progress when asked and no host
+callback when not; a chunked tuning (NUTS's window adaptation) takes the same steps as
+BlackJAX's own."""
 
+import blackjax
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 from valuewalk.core.kernels import KERNELS, build_kernel
+from valuewalk.core.kernels.nuts import NUTSConfig
 
 WARMUP_STEPS = 20
 
@@ -13,7 +18,14 @@ def _standard_normal(position):
     return -0.5 * jnp.sum(position**2)
 
 
-@pytest.mark.parametrize("name", sorted(KERNELS))
+def test_every_kernel_has_one_warmup():
+    for name in KERNELS:
+        kernel = build_kernel(name, _standard_normal)
+        assert (kernel.warmup is None) != (kernel.tuning is None), name
+
+
+@pytest.mark.parametrize("name", sorted(name for name in KERNELS
+                                        if build_kernel(name, _standard_normal).warmup))
 def test_warmup_ticks_per_step_and_compiles_no_callback_without_a_tick(name):
     kernel = build_kernel(name, _standard_normal)
     key, start = jax.random.key(0), jnp.full(3, 0.5)
@@ -25,3 +37,36 @@ def test_warmup_ticks_per_step_and_compiles_no_callback_without_a_tick(name):
     without = jax.jit(lambda k, x: kernel.warmup(k, x, WARMUP_STEPS, None))
     assert "callback" in with_tick.lower(key, start).as_text()  # the check can fail
     assert "callback" not in without.lower(key, start).as_text()
+
+
+@pytest.mark.parametrize("dense_mass", [False, True])
+def test_nuts_tuning_step_by_step_equals_blackjax_window_adaptation(dense_mass):
+    """The driver runs NUTS's window adaptation a chunk at a time from its init/step/final;
+    iterated over the same keys they must give what ``blackjax.window_adaptation`` gives in one
+    call (position, step size and inverse mass matrix) on a Gaussian of unequal scales."""
+    scales = jnp.array([1.0, 3.0, 0.3])
+
+    def gaussian(x):
+        return -0.5 * jnp.sum((x / scales) ** 2)
+
+    num_steps, key, start = 150, jax.random.key(3), jnp.full(3, 0.5)
+    tuning = build_kernel("nuts", gaussian, NUTSConfig(dense_mass=dense_mass)).tuning(num_steps)
+    keys = jax.random.split(key, num_steps)
+    # One compiled step at a time: a scan compiles to other roundings, which NUTS's chaotic
+    # trajectories amplify past any tolerance within a hundred iterations.
+    step, state = jax.jit(tuning.step), tuning.init(start)
+    for index in range(num_steps):
+        state = step(keys[index], state, index)
+    position, parameters = tuning.final(state)
+    (reference, reference_parameters), _ = blackjax.window_adaptation(
+        blackjax.nuts, gaussian, is_mass_matrix_diagonal=not dense_mass,
+        max_num_doublings=10).run(key, start, num_steps=num_steps)
+    np.testing.assert_allclose(position, reference.position, rtol=1e-12)
+    np.testing.assert_allclose(parameters.step_size, reference_parameters["step_size"],
+                               rtol=1e-12)
+    np.testing.assert_allclose(parameters.inverse_mass_matrix,
+                               reference_parameters["inverse_mass_matrix"], rtol=1e-12)
+    # the mass matrix learnt the scales (the comparison is not of two untouched defaults)
+    diagonal = np.diag(parameters.inverse_mass_matrix) if dense_mass else \
+        parameters.inverse_mass_matrix
+    assert diagonal[1] > 3 * diagonal[0] > 9 * diagonal[2]

@@ -1,4 +1,5 @@
-"""Thin wrappers over ArviZ: summaries, minimum ESS, and the warnings a user should see.
+"""Convergence diagnostics: ArviZ's summary table, the minimum bulk ESS and maximum R-hat, and
+the warnings a user should see.
 
 The rank-normalised split R-hat and bulk ESS of many quantities at once (the convergence rule,
 checked after every chunk on every reward) are computed here, vectorised over the quantities,
@@ -38,8 +39,8 @@ def _split_chains(chains: np.ndarray) -> np.ndarray:
 
 def _average_ranks(rows: np.ndarray) -> np.ndarray:
     """``[K, n]``: the 1-based ranks of each row of ``rows [K, n]``, ties given their mean rank
-    (``scipy.stats.rankdata(method="average")``, by an unstable sort, which is about 3x
-    faster than the stable one and gives the same averages)."""
+    (``scipy.stats.rankdata(method="average")``; an unstable sort gives the same averages as
+    a stable one, and is faster)."""
     count = rows.shape[1]
     order = np.argsort(rows, axis=1)
     ordered = np.take_along_axis(rows, order, axis=1)
@@ -47,9 +48,6 @@ def _average_ranks(rows: np.ndarray) -> np.ndarray:
     starts = np.ones(rows.shape, dtype=bool)
     starts[:, 1:] = ordered[:, 1:] != ordered[:, :-1]
     ranks = np.empty(rows.shape)
-    if starts.all():  # no ties: the rank is the sorted position
-        np.put_along_axis(ranks, order, positions + 1.0, axis=1)
-        return ranks
     ends = np.ones(rows.shape, dtype=bool)
     ends[:, :-1] = starts[:, 1:]
     first = np.maximum.accumulate(np.where(starts, positions, 0), axis=1)

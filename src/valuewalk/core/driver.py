@@ -16,9 +16,10 @@ was not.
 
 Checkpoints
 -----------
-Written after every chunk (atomically): the chains' states, the tuned parameters and the
-records so far, under a key that digests the target's fingerprint, the kernel's name and
-settings, and every driver setting that changes the draws. A checkpoint with another key is
+Written after every chunk (atomically), of a tuning warmup too: the chains' states, the tuned
+parameters and the records so far (in the warmup: the tuning states), under a key that digests
+the target's fingerprint, the kernel's name and settings, and every driver setting that changes
+the draws. A checkpoint with another key is
 refused with one line; a second run on a checkpoint that a live run holds is refused (a lock).
 A larger ``num_samples`` than the checkpoint holds extends the chains.
 
@@ -28,6 +29,7 @@ on the 2-core machines this was written on, ``pmap`` starved XLA's small CPU thr
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -69,8 +71,9 @@ class ChainConfig:
         ``num_samples``, and reports whether it converged. Once a chunk's time is known, the
         next is cut to the draws that fit in what is left of the budget at that rate, so a
         run overshoots its budget by about one draw's time, not one chunk's. The first chunk of
-        a budgeted run (of the burn-in, and of the draws) is a tenth of a chunk (10 draws at
-        least), to measure that rate; a tuning warmup is one compiled call and is not cut.
+        a budgeted run (of the warmup, and of the draws) is a tenth of a chunk (10 draws at
+        least), to measure that rate. A warmup the budget ends early keeps the parameters tuned
+        so far (with a warning); a kernel's one-call warmup (MAMS, MCLMC) is not cut.
     """
 
     num_chains: int = option(4, "number of chains", flag="--chains")
@@ -269,7 +272,7 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
     start = time.perf_counter()
     # The budget counts from this invocation's start (a resumed run gets it afresh).
     deadline = math.inf if config.max_minutes is None else start + 60 * config.max_minutes
-    if resumed is not None:
+    if resumed is not None and str(resumed.get("phase", "sampling")) == "sampling":
         states = _unflatten(jax.eval_shape(init_chains, initial_positions), resumed, "state")
         parameters = _unflatten(_default_parameters(kernel, initial_positions), resumed,
                                 "parameter")
@@ -282,9 +285,15 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
                      for name in resumed["record_names"]}]
         monitored = [np.asarray(monitor(recorded[0]))]
     else:
-        states, parameters = _warmup(kernel, initial_positions, config, warmup_key, init_chains,
-                                     run_chunk, chunk, deadline)
-        warmup_seconds = time.perf_counter() - start
+        def save_tuning(tuning_states, warmup_done, seconds):
+            if checkpoint_path is not None:
+                save_checkpoint(checkpoint_path, key, phase=np.array("warmup"),
+                                warmup_done=warmup_done, warmup_seconds=seconds,
+                                **_leaves("tuning", tuning_states))
+
+        states, parameters, warmup_seconds = _warmup(
+            kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
+            deadline, resumed, save_tuning)
         previous_seconds, done, recorded, monitored = 0.0, 0, [], []
 
     sample_start = time.perf_counter()
@@ -337,19 +346,75 @@ def _default_parameters(kernel: Kernel, initial_positions):
     return jax.vmap(kernel.default_parameters)(initial_positions)
 
 
-def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
-            deadline=math.inf):
-    """(states, parameters) after ``config.num_warmup`` iterations per chain.
+WARMUP_CHUNK = 20  # tuning iterations per compiled call (their trees can be deep)
 
-    A kernel without a tuning warmup runs its discarded steps a chunk at a time and stops early
-    (after one chunk at least) at ``deadline``, so that the budget can also end a run whose
-    burn-in is longer than it; a tuning warmup is one compiled call and runs to its end.
+
+def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
+            deadline=math.inf, resumed=None, save_tuning=None):
+    """(states, parameters, seconds) after ``config.num_warmup`` iterations per chain.
+
+    A :class:`~valuewalk.core.kernels.Tuning` warmup runs ``WARMUP_CHUNK`` iterations per
+    compiled call, calls ``save_tuning(tuning_states, iterations_done, seconds)`` after each
+    (``resumed``, a checkpoint in its warmup phase, continues from there), and stops early
+    (after one chunk at least) at ``deadline``, with the parameters tuned so far. A kernel
+    without a tuning warmup runs its discarded steps a chunk at a time and stops early in the
+    same way; a one-call warmup (``Kernel.warmup``) runs to its end.
     """
     num_chains, num_warmup = config.num_chains, config.num_warmup
     parameters = _default_parameters(kernel, initial_positions)
-    bar = progress_bar(num_warmup, "warmup", config.progress)
+    start = time.perf_counter()
     if num_warmup == 0:
-        return init_chains(initial_positions), parameters
+        return init_chains(initial_positions), parameters, 0.0
+    bar = progress_bar(num_warmup, "warmup", config.progress)
+
+    def chunks(size, first=0):
+        """Yield (first, size) of each chunk until the warmup or the budget ends."""
+        seconds_per_step = None
+        while first < num_warmup:
+            if first and time.perf_counter() >= deadline:
+                warnings.warn(f"the time budget ended the warmup after {first} of "
+                              f"{num_warmup} iterations", ValueWalkWarning, stacklevel=3)
+                return
+            step_count = _budgeted_size(min(size, num_warmup - first), seconds_per_step,
+                                        deadline)
+            chunk_start = time.perf_counter()
+            yield first, step_count
+            seconds_per_step = (time.perf_counter() - chunk_start) / step_count
+            first += step_count
+            if bar is not None:
+                bar.update(step_count)
+
+    if kernel.tuning is not None:
+        tuning = kernel.tuning(num_warmup)
+        size = min(chunk, WARMUP_CHUNK)
+        tuning_init = _map_chains(kernel, tuning.init)
+        tuning_chunk = _map_chains(kernel, functools.partial(_tuning_chunk, tuning), shared=2)
+        # chain c's iteration i uses split(split(warmup_key, C)[c], num_warmup)[i], as
+        # blackjax.window_adaptation does
+        keys = jax.vmap(lambda k: jax.random.split(k, num_warmup))(
+            jax.random.split(warmup_key, num_chains))
+        previous_seconds, resumed_at = 0.0, 0
+        if resumed is None:
+            tuning_states = tuning_init(initial_positions)
+        else:
+            tuning_states = _unflatten(jax.eval_shape(tuning_init, initial_positions), resumed,
+                                       "tuning")
+            resumed_at = int(resumed["warmup_done"])
+            previous_seconds = float(resumed["warmup_seconds"])
+            if bar is not None:
+                bar.update(resumed_at)
+        for first, step_count in chunks(size, resumed_at):
+            indices = jnp.minimum(first + jnp.arange(size), num_warmup - 1)
+            tuning_states = jax.block_until_ready(tuning_chunk(
+                tuning_states, keys[:, indices], indices, jnp.arange(size) < step_count))
+            if save_tuning is not None:
+                save_tuning(tuning_states, first + step_count,
+                            previous_seconds + time.perf_counter() - start)
+        positions, parameters = _map_chains(kernel, tuning.final)(tuning_states)
+        states = init_chains(jnp.asarray(np.asarray(positions)))
+        if bar is not None:
+            bar.close()
+        return states, parameters, previous_seconds + time.perf_counter() - start
     if kernel.warmup is not None:
         # no progress bar, no host callback in the compiled warmup
         tick = None if bar is None else (lambda: bar.update(1))
@@ -359,38 +424,40 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
         states = init_chains(jnp.asarray(np.asarray(positions)))
     else:
         states = init_chains(initial_positions)
-        first, seconds_per_draw = 0, None
-        while first < num_warmup:
-            if first and time.perf_counter() >= deadline:
-                warnings.warn(f"the time budget ended the burn-in after {first} of "
-                              f"{num_warmup} iterations", ValueWalkWarning, stacklevel=2)
-                break
-            size = _budgeted_size(min(chunk, num_warmup - first), seconds_per_draw, deadline)
-            chunk_start = time.perf_counter()
-            states, _ = jax.block_until_ready(run_chunk(states, warmup_key, first, size,
+        for first, step_count in chunks(chunk):
+            states, _ = jax.block_until_ready(run_chunk(states, warmup_key, first, step_count,
                                                         parameters))
-            seconds_per_draw = (time.perf_counter() - chunk_start) / size
-            first += size
-            if bar is not None:
-                bar.update(size)
     if bar is not None:
         bar.close()
-    return states, parameters
+    return states, parameters, time.perf_counter() - start
+
+
+def _tuning_chunk(tuning, state, keys, indices, active):
+    """Tuning iterations ``indices`` of one chain (``keys`` [n], ``indices`` [n], ``active``
+    [n] shared by the chains: inactive iterations are skipped and leave the state as it is)."""
+
+    def one(state, inputs):
+        step_key, index, is_active = inputs
+        return jax.lax.cond(is_active, lambda s: tuning.step(step_key, s, index),
+                            lambda s: s, state), None
+
+    return jax.lax.scan(one, state, (keys, indices, active))[0]
 
 
 def _concatenate(recorded: list[dict]) -> dict[str, np.ndarray]:
     return {name: np.concatenate([r[name] for r in recorded], axis=1) for name in recorded[0]}
 
 
+def _leaves(prefix: str, tree) -> dict[str, np.ndarray]:
+    return {f"{prefix}_{i}": np.asarray(leaf) for i, leaf in enumerate(jax.tree.leaves(tree))}
+
+
 def _save(path, key, states, parameters, recorded, done, warmup_seconds, sampling_seconds):
     draws = _concatenate(recorded)
-    state_leaves = jax.tree.leaves(states)
-    parameter_leaves = jax.tree.leaves(parameters)
     save_checkpoint(
-        path, key, num_done=done, warmup_seconds=warmup_seconds,
+        path, key, phase=np.array("sampling"), num_done=done, warmup_seconds=warmup_seconds,
         sampling_seconds=sampling_seconds, record_names=np.array(list(draws)),
-        **{f"state_{i}": np.asarray(leaf) for i, leaf in enumerate(state_leaves)},
-        **{f"parameter_{i}": np.asarray(leaf) for i, leaf in enumerate(parameter_leaves)},
+        **_leaves("state", states), **_leaves("parameter", parameters),
         **{f"record_{name}": value for name, value in draws.items()},
     )
 

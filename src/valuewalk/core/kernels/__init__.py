@@ -2,7 +2,10 @@
 
 A kernel is a :class:`Kernel`: pure functions of one chain, in the shape BlackJAX uses
 (``init``, ``step``, a State and an Info NamedTuple), plus an optional warmup that tunes the
-step's parameters. The driver maps them over chains, records ``position(state)`` and every Info
+step's parameters: a :class:`Tuning` (init/step/final, which the driver runs a chunk at a time,
+with progress, a checkpoint and the time budget between chunks), or one function that runs the
+whole warmup in one compiled call (for tuners, like BlackJAX's MAMS and MCLMC ones, that are
+not built from steps). The driver maps them over chains, records ``position(state)`` and every Info
 field by name, and checkpoints the states.
 
 ``KERNELS`` names the samplers that take any log density (``logdensity_fn``); the CLI's
@@ -27,6 +30,24 @@ KERNELS = {
 }
 
 
+class Tuning(NamedTuple):
+    """A tuning warmup of ``num_steps`` iterations as pure functions of one chain.
+
+    Attributes
+    ----------
+    init : position -> tuning state (a pytree of arrays, checkpointed between chunks).
+    step : (rng_key, tuning state, step_index) -> tuning state; iteration ``step_index`` of
+        ``0 .. num_steps - 1`` (schedules depend on it).
+    final : tuning state -> (position, parameters). Called after the last iteration, or after
+        fewer where the time budget ends the warmup (then the parameters are those tuned so
+        far).
+    """
+
+    init: Callable[[Any], Any]
+    step: Callable[[Any, Any, Any], Any]
+    final: Callable[[Any], tuple[Any, Any]]
+
+
 class Kernel(NamedTuple):
     """A sampler as the driver runs it; every function acts on one chain.
 
@@ -38,13 +59,15 @@ class Kernel(NamedTuple):
         whose state is a function of the position alone ignore it).
     step : (rng_key, state, parameters) -> (state, info), info a NamedTuple of arrays.
     position : state -> the array recorded as ``position`` at every draw.
-    warmup : (rng_key, position, num_steps, tick) -> (state, parameters), or None. ``tick`` is a
-        host function to call once per warmup step (``jax.debug.callback(tick)``) for live
-        progress, or None when no progress is shown: then the compiled warmup holds no host
-        callback (which also lets JAX's persistent compilation cache keep it). A warmup of
-        None: the driver runs ``num_warmup`` discarded steps of ``step`` with
-        ``default_parameters``.
+    warmup : (rng_key, position, num_steps, tick) -> (position, parameters), or None: a tuning
+        warmup in one compiled call. ``tick`` is a host function to call once per warmup step
+        (``jax.debug.callback(tick)``) for live progress, or None when no progress is shown:
+        then the compiled warmup holds no host callback (which also lets JAX's persistent
+        compilation cache keep it). With neither ``warmup`` nor ``tuning`` the driver runs
+        ``num_warmup`` discarded steps of ``step`` with ``default_parameters``.
     default_parameters : position -> parameters, used without warmup.
+    tuning : num_steps -> :class:`Tuning`, or None: a tuning warmup the driver runs a chunk
+        at a time (used instead of ``warmup`` where both are given).
     chain_map : ``"vmap"`` (default) or ``"sequential"`` (``lax.map``: for chains whose step
         branches, where ``vmap`` turns every branch into work for all chains).
     """
@@ -57,6 +80,7 @@ class Kernel(NamedTuple):
     warmup: Callable[[Any, Any, int, Callable[[], None] | None], tuple[Any, Any]] | None
     default_parameters: Callable[[Any], Any]
     chain_map: str = "vmap"
+    tuning: Callable[[int], Tuning] | None = None
 
 
 def host_tick(tick: Callable[[], None] | None) -> Callable[[], None]:

@@ -34,9 +34,12 @@ from typing import NamedTuple
 import blackjax
 import jax
 import jax.numpy as jnp
+from blackjax.adaptation.metric_recipes import lookup_recipe
+from blackjax.adaptation.step_size import DualAveragingAdaptationState, dual_averaging_adaptation
+from blackjax.adaptation.window_adaptation import build_schedule
 
 from valuewalk.core.errors import InputError
-from valuewalk.core.kernels import Kernel, host_tick
+from valuewalk.core.kernels import Kernel, Tuning
 from valuewalk.core.options import option
 
 
@@ -79,6 +82,17 @@ class NUTSParameters(NamedTuple):
     inverse_mass_matrix: jax.Array
 
 
+class NUTSTuningState(NamedTuple):
+    """One chain in the window adaptation: the HMC state, the dual averaging of the step size,
+    the mass matrix's Welford estimate, and the step size and inverse mass matrix in force."""
+
+    hmc: blackjax.mcmc.hmc.HMCState
+    dual_averaging: DualAveragingAdaptationState
+    metric: NamedTuple
+    step_size: jax.Array
+    inverse_mass_matrix: jax.Array
+
+
 class NUTSInfo(NamedTuple):
     """Recorded at every draw (names of the posterior file's ``sample_stats``)."""
 
@@ -92,7 +106,8 @@ class NUTSInfo(NamedTuple):
     step_size: jax.Array
 
 
-UNADAPTED_STEP_SIZE = 0.1
+UNADAPTED_STEP_SIZE = 0.1  # without warmup
+INITIAL_STEP_SIZE = 1.0  # where the window adaptation starts (BlackJAX's default)
 
 
 def build_kernel(
@@ -147,20 +162,49 @@ def build_kernel(
             step_size=parameters.step_size,
         )
 
-    def warmup(rng_key, position, num_steps: int, tick: Callable[[], None] | None):
-        emit_tick = host_tick(tick)
+    def tuning(num_steps: int) -> Tuning:
+        """BlackJAX's window adaptation (Stan's schedule: dual averaging of the step size,
+        Welford estimates of the mass matrix in doubling windows) as init/step/final, so the
+        driver can run it a chunk at a time. The same steps as ``blackjax.window_adaptation``
+        (``metric`` welford_diag or welford_dense, initial step size 1), on
+        ``guide_logdensity_fn`` where one is given."""
+        schedule = jnp.asarray(build_schedule(num_steps), dtype=jnp.int32)
+        metric = lookup_recipe("welford_dense" if config.dense_mass else "welford_diag"
+                               ).build_core()
+        da_init, da_update, da_final = dual_averaging_adaptation(config.target_acceptance_rate)
 
-        def adaptation_info(state, info, adaptation_state):
-            emit_tick()  # one call per step for all chains: live progress
-            return None
+        def init(position):
+            metric_state = metric.init(position.shape[-1])
+            return NUTSTuningState(blackjax.nuts.init(position, adapt_fn),
+                                   da_init(INITIAL_STEP_SIZE), metric_state,
+                                   jnp.asarray(INITIAL_STEP_SIZE, position.dtype),
+                                   metric_state.inverse_mass_matrix)
 
-        adaptation = blackjax.window_adaptation(
-            blackjax.nuts, adapt_fn, is_mass_matrix_diagonal=not config.dense_mass,
-            target_acceptance_rate=config.target_acceptance_rate,
-            adaptation_info_fn=adaptation_info, max_num_doublings=depth)
-        (state, parameters), _ = adaptation.run(rng_key, position, num_steps=num_steps)
-        return state.position, NUTSParameters(parameters["step_size"],
-                                              parameters["inverse_mass_matrix"])
+        def step(rng_key, state: NUTSTuningState, index):
+            hmc, info = nuts_step(rng_key, state.hmc, adapt_fn, state.step_size,
+                                  state.inverse_mass_matrix, depth)
+            stage, window_end = schedule[index, 0], schedule[index, 1].astype(bool)
+            dual = da_update(state.dual_averaging, info.acceptance_rate)
+            metric_state = jax.lax.cond(stage == 1,  # slow window: the mass matrix learns
+                                        lambda m: metric.update(m, hmc.position,
+                                                                hmc.logdensity_grad),
+                                        lambda m: m, state.metric)
+
+            def end_window(dual, metric_state):
+                metric_state = metric.final(metric_state)
+                return da_init(da_final(dual)), metric_state
+
+            dual, metric_state = jax.lax.cond(window_end, end_window,
+                                              lambda d, m: (d, m), dual, metric_state)
+            return NUTSTuningState(hmc, dual, metric_state,
+                                   jnp.exp(dual.log_step_size).astype(state.step_size.dtype),
+                                   metric_state.inverse_mass_matrix)
+
+        def final(state: NUTSTuningState):
+            return state.hmc.position, NUTSParameters(
+                jnp.exp(state.dual_averaging.log_step_size_avg), state.inverse_mass_matrix)
+
+        return Tuning(init, step, final)
 
     def default_parameters(position):
         dimension = position.shape[-1]
@@ -172,5 +216,6 @@ def build_kernel(
         name="nuts",
         settings={**asdict(config), "guided": guide_logdensity_fn is not None,
                   "correction": "draw" if log_correction_fn is not None else "trajectory"},
-        init=init, step=step, position=lambda state: state.hmc.position, warmup=warmup,
+        init=init, step=step, position=lambda state: state.hmc.position, warmup=None,
+        tuning=tuning,
         default_parameters=default_parameters)
