@@ -20,7 +20,8 @@ a sparse LU on the random MDP); above ``--max-factorization-seconds`` the row is
 not run, with that time.
 
 Usage: python benchmarks/scaling.py [--rows grid24:paper,grid24:exact,...] [--max-minutes 30]
-       [--warmup 1000] [--samples 1000] [--rerun] [--out benchmarks/RESULTS.md]
+       [--warmup 1000] [--samples 1000] [--rerun] [--checkpoint-dir DIR]
+       [--out benchmarks/RESULTS.md]
 """
 
 from __future__ import annotations
@@ -131,9 +132,16 @@ def run_row(name: str, args) -> dict:
                                       burn_in=args.warmup * args.pw_thin)
             data = sample_policywalk(mdp, demos, model, config, chains)
         else:
+            checkpoint = (os.path.join(args.checkpoint_dir, name.replace(":", "-") + ".ckpt.npz")
+                          if args.checkpoint_dir else None)
+            if checkpoint and os.path.exists(checkpoint):
+                row["resumed"] = True
             data = vw.sample_posterior(mdp, demos, model,
-                                       vw.ValueWalkConfig(**VARIANTS[method]), chains)
+                                       vw.ValueWalkConfig(**VARIANTS[method]), chains,
+                                       checkpoint_path=checkpoint)
     wall = time.perf_counter() - start
+    if row.get("resumed"):  # the pieces' warmup and sampling, and this piece's set-up
+        wall = float(data.posterior.attrs["sampling_time"])
     for warning in caught:  # shown, and kept in the row (e.g. a warmup the budget ended)
         print(f"warning: {warning.message}", file=sys.stderr, flush=True)
         if "time budget ended" in str(warning.message):
@@ -174,6 +182,8 @@ def markdown(rows: list[dict], header: str) -> str:
                             f"{thin} per draw)" if thin else ""))
         if "budget_note" in row:
             notes.append(row["budget_note"])
+        if row.get("resumed"):
+            notes.append("run in pieces, resumed from a checkpoint; wall s sums them")
         if not row["converged"]:
             notes.append(f"stopped by the {row['max_minutes']:g}-minute budget; s / ESS is an "
                          "upper bound")
@@ -200,6 +210,10 @@ def main(argv=None) -> int:
     parser.add_argument("--pw-chunk", type=int, default=10,
                         help="PolicyWalk draws per compiled call (the budget is checked between)")
     parser.add_argument("--rerun", action="store_true", help="rerun rows already recorded")
+    parser.add_argument("--checkpoint-dir",
+                        help="ValueWalk rows write their chains here after every chunk; a row "
+                        "run again (--rerun) resumes from its file, with --max-minutes afresh, "
+                        "so a row longer than a session runs in pieces")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--record", default=os.path.join(HERE, "scaling.json"))
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))

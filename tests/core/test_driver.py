@@ -89,8 +89,9 @@ def test_draws_do_not_depend_on_the_chunk_size():
 
 
 def test_an_interrupted_warmup_resumes_to_the_same_draws(tmp_path, monkeypatch):
-    """Killed after its second checkpointed warmup chunk (of 20 iterations), a run resumes the
-    window adaptation from there and ends with the draws of a run that was not interrupted."""
+    """Killed after its second checkpointed warmup chunk (the first, of 10 iterations, measures
+    the rate; the second has 100), a run resumes the window adaptation from there and ends with
+    the draws of a run that was not interrupted."""
     straight = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50))
     checkpoint = tmp_path / "ckpt.npz"
     saves = []
@@ -106,9 +107,9 @@ def test_an_interrupted_warmup_resumes_to_the_same_draws(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50), checkpoint_path=checkpoint)
     monkeypatch.setattr(driver, "save_checkpoint", save)
-    assert saves == [20, 40]
+    assert saves == [10, 110]
     with np.load(checkpoint) as data:
-        assert str(data["phase"]) == "warmup" and int(data["warmup_done"]) == 40
+        assert str(data["phase"]) == "warmup" and int(data["warmup_done"]) == 110
     resumed = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50),
                          checkpoint_path=checkpoint)
     np.testing.assert_array_equal(resumed.parameters.step_size, straight.parameters.step_size)
@@ -273,6 +274,29 @@ def test_budget_ends_a_long_warmup_between_chunks(tuned):
     assert run.draws["position"].shape == (2, 10, 3)
     if tuned:  # the parameters final() gives after the 10 iterations run
         np.testing.assert_array_equal(run.parameters, [10.0, 10.0])
+
+
+def test_slow_draws_come_in_chunks_of_about_chunk_seconds(tmp_path, monkeypatch):
+    """Without a budget too: once the rate is known, a chunk is cut to about CHUNK_SECONDS of
+    work (here 0.2 s, about 20 draws of 2 chains x 5 ms), so checkpoints keep coming on a slow
+    target; the draws are those of a run in whole chunks."""
+    monkeypatch.setattr(driver, "CHUNK_SECONDS", 0.2)
+    saves = []
+    save = driver.save_checkpoint
+
+    def counting_save(path, key, **arrays):
+        saves.append(int(arrays["num_done"]))
+        save(path, key, **arrays)
+
+    monkeypatch.setattr(driver, "save_checkpoint", counting_save)
+    kernel = slow_kernel(0.005)
+    run = run_chains(kernel, np.zeros((2, 3)), config(num_warmup=0, num_samples=100),
+                     checkpoint_path=tmp_path / "ckpt.npz")
+    assert saves[0] == 10 and len(saves) >= 5 and saves[-1] == 100, saves
+    assert max(np.diff(saves)) < 60, saves
+    monkeypatch.setattr(driver, "CHUNK_SECONDS", 1e9)
+    whole = run_chains(kernel, np.zeros((2, 3)), config(num_warmup=0, num_samples=100))
+    np.testing.assert_array_equal(run.draws["position"], whole.draws["position"])
 
 
 def test_budget_cuts_a_chunk_to_the_draws_that_fit():

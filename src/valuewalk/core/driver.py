@@ -58,8 +58,8 @@ class ChainConfig:
     num_warmup : warmup iterations per chain (discarded).
     num_samples : kept draws per chain.
     seed : everything random derives from it.
-    chunk_size : draws per compiled call; progress and checkpoints happen between chunks (the
-        draws do not depend on it).
+    chunk_size : draws per compiled call, at most; progress and checkpoints happen between
+        chunks (the draws do not depend on it).
     progress : show progress bars.
     target_ess : when set, ``num_samples`` is a minimum: the chains keep drawing, a chunk at a
         time, until the monitored quantities (the rewards) reach a minimum bulk ESS of
@@ -70,10 +70,12 @@ class ChainConfig:
         run); at the budget the run stops with what it has (one chunk at least), even short of
         ``num_samples``, and reports whether it converged. Once a chunk's time is known, the
         next is cut to the draws that fit in what is left of the budget at that rate, so a
-        run overshoots its budget by about one draw's time, not one chunk's. The first chunk of
-        a budgeted run (of the warmup, and of the draws) is a tenth of a chunk (10 draws at
-        least), to measure that rate. A warmup the budget ends early keeps the parameters tuned
-        so far (with a warning); a kernel's one-call warmup (MAMS, MCLMC) is not cut.
+        run overshoots its budget by about one draw's time, not one chunk's. (With or without
+        a budget, the first chunk of the warmup and of the draws is a tenth of a chunk, 10
+        draws at least, to measure that rate, and later chunks are cut to about two minutes'
+        work, so that progress and checkpoints keep coming on slow targets.) A warmup the
+        budget ends early keeps the parameters tuned so far (with a warning); a kernel's
+        one-call warmup (MAMS, MCLMC) is not cut.
     """
 
     num_chains: int = option(4, "number of chains", flag="--chains")
@@ -209,21 +211,24 @@ def _map_chains(kernel: Kernel, fn: Callable, shared: int = 0) -> Callable:
     return jax.jit(mapped)
 
 
-RATE_PROBE_FRACTION = 10  # under a budget, the first chunk is this fraction of a full one
+RATE_PROBE_FRACTION = 10  # the first chunk is this fraction of a full one
 MIN_CHUNK = 10  # ... but no fewer draws than this (or the chunk, where smaller)
+CHUNK_SECONDS = 120.0  # once the rate is known, a chunk is cut to about this much work
 
 
-def _budgeted_size(size: int, seconds_per_draw: float | None, deadline: float) -> int:
-    """``size`` cut to the draws that fit before ``deadline`` at ``seconds_per_draw`` (the
-    last chunk's rate), one at least. While no rate is known, a budgeted run takes a tenth of
-    ``size`` (``MIN_CHUNK`` at least) to measure it, so a slow first chunk cannot overrun the
-    budget by a whole chunk; without a budget ``size`` is kept."""
-    if not math.isfinite(deadline):
-        return size
+def _next_chunk_size(size: int, seconds_per_draw: float | None, deadline: float) -> int:
+    """``size`` cut to about ``CHUNK_SECONDS`` of work at ``seconds_per_draw`` (the last
+    chunk's rate), so that progress, checkpoints and convergence checks come at least that
+    often however slow a draw is, and to the draws that fit before ``deadline``; one at least.
+    While no rate is known, a tenth of ``size`` (``MIN_CHUNK`` at least) measures it, so a slow
+    first chunk cannot overrun a budget, or go without progress, for a whole chunk."""
     if seconds_per_draw is None:
         return min(size, max(MIN_CHUNK, size // RATE_PROBE_FRACTION))
-    fits = int((deadline - time.perf_counter()) / max(seconds_per_draw, 1e-9))
-    return max(1, min(size, fits))
+    seconds_per_draw = max(seconds_per_draw, 1e-9)
+    size = min(size, max(1, int(CHUNK_SECONDS / seconds_per_draw)))
+    if math.isfinite(deadline):
+        size = min(size, max(1, int((deadline - time.perf_counter()) / seconds_per_draw)))
+    return size
 
 
 def _chain_keys(base_key, first: int, count: int, num_chains: int):
@@ -314,7 +319,7 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
     seconds_per_draw = None
     while not finished() and (time.perf_counter() < deadline or not recorded):
         size = chunk if done >= config.num_samples else min(chunk, config.num_samples - done)
-        size = _budgeted_size(size, seconds_per_draw, deadline)
+        size = _next_chunk_size(size, seconds_per_draw, deadline)
         if bar is not None and done + size > bar.total:
             bar.total = done + size
         chunk_start = time.perf_counter()
@@ -346,19 +351,16 @@ def _default_parameters(kernel: Kernel, initial_positions):
     return jax.vmap(kernel.default_parameters)(initial_positions)
 
 
-WARMUP_CHUNK = 20  # tuning iterations per compiled call (their trees can be deep)
-
-
 def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
             deadline=math.inf, resumed=None, save_tuning=None):
     """(states, parameters, seconds) after ``config.num_warmup`` iterations per chain.
 
-    A :class:`~valuewalk.core.kernels.Tuning` warmup runs ``WARMUP_CHUNK`` iterations per
-    compiled call, calls ``save_tuning(tuning_states, iterations_done, seconds)`` after each
-    (``resumed``, a checkpoint in its warmup phase, continues from there), and stops early
-    (after one chunk at least) at ``deadline``, with the parameters tuned so far. A kernel
-    without a tuning warmup runs its discarded steps a chunk at a time and stops early in the
-    same way; a one-call warmup (``Kernel.warmup``) runs to its end.
+    A :class:`~valuewalk.core.kernels.Tuning` warmup runs a chunk of iterations per compiled
+    call (``config.chunk_size`` at most), calls ``save_tuning(tuning_states, iterations_done,
+    seconds)`` after each (``resumed``, a checkpoint in its warmup phase, continues from
+    there), and stops early (after one chunk at least) at ``deadline``, with the parameters
+    tuned so far. A kernel without a tuning warmup runs its discarded steps a chunk at a time
+    and stops early in the same way; a one-call warmup (``Kernel.warmup``) runs to its end.
     """
     num_chains, num_warmup = config.num_chains, config.num_warmup
     parameters = _default_parameters(kernel, initial_positions)
@@ -375,8 +377,8 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
                 warnings.warn(f"the time budget ended the warmup after {first} of "
                               f"{num_warmup} iterations", ValueWalkWarning, stacklevel=3)
                 return
-            step_count = _budgeted_size(min(size, num_warmup - first), seconds_per_step,
-                                        deadline)
+            step_count = _next_chunk_size(min(size, num_warmup - first), seconds_per_step,
+                                          deadline)
             chunk_start = time.perf_counter()
             yield first, step_count
             seconds_per_step = (time.perf_counter() - chunk_start) / step_count
@@ -385,8 +387,7 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
                 bar.update(step_count)
 
     if kernel.tuning is not None:
-        tuning = kernel.tuning(num_warmup)
-        size = min(chunk, WARMUP_CHUNK)
+        tuning, chunk = kernel.tuning(num_warmup), min(config.chunk_size, num_warmup)
         tuning_init = _map_chains(kernel, tuning.init)
         tuning_chunk = _map_chains(kernel, functools.partial(_tuning_chunk, tuning), shared=2)
         # chain c's iteration i uses split(split(warmup_key, C)[c], num_warmup)[i], as
@@ -403,10 +404,11 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
             previous_seconds = float(resumed["warmup_seconds"])
             if bar is not None:
                 bar.update(resumed_at)
-        for first, step_count in chunks(size, resumed_at):
-            indices = jnp.minimum(first + jnp.arange(size), num_warmup - 1)
+        for first, step_count in chunks(chunk, resumed_at):
+            # one compiled shape: iterations past step_count are skipped
+            indices = jnp.minimum(first + jnp.arange(chunk), num_warmup - 1)
             tuning_states = jax.block_until_ready(tuning_chunk(
-                tuning_states, keys[:, indices], indices, jnp.arange(size) < step_count))
+                tuning_states, keys[:, indices], indices, jnp.arange(chunk) < step_count))
             if save_tuning is not None:
                 save_tuning(tuning_states, first + step_count,
                             previous_seconds + time.perf_counter() - start)
