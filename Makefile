@@ -20,14 +20,14 @@ install-test: $(BIN)/python
 demo: install
 	$(BIN)/valuewalk gridworld --size $(SIZE) --out out
 
-# --dist loadfile: each test module runs in one worker, so its module fixtures (the reference
-# posteriors) are computed once rather than once in each worker
+# --dist loadgroup: tests go to whichever worker is free, but a module with module fixtures (the
+# reference posteriors) marks itself as one xdist_group, so they are computed once, in one worker
 test: install-test
 	$(BIN)/ruff check src tests benchmarks experiments
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 test-slow: install-test
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m slow
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m slow
 
 bench: install
 	$(BIN)/python benchmarks/speed.py

@@ -7,6 +7,10 @@ import pytest
 
 from valuewalk.cli import main
 
+# Its module fixtures are computed once: all its tests run in one xdist worker (--dist
+# loadgroup in the Makefile).
+pytestmark = pytest.mark.xdist_group("test_navigation_cli")
+
 TINY = ["--trajectories", "2", "--chains", "2", "--warmup", "20", "--samples", "20",
         "--max-tree-depth", "4", "--episodes", "3", "--grid-spacing", "2.0",
         "--normaliser-size", "32", "--value-size", "16", "--max-minutes", "0.05",

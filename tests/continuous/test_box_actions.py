@@ -18,6 +18,10 @@ from valuewalk.continuous.data import Transitions
 from valuewalk.continuous.valuewalk import ContinuousConfig
 from valuewalk.core.errors import InputError
 
+# Its module fixtures are computed once: all its tests run in one xdist worker (--dist
+# loadgroup in the Makefile).
+pytestmark = pytest.mark.xdist_group("test_box_actions")
+
 
 @pytest.fixture(scope="module")
 def navigation_demos():

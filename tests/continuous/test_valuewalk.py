@@ -24,6 +24,10 @@ from valuewalk.continuous.valuewalk import (
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 
+# Its module fixtures are computed once: all its tests run in one xdist worker (--dist
+# loadgroup in the Makefile).
+pytestmark = pytest.mark.xdist_group("test_valuewalk")
+
 
 def test_rewards_at_pairs_match_a_plain_loop(rng):
     data = tiny_transitions(rng)

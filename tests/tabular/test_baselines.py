@@ -38,6 +38,10 @@ from valuewalk.tabular.policywalk import (
 )
 from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
 
+# Its module fixtures are computed once: all its tests run in one xdist worker (--dist
+# loadgroup in the Makefile).
+pytestmark = pytest.mark.xdist_group("test_baselines")
+
 K = 4.0
 MODEL = ModelConfig(rationality=1.0, prior_std=PRIOR_STD)
 STATE_ACTION_MODEL = ModelConfig(reward_type="state-action", rationality=1.0,

@@ -30,6 +30,10 @@ from valuewalk.tabular.dynamics import (
 from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 
+# Its module fixtures are computed once: all its tests run in one xdist worker (--dist
+# loadgroup in the Makefile).
+pytestmark = pytest.mark.xdist_group("test_dynamics")
+
 K = 4.0
 TRUE_TWO_STATE = np.array([[[0.8, 0.2], [0.3, 0.7]], [[0.6, 0.4], [0.1, 0.9]]])
 # (state, action, next state) triples; pair (1, 0) is never taken

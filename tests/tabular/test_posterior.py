@@ -21,6 +21,10 @@ from valuewalk import ChainConfig, ModelConfig, ValueWalkConfig, sample_posterio
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
 
+# Its module fixtures are computed once: all its tests run in one xdist worker (--dist
+# loadgroup in the Makefile).
+pytestmark = pytest.mark.xdist_group("test_posterior")
+
 K = 4.0
 
 TWO_STATE = TabularMDP(

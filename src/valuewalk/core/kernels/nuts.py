@@ -3,7 +3,10 @@
 NUTS and its window adaptation (step size by dual averaging, diagonal or dense mass matrix)
 come from BlackJAX; this module only puts them in the driver's
 :class:`~valuewalk.core.kernels.Kernel` shape and adds two ways of sampling a density whose
-exact value is not smooth.
+exact value is not smooth. The adaptation's loop over Stan's schedule is written out here, from
+BlackJAX's dual averaging, Welford recipes and schedule, as one step per iteration, so that the
+driver can run it a chunk at a time (progress, checkpoints, the time budget); step for step it
+is ``blackjax.window_adaptation``'s (``tests/core/test_kernels.py``).
 
 Adapting on a guide density
 ---------------------------
