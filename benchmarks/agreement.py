@@ -33,7 +33,7 @@ from records import record_row
 from speed import machine
 
 import valuewalk as vw
-from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
+from valuewalk.core.diagnostics import rhat_and_ess
 from valuewalk.core.sections import write_section
 
 vw.enable_x64()
@@ -71,7 +71,7 @@ def run_row(size: int, args) -> dict:
     row = {"states": size * size, "date": time.strftime("%Y-%m-%d"),
            "surrogate": default.posterior.attrs["surrogate_used"]}
     for name, data, seconds in (("default", default, default_s), ("long", long, long_s)):
-        ess, rhat = min_bulk_ess(data), max_rhat(data)
+        rhat, ess = rhat_and_ess(data)
         row[name] = {"draws": int(data.posterior.sizes["draw"]), "wall_s": seconds,
                      "min_ess": ess, "rhat": rhat, "converged": bool(ess >= 400 and rhat <= 1.01)}
     found = gaps(default, long)

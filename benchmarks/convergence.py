@@ -35,7 +35,7 @@ from records import load_records, record_row
 from speed import machine
 
 import valuewalk as vw
-from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
+from valuewalk.core.diagnostics import rhat_and_ess
 from valuewalk.core.sections import write_section
 
 vw.enable_x64()
@@ -69,7 +69,7 @@ def run_row(size: int, seed: int, args) -> dict:
     data = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0),
                                vw.ValueWalkConfig(surrogate=args.surrogate), chains=chains)
     wall = time.perf_counter() - start
-    ess, rhat = min_bulk_ess(data), max_rhat(data)
+    rhat, ess = rhat_and_ess(data)
     surrogate = data.posterior.attrs["surrogate_used"]
     return {"key": row_key(size, seed, surrogate, args.until_converged),
             "states": size * size, "seed": seed,

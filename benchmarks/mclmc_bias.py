@@ -37,7 +37,7 @@ import valuewalk as vw
 from valuewalk.continuous.data import training_and_test
 from valuewalk.continuous.experts import generate_demonstrations, transitions_of
 from valuewalk.continuous.valuewalk import PRESETS, sample_continuous
-from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
+from valuewalk.core.diagnostics import rhat_and_ess
 from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.sections import write_section
@@ -87,7 +87,7 @@ def gaps(posterior, reference) -> dict[str, float]:
 
 
 def row_of(problem_name, sampler_name, budget, posterior, seconds, reference=None) -> dict:
-    ess, rhat = min_bulk_ess(posterior), max_rhat(posterior)
+    rhat, ess = rhat_and_ess(posterior)
     stats = posterior.sample_stats
     per_step = 1 if sampler_name == "NUTS" else 2
     row = {"problem": problem_name, "sampler": sampler_name, "budget": f"{budget[0]} + "

@@ -39,7 +39,7 @@ from records import load_records, record_row
 from speed import machine
 
 import valuewalk as vw
-from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
+from valuewalk.core.diagnostics import rhat_and_ess
 from valuewalk.core.sections import write_section
 from valuewalk.tabular.policywalk import PolicyWalkConfig
 from valuewalk.tabular.random_mdp import random_mdp
@@ -146,7 +146,7 @@ def run_row(name: str, args) -> dict:
         print(f"warning: {warning.message}", file=sys.stderr, flush=True)
         if "time budget ended" in str(warning.message):
             row["budget_note"] = str(warning.message)
-    ess, rhat = min_bulk_ess(data), max_rhat(data)
+    rhat, ess = rhat_and_ess(data)
     stats = data.sample_stats
     row.update(wall_s=wall, draws=int(data.posterior.sizes["draw"]), min_ess=ess, rhat=rhat,
                s_per_ess=wall / ess, converged=bool(ess >= TARGET_ESS and rhat <= MAX_RHAT),

@@ -138,14 +138,20 @@ def split_rhat_and_bulk_ess(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return rhat, ess
 
 
+def rhat_and_ess(data: az.InferenceData, var_name: str = "reward") -> tuple[float, float]:
+    """``(largest rank-normalised split R-hat, smallest bulk ESS)`` over all entries of
+    ``var_name``, in one pass (at thousands of rewards each costs seconds)."""
+    return max_rhat_and_min_ess(data.posterior[var_name].values)
+
+
 def min_bulk_ess(data: az.InferenceData, var_name: str = "reward") -> float:
     """Smallest bulk ESS over all entries of ``var_name``."""
-    return max_rhat_and_min_ess(data.posterior[var_name].values)[1]
+    return rhat_and_ess(data, var_name)[1]
 
 
 def max_rhat(data: az.InferenceData, var_name: str = "reward") -> float:
     """Largest rank-normalised split R-hat over all entries of ``var_name``."""
-    return max_rhat_and_min_ess(data.posterior[var_name].values)[0]
+    return rhat_and_ess(data, var_name)[0]
 
 
 def max_rhat_and_min_ess(values: np.ndarray) -> tuple[float, float]:
@@ -166,11 +172,9 @@ def sampler_warnings(data: az.InferenceData) -> list[str]:
     notes = []
     posterior = data.posterior
     num_chains = posterior.sizes["chain"]
-    if num_chains > 1:
-        rhat = max_rhat(data)
-        if not np.isfinite(rhat) or rhat > RHAT_LIMIT:
-            notes.append(f"max R-hat of rewards is {rhat:.3f} (> {RHAT_LIMIT}): chains disagree")
-    ess = min_bulk_ess(data)
+    rhat, ess = rhat_and_ess(data)
+    if num_chains > 1 and (not np.isfinite(rhat) or rhat > RHAT_LIMIT):
+        notes.append(f"max R-hat of rewards is {rhat:.3f} (> {RHAT_LIMIT}): chains disagree")
     if not np.isfinite(ess) or ess < ESS_PER_CHAIN_LIMIT * num_chains:
         notes.append(
             f"min bulk ESS of rewards is {ess:.0f} (< {ESS_PER_CHAIN_LIMIT} per chain): "
