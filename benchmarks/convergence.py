@@ -14,7 +14,8 @@ the next run, so the table is built in pieces (``--rerun`` repeats them); sectio
 "convergence" of RESULTS.md is rewritten after every row.
 
 Usage: python benchmarks/convergence.py [--sizes 3,6,12] [--seeds 0,1,2,3] [--pairs 142]
-       [--surrogate auto|self-loop|soft-determinant] [--warmup 1000] [--samples 1000]
+       [--surrogate auto|self-loop|soft-determinant] [--sharpness B] [--warmup 1000]
+       [--samples 1000]
        [--until-converged [--max-minutes 30]] [--out benchmarks/RESULTS.md]
 
 With ``--until-converged`` a row draws past ``--samples`` (a chunk of 100 at a time) until it
@@ -49,13 +50,18 @@ def row_key(size: int, seed: int, surrogate: str, until_converged: bool = False)
             + (":until-converged" if until_converged else ""))
 
 
-def surrogate_of(size: int, option: str) -> str:
-    """The surrogate ``--surrogate option`` resolves to on the ``size`` gridworld."""
+def surrogate_of(size: int, option: str, sharpness: float | None = None) -> str:
+    """The surrogate ``--surrogate option`` resolves to on the ``size`` gridworld, with its
+    ``--sharpness`` where given (the row's label)."""
     mdp, _ = vw.gridworld(size)
     config = vw.ValueWalkConfig(surrogate=option)
     indices, probabilities = mdp.successors
     determinant = config.determinant_layout(indices, probabilities > 0)[0]
-    return config.surrogate_for(determinant, mdp.num_states)
+    return label(config.surrogate_for(determinant, mdp.num_states), sharpness)
+
+
+def label(surrogate: str, sharpness: float | None) -> str:
+    return surrogate + ("" if sharpness is None else f" sharpness {sharpness:g}")
 
 
 def run_row(size: int, seed: int, args) -> dict:
@@ -67,10 +73,12 @@ def run_row(size: int, seed: int, args) -> dict:
                             max_minutes=args.max_minutes if args.until_converged else None)
     start = time.perf_counter()
     data = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0),
-                               vw.ValueWalkConfig(surrogate=args.surrogate), chains=chains)
+                               vw.ValueWalkConfig(surrogate=args.surrogate,
+                                                  surrogate_sharpness=args.sharpness),
+                               chains=chains)
     wall = time.perf_counter() - start
     rhat, ess = rhat_and_ess(data)
-    surrogate = data.posterior.attrs["surrogate_used"]
+    surrogate = label(data.posterior.attrs["surrogate_used"], args.sharpness)
     return {"key": row_key(size, seed, surrogate, args.until_converged),
             "states": size * size, "seed": seed,
             "surrogate": surrogate, "pairs": len(demos),
@@ -114,6 +122,9 @@ def main(argv=None) -> int:
     parser.add_argument("--pairs", type=int, default=142)
     parser.add_argument("--surrogate", default="auto",
                         choices=("auto", "self-loop", "soft-determinant", "none"))
+    parser.add_argument("--sharpness", type=float,
+                        help="the surrogate's per-state temperature, --surrogate-sharpness "
+                        "(default: one temperature)")
     parser.add_argument("--until-converged", action="store_true",
                         help="draw past --samples until converged or --max-minutes (rows "
                              "kept apart from the fixed-budget ones)")
@@ -136,7 +147,8 @@ def main(argv=None) -> int:
         "rewards.")
     for size in (int(s) for s in args.sizes.split(",")):
         for seed in (int(s) for s in args.seeds.split(",")):
-            key = row_key(size, seed, surrogate_of(size, args.surrogate), args.until_converged)
+            key = row_key(size, seed, surrogate_of(size, args.surrogate, args.sharpness),
+                          args.until_converged)
             if key in recorded and not args.rerun:
                 continue
             recorded = record_row(args.record, "key", run_row(size, seed, args))

@@ -13,11 +13,12 @@ every row.
 Rows: ``grid24``, ``grid48`` (the paper's gridworld, 50 Boltzmann pairs, alpha 1) and
 ``random10000`` (:func:`valuewalk.tabular.random_mdp.random_mdp`, 5 actions, 5 successors, 100
 pairs of one Boltzmann trajectory, alpha 1), each with ``exact`` (the default guide surrogate,
-``auto``), ``exact-self-loop`` (the self-loop surrogate), ``paper`` (soft beta = 10, no
-Jacobian) or ``policywalk``. Before an exact row the script times one evaluation of the log
-determinant the sampler will use (``--determinant auto``: block-tridiagonal on the gridworlds,
-a sparse LU on the random MDP); above ``--max-factorization-seconds`` the row is recorded as
-not run, with that time.
+``auto``), ``exact-self-loop`` (the self-loop surrogate), ``exact-self-loop-sharp`` (the
+same with the per-state temperature ``--surrogate-sharpness SHARPNESS``), ``paper`` (soft
+beta = 10, no Jacobian) or ``policywalk``. Before an exact row the script times one
+evaluation of the log determinant the sampler will use (``--determinant auto``:
+block-tridiagonal on the gridworlds, a sparse LU on the random MDP); above
+``--max-factorization-seconds`` the row is recorded as not run, with that time.
 
 Usage: python benchmarks/scaling.py [--rows grid24:paper,grid24:exact,...] [--max-minutes 30]
        [--warmup 1000] [--samples 1000] [--rerun] [--checkpoint-dir DIR]
@@ -49,10 +50,14 @@ vw.enable_x64()
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_ROWS = ("grid24:paper,grid24:exact,grid24:policywalk,grid48:paper,grid48:exact,"
                 "grid48:policywalk,random10000:paper,random10000:exact")
+SHARPNESS = 10.0  # the per-state surrogate temperature of the -sharp rows (RESULTS.md)
 VARIANTS = {"exact": dict(policy="hard", jacobian=True),  # --surrogate auto
             "exact-self-loop": dict(policy="hard", jacobian=True, surrogate="self-loop"),
+            "exact-self-loop-sharp": dict(policy="hard", jacobian=True, surrogate="self-loop",
+                                          surrogate_sharpness=SHARPNESS),
             "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False)}
 TARGET_ESS, MAX_RHAT = 400.0, 1.01
+MAX_TREE_DEPTH = vw.NUTSConfig().max_tree_depth
 
 
 def problem(name: str):
@@ -152,6 +157,10 @@ def run_row(name: str, args) -> dict:
                s_per_ess=wall / ess, converged=bool(ess >= TARGET_ESS and rhat <= MAX_RHAT),
                leapfrog=float(stats["n_steps"].mean()) if "n_steps" in stats else None,
                max_minutes=args.max_minutes)
+    if "step_size" in stats:  # NUTS: what limits the leapfrog steps a draw
+        row["step_size"] = float(stats["step_size"].mean())
+        row["acceptance"] = float(stats["acceptance_rate"].mean())
+        row["max_depth_fraction"] = float((stats["tree_depth"] >= MAX_TREE_DEPTH).mean())
     if method.startswith("exact"):
         row["surrogate"] = data.posterior.attrs["surrogate_used"]
     return row
@@ -180,6 +189,10 @@ def markdown(rows: list[dict], header: str) -> str:
             notes.append(f"--warmup {row['warmup']} --samples {row['samples']}"
                          + (f" --pw-thin {thin} (steps: {row['warmup'] * thin} burn-in, "
                             f"{thin} per draw)" if thin else ""))
+        if "step_size" in row:
+            notes.append(f"step size {row['step_size']:.3g}, NUTS acceptance "
+                         f"{row['acceptance']:.2f}, {row['max_depth_fraction']:.0%} of draws at "
+                         "the maximum tree depth")
         if "budget_note" in row:
             notes.append(row["budget_note"])
         if row.get("resumed"):

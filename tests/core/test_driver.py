@@ -335,3 +335,26 @@ def test_budget_measures_the_rate_on_a_short_first_chunk():
     drawn = run.draws["position"].shape[1]
     assert 100 <= drawn < 1000, drawn
     assert elapsed < overhead + 4.0, (elapsed, overhead)  # a whole chunk: overhead + 10 s
+
+
+def test_a_new_option_at_its_default_keeps_checkpoint_keys():
+    """A dataclass counts in a checkpoint key by its fields that differ from their defaults:
+    adding an option (at its default) keeps old checkpoints resumable; setting it changes the
+    key."""
+    import dataclasses
+
+    from valuewalk.core.checkpoints import digest
+
+    @dataclasses.dataclass(frozen=True)
+    class Before:
+        alpha: float = 1.0
+
+    @dataclasses.dataclass(frozen=True)
+    class After:
+        alpha: float = 1.0
+        sharpness: float | None = None
+
+    Before.__name__ = After.__name__ = "Config"
+    assert digest(Before(alpha=2.0)) == digest(After(alpha=2.0))
+    assert digest(After(alpha=2.0, sharpness=5.0)) != digest(After(alpha=2.0))
+    assert digest(After(alpha=3.0)) != digest(After(alpha=2.0))

@@ -165,14 +165,19 @@ def test_the_surrogate_changes_the_guide_never_the_target(rng):
     mdp, reward = vw.gridworld(4)
     demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
     model = vw.ModelConfig(rationality=1.0)
-    targets = [build_target(mdp, demos, model, ValueWalkConfig(surrogate=name))
-               for name in ("self-loop", "soft-determinant", "none")]
+    configs = [dict(surrogate="self-loop"), dict(surrogate="soft-determinant"),
+               dict(surrogate="none"), dict(surrogate="self-loop", surrogate_sharpness=5.0),
+               dict(surrogate="soft-determinant", surrogate_sharpness=5.0),
+               dict(surrogate="self-loop", guide_temperature=3.0)]
+    targets = [build_target(mdp, demos, model, ValueWalkConfig(**options))
+               for options in configs]
     positions = jnp.asarray(rng.normal(size=(6, 16)) * 2)
     exact = [jax.vmap(t.logdensity_fn)(positions) for t in targets]
-    guides = [jax.vmap(t.guide_logdensity_fn)(positions) for t in targets]
-    np.testing.assert_allclose(exact[1], exact[0], atol=1e-9)
-    np.testing.assert_allclose(exact[2], exact[0], atol=1e-9)
-    assert np.max(np.abs(np.asarray(guides[1]) - np.asarray(guides[0]))) > 1e-3
+    guides = [np.asarray(jax.vmap(t.guide_logdensity_fn)(positions)) for t in targets]
+    for other in exact[1:]:
+        np.testing.assert_allclose(other, exact[0], atol=1e-9)
+    for other in guides[1:]:
+        assert np.max(np.abs(other - guides[0])) > 1e-3
     with pytest.raises(vw.InputError, match="surrogate"):
         ValueWalkConfig(surrogate="two-cycles")
 

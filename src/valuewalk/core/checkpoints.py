@@ -5,6 +5,7 @@ turn (generated sections, benchmark records)."""
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import os
 
@@ -13,13 +14,28 @@ import numpy as np
 from valuewalk.core.errors import InputError
 
 
+def _differs(value, default) -> bool:
+    if default is dataclasses.MISSING:
+        return True
+    try:
+        return bool(value != default)
+    except (TypeError, ValueError):  # e.g. an array against a scalar
+        return True
+
+
 def digest(*parts) -> str:
     """Hash of ``parts``: arrays by their bytes, shape and dtype, anything else by ``repr``
-    (tuples, lists and dicts element by element, so arrays inside them count by value)."""
+    (tuples, lists and dicts element by element, so arrays inside them count by value). A
+    dataclass counts by its name and the fields that differ from their defaults, so that a new
+    option, at its default, keeps the keys of checkpoints written before it."""
     hasher = hashlib.sha256()
 
     def update(part):
-        if isinstance(part, np.ndarray) or type(part).__module__.startswith("jax"):
+        if dataclasses.is_dataclass(part) and not isinstance(part, type):
+            hasher.update(f"{type(part).__name__}(".encode())
+            update({field.name: getattr(part, field.name) for field in dataclasses.fields(part)
+                    if _differs(getattr(part, field.name), field.default)})
+        elif isinstance(part, np.ndarray) or type(part).__module__.startswith("jax"):
             array = np.asarray(part)
             hasher.update(repr((array.shape, array.dtype.str)).encode())
             hasher.update(np.ascontiguousarray(array).tobytes())

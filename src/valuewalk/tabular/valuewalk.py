@@ -103,6 +103,17 @@ class ValueWalkConfig:
         "convergence" and "tabular speed".
     surrogate_temperature : its inverse temperature; None: ``SURROGATE_TEMPERATURES`` of the
         surrogate (2 for ``self-loop``, 5 for ``soft-determinant``).
+    surrogate_sharpness : instead of one temperature, ``b / spread(s)`` at each state, with
+        ``spread(s)`` the sd of the state's action-value gaps under the whitening
+        (:func:`logit_spread`), so that every state's surrogate is as smooth in the chain's
+        coordinates. One temperature puts whitened curvatures of thousands into the guide from
+        576 states on, where far states' gaps spread widely (``benchmarks/RESULTS.md``,
+        section "guide curvature"). Not the default: it has not yet measured better per
+        effective sample.
+    guide_temperature : exact target only: the guide's inverse Bellman map (prior and
+        likelihood) under ``softmax(guide_temperature Q)`` instead of the greedy max, which
+        has kinks where the greedy action changes; the exact value is unchanged. Default:
+        the greedy max.
     preconditioner : the fixed linear map from the chain's position to the chain variable:
         ``laplace`` whitens by the Cholesky factor of the negative Hessian of the smooth density
         at its MAP (likelihood and prior curvature; above ``DENSE_WHITENING_MAX_DIMENSION``
@@ -142,6 +153,15 @@ class ValueWalkConfig:
     surrogate_temperature: float | None = option(
         None, "inverse temperature of the surrogate's softmax policy (default: 2 for "
         "self-loop, 5 for soft-determinant)")
+    surrogate_sharpness: float | None = option(
+        None, "per-state inverse temperature of the surrogate's softmax: this number over the "
+        "state's spread of action-value gaps under the whitening (Laplace), so the surrogate "
+        "is as smooth at every state in the chain's coordinates; default: one temperature, "
+        "--surrogate-temperature")
+    guide_temperature: float | None = option(
+        None, "exact target: inverse temperature of a softmax policy that replaces the greedy "
+        "max in the guide's inverse Bellman map, smoothing the guide's kinks (the exact "
+        "weighting removes it again); default: the greedy max")
     preconditioner: Literal["laplace", "policy"] = option(
         "laplace", "whitening of the chain: Laplace at the MAP, or the MAP policy's Bellman "
         "operator", choices=PRECONDITIONERS)
@@ -171,6 +191,16 @@ class ValueWalkConfig:
                 np.isfinite(self.surrogate_temperature) and self.surrogate_temperature > 0):
             raise InputError("surrogate temperature must be positive and finite, got "
                              f"{self.surrogate_temperature}")
+        if self.surrogate_sharpness is not None and not (
+                np.isfinite(self.surrogate_sharpness) and self.surrogate_sharpness > 0):
+            raise InputError("surrogate sharpness must be positive and finite, got "
+                             f"{self.surrogate_sharpness}")
+        if self.surrogate_sharpness is not None and self.surrogate_temperature is not None:
+            raise InputError("give --surrogate-temperature or --surrogate-sharpness, not both")
+        if self.guide_temperature is not None and not (
+                np.isfinite(self.guide_temperature) and self.guide_temperature > 0):
+            raise InputError("guide temperature must be positive and finite, got "
+                             f"{self.guide_temperature}")
         if self.correction not in CORRECTIONS:
             raise InputError(f"correction must be trajectory or draw, got {self.correction!r}")
         if not (np.isfinite(self.policy_temperature) and self.policy_temperature > 0):
@@ -289,13 +319,13 @@ def build_target(
 
     if model.reward_type == "state":
 
-        def pieces(values):
+        def pieces(values, temperature=temperature):
             reward, q_values, weights = reward_from_state_values(sparse, values, temperature)
             return reward, q_values, weights
 
     elif model.reward_type == "state-action":
 
-        def pieces(q_values):
+        def pieces(q_values, temperature=temperature):
             reward, weights = reward_from_q_values(sparse, q_values, temperature)
             return reward, q_values, weights
 
@@ -305,7 +335,7 @@ def build_target(
             raise InputError("--preconditioner policy supports state and state-action rewards; "
                              "use laplace for state-action-state")
 
-        def pieces(transition_values):
+        def pieces(transition_values, temperature=temperature):
             return reward_from_transition_values(sparse, transition_values, entries, temperature)
 
     indices, probabilities = mdp.successors
@@ -315,7 +345,6 @@ def build_target(
         raise InputError(f"--surrogate soft-determinant needs a banded or dense determinant, and "
                          f"this {mdp.num_states}-state MDP gets the sparse LU: use --surrogate "
                          f"self-loop or auto (or --determinant dense, an S x S LU per step)")
-    surrogate = _jacobian_surrogate(mdp, sparse, model, config, surrogate_name, layout)
     if config.is_exact and determinant == "sparse":
         policy_log_det = policy_log_abs_det_fn(mdp)
 
@@ -335,6 +364,10 @@ def build_target(
             guide = guide + log_abs_det_jacobian(sparse, weights, layout)  # differentiated
         elif config.jacobian:
             correction = hard_log_det(weights)  # piecewise constant in V
+            if config.guide_temperature is not None:  # the guide's greedy max made soft
+                soft_reward, soft_q_values, _ = pieces(variable, config.guide_temperature)
+                soft = prior(soft_reward) + log_likelihood(soft_q_values)
+                guide, correction = soft, correction + guide - soft
             if surrogate is not None:
                 smooth_part = surrogate(variable)
                 guide, correction = guide + smooth_part, correction - smooth_part
@@ -359,6 +392,12 @@ def build_target(
                                  smooth_logdensity_of, map_variable, custom_prior=log_prior
                                  is not None)
     chain_variable_fn, position_fn = maps
+    surrogate = None
+    if config.is_exact and surrogate_name != "none":
+        logits_fn = _surrogate_logits_fn(sparse, model)
+        beta = surrogate_temperatures(config, surrogate_name, lambda: logit_spread(
+            logits_fn, chain_variable_fn, map_variable.shape, reference_policy))
+        surrogate = _jacobian_surrogate(mdp, sparse, surrogate_name, logits_fn, beta, layout)
 
     return ValueWalkTarget(
         logdensity_fn=lambda z: logdensity_of(chain_variable_fn(z)),
@@ -584,12 +623,68 @@ def _policy_whitening(mdp, sparse, reference_policy, reward_type):
     return chain_variable_fn, position_fn
 
 
-def _jacobian_surrogate(mdp: TabularMDP, sparse: SparseMDP, model: ModelConfig,
-                        config: ValueWalkConfig, name: str,
+def _surrogate_logits_fn(sparse: SparseMDP, model: ModelConfig):
+    """Chain variable -> ``[S, A]`` logits of the surrogate's softmax policy (before its
+    inverse temperature): ``c(s) EV(s, a)`` for state values, ``Q(s, a)`` otherwise (for state
+    rewards both give the same policy). Linear in the chain variable."""
+    if model.reward_type == "state":
+        return lambda values: sparse.continuation[:, None] * expected_next(sparse, values)
+    if model.reward_type == "state-action":
+        return lambda q_values: q_values
+    entries = support_entries(sparse)
+    return lambda transition_values: reward_from_transition_values(
+        sparse, transition_values, entries)[1]
+
+
+def logit_spread(logits_fn, chain_variable_fn, shape: tuple[int, ...],
+                 reference_policy: np.ndarray) -> np.ndarray:
+    """``[S]``: the standard deviation, under the chain's whitening (``z`` standard normal, the
+    Laplace approximation for ``laplace``), of each state's logit gaps
+    ``logit(s, a) - logit(s, pi0(s))`` to the reference action, root mean square over the
+    other actions (0 for a state whose gaps are fixed). ``logits_fn`` must be linear, so the
+    gaps' gradients in ``z`` are the same everywhere; they are taken ``WHITENING_BLOCK``
+    Jacobian-vector products at a time at ``z = 0`` (``shape``: the position's)."""
+    reference = jnp.asarray(reference_policy)
+
+    def gaps(z):
+        logits = logits_fn(chain_variable_fn(z))
+        return logits - jnp.take_along_axis(logits, reference[:, None], axis=-1)
+
+    zero = jnp.zeros(shape)
+    dimension = zero.size
+    products = jax.jit(jax.vmap(lambda direction: jax.jvp(
+        gaps, (zero,), (direction.reshape(shape),))[1]))
+    squares = 0.0
+    for begin in range(0, dimension, WHITENING_BLOCK):
+        end = min(begin + WHITENING_BLOCK, dimension)
+        directions = np.zeros((end - begin, dimension))
+        directions[np.arange(end - begin), np.arange(begin, end)] = 1.0
+        squares = squares + np.sum(np.asarray(products(jnp.asarray(directions))) ** 2, axis=0)
+    num_actions = squares.shape[-1]
+    return np.sqrt(np.sum(squares, axis=-1) / max(num_actions - 1, 1))
+
+
+def surrogate_temperatures(config: ValueWalkConfig, name: str, spread_fn) -> jax.Array | float:
+    """The surrogate's inverse temperature: ``config.surrogate_temperature`` (one for all
+    states), else ``config.surrogate_sharpness / spread(s)`` per state (``[S]``, from
+    ``spread_fn()``, see :func:`logit_spread`; a state with fixed gaps gets the largest
+    temperature of the others), else ``SURROGATE_TEMPERATURES[name]``."""
+    if config.surrogate_temperature is not None:
+        return config.surrogate_temperature
+    if config.surrogate_sharpness is None:
+        return SURROGATE_TEMPERATURES[name]
+    spread = spread_fn()
+    moving = spread > 1e-9 * max(float(np.max(spread)), 1e-300)
+    floor = float(np.min(spread[moving])) if np.any(moving) else 1.0
+    return jnp.asarray(config.surrogate_sharpness / np.maximum(spread, floor))[:, None]
+
+
+def _jacobian_surrogate(mdp: TabularMDP, sparse: SparseMDP, name: str, logits_fn, beta,
                         layout: BlockLayout | None = None):
     """Smooth approximation ``name`` of the log Jacobian under a softmax policy (chain variable
-    -> scalar), or None (see ``ValueWalkConfig.surrogate``; ``name`` is the resolved one, never
-    ``auto``).
+    -> scalar; see ``ValueWalkConfig.surrogate``; ``name`` is the resolved one, ``self-loop``
+    or ``soft-determinant``). The policy is ``softmax(beta * logits_fn(variable))``, ``beta``
+    a scalar or ``[S, 1]`` (:func:`surrogate_temperatures`).
 
     ``self-loop``: ``sum_s log(1 - c(s) sum_a pi(a|s) P(s|s,a))``, the exact log determinant of
     the diagonal, i.e. of the self-loops ("stay"), which carry most of the variation of the
@@ -598,36 +693,16 @@ def _jacobian_surrogate(mdp: TabularMDP, sparse: SparseMDP, model: ModelConfig,
     ``soft-determinant``: ``log|det(I - diag(c) P_pi)|`` for the softmax policy, by ``layout``
     (block-tridiagonal) or a dense LU.
     """
-    if not config.is_exact or name == "none":
-        return None
     indices, probabilities = mdp.successors
     stays = indices == np.arange(mdp.num_states)[:, None, None]
     # [S, A]: continuation times the probability of staying
     self_loop = jnp.asarray(np.sum(np.where(stays, probabilities, 0.0), axis=-1)
                             * mdp.continuation[:, None])
-    beta = config.surrogate_temperature or SURROGATE_TEMPERATURES[name]
 
     def log_det_approximation(weights):
         if name == "soft-determinant":
             return log_abs_det_jacobian(sparse, weights, layout)
         return jnp.sum(jnp.log1p(-jnp.sum(weights * self_loop, axis=-1)))
 
-    if model.reward_type == "state":
-
-        def soft_weights(values):
-            continuation = sparse.continuation[:, None] * expected_next(sparse, values)
-            return jax.nn.softmax(beta * continuation, axis=-1)
-
-    elif model.reward_type == "state-action":
-
-        def soft_weights(q_values):
-            return jax.nn.softmax(beta * q_values, axis=-1)
-
-    else:
-        entries = support_entries(sparse)
-
-        def soft_weights(transition_values):
-            q_values = reward_from_transition_values(sparse, transition_values, entries)[1]
-            return jax.nn.softmax(beta * q_values, axis=-1)
-
-    return lambda variable: log_det_approximation(soft_weights(variable))
+    return lambda variable: log_det_approximation(
+        jax.nn.softmax(beta * logits_fn(variable), axis=-1))
