@@ -3,7 +3,7 @@
 NUTS on the exact target integrates a smooth guide: the density without the Jacobian plus a
 smooth surrogate of the log Jacobian (``--surrogate``). The chain is whitened by the Laplace
 approximation of the density without the Jacobian, so at the MAP that part has curvature 1 in
-every direction; the step size NUTS can take is set by what the surrogate adds. For each
+every direction, and the rest of the guide's curvature is what the surrogate adds. For each
 gridworld and guide this prints the largest and the most negative eigenvalue of the whitened
 negative Hessian of the guide at the MAP (by Lanczos on Hessian-vector products; 1 and 1 would
 be the smooth part alone) and the spread of the surrogate's logit gaps that sets them
@@ -32,7 +32,7 @@ from speed import machine
 import valuewalk as vw
 from valuewalk.core.sections import write_section
 from valuewalk.tabular.bellman import SparseMDP
-from valuewalk.tabular.valuewalk import _surrogate_logits_fn, build_target, logit_spread
+from valuewalk.tabular.valuewalk import build_target, logit_spread, surrogate_logits_fn
 
 vw.enable_x64()
 
@@ -65,11 +65,11 @@ def crossings_along_a_trajectory(target, mdp, step_size: float, steps: int, seed
                                  ) -> tuple[float, float]:
     """Leapfrog on the guide from a draw of the Laplace approximation (``z`` and the momentum
     standard normal, unit mass): ``(greedy-action changes per unit of trajectory length,
-    sd of the exact-minus-guide remainder's change per unit length)``, summed over states and
-    averaged over ``steps`` steps of ``step_size``. The remainder is the log weight NUTS puts
-    on each trajectory point beyond the guide's energy."""
+    summed over states, and the sd of the exact-minus-guide remainder's change per square
+    root of length)``, over ``steps`` steps of ``step_size``. The remainder is the log weight
+    NUTS puts on each trajectory point beyond the guide's energy."""
     sparse = SparseMDP.from_mdp(mdp)
-    logits_fn = _surrogate_logits_fn(sparse, vw.ModelConfig())
+    logits_fn = surrogate_logits_fn(sparse, vw.ModelConfig())
     policy = jax.jit(lambda z: jnp.argmax(logits_fn(target.chain_variable_fn(z)), axis=-1))
     gradient = jax.jit(jax.grad(target.guide_logdensity_fn))
     remainder = jax.jit(target.log_correction_fn)
@@ -114,7 +114,7 @@ def main(argv=None) -> int:
                                   vw.ValueWalkConfig(policy="hard", jacobian=True,
                                                      **GUIDES[name]))
             largest, smallest = extreme_curvatures(target, mdp.num_states)
-            spread = logit_spread(_surrogate_logits_fn(SparseMDP.from_mdp(mdp), model),
+            spread = logit_spread(surrogate_logits_fn(SparseMDP.from_mdp(mdp), model),
                                   target.chain_variable_fn, (mdp.num_states,),
                                   target.reference_policy)
             crossings, wander = crossings_along_a_trajectory(target, mdp, args.step_size,
@@ -125,8 +125,8 @@ def main(argv=None) -> int:
                          f"{time.perf_counter() - start:.0f} |")
             print(lines[-1], flush=True)
     section = (
-        "## The exact target's guide: curvature at the MAP (`python benchmarks/"
-        "guide_curvature.py`)\n\n"
+        "## The exact target's guide: curvature at the MAP and greedy changes along a "
+        "trajectory (`python benchmarks/guide_curvature.py`)\n\n"
         f"Machine: {machine()}. Gridworlds with 50 Boltzmann pairs (seed 0), alpha 1, the exact "
         "target; eigenvalues of minus the guide's Hessian in the chain's whitened coordinates "
         "at the MAP (the density without the Jacobian alone gives 1 and 1 there). `beta`: one "

@@ -9,9 +9,9 @@ import valuewalk as vw
 from valuewalk.tabular.bellman import SparseMDP
 from valuewalk.tabular.valuewalk import (
     ValueWalkConfig,
-    _surrogate_logits_fn,
     build_target,
     logit_spread,
+    surrogate_logits_fn,
 )
 
 
@@ -38,7 +38,7 @@ def test_logit_spread_is_the_laplace_sd_of_the_action_value_gaps():
         rows = continuation[s] * (transitions[s] - transitions[s, pi0[s]])  # [A, S]
         variances = np.einsum("ai,ij,aj->a", rows, covariance, rows)
         expected[s] = np.sqrt(variances.sum() / (mdp.num_actions - 1))
-    spread = logit_spread(_surrogate_logits_fn(SparseMDP.from_mdp(mdp), model),
+    spread = logit_spread(surrogate_logits_fn(SparseMDP.from_mdp(mdp), model),
                           target.chain_variable_fn, (mdp.num_states,), pi0)
     np.testing.assert_allclose(spread, expected, rtol=1e-6, atol=1e-9)
     assert np.ptp(spread) > 0.1 * np.max(spread)  # it does vary between states

@@ -394,7 +394,7 @@ def build_target(
     chain_variable_fn, position_fn = maps
     surrogate = None
     if config.is_exact and surrogate_name != "none":
-        logits_fn = _surrogate_logits_fn(sparse, model)
+        logits_fn = surrogate_logits_fn(sparse, model)
         beta = surrogate_temperatures(config, surrogate_name, lambda: logit_spread(
             logits_fn, chain_variable_fn, map_variable.shape, reference_policy))
         surrogate = _jacobian_surrogate(mdp, sparse, surrogate_name, logits_fn, beta, layout)
@@ -623,7 +623,7 @@ def _policy_whitening(mdp, sparse, reference_policy, reward_type):
     return chain_variable_fn, position_fn
 
 
-def _surrogate_logits_fn(sparse: SparseMDP, model: ModelConfig):
+def surrogate_logits_fn(sparse: SparseMDP, model: ModelConfig):
     """Chain variable -> ``[S, A]`` logits of the surrogate's softmax policy (before its
     inverse temperature): ``c(s) EV(s, a)`` for state values, ``Q(s, a)`` otherwise (for state
     rewards both give the same policy). Linear in the chain variable."""
