@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.sparse.linalg
 
 import valuewalk as vw
 from valuewalk.tabular.bellman import SparseMDP
@@ -58,12 +59,11 @@ def test_surrogate_sharpness_bounds_the_guide_curvature_where_one_temperature_do
         gradient = jax.grad(target.guide_logdensity_fn)
         at = jnp.zeros(mdp.num_states)
         hessian_product = jax.jit(lambda v: jax.jvp(gradient, (at,), (v,))[1])
-        vector = jnp.asarray(np.random.default_rng(0).normal(size=mdp.num_states))
-        for _ in range(60):  # power iteration: the largest |eigenvalue|
-            vector = hessian_product(vector)
-            size = jnp.linalg.norm(vector)
-            vector = vector / size
-        return float(size)
+        operator = scipy.sparse.linalg.LinearOperator(
+            (mdp.num_states, mdp.num_states), dtype=np.float64,
+            matvec=lambda v: np.asarray(hessian_product(jnp.asarray(v))))
+        return float(np.max(np.abs(scipy.sparse.linalg.eigsh(
+            operator, k=1, which="LM", tol=1e-6, return_eigenvectors=False))))
 
     assert largest_curvature(surrogate_temperature=2.0) > 1000
     assert largest_curvature(surrogate_sharpness=2.0) < 20
