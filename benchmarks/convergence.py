@@ -14,7 +14,8 @@ the next run, so the table is built in pieces (``--rerun`` repeats them); sectio
 "convergence" of RESULTS.md is rewritten after every row.
 
 Usage: python benchmarks/convergence.py [--sizes 3,6,12] [--seeds 0,1,2,3] [--pairs 142]
-       [--surrogate auto|self-loop|soft-determinant] [--sharpness B] [--warmup 1000]
+       [--surrogate auto|self-loop|soft-determinant] [--sharpness B]
+       [--correction trajectory|refraction] [--warmup 1000]
        [--samples 1000]
        [--until-converged [--max-minutes 30]] [--out benchmarks/RESULTS.md]
 
@@ -50,11 +51,15 @@ def row_key(size: int, seed: int, surrogate: str, until_converged: bool = False)
             + (":until-converged" if until_converged else ""))
 
 
-def surrogate_of(size: int, option: str, sharpness: float | None = None) -> str:
+def surrogate_of(size: int, option: str, sharpness: float | None = None,
+                 correction: str = "trajectory") -> str:
     """The surrogate ``--surrogate option`` resolves to on the ``size`` gridworld, with its
-    ``--sharpness`` where given (the row's label)."""
+    ``--sharpness`` where given (the row's label); ``refraction`` for ``--correction
+    refraction``, which has no guide."""
+    if correction == "refraction":
+        return "refraction"
     mdp, _ = vw.gridworld(size)
-    config = vw.ValueWalkConfig(surrogate=option)
+    config = vw.ValueWalkConfig(surrogate=option, correction=correction)
     indices, probabilities = mdp.successors
     determinant = config.determinant_layout(indices, probabilities > 0)[0]
     return label(config.surrogate_for(determinant, mdp.num_states), sharpness)
@@ -74,11 +79,13 @@ def run_row(size: int, seed: int, args) -> dict:
     start = time.perf_counter()
     data = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0),
                                vw.ValueWalkConfig(surrogate=args.surrogate,
-                                                  surrogate_sharpness=args.sharpness),
+                                                  surrogate_sharpness=args.sharpness,
+                                                  correction=args.correction),
                                chains=chains)
     wall = time.perf_counter() - start
     rhat, ess = rhat_and_ess(data)
-    surrogate = label(data.posterior.attrs["surrogate_used"], args.sharpness)
+    surrogate = (label(data.posterior.attrs["surrogate_used"], args.sharpness)
+                 if args.correction == "trajectory" else "refraction")
     return {"key": row_key(size, seed, surrogate, args.until_converged),
             "states": size * size, "seed": seed,
             "surrogate": surrogate, "pairs": len(demos),
@@ -125,6 +132,11 @@ def main(argv=None) -> int:
     parser.add_argument("--sharpness", type=float,
                         help="the surrogate's per-state temperature, --surrogate-sharpness "
                         "(default: one temperature)")
+    parser.add_argument("--correction", default="trajectory",
+                        choices=("trajectory", "refraction"),
+                        help="how the Jacobian's jumps enter: NUTS on a guide weighted by the "
+                        "exact density, or the exact density with its jumps crossed by "
+                        "refraction (rows labelled 'refraction')")
     parser.add_argument("--until-converged", action="store_true",
                         help="draw past --samples until converged or --max-minutes (rows "
                              "kept apart from the fixed-budget ones)")
@@ -147,8 +159,8 @@ def main(argv=None) -> int:
         "rewards.")
     for size in (int(s) for s in args.sizes.split(",")):
         for seed in (int(s) for s in args.seeds.split(",")):
-            key = row_key(size, seed, surrogate_of(size, args.surrogate, args.sharpness),
-                          args.until_converged)
+            key = row_key(size, seed, surrogate_of(size, args.surrogate, args.sharpness,
+                                                   args.correction), args.until_converged)
             if key in recorded and not args.rerun:
                 continue
             recorded = record_row(args.record, "key", run_row(size, seed, args))

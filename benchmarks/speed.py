@@ -37,7 +37,7 @@ vw.enable_x64()
 
 # name -> ValueWalkConfig options
 VARIANTS = {
-    "exact": dict(policy="hard", jacobian=True),  # --surrogate auto (guide by size)
+    "exact": dict(policy="hard", jacobian=True),  # --correction auto: refraction to 300 states
     "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False),
     # design alternatives for the exact target, measured against the default:
     "exact-per-draw": dict(policy="hard", jacobian=True, correction="draw"),
@@ -71,12 +71,14 @@ def leapfrog_microseconds(target, num_states: int, repeats: int = 500) -> float:
 
 
 def guide_of(size: int, variant: str) -> str | None:
-    """The guide surrogate ``variant`` resolves to on the ``size`` gridworld (None: not a
-    guide variant)."""
+    """The guide surrogate ``variant`` resolves to on the ``size`` gridworld (``refraction``
+    where it has no guide; None: not a guide variant)."""
     config = vw.ValueWalkConfig(**VARIANTS[variant])
     if "surrogate" not in VARIANTS[variant] and variant != "exact":
         return None
     mdp, _ = vw.gridworld(size)
+    if config.correction_for(mdp.num_states) == "refraction":
+        return "refraction"
     indices, probabilities = mdp.successors
     return config.surrogate_for(config.determinant_layout(indices, probabilities > 0)[0],
                                 mdp.num_states)
@@ -98,12 +100,14 @@ def run_one(size: int, variant: str, warmup: int, samples: int, seed: int) -> di
     return {
         "states": size * size,
         "variant": variant,
-        "surrogate": target.surrogate,
+        "surrogate": "refraction" if target.jump is not None else target.surrogate,
         "wall_s": wall,
         "min_ess": ess,
         "s_per_ess": wall / ess,
         "leapfrog": float(stats["n_steps"].mean()),
-        "grad_us": leapfrog_microseconds(target, size * size),
+        # the refractive integrator's cost is its crossings, not one value and gradient
+        "grad_us": (float("nan") if target.jump is not None
+                    else leapfrog_microseconds(target, size * size)),
         "mh_accept": (float(stats["correction_accepted"].mean()) if config.correction == "draw"
                       else float("nan")),
         "rhat": max_rhat(posterior),
@@ -128,7 +132,8 @@ def markdown(rows: list[dict], header: str) -> str:
             f"| {row['states']} | {row['variant']} | {row['surrogate']} | {row['wall_s']:.1f} | "
             f"{row['min_ess']:.0f} | "
             f"{row['s_per_ess']:.4f} | {paper if paper else '—'} | {authors if authors else '—'} | "
-            f"{row['leapfrog']:.1f} | {row['grad_us']:.0f} | "
+            f"{row['leapfrog']:.1f} | "
+            f"{'—' if np.isnan(row['grad_us']) else format(row['grad_us'], '.0f')} | "
             f"{'—' if np.isnan(row['mh_accept']) else format(row['mh_accept'], '.2f')} | "
             f"{row['rhat']:.3f} | {row['divergences']} |"
         )

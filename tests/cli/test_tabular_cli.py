@@ -146,10 +146,11 @@ def test_sample_writes_posterior_with_pinned_layout(files, capsys):
         assert name in data.sample_stats
     assert data.posterior.attrs["sampling_time"] > 0
     assert "r_hat" in captured.out and "ess_bulk" in captured.out
-    # 9 states: the dense LU and, below 100 states, the self-loop guide (what auto resolves to)
-    assert (data.posterior.attrs["determinant_used"], data.posterior.attrs["surrogate_used"]) \
-        == ("dense", "self-loop")
-    assert "log determinant dense, guide surrogate self-loop; whitening dense-laplace" \
+    # 9 states: the dense LU, its jumps crossed by refraction, no guide (what auto resolves to)
+    attrs = data.posterior.attrs
+    assert (attrs["determinant_used"], attrs["surrogate_used"], attrs["correction_used"]) \
+        == ("dense", "none", "refraction")
+    assert "log determinant dense, its jumps crossed by refraction; whitening dense-laplace" \
         in captured.out
     assert data.posterior.attrs["whitening_used"] == "dense-laplace"
     code, _, out = _run_sample(tmp_path, capsys, extra=["--reward", "state-action"])

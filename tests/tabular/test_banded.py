@@ -183,7 +183,7 @@ def test_the_surrogate_changes_the_guide_never_the_target(rng):
 
 
 def test_auto_surrogate_is_the_soft_determinant_on_large_mdps_unless_the_lu_is_sparse():
-    config = ValueWalkConfig()
+    config = ValueWalkConfig(correction="trajectory")  # the guide's (auto: refraction to 300)
     assert config.surrogate == "auto"
     assert config.surrogate_for("dense", 144) == config.surrogate_for("banded", 576) \
         == "soft-determinant"
@@ -195,6 +195,8 @@ def test_auto_surrogate_is_the_soft_determinant_on_large_mdps_unless_the_lu_is_s
     model = vw.ModelConfig(rationality=1.0)
     target = build_target(mdp, demos, model, config)
     assert (target.determinant, target.surrogate) == ("banded", "soft-determinant")
+    default = build_target(mdp, demos, model)
+    assert (default.correction, default.surrogate) == ("refraction", "none")
     paper = ValueWalkConfig(policy="soft", jacobian=False)
     paper_target = build_target(mdp, demos, model, paper)
     assert (paper_target.determinant, paper_target.surrogate) == ("none", "none")

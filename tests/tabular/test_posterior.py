@@ -58,6 +58,12 @@ def test_exact_target_matches_quadrature(quadrature, exact_two_state):
     assert moments_gap(exact_two_state, mean, sd) < K
 
 
+def test_refraction_matches_quadrature(quadrature):
+    """The exact density integrated with its jumps crossed by refraction (no guide)."""
+    mean, sd = quadrature
+    assert moments_gap(sample_two_state(correction="refraction"), mean, sd) < K
+
+
 def test_negative_control_wrong_alpha_fails(quadrature):
     mean, sd = quadrature
     wrong = sample_two_state(rationality=3.0)
@@ -105,17 +111,21 @@ def test_per_draw_correction_matches_independent_metropolis(five_state_reference
     assert _five_state_gap(five_state_reference, correction="draw") < K
 
 
+def test_refraction_matches_independent_metropolis_state(five_state_reference):
+    assert _five_state_gap(five_state_reference, correction="refraction") < K
+
+
 @pytest.fixture(scope="module")
 def state_action_reference():
     mdp, demos, counts = three_state_action_problem()
     return mdp, demos, rwm_reference(mdp, counts, (3, 2), seed=3)
 
 
-def _state_action_gap(state_action_reference):
+def _state_action_gap(state_action_reference, **options):
     mdp, demos, (mean, sd, mcse_mean, mcse_sd) = state_action_reference
     model = ModelConfig(reward_type="state-action", rationality=1.0, prior_std=PRIOR_STD)
     chains = ChainConfig(num_chains=4, num_warmup=500, num_samples=2000, seed=1, progress=False)
-    data = sample_posterior(mdp, demos, model, chains=chains)
+    data = sample_posterior(mdp, demos, model, ValueWalkConfig(**options), chains=chains)
     return moments_gap(data, mean, sd, mcse_mean.ravel(), mcse_sd.ravel())
 
 
@@ -199,6 +209,10 @@ def test_exact_target_matches_independent_metropolis_state_action(state_action_r
     assert _state_action_gap(state_action_reference) < K
 
 
+def test_refraction_matches_independent_metropolis_state_action(state_action_reference):
+    assert _state_action_gap(state_action_reference, correction="refraction") < K
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(1, 9))
 def test_exact_target_matches_quadrature_over_seeds(quadrature, seed):
@@ -263,6 +277,20 @@ def test_exact_target_on_6x6_gridworld_matches_independent_metropolis(six_by_six
     paper = sample_posterior(mdp, demos, ModelConfig(rationality=1.0),
                              ValueWalkConfig(policy="soft", jacobian=False), chains=chains)
     assert moments_gap(paper, *reference) > 2 * K
+
+
+@pytest.mark.slow
+def test_refraction_on_6x6_gridworld_matches_independent_metropolis(six_by_six_reference):
+    """36 states, the exact density with its jumps crossed by refraction (make test-slow)."""
+    mdp, demos, draws, data = six_by_six_reference
+    reference = (draws.mean((0, 1)), draws.std((0, 1)),
+                 az.mcse(data, method="mean")["reward"].values,
+                 az.mcse(data, method="sd")["reward"].values)
+    chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=3, progress=False)
+    exact = sample_posterior(mdp, demos, ModelConfig(rationality=1.0),
+                             ValueWalkConfig(correction="refraction"), chains=chains)
+    assert float(az.rhat(exact)["reward"].max()) < 1.01
+    assert moments_gap(exact, *reference) < K
 
 
 def test_a_user_prior_enters_the_checkpoint_key(tmp_path):

@@ -112,7 +112,10 @@ def run_line(posterior) -> str:
         line += (f"; leapfrog steps per draw {float(stats['n_steps'].mean()):.1f}; "
                  f"step size {float(stats['step_size'].mean()):.3g}; "
                  f"divergences {int(stats['diverging'].sum())}")
-        if attrs.get("surrogate_used", "none") != "none":
+        if attrs.get("correction_used") == "refraction":
+            line += (f"; log determinant {attrs['determinant_used']}, its jumps crossed by "
+                     "refraction")
+        elif attrs.get("surrogate_used", "none") != "none":
             line += (f"; log determinant {attrs['determinant_used']}, guide surrogate "
                      f"{attrs['surrogate_used']}")
         if "whitening_used" in attrs:

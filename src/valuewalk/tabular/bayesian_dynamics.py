@@ -172,6 +172,9 @@ def sample_joint_posterior(
     judged on the rewards. :func:`dense_transitions` expands the draws to ``[.., S, A, S]``.
     """
     require_x64()
+    if valuewalk.correction == "refraction":
+        raise InputError("--correction refraction needs known transitions (--transitions "
+                         "known or empirical); bayesian dynamics use the guide")
     start = time.perf_counter()
     target = build_joint_target(mdp, demos, model, valuewalk, dynamics, log_prior)
     dimension = target.initial_center.shape[0]

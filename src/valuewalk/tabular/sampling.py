@@ -13,6 +13,7 @@ import numpy as np
 from valuewalk.core.driver import ChainConfig, run_chains
 from valuewalk.core.kernels import build_kernel
 from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.core.kernels.refraction import refractive_leapfrog
 from valuewalk.core.precision import require_x64
 from valuewalk.tabular.bellman import SparseMDP, support_entries
 from valuewalk.tabular.demos import Demonstrations
@@ -82,10 +83,15 @@ def sample_posterior(
     center = np.asarray(target.position_fn(target.map_variable)).ravel()
     initial = center[None] + rng.normal(size=(chains.num_chains, dimension))
     draw_correction = valuewalk.correction == "draw" and target.log_correction_fn is not None
-    kernel = build_kernel(
-        "nuts", flat(target.logdensity_fn), nuts,
-        guide_logdensity_fn=flat(target.guide_logdensity_fn),
-        log_correction_fn=flat(target.log_correction_fn) if draw_correction else None)
+    if target.jump is not None:  # the exact density, its jumps crossed by refraction
+        kernel = build_kernel(
+            "nuts", flat(target.logdensity_fn), nuts,
+            integrator=refractive_leapfrog(flat(target.smooth_logdensity_fn), target.jump))
+    else:
+        kernel = build_kernel(
+            "nuts", flat(target.logdensity_fn), nuts,
+            guide_logdensity_fn=flat(target.guide_logdensity_fn),
+            log_correction_fn=flat(target.log_correction_fn) if draw_correction else None)
 
     def per_draw(fn):
         """``fn`` of a position, over ``[C, N, D]`` flat positions."""
@@ -112,6 +118,7 @@ def sample_posterior(
         seed=chains.seed, setup_seconds=setup_seconds,
         extra_attrs={"reference_policy": target.reference_policy.tolist(),
                      "determinant_used": target.determinant, "surrogate_used": target.surrogate,
+                     "correction_used": target.correction,
                      "whitening_used": target.whitening,
                      **attrs},
         constant_data=constant, constant_dims=constant_dims)

@@ -40,6 +40,7 @@ import numpy as np
 import scipy.optimize
 
 from valuewalk.core.errors import InputError
+from valuewalk.core.kernels.refraction import CellJump
 from valuewalk.core.options import option
 from valuewalk.tabular.band_whitening import (
     band_laplace_whitening,
@@ -71,7 +72,9 @@ PRECONDITIONERS = ("laplace", "policy")
 SURROGATES = ("auto", "self-loop", "soft-determinant", "none")
 SURROGATE_TEMPERATURES = {"self-loop": 2.0, "soft-determinant": 5.0}  # RESULTS.md, "Exact target"
 SOFT_DETERMINANT_MIN_STATES = 100  # auto's threshold (RESULTS.md, "convergence")
-CORRECTIONS = ("trajectory", "draw")
+CORRECTIONS = ("auto", "trajectory", "draw", "refraction")
+REFRACTION_MAX_STATES = 1000  # its cache is a dense S x S inverse per chain
+REFRACTION_AUTO_MAX_STATES = DENSE_DETERMINANT_MAX_STATES  # auto's (RESULTS.md, "convergence")
 
 
 @dataclass(frozen=True)
@@ -128,7 +131,14 @@ class ValueWalkConfig:
         :mod:`valuewalk.core.kernels.nuts`): ``trajectory`` weights every point of every NUTS
         trajectory by the exact density; ``draw`` runs NUTS on the smooth guide and accepts
         each draw by a Metropolis step on the remainder (one determinant per draw, but the
-        acceptance falls as the state space grows).
+        acceptance falls as the state space grows); ``refraction`` integrates the exact
+        density itself, crossing each jump of the Jacobian at the greedy-policy boundary
+        where it happens by refraction or reflection of the momentum
+        (:mod:`valuewalk.core.kernels.refraction`; no surrogate, a rank-one determinant
+        update a boundary; up to ``REFRACTION_MAX_STATES`` states); ``auto`` (the default,
+        :meth:`correction_for`): ``refraction`` up to ``REFRACTION_AUTO_MAX_STATES`` states
+        unless a guide option is given, else ``trajectory``. Figures in
+        ``benchmarks/RESULTS.md``, section "convergence".
     determinant : how ``log|det(I - diag(c) P_pi)|`` is computed: ``dense`` (``slogdet`` in
         JAX), ``banded`` (block-tridiagonal elimination in JAX after a bandwidth-reducing
         ordering, :mod:`valuewalk.tabular.banded`), ``sparse`` (SuperLU on the host,
@@ -166,8 +176,11 @@ class ValueWalkConfig:
         "laplace", "whitening of the chain: Laplace at the MAP, or the MAP policy's Bellman "
         "operator", choices=PRECONDITIONERS)
     correction: str = option(
-        "trajectory", "exact target: weight every trajectory point by the exact density, or "
-        "Metropolis-correct each draw", choices=CORRECTIONS)
+        "auto", "exact target: weight every trajectory point by the exact density, "
+        "Metropolis-correct each draw, cross each jump of the Jacobian exactly by "
+        "refraction at the greedy-policy boundaries, or auto (refraction up to "
+        f"{REFRACTION_AUTO_MAX_STATES} states unless a guide option is given, else "
+        "trajectory)", choices=CORRECTIONS)
     determinant: str = option(
         "auto", "log determinant of the policy: dense LU in JAX, block-tridiagonal in JAX, "
         "sparse LU on the host (hard policy), or auto (banded where the MDP's bandwidth is "
@@ -202,7 +215,16 @@ class ValueWalkConfig:
             raise InputError("guide temperature must be positive and finite, got "
                              f"{self.guide_temperature}")
         if self.correction not in CORRECTIONS:
-            raise InputError(f"correction must be trajectory or draw, got {self.correction!r}")
+            raise InputError(f"correction must be one of {', '.join(CORRECTIONS)}, "
+                             f"got {self.correction!r}")
+        if self.correction == "refraction" and self.surrogate not in ("auto", "none"):
+            raise InputError("--correction refraction integrates the exact density and takes "
+                             f"no surrogate (got --surrogate {self.surrogate})")
+        if self.correction == "refraction" and (self.guide_temperature is not None
+                                                or self.surrogate_sharpness is not None
+                                                or self.surrogate_temperature is not None):
+            raise InputError("--correction refraction has no guide: drop --guide-temperature, "
+                             "--surrogate-sharpness and --surrogate-temperature")
         if not (np.isfinite(self.policy_temperature) and self.policy_temperature > 0):
             raise InputError(
                 f"policy temperature must be positive and finite, got {self.policy_temperature}"
@@ -222,6 +244,26 @@ class ValueWalkConfig:
             return "banded"
         return "dense" if num_states <= DENSE_DETERMINANT_MAX_STATES else "sparse"
 
+    @property
+    def has_guide_options(self) -> bool:
+        """Whether an option of the guide (a surrogate other than auto, its temperature or
+        sharpness, the guide temperature) was given: ``auto`` then keeps the guide."""
+        return (self.surrogate != "auto" or self.surrogate_temperature is not None
+                or self.surrogate_sharpness is not None or self.guide_temperature is not None)
+
+    def correction_for(self, num_states: int) -> str:
+        """``trajectory``, ``draw`` or ``refraction``: the correction used at ``num_states``
+        states. ``auto`` takes ``refraction`` for the exact target up to
+        ``REFRACTION_AUTO_MAX_STATES`` states (its dense inverse; it converged on every seed
+        measured at 9, 36 and 144 states, 3 to 6 times sooner than the guides at 144) unless
+        a guide option is given, else ``trajectory``."""
+        if self.correction != "auto":
+            return self.correction
+        if (self.is_exact and not self.has_guide_options
+                and num_states <= REFRACTION_AUTO_MAX_STATES):
+            return "refraction"
+        return "trajectory"
+
     def surrogate_for(self, determinant: str, num_states: int) -> str:
         """``self-loop``, ``soft-determinant`` or ``none``: the surrogate used at ``num_states``
         states with the ``determinant`` that :meth:`determinant_for` chose. ``auto`` takes
@@ -233,6 +275,8 @@ class ValueWalkConfig:
         between 36 and 144 is not measured more finely.)"""
         if self.surrogate != "auto":
             return self.surrogate
+        if self.correction_for(num_states) == "refraction":
+            return "none"
         if determinant == "sparse" or num_states < SOFT_DETERMINANT_MIN_STATES:
             return "self-loop"
         return "soft-determinant"
@@ -280,6 +324,13 @@ class ValueWalkTarget(NamedTuple):
     whitening : the map from ``z`` to the chain variable: ``dense-laplace``, ``band-laplace``
         (:mod:`valuewalk.tabular.band_whitening`), ``bellman-diagonal``
         (:func:`_sparse_bellman_whitening`), ``diagonal`` (the Hessian's diagonal) or ``policy``.
+    correction : the exact target's correction as resolved from ``auto``
+        (:meth:`ValueWalkConfig.correction_for`; ``none`` for the other targets).
+    smooth_logdensity_fn, jump : for the ``refraction`` correction (else None): the target as
+        ``smooth(z) + jump(cell(z))``, z -> scalar (the density without the Jacobian) and the
+        log Jacobian as a :class:`~valuewalk.core.kernels.refraction.CellJump` on the flat
+        position ``z.ravel()``; the
+        sampler integrates them with :func:`~valuewalk.core.kernels.refraction.refractive_leapfrog`.
     """
 
     logdensity_fn: Callable[[jax.Array], jax.Array]
@@ -294,6 +345,9 @@ class ValueWalkTarget(NamedTuple):
     determinant: str = "dense"
     surrogate: str = "none"
     whitening: str = "dense-laplace"
+    smooth_logdensity_fn: Callable[[jax.Array], jax.Array] | None = None
+    jump: CellJump | None = None
+    correction: str = "none"
 
 
 def build_target(
@@ -345,6 +399,12 @@ def build_target(
         raise InputError(f"--surrogate soft-determinant needs a banded or dense determinant, and "
                          f"this {mdp.num_states}-state MDP gets the sparse LU: use --surrogate "
                          f"self-loop or auto (or --determinant dense, an S x S LU per step)")
+    correction = config.correction_for(mdp.num_states) if config.is_exact else "none"
+    refraction = correction == "refraction"
+    if refraction and mdp.num_states > REFRACTION_MAX_STATES:
+        raise InputError(f"--correction refraction keeps a dense {mdp.num_states} x "
+                         f"{mdp.num_states} inverse per chain; it takes up to "
+                         f"{REFRACTION_MAX_STATES} states (use --correction trajectory)")
     if config.is_exact and determinant == "sparse":
         policy_log_det = policy_log_abs_det_fn(mdp)
 
@@ -398,6 +458,15 @@ def build_target(
         beta = surrogate_temperatures(config, surrogate_name, lambda: logit_spread(
             logits_fn, chain_variable_fn, map_variable.shape, reference_policy))
         surrogate = _jacobian_surrogate(mdp, sparse, surrogate_name, logits_fn, beta, layout)
+    smooth_z, jump = None, None
+    if refraction:
+        from valuewalk.tabular.jumps import greedy_log_det_jump
+
+        logits_fn = surrogate_logits_fn(sparse, model)
+        smooth_z = lambda z: smooth_logdensity_of(chain_variable_fn(z))  # noqa: E731
+        jump = greedy_log_det_jump(
+            sparse, lambda flat: logits_fn(chain_variable_fn(flat.reshape(shape))),
+            dimension=map_variable.size)
 
     return ValueWalkTarget(
         logdensity_fn=lambda z: logdensity_of(chain_variable_fn(z)),
@@ -414,6 +483,9 @@ def build_target(
         determinant=determinant if config.jacobian else "none",
         surrogate=surrogate_name if config.is_exact else "none",
         whitening=whitening,
+        smooth_logdensity_fn=smooth_z,
+        jump=jump,
+        correction=correction,
     )
 
 

@@ -1,8 +1,8 @@
-"""NUTS (BlackJAX) with window adaptation, weighted by an exact density or Metropolis-corrected.
+"""NUTS (BlackJAX) with window adaptation, for smooth densities and for piecewise-smooth ones.
 
 NUTS and its window adaptation (step size by dual averaging, diagonal or dense mass matrix)
 come from BlackJAX; this module only puts them in the driver's
-:class:`~valuewalk.core.kernels.Kernel` shape and adds two ways of sampling a density whose
+:class:`~valuewalk.core.kernels.Kernel` shape and adds three ways of sampling a density whose
 exact value is not smooth. The adaptation's loop over Stan's schedule is written out here, from
 BlackJAX's dual averaging, Welford recipes and schedule, as one step per iteration, so that the
 driver can run it a chunk at a time (progress, checkpoints, the time budget); step for step it
@@ -26,6 +26,13 @@ Per-draw correction
 With ``log_correction_fn`` NUTS moves on the guide alone and each move is accepted by a
 Metropolis step on ``exact - guide``: one exact evaluation per draw instead of per leapfrog
 step, but the acceptance falls as the state space grows (figures in ``benchmarks/RESULTS.md``).
+
+Refraction
+----------
+With ``integrator`` (:mod:`valuewalk.core.kernels.refraction`) there is no guide: the
+integrator crosses each jump of the exact density where it happens, by refraction or
+reflection of the momentum, so warmup and sampling both run on the exact density and the
+energy error NUTS sees is the smooth part's alone.
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ from blackjax.adaptation.window_adaptation import build_schedule
 
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import Kernel, Tuning
+from valuewalk.core.kernels.refraction import RefractiveLeapfrog
 from valuewalk.core.options import option
 
 
@@ -118,6 +126,7 @@ def build_kernel(
     config: NUTSConfig | None = None,
     guide_logdensity_fn: Callable[[jax.Array], jax.Array] | None = None,
     log_correction_fn: Callable[[jax.Array], jax.Array] | None = None,
+    integrator: RefractiveLeapfrog | None = None,
 ) -> Kernel:
     """NUTS on a flat position ``[D]``.
 
@@ -129,6 +138,10 @@ def build_kernel(
         NUTS moves on ``guide_logdensity_fn`` and every move is accepted with probability
         ``min(1, exp(correction(new) - correction(old)))``, so that the draws follow
         ``guide * exp(correction)`` exactly; ``logdensity_fn`` is then not evaluated.
+    integrator : optional :class:`~valuewalk.core.kernels.refraction.RefractiveLeapfrog` in
+        place of velocity Verlet, in warmup and sampling alike; the chain's state is then
+        built by its ``init`` (rebuilt from the position at every draw), and
+        ``logdensity_fn`` must have its value (``smooth + jump``).
     """
     config = config or NUTSConfig()
     if log_correction_fn is not None and guide_logdensity_fn is None:
@@ -136,15 +149,32 @@ def build_kernel(
     adapt_fn = guide_logdensity_fn or logdensity_fn
     sample_fn = adapt_fn if log_correction_fn is not None else logdensity_fn
     correction = log_correction_fn or (lambda position: jnp.zeros(()))
-    nuts_step = blackjax.nuts.build_kernel()
+    if integrator is None:
+        nuts_step = blackjax.nuts.build_kernel()
+        hmc_init = blackjax.nuts.init
+
+        def gradient_of(hmc):
+            return hmc.logdensity_grad
+    else:
+        if guide_logdensity_fn is not None or log_correction_fn is not None:
+            raise InputError("the refractive integrator integrates the exact density: it takes "
+                             "no guide and no per-draw correction")
+        nuts_step = blackjax.nuts.build_kernel(integrator=integrator.integrator)
+
+        def hmc_init(position, logdensity_fn):
+            return integrator.init(position)
+
+        def gradient_of(hmc):
+            return hmc.logdensity_grad.gradient
     depth = int(config.max_tree_depth)
 
     def init(position, rng_key=None):  # deterministic: the key is not used
-        return NUTSState(blackjax.nuts.init(position, sample_fn), correction(position))
+        return NUTSState(hmc_init(position, sample_fn), correction(position))
 
     def step(rng_key, state: NUTSState, parameters: NUTSParameters):
         nuts_key, accept_key = jax.random.split(rng_key)
-        proposal, info = nuts_step(nuts_key, state.hmc, sample_fn, parameters.step_size,
+        start = state.hmc if integrator is None else integrator.init(state.hmc.position)
+        proposal, info = nuts_step(nuts_key, start, sample_fn, parameters.step_size,
                                    parameters.inverse_mass_matrix, depth)
         if log_correction_fn is None:
             hmc, log_weight, accepted = proposal, state.log_weight, jnp.ones((), bool)
@@ -178,19 +208,20 @@ def build_kernel(
 
         def init(position):
             metric_state = metric.init(position.shape[-1])
-            return NUTSTuningState(blackjax.nuts.init(position, adapt_fn),
+            return NUTSTuningState(hmc_init(position, adapt_fn),
                                    da_init(INITIAL_STEP_SIZE), metric_state,
                                    jnp.asarray(INITIAL_STEP_SIZE, position.dtype),
                                    metric_state.inverse_mass_matrix)
 
         def step(rng_key, state: NUTSTuningState, index):
-            hmc, info = nuts_step(rng_key, state.hmc, adapt_fn, state.step_size,
+            start = state.hmc if integrator is None else integrator.init(state.hmc.position)
+            hmc, info = nuts_step(rng_key, start, adapt_fn, state.step_size,
                                   state.inverse_mass_matrix, depth)
             stage, window_end = schedule[index, 0], schedule[index, 1].astype(bool)
             dual = da_update(state.dual_averaging, info.acceptance_rate)
             metric_state = jax.lax.cond(stage == 1,  # slow window: the mass matrix learns
                                         lambda m: metric.update(m, hmc.position,
-                                                                hmc.logdensity_grad),
+                                                                gradient_of(hmc)),
                                         lambda m: m, state.metric)
 
             def end_window(dual, metric_state):
@@ -218,7 +249,11 @@ def build_kernel(
     return Kernel(
         name="nuts",
         settings={**asdict(config), "guided": guide_logdensity_fn is not None,
-                  "correction": "draw" if log_correction_fn is not None else "trajectory"},
+                  "correction": "draw" if log_correction_fn is not None else "trajectory",
+                  **({} if integrator is None else {"integrator": "refraction"})},
         init=init, step=step, position=lambda state: state.hmc.position, warmup=None,
         tuning=tuning,
+        # the refractive drift's loop runs as long as its chain's crossings: vmapped chains
+        # would all wait for the one with most (1.7x slower at 144 states, 4 chains)
+        chain_map="vmap" if integrator is None else "sequential",
         default_parameters=default_parameters)

@@ -1,0 +1,264 @@
+"""A leapfrog integrator that crosses the jumps of a piecewise-constant log density exactly.
+
+For a log density ``smooth(z) + jump(cell(z))`` whose second term is constant on cells and jumps
+between them, plain leapfrog sees each jump as an energy error; NUTS then either shrinks its
+step size until few trajectory points straddle a jump, or loses most of its trajectory's
+weight to them. This integrator follows the smooth part by leapfrog kicks and, during each
+drift, stops at every cell boundary the straight line crosses and *refracts or reflects* the
+momentum there (Afshar & Domke 2015, "Reflection, refraction, and Hamiltonian Monte Carlo";
+the reflection is also that of Pakman & Paninski's exact HMC for truncated Gaussians): with
+``kappa`` the
+momentum's component along the boundary's normal, in the metric of the mass matrix, and
+``delta = jump(new cell) - jump(old cell)``,
+
+* ``kappa^2 / 2 > -delta``: the chain enters the new cell and ``kappa`` becomes
+  ``sign(kappa) sqrt(kappa^2 + 2 delta)``;
+* otherwise it reflects: ``kappa -> -kappa``, and stays in its cell.
+
+Either way the total energy ``-smooth - jump + kinetic`` is unchanged by the boundary, and the
+drift map stays volume-preserving and reversible (ibid.; ``tests/core/test_refraction.py``
+checks all three to rounding), so NUTS (BlackJAX's, with this ``integrator``) and its step-size
+adaptation see the energy error of the smooth part only.
+
+Cells here are those of a greedy policy: ``cell(z) = argmax_a logits(z)[s, a]`` at every row
+``s``, with ``logits`` *affine* in ``z``. Boundaries are then hyperplanes and the first one on a
+drift is found exactly by a minimum over ``S x A`` linear equations; a :class:`CellJump` gives
+the jump's value at a cell and its change when one row's argmax changes (for ValueWalk the
+log determinant and its rank-one update, :func:`valuewalk.tabular.jumps.greedy_log_det_jump`).
+
+The smooth part must be continuous across the boundaries (the ValueWalk density without its
+Jacobian is: the greedy max is continuous); its gradient may jump (a kick is volume-preserving
+for any force). BlackJAX's states keep the cell, the jump's value and its cache beside the
+gradient, in their ``logdensity_grad`` slot (:class:`JumpCarry`), so a drift starts from them
+instead of recomputing them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from blackjax.mcmc.hmc import HMCState
+from blackjax.mcmc.integrators import IntegratorState
+
+MAX_CROSSINGS = 100_000  # per drift; a drift that reaches it stops early (see crossings_fn)
+COINCIDENT = 1e-10  # boundaries met within this relative time are one boundary
+
+
+class CellJump(NamedTuple):
+    """The piecewise-constant part of a log density, on the cells of a greedy policy.
+
+    Attributes
+    ----------
+    logits_fn : position ``[D]`` -> ``[S, A]``, affine in the position; the cell is its
+        argmax over the last axis, a policy ``int [S]``.
+    init_fn : policy ``int [S]`` -> ``(value, cache)``: the jump's value at that cell and
+        whatever makes a change cheap (a pytree of arrays of fixed shape).
+    delta_fn : ``(cache, policy, row, action)`` -> the change of the value when
+        ``policy[row]`` becomes ``action``.
+    update_fn : ``(cache, policy, row, action)`` -> the cache of that new cell (also called
+        where the momentum then reflects; the new cache is then dropped). Several rows whose
+        boundaries coincide change one after another, each by ``delta_fn`` and
+        ``update_fn``.
+    logit_gradients : optional ``[S, A, D]``, the gradient of each logit in the position
+        (constant, the map being affine), so that a boundary's normal is a difference of two
+        rows; None: a VJP of ``logits_fn`` at every boundary.
+    """
+
+    logits_fn: Callable[[jax.Array], jax.Array]
+    init_fn: Callable[[jax.Array], tuple[jax.Array, Any]]
+    delta_fn: Callable[[Any, jax.Array, jax.Array, jax.Array], jax.Array]
+    update_fn: Callable[[Any, jax.Array, jax.Array, jax.Array], Any]
+    logit_gradients: jax.Array | None = None
+
+
+class JumpCarry(NamedTuple):
+    """What the integrator keeps in the ``logdensity_grad`` slot of BlackJAX's states: the
+    smooth part's gradient, and the cell with the jump's value and cache there (so that a
+    drift starts without recomputing them; all are functions of the position)."""
+
+    gradient: jax.Array
+    policy: jax.Array
+    value: jax.Array
+    cache: Any
+
+
+class DriftState(NamedTuple):
+    position: jax.Array
+    momentum: jax.Array
+    velocity: jax.Array
+    logits: jax.Array  # [S, A] at position
+    logit_rates: jax.Array  # [S, A], d logits / dt along the velocity
+    remaining: jax.Array  # time left in this drift
+    policy: jax.Array  # int [S], the cell
+    value: jax.Array  # the jump at the cell
+    cache: Any
+    crossings: jax.Array  # boundaries met so far (refracted or reflected)
+
+
+class RefractiveLeapfrog(NamedTuple):
+    """The integrator and the state it needs, for :func:`valuewalk.core.kernels.nuts.build_kernel`.
+
+    Attributes
+    ----------
+    integrator : BlackJAX integrator factory ``(logdensity_fn, kinetic_energy_fn) ->
+        one_step(state, step_size)``; the ``logdensity_fn`` passed is not used.
+    init : position ``[D]`` -> ``blackjax.mcmc.hmc.HMCState`` whose ``logdensity`` is
+        ``smooth + jump`` and whose ``logdensity_grad`` is a :class:`JumpCarry`, the only
+        states ``one_step`` takes. (The kernel rebuilds the state from its position at every
+        draw, so rounding in the carried cache never accumulates beyond one trajectory.)
+    """
+
+    integrator: Callable
+    init: Callable[[jax.Array], Any]
+
+
+def refractive_leapfrog(smooth_logdensity_fn: Callable[[jax.Array], jax.Array],
+                        jump: CellJump, max_crossings: int = MAX_CROSSINGS
+                        ) -> RefractiveLeapfrog:
+    """Leapfrog on ``smooth`` with every jump of ``jump`` crossed exactly (module docstring),
+    for the density ``smooth + jump``.
+
+    ``max_crossings`` bounds the boundaries met in one drift; a drift that meets more stops
+    where it is, which breaks reversibility, so it should never be reached (the count is in
+    :func:`crossings_fn`).
+    """
+    smooth_value_and_grad = jax.value_and_grad(smooth_logdensity_fn)
+
+    def init(position):
+        smooth, gradient = smooth_value_and_grad(position)
+        policy = jnp.argmax(jump.logits_fn(position), axis=-1)
+        value, cache = jump.init_fn(policy)
+        return HMCState(position, smooth + value, JumpCarry(gradient, policy, value, cache))
+
+    def integrator(logdensity_fn, kinetic_energy_fn):
+        del logdensity_fn
+        drift = _drift_fn(jump, kinetic_energy_fn, max_crossings)
+
+        def one_step(state: IntegratorState, step_size) -> IntegratorState:
+            carry = state.logdensity_grad
+            momentum = state.momentum + 0.5 * step_size * carry.gradient
+            end = drift(state.position, momentum, step_size, carry.policy, carry.value,
+                        carry.cache)
+            smooth, gradient = smooth_value_and_grad(end.position)
+            momentum = end.momentum + 0.5 * step_size * gradient
+            return IntegratorState(end.position, momentum, smooth + end.value,
+                                   JumpCarry(gradient, end.policy, end.value, end.cache))
+
+        return one_step
+
+    return RefractiveLeapfrog(integrator, init)
+
+
+def crossings_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int = MAX_CROSSINGS):
+    """``(position, momentum, duration)`` -> the final :class:`DriftState` of one drift from
+    ``position``'s cell (for tests and benchmarks: its ``crossings`` counts the boundaries
+    met)."""
+    drift = _drift_fn(jump, kinetic_energy_fn, max_crossings)
+
+    def crossings(position, momentum, duration):
+        policy = jnp.argmax(jump.logits_fn(position), axis=-1)
+        return drift(position, momentum, duration, policy, *jump.init_fn(policy))
+
+    return crossings
+
+
+def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
+    velocity_of = jax.grad(kinetic_energy_fn)
+
+    def rates(position, velocity):  # d logits / dt along velocity (the map is affine)
+        return jax.jvp(jump.logits_fn, (position,), (velocity,))[1]
+
+    def drift(position, momentum, duration, policy, value, cache) -> DriftState:
+        # NUTS integrates backwards with a negative step size: drift forwards for |duration|
+        # with the momentum reversed, and reverse it again at the end.
+        sign = jnp.where(duration < 0, -1.0, 1.0)
+        end = forward(position, sign * momentum, jnp.abs(duration), policy, value, cache)
+        return end._replace(momentum=sign * end.momentum, velocity=sign * end.velocity,
+                            logit_rates=sign * end.logit_rates)
+
+    def forward(position, momentum, duration, policy, value, cache) -> DriftState:
+        logits = jump.logits_fn(position)
+        velocity = velocity_of(momentum)
+        start = DriftState(position, momentum, velocity, logits, rates(position, velocity),
+                           jnp.asarray(duration, position.dtype), policy, value, cache,
+                           jnp.zeros((), jnp.int32))
+
+        def not_done(state: DriftState):
+            return (state.remaining > 0) & (state.crossings < max_crossings)
+
+        def advance(state: DriftState) -> DriftState:
+            num_actions = state.logits.shape[-1]
+            rows = jnp.arange(state.logits.shape[0])
+            chosen = state.logits[rows, state.policy]
+            chosen_rate = state.logit_rates[rows, state.policy]
+            gap = chosen[:, None] - state.logits  # >= 0 inside the cell
+            closing = state.logit_rates - chosen_rate[:, None]  # > 0: the gap shrinks
+            other = jnp.arange(num_actions)[None, :] != state.policy[:, None]
+            times = jnp.where(other & (closing > 0),
+                              jnp.maximum(gap, 0.0) / jnp.where(closing > 0, closing, 1.0),
+                              jnp.inf)
+            row_times = jnp.min(times, axis=-1)  # [S]: each row's first boundary
+            row_actions = jnp.argmin(times, axis=-1)
+            row = jnp.argmin(row_times)
+            time = row_times[row]
+            hit = time < state.remaining
+            step = jnp.where(hit, time, state.remaining)
+            moved = state._replace(position=state.position + step * state.velocity,
+                                   logits=state.logits + step * state.logit_rates,
+                                   remaining=state.remaining - step)
+            # Rows whose boundaries coincide with this one change together: one hyperplane,
+            # one jump. (On gridworlds about 1 boundary in 6 at 144 states: a state and its
+            # diagonal neighbour choose between the same two successors.)
+            together = row_times <= time + COINCIDENT * (1.0 + time)
+            return jax.lax.cond(hit, at_boundary, lambda state, *_: state, moved, row,
+                                row_actions[row], together, row_actions)
+
+        def change_together(state: DriftState, together, row_actions):
+            """``(policy, delta, cache)`` of the cell across the boundary: every row in
+            ``together`` takes its ``row_actions`` entry, one rank-one change after another."""
+
+            def change_one(carry):
+                rows_left, policy, delta, cache = carry
+                row = jnp.argmax(rows_left)
+                action = row_actions[row]
+                delta = delta + jump.delta_fn(cache, policy, row, action)
+                cache = jump.update_fn(cache, policy, row, action)
+                return rows_left.at[row].set(False), policy.at[row].set(action), delta, cache
+
+            _, policy, delta, cache = jax.lax.while_loop(
+                lambda carry: jnp.any(carry[0]), change_one,
+                (together, state.policy, jnp.zeros_like(state.value), state.cache))
+            return policy, delta, cache
+
+        def at_boundary(state: DriftState, row, action, together, row_actions) -> DriftState:
+            # The boundary's normal: the gradient of logits[row, action] - logits[row, pi(row)].
+            if jump.logit_gradients is None:
+                cotangent = jnp.zeros_like(state.logits).at[row, action].add(1.0).at[
+                    row, state.policy[row]].add(-1.0)
+                normal = jax.vjp(jump.logits_fn, state.position)[1](cotangent)[0]
+            else:
+                normal = (jump.logit_gradients[row, action]
+                          - jump.logit_gradients[row, state.policy[row]])
+            normal_norm = jnp.sqrt(jnp.vdot(normal, velocity_of(normal)))  # in M^-1
+            kappa = jnp.vdot(state.velocity, normal) / normal_norm  # > 0: towards it
+            policy, delta, cache = change_together(state, together, row_actions)
+            squared = kappa**2 + 2.0 * delta
+            enters = squared > 0
+            new_kappa = jnp.where(enters, jnp.sqrt(jnp.where(enters, squared, 1.0)), -kappa)
+            momentum = state.momentum + (new_kappa - kappa) * normal / normal_norm
+            velocity = velocity_of(momentum)
+
+            def enter(state):
+                return state._replace(policy=policy, value=state.value + delta, cache=cache)
+
+            state = jax.lax.cond(enters, enter, lambda state: state, state)
+            return state._replace(momentum=momentum, velocity=velocity,
+                                  logit_rates=rates(state.position, velocity),
+                                  crossings=state.crossings + 1)
+
+        return jax.lax.while_loop(not_done, advance, start)
+
+    return drift
