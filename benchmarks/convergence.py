@@ -99,7 +99,7 @@ def run_row(size: int, seed: int, args) -> dict:
 
 def markdown(rows: list[dict], header: str) -> str:
     lines = [header, "",
-             "| states | surrogate | seed | demo pairs | warmup + draws | wall s | min bulk ESS "
+             "| states | guide | seed | demo pairs | warmup + draws | wall s | min bulk ESS "
              "| max R-hat | leapfrog / draw | divergences | s / ESS | converged |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
@@ -154,7 +154,10 @@ def main(argv=None) -> int:
         "date), run in pieces by `python benchmarks/convergence.py --sizes W,... --seeds "
         "S,...`. Gridworld, demonstrations from the paper's collector (whole Boltzmann "
         "episodes, alpha 1, up to --pairs pairs; demonstration seed = sampler seed = the "
-        "row's seed), the exact default (`--determinant auto`), 4 chains at a fixed budget. "
+        "row's seed), the exact target (`--determinant auto`), 4 chains at a fixed budget; "
+        "the guide surrogate of each row, or 'refraction' for `--correction refraction` (no "
+        "guide: the Jacobian's jumps crossed exactly, the default up to 300 states since "
+        "2026-12-17). "
         f"Converged: max R-hat <= {MAX_RHAT} and min bulk ESS >= {TARGET_ESS:.0f} on the "
         "rewards.")
     for size in (int(s) for s in args.sizes.split(",")):

@@ -58,10 +58,11 @@ def test_exact_target_matches_quadrature(quadrature, exact_two_state):
     assert moments_gap(exact_two_state, mean, sd) < K
 
 
-def test_refraction_matches_quadrature(quadrature):
-    """The exact density integrated with its jumps crossed by refraction (no guide)."""
+def test_guided_exact_target_matches_quadrature(quadrature):
+    """The default above 300 states: NUTS on a guide, weighted by the exact density (below,
+    the default crosses the Jacobian's jumps by refraction, as the test above samples)."""
     mean, sd = quadrature
-    assert moments_gap(sample_two_state(correction="refraction"), mean, sd) < K
+    assert moments_gap(sample_two_state(correction="trajectory"), mean, sd) < K
 
 
 def test_negative_control_wrong_alpha_fails(quadrature):
@@ -111,8 +112,9 @@ def test_per_draw_correction_matches_independent_metropolis(five_state_reference
     assert _five_state_gap(five_state_reference, correction="draw") < K
 
 
-def test_refraction_matches_independent_metropolis_state(five_state_reference):
-    assert _five_state_gap(five_state_reference, correction="refraction") < K
+@pytest.mark.slow  # the guide's variant of the test above (make test-slow)
+def test_guided_exact_target_matches_independent_metropolis_state(five_state_reference):
+    assert _five_state_gap(five_state_reference, correction="trajectory") < K
 
 
 @pytest.fixture(scope="module")
@@ -209,8 +211,10 @@ def test_exact_target_matches_independent_metropolis_state_action(state_action_r
     assert _state_action_gap(state_action_reference) < K
 
 
-def test_refraction_matches_independent_metropolis_state_action(state_action_reference):
-    assert _state_action_gap(state_action_reference, correction="refraction") < K
+@pytest.mark.slow  # the guide's variant of the test above (make test-slow)
+def test_guided_exact_target_matches_independent_metropolis_state_action(
+        state_action_reference):
+    assert _state_action_gap(state_action_reference, correction="trajectory") < K
 
 
 @pytest.mark.slow
@@ -280,15 +284,17 @@ def test_exact_target_on_6x6_gridworld_matches_independent_metropolis(six_by_six
 
 
 @pytest.mark.slow
-def test_refraction_on_6x6_gridworld_matches_independent_metropolis(six_by_six_reference):
-    """36 states, the exact density with its jumps crossed by refraction (make test-slow)."""
+def test_guided_exact_target_on_6x6_gridworld_matches_independent_metropolis(
+        six_by_six_reference):
+    """36 states, NUTS on the guide weighted by the exact density (make test-slow; the default
+    there, refraction, is the test above)."""
     mdp, demos, draws, data = six_by_six_reference
     reference = (draws.mean((0, 1)), draws.std((0, 1)),
                  az.mcse(data, method="mean")["reward"].values,
                  az.mcse(data, method="sd")["reward"].values)
     chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=3, progress=False)
     exact = sample_posterior(mdp, demos, ModelConfig(rationality=1.0),
-                             ValueWalkConfig(correction="refraction"), chains=chains)
+                             ValueWalkConfig(correction="trajectory"), chains=chains)
     assert float(az.rhat(exact)["reward"].max()) < 1.01
     assert moments_gap(exact, *reference) < K
 

@@ -30,7 +30,8 @@ def greedy_log_det_jump(sparse: SparseMDP, logits_fn, dimension: int | None = No
     mass = sparse.continuation[:, None, None] * sparse.successor_probabilities  # [S, A, K]
     gradients = None
     if dimension is not None:
-        gradients = jax.jit(jax.jacfwd(logits_fn))(jnp.zeros(dimension))
+        # reverse mode: a whitening by sparse solves (a custom VJP) has no forward mode
+        gradients = jax.jit(jax.jacrev(logits_fn))(jnp.zeros(dimension))
 
     def init_fn(policy):
         weights = jax.nn.one_hot(policy, num_actions, dtype=sparse.continuation.dtype)

@@ -63,8 +63,9 @@ class CellJump(NamedTuple):
         boundaries coincide change one after another, each by ``delta_fn`` and
         ``update_fn``.
     logit_gradients : optional ``[S, A, D]``, the gradient of each logit in the position
-        (constant, the map being affine), so that a boundary's normal is a difference of two
-        rows; None: a VJP of ``logits_fn`` at every boundary.
+        (constant, the map being affine): a boundary's normal is then a difference of two
+        rows and the logits' rates a product with the velocity; None: a VJP and a JVP of
+        ``logits_fn`` at every boundary.
     """
 
     logits_fn: Callable[[jax.Array], jax.Array]
@@ -169,6 +170,8 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
     velocity_of = jax.grad(kinetic_energy_fn)
 
     def rates(position, velocity):  # d logits / dt along velocity (the map is affine)
+        if jump.logit_gradients is not None:
+            return jnp.einsum("sad,d->sa", jump.logit_gradients, velocity)
         return jax.jvp(jump.logits_fn, (position,), (velocity,))[1]
 
     def drift(position, momentum, duration, policy, value, cache) -> DriftState:
