@@ -23,7 +23,7 @@ def greedy_log_det_jump(sparse: SparseMDP, logits_fn, dimension: int | None = No
     """The :class:`CellJump` of ``log|det(I - diag(c) P_pi)|`` with ``pi`` the argmax of
     ``logits_fn(position)`` ``[S, A]`` (affine in a flat position ``[dimension]``; with
     ``dimension`` given, the logits' gradients are tabulated once, ``S A dimension`` numbers,
-    for the boundaries' normals)."""
+    for the boundaries' normals and the logits' rates)."""
     num_states, num_actions = sparse.num_states, sparse.num_actions
     identity = jnp.eye(num_states)
     indices = sparse.successor_indices

@@ -255,8 +255,9 @@ class ValueWalkConfig:
         """``trajectory``, ``draw`` or ``refraction``: the correction used at ``num_states``
         states. ``auto`` takes ``refraction`` for the exact target up to
         ``REFRACTION_AUTO_MAX_STATES`` states (its dense inverse; it converged on every seed
-        measured at 9, 36 and 144 states, 3 to 6 times sooner than the guides at 144) unless
-        a guide option is given, else ``trajectory``."""
+        measured at 9, 36 and 144 states, at 144 states 5 to 9 times sooner per effective
+        sample than the soft-determinant guide) unless a guide option is given, else
+        ``trajectory``."""
         if self.correction != "auto":
             return self.correction
         if (self.is_exact and not self.has_guide_options
@@ -327,10 +328,11 @@ class ValueWalkTarget(NamedTuple):
     correction : the exact target's correction as resolved from ``auto``
         (:meth:`ValueWalkConfig.correction_for`; ``none`` for the other targets).
     smooth_logdensity_fn, jump : for the ``refraction`` correction (else None): the target as
-        ``smooth(z) + jump(cell(z))``, z -> scalar (the density without the Jacobian) and the
-        log Jacobian as a :class:`~valuewalk.core.kernels.refraction.CellJump` on the flat
-        position ``z.ravel()``; the
-        sampler integrates them with :func:`~valuewalk.core.kernels.refraction.refractive_leapfrog`.
+        ``smooth(z) + jump(cell(z))``. ``smooth_logdensity_fn`` is z -> scalar, the density
+        without the Jacobian; ``jump`` the log Jacobian as a
+        :class:`~valuewalk.core.kernels.refraction.CellJump` on the *flat* position
+        ``z.ravel()`` (its tabulated logit gradients are ``[S, A, z.size]``). The sampler
+        integrates them with :func:`~valuewalk.core.kernels.refraction.refractive_leapfrog`.
     """
 
     logdensity_fn: Callable[[jax.Array], jax.Array]
