@@ -254,6 +254,6 @@ def build_kernel(
         init=init, step=step, position=lambda state: state.hmc.position, warmup=None,
         tuning=tuning,
         # the refractive drift's loop runs as long as its chain's crossings: vmapped chains
-        # would all wait for the one with most (1.7x slower at 144 states, 4 chains)
+        # would all wait for the one with most (RESULTS.md, section "convergence")
         chain_map="vmap" if integrator is None else "sequential",
         default_parameters=default_parameters)

@@ -213,8 +213,8 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
                                    logits=state.logits + step * state.logit_rates,
                                    remaining=state.remaining - step)
             # Rows whose boundaries coincide with this one change together: one hyperplane,
-            # one jump. (On gridworlds about 1 boundary in 6 at 144 states: a state and its
-            # diagonal neighbour choose between the same two successors.)
+            # one jump (common on gridworlds, where a state and its diagonal neighbour choose
+            # between the same two successors; RESULTS.md, section "convergence").
             together = row_times <= time + COINCIDENT * (1.0 + time)
             return jax.lax.cond(hit, at_boundary, lambda state, *_: state, moved, row,
                                 row_actions[row], together, row_actions)
