@@ -87,7 +87,7 @@ def test_a_drift_keeps_the_energy_across_every_boundary(name):
     # the carried value and cell are those of the end position
     np.testing.assert_array_equal(end.policy, toy.cells(np.asarray(end.position)))
     np.testing.assert_allclose(end.value, jax.vmap(jump_value)(end.policy), atol=1e-12)
-    # both moves happen: some boundaries refract (the cell changes), some reflect
+    # some boundaries refract: the kinetic energy changes (a reflection keeps it)
     kinetic_change = jax.vmap(KINETIC)(end.momentum) - jax.vmap(KINETIC)(momenta)
     assert int(jnp.sum(jnp.abs(kinetic_change) > 1e-6)) > 20
 
