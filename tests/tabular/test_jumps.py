@@ -55,8 +55,31 @@ def test_refraction_pieces_add_up_to_the_exact_density():
         # the tabulated normals are the logits' gradients
         gradient = jax.jacfwd(target.jump.logits_fn)(z)
         np.testing.assert_allclose(target.jump.logit_gradients, gradient, atol=1e-12)
+        # and the rates along a velocity are the product with them
+        velocity = jnp.asarray(rng.normal(size=mdp.num_states))
+        np.testing.assert_allclose(target.jump.logit_rates_fn(velocity),
+                                   jnp.einsum("sad,d->sa", gradient, velocity), atol=1e-12)
     default = build_target(mdp, demos, model)
     np.testing.assert_allclose(default.logdensity_fn(z), target.logdensity_fn(z), atol=1e-9)
+
+
+def test_a_whitening_without_forward_mode_takes_its_rates_from_the_tabulated_gradients(
+        monkeypatch):
+    # the bellman-diagonal whitening of large state-value chains (forced at 9 states) solves by
+    # a sparse LU whose custom VJP has no forward mode
+    from valuewalk.tabular import valuewalk
+
+    monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
+    monkeypatch.setattr(valuewalk, "band_whitening_affordable", lambda *args: False)
+    mdp, reward = vw.gridworld(3)
+    demos = vw.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
+    target = build_target(mdp, demos, vw.ModelConfig(rationality=1.0),
+                          ValueWalkConfig(correction="refraction"))
+    assert target.whitening == "bellman-diagonal"
+    assert target.jump.logit_rates_fn is None and target.jump.logit_gradients is not None
+    z = jnp.ones(mdp.num_states)
+    np.testing.assert_allclose(target.jump.logit_gradients,
+                               jax.jacrev(target.jump.logits_fn)(z), atol=1e-12)
 
 
 @pytest.mark.parametrize("options, message", [

@@ -28,10 +28,11 @@ def greedy_log_det_jump(sparse: SparseMDP, logits_fn, dimension: int | None = No
     identity = jnp.eye(num_states)
     indices = sparse.successor_indices
     mass = sparse.continuation[:, None, None] * sparse.successor_probabilities  # [S, A, K]
-    gradients = None
+    gradients, rates_fn = None, None
     if dimension is not None:
         # reverse mode: a whitening by sparse solves (a custom VJP) has no forward mode
         gradients = jax.jit(jax.jacrev(logits_fn))(jnp.zeros(dimension))
+        rates_fn = _forward_rates_fn(logits_fn, dimension)
 
     def init_fn(policy):
         weights = jax.nn.one_hot(policy, num_actions, dtype=sparse.continuation.dtype)
@@ -57,4 +58,21 @@ def greedy_log_det_jump(sparse: SparseMDP, logits_fn, dimension: int | None = No
         return inverse + jnp.outer(inverse[:, state], row / ratio)
 
     return CellJump(logits_fn=logits_fn, init_fn=init_fn, delta_fn=delta_fn,
-                    update_fn=update_fn, logit_gradients=gradients)
+                    update_fn=update_fn, logit_gradients=gradients, logit_rates_fn=rates_fn)
+
+
+def _forward_rates_fn(logits_fn, dimension: int):
+    """The logits' rates along a velocity by a JVP of the affine ``logits_fn`` (a dense whitening
+    and the sparse logits: ``D^2 + S A K`` multiply-adds, against ``S A D`` for a product with
+    the tabulated gradients), or None where ``logits_fn`` has no forward mode (a whitening by
+    sparse solves, whose custom VJP has none)."""
+    origin = jnp.zeros(dimension)
+
+    def rates_fn(velocity):
+        return jax.jvp(logits_fn, (origin,), (velocity,))[1]
+
+    try:
+        jax.jit(rates_fn).lower(origin)  # where a JVP of a custom VJP fails (tracing does not)
+    except TypeError:
+        return None
+    return rates_fn

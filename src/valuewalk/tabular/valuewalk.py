@@ -254,9 +254,8 @@ class ValueWalkConfig:
     def correction_for(self, num_states: int) -> str:
         """``trajectory``, ``draw`` or ``refraction``: the correction used at ``num_states``
         states. ``auto`` takes ``refraction`` for the exact target up to
-        ``REFRACTION_AUTO_MAX_STATES`` states (its dense inverse; it converged on every seed
-        measured at 9, 36 and 144 states, at 144 states 5 to 9 times sooner per effective
-        sample than the soft-determinant guide) unless a guide option is given, else
+        ``REFRACTION_AUTO_MAX_STATES`` states (its dense inverse; measured against the guides in
+        RESULTS.md, section "convergence") unless a guide option is given, else
         ``trajectory``."""
         if self.correction != "auto":
             return self.correction

@@ -64,8 +64,11 @@ class CellJump(NamedTuple):
         ``update_fn``.
     logit_gradients : optional ``[S, A, D]``, the gradient of each logit in the position
         (constant, the map being affine): a boundary's normal is then a difference of two
-        rows and the logits' rates a product with the velocity; None: a VJP and a JVP of
-        ``logits_fn`` at every boundary.
+        rows; None: a VJP of ``logits_fn`` at every boundary.
+    logit_rates_fn : optional velocity ``[D]`` -> ``[S, A]``, the logits' derivative along a
+        velocity (linear; e.g. a JVP of ``logits_fn``, which costs what the map costs);
+        None: a product with ``logit_gradients`` where given (``S A D`` multiply-adds), else
+        a JVP of ``logits_fn``.
     """
 
     logits_fn: Callable[[jax.Array], jax.Array]
@@ -73,6 +76,7 @@ class CellJump(NamedTuple):
     delta_fn: Callable[[Any, jax.Array, jax.Array, jax.Array], jax.Array]
     update_fn: Callable[[Any, jax.Array, jax.Array, jax.Array], Any]
     logit_gradients: jax.Array | None = None
+    logit_rates_fn: Callable[[jax.Array], jax.Array] | None = None
 
 
 class JumpCarry(NamedTuple):
@@ -170,6 +174,8 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
     velocity_of = jax.grad(kinetic_energy_fn)
 
     def rates(position, velocity):  # d logits / dt along velocity (the map is affine)
+        if jump.logit_rates_fn is not None:
+            return jump.logit_rates_fn(velocity)
         if jump.logit_gradients is not None:
             return jnp.einsum("sad,d->sa", jump.logit_gradients, velocity)
         return jax.jvp(jump.logits_fn, (position,), (velocity,))[1]
@@ -219,9 +225,14 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
             return jax.lax.cond(hit, at_boundary, lambda state, *_: state, moved, row,
                                 row_actions[row], together, row_actions)
 
-        def change_together(state: DriftState, together, row_actions):
-            """``(policy, delta, cache)`` of the cell across the boundary: every row in
-            ``together`` takes its ``row_actions`` entry, one rank-one change after another."""
+        def change_together(state: DriftState, row, action, together, row_actions):
+            """``(policy, delta, cache)`` of the cell across the boundary: ``row`` takes
+            ``action`` and every other row in ``together`` its ``row_actions`` entry, one
+            rank-one change after another (the first outside the loop, so that the loop, when
+            it runs at all, carries a fresh cache rather than a copy of the state's)."""
+            delta = jump.delta_fn(state.cache, state.policy, row, action)
+            cache = jump.update_fn(state.cache, state.policy, row, action)
+            policy = state.policy.at[row].set(action)
 
             def change_one(carry):
                 rows_left, policy, delta, cache = carry
@@ -233,7 +244,7 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
 
             _, policy, delta, cache = jax.lax.while_loop(
                 lambda carry: jnp.any(carry[0]), change_one,
-                (together, state.policy, jnp.zeros_like(state.value), state.cache))
+                (together.at[row].set(False), policy, delta, cache))
             return policy, delta, cache
 
         def at_boundary(state: DriftState, row, action, together, row_actions) -> DriftState:
@@ -247,17 +258,18 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
                           - jump.logit_gradients[row, state.policy[row]])
             normal_norm = jnp.sqrt(jnp.vdot(normal, velocity_of(normal)))  # in M^-1
             kappa = jnp.vdot(state.velocity, normal) / normal_norm  # > 0: towards it
-            policy, delta, cache = change_together(state, together, row_actions)
+            policy, delta, cache = change_together(state, row, action, together, row_actions)
             squared = kappa**2 + 2.0 * delta
             enters = squared > 0
             new_kappa = jnp.where(enters, jnp.sqrt(jnp.where(enters, squared, 1.0)), -kappa)
             momentum = state.momentum + (new_kappa - kappa) * normal / normal_norm
             velocity = velocity_of(momentum)
-
-            def enter(state):
-                return state._replace(policy=policy, value=state.value + delta, cache=cache)
-
-            state = jax.lax.cond(enters, enter, lambda state: state, state)
+            # a select rather than a branch: it fuses with the update instead of copying
+            state = state._replace(
+                policy=jnp.where(enters, policy, state.policy),
+                value=jnp.where(enters, state.value + delta, state.value),
+                cache=jax.tree.map(lambda new, old: jnp.where(enters, new, old), cache,
+                                   state.cache))
             return state._replace(momentum=momentum, velocity=velocity,
                                   logit_rates=rates(state.position, velocity),
                                   crossings=state.crossings + 1)
