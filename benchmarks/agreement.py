@@ -69,7 +69,8 @@ def run_row(size: int, args) -> dict:
     default, default_s = run(mdp, demos, args.warmup, args.samples, 0, args.max_minutes)
     long, long_s = run(mdp, demos, args.warmup, 4 * args.samples, 1, args.max_minutes)
     row = {"states": size * size, "date": time.strftime("%Y-%m-%d"),
-           "surrogate": default.posterior.attrs["surrogate_used"]}
+           "surrogate": default.posterior.attrs["surrogate_used"],
+           "correction": default.posterior.attrs.get("correction_used", "trajectory")}
     for name, data, seconds in (("default", default, default_s), ("long", long, long_s)):
         rhat, ess = rhat_and_ess(data)
         row[name] = {"draws": int(data.posterior.sizes["draw"]), "wall_s": seconds,
@@ -82,9 +83,16 @@ def run_row(size: int, args) -> dict:
     return row
 
 
+def guide_of(row: dict) -> str:
+    """``refraction`` (no guide) or the guide's surrogate of a row (older rows: self-loop)."""
+    if row.get("correction") == "refraction":
+        return "refraction"
+    return row.get("surrogate", "self-loop")
+
+
 def markdown(rows: list[dict], header: str) -> str:
     lines = [header, "",
-             "| states | surrogate | run | draws / chain | wall s | min bulk ESS | max R-hat "
+             "| states | guide | run | draws / chain | wall s | min bulk ESS | max R-hat "
              "| converged | max gap, means (state) | max gap, sds (state) | agree (gap <= 4) |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
@@ -92,7 +100,7 @@ def markdown(rows: list[dict], header: str) -> str:
             run_ = row[name]
             first = name == "default"
             lines.append(
-                f"| {row['states']} | {row.get('surrogate', 'self-loop')} | "
+                f"| {row['states']} | {guide_of(row)} | "
                 f"{name} (seed {0 if first else 1}) | {run_['draws']} | "
                 f"{run_['wall_s']:.0f} | {run_['min_ess']:.0f} | {run_['rhat']:.3f} | "
                 f"{'yes' if run_['converged'] else '**NOT CONVERGED**'} | "
