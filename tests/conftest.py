@@ -7,6 +7,9 @@ import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# One CPU device, here and in the CLI subprocesses (whose entry would make one per core, as two
+# xdist workers already use both): tests/core/test_devices.py runs chains over two.
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
 
 import numpy as np
 import pytest

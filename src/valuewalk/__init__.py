@@ -26,6 +26,8 @@ _API = {
     "ValueWalkWarning": "valuewalk.core.errors",
     "ChainConfig": "valuewalk.core.driver",
     "run_chains": "valuewalk.core.driver",
+    "set_host_device_count": "valuewalk.core.devices",
+    "chain_devices": "valuewalk.core.devices",
     "KERNELS": "valuewalk.core.kernels",
     "build_kernel": "valuewalk.core.kernels",
     "NUTSConfig": "valuewalk.core.kernels.nuts",

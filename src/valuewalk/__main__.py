@@ -1,5 +1,5 @@
 import sys
 
-from valuewalk.cli import main
+from valuewalk.cli import run
 
-sys.exit(main())
+sys.exit(run())

@@ -104,6 +104,8 @@ def run_line(posterior) -> str:
     """One line of timing and sampler statistics, by the method the file names."""
     attrs = posterior.posterior.attrs
     line = f"sampling time {attrs['sampling_time']:.1f} s"
+    if attrs.get("chain_devices", 1) > 1:
+        line += f" (chains split over {attrs['chain_devices']} CPU devices)"
     stats = posterior.get("sample_stats")
     if "transitions" in attrs:
         line += (f"; {attrs['transitions']} dynamics from {attrs['observed_transitions']} "

@@ -54,7 +54,7 @@ from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
-from valuewalk.core.results import convergence_attrs, inference_data, sample_stats_of
+from valuewalk.core.results import inference_data, run_attrs, sample_stats_of
 
 MAX_STORED_REWARD_POINTS = 200
 
@@ -432,7 +432,7 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
             "action_space": json.dumps(
                 {"discrete": int(action_space)} if isinstance(action_space, (int, np.integer))
                 else {"low": list(action_space.low), "high": list(action_space.high)}),
-            **convergence_attrs(run),
+            **run_attrs(run),
             **(extra_attrs or {}),
         })
     return posterior, ContinuousRun(theta, target)

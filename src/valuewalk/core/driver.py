@@ -23,8 +23,11 @@ the draws. A checkpoint with another key is
 refused with one line; a second run on a checkpoint that a live run holds is refused (a lock).
 A larger ``num_samples`` than the checkpoint holds extends the chains.
 
-Chains are ``vmap``-ed on one device rather than split across forced host devices with ``pmap``:
-on the 2-core machines this was written on, ``pmap`` starved XLA's small CPU thread pool.
+Chains are ``vmap``-ed (or mapped one after another) on one device; those mapped one after
+another are split evenly over the local devices where there are several
+(:mod:`valuewalk.core.devices`, which says why and when vmapped ones are; the ``valuewalk``
+command makes one CPU device per usable core). A chain's draws are the same, to rounding, on
+any split.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from valuewalk.core.checkpoints import digest, held_lock, load_checkpoint, save_checkpoint
+from valuewalk.core.devices import chain_devices
 from valuewalk.core.errors import InputError, ValueWalkWarning
 from valuewalk.core.kernels import Kernel
 from valuewalk.core.options import option
@@ -117,6 +121,8 @@ class ChainRun(NamedTuple):
     convergence : :class:`Convergence` of the monitored quantities over all draws.
     monitored : the monitor's output on all draws, ``[C, N, ...]`` (callers reuse it rather
         than computing it again).
+    num_devices : the devices the chains were split over (:func:`valuewalk.core.devices.
+        chain_devices`).
     """
 
     draws: dict[str, np.ndarray]
@@ -125,6 +131,7 @@ class ChainRun(NamedTuple):
     sampling_seconds: float
     convergence: Convergence | None = None
     monitored: np.ndarray | None = None
+    num_devices: int = 1
 
 
 class Convergence(NamedTuple):
@@ -197,16 +204,28 @@ def convergence_of(values: np.ndarray, config: ChainConfig) -> Convergence:
     return Convergence(float(rhat), float(ess), converged)
 
 
-def _map_chains(kernel: Kernel, fn: Callable, shared: int = 0) -> Callable:
+def _map_chains(kernel: Kernel, fn: Callable, shared: int = 0,
+                devices: list | None = None) -> Callable:
     """``fn`` over the chains: the leading axis of every argument but the last ``shared``,
-    which all chains share."""
+    which all chains share. With several ``devices`` the chains are split evenly over them
+    (``shard_map``; :mod:`valuewalk.core.devices`), each device mapping its own."""
 
-    def mapped(*args):
+    def on_one_device(*args):
         split = len(args) - shared
         per_chain, common = args[:split], args[split:]
         if kernel.chain_map == "sequential":
             return jax.lax.map(lambda xs: fn(*xs, *common), per_chain)
         return jax.vmap(fn, in_axes=(0,) * split + (None,) * shared)(*args)
+
+    if devices is None or len(devices) == 1:
+        return jax.jit(on_one_device)
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("chains",))
+    chains, common = jax.sharding.PartitionSpec("chains"), jax.sharding.PartitionSpec()
+
+    def mapped(*args):
+        specs = (chains,) * (len(args) - shared) + (common,) * shared
+        return jax.shard_map(on_one_device, mesh=mesh, in_specs=specs, out_specs=chains,
+                             check_vma=False)(*args)
 
     return jax.jit(mapped)
 
@@ -243,7 +262,8 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
     num_chains = config.num_chains
     warmup_key, sampling_key = jax.random.split(jax.random.key(config.seed))
     init_keys = jax.random.split(jax.random.fold_in(warmup_key, 1), num_chains)
-    init_chains_with_keys = _map_chains(kernel, kernel.init)
+    devices = chain_devices(num_chains, kernel.chain_map)
+    init_chains_with_keys = _map_chains(kernel, kernel.init, devices=devices)
 
     def init_chains(positions):
         return init_chains_with_keys(positions, init_keys)
@@ -265,7 +285,7 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
 
         return jax.lax.scan(one, state, (keys, active))
 
-    chunk_chains = _map_chains(kernel, chunk_one, shared=1)
+    chunk_chains = _map_chains(kernel, chunk_one, shared=1, devices=devices)
     chunk = min(config.chunk_size, config.num_samples)
 
     def run_chunk(states, base_key, first, size, parameters):
@@ -298,7 +318,7 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
 
         states, parameters, warmup_seconds = _warmup(
             kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
-            deadline, resumed, save_tuning)
+            deadline, resumed, save_tuning, devices)
         previous_seconds, done, recorded, monitored = 0.0, 0, [], []
 
     sample_start = time.perf_counter()
@@ -344,7 +364,7 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
               sampling_seconds)
     monitored = np.concatenate(monitored, axis=1)
     return ChainRun(draws, jax.tree.map(np.asarray, parameters), warmup_seconds,
-                    sampling_seconds, convergence_of(monitored, config), monitored)
+                    sampling_seconds, convergence_of(monitored, config), monitored, len(devices))
 
 
 def _default_parameters(kernel: Kernel, initial_positions):
@@ -352,7 +372,7 @@ def _default_parameters(kernel: Kernel, initial_positions):
 
 
 def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
-            deadline=math.inf, resumed=None, save_tuning=None):
+            deadline=math.inf, resumed=None, save_tuning=None, devices=None):
     """(states, parameters, seconds) after ``config.num_warmup`` iterations per chain.
 
     A :class:`~valuewalk.core.kernels.Tuning` warmup runs a chunk of iterations per compiled
@@ -388,8 +408,9 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
 
     if kernel.tuning is not None:
         tuning, chunk = kernel.tuning(num_warmup), min(config.chunk_size, num_warmup)
-        tuning_init = _map_chains(kernel, tuning.init)
-        tuning_chunk = _map_chains(kernel, functools.partial(_tuning_chunk, tuning), shared=2)
+        tuning_init = _map_chains(kernel, tuning.init, devices=devices)
+        tuning_chunk = _map_chains(kernel, functools.partial(_tuning_chunk, tuning), shared=2,
+                                   devices=devices)
         # chain c's iteration i uses split(split(warmup_key, C)[c], num_warmup)[i], as
         # blackjax.window_adaptation does
         keys = jax.vmap(lambda k: jax.random.split(k, num_warmup))(
@@ -412,7 +433,8 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
             if save_tuning is not None:
                 save_tuning(tuning_states, first + step_count,
                             previous_seconds + time.perf_counter() - start)
-        positions, parameters = _map_chains(kernel, tuning.final)(tuning_states)
+        positions, parameters = _map_chains(kernel, tuning.final, devices=devices)(
+            tuning_states)
         states = init_chains(jnp.asarray(np.asarray(positions)))
         if bar is not None:
             bar.close()
@@ -421,7 +443,7 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
         # no progress bar, no host callback in the compiled warmup
         tick = None if bar is None else (lambda: bar.update(1))
         warm = _map_chains(kernel, lambda rng_key, position: kernel.warmup(
-            rng_key, position, num_warmup, tick))
+            rng_key, position, num_warmup, tick), devices=devices)
         positions, parameters = warm(jax.random.split(warmup_key, num_chains), initial_positions)
         states = init_chains(jnp.asarray(np.asarray(positions)))
     else:

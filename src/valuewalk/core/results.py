@@ -37,11 +37,15 @@ def sample_stats_of(draws: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
             for name, value in draws.items() if name != "position"}
 
 
-def convergence_attrs(run) -> dict:
-    """``converged``, ``max_rhat``, ``min_ess`` of a driver run (1 / 0 for netCDF)."""
-    if run is None or run.convergence is None:
+def run_attrs(run) -> dict:
+    """``chain_devices`` (the devices the chains were split over) and ``converged``,
+    ``max_rhat``, ``min_ess`` of a driver run (1 / 0 for netCDF)."""
+    if run is None:
         return {}
-    return {"converged": int(run.convergence.converged),
+    devices = {"chain_devices": int(run.num_devices)}
+    if run.convergence is None:
+        return devices
+    return {**devices, "converged": int(run.convergence.converged),
             "max_rhat": float(run.convergence.max_rhat),
             "min_ess": float(run.convergence.min_ess)}
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from valuewalk.core.driver import ChainRun
-from valuewalk.core.results import convergence_attrs, inference_data, sample_stats_of
+from valuewalk.core.results import inference_data, run_attrs, sample_stats_of
 
 DIMS = {3: ["state"], 4: ["state", "action"], 5: ["state", "action", "next_state"]}
 
@@ -65,5 +65,5 @@ def tabular_inference_data(
     draws = run.sampling_seconds if run is not None else 0.0
     return inference_data(posterior, dims, sample_stats=stats, method=method, configs=configs,
                           seed=seed, warmup_seconds=warmup, draw_seconds=draws,
-                          extra_attrs={**convergence_attrs(run), **(extra_attrs or {})},
+                          extra_attrs={**run_attrs(run), **(extra_attrs or {})},
                           constant_data=constant_data, constant_dims=constant_dims)
