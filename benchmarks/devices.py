@@ -1,5 +1,5 @@
-"""Chains on one CPU device against chains split over two (the ``valuewalk`` command's default
-on a 2-core machine; :mod:`valuewalk.core.devices`).
+"""Chains on one CPU device against chains split over two (what the ``valuewalk`` command does
+with the exact tabular sampler's chains on a 2-core machine; :mod:`valuewalk.core.devices`).
 
 Each job runs twice, in a fresh process each time (the device count is fixed when JAX starts):
 ``XLA_FLAGS=--xla_force_host_platform_device_count=1``, then ``=2``; same data, same seed, same
@@ -12,7 +12,9 @@ rounding only (the module docstring of ``valuewalk.core.devices``), so their ESS
 
 Jobs: ``exact-144`` (tabular, the exact target by refraction, whose chains the driver maps one
 after another), ``paper-144`` (tabular, the paper's soft Jacobian-free variant, vmapped chains),
-``cartpole-1`` (continuous ValueWalk on CartPole, 1 trajectory, MAMS, vmapped chains).
+``cartpole-1`` (continuous ValueWalk on CartPole, 1 trajectory, MAMS, vmapped chains; the
+demonstrations of issue 10's grid, ``experiments/grid/CartPole-v1.npz``, generated first by
+``valuewalk demos generate --env CartPole-v1 --trajectories 1000 --seed 0`` where missing).
 Section "devices" of RESULTS.md. Both cores should be otherwise idle.
 
 Budgets (4 chains, warmup + draws): 300 + 300 for the tabular jobs, 100 + 100 for CartPole.
@@ -39,6 +41,9 @@ BUDGETS = {"exact-144": (300, 300), "paper-144": (300, 300), "cartpole-1": (100,
 DEVICE_COUNTS = (1, 2)
 
 
+CARTPOLE_DEMOS = os.path.join(ROOT, "experiments", "grid", "CartPole-v1.npz")
+
+
 def child(job: str, warmup: int, samples: int) -> dict:
     """Run ``job`` in this process (its devices already fixed by ``XLA_FLAGS``)."""
     import jax
@@ -47,13 +52,11 @@ def child(job: str, warmup: int, samples: int) -> dict:
     from valuewalk.core.diagnostics import rhat_and_ess
 
     vw.enable_x64()
-    start = time.perf_counter()
     if job == "cartpole-1":
         from valuewalk.cli import main
 
         with tempfile.TemporaryDirectory() as out:
-            demos = os.path.join(ROOT, "experiments", "grid", "CartPole-v1.npz")
-            code = main(["control", "run", "--env", "CartPole-v1", "--demos", demos,
+            code = main(["control", "run", "--env", "CartPole-v1", "--demos", CARTPOLE_DEMOS,
                          "--trajectories", "1", "--method", "valuewalk", "--sampler", "mams",
                          "--chains", "4", "--warmup", str(warmup), "--samples", str(samples),
                          "--no-progress", "--out", out])
@@ -73,7 +76,7 @@ def child(job: str, warmup: int, samples: int) -> dict:
                                   progress=False))
         sampler_s = float(data.posterior.attrs["sampling_time"])
         rhat, ess = rhat_and_ess(data)
-    return {"wall_s": time.perf_counter() - start, "sampler_s": float(sampler_s),
+    return {"sampler_s": float(sampler_s),
             "min_ess": float(ess), "max_rhat": float(rhat),
             "devices": jax.local_device_count()}
 
@@ -107,6 +110,10 @@ def main(argv=None) -> int:
     unknown = set(args.jobs.split(",")) - set(BUDGETS)
     if unknown:
         parser.error(f"unknown jobs {sorted(unknown)}; choose from {', '.join(BUDGETS)}")
+    if "cartpole-1" in args.jobs.split(",") and not os.path.exists(CARTPOLE_DEMOS):
+        subprocess.run([sys.executable, "-m", "valuewalk", "demos", "generate", "--env",
+                        "CartPole-v1", "--trajectories", "1000", "--seed", "0", "--no-progress",
+                        "--out", CARTPOLE_DEMOS], check=True)
     rows = ["| job | warmup + draws | devices | process s | sampler s | min bulk ESS | max R-hat "
             "| s / ESS | one device / this |", "|---|---|---|---|---|---|---|---|---|"]
     for job in args.jobs.split(","):

@@ -92,8 +92,8 @@ def main(argv: list[str] | None = None) -> int:
 def run() -> int:
     """The ``valuewalk`` command: one JAX CPU device per usable core, so that the driver can
     split chains over them (:mod:`valuewalk.core.devices`; a device count in the user's
-    ``XLA_FLAGS`` wins), then :func:`main`. Set before JAX starts; ``main`` alone (as the tests call it)
-    leaves the process's devices as they are."""
+    ``XLA_FLAGS`` wins), then :func:`main`. Set before JAX starts; ``main`` alone (as the
+    tests call it) leaves the process's devices as they are."""
     from valuewalk.core.devices import set_host_device_count, usable_cores
 
     set_host_device_count(usable_cores())
