@@ -14,7 +14,9 @@ Rows: ``grid24``, ``grid48`` (the paper's gridworld, 50 Boltzmann pairs, alpha 1
 ``random10000`` (:func:`valuewalk.tabular.random_mdp.random_mdp`, 5 actions, 5 successors, 100
 pairs of one Boltzmann trajectory, alpha 1), each with ``exact`` (the default guide surrogate,
 ``auto``), ``exact-self-loop`` (the self-loop surrogate), ``exact-self-loop-sharp`` (the
-same with the per-state temperature ``--surrogate-sharpness SHARPNESS``), ``paper`` (soft
+same with the per-state temperature ``--surrogate-sharpness SHARPNESS``), ``exact-refraction``
+(no guide: the exact density's jumps crossed by refraction, ``--correction refraction``, the
+default up to 300 states), ``paper`` (soft
 beta = 10, no Jacobian) or ``policywalk``. Before an exact row the script times one
 evaluation of the log determinant the sampler will use (``--determinant auto``:
 block-tridiagonal on the gridworlds, a sparse LU on the random MDP); above
@@ -55,6 +57,7 @@ VARIANTS = {"exact": dict(policy="hard", jacobian=True),  # --surrogate auto
             "exact-self-loop": dict(policy="hard", jacobian=True, surrogate="self-loop"),
             "exact-self-loop-sharp": dict(policy="hard", jacobian=True, surrogate="self-loop",
                                           surrogate_sharpness=SHARPNESS),
+            "exact-refraction": dict(policy="hard", jacobian=True, correction="refraction"),
             "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False)}
 TARGET_ESS, MAX_RHAT = 400.0, 1.01
 MAX_TREE_DEPTH = vw.NUTSConfig().max_tree_depth
