@@ -177,9 +177,11 @@ def markdown(rows: list[dict], header: str) -> str:
     paper = {row["states"]: row["s_per_ess"] for row in rows
              if row["method"] == "paper" and "s_per_ess" in row}
     for row in rows:
-        notes = [f"guide surrogate {row['surrogate']}"] if "surrogate" in row else []
+        refraction = row["method"] == "exact-refraction"
+        notes = ([] if "surrogate" not in row else ["no guide: the jumps crossed by refraction"]
+                 if refraction else [f"guide surrogate {row['surrogate']}"])
         notes.insert(0, f"{row['date']}, {row['machine'].split(', ')[2]}")
-        if "factorization_s" in row:
+        if "factorization_s" in row and not refraction:  # refraction updates a dense inverse
             notes.append(f"one log determinant ({row.get('determinant', 'sparse')}) "
                          f"{row['factorization_s'] * 1e3:.1f} ms")
         if "not_run" in row:

@@ -74,7 +74,7 @@ SURROGATE_TEMPERATURES = {"self-loop": 2.0, "soft-determinant": 5.0}  # RESULTS.
 SOFT_DETERMINANT_MIN_STATES = 100  # auto's threshold (RESULTS.md, "convergence")
 CORRECTIONS = ("auto", "trajectory", "draw", "refraction")
 REFRACTION_MAX_STATES = 1000  # its cache is a dense S x S inverse per chain
-REFRACTION_AUTO_MAX_STATES = DENSE_DETERMINANT_MAX_STATES  # auto's (RESULTS.md, "convergence")
+REFRACTION_AUTO_MAX_STATES = DENSE_DETERMINANT_MAX_STATES  # RESULTS.md: "convergence", "scaling"
 
 
 @dataclass(frozen=True)
