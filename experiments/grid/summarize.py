@@ -88,6 +88,10 @@ def goals(env_id: str, results: pd.DataFrame) -> list[str]:
             bc = per_method["bc"]["mean_return"].mean()
             level = returns.mean() >= bc - 2 * standard_error
             line += f"; against BC ({bc:.1f}): {'level or ahead' if level else '**behind**'}"
+        unconverged = (int((~vw["converged"].fillna(True).astype(bool)).sum())
+                       if "converged" in vw else 0)
+        if unconverged:  # its splits' means include chains that stopped at the budget
+            line += f" ({unconverged} of {len(vw)} ValueWalk jobs **NOT CONVERGED**)"
         lines.append(line + ".")
     return lines
 
