@@ -181,7 +181,9 @@ def main(argv=None) -> int:
         f"{args.samples} draws)\n\nMachine: {machine()}. Date: {time.strftime('%Y-%m-%d')}. "
         f"Command: `python benchmarks/speed.py --sizes {args.sizes} --variants {args.variants} "
         f"--warmup {args.warmup} --samples {args.samples}`.\n"
-        "Wall seconds include the MAP, the preconditioner, compilation, warmup and sampling."
+        "Wall seconds include the MAP, the preconditioner, compilation, warmup and sampling. "
+        "Guide rows vmap their 4 chains; refraction rows run them one after another on the one "
+        "device (their kernel's chain map)."
     )
     table = markdown(rows, header)
     print(table)
