@@ -27,6 +27,14 @@ NUM_SPLITS = 5
 JOBS = len(ENVIRONMENTS) * len(COUNTS) * NUM_SPLITS * len(METHODS)
 
 
+def count_unconverged(jobs: pd.DataFrame) -> int:
+    """How many of ``jobs`` stopped at their budget unconverged (rows without the column,
+    the baselines, count as converged)."""
+    if "converged" not in jobs:
+        return 0
+    return int((~jobs["converged"].fillna(True).astype(bool)).sum())
+
+
 def table(results: pd.DataFrame, column: str, digits: int, paper: dict | None) -> list[str]:
     lines = ["| method | " + " | ".join(f"n = {n}" for n in COUNTS) + " |",
              "|---|" + "---|" * len(COUNTS)]
@@ -39,8 +47,8 @@ def table(results: pd.DataFrame, column: str, digits: int, paper: dict | None) -
             text = cell(values, digits)
             if len(values) not in (0, NUM_SPLITS):
                 text += f" ({len(values)} split{'s' if len(values) > 1 else ''})"
-            if "converged" in jobs and (~jobs["converged"].fillna(True).astype(bool)).any():
-                unconverged = int((~jobs["converged"].fillna(True).astype(bool)).sum())
+            unconverged = count_unconverged(jobs)
+            if unconverged:
                 text += f" **({unconverged} NOT CONVERGED)**"
             cells.append(text)
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
@@ -88,8 +96,7 @@ def goals(env_id: str, results: pd.DataFrame) -> list[str]:
             bc = per_method["bc"]["mean_return"].mean()
             level = returns.mean() >= bc - 2 * standard_error
             line += f"; against BC ({bc:.1f}): {'level or ahead' if level else '**behind**'}"
-        unconverged = (int((~vw["converged"].fillna(True).astype(bool)).sum())
-                       if "converged" in vw else 0)
+        unconverged = count_unconverged(vw)
         if unconverged:  # its splits' means include chains that stopped at the budget
             line += f" ({unconverged} of {len(vw)} ValueWalk jobs **NOT CONVERGED**)"
         lines.append(line + ".")
