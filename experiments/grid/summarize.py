@@ -94,12 +94,11 @@ def goals(env_id: str, results: pd.DataFrame) -> list[str]:
         if best != "valuewalk":
             vw_likelihood = vw["test_log_likelihood"].to_numpy()
             best_likelihood = per_method[best]["test_log_likelihood"].to_numpy()
+            gap = likelihoods[best] - likelihoods["valuewalk"]
             gap_error = np.sqrt(vw_likelihood.var(ddof=1) / len(vw_likelihood)
                                 + best_likelihood.var(ddof=1) / len(best_likelihood))
-            line += (f" (**not ValueWalk**: {likelihoods['valuewalk']:.4f}, behind by "
-                     f"{likelihoods[best] - likelihoods['valuewalk']:.4f}, "
-                     f"{(likelihoods[best] - likelihoods['valuewalk']) / max(gap_error, 1e-12):.1f}"
-                     " SE of the difference)")
+            line += (f" (**not ValueWalk**: {likelihoods['valuewalk']:.4f}, behind by {gap:.4f}, "
+                     f"{gap / max(gap_error, 1e-12):.1f} SE of the difference)")
         if env_id == "LunarLander-v3" and n >= 3:
             bc = per_method["bc"]["mean_return"].mean()
             level = returns.mean() >= bc - 2 * standard_error
