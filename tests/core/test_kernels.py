@@ -1,12 +1,13 @@
 """Every registered kernel's warmup: a one-call warmup gives live progress when asked and no host
 callback when not; a chunked tuning (NUTS's window adaptation) takes the same steps as
-BlackJAX's own."""
+BlackJAX's own, and stopped early it keeps a tuned step size."""
 
 import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from blackjax.adaptation.window_adaptation import build_schedule
 
 from valuewalk.core.kernels import KERNELS, build_kernel
 from valuewalk.core.kernels.nuts import NUTSConfig
@@ -70,3 +71,31 @@ def test_nuts_tuning_step_by_step_equals_blackjax_window_adaptation(dense_mass):
     diagonal = np.diag(parameters.inverse_mass_matrix) if dense_mass else \
         parameters.inverse_mass_matrix
     assert diagonal[1] > 3 * diagonal[0] > 9 * diagonal[2]
+
+
+def test_nuts_tuning_stopped_at_a_window_end_keeps_its_tuned_step_size():
+    """A time budget can end the warmup right after a slow window, where the dual averaging
+    has just restarted and made no update yet (BlackJAX's restart sets its average to log 1).
+    The step size ``final`` gives there must be the tuned one, near those of the iterations
+    before and after, not 1. Target: a 2-d Gaussian of correlation 0.999, whose tuned steps
+    (a diagonal metric cannot whiten it) are far below 1."""
+    correlation = 0.999
+    precision = jnp.linalg.inv(jnp.array([[1.0, correlation], [correlation, 1.0]]))
+
+    def gaussian(x):
+        return -0.5 * x @ precision @ x
+
+    num_steps, key = 200, jax.random.key(5)
+    tuning = build_kernel("nuts", gaussian).tuning(num_steps)
+    window_ends = [index + 1 for index, (_, end) in enumerate(build_schedule(num_steps)) if end]
+    assert window_ends and window_ends[-1] < num_steps  # the stops tested are inside the warmup
+    keys = jax.random.split(key, num_steps)
+    step, final = jax.jit(tuning.step), jax.jit(tuning.final)
+    state, step_sizes = tuning.init(jnp.full(2, 0.5)), {}
+    for index in range(num_steps):
+        state = step(keys[index], state, index)
+        step_sizes[index + 1] = float(final(state)[1].step_size)  # stopped after index + 1
+    assert max(step_sizes[done] for done in range(20, num_steps + 1)) < 0.3  # far below 1
+    for done in window_ends:
+        assert 1 / 3 < step_sizes[done] / step_sizes[done - 1] < 3, (done, step_sizes)
+        assert 1 / 3 < step_sizes[done] / step_sizes[done + 1] < 3, (done, step_sizes)

@@ -235,8 +235,14 @@ def build_kernel(
                                    metric_state.inverse_mass_matrix)
 
         def final(state: NUTSTuningState):
-            return state.hmc.position, NUTSParameters(
-                jnp.exp(state.dual_averaging.log_step_size_avg), state.inverse_mass_matrix)
+            # Stopped right after a slow window (the time budget can end the warmup there),
+            # the dual averaging has restarted and made no update: BlackJAX's restart sets its
+            # average to log 1, so the step it restarted from (the average the window ended
+            # with) stands in. After one update the average is that step, so nothing else moves.
+            dual = state.dual_averaging
+            log_step_size = jnp.where(dual.step > 1, dual.log_step_size_avg, dual.log_step_size)
+            return state.hmc.position, NUTSParameters(jnp.exp(log_step_size),
+                                                      state.inverse_mass_matrix)
 
         return Tuning(init, step, final)
 
