@@ -58,6 +58,15 @@ def table(results: pd.DataFrame, column: str, digits: int, paper: dict | None) -
     return lines
 
 
+def warmup_note(job: pd.Series) -> str:
+    """" (warmup cut at k of N)" where the time budget ended the job's warmup, else "" (jobs
+    from before ``warmup_done`` was recorded ran whole warmups)."""
+    done = job.get("warmup_done")
+    if done is None or pd.isna(done) or int(done) >= int(job["num_warmup"]):
+        return ""
+    return f" (warmup cut at {int(done)} of {int(job['num_warmup'])})"
+
+
 def convergence(results: pd.DataFrame) -> list[str]:
     jobs = results[results["method"] == "valuewalk"].sort_values(["split", "trajectories"])
     lines = ["| n | split | converged | max R-hat | min ESS | draws per chain | "
@@ -65,7 +74,7 @@ def convergence(results: pd.DataFrame) -> list[str]:
     for _, job in jobs.iterrows():
         lines.append(
             f"| {int(job['trajectories'])} | {int(job['split'])} | "
-            f"{'yes' if job['converged'] else '**NOT CONVERGED**'} | "
+            f"{'yes' if job['converged'] else '**NOT CONVERGED**'}{warmup_note(job)} | "
             f"{job['max_rhat_reward']:.3f} | {job['min_ess_reward']:.0f} | "
             f"{int(job['num_draws'])} | {int(job['gradient_evaluations_sampling']):,} | "
             f"{job['fit_time_s']:.0f} |")

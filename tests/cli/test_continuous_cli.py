@@ -50,6 +50,9 @@ def test_control_run_writes_metrics(tmp_path, capsys, cartpole_file, method):
         assert metrics["converged"] is False and metrics["target_ess"] == 100
         assert metrics["num_draws"] >= 5 and metrics["gradient_evaluations_sampling"] > 0
         assert metrics["max_rhat_reward"] > 1 and metrics["min_ess_reward"] < 100
+        # a 3-second budget may end the warmup after its first chunk; nothing was resumed
+        assert 1 <= metrics["warmup_done"] <= metrics["num_warmup"] == 5
+        assert metrics["resumed_time_s"] == 0
         # the reward GP on Discrete actions: a 2-D slice of CartPole and its calibration
         figure = tmp_path / "slice.png"
         code = main(["reward", "slice", "--posterior", str(out / "posterior.nc"), "--dims",

@@ -66,12 +66,21 @@ def test_continuous_sampler_resume_gives_the_same_draws(tmp_path, cartpole):
     nuts = NUTSConfig(max_tree_depth=4)
     straight, _ = sample_continuous(short, 2, config, sampler, nuts)
     checkpoint = tmp_path / "c.npz"
-    sample_continuous(short, 2, config, dataclasses.replace(sampler, num_samples=10), nuts,
-                      checkpoint_path=checkpoint)
+    first, _ = sample_continuous(short, 2, config, dataclasses.replace(sampler, num_samples=10),
+                                 nuts, checkpoint_path=checkpoint)
     resumed, _ = sample_continuous(short, 2, config, sampler, nuts, checkpoint_path=checkpoint)
     np.testing.assert_array_equal(resumed.posterior["theta"].values,
                                   straight.posterior["theta"].values)
     assert resumed.posterior["reward"].shape == (2, 20, 200)
+    # the attrs say which of the sampler's seconds the first invocation spent
+    attrs = {name: data.posterior.attrs for name, data in
+             (("straight", straight), ("first", first), ("resumed", resumed))}
+    assert attrs["straight"]["resumed_time"] == 0 == attrs["first"]["resumed_time"]
+    # its warmup and draws, not its set-up (the MAP), which the resumed invocation repeats
+    assert (attrs["first"]["draw_time"] < attrs["resumed"]["resumed_time"]
+            < attrs["first"]["sampling_time"])
+    assert attrs["resumed"]["sampling_time"] > attrs["resumed"]["resumed_time"]
+    assert {a["warmup_done"] for a in attrs.values()} == {10}
 
 
 def tiny_problem():

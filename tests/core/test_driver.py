@@ -115,6 +115,12 @@ def test_an_interrupted_warmup_resumes_to_the_same_draws(tmp_path, monkeypatch):
     np.testing.assert_array_equal(resumed.parameters.step_size, straight.parameters.step_size)
     for name in ("position", "tree_depth", "lp"):
         np.testing.assert_array_equal(resumed.draws[name], straight.draws[name])
+    # the interrupted invocation's warmup seconds are counted, and said to be earlier ones
+    with np.load(checkpoint) as data:
+        assert int(data["warmup_done"]) == 200  # the sampling-phase checkpoint keeps it
+    assert straight.resumed_seconds == 0 and straight.warmup_done == 200
+    assert 0 < resumed.resumed_seconds < resumed.warmup_seconds
+    assert resumed.warmup_done == 200
 
 
 def test_resume_gives_the_same_draws(tmp_path):
@@ -128,6 +134,10 @@ def test_resume_gives_the_same_draws(tmp_path):
     np.testing.assert_array_equal(first.draws["position"], straight.draws["position"][:, :100])
     for name in ("position", "tree_depth", "lp"):
         np.testing.assert_array_equal(resumed.draws[name], straight.draws[name])
+    # resumed in its sampling phase: all of the first invocation's seconds were earlier ones
+    assert resumed.resumed_seconds == pytest.approx(first.warmup_seconds
+                                                    + first.sampling_seconds)
+    assert resumed.warmup_done == first.warmup_done == 200
 
 
 @pytest.mark.parametrize("change", [
@@ -272,6 +282,7 @@ def test_budget_ends_a_long_warmup_between_chunks(tuned):
     # the whole warmup sleeps 20 s (1,000 steps of 10 ms for each of 2 chains)
     assert time.perf_counter() - start < overhead + 5, overhead
     assert run.draws["position"].shape == (2, 10, 3)
+    assert run.warmup_done == 10
     if tuned:  # the parameters final() gives after the 10 iterations run
         np.testing.assert_array_equal(run.parameters, [10.0, 10.0])
 

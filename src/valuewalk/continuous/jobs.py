@@ -183,7 +183,10 @@ def run_job(config: JobConfig) -> dict:
                  "max_minutes": chains.max_minutes,
                  "leapfrog_per_draw": float(stats["n_steps"].mean()),
                  "divergences": int(stats["diverging"].sum()),
-                 "num_warmup": chains.num_warmup, "num_samples": chains.num_samples,
+                 "resumed_time_s": float(attrs.get("resumed_time", 0.0)),
+                 "num_warmup": chains.num_warmup,
+                 "warmup_done": int(attrs.get("warmup_done", chains.num_warmup)),
+                 "num_samples": chains.num_samples,
                  "num_chains": chains.num_chains, "max_tree_depth": config.nuts.max_tree_depth,
                  "successors": config.successors}
     else:
@@ -209,7 +212,10 @@ def run_job(config: JobConfig) -> dict:
             return np.asarray(jnp.argmax(probabilities(jnp.asarray(observations)), axis=-1))
 
         extra = {"final_loss": float(losses[-1]), "training_steps": training.num_steps}
-    fit_seconds = time.perf_counter() - start
+    # a resumed job's times add the sampler seconds (warmup and draws) of the invocations it
+    # resumed; their set-up is not added, as this invocation repeated it
+    resumed_seconds = extra.get("resumed_time_s", 0.0)
+    fit_seconds = time.perf_counter() - start + resumed_seconds
     returns = evaluate_policy(config.env_id, act, config.episodes, config.seed, config.progress)
     metrics = {
         "env_id": config.env_id, "method": config.method, "trajectories": config.trajectories,
@@ -218,7 +224,8 @@ def run_job(config: JobConfig) -> dict:
         "episodes": config.episodes,
         **(held_out_metrics(probabilities, test, seed=config.seed) if box is None else
            held_out_box_metrics(probabilities, test, seed=config.seed)),
-        "wall_time_s": float(time.perf_counter() - start), "fit_time_s": float(fit_seconds),
+        "wall_time_s": float(time.perf_counter() - start + resumed_seconds),
+        "fit_time_s": float(fit_seconds),
         "expert_train_return": float(train.returns.mean()),
         **extra,
     }

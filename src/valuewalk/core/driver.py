@@ -123,6 +123,10 @@ class ChainRun(NamedTuple):
         than computing it again).
     num_devices : the devices the chains were split over (:func:`valuewalk.core.devices.
         chain_devices`).
+    warmup_done : warmup iterations run, ``num_warmup`` unless the time budget ended the
+        warmup early.
+    resumed_seconds : the part of ``warmup_seconds + sampling_seconds`` spent by earlier
+        invocations, whose checkpoint this one resumed (0 for a run from the start).
     """
 
     draws: dict[str, np.ndarray]
@@ -132,6 +136,8 @@ class ChainRun(NamedTuple):
     convergence: Convergence | None = None
     monitored: np.ndarray | None = None
     num_devices: int = 1
+    warmup_done: int = 0
+    resumed_seconds: float = 0.0
 
 
 class Convergence(NamedTuple):
@@ -303,6 +309,9 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
                                 "parameter")
         warmup_seconds = float(resumed["warmup_seconds"])
         previous_seconds = float(resumed["sampling_seconds"])
+        # checkpoints written before warmup_done was recorded come from whole warmups
+        warmup_done = int(resumed.get("warmup_done", config.num_warmup))
+        resumed_seconds = warmup_seconds + previous_seconds
         done = int(resumed["num_done"])
         if config.target_ess is None:
             done = min(done, config.num_samples)
@@ -316,7 +325,8 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
                                 warmup_done=warmup_done, warmup_seconds=seconds,
                                 **_leaves("tuning", tuning_states))
 
-        states, parameters, warmup_seconds = _warmup(
+        resumed_seconds = 0.0 if resumed is None else float(resumed["warmup_seconds"])
+        states, parameters, warmup_seconds, warmup_done = _warmup(
             kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
             deadline, resumed, save_tuning, devices)
         previous_seconds, done, recorded, monitored = 0.0, 0, [], []
@@ -354,17 +364,18 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
             bar.update(size)
         if checkpoint_path is not None:
             _save(checkpoint_path, key, states, parameters, recorded, done, warmup_seconds,
-                  previous_seconds + time.perf_counter() - sample_start)
+                  previous_seconds + time.perf_counter() - sample_start, warmup_done)
     if bar is not None:
         bar.close()
     sampling_seconds = previous_seconds + time.perf_counter() - sample_start
     draws = _concatenate(recorded)
     if checkpoint_path is not None:
         _save(checkpoint_path, key, states, parameters, recorded, done, warmup_seconds,
-              sampling_seconds)
+              sampling_seconds, warmup_done)
     monitored = np.concatenate(monitored, axis=1)
     return ChainRun(draws, jax.tree.map(np.asarray, parameters), warmup_seconds,
-                    sampling_seconds, convergence_of(monitored, config), monitored, len(devices))
+                    sampling_seconds, convergence_of(monitored, config), monitored, len(devices),
+                    warmup_done, resumed_seconds)
 
 
 def _default_parameters(kernel: Kernel, initial_positions):
@@ -373,7 +384,8 @@ def _default_parameters(kernel: Kernel, initial_positions):
 
 def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
             deadline=math.inf, resumed=None, save_tuning=None, devices=None):
-    """(states, parameters, seconds) after ``config.num_warmup`` iterations per chain.
+    """(states, parameters, seconds, iterations run) after ``config.num_warmup`` iterations
+    per chain, or fewer where ``deadline`` ends the warmup.
 
     A :class:`~valuewalk.core.kernels.Tuning` warmup runs a chunk of iterations per compiled
     call (``config.chunk_size`` at most), calls ``save_tuning(tuning_states, iterations_done,
@@ -386,14 +398,16 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
     parameters = _default_parameters(kernel, initial_positions)
     start = time.perf_counter()
     if num_warmup == 0:
-        return init_chains(initial_positions), parameters, 0.0
+        return init_chains(initial_positions), parameters, 0.0, 0
     bar = progress_bar(num_warmup, "warmup", config.progress)
+    iterations_done = [num_warmup]  # chunks() lowers it where the budget ends the warmup
 
     def chunks(size, first=0):
         """Yield (first, size) of each chunk until the warmup or the budget ends."""
         seconds_per_step = None
         while first < num_warmup:
             if first and time.perf_counter() >= deadline:
+                iterations_done[0] = first
                 warnings.warn(f"the time budget ended the warmup after {first} of "
                               f"{num_warmup} iterations", ValueWalkWarning, stacklevel=3)
                 return
@@ -438,7 +452,8 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
         states = init_chains(jnp.asarray(np.asarray(positions)))
         if bar is not None:
             bar.close()
-        return states, parameters, previous_seconds + time.perf_counter() - start
+        return (states, parameters, previous_seconds + time.perf_counter() - start,
+                iterations_done[0])
     if kernel.warmup is not None:
         # no progress bar, no host callback in the compiled warmup
         tick = None if bar is None else (lambda: bar.update(1))
@@ -453,7 +468,7 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
                                                         parameters))
     if bar is not None:
         bar.close()
-    return states, parameters, time.perf_counter() - start
+    return states, parameters, time.perf_counter() - start, iterations_done[0]
 
 
 def _tuning_chunk(tuning, state, keys, indices, active):
@@ -476,10 +491,12 @@ def _leaves(prefix: str, tree) -> dict[str, np.ndarray]:
     return {f"{prefix}_{i}": np.asarray(leaf) for i, leaf in enumerate(jax.tree.leaves(tree))}
 
 
-def _save(path, key, states, parameters, recorded, done, warmup_seconds, sampling_seconds):
+def _save(path, key, states, parameters, recorded, done, warmup_seconds, sampling_seconds,
+          warmup_done):
     draws = _concatenate(recorded)
     save_checkpoint(
-        path, key, phase=np.array("sampling"), num_done=done, warmup_seconds=warmup_seconds,
+        path, key, phase=np.array("sampling"), num_done=done, warmup_done=warmup_done,
+        warmup_seconds=warmup_seconds,
         sampling_seconds=sampling_seconds, record_names=np.array(list(draws)),
         **_leaves("state", states), **_leaves("parameter", parameters),
         **{f"record_{name}": value for name, value in draws.items()},

@@ -38,11 +38,14 @@ def sample_stats_of(draws: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 
 def run_attrs(run) -> dict:
-    """``chain_devices`` (the devices the chains were split over) and ``converged``,
-    ``max_rhat``, ``min_ess`` of a driver run (1 / 0 for netCDF)."""
+    """``chain_devices`` (the devices the chains were split over), ``warmup_done`` (warmup
+    iterations run: fewer than asked where the time budget ended the warmup),
+    ``resumed_time`` (seconds of ``sampling_time`` spent by earlier, interrupted invocations)
+    and ``converged``, ``max_rhat``, ``min_ess`` of a driver run (1 / 0 for netCDF)."""
     if run is None:
         return {}
-    devices = {"chain_devices": int(run.num_devices)}
+    devices = {"chain_devices": int(run.num_devices), "warmup_done": int(run.warmup_done),
+               "resumed_time": float(run.resumed_seconds)}
     if run.convergence is None:
         return devices
     return {**devices, "converged": int(run.convergence.converged),
