@@ -33,7 +33,7 @@ SCRIPT = textwrap.dedent("""
     for chain_map in ("sequential", "vmap"):
         kernel = vw.build_kernel("nuts", logdensity)._replace(chain_map=chain_map)
         split = vw.run_chains(kernel, initial, config)
-        driver.chain_devices = lambda num_chains, chain_map: jax.local_devices()[:1]
+        driver.chain_devices = lambda *args: jax.local_devices()[:1]
         single = vw.run_chains(kernel, initial, config)
         driver.chain_devices = vw.chain_devices
         found[chain_map] = dict(
@@ -100,7 +100,12 @@ def test_chains_go_to_as_many_devices_as_divide_them(monkeypatch, num_chains, ex
     monkeypatch.setattr(jax, "local_devices", lambda: ["cpu:0", "cpu:1"])
     monkeypatch.delenv(devices.SPLIT_VMAPPED_VARIABLE, raising=False)
     assert devices.chain_devices(num_chains) == ["cpu:0", "cpu:1"][:expected]
-    # vmapped chains stay on one device unless asked
+    # vmapped chains stay on one device unless asked (by the caller or the variable)
     assert devices.chain_devices(num_chains, "vmap") == ["cpu:0"]
+    assert devices.chain_devices(num_chains, "vmap", split_vmapped=True) == \
+        ["cpu:0", "cpu:1"][:expected]
     monkeypatch.setenv(devices.SPLIT_VMAPPED_VARIABLE, "1")
     assert devices.chain_devices(num_chains, "vmap") == ["cpu:0", "cpu:1"][:expected]
+    monkeypatch.setenv(devices.SPLIT_VMAPPED_VARIABLE, "0")
+    assert devices.chain_devices(num_chains, "vmap", split_vmapped=True) == ["cpu:0"]
+    assert devices.chain_devices(num_chains) == ["cpu:0", "cpu:1"][:expected]  # sequential

@@ -11,10 +11,14 @@ the library never does.
 :func:`chain_devices` gives the devices a run's chains are split over: as many of the local
 devices as divide the number of chains evenly (4 chains on 2 devices: 2 each; 3 chains on 2: one
 device), for kernels that map their chains one after another (``Kernel.chain_map =
-"sequential"``, the refraction kernel); vmapped chains stay on the first device, where XLA
-already spreads a batched program's larger operations over the cores, and splitting them
-measured from a loss to a small gain (``benchmarks/RESULTS.md``, section "devices").
-``VALUEWALK_SPLIT_VMAPPED_CHAINS=1`` splits those too (the benchmark sets it).
+"sequential"``, the refraction kernel), and for vmapped chains where the caller asks
+(``split_vmapped``: continuous ValueWalk, whose network targets measured 1.18x on CartPole with
+1 trajectory, 1.58x with 3 and 2.02x on LunarLander with 1, in sampler seconds). Other vmapped
+chains (the tabular samplers') stay on the first device, where XLA already spreads a batched
+program's larger operations over the cores: split, the tabular paper variant ran at 0.81x
+(``benchmarks/RESULTS.md``, sections "devices" and "devices-larger").
+``VALUEWALK_SPLIT_VMAPPED_CHAINS=1`` splits every run's vmapped chains (the benchmark sets it),
+``=0`` none.
 
 Each chain's draws depend on its own keys only, so they are the same on any number of devices
 to rounding: the programs compile for the chains per device, their last bits can differ, and a
@@ -51,14 +55,18 @@ def set_host_device_count(count: int) -> bool:
     return True
 
 
-def chain_devices(num_chains: int, chain_map: str = "sequential") -> list:
+def chain_devices(num_chains: int, chain_map: str = "sequential",
+                  split_vmapped: bool = False) -> list:
     """The local devices ``num_chains`` chains are split over: the most that divide them evenly
-    (the first device alone where only one does), for chains mapped ``sequential``-ly; vmapped
-    ones get the first device alone unless ``VALUEWALK_SPLIT_VMAPPED_CHAINS=1``."""
+    (the first device alone where only one does), for chains mapped ``sequential``-ly, and for
+    vmapped ones where ``split_vmapped``; other vmapped chains get the first device alone.
+    ``VALUEWALK_SPLIT_VMAPPED_CHAINS`` set to ``1`` or ``0`` overrides ``split_vmapped``."""
     import jax
 
     devices = jax.local_devices()
-    if chain_map != "sequential" and os.environ.get(SPLIT_VMAPPED_VARIABLE) != "1":
+    split_vmapped = {"1": True, "0": False}.get(os.environ.get(SPLIT_VMAPPED_VARIABLE, ""),
+                                                split_vmapped)
+    if chain_map != "sequential" and not split_vmapped:
         return devices[:1]
     count = max(d for d in range(1, len(devices) + 1) if num_chains % d == 0)
     return devices[:count]

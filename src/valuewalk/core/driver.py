@@ -176,6 +176,7 @@ def run_chains(
     checkpoint_path: str | os.PathLike | None = None,
     fingerprint: str = "",
     monitor: Monitor | None = None,
+    split_vmapped_chains: bool = False,
 ) -> ChainRun:
     """Run ``config.num_chains`` chains of ``kernel`` from ``initial_positions [C, ...]``.
 
@@ -185,6 +186,8 @@ def run_chains(
     rewards of every draw; default: the positions); with ``config.target_ess`` set the run
     draws until they converge (see :class:`ChainConfig`). It must act on each draw alone: the
     driver applies it to each chunk of draws once, as the chunk comes, and joins the results.
+    ``split_vmapped_chains``: split vmapped chains over the local devices too (see
+    :func:`valuewalk.core.devices.chain_devices`; chains mapped one after another always are).
     """
     initial_positions = jnp.asarray(initial_positions)
     if initial_positions.shape[0] != config.num_chains:
@@ -193,9 +196,11 @@ def run_chains(
     key = checkpoint_key(kernel, config, initial_positions.shape, fingerprint)
     monitor = monitor or (lambda draws: draws["position"])
     if checkpoint_path is None:
-        return _run(kernel, initial_positions, config, None, key, monitor)
+        return _run(kernel, initial_positions, config, None, key, monitor,
+                    split_vmapped_chains)
     with held_lock(checkpoint_path):
-        return _run(kernel, initial_positions, config, checkpoint_path, key, monitor)
+        return _run(kernel, initial_positions, config, checkpoint_path, key, monitor,
+                    split_vmapped_chains)
 
 
 def convergence_of(values: np.ndarray, config: ChainConfig) -> Convergence:
@@ -264,11 +269,11 @@ def _chain_keys(base_key, first: int, count: int, num_chains: int):
 
 
 def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path, key,
-         monitor: Monitor) -> ChainRun:
+         monitor: Monitor, split_vmapped_chains: bool = False) -> ChainRun:
     num_chains = config.num_chains
     warmup_key, sampling_key = jax.random.split(jax.random.key(config.seed))
     init_keys = jax.random.split(jax.random.fold_in(warmup_key, 1), num_chains)
-    devices = chain_devices(num_chains, kernel.chain_map)
+    devices = chain_devices(num_chains, kernel.chain_map, split_vmapped_chains)
     init_chains_with_keys = _map_chains(kernel, kernel.init, devices=devices)
 
     def init_chains(positions):
