@@ -6,11 +6,11 @@ Each job runs twice, in a fresh process each time (the device count is fixed whe
 fixed budget. The table gives the whole process's wall seconds, the sampler's seconds (warmup
 and draws), min bulk ESS and max R-hat of the rewards, seconds per effective sample and the
 ratios of the one-device seconds to the two-device ones, of the whole process and of the
-sampler alone. Every job splits its chains over the
-two devices (``VALUEWALK_SPLIT_VMAPPED_CHAINS=1``; by default the chains of continuous
-ValueWalk and those mapped one after another are split, a rule these tables are the reason
-for). The draws of the two runs agree to
-rounding only (the module docstring of ``valuewalk.core.devices``), so their ESS differ a little.
+sampler alone. Every job splits its chains over the two devices
+(``VALUEWALK_SPLIT_VMAPPED_CHAINS=1``; by default the chains of continuous ValueWalk and those
+mapped one after another are split, a rule these tables are the reason for). The draws of the
+two runs agree to rounding only (the module docstring of ``valuewalk.core.devices``), so their
+ESS differ a little.
 
 Jobs: ``exact-144`` (tabular, the exact target by refraction, whose chains the driver maps one
 after another), ``paper-144`` (tabular, the paper's soft Jacobian-free variant, vmapped chains),
@@ -18,8 +18,7 @@ after another), ``paper-144`` (tabular, the paper's soft Jacobian-free variant, 
 MAMS, vmapped chains), ``lunarlander-1`` (LunarLander, 1 trajectory, NUTS, vmapped chains): split
 0 of the demonstrations of issue 10's grid, ``experiments/grid/ENV.npz``, generated first by
 ``valuewalk demos generate --env ENV --trajectories 1000 --seed 0`` where missing, with each
-environment's sampler of that grid. Both cores should be
-otherwise idle.
+environment's sampler of that grid. Both cores should be otherwise idle.
 
 Budgets (4 chains, warmup + draws): 300 + 300 for the tabular jobs, 100 + 100 for CartPole,
 50 + 50 for LunarLander (its NUTS steps are the costliest of the three environments').
@@ -172,9 +171,9 @@ def main(argv=None) -> int:
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, {_cpu_model()}, Python "
         f"{platform.python_version()}, jax {jax.__version__}. Date: {time.strftime('%Y-%m-%d')}. "
         f"Command: `python benchmarks/devices.py --jobs {args.jobs}{section_option}`. 4 "
-        "chains, a fixed "
-        "budget: short runs, so the R-hat and ESS columns say only that both runs are alike, "
-        "not that either has converged by the usual rule. Process seconds include start-up, "
+        "chains, a fixed budget: short runs, so the R-hat and ESS columns say only that both "
+        "runs are alike, not that either has converged by the usual rule. Process seconds "
+        "include start-up, "
         "the MAP and compilation. Every job splits its chains over both devices "
         "(`VALUEWALK_SPLIT_VMAPPED_CHAINS=1`); both cores otherwise idle.",
         "",

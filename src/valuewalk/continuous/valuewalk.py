@@ -414,7 +414,7 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
     run = run_chains(build_kernel(kernel_name, target.logdensity_fn, sampler), initial, chains,
                      checkpoint_path=checkpoint_path, fingerprint=fingerprint,
                      monitor=lambda draws: np.asarray(reward_fn(jnp.asarray(draws["position"]))),
-                     split_vmapped_chains=True)  # 1.18-2.02x on 2 cores (RESULTS, "devices")
+                     split_vmapped_chains=True)  # 1.18-2.02x on 2 cores (RESULTS.md)
     theta = run.draws["position"]
     posterior = inference_data(
         {"theta": theta, "reward": run.monitored}, {"theta": ["weight"], "reward": ["point"]},

@@ -405,14 +405,15 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
     if num_warmup == 0:
         return init_chains(initial_positions), parameters, 0.0, 0
     bar = progress_bar(num_warmup, "warmup", config.progress)
-    iterations_done = [num_warmup]  # chunks() lowers it where the budget ends the warmup
+    iterations_done = num_warmup  # chunks() lowers it where the budget ends the warmup
 
     def chunks(size, first=0):
         """Yield (first, size) of each chunk until the warmup or the budget ends."""
+        nonlocal iterations_done
         seconds_per_step = None
         while first < num_warmup:
             if first and time.perf_counter() >= deadline:
-                iterations_done[0] = first
+                iterations_done = first
                 warnings.warn(f"the time budget ended the warmup after {first} of "
                               f"{num_warmup} iterations", ValueWalkWarning, stacklevel=3)
                 return
@@ -458,7 +459,7 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
         if bar is not None:
             bar.close()
         return (states, parameters, previous_seconds + time.perf_counter() - start,
-                iterations_done[0])
+                iterations_done)
     if kernel.warmup is not None:
         # no progress bar, no host callback in the compiled warmup
         tick = None if bar is None else (lambda: bar.update(1))
@@ -473,7 +474,7 @@ def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chun
                                                         parameters))
     if bar is not None:
         bar.close()
-    return states, parameters, time.perf_counter() - start, iterations_done[0]
+    return states, parameters, time.perf_counter() - start, iterations_done
 
 
 def _tuning_chunk(tuning, state, keys, indices, active):
