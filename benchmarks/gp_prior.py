@@ -4,11 +4,15 @@ For each environment's 15-trajectory training set of split 0 (the first 15 episo
 ``demos generate --seed 0``) and its preset length-scale, this compares the FITC prior the
 model would use above ``EXACT_MAX_POINTS`` with the exact GP on the same points:
 
+* the independent blocks of the exact prior (points with a kernel below 1e-300 between them),
+  and its log density in blocks against the dense one;
 * KL(exact || FITC) per point (nats), from the dense exact covariance;
 * the mean prior correlation between consecutive steps of an episode, exact and FITC, and the
   share of consecutive pairs that keep less than half of their exact covariance;
-* the time of one log density and gradient (jit, one core), exact against FITC: the ratio is
-  the price of the exact prior.
+* the time of one log density and gradient (jit, one core): the exact prior dense and in
+  blocks, and FITC; and of the whole ValueWalk target (4 chains vmapped) with the exact prior
+  dense and in blocks (where it has more than one). The ratios are against the dense exact
+  prior.
 
 Usage: python benchmarks/gp_prior.py [--inducing 500] [--out benchmarks/RESULTS.md]
 """
@@ -27,25 +31,44 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import speed  # noqa: E402  (the machine line)
+from jax.flatten_util import ravel_pytree  # noqa: E402
 
 import valuewalk as vw  # noqa: E402
 from valuewalk.continuous import gp  # noqa: E402
 from valuewalk.continuous.experts import generate_demonstrations, transitions_of  # noqa: E402
-from valuewalk.continuous.valuewalk import PRESETS, gp_inputs  # noqa: E402
+from valuewalk.continuous.valuewalk import PRESETS, ContinuousTarget, gp_inputs  # noqa: E402
 from valuewalk.core.sections import write_section  # noqa: E402
 
 ENVIRONMENTS = (("CartPole-v1", 2), ("Acrobot-v1", 3), ("LunarLander-v3", 4))
 TRAJECTORIES = 15
 
 
-def time_gradient(prior, size: int, repeats: int = 20) -> float:
+def best_seconds(function, argument, rounds: int = 5, repeats: int = 10) -> float:
+    """Seconds of one call of a jitted ``function``: the best of ``rounds`` means over
+    ``repeats`` calls, after one call to compile."""
+    jax.block_until_ready(function(argument))
+    means = []
+    for _ in range(rounds):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            jax.block_until_ready(function(argument))
+        means.append((time.perf_counter() - start) / repeats)
+    return min(means)
+
+
+def time_gradient(prior, size: int) -> float:
     grad = jax.jit(jax.value_and_grad(lambda r: gp.gp_log_density(prior, r)))
-    rewards = jnp.asarray(np.random.default_rng(0).normal(size=size))
-    jax.block_until_ready(grad(rewards))
-    start = time.perf_counter()
-    for _ in range(repeats):
-        jax.block_until_ready(grad(rewards))
-    return (time.perf_counter() - start) / repeats
+    return best_seconds(grad, jnp.asarray(np.random.default_rng(0).normal(size=size)))
+
+
+def time_target_gradient(data, num_actions: int, model, prior, num_chains: int = 4) -> float:
+    """Seconds of one log density and gradient of the whole ValueWalk target with ``prior``,
+    ``num_chains`` chains vmapped, as the sampler calls it."""
+    target = ContinuousTarget(data, num_actions, model)
+    target.prior = prior  # the log density reads it when traced
+    flat, _ = ravel_pytree(target.init_params(jax.random.key(0)))
+    grad = jax.jit(jax.vmap(jax.value_and_grad(target.logdensity_fn)))
+    return best_seconds(grad, flat + 0.01 * jnp.arange(num_chains)[:, None])
 
 
 def compare(env_id: str, num_actions: int, num_inducing: int) -> dict:
@@ -53,53 +76,82 @@ def compare(env_id: str, num_actions: int, num_inducing: int) -> dict:
     model = PRESETS[env_id].model
     points = gp_inputs(data, num_actions)
     size = len(points)
-    exact = gp.gp_prior(points, model.lengthscale, model.gp_variance, model.gp_jitter,
-                        exact_max_points=size)
-    fitc = gp.gp_prior(points, model.lengthscale, model.gp_variance, model.gp_jitter,
-                       num_inducing, exact_max_points=0)
-    covariance = np.asarray(exact.factor) @ np.asarray(exact.factor).T
+    arguments = (model.lengthscale, model.gp_variance, model.gp_jitter)
+    blocks = gp.independent_blocks(points, model.lengthscale, max_pairs=size**2)
+    dense = gp.exact_prior(jnp.asarray(points), [np.arange(size)], *arguments)
+    blocked = gp.exact_prior(jnp.asarray(points), blocks, *arguments)
+    fitc = gp.gp_prior(points, *arguments, num_inducing, exact_max_points=0)
+    used = gp.gp_prior(points, *arguments, num_inducing)
+    covariance = np.asarray(dense.factors[0]) @ np.asarray(dense.factors[0]).T
     # KL(N(0, K) || N(0, F)) with F^-1 = D^-1 - P^T P (Woodbury, P the projection)
     projection, diagonal = np.asarray(fitc.projection), np.asarray(fitc.diagonal)
     trace = np.sum(np.diag(covariance) / diagonal) - np.sum((projection @ covariance)
                                                             * projection)
-    kl = 0.5 * (trace - size + fitc.log_det - exact.log_det)
+    kl = 0.5 * (trace - size + fitc.log_det - dense.log_det)
     low_rank = np.asarray(fitc.low_rank)
     same_episode = data.episode[1:] == data.episode[:-1]
     index = np.flatnonzero(same_episode)
     exact_consecutive = covariance[index, index + 1]
     fitc_consecutive = np.sum(low_rank[index] * low_rank[index + 1], axis=1)
     scale = model.gp_variance + model.gp_jitter
+    rewards = jnp.asarray(np.random.default_rng(1).normal(size=size))
+    dense_value = float(gp.gp_log_density(dense, rewards))
     return {"env": env_id, "points": size, "lengthscale": model.lengthscale,
-            "used": "exact" if size <= gp.EXACT_MAX_POINTS else f"FITC, {num_inducing}",
+            "used": ("FITC, " + str(num_inducing) if used.low_rank is not None else
+                     "exact" + (f", {len(blocks)} blocks" if len(used.factors) > 1 else "")),
+            "blocks": len(blocks), "largest_block": max(len(block) for block in blocks),
+            "block_share": sum(len(block)**2 for block in blocks) / size**2,
+            "blocks_error": abs(float(gp.gp_log_density(blocked, rewards)) - dense_value)
+            / abs(dense_value),
             "kl_per_point": kl / size,
             "exact_correlation": float(np.mean(exact_consecutive) / scale),
             "fitc_correlation": float(np.mean(fitc_consecutive) / scale),
             "kept_under_half": float(np.mean(fitc_consecutive < 0.5 * exact_consecutive)),
-            "exact_seconds": time_gradient(exact, size),
-            "fitc_seconds": time_gradient(fitc, size)}
+            "dense_seconds": time_gradient(dense, size),
+            "blocks_seconds": time_gradient(blocked, size),
+            "fitc_seconds": time_gradient(fitc, size),
+            **({} if used.low_rank is not None or len(blocks) == 1 else {
+                "target_dense_seconds": time_target_gradient(data, num_actions, model, dense),
+                "target_blocks_seconds": time_target_gradient(data, num_actions, model,
+                                                              blocked)})}
 
 
 def section(rows, args) -> str:
     lines = [
         f"Machine: {speed.machine()}. Command: `python benchmarks/gp_prior.py --inducing "
         f"{args.inducing}`. The {TRAJECTORIES}-trajectory training set of split 0 per "
-        f"environment, the preset length-scale, variance 1 and jitter 0.1; the exact prior "
-        f"is used up to {gp.EXACT_MAX_POINTS:,} points. Correlations are between the rewards of "
-        "consecutive steps of an episode (same action encoding as the model). Gradient: one "
-        "log density and gradient of the prior alone, jit, one core.",
+        f"environment, the preset length-scale, variance 1 and jitter 0.1. The exact prior "
+        f"is factorised in independent blocks (points whose kernel is below 1e-300 between "
+        f"them) and used while the blocks' sum of n_b^2 is at most {gp.EXACT_MAX_POINTS:,}^2; "
+        "'share of N^2' is that sum over N^2, and the error is |log density in blocks - "
+        "dense| / |dense| at one random reward vector. Correlations are between the rewards "
+        "of consecutive steps of an episode (same action encoding as the model). Gradient: "
+        "one log density and gradient of the prior alone, jit, one core; the ratios are "
+        "against the dense exact prior. Target: the whole ValueWalk log density and gradient "
+        "(Q-network, likelihood, prior), 4 chains vmapped as the sampler calls it, where the "
+        "exact prior has more than one block. Times: the best of 5 means over 10 calls.",
         "",
-        "| environment | points | length-scale | prior used | KL(exact ‖ FITC) per point | "
-        "consecutive correlation, exact | FITC | pairs keeping < half | gradient ms, exact | "
-        "FITC | exact / FITC |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| environment | points | length-scale | prior used | blocks (largest) | share of N^2 | "
+        "error, blocks vs dense | KL(exact ‖ FITC) per point | consecutive correlation, exact "
+        "| FITC | pairs keeping < half | gradient ms, exact dense | exact blocks | FITC | dense / "
+        "blocks | dense / FITC | target ms, dense | blocks | dense / blocks |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         lines.append(
             f"| {row['env']} | {row['points']:,} | {row['lengthscale']:g} | {row['used']} | "
+            f"{row['blocks']} ({row['largest_block']:,}) | {row['block_share']:.2f} | "
+            f"{row['blocks_error']:.1e} | "
             f"{row['kl_per_point']:.4f} | {row['exact_correlation']:.3f} | "
             f"{row['fitc_correlation']:.3f} | {row['kept_under_half']:.0%} | "
-            f"{1000 * row['exact_seconds']:.2f} | {1000 * row['fitc_seconds']:.2f} | "
-            f"{row['exact_seconds'] / row['fitc_seconds']:.1f} |")
+            f"{1000 * row['dense_seconds']:.2f} | {1000 * row['blocks_seconds']:.2f} | "
+            f"{1000 * row['fitc_seconds']:.2f} | "
+            f"{row['dense_seconds'] / row['blocks_seconds']:.1f} | "
+            f"{row['dense_seconds'] / row['fitc_seconds']:.1f} | "
+            + ("— | — | — |" if "target_dense_seconds" not in row else
+               f"{1000 * row['target_dense_seconds']:.1f} | "
+               f"{1000 * row['target_blocks_seconds']:.1f} | "
+               f"{row['target_dense_seconds'] / row['target_blocks_seconds']:.2f} |"))
     return "\n".join(lines)
 
 
