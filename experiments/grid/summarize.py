@@ -67,17 +67,24 @@ def warmup_note(job: pd.Series) -> str:
     return f" (warmup cut at {int(done)} of {int(job['num_warmup'])})"
 
 
+def chain_devices(job: pd.Series) -> int:
+    """The CPU devices the job's chains were split over (jobs from before ``chain_devices``
+    was recorded, 2026-12-18, ran every chain on one device)."""
+    devices = job.get("chain_devices")
+    return 1 if devices is None or pd.isna(devices) else int(devices)
+
+
 def convergence(results: pd.DataFrame) -> list[str]:
     jobs = results[results["method"] == "valuewalk"].sort_values(["split", "trajectories"])
     lines = ["| n | split | converged | max R-hat | min ESS | draws per chain | "
-             "gradients | fit s |", "|---|---|---|---|---|---|---|---|"]
+             "gradients | devices | fit s |", "|---|---|---|---|---|---|---|---|---|"]
     for _, job in jobs.iterrows():
         lines.append(
             f"| {int(job['trajectories'])} | {int(job['split'])} | "
             f"{'yes' if job['converged'] else '**NOT CONVERGED**'}{warmup_note(job)} | "
             f"{job['max_rhat_reward']:.3f} | {job['min_ess_reward']:.0f} | "
             f"{int(job['num_draws'])} | {int(job['gradient_evaluations_sampling']):,} | "
-            f"{job['fit_time_s']:.0f} |")
+            f"{chain_devices(job)} | {job['fit_time_s']:.0f} |")
     return lines
 
 

@@ -53,6 +53,7 @@ def test_control_run_writes_metrics(tmp_path, capsys, cartpole_file, method):
         # a 3-second budget may end the warmup after its first chunk; nothing was resumed
         assert 1 <= metrics["warmup_done"] <= metrics["num_warmup"] == 5
         assert metrics["resumed_time_s"] == 0
+        assert 1 <= metrics["chain_devices"] <= metrics["num_chains"]
         # the reward GP on Discrete actions: a 2-D slice of CartPole and its calibration
         figure = tmp_path / "slice.png"
         code = main(["reward", "slice", "--posterior", str(out / "posterior.nc"), "--dims",

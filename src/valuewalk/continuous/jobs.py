@@ -187,7 +187,9 @@ def run_job(config: JobConfig) -> dict:
                  "num_warmup": chains.num_warmup,
                  "warmup_done": int(attrs.get("warmup_done", chains.num_warmup)),
                  "num_samples": chains.num_samples,
-                 "num_chains": chains.num_chains, "max_tree_depth": config.nuts.max_tree_depth,
+                 "num_chains": chains.num_chains,
+                 "chain_devices": int(attrs.get("chain_devices", 1)),
+                 "max_tree_depth": config.nuts.max_tree_depth,
                  "successors": config.successors}
     else:
         import jax.numpy as jnp
