@@ -11,8 +11,8 @@ model would use above ``EXACT_MAX_POINTS`` with the exact GP on the same points:
   share of consecutive pairs that keep less than half of their exact covariance;
 * the time of one log density and gradient (jit, one core): the exact prior dense and in
   blocks, and FITC; and of the whole ValueWalk target (4 chains vmapped) with the exact prior
-  dense and in blocks (where it has more than one). The ratios are against the dense exact
-  prior.
+  dense, in blocks (where it has more than one) and without it. The ratios are against the
+  dense exact prior.
 
 Usage: python benchmarks/gp_prior.py [--inducing 500] [--out benchmarks/RESULTS.md]
 """
@@ -43,32 +43,44 @@ ENVIRONMENTS = (("CartPole-v1", 2), ("Acrobot-v1", 3), ("LunarLander-v3", 4))
 TRAJECTORIES = 15
 
 
-def best_seconds(function, argument, rounds: int = 5, repeats: int = 10) -> float:
-    """Seconds of one call of a jitted ``function``: the best of ``rounds`` means over
-    ``repeats`` calls, after one call to compile."""
-    jax.block_until_ready(function(argument))
-    means = []
+def best_seconds(functions: dict, argument, rounds: int = 5, repeats: int = 10) -> dict:
+    """Seconds of one call of each jitted function in ``functions``: the best of ``rounds``
+    means over ``repeats`` calls, after one call to compile. The functions take turns round by
+    round, so a slow spell of the machine falls on all of them."""
+    for function in functions.values():
+        jax.block_until_ready(function(argument))
+    best = {name: float("inf") for name in functions}
     for _ in range(rounds):
-        start = time.perf_counter()
-        for _ in range(repeats):
-            jax.block_until_ready(function(argument))
-        means.append((time.perf_counter() - start) / repeats)
-    return min(means)
+        for name, function in functions.items():
+            start = time.perf_counter()
+            for _ in range(repeats):
+                jax.block_until_ready(function(argument))
+            best[name] = min(best[name], (time.perf_counter() - start) / repeats)
+    return best
 
 
-def time_gradient(prior, size: int) -> float:
-    grad = jax.jit(jax.value_and_grad(lambda r: gp.gp_log_density(prior, r)))
-    return best_seconds(grad, jnp.asarray(np.random.default_rng(0).normal(size=size)))
+def time_gradients(priors: dict, size: int) -> dict:
+    """Seconds of one log density and gradient of each prior in ``priors`` alone."""
+    def gradient(prior):
+        return jax.jit(jax.value_and_grad(lambda r: gp.gp_log_density(prior, r)))
+
+    return best_seconds({name: gradient(prior) for name, prior in priors.items()},
+                        jnp.asarray(np.random.default_rng(0).normal(size=size)))
 
 
-def time_target_gradient(data, num_actions: int, model, prior, num_chains: int = 4) -> float:
-    """Seconds of one log density and gradient of the whole ValueWalk target with ``prior``,
-    ``num_chains`` chains vmapped, as the sampler calls it."""
-    target = ContinuousTarget(data, num_actions, model)
-    target.prior = prior  # the log density reads it when traced
-    flat, _ = ravel_pytree(target.init_params(jax.random.key(0)))
-    grad = jax.jit(jax.vmap(jax.value_and_grad(target.logdensity_fn)))
-    return best_seconds(grad, flat + 0.01 * jnp.arange(num_chains)[:, None])
+def time_target_gradients(data, num_actions: int, model, priors: dict,
+                          num_chains: int = 4) -> dict:
+    """Seconds of one log density and gradient of the whole ValueWalk target with each prior
+    in ``priors``, ``num_chains`` chains vmapped, as the sampler calls it."""
+    def gradient(prior):
+        target = ContinuousTarget(data, num_actions, model)
+        target.prior = prior  # the log density reads it when traced
+        return jax.jit(jax.vmap(jax.value_and_grad(target.logdensity_fn))), target
+
+    functions = {name: gradient(prior) for name, prior in priors.items()}
+    flat, _ = ravel_pytree(next(iter(functions.values()))[1].init_params(jax.random.key(0)))
+    return best_seconds({name: function for name, (function, _) in functions.items()},
+                        flat + 0.01 * jnp.arange(num_chains)[:, None], rounds=10)
 
 
 def compare(env_id: str, num_actions: int, num_inducing: int) -> dict:
@@ -107,13 +119,14 @@ def compare(env_id: str, num_actions: int, num_inducing: int) -> dict:
             "exact_correlation": float(np.mean(exact_consecutive) / scale),
             "fitc_correlation": float(np.mean(fitc_consecutive) / scale),
             "kept_under_half": float(np.mean(fitc_consecutive < 0.5 * exact_consecutive)),
-            "dense_seconds": time_gradient(dense, size),
-            "blocks_seconds": time_gradient(blocked, size),
-            "fitc_seconds": time_gradient(fitc, size),
+            **{f"{name}_seconds": seconds for name, seconds in time_gradients(
+                {"dense": dense, "blocks": blocked, "fitc": fitc}, size).items()},
             **({} if used.low_rank is not None or len(blocks) == 1 else {
-                "target_dense_seconds": time_target_gradient(data, num_actions, model, dense),
-                "target_blocks_seconds": time_target_gradient(data, num_actions, model,
-                                                              blocked)})}
+                f"target_{name}_seconds": seconds for name, seconds in time_target_gradients(
+                    data, num_actions, model,
+                    # no factors: a constant log density, so "no_prior" times the rest
+                    {"dense": dense, "blocks": blocked,
+                     "no_prior": gp.GaussianProcessPrior((), (), None, None, None, 0.0)}).items()})}
 
 
 def section(rows, args) -> str:
@@ -129,13 +142,15 @@ def section(rows, args) -> str:
         "one log density and gradient of the prior alone, jit, one core; the ratios are "
         "against the dense exact prior. Target: the whole ValueWalk log density and gradient "
         "(Q-network, likelihood, prior), 4 chains vmapped as the sampler calls it, where the "
-        "exact prior has more than one block. Times: the best of 5 means over 10 calls.",
+        "exact prior has more than one block, and without the prior (the Q-network and the "
+        "likelihood alone). Times: the best of 5 (prior) or 10 (target) means over 10 calls, the "
+        "variants of a row taking turns.",
         "",
         "| environment | points | length-scale | prior used | blocks (largest) | share of N^2 | "
         "error, blocks vs dense | KL(exact ‖ FITC) per point | consecutive correlation, exact "
         "| FITC | pairs keeping < half | gradient ms, exact dense | exact blocks | FITC | dense / "
-        "blocks | dense / FITC | target ms, dense | blocks | dense / blocks |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "blocks | dense / FITC | target ms, dense | blocks | dense / blocks | no prior |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         lines.append(
@@ -148,10 +163,11 @@ def section(rows, args) -> str:
             f"{1000 * row['fitc_seconds']:.2f} | "
             f"{row['dense_seconds'] / row['blocks_seconds']:.1f} | "
             f"{row['dense_seconds'] / row['fitc_seconds']:.1f} | "
-            + ("— | — | — |" if "target_dense_seconds" not in row else
+            + ("— | — | — | — |" if "target_dense_seconds" not in row else
                f"{1000 * row['target_dense_seconds']:.1f} | "
                f"{1000 * row['target_blocks_seconds']:.1f} | "
-               f"{row['target_dense_seconds'] / row['target_blocks_seconds']:.2f} |"))
+               f"{row['target_dense_seconds'] / row['target_blocks_seconds']:.2f} | "
+               f"{1000 * row['target_no_prior_seconds']:.1f} |"))
     return "\n".join(lines)
 
 

@@ -175,12 +175,12 @@ def gp_log_density(prior: GaussianProcessPrior, rewards: jax.Array) -> jax.Array
     size = rewards.shape[0]
     constant = -0.5 * (prior.log_det + size * math.log(2 * math.pi))
     if prior.low_rank is None:
-        padded = jnp.concatenate([rewards, jnp.zeros(1, rewards.dtype)])  # index N: padding
         quadratic = 0.0
         for factor, index in zip(prior.factors, prior.indices, strict=True):
             if index is None:
                 whitened = jsl.solve_triangular(factor, rewards, lower=True)
-            elif factor.ndim == 3:  # stacked small blocks
+            elif factor.ndim == 3:  # stacked small blocks; index N is the padding's zero
+                padded = jnp.concatenate([rewards, jnp.zeros(1, rewards.dtype)])
                 whitened = jax.vmap(lambda f, r: jsl.solve_triangular(f, r, lower=True))(
                     factor, padded[index])
             else:
