@@ -230,8 +230,9 @@ def main(argv=None) -> int:
     parser.add_argument("--rerun", action="store_true", help="rerun rows already recorded")
     parser.add_argument("--checkpoint-dir",
                         help="ValueWalk rows write their chains here after every chunk; a row "
-                        "run again (--rerun) resumes from its file, with --max-minutes afresh, "
-                        "so a row longer than a session runs in pieces")
+                        "run again (--rerun) resumes from its file with what its earlier "
+                        "pieces left of --max-minutes (the budget is the row's, over its "
+                        "pieces), so a row longer than a session runs in pieces")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--record", default=os.path.join(HERE, "scaling.json"))
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))

@@ -74,6 +74,13 @@ def chain_devices(job: pd.Series) -> int:
     return 1 if devices is None or pd.isna(devices) else int(devices)
 
 
+def pieces_note(job: pd.Series) -> str:
+    """" (in pieces)" where the job was resumed from its checkpoint (its fit seconds then add
+    the earlier invocations'), else ""."""
+    resumed = job.get("resumed_time_s")
+    return "" if resumed is None or pd.isna(resumed) or resumed <= 0 else " (in pieces)"
+
+
 def convergence(results: pd.DataFrame) -> list[str]:
     jobs = results[results["method"] == "valuewalk"].sort_values(["split", "trajectories"])
     lines = ["| n | split | converged | max R-hat | min ESS | draws per chain | "
@@ -84,7 +91,7 @@ def convergence(results: pd.DataFrame) -> list[str]:
             f"{'yes' if job['converged'] else '**NOT CONVERGED**'}{warmup_note(job)} | "
             f"{job['max_rhat_reward']:.3f} | {job['min_ess_reward']:.0f} | "
             f"{int(job['num_draws'])} | {int(job['gradient_evaluations_sampling']):,} | "
-            f"{chain_devices(job)} | {job['fit_time_s']:.0f} |")
+            f"{chain_devices(job)} | {job['fit_time_s']:.0f}{pieces_note(job)} |")
     return lines
 
 

@@ -88,12 +88,9 @@ def test_draws_do_not_depend_on_the_chunk_size():
     np.testing.assert_array_equal(first.draws["position"], second.draws["position"])
 
 
-def test_an_interrupted_warmup_resumes_to_the_same_draws(tmp_path, monkeypatch):
-    """Killed after its second checkpointed warmup chunk (the first, of 10 iterations, measures
-    the rate; the second has 100), a run resumes the window adaptation from there and ends with
-    the draws of a run that was not interrupted."""
-    straight = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50))
-    checkpoint = tmp_path / "ckpt.npz"
+def _interrupt_after_two_warmup_checkpoints(monkeypatch, checkpoint, chain_config):
+    """Run NUTS on the Gaussian into ``checkpoint`` and raise KeyboardInterrupt right after its
+    second warmup checkpoint; returns ``warmup_done`` of each checkpoint written."""
     saves = []
     save = driver.save_checkpoint
 
@@ -105,8 +102,18 @@ def test_an_interrupted_warmup_resumes_to_the_same_draws(tmp_path, monkeypatch):
 
     monkeypatch.setattr(driver, "save_checkpoint", save_then_stop)
     with pytest.raises(KeyboardInterrupt):
-        run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50), checkpoint_path=checkpoint)
+        run_chains(nuts(), np.zeros((2, 3)), chain_config, checkpoint_path=checkpoint)
     monkeypatch.setattr(driver, "save_checkpoint", save)
+    return saves
+
+
+def test_an_interrupted_warmup_resumes_to_the_same_draws(tmp_path, monkeypatch):
+    """Killed after its second checkpointed warmup chunk (the first, of 10 iterations, measures
+    the rate; the second has 100), a run resumes the window adaptation from there and ends with
+    the draws of a run that was not interrupted."""
+    straight = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50))
+    checkpoint = tmp_path / "ckpt.npz"
+    saves = _interrupt_after_two_warmup_checkpoints(monkeypatch, checkpoint, config(num_samples=50))
     assert saves == [10, 110]
     with np.load(checkpoint) as data:
         assert str(data["phase"]) == "warmup" and int(data["warmup_done"]) == 110
@@ -138,6 +145,57 @@ def test_resume_gives_the_same_draws(tmp_path):
     assert resumed.resumed_seconds == pytest.approx(first.warmup_seconds
                                                     + first.sampling_seconds)
     assert resumed.warmup_done == first.warmup_done == 200
+
+
+def _spend_checkpointed_seconds(checkpoint, field, seconds):
+    """Rewrite ``checkpoint`` as if the invocations before had spent ``seconds`` more in
+    ``field`` (``warmup_seconds`` or ``sampling_seconds``)."""
+    with np.load(checkpoint) as data:
+        arrays = {name: data[name] for name in data.files}
+    key = str(arrays.pop("checkpoint_key"))
+    arrays[field] = np.asarray(float(arrays[field]) + seconds)
+    driver.save_checkpoint(checkpoint, key, **arrays)
+
+
+def test_a_resumed_run_has_what_its_checkpoint_leaves_of_the_budget(tmp_path):
+    """The budget is the run's over its invocations. Resumed from a checkpoint that has spent an
+    hour, a run with a 30-second budget and a target it cannot reach draws nothing more; with
+    the hour not spent, the same resume draws on (the budget counted afresh would give 30 s
+    in both cases)."""
+    checkpoint = tmp_path / "ckpt.npz"
+    first = run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=50, num_samples=20),
+                       checkpoint_path=checkpoint)
+    spent = checkpoint.with_name("spent.npz")
+    spent.write_bytes(checkpoint.read_bytes())
+    _spend_checkpointed_seconds(spent, "sampling_seconds", 3600.0)
+    unreachable = config(num_warmup=50, num_samples=20, target_ess=1e9, max_minutes=0.5)
+    start = time.perf_counter()
+    resumed = run_chains(nuts(), np.zeros((2, 3)), unreachable, checkpoint_path=spent)
+    assert time.perf_counter() - start < 10
+    np.testing.assert_array_equal(resumed.draws["position"], first.draws["position"])
+    assert resumed.resumed_seconds > 3600
+    assert not resumed.convergence.converged
+    # a few seconds left of the budget: the resume draws on, and stops near it
+    left = config(num_warmup=50, num_samples=20, target_ess=1e9,
+                  max_minutes=(first.warmup_seconds + first.sampling_seconds + 3) / 60)
+    start = time.perf_counter()
+    more = run_chains(nuts(), np.zeros((2, 3)), left, checkpoint_path=checkpoint)
+    assert more.draws["position"].shape[1] > 20
+    assert time.perf_counter() - start < 10
+
+
+def test_a_resumed_warmup_past_its_budget_stops_where_it_was(tmp_path, monkeypatch):
+    """Interrupted in its warmup after 110 iterations, with the checkpoint saying the budget is
+    spent: the resumed warmup stops there (with the warning) and keeps its tuning."""
+    checkpoint = tmp_path / "ckpt.npz"
+    assert _interrupt_after_two_warmup_checkpoints(monkeypatch, checkpoint,
+                                                   config(num_samples=10)) == [10, 110]
+    _spend_checkpointed_seconds(checkpoint, "warmup_seconds", 3600.0)
+    with pytest.warns(ValueWalkWarning, match="after 110 of 200"):
+        resumed = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=10, max_minutes=1),
+                             checkpoint_path=checkpoint)
+    assert resumed.warmup_done == 110
+    assert resumed.draws["position"].shape[1] == 10  # one chunk of draws at least
 
 
 @pytest.mark.parametrize("change", [

@@ -70,9 +70,12 @@ class ChainConfig:
         ``target_ess`` and a maximum rank-normalised split R-hat of ``max_rhat``, or until
         ``max_minutes`` have passed.
     max_rhat : the R-hat bound of that rule.
-    max_minutes : wall-time budget of the run (warmup included, counted afresh by a resumed
-        run); at the budget the run stops with what it has (one chunk at least), even short of
-        ``num_samples``, and reports whether it converged. Once a chunk's time is known, the
+    max_minutes : wall-time budget of the run, warmup included, over all its invocations: a
+        resumed run has what its checkpoint leaves of it (the checkpointed seconds of the
+        earlier invocations; the chunk an interruption cut short is neither kept nor counted).
+        At the budget the run stops with what it has (one chunk at least, unless a resumed run
+        has its draws already), even short of ``num_samples``, and reports whether it
+        converged. Once a chunk's time is known, the
         next is cut to the draws that fit in what is left of the budget at that rate, so a
         run overshoots its budget by about one draw's time, not one chunk's. (With or without
         a budget, the first chunk of the warmup and of the draws is a tenth of a chunk, 10
@@ -93,8 +96,8 @@ class ChainConfig:
         "and their max R-hat is at most --max-rhat (default: a fixed number of draws)")
     max_rhat: float = option(1.01, "the R-hat bound of --target-ess")
     max_minutes: float | None = option(
-        None, "wall-time budget of the run in minutes; at the budget it stops with what it has "
-        "(default: none)")
+        None, "wall-time budget of the run in minutes, over all its invocations (a resumed run "
+        "has what is left); at the budget it stops with what it has (default: none)")
 
     def __post_init__(self) -> None:
         for name, label in (("num_chains", "chains"), ("num_samples", "samples"),
@@ -306,8 +309,10 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
 
     resumed = load_checkpoint(checkpoint_path, key)
     start = time.perf_counter()
-    # The budget counts from this invocation's start (a resumed run gets it afresh).
-    deadline = math.inf if config.max_minutes is None else start + 60 * config.max_minutes
+    # The budget is the run's, over all its invocations: a resumed run has what the earlier
+    # ones left of it (their checkpointed sampler seconds).
+    deadline = math.inf if config.max_minutes is None else (
+        start + 60 * config.max_minutes - _checkpointed_seconds(resumed))
     if resumed is not None and str(resumed.get("phase", "sampling")) == "sampling":
         states = _unflatten(jax.eval_shape(init_chains, initial_positions), resumed, "state")
         parameters = _unflatten(_default_parameters(kernel, initial_positions), resumed,
@@ -381,6 +386,15 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
     return ChainRun(draws, jax.tree.map(np.asarray, parameters), warmup_seconds,
                     sampling_seconds, convergence_of(monitored, config), monitored, len(devices),
                     warmup_done, resumed_seconds)
+
+
+def _checkpointed_seconds(resumed: dict | None) -> float:
+    """Sampler seconds (warmup and draws) that the invocations before this one spent, as
+    their last checkpoint recorded them (0 without a checkpoint)."""
+    if resumed is None:
+        return 0.0
+    sampling = resumed["sampling_seconds"] if "sampling_seconds" in resumed else 0.0
+    return float(resumed["warmup_seconds"]) + float(sampling)
 
 
 def _default_parameters(kernel: Kernel, initial_positions):
