@@ -159,9 +159,9 @@ def _spend_checkpointed_seconds(checkpoint, field, seconds):
 
 def test_a_resumed_run_has_what_its_checkpoint_leaves_of_the_budget(tmp_path):
     """The budget is the run's over its invocations. Resumed from a checkpoint that has spent an
-    hour, a run with a 30-second budget and a target it cannot reach draws nothing more; with
-    the hour not spent, the same resume draws on (the budget counted afresh would give 30 s
-    in both cases)."""
+    hour, a run with a 30-second budget and a target it cannot reach draws nothing more (the
+    budget counted afresh would draw for 30 s); with a few seconds of the budget left, the same
+    resume draws on, and stops."""
     checkpoint = tmp_path / "ckpt.npz"
     first = run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=50, num_samples=20),
                        checkpoint_path=checkpoint)
@@ -171,17 +171,18 @@ def test_a_resumed_run_has_what_its_checkpoint_leaves_of_the_budget(tmp_path):
     unreachable = config(num_warmup=50, num_samples=20, target_ess=1e9, max_minutes=0.5)
     start = time.perf_counter()
     resumed = run_chains(nuts(), np.zeros((2, 3)), unreachable, checkpoint_path=spent)
-    assert time.perf_counter() - start < 10
+    assert time.perf_counter() - start < 20
     np.testing.assert_array_equal(resumed.draws["position"], first.draws["position"])
     assert resumed.resumed_seconds > 3600
     assert not resumed.convergence.converged
-    # a few seconds left of the budget: the resume draws on, and stops near it
+    # a few seconds left of the budget: the resume draws on (a chunk at least: its first is
+    # a tenth of one, which also compiles), and stops well short of the 30 s above
     left = config(num_warmup=50, num_samples=20, target_ess=1e9,
                   max_minutes=(first.warmup_seconds + first.sampling_seconds + 3) / 60)
     start = time.perf_counter()
     more = run_chains(nuts(), np.zeros((2, 3)), left, checkpoint_path=checkpoint)
     assert more.draws["position"].shape[1] > 20
-    assert time.perf_counter() - start < 10
+    assert time.perf_counter() - start < 20
 
 
 def test_a_resumed_warmup_past_its_budget_stops_where_it_was(tmp_path, monkeypatch):

@@ -75,9 +75,9 @@ class ChainConfig:
         earlier invocations; the chunk an interruption cut short is neither kept nor counted).
         At the budget the run stops with what it has (one chunk at least, unless a resumed run
         has its draws already), even short of ``num_samples``, and reports whether it
-        converged. Once a chunk's time is known, the
-        next is cut to the draws that fit in what is left of the budget at that rate, so a
-        run overshoots its budget by about one draw's time, not one chunk's. (With or without
+        converged. Once a chunk's time is known, the next is cut to the draws that fit in what
+        is left of the budget at that rate, so a run overshoots its budget by about one draw's
+        time, not one chunk's. (With or without
         a budget, the first chunk of the warmup and of the draws is a tenth of a chunk, 10
         draws at least, to measure that rate, and later chunks are cut to about two minutes'
         work, so that progress and checkpoints keep coming on slow targets.) A warmup the
