@@ -309,10 +309,11 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
 
     resumed = load_checkpoint(checkpoint_path, key)
     start = time.perf_counter()
+    resumed_seconds = _checkpointed_seconds(resumed)
     # The budget is the run's, over all its invocations: a resumed run has what the earlier
-    # ones left of it (their checkpointed sampler seconds).
+    # ones left of it.
     deadline = math.inf if config.max_minutes is None else (
-        start + 60 * config.max_minutes - _checkpointed_seconds(resumed))
+        start + 60 * config.max_minutes - resumed_seconds)
     if resumed is not None and str(resumed.get("phase", "sampling")) == "sampling":
         states = _unflatten(jax.eval_shape(init_chains, initial_positions), resumed, "state")
         parameters = _unflatten(_default_parameters(kernel, initial_positions), resumed,
@@ -321,7 +322,6 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
         previous_seconds = float(resumed["sampling_seconds"])
         # checkpoints written before warmup_done was recorded come from whole warmups
         warmup_done = int(resumed.get("warmup_done", config.num_warmup))
-        resumed_seconds = warmup_seconds + previous_seconds
         done = int(resumed["num_done"])
         if config.target_ess is None:
             done = min(done, config.num_samples)
@@ -335,7 +335,6 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
                                 warmup_done=warmup_done, warmup_seconds=seconds,
                                 **_leaves("tuning", tuning_states))
 
-        resumed_seconds = 0.0 if resumed is None else float(resumed["warmup_seconds"])
         states, parameters, warmup_seconds, warmup_done = _warmup(
             kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
             deadline, resumed, save_tuning, devices)
