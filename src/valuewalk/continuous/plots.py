@@ -19,6 +19,34 @@ def _save_atomically(fig, path: str, dpi: int) -> None:
     os.replace(temporary, path)
 
 
+def unconverged_cells(table) -> set[tuple[str, str, int]]:
+    """The (env id, method, trajectories) cells of a ``results.csv`` table that hold at least
+    one job whose chains did not converge (rows without ``converged``, the baselines, count as
+    converged)."""
+    if "converged" not in table:
+        return set()
+    flagged = table[~table["converged"].fillna(True).astype(bool)]
+    return {(env_id, method, int(count)) for env_id, method, count in
+            zip(flagged["env_id"], flagged["method"], flagged["trajectories"])}
+
+
+def _mark_unconverged(ax, env_id: str, method: str, counts, values, color,
+                      unconverged: set) -> None:
+    """Draw hollow markers over the points whose cell holds an unconverged job."""
+    hollow = [(count, value) for count, value in zip(counts, values)
+              if (env_id, method, int(count)) in unconverged]
+    if hollow:
+        x, y = zip(*hollow)
+        ax.plot(x, y, "o", mfc="white", mec=color, mew=1.5)
+
+
+def _legend(ax, flags_unconverged: bool) -> None:
+    """The legend, with an entry for the hollow markers when the figure has any."""
+    if flags_unconverged:
+        ax.plot([], [], "o", mfc="white", mec="black", label="NOT CONVERGED (a job)")
+    ax.legend(fontsize=7)
+
+
 def control_figures(table, out_dir: str, random_returns: dict | None = None) -> list[str]:
     """The paper's Figures 2 and 3 from a sweep's ``results.csv`` table, one file per env.
 
@@ -26,17 +54,21 @@ def control_figures(table, out_dir: str, random_returns: dict | None = None) -> 
     splits), with the expert's (the training demonstrations' mean return) and, when
     ``random_returns`` (env id -> return) gives one, a random policy's return. Figure 3:
     held-out log-likelihood and predictive entropy with their 90% bootstrap intervals
-    (averaged over splits).
+    (averaged over splits). A hollow marker is a point averaged over a job whose chains did
+    not converge; the legend says so.
     """
     paths = []
+    unconverged = unconverged_cells(table)
     colors = {"valuewalk": "tab:blue", "avril": "tab:orange", "bc": "tab:green", "edm": "tab:red"}
     for env_id, env_rows in table.groupby("env_id"):
         grouped = env_rows.groupby(["method", "trajectories"])
+        flags_unconverged = any(cell[0] == env_id for cell in unconverged)
         fig, ax = plt.subplots(figsize=(5, 3.5))
         for method, rows in grouped["mean_return"].agg(["mean", "std"]).groupby(level=0):
             counts = rows.index.get_level_values(1).to_numpy()
             mean, spread = rows["mean"].to_numpy(), np.nan_to_num(rows["std"].to_numpy())
             ax.plot(counts, mean, "o-", color=colors.get(method), label=method)
+            _mark_unconverged(ax, env_id, method, counts, mean, colors.get(method), unconverged)
             ax.fill_between(counts, mean - spread, mean + spread, color=colors.get(method),
                             alpha=0.2)
         ax.axhline(float(env_rows["expert_train_return"].mean()), color="black", ls="--", lw=1,
@@ -46,7 +78,7 @@ def control_figures(table, out_dir: str, random_returns: dict | None = None) -> 
         ax.set_xlabel("number of expert trajectories")
         ax.set_ylabel("apprentice return")
         ax.set_title(env_id)
-        ax.legend(fontsize=7)
+        _legend(ax, flags_unconverged)
         fig.tight_layout()
         path = os.path.join(out_dir, f"{env_id}_returns.png")
         _save_atomically(fig, path, dpi=120)
@@ -60,11 +92,13 @@ def control_figures(table, out_dir: str, random_returns: dict | None = None) -> 
             for method, rows in means.groupby(level=0):
                 counts = rows.index.get_level_values(1).to_numpy()
                 ax.plot(counts, rows[metric], "o-", color=colors.get(method), label=method)
+                _mark_unconverged(ax, env_id, method, counts, rows[metric],
+                                  colors.get(method), unconverged)
                 ax.fill_between(counts, rows[f"{metric}_ci_low"], rows[f"{metric}_ci_high"],
                                 color=colors.get(method), alpha=0.2)
             ax.set_xlabel("number of expert trajectories")
             ax.set_ylabel(label)
-        axes[0].legend(fontsize=7)
+        _legend(axes[0], flags_unconverged)
         fig.suptitle(f"{env_id}: held-out metrics (90% bootstrap intervals)")
         fig.tight_layout()
         path = os.path.join(out_dir, f"{env_id}_held_out.png")
