@@ -20,6 +20,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 from summarize import COUNTS, ENVIRONMENTS, PAPER, cell, read_results  # noqa: E402
 
+from valuewalk.continuous.plots import unconverged_jobs  # noqa: E402
 from valuewalk.core.sections import write_section  # noqa: E402
 
 METHODS = ("valuewalk", "avril", "bc", "edm")
@@ -30,9 +31,7 @@ JOBS = len(ENVIRONMENTS) * len(COUNTS) * NUM_SPLITS * len(METHODS)
 def count_unconverged(jobs: pd.DataFrame) -> int:
     """How many of ``jobs`` stopped at their budget unconverged (rows without the column,
     the baselines, count as converged)."""
-    if "converged" not in jobs:
-        return 0
-    return int((~jobs["converged"].fillna(True).astype(bool)).sum())
+    return int(unconverged_jobs(jobs).sum())
 
 
 def table(results: pd.DataFrame, column: str, digits: int, paper: dict | None) -> list[str]:

@@ -19,13 +19,18 @@ def _save_atomically(fig, path: str, dpi: int) -> None:
     os.replace(temporary, path)
 
 
+def unconverged_jobs(table):
+    """Boolean mask (one per row) of a ``results.csv`` table's jobs whose chains did not
+    converge; rows without ``converged``, the baselines, count as converged."""
+    if "converged" not in table:
+        return np.zeros(len(table), dtype=bool)
+    return ~table["converged"].fillna(True).astype(bool).to_numpy()
+
+
 def unconverged_cells(table) -> set[tuple[str, str, int]]:
     """The (env id, method, trajectories) cells of a ``results.csv`` table that hold at least
-    one job whose chains did not converge (rows without ``converged``, the baselines, count as
-    converged)."""
-    if "converged" not in table:
-        return set()
-    flagged = table[~table["converged"].fillna(True).astype(bool)]
+    one job whose chains did not converge (``unconverged_jobs``)."""
+    flagged = table[unconverged_jobs(table)]
     return {(env_id, method, int(count)) for env_id, method, count in
             zip(flagged["env_id"], flagged["method"], flagged["trajectories"])}
 
