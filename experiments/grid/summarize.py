@@ -3,7 +3,8 @@
 Reads ``experiments/grid/<env>/results.csv`` (written by ``valuewalk control sweep``) and
 rewrites the section between the markers of ``experiments/grid/README.md``: per environment
 the return, held-out log-likelihood and entropy (5-split means ± sd, with the number of splits
-in), every ValueWalk job's convergence, the goals of the issue, and the compute spent.
+in), every ValueWalk job's convergence, the goals and speed targets of the issue, and the compute
+spent.
 
 Usage: python experiments/grid/summarize.py
 """
@@ -26,6 +27,9 @@ from valuewalk.core.sections import write_section  # noqa: E402
 METHODS = ("valuewalk", "avril", "bc", "edm")
 NUM_SPLITS = 5
 JOBS = len(ENVIRONMENTS) * len(COUNTS) * NUM_SPLITS * len(METHODS)
+# Issue 10's speed targets: fit seconds of one converged ValueWalk job, per trajectory count
+TARGET_SECONDS = {"Acrobot-v1": dict.fromkeys(COUNTS, 120), "CartPole-v1": {15: 600},
+                  "LunarLander-v3": {15: 2700}}
 
 
 def count_unconverged(jobs: pd.DataFrame) -> int:
@@ -132,6 +136,22 @@ def goals(env_id: str, results: pd.DataFrame) -> list[str]:
     return lines
 
 
+def speed_targets(env_id: str, results: pd.DataFrame) -> list[str]:
+    """Issue 10's speed targets for ``env_id``: per count with a target, how many ValueWalk
+    jobs converged within it, and the fastest converged job's fit seconds over the target."""
+    lines = ["| n | target | converged | fit s, converged jobs | met by | fastest converged / "
+             "target |", "|---|---|---|---|---|---|"]
+    for n, seconds in TARGET_SECONDS[env_id].items():
+        jobs = results[(results["method"] == "valuewalk") & (results["trajectories"] == n)]
+        converged = jobs[~unconverged_jobs(jobs)]
+        fit = converged["fit_time_s"]
+        span = f"{fit.min():.0f}–{fit.max():.0f}" if len(fit) else "—"
+        ratio = f"{fit.min() / seconds:.2f}x" if len(fit) else "none converged"
+        lines.append(f"| {n} | {seconds / 60:.0f} min | {len(converged)} of {len(jobs)} | {span} "
+                     f"| {int((fit <= seconds).sum())} of {len(jobs)} | {ratio} |")
+    return lines
+
+
 def section() -> str:
     lines = []
     total_seconds, finished = 0.0, 0
@@ -158,10 +178,14 @@ def section() -> str:
         lines += convergence(results)
         lines += ["", "Goals (5-split means):\n"]
         lines += goals(env_id, results)
+        lines += ["", "Speed target (issue 10: a converged job's fit seconds on a 2-core machine; "
+                      "jobs with 1 device above ran pinned to one core, two at a time):\n"]
+        lines += speed_targets(env_id, results)
         lines.append("")
-    lines.insert(0, f"{finished} of {JOBS} jobs finished; compute so far "
-                    f"{total_seconds / 3600:.1f} h (the jobs' wall time, one job at a time on "
-                    "a 2-core machine).\n")
+    lines.insert(0, f"{finished} of {JOBS} jobs finished; compute "
+                    f"{'so far ' if finished < JOBS else ''}{total_seconds / 3600:.1f} h (the sum "
+                    "of the jobs' wall times on a 2-core machine; until 2026-12-18 two jobs ran "
+                    "at a time, one per core).\n")
     return "\n".join(lines)
 
 
