@@ -35,19 +35,25 @@ import valuewalk as vw  # noqa: E402
 from valuewalk.continuous.data import Transitions, training_and_test  # noqa: E402
 from valuewalk.continuous.experts import generate_demonstrations, transitions_of  # noqa: E402
 from valuewalk.continuous.gp import gp_log_density, rbf_kernel  # noqa: E402
-from valuewalk.continuous.valuewalk import (  # noqa: E402
-    PRESETS,
-    ContinuousTarget,
-    gp_inputs,
-    rewards_at_pairs,
-    sample_continuous,
-)
+from valuewalk.continuous.presets import PRESETS  # noqa: E402
+from valuewalk.continuous.target import ContinuousTarget, gp_inputs  # noqa: E402
+from valuewalk.continuous.valuewalk import sample_continuous  # noqa: E402
 from valuewalk.core.diagnostics import min_bulk_ess  # noqa: E402
 from valuewalk.core.sections import write_section  # noqa: E402
 
 vw.enable_x64()
 PAPER_DRAWS = 2000 + 5000  # the paper's CartPole budget per chain
 CHAINS = 2
+
+
+def rewards_at_pairs(q_values_fn, params, data, discount):
+    """``[N]``: ``Q(s_n, a_n) - gamma (1 - terminated_n) max_a' Q(s'_n, a')``, Q evaluated at
+    the observations and at the next observations separately."""
+    q_now = q_values_fn(params, jnp.asarray(data.observations))
+    q_next = q_values_fn(params, jnp.asarray(data.next_observations))
+    taken = jnp.take_along_axis(q_now, jnp.asarray(data.actions)[:, None], axis=1)[:, 0]
+    continuation = discount * (1.0 - jnp.asarray(data.terminated, dtype=jnp.float64))
+    return taken - continuation * q_next.max(axis=1)
 
 
 def plain_logdensity(target: ContinuousTarget):

@@ -36,7 +36,8 @@ from jax.flatten_util import ravel_pytree  # noqa: E402
 import valuewalk as vw  # noqa: E402
 from valuewalk.continuous import gp  # noqa: E402
 from valuewalk.continuous.experts import generate_demonstrations, transitions_of  # noqa: E402
-from valuewalk.continuous.valuewalk import PRESETS, ContinuousTarget, gp_inputs  # noqa: E402
+from valuewalk.continuous.presets import PRESETS  # noqa: E402
+from valuewalk.continuous.target import ContinuousTarget, gp_inputs  # noqa: E402
 from valuewalk.core.sections import write_section  # noqa: E402
 
 ENVIRONMENTS = (("CartPole-v1", 2), ("Acrobot-v1", 3), ("LunarLander-v3", 4))

@@ -36,7 +36,8 @@ from speed import machine
 import valuewalk as vw
 from valuewalk.continuous.data import training_and_test
 from valuewalk.continuous.experts import generate_demonstrations, transitions_of
-from valuewalk.continuous.valuewalk import PRESETS, sample_continuous
+from valuewalk.continuous.presets import PRESETS
+from valuewalk.continuous.valuewalk import sample_continuous
 from valuewalk.core.diagnostics import rhat_and_ess
 from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.mclmc import MCLMCConfig

@@ -68,7 +68,7 @@ _API = {
     "load_transitions": "valuewalk.continuous.data",
     "save_transitions": "valuewalk.continuous.data",
     "generate_demonstrations": "valuewalk.continuous.experts",
-    "ContinuousConfig": "valuewalk.continuous.valuewalk",
+    "ContinuousConfig": "valuewalk.continuous.config",
     "sample_continuous": "valuewalk.continuous.valuewalk",
     "JobConfig": "valuewalk.continuous.jobs",
     "run_job": "valuewalk.continuous.jobs",

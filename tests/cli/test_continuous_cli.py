@@ -118,3 +118,44 @@ def test_control_run_on_unadjusted_mclmc(tmp_path, capsys, cartpole_file):
                  "--trajectories", "1", "--out", str(tmp_path / "bad"), *CONTROL_TINY])
     err = capsys.readouterr().err
     assert code == 2 and "energy variance" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("q_model", ["features", "last-layer"])
+def test_control_run_with_a_linear_q_model(tmp_path, capsys, cartpole_file, q_model):
+    """``--q-model``: the metrics and the posterior file say which model was fitted, and
+    ``last-layer``'s frozen network is stored with the posterior."""
+    import json
+
+    import arviz as az
+
+    out = tmp_path / q_model
+    code = main(["control", "run", "--method", "valuewalk", "--q-model", q_model,
+                 "--num-features", "8", "--demos", str(cartpole_file), "--trajectories", "1",
+                 "--out", str(out), *CONTROL_TINY])
+    assert code == 0, capsys.readouterr().err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["q_model"] == q_model
+    posterior = az.from_netcdf(out / "posterior.nc")
+    description = json.loads(posterior.posterior.attrs["q_model"])
+    assert description["name"] == q_model
+    assert ("frozen_layers" in posterior.constant_data) == (q_model == "last-layer")
+    # features: w [8, 2] and c [2]; last-layer: the output layer of the 8-unit preset network
+    assert posterior.posterior.sizes["weight"] == (18 if q_model == "features" else 9)
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--q-model", "spline"], "invalid choice: 'spline'"),
+    (["--q-model", "features", "--num-features", "0"], "--num-features must be a positive"),
+    (["--q-model", "features", "--num-features", "two"], "invalid int value: 'two'"),
+])
+def test_control_run_rejects_bad_q_model_options(tmp_path, capsys, cartpole_file, options,
+                                                 message):
+    arguments = ["control", "run", "--method", "valuewalk", *options, "--demos",
+                 str(cartpole_file), "--trajectories", "1", "--out", str(tmp_path / "bad"),
+                 *CONTROL_TINY]
+    try:
+        code = main(arguments)
+    except SystemExit as stop:  # argparse's own checks (choices, types)
+        code = stop.code
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1

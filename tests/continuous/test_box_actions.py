@@ -10,12 +10,12 @@ from scipy.special import erf, logsumexp
 from valuewalk.continuous import navigation
 from valuewalk.continuous.box_actions import (
     ActionBox,
-    ContinuousActionTarget,
     log_normaliser,
     normaliser_error,
 )
+from valuewalk.continuous.config import ContinuousConfig
 from valuewalk.continuous.data import Transitions
-from valuewalk.continuous.valuewalk import ContinuousConfig
+from valuewalk.continuous.target import ContinuousTarget
 from valuewalk.core.errors import InputError
 
 # Its module fixtures are computed once: all its tests run in one xdist worker (--dist
@@ -100,7 +100,7 @@ def _independent_log_density(target, flat, data, config, box):
 def test_log_density_matches_an_independent_computation(navigation_demos):
     config = ContinuousConfig(hidden_sizes=(5,), lengthscale=1.0, rationality=4.0)
     box = ActionBox((-1.0, -1.0), (1.0, 1.0), 32, 16)
-    target = ContinuousActionTarget(navigation_demos, box, config)
+    target = ContinuousTarget(navigation_demos, box, config)
     size = ravel_pytree(target.init_params(jax.random.key(0)))[0].size
     for seed in range(3):
         flat = np.random.default_rng(seed).normal(size=size)
@@ -114,7 +114,7 @@ def test_normaliser_error_shrinks_with_the_set(navigation_demos):
     errors = []
     for size in (8, 512):
         box = ActionBox((-1.0, -1.0), (1.0, 1.0), size, 8)
-        target = ContinuousActionTarget(navigation_demos, box, config)
+        target = ContinuousTarget(navigation_demos, box, config)
         errors.append(normaliser_error(target, target.map_fits(2, 0), reference_size=8192))
     assert errors[1]["mean_abs"] < errors[0]["mean_abs"] / 5
     assert errors[1]["reference_mean_abs"] < errors[1]["mean_abs"]
@@ -125,7 +125,7 @@ def test_box_apprentice_maximises_the_posterior_median(navigation_demos):
 
     config = ContinuousConfig(hidden_sizes=(6,), lengthscale=1.0)
     box = ActionBox((-1.0, -1.0), (1.0, 1.0), 16, 16)
-    target = ContinuousActionTarget(navigation_demos, box, config)
+    target = ContinuousTarget(navigation_demos, box, config)
     size = ravel_pytree(target.init_params(jax.random.key(0)))[0].size
     theta = np.random.default_rng(1).normal(size=(1, 9, size))
     dense = box.grid(7)

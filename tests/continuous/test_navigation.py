@@ -103,17 +103,18 @@ def test_importance_set_agrees_with_the_simulator_set_in_the_model():
     import jax.numpy as jnp
     from jax.flatten_util import ravel_pytree
 
-    from valuewalk.continuous.box_actions import ActionBox, ContinuousActionTarget
+    from valuewalk.continuous.box_actions import ActionBox
+    from valuewalk.continuous.config import ContinuousConfig
     from valuewalk.continuous.experts import generate_demonstrations, transitions_of
     from valuewalk.continuous.successors import successor_set
-    from valuewalk.continuous.valuewalk import ContinuousConfig
+    from valuewalk.continuous.target import ContinuousTarget
 
     data = transitions_of(generate_demonstrations(navigation.ENV_ID, 1, seed=0, progress=False))
     config = ContinuousConfig(hidden_sizes=(4,), lengthscale=1.0)
     box = ActionBox((-1.0, -1.0), (1.0, 1.0), 64, 64)
     sets = {kind: successor_set(kind, navigation.ENV_ID, data, None, 512, seed=1)
             for kind in ("simulator", "importance")}
-    targets = {kind: ContinuousActionTarget(data, box, config, s) for kind, s in sets.items()}
+    targets = {kind: ContinuousTarget(data, box, config, s) for kind, s in sets.items()}
     size = ravel_pytree(targets["simulator"].init_params(jax.random.key(0)))[0].size
     theta = jnp.asarray(np.random.default_rng(0).normal(size=size))
     rewards, errors = {}, {}

@@ -6,18 +6,17 @@ import numpy as np
 import pytest
 
 from valuewalk.cli import main
+from valuewalk.continuous.config import ContinuousConfig
 from valuewalk.continuous.data import (
     KEYS,
     Transitions,
-)
-from valuewalk.continuous.valuewalk import (
-    ContinuousConfig,
 )
 from valuewalk.core.errors import InputError
 
 
 def test_simulator_successors_reproduce_the_recorded_ones_and_cover_every_action(cartpole):
-    from valuewalk.continuous.valuewalk import ContinuousTarget, simulator_successor_set
+    from valuewalk.continuous.successors import simulator_successor_set
+    from valuewalk.continuous.target import ContinuousTarget
 
     data = Transitions(*(getattr(cartpole, key)[:60] for key in KEYS[:-1]),
                        cartpole.returns[:1])

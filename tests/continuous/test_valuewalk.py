@@ -8,19 +8,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from jax.flatten_util import ravel_pytree
 from problems import moments_gap, tiny_transitions
 from scipy.stats import multivariate_normal
 
+from valuewalk.continuous.config import ContinuousConfig
 from valuewalk.continuous.data import (
     Transitions,
 )
-from valuewalk.continuous.valuewalk import (
-    ContinuousConfig,
-    default_lengthscale,
-    q_network,
-    rewards_at_pairs,
-    sample_continuous,
-)
+from valuewalk.continuous.presets import default_lengthscale
+from valuewalk.continuous.q_models import mlp_q_model
+from valuewalk.continuous.target import ContinuousTarget
+from valuewalk.continuous.valuewalk import sample_continuous
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 
@@ -32,9 +31,10 @@ pytestmark = pytest.mark.xdist_group("test_valuewalk")
 def test_rewards_at_pairs_match_a_plain_loop(rng):
     data = tiny_transitions(rng)
     config = ContinuousConfig(hidden_sizes=(5,), discount=0.9)
-    init, q_values = q_network(config, 2, 3)
-    params = init(jax.random.key(3))
-    rewards = np.asarray(rewards_at_pairs(q_values, params, data, 0.9))
+    target = ContinuousTarget(data, 3, config)
+    params = target.init_params(jax.random.key(3))
+    q_values = target.q_values_fn
+    rewards = np.asarray(target.reward_fn(ravel_pytree(params)[0]))
     for n in range(len(data)):
         q_now = np.asarray(q_values(params, jnp.asarray(data.observations[n])))
         q_next = np.asarray(q_values(params, jnp.asarray(data.next_observations[n])))
@@ -44,9 +44,13 @@ def test_rewards_at_pairs_match_a_plain_loop(rng):
 
 def test_q_network_input_is_state_and_one_hot_action(rng):
     config = ContinuousConfig(hidden_sizes=(4,))
-    init, q_values = q_network(config, 2, 3)
-    params = init(jax.random.key(0))
+    model = mlp_q_model(config, 2, 3, np.zeros(2), np.ones(2))
+    params = model.init(jax.random.key(0))
     observation = jnp.asarray(rng.normal(size=2))
+
+    def q_values(params, observation):
+        return model.on_set(params, observation, jnp.eye(3))
+
     for action in range(3):
         inputs = jnp.concatenate([observation, jnp.eye(3)[action]])
         hidden = jnp.tanh(inputs @ params[0][0] + params[0][1])
@@ -175,7 +179,7 @@ def test_sampler_agrees_with_independent_metropolis(tiny_posterior, rationality,
 def test_fused_target_equals_the_density_written_separately():
     """The library's fused density (Q once per distinct state, split first layer) equals the
     NumPy/SciPy density of the independent reference at random weights, to round-off."""
-    from valuewalk.continuous.valuewalk import ContinuousTarget, distinct_states
+    from valuewalk.continuous.target import distinct_states
 
     data, config = tiny_problem()
     states, next_index = distinct_states(data)

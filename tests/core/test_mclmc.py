@@ -78,7 +78,8 @@ def test_continuous_valuewalk_runs_on_mclmc():
 
     from problems import tiny_transitions
 
-    from valuewalk.continuous.valuewalk import ContinuousConfig, sample_continuous
+    from valuewalk.continuous.config import ContinuousConfig
+    from valuewalk.continuous.valuewalk import sample_continuous
 
     data = tiny_transitions(np.random.default_rng(0))
     config = dataclasses.replace(ContinuousConfig(hidden_sizes=(3,)), map_steps=50)

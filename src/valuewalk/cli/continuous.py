@@ -156,7 +156,7 @@ def _add_sampler_options(parser) -> None:
 
 
 def _job_config(args, **per_job) -> JobConfig:
-    from valuewalk.continuous.valuewalk import preset_chains
+    from valuewalk.continuous.presets import preset_chains
 
     env_id, seed = option_value(JobConfig, args, "env_id"), option_value(JobConfig, args, "seed")
     progress = option_value(JobConfig, args, "progress")

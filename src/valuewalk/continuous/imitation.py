@@ -11,7 +11,7 @@
   successor pair and enters the TD term with ``Q(s', a') = 0``; a transition whose episode was
   truncated after it has no next action and is left out of the TD term (not of the likelihood).
 
-* **EDM** (energy-based distribution matching, Jarrett, Hüyük & van der Schaar 2020): one
+* **EDM** (energy-based distribution matching, Jarrett, Bica & van der Schaar, NeurIPS 2020): one
   network ``f: s -> logits [A]`` is both the policy ``softmax f(s)`` and, through
   ``log rho(s) = logsumexp_a f(s)[a] - log Z``, an energy-based model of the expert's state
   occupancy. The loss is BC's cross-entropy plus ``occupancy_weight`` times the occupancy

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from valuewalk.continuous.q_models import Q_MODELS
+from valuewalk.continuous.successors import SUCCESSOR_SETS
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.mams import MAMSConfig
@@ -25,7 +27,6 @@ from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.options import option
 
 CONTROL_METHODS = ("valuewalk", "avril", "bc", "edm")
-SUCCESSOR_SETS = ("empirical", "simulator", "importance")
 BOX_APPRENTICE_GRID = 21  # grid points per action dimension of the Box apprentice (dense_set)
 APPRENTICES = ("median", "mean", "quantile")
 
@@ -41,7 +42,7 @@ class JobConfig:
     episodes : evaluation episodes of the apprentice (paper: 300).
     seed : of the sampler / training and of the evaluation episodes.
     chains : ValueWalk's chains and budget; None takes the environment's preset (the paper's
-        budgets, :func:`valuewalk.continuous.valuewalk.preset_chains`) with ``seed``.
+        budgets, :func:`valuewalk.continuous.presets.preset_chains`) with ``seed``.
     sampler : ValueWalk's sampler, ``nuts``, ``mams`` (BlackJAX's adjusted MCLMC) or ``mclmc``
         (unadjusted MCLMC: biased; its bias is measured in ``benchmarks/RESULTS.md``, section
         "mclmc bias", on CartPole with 1 trajectory only).
@@ -51,7 +52,11 @@ class JobConfig:
         ``simulator`` (every demonstrated state with every action, stepped in the simulator) or
         ``importance`` (the same points, successors from a proposal with weights p / q; needs
         the environment's transition density); see :mod:`valuewalk.continuous.successors`.
-    num_successors : successors per point of the simulator and importance sets.
+    num_successors : successors per point of the simulator and importance sets (None: 1 for
+        the simulator, 16 for importance sampling).
+    q_model, num_features : ValueWalk's Q-model (:mod:`valuewalk.continuous.q_models`) and the
+        number of random Fourier features of ``features``; the rest of the model is the
+        environment's preset.
     training_steps : Adam steps of BC / AVRIL / EDM (None: their defaults).
     progress : show progress bars.
     """
@@ -81,8 +86,15 @@ class JobConfig:
         "empirical", "the one recorded successor of each pair (the strictly batch setting), "
         "or every demonstrated state with every action and successors from the simulator "
         "(CartPole, Acrobot, SafeNavigation), or importance-weighted successors from a "
-        "proposal (SafeNavigation, whose density is known)", choices=SUCCESSOR_SETS)
-    num_successors: int = option(1, "successors per point of the simulator and importance sets")
+        "proposal (SafeNavigation, whose density is known), self-normalised or with the "
+        "paper's unnormalised weights", choices=SUCCESSOR_SETS)
+    num_successors: int | None = option(
+        None, "successors per point of the simulator and importance sets (default: 1 for the "
+        "simulator, 16 for importance sampling)")
+    q_model: str = option("mlp", "ValueWalk's Q-model: the paper's network over all weights, "
+                          "linear in random Fourier features of the state, or the output "
+                          "layer of a frozen MAP network", choices=Q_MODELS)
+    num_features: int = option(64, "random Fourier features of --q-model features")
     training_steps: int | None = option(None, "Adam steps of BC / AVRIL / EDM (default: 10000)")
     progress: bool = option(True, "hide progress bars", flag="--no-progress")
 
@@ -98,8 +110,15 @@ class JobConfig:
                              f"got {self.apprentice!r}")
         if self.episodes < 1:
             raise InputError(f"--episodes must be at least 1, got {self.episodes}")
-        if self.num_successors < 1:
+        if self.num_successors is not None and self.num_successors < 1:
             raise InputError(f"--num-successors must be at least 1, got {self.num_successors}")
+        if self.q_model not in Q_MODELS:
+            raise InputError(f"unknown Q-model {self.q_model!r}; choose one of "
+                             f"{', '.join(Q_MODELS)}")
+        if (isinstance(self.num_features, bool) or not isinstance(self.num_features, int)
+                or self.num_features < 1):
+            raise InputError(f"--num-features must be a positive integer, got "
+                             f"{self.num_features!r}")
 
 
 def run_job(config: JobConfig) -> dict:
@@ -143,17 +162,20 @@ def run_job(config: JobConfig) -> dict:
     extra = {}
     if config.method == "valuewalk":
         from valuewalk.continuous.apprentice import box_greedy_action_fn, box_log_likelihood_fn
+        from valuewalk.continuous.presets import preset_chains, preset_for
         from valuewalk.continuous.successors import successor_set
-        from valuewalk.continuous.valuewalk import preset_chains, preset_for, sample_continuous
+        from valuewalk.continuous.valuewalk import sample_continuous
         from valuewalk.core.results import save_posterior
 
         preset = preset_for(config.env_id, train)
+        model = dataclasses.replace(preset.model, q_model=config.q_model,
+                                    num_features=config.num_features)
         chains = config.chains or preset_chains(config.env_id, seed=config.seed,
                                                 progress=config.progress)
         successors = successor_set(config.successors, config.env_id, train, num_actions,
                                    config.num_successors, config.seed)
         posterior, run = sample_continuous(
-            train, num_actions if box is None else box, preset.model, chains,
+            train, num_actions if box is None else box, model, chains,
             {"mams": config.mams, "mclmc": config.mclmc}.get(config.sampler, config.nuts),
             checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
             extra_attrs={"env_id": config.env_id, "trajectories": config.trajectories,
@@ -162,7 +184,7 @@ def run_job(config: JobConfig) -> dict:
         if box is None:
             posterior_q = posterior_q_fn(run.target.q_values_fn, run.target.unravel, run.theta)
             act = greedy_action_fn(posterior_q, config.apprentice)
-            probabilities = predictive_probabilities_fn(posterior_q, preset.model.rationality)
+            probabilities = predictive_probabilities_fn(posterior_q, model.rationality)
         else:
             act = box_greedy_action_fn(run.target, run.theta,
                                        box.dense_set(BOX_APPRENTICE_GRID), config.apprentice)
@@ -190,7 +212,10 @@ def run_job(config: JobConfig) -> dict:
                  "num_chains": chains.num_chains,
                  "chain_devices": int(attrs.get("chain_devices", 1)),
                  "max_tree_depth": config.nuts.max_tree_depth,
-                 "successors": config.successors}
+                 "successors": config.successors,
+                 "q_model": config.q_model,
+                 **({"num_features": config.num_features} if config.q_model == "features"
+                    else {})}
     else:
         import jax.numpy as jnp
 

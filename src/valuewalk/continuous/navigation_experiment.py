@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from valuewalk.continuous.q_models import Q_MODELS
+from valuewalk.continuous.successors import SUCCESSOR_SETS
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.mams import MAMSConfig
@@ -58,6 +60,7 @@ class NavigationConfig:
     seed : demonstrations, sampler and evaluation.
     rationality, hidden_sizes, lengthscale : the model (alpha, the Q-network, the GP prior's
         length-scale over state ⊕ action).
+    q_model, num_features : the Q-model (:mod:`valuewalk.continuous.q_models`).
     normaliser_size, value_size : the fixed action sets (:class:`ActionBox`).
     successors, num_successors : the successor set (``empirical``, ``simulator``,
         ``importance``) and its size per evaluation point.
@@ -76,9 +79,14 @@ class NavigationConfig:
     lengthscale: float = option(1.0, "length-scale of the GP prior over state + action")
     normaliser_size: int = option(256, "actions in the fixed set of the Boltzmann normaliser")
     value_size: int = option(64, "first actions of that set over which V = max Q is taken")
-    successors: str = option("empirical", "successor set",
-                             choices=("empirical", "simulator", "importance"))
-    num_successors: int = option(4, "successors per evaluation point (simulator, importance)")
+    q_model: str = option("mlp", "Q-model: the paper's network over all weights, linear in "
+                          "random Fourier features of (state, action), or the output layer of "
+                          "a frozen MAP network", choices=Q_MODELS)
+    num_features: int = option(64, "random Fourier features of --q-model features")
+    successors: str = option("empirical", "successor set", choices=SUCCESSOR_SETS)
+    num_successors: int | None = option(
+        None, "successors per evaluation point (default: 1 for the simulator, 16 for "
+        "importance sampling)")
     episodes: int = option(100, "evaluation episodes of each apprentice")
     risk_quantile: float = option(0.1, "quantile of the reward for the risk-averse apprentice")
     grid_spacing: float = option(0.5, "cell side of the discretised apprentice")
@@ -99,14 +107,20 @@ class NavigationConfig:
             raise InputError(f"--risk-quantile must lie in (0, 1), got {self.risk_quantile}")
         if not 0 < self.grid_spacing <= 5:
             raise InputError(f"--grid-spacing must lie in (0, 5], got {self.grid_spacing}")
-        if self.num_successors < 1:
+        if self.num_successors is not None and self.num_successors < 1:
             raise InputError(f"--num-successors must be at least 1, got {self.num_successors}")
         from valuewalk.continuous.box_actions import ActionBox
-        from valuewalk.continuous.valuewalk import ContinuousConfig
 
         ActionBox((-1.0, -1.0), (1.0, 1.0), self.normaliser_size, self.value_size)  # validates
-        ContinuousConfig(hidden_sizes=self.hidden_sizes, rationality=self.rationality,
-                         lengthscale=self.lengthscale)  # validates
+        self.model()  # validates
+
+    def model(self):
+        """The :class:`~valuewalk.continuous.config.ContinuousConfig` of this experiment."""
+        from valuewalk.continuous.config import ContinuousConfig
+
+        return ContinuousConfig(hidden_sizes=self.hidden_sizes, rationality=self.rationality,
+                                lengthscale=self.lengthscale, q_model=self.q_model,
+                                num_features=self.num_features)
 
 
 @dataclass(frozen=True)
@@ -182,7 +196,7 @@ def run_navigation(config: NavigationConfig) -> dict:
     from valuewalk.continuous.plots import navigation_figure
     from valuewalk.continuous.reward_gp import fit_reward_gp, held_out_calibration
     from valuewalk.continuous.successors import successor_set, weight_effective_size
-    from valuewalk.continuous.valuewalk import ContinuousConfig, sample_continuous
+    from valuewalk.continuous.valuewalk import sample_continuous
     from valuewalk.core.results import save_posterior
 
     if config.out_dir is None:
@@ -198,8 +212,7 @@ def run_navigation(config: NavigationConfig) -> dict:
     test = demos.select_episodes(np.arange(config.trajectories, demos.num_episodes))
     box = ActionBox((-1.0, -1.0), (1.0, 1.0), config.normaliser_size, config.value_size,
                     seed=config.seed)
-    model = ContinuousConfig(hidden_sizes=config.hidden_sizes, rationality=config.rationality,
-                             lengthscale=config.lengthscale)
+    model = config.model()
     successors = successor_set(config.successors, env_id, train, None, config.num_successors,
                                config.seed)
     chains = dataclasses.replace(config.chains, seed=config.seed, progress=config.progress)

@@ -5,7 +5,9 @@ gradients per step, a Metropolis-Hastings accept at the end of each trajectory) 
 number of integration steps per proposal, ``ceil(2 avg U(0, 1))`` clipped to
 ``[1, max_integration_steps]``, ``avg = L / step_size``. The warmup is
 ``blackjax.adjusted_mclmc_find_L_and_step_size`` (step size by dual averaging towards
-``target_acceptance_rate``, a diagonal preconditioner, ``L`` from the chain's autocorrelation).
+``target_acceptance_rate``, a diagonal preconditioner). ``L`` is not tuned from the chain's
+autocorrelation: with ``frac_tune3=0`` (as here) the installed tuner skips that stage and
+leaves ``L`` at ``target_num_integration_steps`` times the tuned step size.
 
 The tuner starts from a step size of ``0.01 sqrt(D)`` instead of BlackJAX's ``0.2 sqrt(D)``:
 its first pass holds ``L`` at ``target_num_integration_steps`` times the initial step while the

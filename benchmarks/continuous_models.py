@@ -1,0 +1,174 @@
+"""The Q-models of continuous ValueWalk side by side (issue 40): one table per environment.
+
+Each row is one ``control run`` job (``valuewalk.continuous.jobs.run_job``): ValueWalk with the
+row's Q-model on the first N trajectories of split 0 of the grid's demonstrations
+(``demos generate --trajectories 1000 --seed 0``, the last 100 held out), 4 chains of NUTS
+drawn until max rank-normalised split R-hat <= 1.01 and min bulk ESS >= 400 on the rewards at
+the evaluation points, within ``--max-minutes`` (warmup included); then the apprentice (the
+posterior-median Q) over 300 episodes and the held-out log-likelihood. A row stopped by the
+budget is NOT CONVERGED.
+
+The ``mlp`` rows (the paper's network) are not rerun here: they are read from the grid's
+committed ``experiments/grid/ENV/results.csv`` (the same demonstrations, split and evaluation;
+MAMS on CartPole and Acrobot, NUTS on LunarLander; their rule was R-hat <= 1.05 and ESS >= 100
+within 45 minutes, looser than these rows'), and labelled so.
+
+Rows are kept in ``benchmarks/continuous_models.json`` (by name) and skipped on the next run,
+so the table is built in pieces; the section "continuous models" of RESULTS.md is rewritten
+after every row. Job directories go to ``--work`` (not committed).
+
+Usage: python benchmarks/continuous_models.py [--envs CartPole-v1,Acrobot-v1,LunarLander-v3]
+       [--models features,last-layer] [--counts 1,3,7,15] [--max-minutes 20] [--rerun]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import pandas as pd
+from records import load_records, record_row
+from speed import machine
+
+import valuewalk as vw
+from valuewalk.core.driver import ChainConfig
+from valuewalk.core.sections import write_section
+
+vw.enable_x64()
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+RECORDS = os.path.join(HERE, "continuous_models.json")
+GRID = {"CartPole-v1": "cartpole", "Acrobot-v1": "acrobot", "LunarLander-v3": "lunarlander"}
+WARMUP, MIN_SAMPLES = 500, 500
+
+
+def demonstrations(env_id: str, work: str) -> str:
+    """The grid's demonstrations file for ``env_id`` (generated once into ``work``)."""
+    from valuewalk.continuous.data import save_transitions
+    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+
+    path = os.path.join(work, f"{env_id}.npz")
+    if not os.path.exists(path):
+        episodes = generate_demonstrations(env_id, 1000, 0, None, progress=False)
+        save_transitions(path, transitions_of(episodes))
+    return path
+
+
+def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float) -> dict:
+    from valuewalk.continuous.jobs import JobConfig, run_job
+
+    chains = ChainConfig(num_chains=4, num_warmup=WARMUP, num_samples=MIN_SAMPLES, seed=0,
+                         progress=False, target_ess=400.0, max_rhat=1.01,
+                         max_minutes=max_minutes)
+    out = os.path.join(work, f"{env_id}_{model}_n{count}_split0")
+    start = time.perf_counter()
+    metrics = run_job(JobConfig(env_id=env_id, method="valuewalk",
+                                demos_path=demonstrations(env_id, work), trajectories=count,
+                                split=0, out_dir=out, episodes=300, seed=0, chains=chains,
+                                q_model=model, progress=False))
+    return {"name": f"{env_id}:{model}:{count}", "env_id": env_id, "q_model": model,
+            "trajectories": count, "converged": metrics["converged"],
+            "max_rhat": metrics["max_rhat_reward"], "min_ess": metrics["min_ess_reward"],
+            "fit_s": metrics["fit_time_s"], "wall_s": time.perf_counter() - start,
+            "draws_per_chain": metrics["num_draws"],
+            "gradient_evaluations": metrics["gradient_evaluations_sampling"],
+            "leapfrog_per_draw": metrics["leapfrog_per_draw"],
+            "divergences": metrics["divergences"],
+            "test_log_likelihood": metrics["test_log_likelihood"],
+            "mean_return": metrics["mean_return"], "std_return": metrics["std_return"],
+            "rule": "R-hat <= 1.01, ESS >= 400", "budget_minutes": max_minutes,
+            "machine": machine()}
+
+
+def grid_rows(env_id: str, counts: list[int]) -> list[dict]:
+    """The ``mlp`` rows of split 0 from the grid's committed results."""
+    path = os.path.join(ROOT, "experiments", "grid", GRID[env_id], "results.csv")
+    if not os.path.exists(path):
+        return []
+    table = pd.read_csv(path)
+    table = table[(table.method == "valuewalk") & (table.split == 0)
+                  & table.trajectories.isin(counts)]
+    return [{"env_id": env_id, "q_model": f"mlp (grid, {row.sampler})",
+             "trajectories": int(row.trajectories), "converged": bool(row.converged),
+             "max_rhat": row.max_rhat_reward, "min_ess": row.min_ess_reward,
+             "fit_s": row.fit_time_s, "draws_per_chain": int(row.num_draws),
+             "gradient_evaluations": int(row.gradient_evaluations_sampling),
+             "leapfrog_per_draw": row.leapfrog_per_draw,
+             "test_log_likelihood": row.test_log_likelihood, "mean_return": row.mean_return,
+             "std_return": row.std_return, "rule": "R-hat <= 1.05, ESS >= 100, 45 min"}
+            for row in table.itertuples()]
+
+
+def table_text(records: dict, envs: list[str], counts: list[int]) -> str:
+    lines = []
+    for env_id in envs:
+        rows = [r for r in records.values() if r["env_id"] == env_id] + grid_rows(env_id,
+                                                                                 counts)
+        if not rows:
+            continue
+        rows.sort(key=lambda r: (r["trajectories"], r["q_model"]))
+        lines += [f"### {env_id}", "",
+                  "| n | Q-model | converged | fit s | max R-hat | min ESS | draws a chain | "
+                  "gradient evaluations | leapfrog a draw | held-out log-lik | return (sd) | "
+                  "rule |", "|" + "---|" * 12]
+        for r in rows:
+            status = "yes" if r["converged"] else "**NOT CONVERGED**"
+            lines.append(
+                f"| {r['trajectories']} | {r['q_model']} | {status} | {r['fit_s']:,.0f} | "
+                f"{r['max_rhat']:.3f} | {r['min_ess']:,.0f} | {r['draws_per_chain']:,} | "
+                f"{r['gradient_evaluations']:,} | {r['leapfrog_per_draw']:.1f} | "
+                f"{r['test_log_likelihood']:.4f} | {r['mean_return']:.1f} "
+                f"({r['std_return']:.1f}) | {r['rule']} |")
+        lines.append("")
+    machines = sorted({r["machine"] for r in records.values()})
+    return "\n".join([
+        "Issue 40's model table (`python benchmarks/continuous_models.py`): ValueWalk per "
+        "Q-model on split 0 of the grid's demonstrations, 4 chains of NUTS, warmup "
+        f"{WARMUP}, then at least {MIN_SAMPLES} draws a chain and on until max R-hat <= 1.01 "
+        "and min bulk ESS >= 400 on the rewards at the evaluation points, within the row's "
+        "budget; return of the posterior-median apprentice over 300 episodes; held-out "
+        "log-likelihood per pair on the 100 test trajectories. `fit s` is the whole fit "
+        "(MAP, Laplace factor, compilation, warmup, draws). The `mlp (grid, ...)` rows are "
+        "the grid's jobs of split 0 (`experiments/grid`), at the grid's looser rule; their "
+        "posteriors are not kept, so the posterior comparison of issue 40's item 4 is not "
+        "in this table yet.", "", *lines,
+        f"Machine: {'; '.join(machines) or 'none recorded'}."])
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--envs", default="CartPole-v1,Acrobot-v1,LunarLander-v3")
+    parser.add_argument("--models", default="features,last-layer")
+    parser.add_argument("--counts", default="1,3,7,15")
+    parser.add_argument("--max-minutes", type=float, default=20.0)
+    parser.add_argument("--work", default=os.path.join(ROOT, "out", "continuous_models"))
+    parser.add_argument("--rerun", action="store_true", help="rerun rows already recorded")
+    parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
+    args = parser.parse_args(argv)
+    envs, models = args.envs.split(","), args.models.split(",")
+    counts = [int(c) for c in args.counts.split(",")]
+    os.makedirs(args.work, exist_ok=True)
+    records = load_records(RECORDS, "name")
+    for env_id in envs:
+        for count in counts:
+            for model in models:
+                name = f"{env_id}:{model}:{count}"
+                if name in records and not args.rerun:
+                    continue
+                print(f"running {name}", flush=True)
+                row = run_row(env_id, model, count, args.work, args.max_minutes)
+                print({k: v for k, v in row.items() if k != "machine"}, flush=True)
+                records = record_row(RECORDS, "name", row)
+                write_section(args.out, "continuous models",
+                              table_text(records, list(GRID), [1, 3, 7, 10, 15]))
+    text = table_text(records, list(GRID), [1, 3, 7, 10, 15])
+    print(text)
+    write_section(args.out, "continuous models", text)
+
+
+if __name__ == "__main__":
+    main()

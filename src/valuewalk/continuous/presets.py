@@ -1,0 +1,68 @@
+"""Per-environment settings of continuous ValueWalk: the model and the chain budget.
+
+Sources: the paper's appendix gives GP length-scales 0.2 for CartPole and Acrobot and 0.03 for
+LunarLander, and the chain budgets 2,000 + 5,000 draws (LunarLander 4,000 + 10,000); the
+authors' code (``experiments/birl/06b3_vw_acrobot.py``) uses 0.5 for Acrobot, and so does the
+Acrobot preset here. The network sizes are the authors' code's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from valuewalk.continuous.config import ContinuousConfig
+from valuewalk.continuous.data import Transitions
+from valuewalk.core.driver import ChainConfig
+
+
+@dataclass(frozen=True)
+class EnvironmentPreset:
+    """The model and the paper's chain budget for one environment."""
+
+    model: ContinuousConfig
+    num_warmup: int
+    num_samples: int
+    source: str = ""
+
+
+PRESETS = {
+    "CartPole-v1": EnvironmentPreset(
+        ContinuousConfig(hidden_sizes=(8,), lengthscale=0.2), 2000, 5000,
+        "length-scale 0.2: the paper's appendix and the authors' code"),
+    "Acrobot-v1": EnvironmentPreset(
+        ContinuousConfig(hidden_sizes=(16,), lengthscale=0.5), 2000, 5000,
+        "length-scale 0.5: the authors' code (the paper's appendix says 0.2)"),
+    "LunarLander-v3": EnvironmentPreset(
+        ContinuousConfig(hidden_sizes=(24, 24), lengthscale=0.03), 4000, 10000,
+        "length-scale 0.03: the paper's appendix and the authors' code"),
+}
+
+
+def default_lengthscale(data: Transitions) -> float:
+    """For environments without a preset: the median norm of one-step state changes.
+
+    The paper set its length-scales from the spread of one-step feature changes; on our CartPole
+    demonstrations this rule gives the same order as the paper's 0.2 (a test checks it).
+    """
+    steps = np.linalg.norm(data.next_observations - data.observations, axis=1)
+    return float(np.median(steps[steps > 0])) if np.any(steps > 0) else 1.0
+
+
+def preset_for(env_id: str, data: Transitions | None = None) -> EnvironmentPreset:
+    """The preset of ``env_id``; for another environment a 16-unit network and the
+    length-scale of :func:`default_lengthscale` on ``data``."""
+    if env_id in PRESETS:
+        return PRESETS[env_id]
+    lengthscale = default_lengthscale(data) if data is not None else 1.0
+    return EnvironmentPreset(ContinuousConfig(hidden_sizes=(16,), lengthscale=lengthscale),
+                             2000, 5000, "no preset: median one-step change of the state")
+
+
+def preset_chains(env_id: str, seed: int = 0, num_chains: int = 4,
+                  progress: bool = True) -> ChainConfig:
+    """The paper's chain budget for ``env_id`` (2000 + 5000 draws; LunarLander 4000 + 10000)."""
+    preset = preset_for(env_id)
+    return ChainConfig(num_chains=num_chains, num_warmup=preset.num_warmup,
+                       num_samples=preset.num_samples, seed=seed, progress=progress)

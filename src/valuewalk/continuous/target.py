@@ -1,0 +1,305 @@
+"""The continuous ValueWalk target (paper Algorithm 2): one log density built from parts.
+
+* **The Q-model** (:mod:`valuewalk.continuous.q_models`): ``Q_theta(s, a)`` from the state
+  standardised by the demonstrations' mean and sd (saved with the posterior: on raw inputs,
+  state dimensions of very different spread need first-layer weights on very different scales,
+  which NUTS's step size cannot serve at once; ``benchmarks/continuous_speed.py``) and an
+  action input (one-hot, or a Box action scaled to ``[-1, 1]^k``).
+* **The action space**: Discrete, or an :class:`~valuewalk.continuous.box_actions.ActionBox`.
+  It gives the Boltzmann normaliser (``logsumexp_a alpha Q(s, a)``, or its estimate on the
+  box's fixed action set), ``V(s') = max_a Q(s', a)`` (over the actions, or the first
+  ``value_size`` actions of the set) and the GP's inputs (``state ⊕ one_hot(action)`` or
+  ``state ⊕ action``, raw units, as in the paper, so that length-scales mean what the paper's
+  do).
+* **The successors**: by default the one recorded successor of each demonstration pair (the
+  strictly batch setting), ``R_n = Q(s_n, a_n) - gamma (1 - terminated_n) V(s'_n)`` (a
+  truncated transition bootstraps like any other); or a
+  :class:`~valuewalk.continuous.successors.SuccessorSet`, which replaces both the evaluation
+  points of the GP prior and the successors, ``R_m = Q(s_m, a_m) - gamma mean_k w_mk c_mk
+  V(s'_mk)``. The likelihood always runs over the demonstration pairs.
+* **The prior**: a Gaussian process on the rewards at the evaluation points
+  (:mod:`valuewalk.continuous.gp`), plus a weak ``N(0, weight_prior_std^2)`` on every sampled
+  parameter. A prior on rewards alone is improper in theta: permuting hidden units, flipping
+  the signs of a tanh unit's weights, or moving weight along a direction that leaves every Q at
+  the data unchanged keeps the density constant over unbounded sets. The Gaussian on theta
+  makes the posterior proper. The default std is 1: fitted networks on standardised inputs have
+  weights of order 1, so std 1 still leaves Q free at the data.
+
+Likelihood: ``sum_n alpha Q(s_n, a_n) - log Z(s_n)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax.flatten_util import ravel_pytree
+
+from valuewalk.continuous.box_actions import ActionBox, log_normaliser
+from valuewalk.continuous.config import ContinuousConfig
+from valuewalk.continuous.data import Transitions
+from valuewalk.continuous.gp import gp_log_density, gp_prior
+from valuewalk.continuous.q_models import (
+    QModel,
+    features_q_model,
+    last_layer_q_model,
+    mlp_q_model,
+)
+from valuewalk.continuous.successors import SuccessorSet
+
+
+def distinct_states(data: Transitions) -> tuple[np.ndarray, np.ndarray]:
+    """``(states [K, d], next_index [N])`` with ``states[:N]`` the observations and
+    ``states[next_index[n]]`` equal to ``next_observations[n]``.
+
+    Within an episode the next observation is the following observation, so Q is evaluated
+    at about N + episodes states instead of 2N.
+    """
+    size = len(data)
+    follows = np.zeros(size, bool)
+    follows[:-1] = np.all(data.next_observations[:-1] == data.observations[1:], axis=1)
+    extra = np.flatnonzero(~follows)
+    next_index = np.arange(1, size + 1)
+    next_index[extra] = size + np.arange(extra.size)
+    return np.concatenate([data.observations, data.next_observations[extra]]), next_index
+
+
+def gp_inputs(data: Transitions, num_actions: int) -> np.ndarray:
+    """``[N, d + A]``: state ⊕ one-hot action of every pair (the GP's input space)."""
+    return np.concatenate([data.observations, np.eye(num_actions)[data.actions]], axis=1)
+
+
+def standardisation(data: Transitions, config: ContinuousConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``(shift [d], scale [d])`` of the Q-model's input: the demonstrations' mean and sd
+    (a constant dimension keeps scale 1), or 0 and 1 without ``standardize_inputs``."""
+    if not config.standardize_inputs:
+        return np.zeros(data.observation_dim), np.ones(data.observation_dim)
+    scale = data.observations.std(axis=0)
+    return data.observations.mean(axis=0), np.where(scale > 1e-8, scale, 1.0)
+
+
+def fit_map(logdensity_fn, init_params, num_chains: int, seed: int, steps: int) -> np.ndarray:
+    """``[C, P]`` independent MAP fits by Adam (1e-2, ``steps`` steps) from ``init_params`` of
+    different keys."""
+    optimizer = optax.adam(1e-2)
+    loss = lambda flat: -logdensity_fn(flat)  # noqa: E731
+
+    def fit(key):
+        flat, _ = ravel_pytree(init_params(key))
+
+        def step(carry, _):
+            flat, state = carry
+            grad = jax.grad(loss)(flat)
+            updates, state = optimizer.update(grad, state, flat)
+            return (optax.apply_updates(flat, updates), state), None
+
+        (flat, _), _ = jax.lax.scan(step, (flat, optimizer.init(flat)), None, length=steps)
+        return flat
+
+    keys = jax.random.split(jax.random.key(seed + 1), num_chains)
+    return np.asarray(jax.jit(jax.vmap(fit))(keys))
+
+
+class ActionEncoding:
+    """What the target needs of the action space.
+
+    ``inputs(actions)``: the Q-model's action inputs of ``actions [..]`` (Discrete) or
+    ``[.., k]`` (Box); ``set_inputs [J, e]``: the actions Q is evaluated on for the normaliser
+    (all A actions, or the box's fixed set), of which the first ``value_size`` give ``V``.
+    """
+
+    def __init__(self, action_space, data: Transitions):
+        self.box = action_space if isinstance(action_space, ActionBox) else None
+        if self.box is None:
+            self.num_actions = int(action_space)
+            data.check_actions(self.num_actions)
+            self.dimension = self.num_actions
+            self.set_inputs = np.eye(self.num_actions)
+            self.value_size = self.num_actions
+            self.action_set = None
+        else:
+            box = self.box
+            data.check_action_box(np.asarray(box.low), np.asarray(box.high))
+            self.num_actions = None
+            self.dimension = box.dimension
+            self.centre = (np.asarray(box.low) + np.asarray(box.high)) / 2
+            self.half_width = (np.asarray(box.high) - np.asarray(box.low)) / 2
+            self.action_set = box.action_set()  # [J, k], raw units
+            self.set_inputs = (self.action_set - self.centre) / self.half_width
+            self.value_size = box.value_size
+
+    def inputs(self, actions):
+        if self.box is None:
+            return jnp.eye(self.num_actions)[actions]
+        return (actions - jnp.asarray(self.centre)) / jnp.asarray(self.half_width)
+
+    def gp_inputs(self, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        encoded = np.eye(self.num_actions)[actions] if self.box is None else actions
+        return np.concatenate([observations, encoded], axis=1)
+
+    def log_normaliser(self, alpha: float, on_set: jax.Array) -> jax.Array:
+        if self.box is None:
+            return jax.scipy.special.logsumexp(alpha * on_set, axis=-1)
+        return log_normaliser(alpha, on_set, self.box.log_volume)
+
+    def description(self) -> dict:
+        if self.box is None:
+            return {"discrete": self.num_actions}
+        return {"low": list(self.box.low), "high": list(self.box.high)}
+
+
+def build_q_model(data: Transitions, action_space, config: ContinuousConfig,
+                  successors: SuccessorSet | None = None) -> QModel:
+    """The Q-model ``config.q_model`` for these demonstrations (``last-layer`` fits one MAP
+    network of the ``mlp`` target first, from ``feature_seed``)."""
+    actions = ActionEncoding(action_space, data)
+    shift, scale = standardisation(data, config)
+    dimension = data.observation_dim
+    if config.q_model == "mlp":
+        return mlp_q_model(config, dimension, actions.dimension, shift, scale)
+    if config.q_model == "features":
+        return features_q_model(config, dimension, actions.dimension, shift, scale,
+                                discrete=actions.box is None)
+    network = ContinuousTarget(data, action_space, dataclasses.replace(config, q_model="mlp"),
+                               successors)
+    flat = network.map_fits(1, config.feature_seed)[0]
+    layers = network.unravel(jnp.asarray(flat))[:-1]
+    return last_layer_q_model(config, dimension, actions.dimension, shift, scale,
+                              [(np.asarray(w), np.asarray(b)) for w, b in layers])
+
+
+class ContinuousTarget:
+    """Log density over the flat parameters of the Q-model, and the maps a results writer
+    needs (pure functions).
+
+    Attributes
+    ----------
+    logdensity_fn : ``flat [P] -> scalar``, the sum of ``log_density_terms``.
+    log_density_terms : ``flat [P] -> {"boltzmann", "gp", "weight_prior"}``, the likelihood,
+        the GP prior on the rewards and the prior on the parameters.
+    reward_fn : ``flat [P] -> [M]`` rewards at the evaluation points.
+    q_model : the :class:`~valuewalk.continuous.q_models.QModel`; ``unravel`` its
+        ``flat -> params``; ``init_params`` its ``init``.
+    evaluation_inputs : ``[M, d + e]`` the GP's inputs at the evaluation points.
+    q_values_fn : Discrete actions: ``(params, observations [..., d]) -> [..., A]``.
+    q_pairs, q_on_set, action_set : Box actions: ``(params, observations [..., d], actions
+        [..., k]) -> [...]``, ``(params, observations [..., d], actions [J, k]) -> [..., J]``
+        (raw units), and the normaliser's fixed set ``[J, k]``.
+
+    ``q_model`` may be given (a model already built, e.g. rebuilt from a posterior file);
+    otherwise it is built from ``config`` (:func:`build_q_model`).
+    """
+
+    def __init__(self, data: Transitions, action_space, config: ContinuousConfig,
+                 successors: SuccessorSet | None = None, q_model: QModel | None = None):
+        actions = ActionEncoding(action_space, data)
+        self.config, self.data, self.successors = config, data, successors
+        self.action_space, self.box, self.num_actions = action_space, actions.box, \
+            actions.num_actions
+        self.input_shift, self.input_scale = standardisation(data, config)
+        self.q_model = q_model or build_q_model(data, action_space, config, successors)
+        model = self.q_model
+        self.init_params = model.init
+        _, self.unravel = ravel_pytree(model.init(jax.random.key(0)))
+        set_inputs = jnp.asarray(actions.set_inputs)
+        value_inputs = set_inputs[:actions.value_size]
+        self.action_set = actions.action_set
+        if actions.box is None:
+            self.q_values_fn = lambda params, obs: model.on_set(params, obs, set_inputs)
+        else:
+            self.q_pairs = lambda params, obs, act: model.at_pairs(params, obs,
+                                                                    actions.inputs(act))
+            self.q_on_set = lambda params, obs, act: model.on_set(params, obs,
+                                                                   actions.inputs(act))
+        self.evaluation_inputs = (actions.gp_inputs(data.observations, data.actions)
+                                  if successors is None else actions.gp_inputs(
+                                      data.observations[successors.state_index],
+                                      successors.actions))
+        self.prior = gp_prior(self.evaluation_inputs, config.lengthscale, config.gp_variance,
+                              config.gp_jitter, config.num_inducing)
+        size, discrete = len(data), actions.box is None
+        alpha, weight_std, gamma = config.rationality, config.weight_prior_std, config.discount
+        observations = jnp.asarray(data.observations)
+        demo_actions = jnp.asarray(data.actions)
+        demo_inputs = actions.inputs(demo_actions)
+
+        def taken(params, on_now, states, point_actions, point_inputs):
+            if discrete:  # read from the Q-values on all actions, computed anyway
+                return on_now[states, point_actions]
+            return model.at_pairs(params, observations[states], point_inputs)
+
+        def log_likelihood(params, on_now):
+            q_taken = taken(params, on_now, jnp.arange(size), demo_actions, demo_inputs)
+            return jnp.sum(alpha * q_taken - actions.log_normaliser(alpha, on_now)), q_taken
+
+        if successors is None:
+            states, next_index = distinct_states(data)
+            states, next_index = jnp.asarray(states), jnp.asarray(next_index)
+            continuation = gamma * (1.0 - jnp.asarray(data.terminated, dtype=jnp.float64))
+
+            def likelihood_and_rewards(params):
+                on_states = model.on_set(params, states, set_inputs)  # [K, J]
+                total, q_taken = log_likelihood(params, on_states[:size])
+                next_value = on_states[:, :actions.value_size].max(axis=-1)[next_index]
+                return total, q_taken - continuation * next_value
+        else:
+            state_index = jnp.asarray(successors.state_index)
+            point_actions = jnp.asarray(successors.actions)
+            point_inputs = actions.inputs(point_actions)
+            following = jnp.asarray(successors.next_observations)
+            weights = (1.0 if successors.weights is None else jnp.asarray(successors.weights))
+            discounted = gamma * weights * jnp.asarray(successors.continues, jnp.float64)
+
+            def likelihood_and_rewards(params):
+                on_now = model.on_set(params, observations, set_inputs)  # [N, J]
+                total, _ = log_likelihood(params, on_now)
+                at_points = taken(params, on_now, state_index, point_actions, point_inputs)
+                next_value = model.on_set(params, following, value_inputs).max(axis=-1)
+                return total, at_points - jnp.mean(discounted * next_value, axis=1)
+
+        def log_density_terms(flat):
+            total, rewards = likelihood_and_rewards(self.unravel(flat))
+            return {"boltzmann": total, "gp": gp_log_density(self.prior, rewards),
+                    "weight_prior": -0.5 * jnp.sum((flat / weight_std) ** 2)}
+
+        def logdensity_fn(flat):
+            terms = log_density_terms(flat)
+            return terms["boltzmann"] + terms["gp"] + terms["weight_prior"]
+
+        self.log_density_terms = log_density_terms
+        self.logdensity_fn = logdensity_fn
+        self.reward_fn = lambda flat: likelihood_and_rewards(self.unravel(flat))[1]
+        self.action_description = actions.description()
+
+    @property
+    def num_evaluation_points(self) -> int:
+        return len(self.data) if self.successors is None else len(self.successors.state_index)
+
+    def map_fits(self, num_chains: int, seed: int) -> np.ndarray:
+        """``[C, P]`` independent MAP fits by Adam from different initialisations."""
+        return fit_map(self.logdensity_fn, self.init_params, num_chains, seed,
+                       self.config.map_steps)
+
+    def log_normaliser_at(self, flat_draws: np.ndarray, observations: np.ndarray,
+                          action_set: np.ndarray) -> np.ndarray:
+        """Box actions: ``[D, B]``, the normaliser estimate on ``action_set [J, k]`` at
+        ``observations [B, d]`` for each of ``flat_draws [D, P]``."""
+        alpha, log_volume = self.config.rationality, self.box.log_volume
+        on = jnp.asarray(action_set)
+
+        @jax.jit
+        def one(flat):
+            return log_normaliser(alpha, self.q_on_set(self.unravel(flat), jnp.asarray(
+                observations), on), log_volume)
+
+        return np.stack([np.asarray(one(jnp.asarray(flat))) for flat in flat_draws])
+
+
+def build_target(data: Transitions, action_space, config: ContinuousConfig,
+                 successors: SuccessorSet | None = None) -> ContinuousTarget:
+    """:class:`ContinuousTarget` for ``action_space`` an int (the number of Discrete actions) or
+    an :class:`~valuewalk.continuous.box_actions.ActionBox`."""
+    return ContinuousTarget(data, action_space, config, successors)

@@ -1,0 +1,53 @@
+"""The dense Laplace whitening of the linear Q-models' posterior.
+
+At the MAP ``theta*`` the precision ``H = -hess log p(theta* | D)`` is factorised as
+``H = V diag(lambda) V^T``; the chain moves over ``z`` with ``theta = theta* + F z``,
+``F = V diag(lambda^-1/2)``, so that ``theta`` has the Laplace covariance ``H^-1 = F F^T`` when
+``z`` is standard normal. The change of variables is linear: the density of ``z`` is that of
+``theta`` at ``theta* + F z`` up to a constant, and the sampler stays exact for the true
+posterior whatever ``F`` is; ``F`` only sets how round the posterior looks to the sampler.
+
+For a linear Q-model the precision is the weight prior's ``1 / sd^2`` plus positive
+semi-definite terms (the GP term is Gaussian in theta inside a greedy cell, the Boltzmann term
+concave), so its eigenvalues are at least ``1 / sd^2``: the factor clips them there, which only
+matters where the MAP fit stopped short of the mode.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class Whitening(NamedTuple):
+    """``theta = mode + z @ factor.T``: ``mode [P]``, ``factor [P, P]``; ``eigenvalues [P]``
+    of the precision at the mode (after clipping)."""
+
+    mode: np.ndarray
+    factor: np.ndarray
+    eigenvalues: np.ndarray
+
+    def position(self, z):
+        """``z [..., P] -> theta [..., P]``."""
+        return self.mode + z @ self.factor.T
+
+
+def laplace_whitening(logdensity_fn: Callable, mode: np.ndarray,
+                      min_precision: float) -> Whitening:
+    """The Laplace whitening of ``logdensity_fn`` at ``mode [P]``; precision eigenvalues below
+    ``min_precision`` are raised to it (see the module docstring)."""
+    hessian = np.asarray(jax.jit(jax.hessian(logdensity_fn))(jnp.asarray(mode)))
+    precision = -(hessian + hessian.T) / 2
+    eigenvalues, vectors = np.linalg.eigh(precision)
+    eigenvalues = np.maximum(eigenvalues, min_precision)
+    return Whitening(np.asarray(mode), vectors / np.sqrt(eigenvalues), eigenvalues)
+
+
+def whitened_logdensity(logdensity_fn: Callable, whitening: Whitening) -> Callable:
+    """``z [P] -> logdensity_fn(mode + factor z)``."""
+    mode, factor = jnp.asarray(whitening.mode), jnp.asarray(whitening.factor)
+    return lambda z: logdensity_fn(mode + factor @ z)

@@ -1,0 +1,203 @@
+"""The linear Q-models (features, last-layer): their density against one written separately in
+NumPy, the whitened sampler against a closed-form Gaussian posterior (with a wrong-scale
+negative control), and their one-line errors."""
+
+import arviz as az
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from valuewalk.continuous.config import ContinuousConfig
+from valuewalk.continuous.data import Transitions
+from valuewalk.continuous.target import ContinuousTarget
+from valuewalk.continuous.valuewalk import sample_continuous
+from valuewalk.core.driver import ChainConfig
+from valuewalk.core.errors import InputError
+
+pytestmark = pytest.mark.xdist_group("test_q_models")
+
+
+def small_transitions(num_actions: int, seed: int = 3, length: int = 10) -> Transitions:
+    """``length`` pairs of a 2-d state in two episodes (the first terminated)."""
+    rng = np.random.default_rng(seed)
+    observations = rng.normal(size=(length, 2))
+    next_observations = np.r_[observations[1:], rng.normal(size=(1, 2))]
+    terminated = np.zeros(length, bool)
+    terminated[4] = True
+    truncated = np.zeros(length, bool)
+    truncated[-1] = True
+    actions = rng.integers(num_actions, size=length)
+    return Transitions(observations, actions, next_observations, terminated, truncated,
+                       np.repeat([0, 1], [5, length - 5]), np.array([1.0, 2.0]))
+
+
+def numpy_features(observations, data, config):
+    """``[N, F]`` random Fourier features, from the model's definition: the standardised state,
+    frequencies N(0, 1) / l and phases U(0, 2 pi) drawn from the feature seed."""
+    rng = np.random.default_rng(config.feature_seed)
+    frequencies = rng.normal(size=(observations.shape[1], config.num_features))
+    phases = rng.uniform(0.0, 2.0 * np.pi, size=config.num_features)
+    standard = (observations - data.observations.mean(0)) / data.observations.std(0)
+    return np.sqrt(2.0 / config.num_features) * np.cos(
+        standard @ frequencies / config.feature_lengthscale + phases)
+
+
+def numpy_features_log_density(theta, data, config, num_actions):
+    """``theta [F * A + A]`` (``w [F, A]`` row-major, then ``c [A]``) -> the log density."""
+    count = config.num_features
+    weights, bias = theta[:count * num_actions].reshape(count, num_actions), \
+        theta[count * num_actions:]
+    q_now = numpy_features(data.observations, data, config) @ weights + bias
+    q_next = numpy_features(data.next_observations, data, config) @ weights + bias
+    logits = config.rationality * q_now
+    log_policy = logits - np.log(np.exp(logits).sum(1, keepdims=True))
+    n = np.arange(len(data))
+    rewards = q_now[n, data.actions] - config.discount * np.where(
+        data.terminated, 0.0, q_next.max(1))
+    points = np.c_[data.observations, np.eye(num_actions)[data.actions]]
+    distances = ((points[:, None] - points[None]) ** 2).sum(-1)
+    covariance = (config.gp_variance * np.exp(-distances / (2 * config.lengthscale ** 2))
+                  + config.gp_jitter * np.eye(len(data)))
+    gp = multivariate_normal(np.zeros(len(data)), covariance).logpdf(rewards)
+    return (log_policy[n, data.actions].sum() + gp
+            - 0.5 * np.sum(theta ** 2) / config.weight_prior_std ** 2)
+
+
+def test_features_density_equals_one_written_in_numpy():
+    data = small_transitions(3)
+    config = ContinuousConfig(q_model="features", num_features=7, feature_lengthscale=0.8,
+                              rationality=2.0, discount=0.9, lengthscale=1.0)
+    target = ContinuousTarget(data, 3, config)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        theta = rng.normal(size=7 * 3 + 3)
+        assert float(target.logdensity_fn(jnp.asarray(theta))) == pytest.approx(
+            numpy_features_log_density(theta, data, config, 3), rel=1e-10)
+
+
+def test_last_layer_model_reproduces_its_map_network():
+    """At the MAP network's own output layer the frozen model's Q is the network's Q."""
+    data = small_transitions(2)
+    config = ContinuousConfig(q_model="last-layer", hidden_sizes=(4, 3), map_steps=100)
+    target = ContinuousTarget(data, 2, config)
+    network = ContinuousTarget(data, 2, ContinuousConfig(hidden_sizes=(4, 3), map_steps=100))
+    flat_network = network.map_fits(1, config.feature_seed)[0]
+    layers = network.unravel(jnp.asarray(flat_network))
+    output_weights, output_bias = layers[-1]
+    np.testing.assert_allclose(target.q_model.frozen, flat_network[:-4])  # all but 3 + 1
+    flat = jnp.concatenate([output_weights[:, 0], output_bias])
+    np.testing.assert_allclose(
+        target.q_values_fn(target.unravel(flat), jnp.asarray(data.observations)),
+        network.q_values_fn(layers, jnp.asarray(data.observations)), rtol=1e-12)
+
+
+def test_box_features_density_uses_joint_state_action_features():
+    """Box actions: Q at pairs equals ``phi(s, a)^T w + c`` written in NumPy."""
+    from valuewalk.continuous.box_actions import ActionBox
+
+    data = small_transitions(2)
+    rng = np.random.default_rng(1)
+    box_data = Transitions(data.observations, rng.uniform(-2, 2, size=(len(data), 1)),
+                           data.next_observations, data.terminated, data.truncated,
+                           data.episode, data.returns)
+    config = ContinuousConfig(q_model="features", num_features=5)
+    target = ContinuousTarget(box_data, ActionBox((-2.0,), (2.0,), 16, 8), config)
+    theta = rng.normal(size=6)
+    basis = np.random.default_rng(config.feature_seed)
+    frequencies = basis.normal(size=(3, 5))
+    phases = basis.uniform(0.0, 2.0 * np.pi, size=5)
+    inputs = np.c_[(box_data.observations - box_data.observations.mean(0))
+                   / box_data.observations.std(0), box_data.actions / 2.0]
+    expected = np.sqrt(2 / 5) * np.cos(inputs @ frequencies + phases) @ theta[:5] + theta[5]
+    np.testing.assert_allclose(target.q_pairs(target.unravel(jnp.asarray(theta)),
+                                              jnp.asarray(box_data.observations),
+                                              jnp.asarray(box_data.actions)), expected,
+                               rtol=1e-10)
+
+
+def closed_form_posterior(data, config, weight_prior_std):
+    """With one action the likelihood is constant and the rewards are linear in ``theta``,
+    ``R = B theta``: the posterior is Gaussian with precision ``B^T K^-1 B + I / sd^2``.
+    Returns the mean and covariance of the rewards ``R``."""
+    ones = np.ones((len(data), 1))
+    now = np.c_[numpy_features(data.observations, data, config), ones]
+    following = np.c_[numpy_features(data.next_observations, data, config), ones]
+    design = now - config.discount * np.where(data.terminated, 0.0, 1.0)[:, None] * following
+    distances = ((data.observations[:, None] - data.observations[None]) ** 2).sum(-1)
+    covariance = (np.exp(-distances / (2 * config.lengthscale ** 2))
+                  + config.gp_jitter * np.eye(len(data)))
+    precision = (design.T @ np.linalg.solve(covariance, design)
+                 + np.eye(design.shape[1]) / weight_prior_std ** 2)
+    theta_covariance = np.linalg.inv(precision)
+    return np.zeros(len(data)), design @ theta_covariance @ design.T
+
+
+@pytest.fixture(scope="module")
+def one_action_posterior():
+    data = small_transitions(1, length=12)
+    config = ContinuousConfig(q_model="features", num_features=6, lengthscale=0.7,
+                              discount=0.9, map_steps=500)
+    chains = ChainConfig(num_chains=4, num_warmup=300, num_samples=1500, progress=False)
+    posterior, run = sample_continuous(data, 1, config, chains)
+    return data, config, posterior, run
+
+
+@pytest.mark.parametrize("weight_prior_std, should_agree", [(1.0, True), (2.0, False)])
+def test_whitened_sampler_matches_the_closed_form_gaussian(one_action_posterior,
+                                                           weight_prior_std, should_agree):
+    """Reward means and sds of the whitened NUTS draws against the closed form, within 4.5
+    Monte Carlo standard errors; the negative control (the closed form of a prior twice as
+    wide) must not agree."""
+    data, config, posterior, run = one_action_posterior
+    assert run.whitening is not None
+    rewards = posterior.posterior["reward"]
+    mean, covariance = closed_form_posterior(data, config, weight_prior_std)
+    sd = np.sqrt(np.diag(covariance))
+    drawn_mean = rewards.mean(("chain", "draw")).values
+    drawn_sd = rewards.std(("chain", "draw")).values
+    mcse_mean = az.mcse(posterior, var_names=["reward"], method="mean")["reward"].values
+    mcse_sd = az.mcse(posterior, var_names=["reward"], method="sd")["reward"].values
+    gap = max(np.max(np.abs(drawn_mean - mean) / mcse_mean),
+              np.max(np.abs(drawn_sd - sd) / mcse_sd))
+    print(f"prior sd {weight_prior_std}: largest moment gap {gap:.2f} MCSE")  # pytest -s
+    assert az.rhat(posterior, var_names=["reward"])["reward"].values.max() < 1.01
+    assert (gap < 4.5) == should_agree, gap
+
+
+def test_posterior_file_records_the_q_model(one_action_posterior):
+    import json
+
+    _, config, posterior, run = one_action_posterior
+    description = json.loads(posterior.posterior.attrs["q_model"])
+    assert description == {"name": "features", "num_features": 6, "feature_lengthscale": 1.0,
+                           "feature_seed": 0, "joint_state_action": False}
+    np.testing.assert_allclose(posterior.constant_data["whitening_mode"].values,
+                               run.whitening.mode)
+    # the stored draws are the model's parameters: the rewards follow from them
+    theta = posterior.posterior["theta"].values[0, :3]
+    for row in range(3):
+        np.testing.assert_allclose(run.target.reward_fn(jnp.asarray(theta[row]))[:12],
+                                   posterior.posterior["reward"].values[0, row], rtol=1e-9)
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"q_model": "spline"}, "unknown Q-model 'spline'"),
+    ({"q_model": "features", "num_features": 0}, "number of features must be a positive"),
+    ({"q_model": "features", "num_features": 2.5}, "number of features must be a positive"),
+    ({"q_model": "last-layer", "hidden_sizes": ()}, "needs a network with a hidden layer"),
+    ({"q_model": "features", "feature_lengthscale": -1.0}, "feature lengthscale must be"),
+])
+def test_bad_q_model_options_give_one_line_errors(options, message):
+    with pytest.raises(InputError, match=message):
+        ContinuousConfig(**options)
+
+
+def test_features_model_needs_no_hidden_layer():
+    data = small_transitions(2)
+    target = ContinuousTarget(data, 2, ContinuousConfig(q_model="features", hidden_sizes=(),
+                                                        num_features=4))
+    from jax.flatten_util import ravel_pytree
+
+    assert ravel_pytree(target.init_params(jax.random.key(0)))[0].size == 10
