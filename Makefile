@@ -39,6 +39,9 @@ bench: install
 	$(BIN)/python benchmarks/gp_prior.py
 	$(BIN)/python benchmarks/diagnostics_speed.py
 	$(BIN)/python benchmarks/scaling.py  # resumable: rows in scaling.json are kept, not rerun
+	$(BIN)/python benchmarks/importance_successors.py
+	$(BIN)/python benchmarks/continuous_curvature.py
+	$(BIN)/python benchmarks/continuous_models.py  # resumable: rows in continuous_models.json
 
 clean:
 	rm -rf $(VENV) out

@@ -34,6 +34,7 @@ from records import load_records, record_row
 from speed import machine
 
 import valuewalk as vw
+from valuewalk.continuous.presets import CONVERGE_MIN_SAMPLES, CONVERGE_WARMUP
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.sections import write_section
 
@@ -43,7 +44,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 RECORDS = os.path.join(HERE, "continuous_models.json")
 GRID = {"CartPole-v1": "cartpole", "Acrobot-v1": "acrobot", "LunarLander-v3": "lunarlander"}
-WARMUP, MIN_SAMPLES = 500, 500
+WARMUP, MIN_SAMPLES = CONVERGE_WARMUP, CONVERGE_MIN_SAMPLES  # control run's --budget converge
 
 
 def demonstrations(env_id: str, work: str) -> str:
@@ -58,19 +59,34 @@ def demonstrations(env_id: str, work: str) -> str:
     return path
 
 
-def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float) -> dict:
+def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float,
+            gp_lengthscale: float | None = None) -> dict:
     from valuewalk.continuous.jobs import JobConfig, run_job
 
     chains = ChainConfig(num_chains=4, num_warmup=WARMUP, num_samples=MIN_SAMPLES, seed=0,
                          progress=False, target_ess=400.0, max_rhat=1.01,
                          max_minutes=max_minutes)
-    out = os.path.join(work, f"{env_id}_{model}_n{count}_split0")
+    suffix = "" if gp_lengthscale is None else f"_gp{gp_lengthscale:g}"
+    out = os.path.join(work, f"{env_id}_{model}_n{count}_split0{suffix}")
     start = time.perf_counter()
     metrics = run_job(JobConfig(env_id=env_id, method="valuewalk",
                                 demos_path=demonstrations(env_id, work), trajectories=count,
                                 split=0, out_dir=out, episodes=300, seed=0, chains=chains,
-                                q_model=model, progress=False))
-    return {"name": f"{env_id}:{model}:{count}", "env_id": env_id, "q_model": model,
+                                q_model=model, gp_lengthscale=gp_lengthscale,
+                                progress=False))
+    import json
+
+    import arviz as az
+
+    description = json.loads(az.from_netcdf(os.path.join(out, "posterior.nc"))
+                             .posterior.attrs["q_model"])
+    label = model if model != "features" else (
+        f"features ({description['num_features']}, l = {description['feature_lengthscale']:g})")
+    if gp_lengthscale is not None:
+        label += f", GP length-scale {gp_lengthscale:g}"
+    return {"name": f"{env_id}:{model}:{count}{suffix}", "env_id": env_id, "q_model": label,
+            "gp_lengthscale": metrics["gp_lengthscale"],
+            "description": description,
             "trajectories": count, "converged": metrics["converged"],
             "max_rhat": metrics["max_rhat_reward"], "min_ess": metrics["min_ess_reward"],
             "fit_s": metrics["fit_time_s"], "wall_s": time.perf_counter() - start,
@@ -132,7 +148,9 @@ def table_text(records: dict, envs: list[str], counts: list[int]) -> str:
         "and min bulk ESS >= 400 on the rewards at the evaluation points, within the row's "
         "budget; return of the posterior-median apprentice over 300 episodes; held-out "
         "log-likelihood per pair on the 100 test trajectories. `fit s` is the whole fit "
-        "(MAP, Laplace factor, compilation, warmup, draws). The `mlp (grid, ...)` rows are "
+        "(the length-scale rule's MAP fits, the MAP, the Laplace factor, compilation, warmup, "
+        "draws). `features (F, l = ...)`: F random Fourier features a action, the "
+        "length-scale chosen by the held-out rule. The `mlp (grid, ...)` rows are "
         "the grid's jobs of split 0 (`experiments/grid`), at the grid's looser rule; their "
         "posteriors are not kept, so the posterior comparison of issue 40's item 4 is not "
         "in this table yet.", "", *lines,
@@ -147,6 +165,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--max-minutes", type=float, default=20.0)
     parser.add_argument("--work", default=os.path.join(ROOT, "out", "continuous_models"))
     parser.add_argument("--rerun", action="store_true", help="rerun rows already recorded")
+    parser.add_argument("--gp-lengthscale", type=float, default=None,
+                        help="the GP prior's length-scale of these rows (default: the preset)")
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
     args = parser.parse_args(argv)
     envs, models = args.envs.split(","), args.models.split(",")
@@ -156,11 +176,13 @@ def main(argv: list[str] | None = None) -> None:
     for env_id in envs:
         for count in counts:
             for model in models:
-                name = f"{env_id}:{model}:{count}"
+                suffix = "" if args.gp_lengthscale is None else f"_gp{args.gp_lengthscale:g}"
+                name = f"{env_id}:{model}:{count}{suffix}"
                 if name in records and not args.rerun:
                     continue
                 print(f"running {name}", flush=True)
-                row = run_row(env_id, model, count, args.work, args.max_minutes)
+                row = run_row(env_id, model, count, args.work, args.max_minutes,
+                              args.gp_lengthscale)
                 print({k: v for k, v in row.items() if k != "machine"}, flush=True)
                 records = record_row(RECORDS, "name", row)
                 write_section(args.out, "continuous models",

@@ -10,8 +10,13 @@ same data and seed for both samplers; ratios are against NUTS in the same proces
 
 Gradients: NUTS takes one per leapfrog step, MAMS two per isokinetic McLachlan step.
 
-Usage: python benchmarks/continuous_samplers.py [--nuts 300,300] [--mams 1000,2000]
-       [--mams-steps 32] [--out benchmarks/RESULTS.md]
+Both samplers run to the same convergence rule: their warmup, at least the given draws, then
+on until max R-hat <= ``--max-rhat`` and min bulk ESS >= ``--target-ess`` on the rewards, within
+``--max-minutes`` a row (a row stopped by the budget is marked not converged).
+
+Usage: python benchmarks/continuous_samplers.py [--nuts 300,300] [--mams 1000,500]
+       [--mams-steps 32] [--target-ess 400] [--max-rhat 1.01] [--max-minutes 20]
+       [--out benchmarks/RESULTS.md]
 """
 
 from __future__ import annotations
@@ -59,12 +64,13 @@ def problems():
     return [*rows, ("SafeNavigation-v0, 3 trajectories", navigation, box, navigation_model)]
 
 
-def run_row(name, data, action_space, model, sampler, budget, seed=0) -> dict:
+def run_row(name, data, action_space, model, sampler, budget, rule, seed=0) -> dict:
     warmup, samples = budget
     posterior, _ = sample_continuous(
         data, action_space, model,
         vw.ChainConfig(num_chains=CHAINS, num_warmup=warmup, num_samples=samples, seed=seed,
-                       progress=False), sampler)
+                       progress=False, **rule), sampler)
+    samples = posterior.posterior.sizes["draw"]
     attrs, stats = posterior.posterior.attrs, posterior.sample_stats
     mams = isinstance(sampler, MAMSConfig)
     steps = float(stats["n_steps"].mean())
@@ -74,6 +80,7 @@ def run_row(name, data, action_space, model, sampler, budget, seed=0) -> dict:
     return {"problem": name, "pairs": len(data),
             "sampler": f"MAMS ({sampler.target_num_integration_steps:g} steps)" if mams
             else "NUTS", "budget": f"{warmup} + {samples}", "steps": steps,
+            "converged": bool(attrs["converged"]),
             "gradients": gradients,
             "acceptance": float(stats["acceptance_rate"].mean()), "ess": ess,
             "rhat": max_rhat(posterior), "seconds": attrs["sampling_time"],
@@ -84,8 +91,11 @@ def run_row(name, data, action_space, model, sampler, budget, seed=0) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--nuts", default="300,300", help="NUTS warmup,samples per chain")
-    parser.add_argument("--mams", default="1000,2000", help="MAMS tuning,samples per chain")
+    parser.add_argument("--mams", default="1000,500", help="MAMS tuning,samples per chain")
     parser.add_argument("--mams-steps", type=float, default=32.0)
+    parser.add_argument("--target-ess", type=float, default=400.0)
+    parser.add_argument("--max-rhat", type=float, default=1.01)
+    parser.add_argument("--max-minutes", type=float, default=20.0)
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
     args = parser.parse_args(argv)
     vw.enable_x64()
@@ -96,7 +106,9 @@ def main(argv=None) -> int:
         for sampler, budget in ((vw.NUTSConfig(), nuts_budget),
                                 (MAMSConfig(target_num_integration_steps=args.mams_steps),
                                  mams_budget)):
-            rows.append(run_row(name, data, action_space, model, sampler, budget))
+            rule = {"target_ess": args.target_ess, "max_rhat": args.max_rhat,
+                    "max_minutes": args.max_minutes}
+            rows.append(run_row(name, data, action_space, model, sampler, budget, rule))
             print(rows[-1], flush=True)
     text = section(rows, args)
     print(text)
@@ -108,21 +120,24 @@ def main(argv=None) -> int:
 def section(rows, args) -> str:
     lines = [
         f"Machine: {speed.machine()}. Command: `python benchmarks/continuous_samplers.py "
-        f"--nuts {args.nuts} --mams {args.mams} --mams-steps {args.mams_steps:g}`. "
-        f"{CHAINS} chains, MAP starts, the same data and seed per problem; ESS and R-hat are "
-        "the min bulk ESS and max R-hat of the rewards at the stored evaluation points; a row "
-        "with R-hat above 1.01 or ESS below 400 is marked not converged. Gradients per draw: "
+        f"--nuts {args.nuts} --mams {args.mams} --mams-steps {args.mams_steps:g} "
+        f"--target-ess {args.target_ess:g} --max-rhat {args.max_rhat:g} --max-minutes "
+        f"{args.max_minutes:g}`. "
+        f"{CHAINS} chains, MAP starts, the same data and seed per problem; both samplers draw "
+        "at least the draws given and then on to the same rule, max R-hat and min bulk ESS of "
+        "the rewards at the stored evaluation points, within the budget; a row the budget "
+        "stopped is marked not converged. Gradients per draw: "
         "NUTS 1 per leapfrog step, MAMS 2 per integration step. Ratios are against NUTS on "
         "the same problem.",
         "",
-        "| problem | pairs | sampler | warmup + draws | steps / draw | gradients / draw | "
+        "| problem | pairs | sampler | warmup + draws made | steps / draw | gradients / draw | "
         "accept | min ESS | max R-hat | converged | wall s | s / ESS | ESS / 1000 gradients "
         "| s / ESS vs NUTS |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     baseline = {row["problem"]: row["s_per_ess"] for row in rows if row["sampler"] == "NUTS"}
     for row in rows:
-        converged = row["rhat"] <= 1.01 and row["ess"] >= 400
+        converged = row["converged"]
         lines.append(
             f"| {row['problem']} | {row['pairs']} | {row['sampler']} | {row['budget']} | "
             f"{row['steps']:.1f} | {row['gradients']:.1f} | {row['acceptance']:.2f} | "

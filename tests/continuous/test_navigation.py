@@ -143,3 +143,37 @@ def test_importance_successors_refuse_environments_without_a_density(cartpole):
         successor_set("importance", "CartPole-v1", cartpole, 2, 4)
     with pytest.raises(InputError, match="successors must be one of"):
         successor_set("magic", "CartPole-v1", cartpole, 2, 4)
+
+
+def test_importance_set_at_its_default_size_is_accurate():
+    """At the default K (16), the self-normalised importance rewards of a fixed network stay
+    close to a 512-successor simulator reference, and far closer than the paper's unnormalised
+    weights at the same K (RESULTS.md, "importance successors")."""
+    import jax
+    import jax.numpy as jnp
+    from jax.flatten_util import ravel_pytree
+
+    from valuewalk.continuous.box_actions import ActionBox
+    from valuewalk.continuous.config import ContinuousConfig
+    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+    from valuewalk.continuous.successors import DEFAULT_NUM_SUCCESSORS, successor_set
+    from valuewalk.continuous.target import ContinuousTarget
+
+    data = transitions_of(generate_demonstrations(navigation.ENV_ID, 1, seed=0, progress=False))
+    config = ContinuousConfig(hidden_sizes=(4,), lengthscale=1.0)
+    box = ActionBox((-1.0, -1.0), (1.0, 1.0), 64, 64)
+    reference = ContinuousTarget(data, box, config, successor_set(
+        "simulator", navigation.ENV_ID, data, None, 512, seed=1))
+    size = ravel_pytree(reference.init_params(jax.random.key(0)))[0].size
+    theta = jnp.asarray(np.random.default_rng(0).normal(size=size))
+    expected = np.asarray(reference.reward_fn(theta))
+    scale = np.sqrt(np.mean(expected ** 2))
+    errors = {}
+    for kind in ("importance", "importance-unnormalised"):
+        successors = successor_set(kind, navigation.ENV_ID, data, None, None, seed=2)
+        assert successors.next_observations.shape[1] == DEFAULT_NUM_SUCCESSORS[kind] == 16
+        target = ContinuousTarget(data, box, config, successors, q_model=reference.q_model)
+        errors[kind] = np.sqrt(np.mean((np.asarray(target.reward_fn(theta)) - expected) ** 2))
+    print({kind: error / scale for kind, error in errors.items()})  # shown by pytest -s
+    assert errors["importance"] < 0.05 * scale
+    assert errors["importance"] < 0.25 * errors["importance-unnormalised"]

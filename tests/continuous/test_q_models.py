@@ -102,7 +102,7 @@ def test_box_features_density_uses_joint_state_action_features():
     box_data = Transitions(data.observations, rng.uniform(-2, 2, size=(len(data), 1)),
                            data.next_observations, data.terminated, data.truncated,
                            data.episode, data.returns)
-    config = ContinuousConfig(q_model="features", num_features=5)
+    config = ContinuousConfig(q_model="features", num_features=5, feature_lengthscale=1.0)
     target = ContinuousTarget(box_data, ActionBox((-2.0,), (2.0,), 16, 8), config)
     theta = rng.normal(size=6)
     basis = np.random.default_rng(config.feature_seed)
@@ -137,8 +137,8 @@ def closed_form_posterior(data, config, weight_prior_std):
 @pytest.fixture(scope="module")
 def one_action_posterior():
     data = small_transitions(1, length=12)
-    config = ContinuousConfig(q_model="features", num_features=6, lengthscale=0.7,
-                              discount=0.9, map_steps=500)
+    config = ContinuousConfig(q_model="features", num_features=6, feature_lengthscale=1.0,
+                              lengthscale=0.7, discount=0.9, map_steps=500)
     chains = ChainConfig(num_chains=4, num_warmup=300, num_samples=1500, progress=False)
     posterior, run = sample_continuous(data, 1, config, chains)
     return data, config, posterior, run
@@ -194,10 +194,57 @@ def test_bad_q_model_options_give_one_line_errors(options, message):
         ContinuousConfig(**options)
 
 
+def test_feature_lengthscale_rule_takes_the_best_held_out_score():
+    """Without a length-scale the features model takes the candidate whose MAP, fitted on the
+    first 80% of every episode, best predicts the last 20%; the description records all."""
+    from valuewalk.continuous.target import (
+        FEATURE_LENGTHSCALES,
+        choose_feature_lengthscale,
+        validation_split,
+    )
+
+    data = small_transitions(2, length=30)
+    fit, held_out = validation_split(data)
+    # episodes of 5 and 25 pairs: the last 1 and the last 5 are held out
+    assert len(fit) == 24 and held_out.tolist() == [4, 25, 26, 27, 28, 29]
+    config = ContinuousConfig(q_model="features", num_features=16, map_steps=300)
+    choice = choose_feature_lengthscale(data, 2, config)
+    assert set(choice["scores"]) == set(FEATURE_LENGTHSCALES)
+    assert choice["scores"][choice["lengthscale"]] == max(choice["scores"].values())
+    assert len(set(choice["scores"].values())) == len(FEATURE_LENGTHSCALES)
+    target = ContinuousTarget(data, 2, config)
+    assert target.q_model.description["feature_lengthscale"] == choice["lengthscale"]
+    assert len(target.q_model.description["lengthscale_scores"]) == len(FEATURE_LENGTHSCALES)
+
+
 def test_features_model_needs_no_hidden_layer():
     data = small_transitions(2)
     target = ContinuousTarget(data, 2, ContinuousConfig(q_model="features", hidden_sizes=(),
-                                                        num_features=4))
+                                                        num_features=4,
+                                                        feature_lengthscale=1.0))
     from jax.flatten_util import ravel_pytree
 
     assert ravel_pytree(target.init_params(jax.random.key(0)))[0].size == 10
+
+
+@pytest.mark.parametrize("q_model", ["features", "last-layer"])
+def test_q_model_rebuilt_from_the_posterior_file_is_the_runs(tmp_path, q_model):
+    """Saved and loaded again, the posterior file rebuilds the run's Q-function exactly."""
+    from jax.flatten_util import ravel_pytree
+
+    from valuewalk.continuous.valuewalk import q_model_from_posterior
+    from valuewalk.core.results import load_posterior, save_posterior
+
+    data = small_transitions(3)
+    config = ContinuousConfig(q_model=q_model, num_features=5, hidden_sizes=(3,),
+                              map_steps=100)
+    chains = ChainConfig(num_chains=2, num_warmup=20, num_samples=5, progress=False)
+    posterior, run = sample_continuous(data, 3, config, chains)
+    save_posterior(tmp_path / "p.nc", posterior)
+    model, theta, action_inputs = q_model_from_posterior(load_posterior(tmp_path / "p.nc"))
+    unravel = ravel_pytree(model.init(jax.random.key(0)))[1]
+    states = jnp.asarray(data.observations)
+    for flat in theta[:, -1]:
+        np.testing.assert_allclose(
+            model.on_set(unravel(jnp.asarray(flat)), states, action_inputs(np.arange(3))),
+            run.target.q_values_fn(run.target.unravel(jnp.asarray(flat)), states), rtol=1e-12)

@@ -9,16 +9,22 @@ import os
 
 from valuewalk.cli.options import add_options, config_from_args, option_value
 from valuewalk.continuous.jobs import CONTROL_METHODS, JobConfig
+from valuewalk.continuous.presets import CONVERGE_RULE
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 
 JOB_REQUIRED = ("env_id", "demos_path")
-# Control jobs draw until the rewards at the evaluation points converge (issue 10's rule),
-# within a wall-time budget; warmup and draws None: the environment preset.
-CONTROL_CHAIN_DEFAULTS = {"num_warmup": None, "num_samples": None, "target_ess": 100.0,
-                          "max_rhat": 1.05, "max_minutes": 120.0}
+# Control jobs draw until the rewards at the evaluation points converge, within a wall-time
+# budget; warmup and draws None: those of --budget (valuewalk.continuous.presets).
+CONTROL_CHAIN_DEFAULTS = {"num_warmup": None, "num_samples": None, **CONVERGE_RULE}
+CONTROL_CHAIN_HELP = {
+    "target_ess": "keep drawing past --samples until the min bulk ESS of the rewards reaches "
+                  "this and their max R-hat is at most --max-rhat",
+    "max_minutes": "wall-time budget of the job in minutes, over all its invocations (a "
+                   "resumed job has what is left); at the budget it stops with what it has, "
+                   "NOT CONVERGED"}
 PER_JOB = ("method", "trajectories", "split", "out_dir")
 
 
@@ -146,10 +152,12 @@ def add_commands(commands) -> None:
 
 
 def _add_sampler_options(parser) -> None:
-    add_options(parser, ChainConfig, "ValueWalk chains (default: the environment preset's "
-                                     "budget, the paper's 2000 + 5000, LunarLander 4000 + "
-                                     "10000, as a minimum; then on to convergence)",
-                exclude=("seed", "progress"), defaults=CONTROL_CHAIN_DEFAULTS)
+    add_options(parser, ChainConfig, "ValueWalk chains (default: those of --budget: "
+                                     "converge, warmup 300 and at least 200 draws; paper, the "
+                                     "paper's 2000 + 5000, LunarLander 4000 + 10000, as a "
+                                     "minimum; then on to convergence)",
+                exclude=("seed", "progress"), defaults=CONTROL_CHAIN_DEFAULTS,
+                help_overrides=CONTROL_CHAIN_HELP)
     add_options(parser, NUTSConfig, "ValueWalk NUTS")
     add_options(parser, MAMSConfig, "ValueWalk MAMS (--sampler mams)")
     add_options(parser, MCLMCConfig, "ValueWalk unadjusted MCLMC (--sampler mclmc)")
@@ -162,7 +170,7 @@ def _job_config(args, **per_job) -> JobConfig:
     progress = option_value(JobConfig, args, "progress")
     chains = preset_chains(env_id, seed=seed, num_chains=option_value(ChainConfig, args,
                                                                        "num_chains"),
-                           progress=progress)
+                           progress=progress, budget=option_value(JobConfig, args, "budget"))
     budget = {name: option_value(ChainConfig, args, name) for name in ("num_warmup",
                                                                        "num_samples")}
     rule = {name: option_value(ChainConfig, args, name)

@@ -28,8 +28,9 @@ class ContinuousConfig:
     standardize_inputs : feed the Q-model the state standardised by the demonstrations'
         mean and sd (see :mod:`valuewalk.continuous.target`).
     num_features : random Fourier features of ``features``.
-    feature_lengthscale : their length-scale, in standardised state units (the rule: 1, one
-        sd of every standardised input; ``benchmarks/continuous_models.py`` reports it).
+    feature_lengthscale : their length-scale, in standardised state units; None (default)
+        chooses it by held-out likelihood among 0.5, 1, 2 and 4
+        (:func:`valuewalk.continuous.target.choose_feature_lengthscale`).
     feature_seed : seed of the Fourier basis (``features``) and of the frozen MAP network
         (``last-layer``).
     num_inducing : inducing points of the low-rank GP above 4,000 evaluation points.
@@ -48,8 +49,8 @@ class ContinuousConfig:
     num_inducing: int = 500
     map_steps: int = 2000
     q_model: str = "mlp"
-    num_features: int = 64
-    feature_lengthscale: float = 1.0
+    num_features: int = 256
+    feature_lengthscale: float | None = None
     feature_seed: int = 0
 
     def __post_init__(self) -> None:
@@ -72,5 +73,7 @@ class ContinuousConfig:
         for name in ("rationality", "lengthscale", "gp_variance", "gp_jitter",
                      "weight_prior_std", "feature_lengthscale"):
             value = getattr(self, name)
+            if value is None and name == "feature_lengthscale":
+                continue
             if not (math.isfinite(value) and value > 0):
                 raise InputError(f"{name.replace('_', ' ')} must be positive, got {value}")

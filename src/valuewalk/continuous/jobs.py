@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from valuewalk.continuous.presets import BUDGETS
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.continuous.successors import SUCCESSOR_SETS
 from valuewalk.core.driver import ChainConfig
@@ -41,8 +42,10 @@ class JobConfig:
     out_dir : where ``metrics.json`` (and ``posterior.nc``) go.
     episodes : evaluation episodes of the apprentice (paper: 300).
     seed : of the sampler / training and of the evaluation episodes.
-    chains : ValueWalk's chains and budget; None takes the environment's preset (the paper's
-        budgets, :func:`valuewalk.continuous.presets.preset_chains`) with ``seed``.
+    chains : ValueWalk's chains and budget; None takes those of ``budget``
+        (:func:`valuewalk.continuous.presets.preset_chains`) with ``seed``.
+    budget : ``converge`` (a warmup, a small minimum, then on until R-hat <= 1.01 and ESS >=
+        400) or ``paper`` (the paper's draws), when ``chains`` is None.
     sampler : ValueWalk's sampler, ``nuts``, ``mams`` (BlackJAX's adjusted MCLMC) or ``mclmc``
         (unadjusted MCLMC: biased; its bias is measured in ``benchmarks/RESULTS.md``, section
         "mclmc bias", on CartPole with 1 trajectory only).
@@ -55,8 +58,9 @@ class JobConfig:
     num_successors : successors per point of the simulator and importance sets (None: 1 for
         the simulator, 16 for importance sampling).
     q_model, num_features : ValueWalk's Q-model (:mod:`valuewalk.continuous.q_models`) and the
-        number of random Fourier features of ``features``; the rest of the model is the
-        environment's preset.
+        number of random Fourier features of ``features``.
+    gp_lengthscale : the GP prior's length-scale (None: the environment's preset, see
+        :mod:`valuewalk.continuous.presets`); the rest of the model is the preset's.
     training_steps : Adam steps of BC / AVRIL / EDM (None: their defaults).
     progress : show progress bars.
     """
@@ -73,6 +77,10 @@ class JobConfig:
     episodes: int = option(300, "evaluation episodes of the apprentice")
     seed: int = option(0, "random seed")
     chains: ChainConfig | None = option(None, "ValueWalk chains", cli=False)
+    budget: str = option("converge", "ValueWalk's budget: a warmup and a small minimum of "
+                         "draws, then on until the convergence rule holds; or the paper's "
+                         "2000 + 5000 draws (LunarLander 4000 + 10000) as the minimum",
+                         choices=BUDGETS)
     sampler: str = option("nuts", "ValueWalk's sampler: NUTS, MAMS (adjusted MCLMC), or "
                           "unadjusted MCLMC (biased: see benchmarks/RESULTS.md)",
                           choices=("nuts", "mams", "mclmc"))
@@ -94,7 +102,9 @@ class JobConfig:
     q_model: str = option("mlp", "ValueWalk's Q-model: the paper's network over all weights, "
                           "linear in random Fourier features of the state, or the output "
                           "layer of a frozen MAP network", choices=Q_MODELS)
-    num_features: int = option(64, "random Fourier features of --q-model features")
+    num_features: int = option(256, "random Fourier features of --q-model features")
+    gp_lengthscale: float | None = option(
+        None, "length-scale of the GP prior on the rewards (default: the environment's preset)")
     training_steps: int | None = option(None, "Adam steps of BC / AVRIL / EDM (default: 10000)")
     progress: bool = option(True, "hide progress bars", flag="--no-progress")
 
@@ -112,6 +122,9 @@ class JobConfig:
             raise InputError(f"--episodes must be at least 1, got {self.episodes}")
         if self.num_successors is not None and self.num_successors < 1:
             raise InputError(f"--num-successors must be at least 1, got {self.num_successors}")
+        if self.gp_lengthscale is not None and not (
+                np.isfinite(self.gp_lengthscale) and self.gp_lengthscale > 0):
+            raise InputError(f"--gp-lengthscale must be positive, got {self.gp_lengthscale}")
         if self.q_model not in Q_MODELS:
             raise InputError(f"unknown Q-model {self.q_model!r}; choose one of "
                              f"{', '.join(Q_MODELS)}")
@@ -168,10 +181,11 @@ def run_job(config: JobConfig) -> dict:
         from valuewalk.core.results import save_posterior
 
         preset = preset_for(config.env_id, train)
-        model = dataclasses.replace(preset.model, q_model=config.q_model,
-                                    num_features=config.num_features)
+        model = dataclasses.replace(
+            preset.model, q_model=config.q_model, num_features=config.num_features,
+            lengthscale=config.gp_lengthscale or preset.model.lengthscale)
         chains = config.chains or preset_chains(config.env_id, seed=config.seed,
-                                                progress=config.progress)
+                                                progress=config.progress, budget=config.budget)
         successors = successor_set(config.successors, config.env_id, train, num_actions,
                                    config.num_successors, config.seed)
         posterior, run = sample_continuous(
@@ -214,6 +228,7 @@ def run_job(config: JobConfig) -> dict:
                  "max_tree_depth": config.nuts.max_tree_depth,
                  "successors": config.successors,
                  "q_model": config.q_model,
+                 "gp_lengthscale": model.lengthscale,
                  **({"num_features": config.num_features} if config.q_model == "features"
                     else {})}
     else:

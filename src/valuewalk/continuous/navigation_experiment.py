@@ -82,7 +82,7 @@ class NavigationConfig:
     q_model: str = option("mlp", "Q-model: the paper's network over all weights, linear in "
                           "random Fourier features of (state, action), or the output layer of "
                           "a frozen MAP network", choices=Q_MODELS)
-    num_features: int = option(64, "random Fourier features of --q-model features")
+    num_features: int = option(256, "random Fourier features of --q-model features")
     successors: str = option("empirical", "successor set", choices=SUCCESSOR_SETS)
     num_successors: int | None = option(
         None, "successors per evaluation point (default: 1 for the simulator, 16 for "

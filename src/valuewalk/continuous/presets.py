@@ -15,6 +15,7 @@ import numpy as np
 from valuewalk.continuous.config import ContinuousConfig
 from valuewalk.continuous.data import Transitions
 from valuewalk.core.driver import ChainConfig
+from valuewalk.core.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -60,9 +61,26 @@ def preset_for(env_id: str, data: Transitions | None = None) -> EnvironmentPrese
                              2000, 5000, "no preset: median one-step change of the state")
 
 
-def preset_chains(env_id: str, seed: int = 0, num_chains: int = 4,
-                  progress: bool = True) -> ChainConfig:
-    """The paper's chain budget for ``env_id`` (2000 + 5000 draws; LunarLander 4000 + 10000)."""
+BUDGETS = ("converge", "paper")
+# the converge budget: a warmup, a small minimum of draws, then on until the rule holds
+CONVERGE_WARMUP, CONVERGE_MIN_SAMPLES = 300, 200
+CONVERGE_RULE = {"target_ess": 400.0, "max_rhat": 1.01, "max_minutes": 120.0}
+
+
+def preset_chains(env_id: str, seed: int = 0, num_chains: int = 4, progress: bool = True,
+                  budget: str = "paper") -> ChainConfig:
+    """The chains of a control job on ``env_id``.
+
+    ``paper``: the paper's fixed budget (2000 + 5000 draws; LunarLander 4000 + 10000).
+    ``converge``: warmup ``CONVERGE_WARMUP``, at least ``CONVERGE_MIN_SAMPLES`` draws, then on
+    until max R-hat <= 1.01 and min bulk ESS >= 400 on the rewards, within 120 minutes.
+    """
+    if budget not in BUDGETS:
+        raise InputError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
+    if budget == "converge":
+        return ChainConfig(num_chains=num_chains, num_warmup=CONVERGE_WARMUP,
+                           num_samples=CONVERGE_MIN_SAMPLES, seed=seed, progress=progress,
+                           **CONVERGE_RULE)
     preset = preset_for(env_id)
     return ChainConfig(num_chains=num_chains, num_warmup=preset.num_warmup,
                        num_samples=preset.num_samples, seed=seed, progress=progress)

@@ -26,7 +26,7 @@ across cells, and a dense Laplace factor at the MAP whitens it
 
 A model is a :class:`QModel`. Its ``description`` is recorded with the posterior (with the
 frozen network of ``last-layer`` in ``constant_data``), so that the same function can be
-rebuilt from the file (:func:`q_model_from_description`).
+rebuilt from the file (:func:`valuewalk.continuous.valuewalk.q_model_from_posterior`).
 """
 
 from __future__ import annotations

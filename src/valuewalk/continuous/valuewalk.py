@@ -47,7 +47,8 @@ from valuewalk.core.results import inference_data, run_attrs, sample_stats_of
 
 MAX_STORED_REWARD_POINTS = 200
 
-__all__ = ["ContinuousConfig", "ContinuousRun", "sample_continuous", "starting_positions"]
+__all__ = ["ContinuousConfig", "ContinuousRun", "q_model_from_posterior", "sample_continuous",
+           "starting_positions"]
 
 
 def starting_positions(target: ContinuousTarget, num_chains: int, seed: int
@@ -150,3 +151,55 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
             **(extra_attrs or {}),
         })
     return posterior, ContinuousRun(theta, target, whitening)
+
+
+def q_model_from_posterior(posterior: az.InferenceData):
+    """``(q_model, theta [C, N, P], action_inputs)`` rebuilt from a posterior file of
+    :func:`sample_continuous`: the same ``Q_theta`` as the run's (its configuration, input
+    standardisation, Fourier basis or frozen network are all in the file).
+
+    ``action_inputs(actions)`` turns Discrete actions ``[...]`` or Box actions ``[..., k]``
+    into the Q-model's action inputs; ``q_model.on_set(params, states, action_inputs(set))``
+    and ``q_model.at_pairs(...)`` then evaluate Q, with ``params`` from
+    ``jax.flatten_util.ravel_pytree(q_model.init(key))[1](theta[c, n])``.
+    """
+    import dataclasses
+
+    from valuewalk.continuous.q_models import (
+        features_q_model,
+        last_layer_q_model,
+        mlp_q_model,
+        unflatten_layers,
+    )
+
+    attrs = posterior.posterior.attrs
+    config = ContinuousConfig(**{
+        key: tuple(value) if key == "hidden_sizes" else value
+        for key, value in json.loads(attrs["configuration"])["model"].items()})
+    description = json.loads(attrs["q_model"])
+    shift = np.asarray(json.loads(attrs["input_shift"]))
+    scale = np.asarray(json.loads(attrs["input_scale"]))
+    space = json.loads(attrs["action_space"])
+    dimension = shift.size
+    if "discrete" in space:
+        count = int(space["discrete"])
+        action_dim = count
+        action_inputs = lambda actions: jnp.eye(count)[jnp.asarray(actions)]  # noqa: E731
+    else:
+        low, high = np.asarray(space["low"]), np.asarray(space["high"])
+        action_dim = low.size
+        action_inputs = lambda actions: (  # noqa: E731
+            (jnp.asarray(actions) - (low + high) / 2) / ((high - low) / 2))
+    if description["name"] == "mlp":
+        model = mlp_q_model(config, dimension, action_dim, shift, scale)
+    elif description["name"] == "features":
+        config = dataclasses.replace(config, feature_lengthscale=description[
+            "feature_lengthscale"])
+        model = features_q_model(config, dimension, action_dim, shift, scale,
+                                 discrete="discrete" in space)
+    else:
+        sizes = (dimension + action_dim, *config.hidden_sizes)
+        layers = unflatten_layers(posterior.constant_data["frozen_layers"].values, sizes)
+        model = last_layer_q_model(config, dimension, action_dim, shift, scale, layers)
+    return model, posterior.posterior["theta"].values, action_inputs
+

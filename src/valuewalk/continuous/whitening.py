@@ -36,11 +36,23 @@ class Whitening(NamedTuple):
         return self.mode + z @ self.factor.T
 
 
+def hessian_of(logdensity_fn: Callable, point: np.ndarray, block: int = 64) -> np.ndarray:
+    """``[P, P]``: the Hessian at ``point [P]``, ``block`` Hessian-vector products at a time
+    (``jax.hessian`` at once would hold ``P`` copies of every intermediate)."""
+    point = jnp.asarray(point)
+    size = point.size
+    gradient = jax.grad(logdensity_fn)
+    products = jax.jit(jax.vmap(lambda v: jax.jvp(gradient, (point,), (v,))[1]))
+    basis = np.eye(size)
+    return np.concatenate([np.asarray(products(jnp.asarray(basis[i:i + block])))
+                           for i in range(0, size, block)])
+
+
 def laplace_whitening(logdensity_fn: Callable, mode: np.ndarray,
                       min_precision: float) -> Whitening:
     """The Laplace whitening of ``logdensity_fn`` at ``mode [P]``; precision eigenvalues below
     ``min_precision`` are raised to it (see the module docstring)."""
-    hessian = np.asarray(jax.jit(jax.hessian(logdensity_fn))(jnp.asarray(mode)))
+    hessian = hessian_of(logdensity_fn, mode)
     precision = -(hessian + hessian.T) / 2
     eigenvalues, vectors = np.linalg.eigh(precision)
     eigenvalues = np.maximum(eigenvalues, min_precision)
