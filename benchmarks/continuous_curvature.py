@@ -28,7 +28,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.sparse.linalg import LinearOperator, eigsh
+from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
 from speed import machine
 
 import valuewalk as vw
@@ -48,15 +48,25 @@ ACTIONS = {"CartPole-v1": 2, "Acrobot-v1": 3, "LunarLander-v3": 4}
 
 
 def extreme_eigenvalues(function, point) -> tuple[float, float]:
-    """``(largest, smallest)`` eigenvalue of ``-hess function`` at ``point [P]`` (Lanczos)."""
+    """``(largest, smallest)`` eigenvalue of ``-hess function`` at ``point [P]``: Lanczos
+    (ARPACK) for the largest of ``-H``, then for the largest of ``lambda_max I + H`` (the
+    smallest end, found from the top as well, where Lanczos converges)."""
     point = jnp.asarray(point)
     hvp = jax.jit(lambda v: -jax.jvp(jax.grad(function), (point,), (v,))[1])
     size = point.size
-    operator = LinearOperator((size, size), matvec=lambda v: np.asarray(hvp(jnp.asarray(v))),
-                              dtype=np.float64)
-    largest = eigsh(operator, k=1, which="LA", return_eigenvectors=False, tol=1e-4)[0]
-    smallest = eigsh(operator, k=1, which="SA", return_eigenvectors=False, tol=1e-4)[0]
-    return float(largest), float(smallest)
+
+    def top(matvec) -> float:
+        operator = LinearOperator((size, size), matvec=matvec, dtype=np.float64)
+        try:
+            return float(eigsh(operator, k=1, which="LA", return_eigenvectors=False,
+                               tol=1e-3, maxiter=3000)[0])
+        except ArpackNoConvergence as failure:  # the best Ritz value it had
+            return float(np.max(failure.eigenvalues)) if failure.eigenvalues.size else np.nan
+
+    largest = top(lambda v: np.asarray(hvp(jnp.asarray(v))))
+    shift = abs(largest) + 1e-12
+    smallest = shift - top(lambda v: shift * v - np.asarray(hvp(jnp.asarray(v))))
+    return largest, float(smallest)
 
 
 def term_rows(target, points: dict, transform=None) -> list[tuple]:
@@ -89,7 +99,8 @@ def main(argv=None) -> None:
         "of the negative Hessian of each term of the log density (Lanczos on Hessian-vector "
         "products), 15 trajectories of split 0. `mlp`: in the weights, at two MAP fits and "
         "at draws 10 and 20 of one NUTS chain (tree depth at most 8, 30 warmup iterations) "
-        "from MAP 0. `features` (64 per action): in the whitened coordinates of its Laplace "
+        "from MAP 0. `features` (256 per action, the length-scale by the held-out rule): in "
+        "the whitened coordinates of its Laplace "
         "factor, at the MAP and at draws 10 and 20 of one NUTS chain (30 warmup iterations).",
         ""]
     for env_id in args.envs.split(","):

@@ -29,6 +29,7 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import numpy as np
 import pandas as pd
 from records import load_records, record_row
 from speed import machine
@@ -97,7 +98,40 @@ def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float,
             "test_log_likelihood": metrics["test_log_likelihood"],
             "mean_return": metrics["mean_return"], "std_return": metrics["std_return"],
             "rule": "R-hat <= 1.01, ESS >= 400", "budget_minutes": max_minutes,
+            "against_mlp": None if model == "mlp" or gp_lengthscale else against_mlp(
+                env_id, model, count, work),
             "machine": machine()}
+
+
+def against_mlp(env_id: str, model: str, count: int, work: str) -> dict | None:
+    """The row's reward posterior against the ``mlp`` row's (same points): the largest
+    standardised mean difference ``|mean - mean_mlp| / sd_mlp``, the range of the sd ratios
+    ``sd / sd_mlp``, and the share of the model's posterior means inside the ``mlp`` 90%
+    intervals; None while no converged ``mlp`` posterior of that job is in ``work``."""
+    import arviz as az
+
+    def rewards(name):
+        path = os.path.join(work, f"{env_id}_{name}_n{count}_split0", "posterior.nc")
+        if not os.path.exists(path):
+            return None
+        posterior = az.from_netcdf(path)
+        if not posterior.posterior.attrs["converged"]:
+            return None
+        return posterior.posterior["reward"].values.reshape(-1, posterior.posterior.sizes[
+            "point"])
+
+    reference, draws = rewards("mlp"), rewards(model)
+    if reference is None or draws is None:
+        return None
+    sd = reference.std(axis=0)
+    low, high = np.quantile(reference, [0.05, 0.95], axis=0)
+    mean = draws.mean(axis=0)
+    ratio = draws.std(axis=0) / sd
+    return {"max_standardised_mean_difference": float(np.max(np.abs(mean - reference.mean(0))
+                                                             / sd)),
+            "sd_ratio_min": float(ratio.min()), "sd_ratio_median": float(np.median(ratio)),
+            "sd_ratio_max": float(ratio.max()),
+            "mean_inside_mlp_90": float(np.mean((mean >= low) & (mean <= high)))}
 
 
 def grid_rows(env_id: str, counts: list[int]) -> list[dict]:
@@ -140,6 +174,19 @@ def table_text(records: dict, envs: list[str], counts: list[int]) -> str:
                 f"{r['test_log_likelihood']:.4f} | {r['mean_return']:.1f} "
                 f"({r['std_return']:.1f}) | {r['rule']} |")
         lines.append("")
+        compared = [r for r in rows if r.get("against_mlp")]
+        if compared:
+            lines += ["Reward posterior at the stored evaluation points against the `mlp` "
+                      "row's (converged, same rule):", "",
+                      "| n | Q-model | max standardised mean difference | sd ratio min / "
+                      "median / max | means inside the mlp 90% interval |", "|---|---|---|---|---|"]
+            for r in compared:
+                c = r["against_mlp"]
+                lines.append(f"| {r['trajectories']} | {r['q_model']} | "
+                             f"{c['max_standardised_mean_difference']:.2f} | "
+                             f"{c['sd_ratio_min']:.2f} / {c['sd_ratio_median']:.2f} / "
+                             f"{c['sd_ratio_max']:.2f} | {c['mean_inside_mlp_90']:.0%} |")
+            lines.append("")
     machines = sorted({r["machine"] for r in records.values()})
     return "\n".join([
         "Issue 40's model table (`python benchmarks/continuous_models.py`): ValueWalk per "
@@ -160,7 +207,9 @@ def table_text(records: dict, envs: list[str], counts: list[int]) -> str:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", default="CartPole-v1,Acrobot-v1,LunarLander-v3")
-    parser.add_argument("--models", default="features,last-layer")
+    parser.add_argument("--models", default="features,last-layer",
+                        help="Q-models; mlp rows run the paper's network to the same rule (run "
+                             "them first: the other rows compare their posteriors with it)")
     parser.add_argument("--counts", default="1,3,7,15")
     parser.add_argument("--max-minutes", type=float, default=20.0)
     parser.add_argument("--work", default=os.path.join(ROOT, "out", "continuous_models"))
@@ -187,6 +236,13 @@ def main(argv: list[str] | None = None) -> None:
                 records = record_row(RECORDS, "name", row)
                 write_section(args.out, "continuous models",
                               table_text(records, list(GRID), [1, 3, 7, 10, 15]))
+    for row in list(records.values()):  # comparisons whose mlp posterior came later
+        if (row["q_model"] != "mlp" and "_gp" not in row["name"] and not row.get("against_mlp")
+                and os.path.isdir(args.work)):
+            model = row["name"].split(":")[1]
+            comparison = against_mlp(row["env_id"], model, row["trajectories"], args.work)
+            if comparison is not None:
+                records = record_row(RECORDS, "name", {**row, "against_mlp": comparison})
     text = table_text(records, list(GRID), [1, 3, 7, 10, 15])
     print(text)
     write_section(args.out, "continuous models", text)

@@ -141,6 +141,25 @@ def test_control_run_with_a_linear_q_model(tmp_path, capsys, cartpole_file, q_mo
     assert ("frozen_layers" in posterior.constant_data) == (q_model == "last-layer")
     # features: w [8, 2] and c [2]; last-layer: the output layer of the 8-unit preset network
     assert posterior.posterior.sizes["weight"] == (18 if q_model == "features" else 9)
+    # the file rebuilds the run's Q: the rewards it gives at the stored points are the draws'
+    import jax
+    import jax.numpy as jnp
+    from jax.flatten_util import ravel_pytree
+
+    from valuewalk.continuous.data import load_transitions, training_and_test
+    from valuewalk.continuous.valuewalk import q_model_from_posterior
+
+    train, _ = training_and_test(load_transitions(cartpole_file), 1, 0)
+    points = np.asarray(json.loads(posterior.posterior.attrs["reward_points"]))
+    model, theta, action_inputs = q_model_from_posterior(posterior)
+    params = ravel_pytree(model.init(jax.random.key(0)))[1](jnp.asarray(theta[0, -1]))
+    both = action_inputs(np.arange(2))
+    q_now = np.asarray(model.on_set(params, jnp.asarray(train.observations[points]), both))
+    q_next = np.asarray(model.on_set(params, jnp.asarray(train.next_observations[points]), both))
+    rewards = (q_now[np.arange(points.size), train.actions[points]]
+               - 0.95 * np.where(train.terminated[points], 0.0, q_next.max(1)))
+    np.testing.assert_allclose(rewards, posterior.posterior["reward"].values[0, -1], rtol=1e-9,
+                               atol=1e-12)
 
 
 @pytest.mark.parametrize("options, message", [

@@ -227,24 +227,26 @@ def test_features_model_needs_no_hidden_layer():
     assert ravel_pytree(target.init_params(jax.random.key(0)))[0].size == 10
 
 
-@pytest.mark.parametrize("q_model", ["features", "last-layer"])
-def test_q_model_rebuilt_from_the_posterior_file_is_the_runs(tmp_path, q_model):
-    """Saved and loaded again, the posterior file rebuilds the run's Q-function exactly."""
+def test_q_model_rebuilt_from_the_posterior_file_is_the_runs(tmp_path, one_action_posterior):
+    """Saved and loaded again, the posterior file rebuilds the run's Q-function exactly (the
+    CLI test rebuilds a last-layer model the same way)."""
+    from valuewalk.core.results import load_posterior, save_posterior
+
+    data, _, posterior, run = one_action_posterior
+    save_posterior(tmp_path / "p.nc", posterior)
+    assert_rebuilds_the_runs_q(load_posterior(tmp_path / "p.nc"), run, data, 1)
+
+
+def assert_rebuilds_the_runs_q(posterior, run, data, num_actions):
     from jax.flatten_util import ravel_pytree
 
     from valuewalk.continuous.valuewalk import q_model_from_posterior
-    from valuewalk.core.results import load_posterior, save_posterior
 
-    data = small_transitions(3)
-    config = ContinuousConfig(q_model=q_model, num_features=5, hidden_sizes=(3,),
-                              map_steps=100)
-    chains = ChainConfig(num_chains=2, num_warmup=20, num_samples=5, progress=False)
-    posterior, run = sample_continuous(data, 3, config, chains)
-    save_posterior(tmp_path / "p.nc", posterior)
-    model, theta, action_inputs = q_model_from_posterior(load_posterior(tmp_path / "p.nc"))
+    model, theta, action_inputs = q_model_from_posterior(posterior)
     unravel = ravel_pytree(model.init(jax.random.key(0)))[1]
     states = jnp.asarray(data.observations)
     for flat in theta[:, -1]:
         np.testing.assert_allclose(
-            model.on_set(unravel(jnp.asarray(flat)), states, action_inputs(np.arange(3))),
+            model.on_set(unravel(jnp.asarray(flat)), states,
+                         action_inputs(np.arange(num_actions))),
             run.target.q_values_fn(run.target.unravel(jnp.asarray(flat)), states), rtol=1e-12)
