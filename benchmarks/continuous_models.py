@@ -199,8 +199,8 @@ def table_text(records: dict, envs: list[str], counts: list[int]) -> str:
         "draws). `features (F, l = ...)`: F random Fourier features a action, the "
         "length-scale chosen by the held-out rule. The `mlp (grid, ...)` rows are "
         "the grid's jobs of split 0 (`experiments/grid`), at the grid's looser rule; their "
-        "posteriors are not kept, so the posterior comparison of issue 40's item 4 is not "
-        "in this table yet.", "", *lines,
+        "posteriors are not kept, so the posterior comparison of issue 40's item 4 needs "
+        "`mlp` rows run here (`--models mlp`), as on Acrobot below.", "", *lines,
         f"Machine: {'; '.join(machines) or 'none recorded'}."])
 
 
