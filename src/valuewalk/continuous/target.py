@@ -112,9 +112,7 @@ def fit_map_lbfgs(logdensity_fn, init_params, seed: int, iterations: int = LBFGS
                   ) -> np.ndarray:
     """``[1, P]``: one MAP fit by L-BFGS (optax, zoom line search) from ``init_params`` of the
     first key :func:`fit_map` would use. For the linear Q-models, whose log density is concave
-    inside each greedy cell, it reaches a higher density in a fraction of Adam's time (Acrobot,
-    15 trajectories: 100 iterations in 3.7 s against 2,000 Adam steps in 9.3 s, compilation
-    included, and a log density higher by 0.1)."""
+    inside each greedy cell, a quasi-Newton method needs far fewer steps than Adam's 2,000."""
     optimizer = optax.lbfgs()
     loss = lambda flat: -logdensity_fn(flat)  # noqa: E731
     value_and_grad = optax.value_and_grad_from_state(loss)
