@@ -47,7 +47,7 @@ VARIANTS = {
     "exact-policy-whitening": dict(policy="hard", jacobian=True, preconditioner="policy"),
     "hard-no-jacobian": dict(policy="hard", jacobian=False),
 }
-PAPER_S_PER_ESS = {9: 0.27, 36: 0.71, 144: 0.77}
+PAPER_S_PER_ESS = {9: 0.20, 36: 0.71, 144: 0.77}
 AUTHORS_CODE_HERE = {9: 0.83, 36: 2.77, 144: 6.61}
 
 

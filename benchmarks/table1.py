@@ -35,7 +35,7 @@ from valuewalk.core.sections import write_section  # noqa: E402
 PAPER = {  # seconds per effective sample in the paper's Table 1
     "policywalk": {9: 0.86, 36: 9.00, 144: 246.43},
     "policywalk-hmc": {9: 0.80, 36: 4.18, 144: 18.44},
-    "valuewalk": {9: 0.27, 36: 0.71, 144: 0.77},
+    "valuewalk": {9: 0.20, 36: 0.71, 144: 0.77},
 }
 METHODS = ("valuewalk", "policywalk", "policywalk-hmc")
 

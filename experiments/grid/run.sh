@@ -8,11 +8,17 @@
 #   experiments/grid/run.sh baselines [ENV ...]   AVRIL, BC and EDM, all 5 splits (minutes a job)
 #   experiments/grid/run.sh valuewalk [ENV ...]   ValueWalk, one split after another (up to
 #                                                 45 minutes a job)
+#   experiments/grid/run.sh default [ENV ...]     ValueWalk with the default Q-model of each
+#                                                 environment's preset (issue 40: last-layer on
+#                                                 CartPole and Acrobot, features on LunarLander),
+#                                                 NUTS, the default budget (warmup 300, at least
+#                                                 200 draws, on to R-hat <= 1.01 and ESS >= 400),
+#                                                 at most 30 minutes a job, into ENV/default/
 # Both parts may run at once (one per core); ENV defaults to all three.
 set -euo pipefail
 cd "$(dirname "$0")"
 VW=${VW:-../../.venv/bin/valuewalk}
-PART=${1:?usage: run.sh baselines|valuewalk [ENV ...]}
+PART=${1:?usage: run.sh baselines|valuewalk|default [ENV ...]}
 shift
 ENVS=${*:-Acrobot-v1 CartPole-v1 LunarLander-v3}
 VALUEWALK="--chains 4 --samples 200 --target-ess 100 --max-rhat 1.05 --max-minutes 45"
@@ -25,7 +31,13 @@ declare -A WARMUP=([CartPole-v1]=300 [Acrobot-v1]=300 [LunarLander-v3]=200)
 for env in $ENVS; do
   [ -f "$env.npz" ] || $VW demos generate --env "$env" --trajectories 1000 --seed 0 \
                           --out "$env.npz" --no-progress
-  if [ "$PART" = baselines ]; then
+  if [ "$PART" = default ]; then
+    for splits in 1 2 3 4 5; do
+      $VW control sweep --env "$env" --demos "$env.npz" --splits "$splits" \
+          --methods valuewalk --chains 4 --max-minutes 30 --no-progress \
+          --out "${DIRECTORY[$env]}/default"
+    done
+  elif [ "$PART" = baselines ]; then
     $VW control sweep --env "$env" --demos "$env.npz" --splits 5 --methods avril,bc,edm \
         --no-progress --out "${DIRECTORY[$env]}"
   else

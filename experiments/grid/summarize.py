@@ -1,10 +1,12 @@
-"""Tables of issue 10's grid, next to the paper's numbers, and how far it has got.
+"""Tables of issue 10's grid and issue 40's rerun, next to the paper's numbers.
 
-Reads ``experiments/grid/<env>/results.csv`` (written by ``valuewalk control sweep``) and
-rewrites the section between the markers of ``experiments/grid/README.md``: per environment
-the return, held-out log-likelihood and entropy (5-split means ± sd, with the number of splits
-in), every ValueWalk job's convergence, the goals and speed targets of the issue, and the compute
-spent.
+Reads ``experiments/grid/<env>/results.csv`` (AVRIL, BC, EDM and ValueWalk with the paper's
+network, written by ``valuewalk control sweep``) and ``experiments/grid/<env>/default/results.csv``
+(ValueWalk with the default Q-model of the environment's preset, issue 40), rewrites the section
+between the markers of ``experiments/grid/README.md`` and redraws ``<env>/<env>_returns.png``
+(Figure 2) and ``<env>/<env>_held_out.png`` (Figure 3) from both: per environment the return,
+held-out log-likelihood and entropy (5-split means ± sd, with the number of splits in), every
+ValueWalk job's convergence, the goals and speed targets, and the compute spent.
 
 Usage: python experiments/grid/summarize.py
 """
@@ -21,15 +23,40 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 from summarize import COUNTS, ENVIRONMENTS, PAPER, cell, read_results  # noqa: E402
 
-from valuewalk.continuous.plots import unconverged_jobs  # noqa: E402
+from valuewalk.continuous.plots import control_figures, unconverged_jobs  # noqa: E402
 from valuewalk.core.sections import write_section  # noqa: E402
 
-METHODS = ("valuewalk", "avril", "bc", "edm")
+# "valuewalk": the default Q-model (issue 40's rerun, ENV/default/); the paper's network is the
+# row of issue 10's grid
+NETWORK = "valuewalk, paper's network"
+METHODS = ("valuewalk", NETWORK, "avril", "bc", "edm")
 NUM_SPLITS = 5
 JOBS = len(ENVIRONMENTS) * len(COUNTS) * NUM_SPLITS * len(METHODS)
-# Issue 10's speed targets: fit seconds of one converged ValueWalk job, per trajectory count
-TARGET_SECONDS = {"Acrobot-v1": dict.fromkeys(COUNTS, 120), "CartPole-v1": {15: 600},
-                  "LunarLander-v3": {15: 2700}}
+# speed targets: fit seconds of one converged ValueWalk job, per trajectory count; the default
+# Q-model's are issue 40's (at R-hat <= 1.01, ESS >= 400), the network's issue 10's (1.05, 100)
+TARGET_SECONDS = {
+    "valuewalk": {"Acrobot-v1": dict.fromkeys(COUNTS, 60), "CartPole-v1": {15: 300},
+                  "LunarLander-v3": {15: 900}},
+    NETWORK: {"Acrobot-v1": dict.fromkeys(COUNTS, 120), "CartPole-v1": {15: 600},
+              "LunarLander-v3": {15: 2700}}}
+RULES = {"valuewalk": "R-hat ≤ 1.01 and ESS ≥ 400, at most 30 minutes a job",
+         NETWORK: "R-hat ≤ 1.05 and ESS ≥ 100, at most 45 minutes a job"}
+COLORS = {NETWORK: "tab:purple"}
+
+
+def grid_results(directory: str) -> pd.DataFrame | None:
+    """Issue 10's results of ``directory`` with its ValueWalk rows renamed ``NETWORK``, and
+    the default Q-model's rows (``directory/default``) as ``valuewalk``; None if neither."""
+    tables = []
+    path = os.path.join(HERE, directory, "results.csv")
+    if os.path.exists(path):
+        grid = read_results(path)
+        grid["method"] = grid["method"].replace({"valuewalk": NETWORK})
+        tables.append(grid)
+    path = os.path.join(HERE, directory, "default", "results.csv")
+    if os.path.exists(path):
+        tables.append(read_results(path))
+    return pd.concat(tables, ignore_index=True) if tables else None
 
 
 def count_unconverged(jobs: pd.DataFrame) -> int:
@@ -84,13 +111,16 @@ def pieces_note(job: pd.Series) -> str:
     return "" if resumed is None or pd.isna(resumed) or resumed <= 0 else " (in pieces)"
 
 
-def convergence(results: pd.DataFrame) -> list[str]:
-    jobs = results[results["method"] == "valuewalk"].sort_values(["split", "trajectories"])
-    lines = ["| n | split | converged | max R-hat | min ESS | draws per chain | "
-             "gradients | devices | fit s |", "|---|---|---|---|---|---|---|---|---|"]
+def convergence(results: pd.DataFrame, method: str) -> list[str]:
+    jobs = results[results["method"] == method].sort_values(["split", "trajectories"])
+    lines = ["| n | split | Q-model | sampler | converged | max R-hat | min ESS | "
+             "draws per chain | gradients | devices | fit s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for _, job in jobs.iterrows():
+        q_model = job.get("q_model")
         lines.append(
             f"| {int(job['trajectories'])} | {int(job['split'])} | "
+            f"{'mlp' if q_model is None or pd.isna(q_model) else q_model} | {job['sampler']} | "
             f"{'yes' if job['converged'] else '**NOT CONVERGED**'}{warmup_note(job)} | "
             f"{job['max_rhat_reward']:.3f} | {job['min_ess_reward']:.0f} | "
             f"{int(job['num_draws'])} | {int(job['gradient_evaluations_sampling']):,} | "
@@ -107,7 +137,7 @@ def goals(env_id: str, results: pd.DataFrame) -> list[str]:
         if any(len(rows) < NUM_SPLITS for rows in per_method.values()):
             lines.append(f"- n = {n}: not all splits of every method are in yet.")
             continue
-        vw = per_method["valuewalk"]
+        vw = per_method["valuewalk"]  # the default Q-model
         returns = vw["mean_return"].to_numpy()
         standard_error = returns.std(ddof=1) / np.sqrt(len(returns))
         at_paper = returns.mean() >= paper_value - 2 * max(standard_error, 1e-9)
@@ -136,13 +166,14 @@ def goals(env_id: str, results: pd.DataFrame) -> list[str]:
     return lines
 
 
-def speed_targets(env_id: str, results: pd.DataFrame) -> list[str]:
-    """Issue 10's speed targets for ``env_id``: per count with a target, how many ValueWalk
-    jobs converged within it, and the fastest converged job's fit seconds over the target."""
+def speed_targets(env_id: str, results: pd.DataFrame, method: str) -> list[str]:
+    """The speed targets of ``method`` on ``env_id``: per count with a target, how many jobs
+    converged, how many within the target, and the fastest converged job's fit seconds over
+    the target and the slowest's."""
     lines = ["| n | target | converged | fit s, converged jobs | met by | fastest converged / "
              "target |", "|---|---|---|---|---|---|"]
-    for n, seconds in TARGET_SECONDS[env_id].items():
-        jobs = results[(results["method"] == "valuewalk") & (results["trajectories"] == n)]
+    for n, seconds in TARGET_SECONDS[method][env_id].items():
+        jobs = results[(results["method"] == method) & (results["trajectories"] == n)]
         converged = jobs[~unconverged_jobs(jobs)]
         fit = converged["fit_time_s"]
         span = f"{fit.min():.0f}–{fit.max():.0f}" if len(fit) else "—"
@@ -156,11 +187,11 @@ def section() -> str:
     lines = []
     total_seconds, finished = 0.0, 0
     for env_id, directory in ENVIRONMENTS:
-        path = os.path.join(HERE, directory, "results.csv")
-        if not os.path.exists(path):
+        results = grid_results(directory)
+        if results is None:
             lines += [f"### {env_id}\n", "Not started.\n"]
             continue
-        results = read_results(path)
+        draw_figures(results, directory)
         finished += len(results)
         total_seconds += results["wall_time_s"].sum()
         expert = results["expert_train_return"].mean()
@@ -173,20 +204,33 @@ def section() -> str:
         lines += table(results, "test_log_likelihood", 3, None)
         lines += ["", "Predictive entropy on the held-out states:\n"]
         lines += table(results, "predictive_entropy", 3, None)
-        lines += ["", "ValueWalk's convergence, job by job (rewards at the evaluation points; "
-                      "the rule is R-hat ≤ 1.05 and ESS ≥ 100):\n"]
-        lines += convergence(results)
-        lines += ["", "Goals (5-split means):\n"]
+        for method in ("valuewalk", NETWORK):
+            label = "the default Q-model" if method == "valuewalk" else "the paper's network"
+            lines += ["", f"ValueWalk with {label}, convergence job by job (rewards at the "
+                          f"evaluation points; the rule is {RULES[method]}):\n"]
+            lines += convergence(results, method)
+            lines += ["", f"Speed target of ValueWalk with {label} (a converged job's fit "
+                          "seconds on a 2-core machine; jobs with 1 device ran pinned to one "
+                          "core, two at a time):\n"]
+            lines += speed_targets(env_id, results, method)
+        lines += ["", "Goals (5-split means; ValueWalk with the default Q-model):\n"]
         lines += goals(env_id, results)
-        lines += ["", "Speed target (issue 10: a converged job's fit seconds on a 2-core machine; "
-                      "jobs with 1 device above ran pinned to one core, two at a time):\n"]
-        lines += speed_targets(env_id, results)
         lines.append("")
     lines.insert(0, f"{finished} of {JOBS} jobs finished; compute "
                     f"{'so far ' if finished < JOBS else ''}{total_seconds / 3600:.1f} h (the sum "
                     "of the jobs' wall times on a 2-core machine; until 2026-12-18 two jobs ran "
                     "at a time, one per core).\n")
     return "\n".join(lines)
+
+
+def draw_figures(results: pd.DataFrame, directory: str) -> None:
+    """Figures 2 and 3 of one environment from every method's rows (the random policy's
+    return as the sweep draws it)."""
+    from valuewalk.continuous.jobs import random_policy_return
+
+    random_returns = {env_id: random_policy_return(env_id)
+                      for env_id in results["env_id"].unique()}
+    control_figures(results, os.path.join(HERE, directory), random_returns, colors=COLORS)
 
 
 def main() -> None:

@@ -17,7 +17,9 @@ class ContinuousConfig:
     ----------
     q_model : ``mlp`` (the paper's network, every weight sampled), ``features`` (linear in
         random Fourier features of the state) or ``last-layer`` (the output layer of a frozen
-        MAP network); see :mod:`valuewalk.continuous.q_models`.
+        MAP network); see :mod:`valuewalk.continuous.q_models`. This dataclass defaults to
+        ``mlp``; ``control run`` and ``sweep`` take the environment's preset
+        (:mod:`valuewalk.continuous.presets`: ``last-layer`` or ``features``).
     hidden_sizes : hidden layers of the Q-network (``mlp``, ``last-layer``).
     activation : ``tanh`` (default, smooth for HMC), ``elu`` or ``relu``.
     rationality : alpha of the Boltzmann expert (paper: 3).

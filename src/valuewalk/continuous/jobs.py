@@ -57,8 +57,9 @@ class JobConfig:
         the environment's transition density); see :mod:`valuewalk.continuous.successors`.
     num_successors : successors per point of the simulator and importance sets (None: 1 for
         the simulator, 16 for importance sampling).
-    q_model, num_features : ValueWalk's Q-model (:mod:`valuewalk.continuous.q_models`) and the
-        number of random Fourier features of ``features``.
+    q_model, num_features : ValueWalk's Q-model (:mod:`valuewalk.continuous.q_models`; None:
+        the environment's preset, see :mod:`valuewalk.continuous.presets`) and the number of
+        random Fourier features of ``features``.
     gp_lengthscale : the GP prior's length-scale (None: the environment's preset, see
         :mod:`valuewalk.continuous.presets`); the rest of the model is the preset's.
     training_steps : Adam steps of BC / AVRIL / EDM (None: their defaults).
@@ -99,9 +100,11 @@ class JobConfig:
     num_successors: int | None = option(
         None, "successors per point of the simulator and importance sets (default: 1 for the "
         "simulator, 16 for importance sampling)")
-    q_model: str = option("mlp", "ValueWalk's Q-model: the paper's network over all weights, "
-                          "linear in random Fourier features of the state, or the output "
-                          "layer of a frozen MAP network", choices=Q_MODELS)
+    q_model: str | None = option(
+        None, "ValueWalk's Q-model: the paper's network over all weights (mlp), linear in "
+        "random Fourier features of the state, or the output layer of a frozen MAP network "
+        "(default: the environment's preset, last-layer on CartPole and Acrobot, features "
+        "otherwise)", choices=Q_MODELS)
     num_features: int = option(256, "random Fourier features of --q-model features")
     gp_lengthscale: float | None = option(
         None, "length-scale of the GP prior on the rewards (default: the environment's preset)")
@@ -125,7 +128,7 @@ class JobConfig:
         if self.gp_lengthscale is not None and not (
                 np.isfinite(self.gp_lengthscale) and self.gp_lengthscale > 0):
             raise InputError(f"--gp-lengthscale must be positive, got {self.gp_lengthscale}")
-        if self.q_model not in Q_MODELS:
+        if self.q_model is not None and self.q_model not in Q_MODELS:
             raise InputError(f"unknown Q-model {self.q_model!r}; choose one of "
                              f"{', '.join(Q_MODELS)}")
         if (isinstance(self.num_features, bool) or not isinstance(self.num_features, int)
@@ -182,7 +185,8 @@ def run_job(config: JobConfig) -> dict:
 
         preset = preset_for(config.env_id, train)
         model = dataclasses.replace(
-            preset.model, q_model=config.q_model, num_features=config.num_features,
+            preset.model, q_model=config.q_model or preset.model.q_model,
+            num_features=config.num_features,
             lengthscale=config.gp_lengthscale or preset.model.lengthscale)
         chains = config.chains or preset_chains(config.env_id, seed=config.seed,
                                                 progress=config.progress, budget=config.budget)
@@ -227,9 +231,9 @@ def run_job(config: JobConfig) -> dict:
                  "chain_devices": int(attrs.get("chain_devices", 1)),
                  "max_tree_depth": config.nuts.max_tree_depth,
                  "successors": config.successors,
-                 "q_model": config.q_model,
+                 "q_model": model.q_model,
                  "gp_lengthscale": model.lengthscale,
-                 **({"num_features": config.num_features} if config.q_model == "features"
+                 **({"num_features": config.num_features} if model.q_model == "features"
                     else {})}
     else:
         import jax.numpy as jnp

@@ -52,7 +52,8 @@ def _legend(ax, flags_unconverged: bool) -> None:
     ax.legend(fontsize=7)
 
 
-def control_figures(table, out_dir: str, random_returns: dict | None = None) -> list[str]:
+def control_figures(table, out_dir: str, random_returns: dict | None = None,
+                    colors: dict | None = None) -> list[str]:
     """The paper's Figures 2 and 3 from a sweep's ``results.csv`` table, one file per env.
 
     Figure 2: mean return against the number of trajectories per method (mean +- sd over
@@ -60,11 +61,13 @@ def control_figures(table, out_dir: str, random_returns: dict | None = None) -> 
     ``random_returns`` (env id -> return) gives one, a random policy's return. Figure 3:
     held-out log-likelihood and predictive entropy with their 90% bootstrap intervals
     (averaged over splits). A hollow marker is a point averaged over a job whose chains did
-    not converge; the legend says so.
+    not converge; the legend says so. ``colors`` (method -> matplotlib colour) adds to or
+    overrides the methods' colours.
     """
     paths = []
     unconverged = unconverged_cells(table)
-    colors = {"valuewalk": "tab:blue", "avril": "tab:orange", "bc": "tab:green", "edm": "tab:red"}
+    colors = {"valuewalk": "tab:blue", "avril": "tab:orange", "bc": "tab:green", "edm": "tab:red",
+              **(colors or {})}
     for env_id, env_rows in table.groupby("env_id"):
         grouped = env_rows.groupby(["method", "trajectories"])
         flags_unconverged = any(cell[0] == env_id for cell in unconverged)

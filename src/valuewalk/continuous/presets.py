@@ -1,9 +1,17 @@
 """Per-environment settings of continuous ValueWalk: the model and the chain budget.
 
-Sources: the paper's appendix gives GP length-scales 0.2 for CartPole and Acrobot and 0.03 for
-LunarLander, and the chain budgets 2,000 + 5,000 draws (LunarLander 4,000 + 10,000); the
-authors' code (``experiments/birl/06b3_vw_acrobot.py``) uses 0.5 for Acrobot, and so does the
-Acrobot preset here. The network sizes are the authors' code's.
+Q-model: each preset's ``q_model`` is the default of ``control run`` / ``sweep`` on that
+environment, chosen by issue 40's model table (``benchmarks/RESULTS.md``, "continuous models"):
+``last-layer`` on CartPole and Acrobot (held-out log-likelihood and return level with the paper's
+network, converged at R-hat <= 1.01 / ESS >= 400 in under 3 minutes), ``features`` on
+LunarLander and on environments without a preset (``last-layer``'s frozen features are
+overconfident off the data there). The paper's model is ``mlp``, one flag away
+(``--q-model mlp``).
+
+Sources of the rest: the paper's appendix gives GP length-scales 0.2 for CartPole and Acrobot
+and 0.03 for LunarLander, and the chain budgets 2,000 + 5,000 draws (LunarLander 4,000 +
+10,000); the authors' code (``experiments/birl/06b3_vw_acrobot.py``) uses 0.5 for Acrobot,
+and so does the Acrobot preset here. The network sizes are the authors' code's.
 """
 
 from __future__ import annotations
@@ -30,13 +38,14 @@ class EnvironmentPreset:
 
 PRESETS = {
     "CartPole-v1": EnvironmentPreset(
-        ContinuousConfig(hidden_sizes=(8,), lengthscale=0.2), 2000, 5000,
+        ContinuousConfig(hidden_sizes=(8,), lengthscale=0.2, q_model="last-layer"), 2000, 5000,
         "length-scale 0.2: the paper's appendix and the authors' code"),
     "Acrobot-v1": EnvironmentPreset(
-        ContinuousConfig(hidden_sizes=(16,), lengthscale=0.5), 2000, 5000,
+        ContinuousConfig(hidden_sizes=(16,), lengthscale=0.5, q_model="last-layer"), 2000, 5000,
         "length-scale 0.5: the authors' code (the paper's appendix says 0.2)"),
     "LunarLander-v3": EnvironmentPreset(
-        ContinuousConfig(hidden_sizes=(24, 24), lengthscale=0.03), 4000, 10000,
+        ContinuousConfig(hidden_sizes=(24, 24), lengthscale=0.03, q_model="features"), 4000,
+        10000,
         "length-scale 0.03: the paper's appendix and the authors' code"),
 }
 
@@ -52,12 +61,13 @@ def default_lengthscale(data: Transitions) -> float:
 
 
 def preset_for(env_id: str, data: Transitions | None = None) -> EnvironmentPreset:
-    """The preset of ``env_id``; for another environment a 16-unit network and the
-    length-scale of :func:`default_lengthscale` on ``data``."""
+    """The preset of ``env_id``; for another environment the ``features`` Q-model (its ``mlp``
+    a 16-unit network) and the length-scale of :func:`default_lengthscale` on ``data``."""
     if env_id in PRESETS:
         return PRESETS[env_id]
     lengthscale = default_lengthscale(data) if data is not None else 1.0
-    return EnvironmentPreset(ContinuousConfig(hidden_sizes=(16,), lengthscale=lengthscale),
+    return EnvironmentPreset(ContinuousConfig(hidden_sizes=(16,), lengthscale=lengthscale,
+                                              q_model="features"),
                              2000, 5000, "no preset: median one-step change of the state")
 
 

@@ -1,0 +1,36 @@
+"""The presets: each environment's default Q-model and the budgets of ``control run``."""
+
+import numpy as np
+import pytest
+
+from valuewalk.continuous.data import Transitions
+from valuewalk.continuous.presets import PRESETS, preset_chains, preset_for
+from valuewalk.continuous.q_models import Q_MODELS
+from valuewalk.core.errors import InputError
+
+
+def test_the_default_q_model_is_the_presets_and_linear():
+    """The model table's choice (RESULTS.md, "continuous models"): last-layer on CartPole and
+    Acrobot, features on LunarLander and on environments without a preset."""
+    chosen = {env_id: preset.model.q_model for env_id, preset in PRESETS.items()}
+    assert chosen == {"CartPole-v1": "last-layer", "Acrobot-v1": "last-layer",
+                      "LunarLander-v3": "features"}
+    assert set(chosen.values()) <= set(Q_MODELS)
+    observations = np.random.default_rng(0).normal(size=(6, 3))
+    data = Transitions(observations=observations, actions=np.zeros(6, dtype=int),
+                       next_observations=observations + 0.1, terminated=np.zeros(6, bool),
+                       truncated=np.zeros(6, bool), episode=np.zeros(6, dtype=int),
+                       returns=np.zeros(1))
+    other = preset_for("MountainCar-v0", data)
+    assert other.model.q_model == "features"
+    assert other.model.lengthscale == pytest.approx(0.1 * np.sqrt(3))
+
+
+def test_budgets():
+    converge = preset_chains("Acrobot-v1", budget="converge")
+    assert (converge.num_warmup, converge.num_samples) == (300, 200)
+    assert (converge.max_rhat, converge.target_ess) == (1.01, 400.0)
+    paper = preset_chains("LunarLander-v3", budget="paper")
+    assert (paper.num_warmup, paper.num_samples) == (4000, 10000)
+    with pytest.raises(InputError, match="budget must be one of"):
+        preset_chains("Acrobot-v1", budget="forever")
