@@ -15,6 +15,7 @@ from reference import (
 )
 
 from valuewalk import ChainConfig, ModelConfig, sample_posterior
+from valuewalk.core.diagnostics import sampler_warnings
 from valuewalk.core.errors import InputError
 from valuewalk.tabular.bayesian_dynamics import dense_transitions
 from valuewalk.tabular.demos import Demonstrations
@@ -22,6 +23,7 @@ from valuewalk.tabular.dynamics import (
     DynamicsConfig,
     dirichlet_mean_mdp,
     empirical_mdp,
+    filled_greedy_share,
     observed_transitions,
     simplex_layout,
     transition_log_density,
@@ -146,6 +148,26 @@ def test_empirical_dynamics_matches_quadrature_on_the_estimated_mdp():
     np.testing.assert_array_equal(data.constant_data["observed_pairs"].values, [[3, 2], [0, 4]])
     truth = quadrature_moments(TRUE_TWO_STATE, 0.9, np.zeros(2, bool), counts, 1.0, PRIOR_STD)
     assert moments_gap(data, *truth) > K  # the estimate is not the truth, and it shows
+    # the share of draws whose greedy action at state 1 is the filled pair (1, 0), rebuilt
+    # from the file's values and P_hat: Q(s, a) = R(s) + 0.9 P_hat(.|s, a) . V
+    values = data.posterior["value"].values.reshape(-1, 2)
+    continuation = np.einsum("sat,nt->nsa", estimated, values)
+    share = float(np.mean(np.argmax(continuation[:, 1], axis=-1) == 0))
+    assert 0 < share < 1
+    assert data.posterior.attrs["filled_greedy_share"] == pytest.approx(share)
+    assert any("never observed there" in note for note in sampler_warnings(data))
+
+
+def test_filled_greedy_share_counts_draws_on_unobserved_pairs():
+    counts = np.zeros((3, 2, 3))
+    counts[0, 0, 1] = counts[1, 1, 2] = 1  # observed pairs (0, 0), (1, 1); state 2 not shown
+    demos = Demonstrations(np.array([0, 1]), np.array([0, 1]))
+    q_values = np.zeros((4, 3, 2))
+    q_values[0] = [[1, 0], [0, 1], [0, 1]]  # greedy on observed pairs (state 2 is not shown)
+    q_values[1] = [[0, 1], [0, 1], [1, 0]]  # (0, 1) unobserved
+    q_values[2] = [[1, 0], [1, 0], [1, 0]]  # (1, 0) unobserved
+    q_values[3] = [[1, 0], [0, 1], [1, 0]]
+    assert filled_greedy_share(q_values, counts, demos) == 0.5
 
 
 def test_state_action_state_rewards_match_reference():

@@ -168,7 +168,8 @@ def max_rhat_and_min_ess(values: np.ndarray) -> tuple[float, float]:
 
 
 def sampler_warnings(data: az.InferenceData) -> list[str]:
-    """Human-readable warnings: R-hat above 1.01, low ESS, divergences, saturated trees."""
+    """Human-readable warnings: R-hat above 1.01, low ESS, divergences, saturated trees, an
+    ``empirical``-dynamics run whose greedy policies lean on filled transition rows."""
     notes = []
     posterior = data.posterior
     num_chains = posterior.sizes["chain"]
@@ -185,6 +186,12 @@ def sampler_warnings(data: az.InferenceData) -> list[str]:
     if divergences:
         notes.append(f"{divergences} divergent transition(s)")
     attrs = posterior.attrs
+    filled = float(attrs.get("filled_greedy_share", 0.0))
+    if filled > 0:
+        notes.append(f"--transitions empirical: in {filled:.0%} of the draws the greedy policy "
+                     "at a demonstrated state takes an action never observed there, whose "
+                     "transition row is a uniform fill, not data; --transitions bayesian "
+                     "treats those rows as unknown")
     configuration = json.loads(attrs.get("configuration", "{}"))
     rule = configuration.get("chains", {})
     if rule.get("target_ess") is not None and not attrs.get("converged", 1):

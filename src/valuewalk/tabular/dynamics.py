@@ -13,11 +13,17 @@ Conventions (the paper's Appendix A, with the choices it leaves open made here):
   that is the product over the observed pairs). The likelihood still needs the Q-values of the
   actions the expert did not take, and a pair that never occurs has no estimate of where it
   leads; left free, its Q-value would make the posterior improper. So a pair never observed
-  (including every pair of a state never seen) is given the mean of the Bayesian mode's prior,
-  ``P(.|s,a)`` uniform over its support, and its reward the same independent prior as the rest:
-  on the observed sub-vector the density is the paper's, and the unobserved entries are
-  regularised by the prior instead of left improper. Their posterior is close to the prior and
-  should be read as such: the posterior file marks the observed pairs (``observed_pairs``).
+  (including every pair of a state never seen) is given a **filled row**, the mean of the
+  Bayesian mode's prior (``P(.|s,a)`` uniform over its support), and its reward the same
+  independent prior as the rest. This is *not* the paper's density on the observed sub-vector:
+  the filled rows enter the greedy max and the softmax at the demonstrated states too (on the
+  3x3 gridworld 17 of the 30 actions at demonstrated states are unobserved, the true optimal
+  action uses a filled row at 3 of 8 states, and the MAP reward of state 1 is -2.4 with
+  ``--support all``, -13.7 with ``--support mdp`` and -10.6 with the known dynamics). The
+  posterior file marks the observed pairs (``observed_pairs``) and records
+  ``filled_greedy_share``, the share of draws whose greedy policy takes an unobserved pair at
+  some demonstrated state; where it is above zero the run warns and points to ``bayesian``,
+  which treats those rows as unknown and samples them.
 * **Bayesian**: ``P(.|s,a) ~ Dirichlet(C)`` on the support, independently per pair, and the
   chain moves over the values and ``P`` jointly (:mod:`valuewalk.tabular.bayesian_dynamics`).
   ``P`` enters through a softmax with one pinned logit per pair (the additive log-ratio
@@ -217,6 +223,16 @@ def dynamics_record(counts: np.ndarray, config: DynamicsConfig) -> tuple[dict, d
         attrs["dirichlet_concentration"] = float(config.dirichlet_concentration)
     return (attrs, {"observed_pairs": counts.sum(axis=2).astype(np.int64)},
             {"observed_pairs": ["state", "action"]})
+
+
+def filled_greedy_share(q_values: np.ndarray, counts: np.ndarray, demos: Demonstrations) -> float:
+    """The share of draws ``q_values [N, S, A]`` whose greedy policy, at some demonstrated
+    state, takes a pair with no observed triple (``counts [S, A, S]``), i.e. one whose row the
+    ``empirical`` mode fills (module docstring)."""
+    states = np.unique(demos.states)
+    greedy = np.argmax(q_values[:, states], axis=-1)  # [N, demonstrated states]
+    filled = counts.sum(axis=2)[states[None], greedy] == 0
+    return float(np.mean(filled.any(axis=1)))
 
 
 def model_for(mdp: TabularMDP | MDPStructure, demos: Demonstrations,

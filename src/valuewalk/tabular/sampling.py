@@ -17,7 +17,12 @@ from valuewalk.core.kernels.refraction import refractive_leapfrog
 from valuewalk.core.precision import require_x64
 from valuewalk.tabular.bellman import SparseMDP, support_entries
 from valuewalk.tabular.demos import Demonstrations
-from valuewalk.tabular.dynamics import DynamicsConfig, dynamics_record, model_for
+from valuewalk.tabular.dynamics import (
+    DynamicsConfig,
+    dynamics_record,
+    filled_greedy_share,
+    model_for,
+)
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 from valuewalk.tabular.model import ModelConfig, fingerprint
 from valuewalk.tabular.priors import RewardLogPrior
@@ -110,6 +115,11 @@ def sample_posterior(
                      monitor=rewards_of)
     attrs, constant, constant_dims = ({}, None, None) if counts is None else dynamics_record(
         counts, dynamics)
+    if counts is not None:  # empirical: how often the greedy policy leans on a filled row
+        positions = run.draws["position"]
+        q_values = per_draw(target.q_values_fn)(positions)
+        attrs["filled_greedy_share"] = filled_greedy_share(
+            q_values.reshape((-1,) + q_values.shape[2:]), counts, demos)
     return tabular_inference_data(
         run, to_file(run.monitored), to_file(chain_variable_of(run.draws["position"])),
         CHAIN_VARIABLE_NAMES[model.reward_type],
