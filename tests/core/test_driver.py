@@ -46,7 +46,8 @@ def test_gaussian_moments_within_monte_carlo_error():
     assert np.all(np.abs(draws.std(0) / np.asarray(SCALES) - 1) < 0.1)
     assert run.draws["diverging"].sum() == 0
     assert set(run.draws) == {"position", "diverging", "tree_depth", "n_steps", "acceptance_rate",
-                              "energy", "lp", "correction_accepted", "step_size"}
+                              "energy", "lp", "correction_accepted", "step_size",
+                              "truncated_drift"}
 
 
 def test_dense_mass_matrix_adapts_to_a_correlated_gaussian():

@@ -106,8 +106,9 @@ def test_a_drift_is_reversible(name):
     np.testing.assert_allclose(backwards.momentum, momenta, atol=1e-9)
 
 
-def test_a_leapfrog_step_preserves_volume():
-    leapfrog = refractive_leapfrog(smooth, GENERAL.jump)
+@pytest.mark.parametrize("name", TOYS)
+def test_a_leapfrog_step_preserves_volume(name):
+    leapfrog = refractive_leapfrog(smooth, TOYS[name].jump)
     one_step = leapfrog.integrator(None, KINETIC)
 
     def phase_map(phase):
@@ -120,6 +121,35 @@ def test_a_leapfrog_step_preserves_volume():
     phases = jnp.concatenate([positions, momenta], axis=1)
     determinants = jax.vmap(lambda x: jnp.linalg.det(jax.jacfwd(phase_map)(x)))(phases)
     np.testing.assert_allclose(determinants, 1.0, atol=1e-8)
+
+
+def test_a_drift_stopped_by_max_crossings_is_never_drawn_and_is_counted():
+    """With ``max_crossings`` 1 a long drift meets more boundaries than it may cross: its end
+    state has log density -inf (NUTS ends the trajectory there as a divergence), and the
+    kernel records ``truncated_drift``; with the default bound no drift is truncated."""
+    leapfrog = refractive_leapfrog(smooth, GENERAL.jump, max_crossings=1)
+    one_step = leapfrog.integrator(None, KINETIC)
+    positions, momenta = _random_drifts(100, seed=3)
+
+    def end_of(position, momentum):
+        state = leapfrog.init(position)
+        end = one_step(IntegratorState(position, momentum, state.logdensity,
+                                       state.logdensity_grad), 3.0)
+        return end.logdensity, end.logdensity_grad.truncated
+
+    logdensity, truncated = jax.vmap(end_of)(positions, momenta)
+    assert 10 < int(truncated.sum()) < 100  # some drifts meet a second boundary, some do not
+    assert bool(jnp.all(jnp.isneginf(logdensity[truncated])))
+    assert bool(jnp.all(jnp.isfinite(logdensity[~truncated])))
+    config = ChainConfig(num_chains=2, num_warmup=0, num_samples=100, seed=0, progress=False)
+    start = np.zeros((2, 2))
+    for max_crossings, some in ((1, True), (100_000, False)):
+        kernel = build_kernel(GENERAL.exact, integrator=refractive_leapfrog(
+            smooth, GENERAL.jump, max_crossings=max_crossings))
+        draws = run_chains(kernel, start, config).draws
+        assert bool(draws["truncated_drift"].any()) == some
+        assert np.all(draws["diverging"][draws["truncated_drift"]])
+        assert np.all(np.isfinite(draws["lp"]))  # a truncated state is never drawn
 
 
 def iid_reference(toy):

@@ -185,6 +185,12 @@ def sampler_warnings(data: az.InferenceData) -> list[str]:
     divergences = int(stats["diverging"].sum()) if stats is not None and "diverging" in stats else 0
     if divergences:
         notes.append(f"{divergences} divergent transition(s)")
+    truncated = int(stats["truncated_drift"].sum()) if stats is not None and (
+        "truncated_drift" in stats) else 0
+    if truncated:
+        notes.append(f"{truncated} trajectory(ies) ended at a refraction drift that met more "
+                     "than MAX_CROSSINGS boundaries (counted among the divergences; such a "
+                     "state is never drawn)")
     attrs = posterior.attrs
     filled = float(attrs.get("filled_greedy_share", 0.0))
     if filled > 0:

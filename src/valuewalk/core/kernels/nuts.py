@@ -115,6 +115,7 @@ class NUTSInfo(NamedTuple):
     lp: jax.Array
     correction_accepted: jax.Array
     step_size: jax.Array
+    truncated_drift: jax.Array  # refraction: a drift met MAX_CROSSINGS (always False without)
 
 
 UNADAPTED_STEP_SIZE = 0.1  # without warmup
@@ -168,6 +169,14 @@ def build_kernel(
             return hmc.logdensity_grad.gradient
     depth = int(config.max_tree_depth)
 
+    def truncated_drift(info):
+        """Whether the trajectory ended at a drift truncated by ``max_crossings`` (such a state
+        has log density -inf, so it is one of the trajectory's two ends)."""
+        if integrator is None:
+            return jnp.zeros((), bool)
+        return (info.trajectory_leftmost_state.logdensity_grad.truncated
+                | info.trajectory_rightmost_state.logdensity_grad.truncated)
+
     def init(position, rng_key=None):  # deterministic: the key is not used
         return NUTSState(hmc_init(position, sample_fn), correction(position))
 
@@ -193,6 +202,7 @@ def build_kernel(
             lp=hmc.logdensity + log_weight,
             correction_accepted=accepted,
             step_size=parameters.step_size,
+            truncated_drift=truncated_drift(info),
         )
 
     def tuning(num_steps: int) -> Tuning:

@@ -88,6 +88,7 @@ class JumpCarry(NamedTuple):
     policy: jax.Array
     value: jax.Array
     cache: Any
+    truncated: jax.Array = False  # bool: the drift into this state met max_crossings
 
 
 class DriftState(NamedTuple):
@@ -126,9 +127,11 @@ def refractive_leapfrog(smooth_logdensity_fn: Callable[[jax.Array], jax.Array],
     """Leapfrog on ``smooth`` with every jump of ``jump`` crossed exactly (module docstring),
     for the density ``smooth + jump``.
 
-    ``max_crossings`` bounds the boundaries met in one drift; a drift that meets more stops
-    where it is, which breaks reversibility, so it should never be reached (the count is in
-    :func:`crossings_fn`).
+    ``max_crossings`` bounds the boundaries met in one drift. A drift that meets more would
+    break reversibility if it stopped where it is, so its end state gets log density ``-inf``:
+    NUTS ends the trajectory there as a divergence and never draws that state, and the state's
+    carry says ``truncated`` (the kernel records it per draw as ``truncated_drift``, and the
+    run warns).
     """
     smooth_value_and_grad = jax.value_and_grad(smooth_logdensity_fn)
 
@@ -136,7 +139,8 @@ def refractive_leapfrog(smooth_logdensity_fn: Callable[[jax.Array], jax.Array],
         smooth, gradient = smooth_value_and_grad(position)
         policy = jnp.argmax(jump.logits_fn(position), axis=-1)
         value, cache = jump.init_fn(policy)
-        return HMCState(position, smooth + value, JumpCarry(gradient, policy, value, cache))
+        return HMCState(position, smooth + value,
+                        JumpCarry(gradient, policy, value, cache, jnp.zeros((), bool)))
 
     def integrator(logdensity_fn, kinetic_energy_fn):
         del logdensity_fn
@@ -149,8 +153,11 @@ def refractive_leapfrog(smooth_logdensity_fn: Callable[[jax.Array], jax.Array],
                         carry.cache)
             smooth, gradient = smooth_value_and_grad(end.position)
             momentum = end.momentum + 0.5 * step_size * gradient
-            return IntegratorState(end.position, momentum, smooth + end.value,
-                                   JumpCarry(gradient, end.policy, end.value, end.cache))
+            truncated = end.remaining > 0  # stopped by max_crossings, not by the duration
+            logdensity = jnp.where(truncated, -jnp.inf, smooth + end.value)
+            return IntegratorState(end.position, momentum, logdensity,
+                                   JumpCarry(gradient, end.policy, end.value, end.cache,
+                                             truncated))
 
         return one_step
 
