@@ -27,10 +27,11 @@ from valuewalk.tabular.avril import (
     gaussian_kl_to_prior,
     sample_avril,
 )
+from valuewalk.tabular.bellman import SparseMDP
 from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
 from valuewalk.tabular.mdp import optimal_q_values
 from valuewalk.tabular.model import ModelConfig, log_posterior_fn
-from valuewalk.tabular.planning import DenseMDP, policy_iteration
+from valuewalk.tabular.planning import DenseMDP, policy_iteration, policy_values, q_from_values
 from valuewalk.tabular.policywalk import (
     PolicyWalkConfig,
     build_chain,
@@ -71,7 +72,8 @@ def _gap(problem, data):
 # --- the JAX planner and the incremental PolicyWalk state ---------------------------------
 
 
-def test_jax_policy_iteration_matches_numpy(rng):
+@pytest.mark.parametrize("kind", [DenseMDP, SparseMDP])
+def test_jax_policy_iteration_matches_numpy(rng, kind):
     from conftest import random_mdp
 
     for reward_shape in ((6,), (6, 3)):
@@ -79,10 +81,32 @@ def test_jax_policy_iteration_matches_numpy(rng):
         reward = rng.normal(size=reward_shape) * 3
         expected, _ = optimal_q_values(mdp, reward)
         reward_sa = np.broadcast_to(reward[:, None], (6, 3)) if reward.ndim == 1 else reward
-        q_values, policy = policy_iteration(DenseMDP.from_mdp(mdp), jnp.asarray(reward_sa),
+        q_values, policy = policy_iteration(kind.from_mdp(mdp), jnp.asarray(reward_sa),
                                             jnp.zeros(6, jnp.int32))
         np.testing.assert_allclose(q_values, expected, atol=1e-9)
         np.testing.assert_array_equal(policy, np.argmax(expected, axis=1))
+
+
+def test_sparse_policy_values_and_their_gradient_match_a_dense_solve(rng):
+    """The successor-list fixed point and its adjoint against ``jnp.linalg.solve``, on an
+    MDP with discount 0.99 (the slowest contraction the fixed point meets in practice)."""
+    from conftest import random_mdp
+
+    mdp = random_mdp(rng, 9, 3, num_terminal=1)
+    mdp = type(mdp)(mdp.transitions, 0.99, mdp.terminal)
+    policy = jnp.asarray(rng.integers(0, 3, size=9), jnp.int32)
+    reward = jnp.asarray(rng.normal(size=(9, 3)))
+    weights = jnp.asarray(rng.normal(size=(9, 3)))
+
+    def objective(kind):
+        model = kind.from_mdp(mdp)
+        return lambda r: jnp.sum(weights * jnp.tanh(q_from_values(
+            model, r, policy_values(model, r, policy))))
+
+    for dense, sparse in ((objective(DenseMDP)(reward), objective(SparseMDP)(reward)),
+                          (jax.grad(objective(DenseMDP))(reward),
+                           jax.grad(objective(SparseMDP))(reward))):
+        np.testing.assert_allclose(sparse, dense, rtol=1e-8, atol=1e-9)
 
 
 @pytest.mark.parametrize("reward_type", ["state", "state-action"])

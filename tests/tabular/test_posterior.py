@@ -225,9 +225,11 @@ def test_exact_target_matches_quadrature_over_seeds(quadrature, seed):
     assert moments_gap(sample_two_state(seed=seed), mean, sd) < K
 
 
-@pytest.mark.slow
-def test_exact_target_on_3x3_gridworld_matches_independent_metropolis():
-    """The demo problem itself: 9 states, 5 actions (5^9 policies enumerated per RWM step)."""
+@pytest.fixture(scope="module")
+def three_by_three_reference():
+    """The demo problem itself: 9 states, 5 actions, by random-walk Metropolis in reward space
+    (5^9 policies enumerated per step, tests/reference.py): ``(mdp, demos, (mean, sd, mcse of
+    the mean, mcse of the sd))``."""
     from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
 
     mdp, reward = gridworld(3)
@@ -237,12 +239,33 @@ def test_exact_target_on_3x3_gridworld_matches_independent_metropolis():
                                  10.0, (9,), num_chains=32, num_steps=8000, burn_in=2000, seed=5,
                                  step=1.5)
     data = az.convert_to_dataset({"reward": rwm})
+    return mdp, demos, (rwm.mean((0, 1)), rwm.std((0, 1)),
+                        az.mcse(data, method="mean")["reward"].values,
+                        az.mcse(data, method="sd")["reward"].values)
+
+
+@pytest.mark.slow
+def test_exact_target_on_3x3_gridworld_matches_independent_metropolis(three_by_three_reference):
+    mdp, demos, reference = three_by_three_reference
     chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=2, progress=False)
     posterior = sample_posterior(mdp, demos, ModelConfig(rationality=1.0), chains=chains)
-    gap = moments_gap(posterior, rwm.mean((0, 1)), rwm.std((0, 1)),
-                      az.mcse(data, method="mean")["reward"].values,
-                      az.mcse(data, method="sd")["reward"].values)
-    assert gap < K
+    assert moments_gap(posterior, *reference) < K
+
+
+@pytest.mark.slow
+def test_policywalk_hmc_on_3x3_gridworld_matches_independent_metropolis(
+        three_by_three_reference):
+    """The second exact sampler (reward space, successor lists, no move shared with ValueWalk)
+    against the same reference; with the wrong rationality (3 for 1) it must not match."""
+    from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
+
+    mdp, demos, reference = three_by_three_reference
+    chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=2, progress=False)
+    posterior = sample_policywalk_hmc(mdp, demos, ModelConfig(rationality=1.0), chains=chains)
+    assert float(az.rhat(posterior)["reward"].max()) < 1.01
+    assert moments_gap(posterior, *reference) < K
+    wrong = sample_policywalk_hmc(mdp, demos, ModelConfig(rationality=3.0), chains=chains)
+    assert moments_gap(wrong, *reference) > K
 
 
 @pytest.fixture(scope="module")
@@ -281,6 +304,24 @@ def test_exact_target_on_6x6_gridworld_matches_independent_metropolis(six_by_six
     paper = sample_posterior(mdp, demos, ModelConfig(rationality=1.0),
                              ValueWalkConfig(policy="soft", jacobian=False), chains=chains)
     assert moments_gap(paper, *reference) > 2 * K
+
+
+@pytest.mark.slow
+def test_policywalk_hmc_on_6x6_gridworld_matches_independent_metropolis(six_by_six_reference):
+    """36 states: the reward-space sampler against the same reference, and its wrong-rationality
+    negative control."""
+    from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
+
+    mdp, demos, draws, data = six_by_six_reference
+    reference = (draws.mean((0, 1)), draws.std((0, 1)),
+                 az.mcse(data, method="mean")["reward"].values,
+                 az.mcse(data, method="sd")["reward"].values)
+    chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=3, progress=False)
+    posterior = sample_policywalk_hmc(mdp, demos, ModelConfig(rationality=1.0), chains=chains)
+    assert float(az.rhat(posterior)["reward"].max()) < 1.01
+    assert moments_gap(posterior, *reference) < K
+    wrong = sample_policywalk_hmc(mdp, demos, ModelConfig(rationality=3.0), chains=chains)
+    assert moments_gap(wrong, *reference) > K
 
 
 @pytest.mark.slow

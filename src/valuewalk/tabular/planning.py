@@ -2,7 +2,15 @@
 
 PolicyWalk and PolicyWalk-HMC solve the MDP for every proposed reward; this is the jit-able
 policy iteration they use (the NumPy one in :mod:`valuewalk.tabular.mdp` makes data and references).
-Dense transitions ``[S, A, S]``: these samplers are run up to a few hundred states.
+Two kinds of model, one set of functions:
+
+* :class:`DenseMDP`, transitions ``[S, A, S]``: one dense solve per policy evaluation
+  (PolicyWalk, up to a few hundred states);
+* :class:`~valuewalk.tabular.bellman.SparseMDP`, successor lists ``[S, A, K]``: the policy's
+  values by the fixed point ``V = R_pi + c * P_pi V`` (a contraction by the discount), inside
+  ``jax.lax.custom_linear_solve``, so the gradient is the adjoint solve
+  ``(I - diag(c) P_pi)^T lambda = g`` by the same fixed point on the transposed map; memory and
+  each iteration are ``O(S K)`` (PolicyWalk-HMC at any size).
 """
 
 from __future__ import annotations
@@ -11,10 +19,15 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from valuewalk.tabular.bellman import SparseMDP, expected_next
 from valuewalk.tabular.mdp import TabularMDP
 
 IMPROVEMENT_TOLERANCE = 1e-10
+# the sparse evaluation's fixed point stops when its bound on the error, |dV| c / (1 - c),
+# falls below this relative to 1 + max |V|
+SOLVE_TOLERANCE = 1e-12
 
 
 class DenseMDP(NamedTuple):
@@ -35,15 +48,64 @@ def policy_matrix(model: DenseMDP, policy: jax.Array) -> jax.Array:
     return jnp.eye(states.shape[0]) - continuation * model.transitions[states, policy]
 
 
-def policy_values(model: DenseMDP, reward_sa: jax.Array, policy: jax.Array) -> jax.Array:
-    """``V^policy [S]`` for ``reward_sa [S, A]`` (one dense solve; differentiable in the reward)."""
+def policy_values(model: DenseMDP | SparseMDP, reward_sa: jax.Array,
+                  policy: jax.Array) -> jax.Array:
+    """``V^policy [S]`` for ``reward_sa [S, A]``, differentiable in the reward: one dense
+    solve, or for a :class:`SparseMDP` the fixed point of the module docstring."""
     states = jnp.arange(reward_sa.shape[0])
+    if isinstance(model, SparseMDP):
+        return _sparse_policy_values(model, reward_sa[states, policy], policy)
     return jnp.linalg.solve(policy_matrix(model, policy), reward_sa[states, policy])
 
 
-def q_from_values(model: DenseMDP, reward_sa: jax.Array, values: jax.Array) -> jax.Array:
+def q_from_values(model: DenseMDP | SparseMDP, reward_sa: jax.Array,
+                  values: jax.Array) -> jax.Array:
     """``[S, A]``: ``R(s, a) + c(s) sum_s' P(s'|s,a) V(s')``."""
+    if isinstance(model, SparseMDP):
+        return reward_sa + model.continuation[:, None] * expected_next(model, values)
     return reward_sa + model.continuation[:, None] * (model.transitions @ values)
+
+
+def _fixed_point(contraction, right_hand_side: jax.Array, rate: float) -> jax.Array:
+    """``x = b + C x`` by iteration, for a linear ``C`` of norm at most ``rate < 1``: stops
+    when the error bound ``|dx| rate / (1 - rate)`` is below ``SOLVE_TOLERANCE (1 + |x|)``
+    (max norms), or after the iterations that bound needs from ``x = b``."""
+    limit = SOLVE_TOLERANCE * (1.0 - rate) / rate
+    max_iterations = int(np.ceil(np.log(SOLVE_TOLERANCE * (1.0 - rate)) / np.log(rate))) + 10
+
+    def cond(carry):
+        x, change, iteration = carry
+        return (change > limit * (1.0 + jnp.max(jnp.abs(x)))) & (iteration < max_iterations)
+
+    def body(carry):
+        x, _, iteration = carry
+        new = right_hand_side + contraction(x)
+        return new, jnp.max(jnp.abs(new - x)), iteration + 1
+
+    start = (right_hand_side, jnp.asarray(jnp.inf, right_hand_side.dtype), 0)
+    return jax.lax.while_loop(cond, body, start)[0]
+
+
+def _sparse_policy_values(model: SparseMDP, reward_pi: jax.Array, policy: jax.Array):
+    states = jnp.arange(reward_pi.shape[0])
+    indices = model.successor_indices[states, policy]  # [S, K]
+    weights = model.continuation[:, None] * model.successor_probabilities[states, policy]
+    try:  # the iteration count is set from the discount: the model must be concrete
+        rate = max(float(np.max(np.asarray(model.continuation))), 1e-12)
+    except jax.errors.TracerArrayConversionError:
+        raise TypeError("build the SparseMDP outside jit: the sparse solve sets its iterations "
+                        "from the discount") from None
+
+    def discounted_next(values):  # c * P_pi V, linear in V
+        return jnp.sum(weights * values[indices], axis=-1)
+
+    def matvec(values):  # (I - diag(c) P_pi) V
+        return values - discounted_next(values)
+
+    def solve(matvec, right_hand_side):
+        return _fixed_point(lambda x: x - matvec(x), right_hand_side, rate)
+
+    return jax.lax.custom_linear_solve(matvec, reward_pi, solve, transpose_solve=solve)
 
 
 def improvable(q_values: jax.Array, policy: jax.Array) -> jax.Array:

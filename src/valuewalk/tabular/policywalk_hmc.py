@@ -6,6 +6,12 @@ greedy policy at the MAP, which is the optimal policy for most draws), then diff
 is piecewise constant in R, so its derivative is zero almost everywhere, and Q*_R is continuous
 across the boundaries, so the density is continuous and NUTS applies without a correction.
 No Jacobian term: the chain variable is the reward itself.
+
+The MDP is held as successor lists (:class:`~valuewalk.tabular.bellman.SparseMDP`, no
+``[S, A, S]`` array): each policy evaluation is a fixed-point solve of ``O(S K)`` an
+iteration, and the gradient its adjoint solve (:mod:`valuewalk.tabular.planning`). It shares
+no move with ValueWalk (another space, another density, no refraction), which makes it the
+second exact sampler that checks the first at sizes no reference reaches.
 """
 
 from __future__ import annotations
@@ -22,11 +28,11 @@ from valuewalk.core.driver import ChainConfig, run_chains
 from valuewalk.core.kernels import build_kernel
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
+from valuewalk.tabular.bellman import SparseMDP
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig, fingerprint, log_posterior_fn
 from valuewalk.tabular.planning import (
-    DenseMDP,
     policy_iteration,
     policy_values,
     q_from_values,
@@ -38,8 +44,9 @@ from valuewalk.tabular.reward_space import starting_reward
 
 
 def optimal_q_fn(mdp: TabularMDP, warm_start_policy: np.ndarray):
-    """``reward -> Q*_R [S, A]``, differentiable almost everywhere (policy held fixed)."""
-    model = DenseMDP.from_mdp(mdp)
+    """``reward -> Q*_R [S, A]``, differentiable almost everywhere (policy held fixed); the
+    MDP as successor lists."""
+    model = SparseMDP.from_mdp(mdp)
     warm_start = jnp.asarray(warm_start_policy, dtype=jnp.int32)
 
     def optimal_q(reward):
