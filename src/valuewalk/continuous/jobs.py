@@ -188,6 +188,9 @@ def run_job(config: JobConfig) -> dict:
             preset.model, q_model=config.q_model or preset.model.q_model,
             num_features=config.num_features,
             lengthscale=config.gp_lengthscale or preset.model.lengthscale)
+        if config.q_model is None and config.progress:
+            print(f"Q-model {model.q_model}: the default for {config.env_id} "
+                  f"(--q-model mlp is the paper's network)", flush=True)
         chains = config.chains or preset_chains(config.env_id, seed=config.seed,
                                                 progress=config.progress, budget=config.budget)
         successors = successor_set(config.successors, config.env_id, train, num_actions,

@@ -18,15 +18,19 @@ from __future__ import annotations
 
 import os
 import time
+from typing import NamedTuple
 
 import arviz as az
 import jax
 import jax.numpy as jnp
 import numpy as np
+from blackjax.mcmc.hmc import HMCState
+from blackjax.mcmc.integrators import IntegratorState
 
 from valuewalk.core.driver import ChainConfig, run_chains
 from valuewalk.core.kernels import build_kernel
 from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.core.kernels.refraction import RefractiveLeapfrog
 from valuewalk.core.precision import require_x64
 from valuewalk.tabular.bellman import SparseMDP
 from valuewalk.tabular.demos import Demonstrations
@@ -44,17 +48,61 @@ from valuewalk.tabular.reward_space import starting_reward
 
 
 def optimal_q_fn(mdp: TabularMDP, warm_start_policy: np.ndarray):
-    """``reward -> Q*_R [S, A]``, differentiable almost everywhere (policy held fixed); the
-    MDP as successor lists."""
+    """``(reward, warm policy [S] = the given one) -> (Q*_R [S, A], optimal policy [S])``,
+    differentiable almost everywhere in the reward (policy held fixed); the MDP as successor
+    lists. Policy iteration reaches the same optimum from any start; the start only sets how
+    many evaluations it takes."""
     model = SparseMDP.from_mdp(mdp)
-    warm_start = jnp.asarray(warm_start_policy, dtype=jnp.int32)
+    default_start = jnp.asarray(warm_start_policy, dtype=jnp.int32)
 
-    def optimal_q(reward):
+    def optimal_q(reward, warm_start=None):
         reward_sa = reward_per_action(reward, mdp.num_actions)
-        _, policy = policy_iteration(model, jax.lax.stop_gradient(reward_sa), warm_start)
-        return q_from_values(model, reward_sa, policy_values(model, reward_sa, policy))
+        start = default_start if warm_start is None else warm_start
+        _, policy = policy_iteration(model, jax.lax.stop_gradient(reward_sa), start)
+        return q_from_values(model, reward_sa, policy_values(model, reward_sa, policy)), policy
 
     return optimal_q
+
+
+class PolicyCarry(NamedTuple):
+    """The ``logdensity_grad`` slot of the chain's states: the gradient and the optimal policy
+    at the state's reward, the next evaluation's warm start (``truncated`` is the refractive
+    integrator's field, never set here)."""
+
+    gradient: jax.Array
+    policy: jax.Array
+    truncated: jax.Array
+
+
+def warm_started_leapfrog(logdensity_and_policy_fn) -> RefractiveLeapfrog:
+    """Velocity Verlet whose states carry the optimal policy, so that each gradient's policy
+    iteration starts from the previous leapfrog point's policy (along a trajectory it changes
+    at a few states a step, so one or two evaluations suffice instead of many from the MAP's
+    policy). The density and its gradient are those of the plain integrator: only the cost
+    changes. ``logdensity_and_policy_fn``: ``(flat reward, warm policy) -> (log density,
+    optimal policy)``."""
+    value_and_grad = jax.value_and_grad(logdensity_and_policy_fn, has_aux=True)
+
+    def init(position):
+        (value, policy), gradient = value_and_grad(position, None)
+        return HMCState(position, value, PolicyCarry(gradient, policy, jnp.zeros((), bool)))
+
+    def integrator(logdensity_fn, kinetic_energy_fn):
+        del logdensity_fn
+        velocity_of = jax.grad(kinetic_energy_fn)
+
+        def one_step(state: IntegratorState, step_size) -> IntegratorState:
+            carry = state.logdensity_grad
+            momentum = state.momentum + 0.5 * step_size * carry.gradient
+            position = state.position + step_size * velocity_of(momentum)
+            (value, policy), gradient = value_and_grad(position, carry.policy)
+            momentum = momentum + 0.5 * step_size * gradient
+            return IntegratorState(position, momentum, value,
+                                   PolicyCarry(gradient, policy, jnp.zeros((), bool)))
+
+        return one_step
+
+    return RefractiveLeapfrog(integrator, init)
 
 
 def sample_policywalk_hmc(
@@ -78,19 +126,26 @@ def sample_policywalk_hmc(
     optimal_q = optimal_q_fn(mdp, policy0)
     shape = reward0.shape
 
-    def logdensity_fn(flat_reward):
+    def logdensity_and_policy_fn(flat_reward, warm_start):
         reward = flat_reward.reshape(shape)
-        return log_posterior(reward, optimal_q(reward))
+        q_values, policy = optimal_q(reward, warm_start)
+        return log_posterior(reward, q_values), policy
+
+    def logdensity_fn(flat_reward):
+        return logdensity_and_policy_fn(flat_reward, None)[0]
 
     rng = np.random.default_rng(chains.seed)
     initial = reward0.ravel()[None] + rng.normal(size=(chains.num_chains, reward0.size))
     setup_seconds = time.perf_counter() - start
-    run = run_chains(build_kernel("nuts", logdensity_fn, nuts), initial, chains,
+    kernel = build_kernel("nuts", logdensity_fn, nuts,
+                          integrator=warm_started_leapfrog(logdensity_and_policy_fn))
+    run = run_chains(kernel, initial, chains,
                      checkpoint_path=checkpoint_path,
                      fingerprint=fingerprint(mdp, demos, model, log_prior, "policywalk-hmc"))
     flat = run.draws["position"]
     rewards = flat.reshape(flat.shape[:2] + shape)
-    q_values = np.asarray(jax.jit(jax.vmap(jax.vmap(optimal_q)))(jnp.asarray(rewards)))
+    q_values = np.asarray(jax.jit(jax.vmap(jax.vmap(lambda r: optimal_q(r)[0])))(
+        jnp.asarray(rewards)))
     return tabular_inference_data(
         run, rewards, q_values, "q", method="policywalk-hmc",
         configs={"model": model, "chains": chains, "nuts": nuts}, seed=chains.seed,
