@@ -69,7 +69,10 @@ def q_from_values(model: DenseMDP | SparseMDP, reward_sa: jax.Array,
 def _fixed_point(contraction, right_hand_side: jax.Array, rate: float) -> jax.Array:
     """``x = b + C x`` by iteration, for a linear ``C`` of norm at most ``rate < 1``: stops
     when the error bound ``|dx| rate / (1 - rate)`` is below ``SOLVE_TOLERANCE (1 + |x|)``
-    (max norms), or after the iterations that bound needs from ``x = b``."""
+    (max norms), or after the iterations that bound needs from ``x = b``. For the transposed
+    map of the adjoint solve the max-norm bound is a heuristic (``(c P_pi)^T`` has norm at most
+    ``rate`` in the 1-norm): its spectral radius is the same, so it converges as fast, and
+    ``tests/tabular/test_baselines.py`` checks the gradient against a dense solve."""
     limit = SOLVE_TOLERANCE * (1.0 - rate) / rate
     max_iterations = int(np.ceil(np.log(SOLVE_TOLERANCE * (1.0 - rate)) / np.log(rate))) + 10
 
