@@ -225,6 +225,14 @@ def test_exact_target_matches_quadrature_over_seeds(quadrature, seed):
     assert moments_gap(sample_two_state(seed=seed), mean, sd) < K
 
 
+def reference_moments(draws: np.ndarray, data) -> tuple:
+    """``(mean, sd, mcse of the mean, mcse of the sd)`` of reference draws ``[C, N, S]`` (and
+    their ArviZ dataset), as :func:`moments_gap` takes them."""
+    return (draws.mean((0, 1)), draws.std((0, 1)),
+            az.mcse(data, method="mean")["reward"].values,
+            az.mcse(data, method="sd")["reward"].values)
+
+
 @pytest.fixture(scope="module")
 def three_by_three_reference():
     """The demo problem itself: 9 states, 5 actions, by random-walk Metropolis in reward space
@@ -238,10 +246,7 @@ def three_by_three_reference():
     rwm = random_walk_metropolis(mdp.transitions, mdp.discount, mdp.terminal, counts, 1.0,
                                  10.0, (9,), num_chains=32, num_steps=8000, burn_in=2000, seed=5,
                                  step=1.5)
-    data = az.convert_to_dataset({"reward": rwm})
-    return mdp, demos, (rwm.mean((0, 1)), rwm.std((0, 1)),
-                        az.mcse(data, method="mean")["reward"].values,
-                        az.mcse(data, method="sd")["reward"].values)
+    return mdp, demos, reference_moments(rwm, az.convert_to_dataset({"reward": rwm}))
 
 
 @pytest.mark.slow
@@ -294,9 +299,7 @@ def test_exact_target_on_6x6_gridworld_matches_independent_metropolis(six_by_six
     itself have mixed; the paper's Jacobian-free variant, a negative control, must not match."""
     mdp, demos, draws, data = six_by_six_reference
     assert float(az.rhat(data)["reward"].max()) < 1.05
-    reference = (draws.mean((0, 1)), draws.std((0, 1)),
-                 az.mcse(data, method="mean")["reward"].values,
-                 az.mcse(data, method="sd")["reward"].values)
+    reference = reference_moments(draws, data)
     chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=3, progress=False)
     exact = sample_posterior(mdp, demos, ModelConfig(rationality=1.0), chains=chains)
     assert float(az.rhat(exact)["reward"].max()) < 1.01
@@ -313,9 +316,7 @@ def test_policywalk_hmc_on_6x6_gridworld_matches_independent_metropolis(six_by_s
     from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
 
     mdp, demos, draws, data = six_by_six_reference
-    reference = (draws.mean((0, 1)), draws.std((0, 1)),
-                 az.mcse(data, method="mean")["reward"].values,
-                 az.mcse(data, method="sd")["reward"].values)
+    reference = reference_moments(draws, data)
     chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=3, progress=False)
     posterior = sample_policywalk_hmc(mdp, demos, ModelConfig(rationality=1.0), chains=chains)
     assert float(az.rhat(posterior)["reward"].max()) < 1.01
@@ -330,9 +331,7 @@ def test_guided_exact_target_on_6x6_gridworld_matches_independent_metropolis(
     """36 states, NUTS on the guide weighted by the exact density (make test-slow; the default
     there, refraction, is the test above)."""
     mdp, demos, draws, data = six_by_six_reference
-    reference = (draws.mean((0, 1)), draws.std((0, 1)),
-                 az.mcse(data, method="mean")["reward"].values,
-                 az.mcse(data, method="sd")["reward"].values)
+    reference = reference_moments(draws, data)
     chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=3, progress=False)
     exact = sample_posterior(mdp, demos, ModelConfig(rationality=1.0),
                              ValueWalkConfig(correction="trajectory"), chains=chains)
