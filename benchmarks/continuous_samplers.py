@@ -8,6 +8,11 @@ same data and seed for both samplers; ratios are against NUTS in the same proces
 * Acrobot-v1 and LunarLander-v3, 3 trajectories of split 0 (the preset networks and priors).
 * SafeNavigation-v0, 3 expert trajectories (Box actions, the navigation command's model).
 
+Each problem is run with each Q-model of ``--q-models``: ``mlp`` (the paper's network, over all
+its weights) and ``default`` (the environment's preset of ``control run``: ``last-layer`` on
+CartPole and Acrobot, ``features`` on LunarLander and SafeNavigation, both whitened by the
+Laplace factor at the MAP).
+
 Gradients: NUTS takes one per leapfrog step, MAMS two per isokinetic McLachlan step.
 
 Both samplers run to the same convergence rule: their warmup, at least the given draws, then
@@ -16,12 +21,13 @@ on until max R-hat <= ``--max-rhat`` and min bulk ESS >= ``--target-ess`` on the
 
 Usage: python benchmarks/continuous_samplers.py [--nuts 300,300] [--mams 1000,500]
        [--mams-steps 32] [--target-ess 400] [--max-rhat 1.01] [--max-minutes 20]
-       [--out benchmarks/RESULTS.md]
+       [--q-models mlp,default] [--out benchmarks/RESULTS.md]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 
@@ -36,7 +42,7 @@ from valuewalk.continuous.config import ContinuousConfig  # noqa: E402
 from valuewalk.continuous.data import training_and_test  # noqa: E402
 from valuewalk.continuous.experts import generate_demonstrations, transitions_of  # noqa: E402
 from valuewalk.continuous.navigation_experiment import NavigationConfig  # noqa: E402
-from valuewalk.continuous.presets import PRESETS  # noqa: E402
+from valuewalk.continuous.presets import PRESETS, preset_for  # noqa: E402
 from valuewalk.continuous.valuewalk import sample_continuous  # noqa: E402
 from valuewalk.core.diagnostics import max_rhat, min_bulk_ess  # noqa: E402
 from valuewalk.core.kernels.mams import MAMSConfig  # noqa: E402
@@ -60,11 +66,24 @@ def problems():
     navigation_model = ContinuousConfig(hidden_sizes=defaults.hidden_sizes,
                                         rationality=defaults.rationality,
                                         lengthscale=defaults.lengthscale)
+    navigation_model = dataclasses.replace(
+        navigation_model, q_model=preset_for("valuewalk/SafeNavigation-v0").model.q_model)
     box = ActionBox((-1.0, -1.0), (1.0, 1.0), defaults.normaliser_size, defaults.value_size)
     return [*rows, ("SafeNavigation-v0, 3 trajectories", navigation, box, navigation_model)]
 
 
-def run_row(name, data, action_space, model, sampler, budget, rule, seed=0) -> dict:
+def with_q_model(model: ContinuousConfig, which: str) -> tuple[str, ContinuousConfig]:
+    """(label, model) for ``which`` = ``mlp`` (the paper's network) or ``default`` (the
+    problem's preset Q-model, ``model`` as given)."""
+    if which == "mlp":
+        return "mlp", dataclasses.replace(model, q_model="mlp")
+    if which == "default":
+        return f"{model.q_model} (default)", model
+    raise SystemExit(f"--q-models: unknown {which!r} (choose mlp, default)")
+
+
+def run_row(name, data, action_space, model, sampler, budget, rule, seed=0,
+            q_model="mlp") -> dict:
     warmup, samples = budget
     posterior, _ = sample_continuous(
         data, action_space, model,
@@ -77,7 +96,7 @@ def run_row(name, data, action_space, model, sampler, budget, rule, seed=0) -> d
     gradients = steps * (2 if mams else 1)
     ess = min_bulk_ess(posterior)
     total_gradients = gradients * samples * CHAINS
-    return {"problem": name, "pairs": len(data),
+    return {"problem": name, "pairs": len(data), "q_model": q_model,
             "sampler": f"MAMS ({sampler.target_num_integration_steps:g} steps)" if mams
             else "NUTS", "budget": f"{warmup} + {samples}", "steps": steps,
             "converged": bool(attrs["converged"]),
@@ -96,24 +115,29 @@ def main(argv=None) -> int:
     parser.add_argument("--target-ess", type=float, default=400.0)
     parser.add_argument("--max-rhat", type=float, default=1.01)
     parser.add_argument("--max-minutes", type=float, default=20.0)
+    parser.add_argument("--q-models", default="mlp,default",
+                        help="comma-separated: mlp (the paper's network), default (the preset)")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
     args = parser.parse_args(argv)
     vw.enable_x64()
     nuts_budget = tuple(int(x) for x in args.nuts.split(","))
     mams_budget = tuple(int(x) for x in args.mams.split(","))
     rows = []
-    for name, data, action_space, model in problems():
-        for sampler, budget in ((vw.NUTSConfig(), nuts_budget),
-                                (MAMSConfig(target_num_integration_steps=args.mams_steps),
-                                 mams_budget)):
-            rule = {"target_ess": args.target_ess, "max_rhat": args.max_rhat,
-                    "max_minutes": args.max_minutes}
-            rows.append(run_row(name, data, action_space, model, sampler, budget, rule))
-            print(rows[-1], flush=True)
-    text = section(rows, args)
-    print(text)
-    if args.out:
-        write_section(args.out, "continuous samplers", text)
+    models = [which.strip() for which in args.q_models.split(",")]
+    rule = {"target_ess": args.target_ess, "max_rhat": args.max_rhat,
+            "max_minutes": args.max_minutes}
+    for name, data, action_space, preset_model in problems():
+        for which in models:
+            label, model = with_q_model(preset_model, which)
+            for sampler, budget in ((vw.NUTSConfig(), nuts_budget),
+                                    (MAMSConfig(target_num_integration_steps=args.mams_steps),
+                                     mams_budget)):
+                rows.append(run_row(name, data, action_space, model, sampler, budget, rule,
+                                    q_model=label))
+                print(rows[-1], flush=True)
+                if args.out:  # after every row, so that a stopped run keeps what it made
+                    write_section(args.out, "continuous samplers", section(rows, args))
+    print(section(rows, args))
     return 0
 
 
@@ -122,29 +146,33 @@ def section(rows, args) -> str:
         f"Machine: {speed.machine()}. Command: `python benchmarks/continuous_samplers.py "
         f"--nuts {args.nuts} --mams {args.mams} --mams-steps {args.mams_steps:g} "
         f"--target-ess {args.target_ess:g} --max-rhat {args.max_rhat:g} --max-minutes "
-        f"{args.max_minutes:g}`. "
+        f"{args.max_minutes:g} --q-models {args.q_models}`. "
         f"{CHAINS} chains, MAP starts, the same data and seed per problem; both samplers draw "
         "at least the draws given and then on to the same rule, max R-hat and min bulk ESS of "
         "the rewards at the stored evaluation points, within the budget; a row the budget "
         "stopped is marked not converged. Gradients per draw: "
         "NUTS 1 per leapfrog step, MAMS 2 per integration step. Ratios are against NUTS on "
-        "the same problem.",
+        "the same problem and Q-model. `mlp`: the paper's network over all its weights; "
+        "`(default)`: the preset Q-model of `control run`, linear in the sampled weights and "
+        "whitened by the Laplace factor at the MAP.",
         "",
-        "| problem | pairs | sampler | warmup + draws made | steps / draw | gradients / draw | "
-        "accept | min ESS | max R-hat | converged | wall s | s / ESS | ESS / 1000 gradients "
-        "| s / ESS vs NUTS |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| problem | pairs | Q-model | sampler | warmup + draws made | steps / draw | "
+        "gradients / draw | accept | min ESS | max R-hat | converged | wall s | s / ESS | "
+        "ESS / 1000 gradients | s / ESS vs NUTS |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    baseline = {row["problem"]: row["s_per_ess"] for row in rows if row["sampler"] == "NUTS"}
+    baseline = {(row["problem"], row["q_model"]): row["s_per_ess"] for row in rows
+                if row["sampler"] == "NUTS"}
     for row in rows:
         converged = row["converged"]
         lines.append(
-            f"| {row['problem']} | {row['pairs']} | {row['sampler']} | {row['budget']} | "
+            f"| {row['problem']} | {row['pairs']} | {row['q_model']} | {row['sampler']} | "
+            f"{row['budget']} | "
             f"{row['steps']:.1f} | {row['gradients']:.1f} | {row['acceptance']:.2f} | "
             f"{row['ess']:.0f} | {row['rhat']:.3f} | {'yes' if converged else '**no**'} | "
             f"{row['seconds']:.0f} | {row['s_per_ess']:.2f} | "
             f"{row['ess_per_1000_gradients']:.2f} | "
-            f"{row['s_per_ess'] / baseline[row['problem']]:.2f} |")
+            f"{row['s_per_ess'] / baseline[row['problem'], row['q_model']]:.2f} |")
     return "\n".join(lines)
 
 
