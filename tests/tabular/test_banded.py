@@ -8,8 +8,11 @@ from conftest import random_mdp
 
 import valuewalk as vw
 from valuewalk.tabular.banded import (
+    block_factor,
     block_layout,
     block_log_abs_det,
+    block_matrix,
+    block_solve,
     block_tridiagonal_log_abs_det,
 )
 from valuewalk.tabular.bellman import SparseMDP, log_abs_det_jacobian
@@ -115,6 +118,31 @@ def test_selected_inversion_gradient_is_the_inverse_transpose_on_the_blocks(rng)
     np.testing.assert_allclose(ours[0], dense[0], rtol=1e-12)
     np.testing.assert_allclose(ours[1], dense[1], atol=1e-12)
     assert float(jnp.abs(ours[1][:, 0, 0]).max()) == 0 == float(jnp.abs(ours[1][:, -1, 2]).max())
+
+@pytest.mark.parametrize("case", ["gridworld", "shuffled gridworld"])
+def test_the_block_factor_solves_like_numpy_in_elimination_order(case, rng):
+    mdp = vw.gridworld(6)[0]
+    if case == "shuffled gridworld":
+        mdp = permuted(mdp, rng.permutation(36))
+    layout = layout_of(mdp)
+    assert layout.num_blocks > 2  # the sweeps cross several blocks
+    model = SparseMDP.from_mdp(mdp)
+    weights = np.eye(mdp.num_actions)[rng.integers(0, mdp.num_actions, mdp.num_states)]
+    factor = jax.jit(block_factor)(block_matrix(layout, model.successor_probabilities,
+                                                model.continuation, jnp.asarray(weights)))
+    policy_transitions = np.einsum("sa,sat->st", weights, mdp.transitions)
+    matrix = np.eye(mdp.num_states) - mdp.continuation[:, None] * policy_transitions
+    assert np.isclose(factor.log_abs_det, np.linalg.slogdet(matrix)[1], atol=1e-10)
+    padded = layout.num_blocks * layout.block_size
+    for _ in range(3):
+        rhs = rng.normal(size=mdp.num_states)
+        ordered = np.zeros(padded)
+        ordered[:mdp.num_states] = rhs[layout.order]  # position i holds state order[i]
+        solved = np.asarray(jax.jit(block_solve)(factor, jnp.asarray(ordered)))
+        np.testing.assert_allclose(solved[:mdp.num_states], np.linalg.solve(matrix, rhs)[
+            layout.order], atol=1e-11)
+        np.testing.assert_allclose(solved[mdp.num_states:], 0.0, atol=1e-14)  # padding
+
 
 def test_absent_slots_are_dropped_and_a_larger_block_changes_nothing(rng):
     mdp = vw.gridworld(5)[0]

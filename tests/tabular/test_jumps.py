@@ -29,8 +29,9 @@ def test_a_chain_of_greedy_changes_tracks_the_dense_determinant_and_inverse():
     moved = 0.0
     for _ in range(40):  # 40 one-state changes in a row, each by the rank-one update
         state, action = int(rng.integers(mdp.num_states)), int(rng.integers(mdp.num_actions))
-        delta = jump.delta_fn(inverse, jnp.asarray(policy), state, action)
-        inverse = jump.update_fn(inverse, jnp.asarray(policy), state, action)
+        current = jnp.asarray(policy.copy())  # JAX may alias a NumPy buffer; policy changes
+        delta = jump.delta_fn(inverse, current, state, action)
+        inverse = jump.update_fn(inverse, current, state, action)
         before = _dense_log_det(mdp, policy)[0]
         policy[state] = action
         after, dense_inverse = _dense_log_det(mdp, policy)
@@ -38,6 +39,99 @@ def test_a_chain_of_greedy_changes_tracks_the_dense_determinant_and_inverse():
         np.testing.assert_allclose(inverse, dense_inverse, atol=1e-9)
         moved += abs(after - before)
     assert moved > 0.1  # the check can fail: the changes move the determinant
+
+
+@pytest.mark.parametrize("rank", [3, 32])
+def test_the_banded_cache_tracks_the_dense_determinant_through_its_rebuilds(rank):
+    from valuewalk.tabular.banded import block_layout
+
+    mdp, _ = vw.gridworld(6)
+    indices, probabilities = mdp.successors
+    jump = greedy_log_det_jump(SparseMDP.from_mdp(mdp), lambda z: z,
+                               layout=block_layout(indices, probabilities > 0), rank=rank)
+    delta_fn, update_fn = jax.jit(jump.delta_fn), jax.jit(jump.update_fn)
+    rng = np.random.default_rng(0)
+    policy = rng.integers(0, mdp.num_actions, mdp.num_states)
+    value, cache = jump.init_fn(jnp.asarray(policy))
+    np.testing.assert_allclose(value, _dense_log_det(mdp, policy)[0], atol=1e-12)
+    moved, rebuilds = 0.0, 0
+    for _ in range(60):  # more changes than the rank: the cache is rebuilt on the way
+        if int(jump.room_fn(cache)) == 0:
+            cache, rebuilds = jump.init_fn(jnp.asarray(policy.copy()))[1], rebuilds + 1
+        state, action = int(rng.integers(mdp.num_states)), int(rng.integers(mdp.num_actions))
+        current = jnp.asarray(policy.copy())  # JAX may alias a NumPy buffer; policy changes
+        delta = delta_fn(cache, current, state, action)
+        cache = update_fn(cache, current, state, action)
+        before = _dense_log_det(mdp, policy)[0]
+        policy[state] = action
+        after = _dense_log_det(mdp, policy)[0]
+        np.testing.assert_allclose(delta, after - before, atol=1e-10)
+        moved += abs(after - before)
+    assert moved > 0.1 and rebuilds == (60 - 1) // rank
+
+
+def _drift_ends(jump, positions, momenta, duration):
+    from blackjax.mcmc import metrics
+
+    from valuewalk.core.kernels.refraction import crossings_fn
+
+    kinetic = metrics.default_metric(jnp.ones(positions.shape[-1])).kinetic_energy
+    return jax.jit(jax.vmap(crossings_fn(jump, kinetic), in_axes=(0, 0, None)))(
+        positions, momenta, duration)
+
+
+def test_refraction_with_the_banded_cache_drifts_as_with_the_dense_inverse():
+    # exact target on a 6x6 gridworld: the same drifts (vmapped, so that the rebuild loop runs
+    # for some chains and not others) with the dense inverse and with a banded cache of rank 2,
+    # rebuilt many times a drift
+    from valuewalk.tabular.banded import block_layout
+
+    mdp, reward = vw.gridworld(6)
+    demos = vw.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
+    target = build_target(mdp, demos, vw.ModelConfig(rationality=1.0),
+                          ValueWalkConfig(correction="refraction"))
+    indices, probabilities = mdp.successors
+    banded = greedy_log_det_jump(SparseMDP.from_mdp(mdp), target.jump.logits_fn,
+                                 dimension=mdp.num_states,
+                                 layout=block_layout(indices, probabilities > 0), rank=2)
+    rng = np.random.default_rng(3)
+    positions = jnp.asarray(target.map_variable.reshape(1, -1)
+                            + rng.normal(size=(4, mdp.num_states)))
+    momenta = jnp.asarray(rng.normal(size=(4, mdp.num_states)) * 3)
+    dense_end = _drift_ends(target.jump, positions, momenta, 2.0)
+    banded_end = _drift_ends(banded, positions, momenta, 2.0)
+    assert int(dense_end.crossings.min()) > 4  # every drift rebuilds the rank-2 cache
+    np.testing.assert_array_equal(banded_end.crossings, dense_end.crossings)
+    np.testing.assert_array_equal(banded_end.policy, dense_end.policy)
+    np.testing.assert_allclose(banded_end.position, dense_end.position, atol=1e-9)
+    np.testing.assert_allclose(banded_end.momentum, dense_end.momentum, atol=1e-9)
+    np.testing.assert_allclose(banded_end.value, dense_end.value, atol=1e-9)
+
+
+@pytest.mark.slow  # two samplers' compilations, about a minute
+def test_the_sampler_with_the_banded_cache_draws_what_it_draws_with_the_dense_inverse(
+        monkeypatch):
+    # the exact target on the 6x6 gridworld, the banded cache forced (it is taken from
+    # BANDED_JUMP_MIN_STATES states on): same seed, same draws to rounding over a few draws
+    # (over many, rounding differences grow through the trajectories' reflect-or-refract
+    # decisions, as between any two floating-point paths of the same chain)
+    from valuewalk.tabular import valuewalk
+
+    mdp, reward = vw.gridworld(6)
+    demos = vw.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
+    chains = vw.ChainConfig(num_chains=2, num_warmup=2, num_samples=3, seed=0,
+                            progress=False)
+    config = ValueWalkConfig(correction="refraction", determinant="banded")
+
+    def draws():
+        posterior = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0),
+                                        valuewalk=config, chains=chains)
+        return posterior.posterior["reward"].values
+
+    dense = draws()
+    monkeypatch.setattr(valuewalk, "BANDED_JUMP_MIN_STATES", 0)
+    monkeypatch.setattr(valuewalk, "REFRACTION_MAX_STATES", 4)  # the dense inverse refused
+    np.testing.assert_allclose(draws(), dense, atol=1e-6)
 
 
 def test_refraction_pieces_add_up_to_the_exact_density():
@@ -98,7 +192,7 @@ def test_refraction_refuses_mdps_beyond_its_dense_inverse(monkeypatch):
     monkeypatch.setattr(valuewalk, "REFRACTION_MAX_STATES", 4)
     mdp, reward = vw.gridworld(3)
     demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
-    with pytest.raises(InputError, match="takes up to 4 states"):
+    with pytest.raises(InputError, match="takes up to 4 states then"):
         build_target(mdp, demos, vw.ModelConfig(), ValueWalkConfig(correction="refraction"))
 
 

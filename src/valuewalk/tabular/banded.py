@@ -108,17 +108,83 @@ def block_layout(successor_indices: np.ndarray, present: np.ndarray,
                        order.astype(np.int64), block, num_blocks)
 
 
-def block_log_abs_det(layout: BlockLayout, successor_probabilities: jax.Array,
-                      continuation: jax.Array, weights: jax.Array) -> jax.Array:
-    """``log|det(I - diag(c) P_pi)|`` for ``P [S, A, K]`` on the layout's successor slots,
-    ``continuation`` c [S] and policy ``weights [S, A]``; float scalar, differentiable."""
+def block_matrix(layout: BlockLayout, successor_probabilities: jax.Array,
+                 continuation: jax.Array, weights: jax.Array) -> jax.Array:
+    """``I - diag(c) P_pi`` in elimination order as ``blocks [n, 3, b, b]`` (see
+    :func:`block_tridiagonal_log_abs_det`), for ``P [S, A, K]`` on the layout's successor
+    slots, ``continuation`` c [S] and policy ``weights [S, A]``; state ``s`` is row
+    ``rank[s]`` of the padded matrix, ``rank`` the inverse of ``layout.order``."""
     size, count = layout.block_size, layout.num_blocks
     mass = continuation[:, None, None] * weights[:, :, None] * successor_probabilities
     flat = jnp.zeros(count * 3 * size * size + 1, mass.dtype)  # the last entry takes padding
     flat = flat.at[layout.diagonal_positions].add(1.0)
     flat = flat.at[layout.slot_positions.ravel()].add(-mass.ravel())
-    blocks = flat[:-1].reshape(count, 3, size, size)
-    return block_tridiagonal_log_abs_det(blocks)
+    return flat[:-1].reshape(count, 3, size, size)
+
+
+def block_log_abs_det(layout: BlockLayout, successor_probabilities: jax.Array,
+                      continuation: jax.Array, weights: jax.Array) -> jax.Array:
+    """``log|det(I - diag(c) P_pi)|`` for ``P [S, A, K]`` on the layout's successor slots,
+    ``continuation`` c [S] and policy ``weights [S, A]``; float scalar, differentiable."""
+    return block_tridiagonal_log_abs_det(
+        block_matrix(layout, successor_probabilities, continuation, weights))
+
+
+class BlockFactor(NamedTuple):
+    """The block LU ``M = L U`` of a block-tridiagonal ``M`` (:func:`block_factor`), kept for
+    solves: ``inverses [n, b, b]`` the Schur complements' inverses ``S_i^-1``, ``left [n, b, b]``
+    ``F_i = M_i,i-1 S_i-1^-1`` (``F_0 = 0``), ``right [n, b, b]`` ``G_i = S_i^-1 M_i,i+1``
+    (``G_n-1 = 0``), and ``log_abs_det`` = ``sum_i log|det S_i|``. ``3 n b^2`` numbers, against
+    ``(n b)^2`` for a dense inverse."""
+
+    inverses: jax.Array
+    left: jax.Array
+    right: jax.Array
+    log_abs_det: jax.Array
+
+
+def block_factor(blocks: jax.Array) -> BlockFactor:
+    """The :class:`BlockFactor` of ``blocks [n, 3, b, b]`` (no pivoting across blocks; see the
+    module docstring for why every ``S_i`` is non-singular here); ``n`` LUs of ``b x b``."""
+    size = blocks.shape[-1]
+    identity = jnp.eye(size, dtype=blocks.dtype)
+
+    def eliminate(carry, block_row):
+        previous_inverse, previous_upper = carry
+        lower, diagonal, upper = block_row[0], block_row[1], block_row[2]
+        left = lower @ previous_inverse
+        factor, pivots = jax.scipy.linalg.lu_factor(diagonal - left @ previous_upper)
+        inverse = jax.scipy.linalg.lu_solve((factor, pivots), identity)
+        log_det = jnp.sum(jnp.log(jnp.abs(jnp.diagonal(factor))))
+        return (inverse, upper), (inverse, left, inverse @ upper, log_det)
+
+    zero = jnp.zeros((size, size), blocks.dtype)
+    _, (inverses, left, right, log_dets) = jax.lax.scan(eliminate, (zero, zero), blocks)
+    return BlockFactor(inverses, left, right.at[-1].set(0.0), jnp.sum(log_dets))
+
+
+def block_solve(factor: BlockFactor, rhs: jax.Array) -> jax.Array:
+    """``M^-1 rhs`` for ``rhs [n * b]`` in elimination order (padding rows included): a forward
+    sweep ``z_i = rhs_i - F_i z_i-1`` and a backward one ``x_i = S_i^-1 z_i - G_i x_i+1``,
+    ``3 n b^2`` multiply-adds."""
+    count, size = factor.inverses.shape[0], factor.inverses.shape[-1]
+
+    def forward(previous, inputs):
+        left, block = inputs
+        solved = block - left @ previous
+        return solved, solved
+
+    _, forward_solved = jax.lax.scan(forward, jnp.zeros(size, rhs.dtype),
+                                     (factor.left, rhs.reshape(count, size)))
+
+    def backward(following, inputs):
+        inverse, right, block = inputs
+        solved = inverse @ block - right @ following
+        return solved, solved
+
+    _, solved = jax.lax.scan(backward, jnp.zeros(size, rhs.dtype),
+                             (factor.inverses, factor.right, forward_solved), reverse=True)
+    return solved.reshape(-1)
 
 
 def _eliminate(blocks: jax.Array, keep_inverses: bool):

@@ -74,6 +74,9 @@ SURROGATE_TEMPERATURES = {"self-loop": 2.0, "soft-determinant": 5.0}  # RESULTS.
 SOFT_DETERMINANT_MIN_STATES = 100  # auto's threshold (RESULTS.md, "convergence")
 CORRECTIONS = ("auto", "trajectory", "draw", "refraction")
 REFRACTION_MAX_STATES = 1000  # its cache is a dense S x S inverse per chain
+# above it refraction keeps the banded cache where the determinant is banded (RESULTS.md,
+# "boundary cost": at 576 states a boundary costs 0.3-0.6x the dense inverse's, at 144 1-2x)
+BANDED_JUMP_MIN_STATES = DENSE_DETERMINANT_MAX_STATES
 REFRACTION_AUTO_MAX_STATES = DENSE_DETERMINANT_MAX_STATES  # RESULTS.md: "convergence", "scaling"
 
 
@@ -135,7 +138,9 @@ class ValueWalkConfig:
         density itself, crossing each jump of the Jacobian at the greedy-policy boundary
         where it happens by refraction or reflection of the momentum
         (:mod:`valuewalk.core.kernels.refraction`; no surrogate, a rank-one determinant
-        update a boundary; up to ``REFRACTION_MAX_STATES`` states); ``auto`` (the default,
+        update a boundary: of a dense inverse, up to ``REFRACTION_MAX_STATES`` states, or with
+        the ``banded`` determinant of a block factor and the rows changed since,
+        :mod:`valuewalk.tabular.jumps`); ``auto`` (the default,
         :meth:`correction_for`): ``refraction`` up to ``REFRACTION_AUTO_MAX_STATES`` states
         unless a guide option is given, else ``trajectory``. Figures in
         ``benchmarks/RESULTS.md``, section "convergence".
@@ -402,10 +407,12 @@ def build_target(
                          f"self-loop or auto (or --determinant dense, an S x S LU per step)")
     correction = config.correction_for(mdp.num_states) if config.is_exact else "none"
     refraction = correction == "refraction"
-    if refraction and mdp.num_states > REFRACTION_MAX_STATES:
+    if refraction and layout is None and mdp.num_states > REFRACTION_MAX_STATES:
         raise InputError(f"--correction refraction keeps a dense {mdp.num_states} x "
-                         f"{mdp.num_states} inverse per chain; it takes up to "
-                         f"{REFRACTION_MAX_STATES} states (use --correction trajectory)")
+                         f"{mdp.num_states} inverse per chain without a banded determinant; "
+                         f"it takes up to {REFRACTION_MAX_STATES} states then (use "
+                         "--determinant banded where the MDP's band is narrow, or --correction "
+                         "trajectory)")
     if config.is_exact and determinant == "sparse":
         policy_log_det = policy_log_abs_det_fn(mdp)
 
@@ -467,7 +474,8 @@ def build_target(
         smooth_z = lambda z: smooth_logdensity_of(chain_variable_fn(z))  # noqa: E731
         jump = greedy_log_det_jump(
             sparse, lambda flat: logits_fn(chain_variable_fn(flat.reshape(shape))),
-            dimension=map_variable.size)
+            dimension=map_variable.size,
+            layout=layout if mdp.num_states > BANDED_JUMP_MIN_STATES else None)
 
     return ValueWalkTarget(
         logdensity_fn=lambda z: logdensity_of(chain_variable_fn(z)),

@@ -69,6 +69,12 @@ class CellJump(NamedTuple):
         velocity (linear; e.g. a JVP of ``logits_fn``, which costs what the map costs);
         None: a product with ``logit_gradients`` where given (``S A D`` multiply-adds), else
         a JVP of ``logits_fn``.
+    room_fn : optional cache -> int, how many more rows ``update_fn`` can change before the
+        cache must be rebuilt by ``init_fn`` at the current cell (a low-rank cache); None:
+        unlimited. A drift that meets a boundary with fewer rows of room than rows to change
+        rebuilds the cache there first (once for all rows of the boundary; a boundary with
+        more rows than a fresh cache takes ends the drift as ``max_crossings`` does). The
+        values must not depend on when the cache is rebuilt (to rounding), only the cost.
     """
 
     logits_fn: Callable[[jax.Array], jax.Array]
@@ -77,6 +83,7 @@ class CellJump(NamedTuple):
     update_fn: Callable[[Any, jax.Array, jax.Array, jax.Array], Any]
     logit_gradients: jax.Array | None = None
     logit_rates_fn: Callable[[jax.Array], jax.Array] | None = None
+    room_fn: Callable[[Any], jax.Array] | None = None
 
 
 class JumpCarry(NamedTuple):
@@ -102,6 +109,8 @@ class DriftState(NamedTuple):
     value: jax.Array  # the jump at the cell
     cache: Any
     crossings: jax.Array  # boundaries met so far (refracted or reflected)
+    rebuild: jax.Array  # bool: the next boundary needs a rebuilt cache (room_fn)
+    fresh: jax.Array  # bool: the cache was rebuilt and has changed no row since
 
 
 class RefractiveLeapfrog(NamedTuple):
@@ -200,10 +209,18 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
         velocity = velocity_of(momentum)
         start = DriftState(position, momentum, velocity, logits, rates(position, velocity),
                            jnp.asarray(duration, position.dtype), policy, value, cache,
-                           jnp.zeros((), jnp.int32))
+                           jnp.zeros((), jnp.int32), jnp.zeros((), bool), jnp.zeros((), bool))
 
         def not_done(state: DriftState):
             return (state.remaining > 0) & (state.crossings < max_crossings)
+
+        def crossing_loop(state: DriftState) -> DriftState:
+            return jax.lax.while_loop(lambda state: not_done(state) & ~state.rebuild, advance,
+                                      state)
+
+        def rebuilt(state: DriftState) -> DriftState:
+            return state._replace(cache=jump.init_fn(state.policy)[1],
+                                  rebuild=jnp.zeros((), bool), fresh=jnp.ones((), bool))
 
         def advance(state: DriftState) -> DriftState:
             num_actions = state.logits.shape[-1]
@@ -229,8 +246,19 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
             # one jump (common on gridworlds, where a state and its diagonal neighbour choose
             # between the same two successors; RESULTS.md, section "convergence").
             together = row_times <= time + COINCIDENT * (1.0 + time)
-            return jax.lax.cond(hit, at_boundary, lambda state, *_: state, moved, row,
-                                row_actions[row], together, row_actions)
+            if jump.room_fn is None:
+                return jax.lax.cond(hit, at_boundary, lambda state, *_: state, moved, row,
+                                    row_actions[row], together, row_actions)
+            # Too little room in the cache: stay where the drift is and let the outer loop
+            # rebuild the cache (a fresh cache too small for the boundary: give up, as at
+            # max_crossings).
+            full = hit & (jump.room_fn(state.cache) < jnp.sum(together))
+            stopped = state._replace(rebuild=~state.fresh, crossings=jnp.where(
+                state.fresh, max_crossings, state.crossings))
+            branch = jnp.where(full, 2, jnp.where(hit, 1, 0))
+            return jax.lax.switch(branch, [
+                lambda *_: moved, lambda *args: at_boundary(moved, *args),
+                lambda *_: stopped], row, row_actions[row], together, row_actions)
 
         def change_together(state: DriftState, row, action, together, row_actions):
             """``(policy, delta, cache)`` of the cell across the boundary: ``row`` takes
@@ -276,11 +304,16 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
                 policy=jnp.where(enters, policy, state.policy),
                 value=jnp.where(enters, state.value + delta, state.value),
                 cache=jax.tree.map(lambda new, old: jnp.where(enters, new, old), cache,
-                                   state.cache))
+                                   state.cache),
+                fresh=state.fresh & ~enters)
             return state._replace(momentum=momentum, velocity=velocity,
                                   logit_rates=rates(state.position, velocity),
                                   crossings=state.crossings + 1)
 
-        return jax.lax.while_loop(not_done, advance, start)
+        end = crossing_loop(start)
+        if jump.room_fn is not None:  # runs only where some drift ran out of room
+            end = jax.lax.while_loop(lambda state: not_done(state) & state.rebuild,
+                                     lambda state: crossing_loop(rebuilt(state)), end)
+        return end
 
     return drift
