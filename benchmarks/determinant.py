@@ -1,23 +1,27 @@
 """Cost of the exact target's log determinant per leapfrog point: dense LU vs block-tridiagonal
-elimination vs sparse LU vs sparse LU with low-rank updates (``make bench``; issue 11).
+elimination vs sparse LU (``make bench``; issue 11).
 
 For each gridworld size a short NUTS run of the exact target (4 chains, ``--warmup`` +
-``--samples``, sparse determinant) records the greedy policies at which the sampler evaluated
-``log|det(I - gamma P_pi)|``, in the order it asked for them (one batch of 4 chains per
+``--samples``, sparse determinant, ``--correction trajectory`` so that every leapfrog point asks
+for it: refraction, the default up to 300 states, asks its jump cache instead) records the
+greedy policies at which the sampler evaluated ``log|det(I - gamma P_pi)|``, in the order it
+asked for them (one batch of 4 chains per
 leapfrog point). That sequence is then replayed through
 
 * ``dense``: ``slogdet`` of the dense ``S x S`` matrix in JAX (compiled, the 4 chains vmapped);
 * ``banded``: block-tridiagonal elimination in JAX (:mod:`valuewalk.tabular.banded`, compiled
   and vmapped), what ``--determinant auto`` takes on gridworlds from 100 states on;
-* ``sparse LU``: a SuperLU factorisation at every point (``--determinant sparse``);
-* ``sparse + updates``: 4 factors kept per chain and the matrix determinant lemma while at most
-  ``MAX_UPDATE_RANK`` states' actions differ from one (not what the sampler uses: kept factors
-  leak memory inside it, see :mod:`valuewalk.tabular.determinant`).
+* ``sparse LU``: a SuperLU factorisation at every point (``--determinant sparse``).
 
-The table gives microseconds per leapfrog point (4 chains), the ratio to dense, the share of
-points that needed a factorisation, and the largest difference from the dense value (which
-must be at rounding level). Dense is replayed on at most ``--dense-points`` points at the
-largest sizes (its cost does not depend on the policy).
+(Until 2026-12-20 a fourth variant kept sparse factors per chain and updated them by the matrix
+determinant lemma; the sampler never used it, and it was removed with the host-side updates of
+:mod:`valuewalk.tabular.determinant`. Refraction's banded cache is measured by
+``benchmarks/boundary_cost.py``.)
+
+The table gives microseconds per leapfrog point (4 chains), the ratio to dense, and the
+largest difference from the dense value (which must be at rounding level). Dense is replayed
+on at most ``--dense-points`` points at the largest sizes (its cost does not depend on the
+policy).
 
 Usage: python benchmarks/determinant.py [--sizes 12,24,48] [--warmup 30] [--samples 10]
        [--points 2000] [--dense-points 20] [--out benchmarks/RESULTS.md]
@@ -57,7 +61,7 @@ def recorded_policies(mdp, demos, warmup: int, samples: int, seed: int,
     try:
         vw.sample_posterior(
             mdp, demos, vw.ModelConfig(rationality=1.0),
-            valuewalk=vw.ValueWalkConfig(determinant="sparse"),
+            valuewalk=vw.ValueWalkConfig(determinant="sparse", correction="trajectory"),
             chains=vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples,
                                   seed=seed, progress=False))
     finally:
@@ -88,37 +92,28 @@ def run_one(size: int, warmup: int, samples: int, points: int, dense_points: int
     banded_fn = jax.jit(jax.vmap(lambda policy: log_abs_det_jacobian(
         sparse_mdp, jax.nn.one_hot(policy, mdp.num_actions, dtype=jnp.float64), layout)))
     banded_us, banded_values = replay(lambda batch: banded_fn(jnp.asarray(batch)), sequence)
-    fresh = determinant.policy_log_abs_det_fn(mdp, max_rank=-1)
+    fresh = determinant.policy_log_abs_det_fn(mdp)
     fresh_us, fresh_values = replay(lambda batch: fresh(jnp.asarray(batch)), sequence)
-    statistics = determinant.DeterminantStatistics()
-    updated = jax.jit(determinant.policy_log_abs_det_fn(mdp, references_per_slot=4,
-                                                         statistics=statistics))
-    updated_us, updated_values = replay(lambda batch: updated(jnp.asarray(batch)), sequence)
     error = max(np.max(np.abs(fresh_values[:len(dense_values)] - dense_values)),
-                np.max(np.abs(updated_values[:len(dense_values)] - dense_values)),
-                np.max(np.abs(updated_values - fresh_values)),
                 np.max(np.abs(banded_values - fresh_values)))
     return {"states": size * size, "points": len(sequence), "dense_points": len(dense_values),
-            "dense_us": dense_us, "fresh_us": fresh_us, "updated_us": updated_us,
+            "dense_us": dense_us, "fresh_us": fresh_us,
             "banded_us": banded_us, "block_size": layout.block_size,
-            "factorized": statistics.factorizations / max(statistics.calls, 1),
             "error": float(error)}
 
 
 def markdown(rows: list[dict], header: str) -> str:
     lines = [header, "",
              "| states | leapfrog points replayed | dense µs | banded µs (block) | sparse LU µs "
-             "| sparse + updates µs | dense / banded | dense / sparse LU | dense / sparse + "
-             "updates | points factorised | max abs difference |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| dense / banded | dense / sparse LU | max abs difference |",
+             "|---|---|---|---|---|---|---|---|"]
     for row in rows:
         lines.append(
             f"| {row['states']} | {row['points']} (dense: {row['dense_points']}) | "
             f"{row['dense_us']:.0f} | {row['banded_us']:.0f} ({row['block_size']}) | "
-            f"{row['fresh_us']:.0f} | {row['updated_us']:.0f} | "
+            f"{row['fresh_us']:.0f} | "
             f"{row['dense_us'] / row['banded_us']:.2f}x | "
-            f"{row['dense_us'] / row['fresh_us']:.2f}x | {row['dense_us'] / row['updated_us']:.2f}x"
-            f" | {row['factorized']:.0%} | {row['error']:.1e} |")
+            f"{row['dense_us'] / row['fresh_us']:.2f}x | {row['error']:.1e} |")
     return "\n".join(lines) + "\n"
 
 
@@ -133,8 +128,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
     args = parser.parse_args(argv)
     header = (
-        "## Log determinant of the exact target: dense vs banded vs sparse LU vs low-rank "
-        "updates\n\n"
+        "## Log determinant of the exact target: dense vs banded vs sparse LU\n\n"
         f"Machine: {machine()}. Date: {time.strftime('%Y-%m-%d')}. Command: `python "
         f"benchmarks/determinant.py --sizes {args.sizes} --warmup {args.warmup} --samples "
         f"{args.samples} --points {args.points} --dense-points {args.dense_points}`.\n"

@@ -31,39 +31,17 @@ def test_sparse_factor_matches_dense_slogdet(case, rng):
                           dense_log_abs_det(mdp, policy), atol=1e-10)
 
 
-def test_updates_repeats_and_factorizations_all_match_dense(rng):
-    """A walk of policies that change by 1-3 states (updates), jump (factorizations) and come
-    back (repeats), in two vmapped slots, under jit."""
+def test_the_host_function_is_vmapped_jitted_and_matches_dense(rng):
+    """Two vmapped slots under jit, a fresh factorisation a policy, each counted."""
     mdp = vw.gridworld(6)[0]
-    statistics = determinant.DeterminantStatistics()
-    fn = jax.jit(jax.vmap(determinant.policy_log_abs_det_fn(
-        mdp, max_rank=4, references_per_slot=4, statistics=statistics)))
-    policies = rng.integers(0, 5, (2, 36)).astype(np.int32)
-    for step in range(40):
-        if step % 10 == 9:
-            policies = rng.integers(0, 5, (2, 36)).astype(np.int32)  # a jump
-        elif step % 7 != 3:  # step % 7 == 3 repeats the previous policies
-            for slot in range(2):
-                moved = rng.choice(36, size=rng.integers(1, 4), replace=False)
-                policies[slot, moved] = rng.integers(0, 5, len(moved))
+    statistics = determinant.DeterminantStatistics(record=3)
+    fn = jax.jit(jax.vmap(determinant.policy_log_abs_det_fn(mdp, statistics=statistics)))
+    for _ in range(5):
+        policies = rng.integers(0, 5, (2, 36)).astype(np.int32)
         values = np.asarray(fn(jnp.asarray(policies)))
         expected = [dense_log_abs_det(mdp, policy) for policy in policies]
         np.testing.assert_allclose(values, expected, atol=1e-9)
-    assert statistics.updates > 20 and statistics.factorizations >= 8 and statistics.repeats > 0
-
-
-def test_a_stale_reference_would_be_wrong():
-    """Negative control: the lemma's correction term is what makes an update right."""
-    mdp = vw.gridworld(4)[0]
-    rows = determinant.PolicyRows(mdp)
-    before = np.zeros(16, np.int32)
-    after = before.copy()
-    after[[2, 9]] = [1, 3]
-    factor, log_det = determinant.sparse_factor(rows, before)
-    reference = determinant._Reference(before, factor, log_det)
-    update = determinant._update_log_det(rows, reference, after, np.array([2, 9]))
-    assert abs(update) > 1e-3  # the reference's value alone would be wrong
-    assert np.isclose(log_det + update, dense_log_abs_det(mdp, after), atol=1e-10)
+    assert statistics.factorizations == 10 and len(statistics.policies) == 3
 
 
 @pytest.mark.parametrize("reward_type", ["state", "state-action"])

@@ -3,35 +3,26 @@
 The exact ValueWalk target needs this log determinant at every leapfrog point (see
 :mod:`valuewalk.tabular.valuewalk`). For the hard greedy policy it is piecewise constant in the
 chain variable, so only its *value* is needed, never its gradient, and the value depends on the
-greedy policy ``pi [S]`` alone. That allows two things a dense ``slogdet`` in JAX cannot do:
-
-* **sparse LU.** ``I - diag(c) P_pi`` has as many non-zeros per row as ``(s, pi(s))`` has
-  successors (5 on the gridworlds), so SuperLU (SciPy) factorises it at a fraction of the dense
-  cost once the state space is a few hundred states (figures in ``benchmarks/RESULTS.md``,
-  section "determinant"). It runs on the host through ``jax.pure_callback``, one call for all
-  vmapped chains.
-* **low-rank updates.** Consecutive leapfrog points often differ in the greedy action of a
-  few states only; each chain keeps a few recent factors and updates the closest by the matrix
-  determinant lemma (:func:`policy_log_abs_det_fn`).
-
-The densities stay pure functions of the position: the kept factors change the cost, never a
-value. Below a few hundred states a dense LU in JAX is cheaper than SuperLU's fixed overhead.
+greedy policy ``pi [S]`` alone. ``I - diag(c) P_pi`` has as many non-zeros per row as
+``(s, pi(s))`` has successors (5 on the gridworlds), so SuperLU (SciPy) factorises it at a
+fraction of the dense cost once the state space is a few hundred states (figures in
+``benchmarks/RESULTS.md``, section "determinant"). It runs on the host through
+``jax.pure_callback``, one call for all vmapped chains, one fresh factorisation a point. Below
+a few hundred states a dense LU in JAX is cheaper than SuperLU's fixed overhead.
 
 The sampler uses it above 300 states where the MDP's band is too wide for the block-tridiagonal
-elimination of :mod:`valuewalk.tabular.banded` (``determinant="auto"``, the default). With factors
-kept between calls (``references_per_slot > 0``), the process's memory grew by about 1 MB per
-factorisation inside a sampling run (576 and 2,304 states; several GB within minutes), although
-the same calls outside the sampler do not grow it; without kept factors it stayed flat. The
-cause is not found (issue 11), so the sampler keeps no factors (``REFERENCES_PER_SLOT = 0``: a fresh
-factorisation at every point) and the low-rank updates are measured by
-``benchmarks/determinant.py`` only.
+elimination of :mod:`valuewalk.tabular.banded` (``determinant="auto"``, the default). Factors
+are not kept between calls: kept inside a sampling run they grew the process's memory by about
+1 MB a factorisation (576 and 2,304 states; issue 11), a cause not found. Where a low-rank
+update pays, on banded MDPs, refraction keeps its factor in JAX instead
+(:mod:`valuewalk.tabular.jumps`, the banded cache), and the host-side updates that were here,
+measured but never used by the sampler, were removed (issue 41).
 """
 
 from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -42,8 +33,6 @@ import scipy.sparse.linalg
 from valuewalk.tabular.mdp import TabularMDP
 
 DETERMINANTS = ("auto", "dense", "banded", "sparse")
-MAX_UPDATE_RANK = 16
-REFERENCES_PER_SLOT = 0  # kept factors leak memory inside the sampler (module docstring)
 
 
 class PolicyRows:
@@ -94,80 +83,34 @@ def sparse_factor(rows: PolicyRows, policy: np.ndarray) -> tuple[object, float]:
 
 
 class DeterminantStatistics:
-    """What a determinant function did (for benchmarks): ``factorizations`` (sparse LUs),
-    ``updates`` (low-rank updates of a kept factor) and ``repeats`` (a kept policy again);
-    with ``record = n``, ``policies`` keeps the last ``n`` batches it was called with (int
-    [B, S] each)."""
+    """What a determinant function did (for benchmarks): ``factorizations`` (sparse LUs, one
+    a policy); with ``record = n``, ``policies`` keeps the last ``n`` batches it was called
+    with (int [B, S] each)."""
 
     def __init__(self, record: int = 0) -> None:
         self.factorizations = 0
-        self.updates = 0
-        self.repeats = 0
         self.policies: deque[np.ndarray] | None = deque(maxlen=record) if record else None
-
-    @property
-    def calls(self) -> int:
-        return self.factorizations + self.updates + self.repeats
-
-
-class _Reference(NamedTuple):
-    policy: np.ndarray
-    factor: object
-    log_det: float
 
 
 def policy_log_abs_det_fn(
-    mdp: TabularMDP, max_rank: int = MAX_UPDATE_RANK,
-    references_per_slot: int = REFERENCES_PER_SLOT,
-    statistics: DeterminantStatistics | None = None,
+    mdp: TabularMDP, statistics: DeterminantStatistics | None = None,
 ) -> Callable[[jax.Array], jax.Array]:
     """``policy int [S] -> log|det(I - diag(c) P_policy)|`` as a JAX function (any batch shape
-    under ``vmap``; float64 scalar), evaluated on the host.
-
-    Each slot of the batch (a vmapped chain) keeps up to ``references_per_slot`` sparse LU
-    factors of recent policies. A policy that differs from the closest of them in ``k <=
-    max_rank`` states ``D`` costs ``k`` triangular solves: by the matrix determinant lemma
-    ``det M = det M_ref det(M[D, :] M_ref^-1 E_D)`` (``E_D`` the columns of the identity at
-    ``D``; ``M - M_ref`` is non-zero in the rows ``D`` only, and ``M_ref[D, :] M_ref^-1 E_D =
-    I``). Otherwise the policy is factorised afresh and replaces the least recently used
-    reference. Every value comes from a fresh factor and one ``k x k`` determinant, so errors
-    do not accumulate; the references change the cost, never the value (to rounding).
+    under ``vmap``; float64 scalar), evaluated on the host by a fresh sparse LU a policy.
 
     It has no gradient (the policy is an integer array); callers wrap the value in
     ``stop_gradient`` where it sits in a differentiated density.
     """
     rows = PolicyRows(mdp)
-    references: dict[tuple, list[_Reference]] = {}
     statistics = statistics if statistics is not None else DeterminantStatistics()
-
-    def one(slot: tuple, policy: np.ndarray) -> float:
-        kept = references.setdefault(slot, [])
-        best, changed = None, None
-        for index, reference in enumerate(kept):
-            differ = np.flatnonzero(reference.policy != policy)
-            if changed is None or len(differ) < len(changed):
-                best, changed = index, differ
-        if changed is not None and len(changed) <= max_rank:
-            reference = kept.pop(best)
-            kept.append(reference)  # most recently used last
-            if len(changed) == 0:
-                statistics.repeats += 1
-                return reference.log_det
-            statistics.updates += 1
-            return reference.log_det + _update_log_det(rows, reference, policy, changed)
-        statistics.factorizations += 1
-        factor, log_det = sparse_factor(rows, policy)
-        kept.append(_Reference(policy.copy(), factor, log_det))
-        if len(kept) > references_per_slot:
-            kept.pop(0)
-        return log_det
 
     def host(policies):
         policies = np.asarray(policies, dtype=np.int32)
         flat = policies.reshape(-1, rows.num_states)
         if statistics.policies is not None:
             statistics.policies.append(flat.copy())
-        values = [one((flat.shape[0], index), policy) for index, policy in enumerate(flat)]
+        statistics.factorizations += flat.shape[0]
+        values = [sparse_factor(rows, policy)[1] for policy in flat]
         return np.array(values).reshape(policies.shape[:-1])
 
     def log_abs_det(policy: jax.Array) -> jax.Array:
@@ -176,20 +119,3 @@ def policy_log_abs_det_fn(
         return jax.pure_callback(host, result, policy, vmap_method="expand_dims")
 
     return log_abs_det
-
-
-def _update_log_det(rows: PolicyRows, reference: _Reference, policy: np.ndarray,
-                    changed: np.ndarray) -> float:
-    """``log|det(M[D, :] M_ref^-1 E_D)|`` for the changed states ``D`` (see above)."""
-    k = len(changed)
-    unit = np.zeros((rows.num_states, k))
-    unit[changed, np.arange(k)] = 1.0
-    solved = reference.factor.solve(unit, trans="T")  # M_ref^-1 E_D: the factor is of M_ref^T
-    count = rows.count[changed, policy[changed]]
-    width = np.arange(rows.count.max())
-    entries = np.minimum(rows.start[changed, policy[changed]][:, None] + width,
-                         len(rows.values) - 1)  # [k, W]
-    present = width < count[:, None]
-    values = np.where(present, rows.values[entries], 0.0)
-    small = np.einsum("kw,kwj->kj", values, solved[rows.columns[entries]])  # M[D, :] M_ref^-1 E_D
-    return float(np.linalg.slogdet(small)[1])
