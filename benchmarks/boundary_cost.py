@@ -15,8 +15,16 @@ The table gives microseconds per boundary (the 4 chains together, the rebuilds i
 ratio to dense, the cache's size per chain, and the largest difference between the two
 caches' jumps (rounding level, or the check fails).
 
+With ``--sampler-sizes``, a second table: the exact target's refractive leapfrog on those
+gridworlds (50 Boltzmann pairs, alpha 1), once with each cache (``--determinant dense`` keeps
+the dense inverse, ``banded`` takes the banded cache above 300 states): ``--sampler-steps``
+steps of ``--sampler-step-size`` from the sampler's start points, vmapped over 4 chains, in
+milliseconds per step.
+
 Usage: python benchmarks/boundary_cost.py [--sizes 12,24,48] [--changes 256] [--rank 32]
-       [--repeats 3] [--out benchmarks/RESULTS.md]
+       [--repeats 3] [--sampler-sizes 24,48] [--sampler-steps 50]
+       [--sampler-step-size 0.0133]
+       [--out benchmarks/RESULTS.md]
 """
 
 from __future__ import annotations
@@ -112,10 +120,88 @@ def measure(size: int, changes: int, rank: int, repeats: int, seed: int = 0) -> 
     return rows
 
 
+def sampler_rows(size: int, steps: int, step_size: float, repeats: int) -> list[dict]:
+    """Milliseconds per refractive leapfrog step of the exact target, per cache."""
+    from blackjax.mcmc import metrics
+    from blackjax.mcmc.integrators import IntegratorState
+
+    from valuewalk.core.kernels.refraction import refractive_leapfrog
+    from valuewalk.tabular.jumps import BANDED_JUMP_RANK
+    from valuewalk.tabular.valuewalk import BANDED_JUMP_MIN_STATES, build_target
+
+    mdp, reward = vw.gridworld(size)
+    demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    rng = np.random.default_rng(0)
+    rows, compiled = [], {}
+    for cache, determinant in (("dense", "dense"), (f"banded (rank {BANDED_JUMP_RANK})", "banded")):
+        if determinant == "banded" and mdp.num_states <= BANDED_JUMP_MIN_STATES:
+            continue  # the sampler keeps the dense inverse there
+        target = build_target(mdp, demos, vw.ModelConfig(rationality=1.0),
+                              vw.ValueWalkConfig(correction="refraction",
+                                                 determinant=determinant))
+        shape = target.map_variable.shape
+        dimension = int(np.prod(shape))
+        leapfrog = refractive_leapfrog(
+            lambda position, fn=target.smooth_logdensity_fn, shape=shape: fn(
+                position.reshape(shape)),
+            target.jump)
+        kinetic = metrics.default_metric(jnp.ones(dimension)).kinetic_energy
+        one_step = leapfrog.integrator(None, kinetic)
+        center = np.asarray(target.position_fn(target.map_variable)).ravel()
+        # the sampler's start points (the MAP dispersed by one whitened sd), unit momenta
+        positions = jnp.asarray(center[None] + np.random.default_rng(0).normal(
+            size=(CHAINS, dimension)))
+        momenta = jnp.asarray(rng.normal(size=(CHAINS, dimension)))
+
+        def run(position, momentum, leapfrog=leapfrog, one_step=one_step):
+            state = leapfrog.init(position)
+            state = IntegratorState(state.position, momentum, state.logdensity,
+                                    state.logdensity_grad)
+            state = jax.lax.fori_loop(0, steps, lambda _, state: one_step(state, step_size),
+                                      state)
+            return state.logdensity
+
+        compiled[cache] = jax.jit(jax.vmap(run))
+        jax.block_until_ready(compiled[cache](positions, momenta))  # compiles
+        rows.append({"states": mdp.num_states, "cache": cache, "inputs": (positions, momenta)})
+    seconds = {row["cache"]: [] for row in rows}
+    for _ in range(repeats):  # taking turns
+        for row in rows:
+            start = time.perf_counter()
+            jax.block_until_ready(compiled[row["cache"]](*row["inputs"]))
+            seconds[row["cache"]].append(time.perf_counter() - start)
+    for row in rows:
+        del row["inputs"]
+        row["ms_per_step"] = 1e3 * min(seconds[row["cache"]]) / steps
+        row["ratio"] = row["ms_per_step"] / (1e3 * min(seconds[rows[0]["cache"]]) / steps)
+    return rows
+
+
+def sampler_section(rows, args) -> str:
+    lines = [
+        "",
+        f"The exact target's refractive leapfrog (50 Boltzmann pairs on the `w x w` gridworld, "
+        f"alpha 1): {args.sampler_steps} steps of size {args.sampler_step_size:g} from the "
+        "sampler's 4 start points (the MAP dispersed by one whitened sd) with unit momenta, "
+        "compiled and vmapped as NUTS runs them; milliseconds per step of the 4 chains (best "
+        "of the repeats, the caches taking turns), against the dense inverse in the same run.",
+        "",
+        "| states | cache | ms / leapfrog step | vs dense |",
+        "|---|---|---|---|",
+    ]
+    for row in rows:
+        lines.append(f"| {row['states']:,} | {row['cache']} | {row['ms_per_step']:.1f} | "
+                     f"{row['ratio']:.2f} |")
+    return "\n".join(lines)
+
+
 def section(rows, args) -> str:
     lines = [
         f"Machine: {machine()}. Command: `python benchmarks/boundary_cost.py --sizes "
-        f"{args.sizes} --changes {args.changes} --rank {args.rank} --repeats {args.repeats}`. "
+        f"{args.sizes} --changes {args.changes} --rank {args.rank} --repeats {args.repeats}"
+        + (f" --sampler-sizes {args.sampler_sizes} --sampler-steps {args.sampler_steps} "
+           f"--sampler-step-size {args.sampler_step_size:g}" if args.sampler_sizes else "")
+        + "`. "
         f"{CHAINS} chains vmapped, {args.changes} random one-state changes each from a random "
         "policy on the `w x w` gridworld; microseconds per boundary for the 4 chains together "
         "(`delta_fn` and `update_fn`, the banded cache's rebuilds included; best of the "
@@ -138,16 +224,29 @@ def main(argv=None) -> int:
     parser.add_argument("--changes", type=int, default=256)
     parser.add_argument("--rank", type=int, default=32)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--sampler-sizes", default="",
+                        help="grid widths for the sampler table (none by default)")
+    parser.add_argument("--sampler-steps", type=int, default=50)
+    parser.add_argument("--sampler-step-size", type=float, default=0.0133,
+                        help="the step size NUTS adapted at 576 states (RESULTS, 'scaling')")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
     args = parser.parse_args(argv)
     if args.changes % args.rank:
         raise SystemExit("--changes must be a multiple of --rank")
-    rows = []
-    for size in (int(width) for width in args.sizes.split(",")):
+    rows, text = [], ""
+    for size in (int(width) for width in args.sizes.split(",") if width):
         rows.extend(measure(size, args.changes, args.rank, args.repeats))
-        print(section(rows, args), flush=True)
+        text = section(rows, args)
+        print(text, flush=True)
+    sampled = []
+    for size in (int(width) for width in args.sampler_sizes.split(",") if width):
+        sampled.extend(sampler_rows(size, args.sampler_steps, args.sampler_step_size,
+                                    args.repeats))
+        print(sampler_section(sampled, args), flush=True)
+    if sampled:
+        text += "\n" + sampler_section(sampled, args)
     if args.out:
-        write_section(args.out, "boundary cost", section(rows, args))
+        write_section(args.out, "boundary cost", text)
     return 0
 
 
