@@ -126,6 +126,7 @@ def sampler_rows(size: int, steps: int, step_size: float, repeats: int) -> list[
     from blackjax.mcmc.integrators import IntegratorState
 
     from valuewalk.core.kernels.refraction import refractive_leapfrog
+    from valuewalk.tabular import valuewalk as valuewalk_module
     from valuewalk.tabular.jumps import BANDED_JUMP_RANK
     from valuewalk.tabular.valuewalk import BANDED_JUMP_MIN_STATES, build_target
 
@@ -133,6 +134,9 @@ def sampler_rows(size: int, steps: int, step_size: float, repeats: int) -> list[
     demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
     rng = np.random.default_rng(0)
     rows, compiled = [], {}
+    # the dense inverse for the comparison even above the sampler's limit for it (memory only)
+    valuewalk_module.REFRACTION_MAX_STATES = max(valuewalk_module.REFRACTION_MAX_STATES,
+                                                 mdp.num_states)
     for cache, determinant in (("dense", "dense"), (f"banded (rank {BANDED_JUMP_RANK})", "banded")):
         if determinant == "banded" and mdp.num_states <= BANDED_JUMP_MIN_STATES:
             continue  # the sampler keeps the dense inverse there
