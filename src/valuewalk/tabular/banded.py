@@ -144,23 +144,13 @@ class BlockFactor(NamedTuple):
 
 
 def block_factor(blocks: jax.Array) -> BlockFactor:
-    """The :class:`BlockFactor` of ``blocks [n, 3, b, b]`` (no pivoting across blocks; see the
-    module docstring for why every ``S_i`` is non-singular here); ``n`` LUs of ``b x b``."""
-    size = blocks.shape[-1]
-    identity = jnp.eye(size, dtype=blocks.dtype)
-
-    def eliminate(carry, block_row):
-        previous_inverse, previous_upper = carry
-        lower, diagonal, upper = block_row[0], block_row[1], block_row[2]
-        left = lower @ previous_inverse
-        factor, pivots = jax.scipy.linalg.lu_factor(diagonal - left @ previous_upper)
-        inverse = jax.scipy.linalg.lu_solve((factor, pivots), identity)
-        log_det = jnp.sum(jnp.log(jnp.abs(jnp.diagonal(factor))))
-        return (inverse, upper), (inverse, left, inverse @ upper, log_det)
-
-    zero = jnp.zeros((size, size), blocks.dtype)
-    _, (inverses, left, right, log_dets) = jax.lax.scan(eliminate, (zero, zero), blocks)
-    return BlockFactor(inverses, left, right.at[-1].set(0.0), jnp.sum(log_dets))
+    """The :class:`BlockFactor` of ``blocks [n, 3, b, b]``: the forward elimination of
+    :func:`block_tridiagonal_log_abs_det` keeping every ``S_i^-1`` (no pivoting across blocks;
+    the module docstring says why every ``S_i`` is non-singular here), then the couplings."""
+    log_abs_det, inverses = _eliminate(blocks, keep_inverses=True)
+    left = jnp.concatenate([jnp.zeros_like(inverses[:1]), blocks[1:, 0] @ inverses[:-1]])
+    right = jnp.concatenate([inverses[:-1] @ blocks[:-1, 2], jnp.zeros_like(inverses[:1])])
+    return BlockFactor(inverses, left, right, log_abs_det)
 
 
 def block_solve(factor: BlockFactor, rhs: jax.Array) -> jax.Array:
