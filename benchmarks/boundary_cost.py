@@ -2,8 +2,8 @@
 (issue 41, item 1).
 
 At each boundary the exact target's refraction needs the jump of ``log|det(I - gamma P_pi)|``
-when one state's action changes (``delta_fn``) and, when the chain enters the new cell, the
-cache of that cell (``update_fn``; :mod:`valuewalk.tabular.jumps`). Per gridworld size, 4
+when one state's action changes and, when the chain enters the new cell, the cache of that
+cell (both from one ``change_fn``; :mod:`valuewalk.tabular.jumps`). Per gridworld size, 4
 chains (vmapped, as the sampler runs them) each make the same number of random one-state
 changes from a random policy, through
 
@@ -62,8 +62,7 @@ def changes_fn(jump, rank: int | None):
         def one(carry, change):
             policy, cache = carry
             state, action = change
-            delta = jump.delta_fn(cache, policy, state, action)
-            cache = jump.update_fn(cache, policy, state, action)
+            delta, cache = jump.change_fn(cache, policy, state, action)
             return (policy.at[state].set(action), cache), delta
 
         (policy, cache), deltas = jax.lax.scan(one, (policy, cache), changes)
@@ -208,7 +207,7 @@ def section(rows, args) -> str:
         + "`. "
         f"{CHAINS} chains vmapped, {args.changes} random one-state changes each from a random "
         "policy on the `w x w` gridworld; microseconds per boundary for the 4 chains together "
-        "(`delta_fn` and `update_fn`, the banded cache's rebuilds included; best of the "
+        "(`change_fn`, the banded cache's rebuilds included; best of the "
         "repeats, the variants taking turns); ratio against dense in the same run; cache size "
         "per chain; largest difference of the jumps from dense.",
         "",

@@ -19,6 +19,7 @@ after every row. Job directories go to ``--work`` (not committed).
 
 Usage: python benchmarks/continuous_models.py [--envs CartPole-v1,Acrobot-v1,LunarLander-v3]
        [--models features,last-layer] [--counts 1,3,7,15] [--max-minutes 20] [--rerun]
+       [--sampler nuts|mams]
 """
 
 from __future__ import annotations
@@ -61,20 +62,20 @@ def demonstrations(env_id: str, work: str) -> str:
 
 
 def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float,
-            gp_lengthscale: float | None = None) -> dict:
+            gp_lengthscale: float | None = None, sampler: str = "nuts") -> dict:
     from valuewalk.continuous.jobs import JobConfig, run_job
 
     chains = ChainConfig(num_chains=4, num_warmup=WARMUP, num_samples=MIN_SAMPLES, seed=0,
                          progress=False, target_ess=400.0, max_rhat=1.01,
                          max_minutes=max_minutes)
-    suffix = "" if gp_lengthscale is None else f"_gp{gp_lengthscale:g}"
+    suffix = row_suffix(gp_lengthscale, sampler)
     out = os.path.join(work, f"{env_id}_{model}_n{count}_split0{suffix}")
     start = time.perf_counter()
     metrics = run_job(JobConfig(env_id=env_id, method="valuewalk",
                                 demos_path=demonstrations(env_id, work), trajectories=count,
                                 split=0, out_dir=out, episodes=300, seed=0, chains=chains,
                                 q_model=model, gp_lengthscale=gp_lengthscale,
-                                progress=False))
+                                sampler=sampler, progress=False))
     import json
 
     import arviz as az
@@ -85,6 +86,8 @@ def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float,
         f"features ({description['num_features']}, l = {description['feature_lengthscale']:g})")
     if gp_lengthscale is not None:
         label += f", GP length-scale {gp_lengthscale:g}"
+    if sampler != "nuts":
+        label += f" ({sampler.upper()})"
     return {"name": f"{env_id}:{model}:{count}{suffix}", "env_id": env_id, "q_model": label,
             "gp_lengthscale": metrics["gp_lengthscale"],
             "description": description,
@@ -97,21 +100,30 @@ def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float,
             "divergences": metrics["divergences"],
             "test_log_likelihood": metrics["test_log_likelihood"],
             "mean_return": metrics["mean_return"], "std_return": metrics["std_return"],
+            "sampler": sampler,
             "rule": "R-hat <= 1.01, ESS >= 400", "budget_minutes": max_minutes,
-            "against_mlp": None if model == "mlp" or gp_lengthscale else against_mlp(
-                env_id, model, count, work),
+            "against_mlp": None if model == "mlp" or gp_lengthscale or sampler != "nuts"
+            else against_mlp(env_id, model, count, work),
             "machine": machine()}
+
+
+def row_suffix(gp_lengthscale: float | None, sampler: str) -> str:
+    """The part of a row's name (and job directory) after ``ENV:MODEL:N`` (``_split0``)."""
+    return ("" if gp_lengthscale is None else f"_gp{gp_lengthscale:g}") + (
+        "" if sampler == "nuts" else f"_{sampler}")
 
 
 def against_mlp(env_id: str, model: str, count: int, work: str) -> dict | None:
     """The row's reward posterior against the ``mlp`` row's (same points): the largest
     standardised mean difference ``|mean - mean_mlp| / sd_mlp``, the range of the sd ratios
     ``sd / sd_mlp``, and the share of the model's posterior means inside the ``mlp`` 90%
-    intervals; None while no converged ``mlp`` posterior of that job is in ``work``."""
+    intervals; None while no converged ``mlp`` posterior of that job is in ``work`` (the NUTS
+    row's or, where NUTS did not converge, the MAMS row's: the sampler does not change the
+    posterior)."""
     import arviz as az
 
-    def rewards(name):
-        path = os.path.join(work, f"{env_id}_{name}_n{count}_split0", "posterior.nc")
+    def rewards(name, suffix=""):
+        path = os.path.join(work, f"{env_id}_{name}_n{count}_split0{suffix}", "posterior.nc")
         if not os.path.exists(path):
             return None
         posterior = az.from_netcdf(path)
@@ -120,7 +132,10 @@ def against_mlp(env_id: str, model: str, count: int, work: str) -> dict | None:
         return posterior.posterior["reward"].values.reshape(-1, posterior.posterior.sizes[
             "point"])
 
-    reference, draws = rewards("mlp"), rewards(model)
+    reference = rewards("mlp")
+    if reference is None:
+        reference = rewards("mlp", "_mams")
+    draws = rewards(model)
     if reference is None or draws is None:
         return None
     sd = reference.std(axis=0)
@@ -216,6 +231,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rerun", action="store_true", help="rerun rows already recorded")
     parser.add_argument("--gp-lengthscale", type=float, default=None,
                         help="the GP prior's length-scale of these rows (default: the preset)")
+    parser.add_argument("--sampler", default="nuts", choices=("nuts", "mams"),
+                        help="the rows' sampler (MAMS rows are named ..._mams; the grid ran "
+                             "the paper's network with MAMS on CartPole and Acrobot)")
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
     args = parser.parse_args(argv)
     envs, models = args.envs.split(","), args.models.split(",")
@@ -225,19 +243,20 @@ def main(argv: list[str] | None = None) -> None:
     for env_id in envs:
         for count in counts:
             for model in models:
-                suffix = "" if args.gp_lengthscale is None else f"_gp{args.gp_lengthscale:g}"
+                suffix = row_suffix(args.gp_lengthscale, args.sampler)
                 name = f"{env_id}:{model}:{count}{suffix}"
                 if name in records and not args.rerun:
                     continue
                 print(f"running {name}", flush=True)
                 row = run_row(env_id, model, count, args.work, args.max_minutes,
-                              args.gp_lengthscale)
+                              args.gp_lengthscale, args.sampler)
                 print({k: v for k, v in row.items() if k != "machine"}, flush=True)
                 records = record_row(RECORDS, "name", row)
                 write_section(args.out, "continuous models",
                               table_text(records, list(GRID), [1, 3, 7, 10, 15]))
     for row in list(records.values()):  # comparisons whose mlp posterior came later
-        if (row["q_model"] != "mlp" and "_gp" not in row["name"] and not row.get("against_mlp")
+        if (not row["q_model"].startswith("mlp") and "_gp" not in row["name"]
+                and not row.get("against_mlp")
                 and os.path.isdir(args.work)):
             model = row["name"].split(":")[1]
             comparison = against_mlp(row["env_id"], model, row["trajectories"], args.work)

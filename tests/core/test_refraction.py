@@ -45,9 +45,8 @@ class Toy:
         self.jump = CellJump(
             logits_fn=self.logits,
             init_fn=lambda policy: (jump_value(policy), jnp.zeros(())),
-            delta_fn=lambda cache, policy, row, action: (TABLE[row, action]
-                                                         - TABLE[row, policy[row]]),
-            update_fn=lambda cache, policy, row, action: cache)
+            change_fn=lambda cache, policy, row, action: (
+                TABLE[row, action] - TABLE[row, policy[row]], cache))
 
     def logits(self, position):
         return jnp.einsum("sad,d->sa", self.weights, position) + self.offsets
@@ -189,5 +188,6 @@ def test_nuts_with_refraction_samples_the_piecewise_density(name):
 
 def test_negative_control_without_the_jumps_fails():
     no_jump = GENERAL.jump._replace(init_fn=lambda policy: (jnp.zeros(()), jnp.zeros(())),
-                                    delta_fn=lambda cache, policy, row, action: jnp.zeros(()))
+                                    change_fn=lambda cache, policy, row, action: (
+                                        jnp.zeros(()), cache))
     assert _gap(GENERAL, smooth, no_jump) > K

@@ -30,8 +30,7 @@ def test_a_chain_of_greedy_changes_tracks_the_dense_determinant_and_inverse():
     for _ in range(40):  # 40 one-state changes in a row, each by the rank-one update
         state, action = int(rng.integers(mdp.num_states)), int(rng.integers(mdp.num_actions))
         current = jnp.asarray(policy.copy())  # JAX may alias a NumPy buffer; policy changes
-        delta = jump.delta_fn(inverse, current, state, action)
-        inverse = jump.update_fn(inverse, current, state, action)
+        delta, inverse = jump.change_fn(inverse, current, state, action)
         before = _dense_log_det(mdp, policy)[0]
         policy[state] = action
         after, dense_inverse = _dense_log_det(mdp, policy)
@@ -49,7 +48,7 @@ def test_the_banded_cache_tracks_the_dense_determinant_through_its_rebuilds(rank
     indices, probabilities = mdp.successors
     jump = greedy_log_det_jump(SparseMDP.from_mdp(mdp), lambda z: z,
                                layout=block_layout(indices, probabilities > 0), rank=rank)
-    delta_fn, update_fn = jax.jit(jump.delta_fn), jax.jit(jump.update_fn)
+    change_fn = jax.jit(jump.change_fn)
     rng = np.random.default_rng(0)
     policy = rng.integers(0, mdp.num_actions, mdp.num_states)
     value, cache = jump.init_fn(jnp.asarray(policy))
@@ -60,8 +59,7 @@ def test_the_banded_cache_tracks_the_dense_determinant_through_its_rebuilds(rank
             cache, rebuilds = jump.init_fn(jnp.asarray(policy.copy()))[1], rebuilds + 1
         state, action = int(rng.integers(mdp.num_states)), int(rng.integers(mdp.num_actions))
         current = jnp.asarray(policy.copy())  # JAX may alias a NumPy buffer; policy changes
-        delta = delta_fn(cache, current, state, action)
-        cache = update_fn(cache, current, state, action)
+        delta, cache = change_fn(cache, current, state, action)
         before = _dense_log_det(mdp, policy)[0]
         policy[state] = action
         after = _dense_log_det(mdp, policy)[0]

@@ -61,10 +61,9 @@ def greedy_log_det_jump(sparse: SparseMDP, logits_fn, dimension: int | None = No
         gradients = jax.jit(jax.jacrev(logits_fn))(jnp.zeros(dimension))
         rates_fn = _forward_rates_fn(logits_fn, dimension)
     if layout is not None:
-        init_fn, delta_fn, update_fn, room_fn = _banded_cache(sparse, layout, rank)
-        return CellJump(logits_fn=logits_fn, init_fn=init_fn, delta_fn=delta_fn,
-                        update_fn=update_fn, logit_gradients=gradients,
-                        logit_rates_fn=rates_fn, room_fn=room_fn)
+        init_fn, change_fn, room_fn = _banded_cache(sparse, layout, rank)
+        return CellJump(logits_fn=logits_fn, init_fn=init_fn, change_fn=change_fn,
+                        logit_gradients=gradients, logit_rates_fn=rates_fn, room_fn=room_fn)
     num_states, num_actions = sparse.num_states, sparse.num_actions
     identity = jnp.eye(num_states)
     indices = sparse.successor_indices
@@ -78,23 +77,17 @@ def greedy_log_det_jump(sparse: SparseMDP, logits_fn, dimension: int | None = No
     def times_inverse(inverse, state, action):  # c(s) P(. | s, a)^T M^-1, from K rows
         return mass[state, action] @ inverse[indices[state, action]]
 
-    def row_and_ratio(inverse, policy, state, action):
+    def change_fn(inverse, policy, state, action):
         # d^T M^-1 with d = c(s) (P(.|s,a) - P(.|s,pi(s))), from the successors' rows only,
-        # and the determinant ratio 1 - d^T M^-1 e_s
+        # the determinant ratio 1 - d^T M^-1 e_s, and Sherman-Morrison:
+        # (M - e_s d^T)^-1 = M^-1 + M^-1 e_s d^T M^-1 / (1 - d^T M^-1 e_s)
         row = times_inverse(inverse, state, action) - times_inverse(inverse, state,
                                                                      policy[state])
-        return row, 1.0 - row[state]
+        ratio = 1.0 - row[state]
+        return jnp.log(jnp.abs(ratio)), inverse + jnp.outer(inverse[:, state], row / ratio)
 
-    def delta_fn(inverse, policy, state, action):
-        return jnp.log(jnp.abs(row_and_ratio(inverse, policy, state, action)[1]))
-
-    def update_fn(inverse, policy, state, action):
-        # Sherman-Morrison: (M - e_s d^T)^-1 = M^-1 + M^-1 e_s d^T M^-1 / (1 - d^T M^-1 e_s)
-        row, ratio = row_and_ratio(inverse, policy, state, action)
-        return inverse + jnp.outer(inverse[:, state], row / ratio)
-
-    return CellJump(logits_fn=logits_fn, init_fn=init_fn, delta_fn=delta_fn,
-                    update_fn=update_fn, logit_gradients=gradients, logit_rates_fn=rates_fn)
+    return CellJump(logits_fn=logits_fn, init_fn=init_fn, change_fn=change_fn,
+                    logit_gradients=gradients, logit_rates_fn=rates_fn)
 
 
 class BandedCache(NamedTuple):
@@ -113,7 +106,7 @@ class BandedCache(NamedTuple):
 
 
 def _banded_cache(sparse: SparseMDP, layout: BlockLayout, rank: int):
-    """``(init_fn, delta_fn, update_fn, room_fn)`` of the banded cache."""
+    """``(init_fn, change_fn, room_fn)`` of the banded cache."""
     num_actions = sparse.num_actions
     rank_of = np.empty(layout.num_states, dtype=np.int64)
     rank_of[layout.order] = np.arange(layout.num_states)
@@ -133,7 +126,7 @@ def _banded_cache(sparse: SparseMDP, layout: BlockLayout, rank: int):
                             jnp.eye(rank, dtype=dtype))
         return factor.log_abs_det, cache
 
-    def terms(cache: BandedCache, policy, state, action):
+    def change_fn(cache: BandedCache, policy, state, action):
         # d = c(s) (P(.|s,a) - P(.|s,pi(s))) on its 2K successor slots
         positions = jnp.concatenate([positions_of[state, action],
                                      positions_of[state, policy[state]]])
@@ -145,14 +138,6 @@ def _banded_cache(sparse: SparseMDP, layout: BlockLayout, rank: int):
         across = cache.solved[:, positions] @ values  # d^T X [rank]
         inverse_earlier = cache.capacitance_inverse @ earlier
         ratio = 1.0 - own - jnp.vdot(across, inverse_earlier)
-        return positions, values, solved, inverse_earlier, across, ratio
-
-    def delta_fn(cache, policy, state, action):
-        return jnp.log(jnp.abs(terms(cache, policy, state, action)[-1]))
-
-    def update_fn(cache, policy, state, action):
-        positions, values, solved, inverse_earlier, across, ratio = terms(
-            cache, policy, state, action)
         k = cache.changed
         inverse = cache.capacitance_inverse
         # the bordered inverse: C'^-1 = C^-1 - e_k e_k^T + v w^T / ratio (C^-1 is the identity
@@ -160,14 +145,15 @@ def _banded_cache(sparse: SparseMDP, layout: BlockLayout, rank: int):
         column = inverse_earlier.at[k].set(1.0)
         row = (across @ inverse).at[k].set(1.0)
         inverse = inverse.at[k, k].add(-1.0) + jnp.outer(column, row) / ratio
-        return BandedCache(cache.factor, k + 1, cache.solved.at[k].set(solved),
-                           cache.positions.at[k].set(positions.astype(jnp.int32)),
-                           cache.values.at[k].set(values), inverse)
+        return jnp.log(jnp.abs(ratio)), BandedCache(
+            cache.factor, k + 1, cache.solved.at[k].set(solved),
+            cache.positions.at[k].set(positions.astype(jnp.int32)),
+            cache.values.at[k].set(values), inverse)
 
     def room_fn(cache):
         return rank - cache.changed
 
-    return init_fn, delta_fn, update_fn, room_fn
+    return init_fn, change_fn, room_fn
 
 
 def _forward_rates_fn(logits_fn, dimension: int):

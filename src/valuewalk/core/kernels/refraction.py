@@ -56,12 +56,11 @@ class CellJump(NamedTuple):
         argmax over the last axis, a policy ``int [S]``.
     init_fn : policy ``int [S]`` -> ``(value, cache)``: the jump's value at that cell and
         whatever makes a change cheap (a pytree of arrays of fixed shape).
-    delta_fn : ``(cache, policy, row, action)`` -> the change of the value when
-        ``policy[row]`` becomes ``action``.
-    update_fn : ``(cache, policy, row, action)`` -> the cache of that new cell (also called
-        where the momentum then reflects; the new cache is then dropped). Several rows whose
-        boundaries coincide change one after another, each by ``delta_fn`` and
-        ``update_fn``.
+    change_fn : ``(cache, policy, row, action)`` -> ``(delta, cache')``: the change of the
+        value when ``policy[row]`` becomes ``action``, and the cache of that new cell (one
+        function, so that what the two share, e.g. a solve, is computed once; called also
+        where the momentum then reflects, and the new cache dropped). Several rows whose
+        boundaries coincide change one after another, each by ``change_fn``.
     logit_gradients : optional ``[S, A, D]``, the gradient of each logit in the position
         (constant, the map being affine): a boundary's normal is then a difference of two
         rows; None: a VJP of ``logits_fn`` at every boundary.
@@ -69,7 +68,7 @@ class CellJump(NamedTuple):
         velocity (linear; e.g. a JVP of ``logits_fn``, which costs what the map costs);
         None: a product with ``logit_gradients`` where given (``S A D`` multiply-adds), else
         a JVP of ``logits_fn``.
-    room_fn : optional cache -> int, how many more rows ``update_fn`` can change before the
+    room_fn : optional cache -> int, how many more rows ``change_fn`` can change before the
         cache must be rebuilt by ``init_fn`` at the current cell (a low-rank cache); None:
         unlimited. A drift that meets a boundary with fewer rows of room than rows to change
         rebuilds the cache there first (once for all rows of the boundary; a boundary with
@@ -79,8 +78,7 @@ class CellJump(NamedTuple):
 
     logits_fn: Callable[[jax.Array], jax.Array]
     init_fn: Callable[[jax.Array], tuple[jax.Array, Any]]
-    delta_fn: Callable[[Any, jax.Array, jax.Array, jax.Array], jax.Array]
-    update_fn: Callable[[Any, jax.Array, jax.Array, jax.Array], Any]
+    change_fn: Callable[[Any, jax.Array, jax.Array, jax.Array], tuple[jax.Array, Any]]
     logit_gradients: jax.Array | None = None
     logit_rates_fn: Callable[[jax.Array], jax.Array] | None = None
     room_fn: Callable[[Any], jax.Array] | None = None
@@ -265,16 +263,15 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
             ``action`` and every other row in ``together`` its ``row_actions`` entry, one
             rank-one change after another (the first outside the loop, so that the loop, when
             it runs at all, carries a fresh cache rather than a copy of the state's)."""
-            delta = jump.delta_fn(state.cache, state.policy, row, action)
-            cache = jump.update_fn(state.cache, state.policy, row, action)
+            delta, cache = jump.change_fn(state.cache, state.policy, row, action)
             policy = state.policy.at[row].set(action)
 
             def change_one(carry):
                 rows_left, policy, delta, cache = carry
                 row = jnp.argmax(rows_left)
                 action = row_actions[row]
-                delta = delta + jump.delta_fn(cache, policy, row, action)
-                cache = jump.update_fn(cache, policy, row, action)
+                change, cache = jump.change_fn(cache, policy, row, action)
+                delta = delta + change
                 return rows_left.at[row].set(False), policy.at[row].set(action), delta, cache
 
             _, policy, delta, cache = jax.lax.while_loop(
