@@ -1,8 +1,18 @@
-"""Do two independent runs of the exact tabular sampler agree? (issue 11, item 6)
+"""Do two independent runs of the exact tabular posterior agree? (issue 11, item 6; issue 41,
+item 3)
 
 For a gridworld of ``--size`` x ``--size`` states (50 Boltzmann pairs, alpha 1, state rewards):
-the default run (4 chains x (``--warmup`` + ``--samples``), sampler seed 0) and an independent
-long run (sampler seed 1, 4x the draws). For every reward's posterior mean and sd the gap
+the default run (ValueWalk, 4 chains x (``--warmup`` + ``--samples``), sampler seed 0) against
+a second run with sampler seed 1, ``--second``:
+
+* ``long``: the same sampler with 4x the draws;
+* ``policywalk-hmc``: PolicyWalk-HMC (:mod:`valuewalk.tabular.policywalk_hmc`), NUTS in reward
+  space through a policy iteration a gradient: it shares no move with ValueWalk (no value
+  space, no refraction, no guide), only the posterior's definition. It draws at least
+  ``--samples`` a chain and on until max R-hat <= 1.01 and min bulk ESS >= 400, within
+  ``--max-minutes``.
+
+For every reward's posterior mean and sd the gap
 between the runs is divided by their combined Monte Carlo standard error,
 ``sqrt(mcse_a^2 + mcse_b^2)`` (ArviZ); the runs agree when the largest gap is at most 4 (the
 bound of the 36-state test against the independent sampler, ``tests/tabular/test_posterior.py``).
@@ -14,8 +24,11 @@ this code), but it catches what a single run hides: chains that agree with each 
 a run yet stay in one part of the posterior. Section "agreement" of RESULTS.md; one row per
 size, rows for other sizes are kept.
 
+Rows are kept by name (``STATES:SECOND``) in ``benchmarks/agreement.json``.
+
 Usage: python benchmarks/agreement.py [--size 12] [--warmup 1000] [--samples 1000]
-       [--max-minutes 60] [--out benchmarks/RESULTS.md]
+       [--second long|policywalk-hmc] [--second-warmup W] [--max-minutes 60]
+       [--out benchmarks/RESULTS.md]
 """
 
 from __future__ import annotations
@@ -35,6 +48,7 @@ from speed import machine
 import valuewalk as vw
 from valuewalk.core.diagnostics import rhat_and_ess
 from valuewalk.core.sections import write_section
+from valuewalk.tabular.methods import MethodConfigs, run_method
 
 vw.enable_x64()
 
@@ -42,11 +56,15 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 MAX_GAP = 4.0
 
 
-def run(mdp, demos, warmup: int, samples: int, seed: int, max_minutes: float):
+def run(mdp, demos, warmup: int, samples: int, seed: int, max_minutes: float,
+        method: str = "valuewalk"):
+    """``(posterior, wall seconds)`` of ``method``; PolicyWalk-HMC draws on to the rule."""
+    until = dict(target_ess=400.0, max_rhat=1.01) if method == "policywalk-hmc" else {}
     chains = vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
-                            progress=False, max_minutes=max_minutes)
+                            progress=False, max_minutes=max_minutes, **until)
     start = time.perf_counter()
-    data = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0), chains=chains)
+    configs = MethodConfigs(model=vw.ModelConfig(rationality=1.0), chains=chains)
+    data = run_method(method, mdp, demos, configs)
     return data, time.perf_counter() - start
 
 
@@ -67,8 +85,14 @@ def run_row(size: int, args) -> dict:
     mdp, reward = vw.gridworld(size)
     demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
     default, default_s = run(mdp, demos, args.warmup, args.samples, 0, args.max_minutes)
-    long, long_s = run(mdp, demos, args.warmup, 4 * args.samples, 1, args.max_minutes)
-    row = {"states": size * size, "date": time.strftime("%Y-%m-%d"),
+    if args.second == "long":
+        long, long_s = run(mdp, demos, args.warmup, 4 * args.samples, 1, args.max_minutes)
+    else:
+        long, long_s = run(mdp, demos, args.second_warmup or args.warmup, args.samples, 1,
+                           args.max_minutes, args.second)
+    row = {"name": f"{size * size}:{args.second}", "second": args.second,
+           "states": size * size, "date": time.strftime("%Y-%m-%d"),
+           "command": " ".join(["python benchmarks/agreement.py", *sys.argv[1:]]),
            "surrogate": default.posterior.attrs["surrogate_used"],
            "correction": default.posterior.attrs.get("correction_used", "trajectory")}
     for name, data, seconds in (("default", default, default_s), ("long", long, long_s)):
@@ -80,6 +104,7 @@ def run_row(size: int, args) -> dict:
         row[f"max_gap_{statistic}"] = float(values.max())
         row[f"worst_state_{statistic}"] = int(values.argmax())
     row["agree"] = max(row["max_gap_mean"], row["max_gap_sd"]) <= MAX_GAP
+    row["both_converged"] = row["default"]["converged"] and row["long"]["converged"]
     return row
 
 
@@ -92,21 +117,27 @@ def guide_of(row: dict) -> str:
 
 def markdown(rows: list[dict], header: str) -> str:
     lines = [header, "",
-             "| states | guide | run | draws / chain | wall s | min bulk ESS | max R-hat "
+             "| states | sampler | run | draws / chain | wall s | min bulk ESS | max R-hat "
              "| converged | max gap, means (state) | max gap, sds (state) | agree (gap <= 4) |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         for name in ("default", "long"):
             run_ = row[name]
             first = name == "default"
+            second = row.get("second", "long")
+            sampler = (f"ValueWalk, {guide_of(row)}" if first or second == "long"
+                       else "PolicyWalk-HMC")
+            label = "default" if first else ("long" if second == "long" else "to the rule")
+            agree = ("yes" if row["agree"] else "**no**") if row.get(
+                "both_converged", True) else "not compared (a run did not converge)"
             lines.append(
-                f"| {row['states']} | {guide_of(row)} | "
-                f"{name} (seed {0 if first else 1}) | {run_['draws']} | "
+                f"| {row['states']} | {sampler} | "
+                f"{label} (seed {0 if first else 1}) | {run_['draws']} | "
                 f"{run_['wall_s']:.0f} | {run_['min_ess']:.0f} | {run_['rhat']:.3f} | "
                 f"{'yes' if run_['converged'] else '**NOT CONVERGED**'} | "
                 + (f"{row['max_gap_mean']:.2f} ({row['worst_state_mean']}) | "
                    f"{row['max_gap_sd']:.2f} ({row['worst_state_sd']}) | "
-                   f"{'yes' if row['agree'] else '**no**'} |" if first else "| | |"))
+                   f"{agree} |" if first else "| | |"))
     return "\n".join(lines) + "\n"
 
 
@@ -115,21 +146,27 @@ def main(argv=None) -> int:
     parser.add_argument("--size", type=int, default=12)
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--samples", type=int, default=1000)
+    parser.add_argument("--second", default="long", choices=("long", "policywalk-hmc"),
+                        help="the second run: ValueWalk with 4x the draws, or PolicyWalk-HMC")
+    parser.add_argument("--second-warmup", type=int, default=None,
+                        help="warmup of the second run (default: --warmup)")
     parser.add_argument("--max-minutes", type=float, default=60.0)
     parser.add_argument("--record", default=os.path.join(HERE, "agreement.json"))
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
     args = parser.parse_args(argv)
-    recorded = record_row(args.record, "states", run_row(args.size, args))
+    recorded = record_row(args.record, "name", run_row(args.size, args))
     header = (
         "## Independent runs of the exact target agree (`python benchmarks/agreement.py`)\n\n"
         f"Machine: {machine()}. Rows kept in `benchmarks/agreement.json` (each with its date), "
         f"made by `python benchmarks/agreement.py --size W --warmup {args.warmup} --samples "
-        f"{args.samples}`. Gridworld, 50 Boltzmann pairs, alpha 1, state rewards, the exact "
-        "default (`--determinant auto`). The default run (seed 0) against an independent "
-        "run with 4x the draws (seed 1). Gap: |difference of a reward's posterior mean (or "
-        "sd)| over the two runs' combined Monte Carlo standard error, the largest over all "
-        "states.")
-    table = markdown(sorted(recorded.values(), key=lambda r: r["states"]), header)
+        f"{args.samples} [--second policywalk-hmc]`. Gridworld, 50 Boltzmann pairs, alpha 1, "
+        "state rewards, the exact target. The default ValueWalk run (seed 0) against an "
+        "independent run (seed 1): ValueWalk with 4x the draws, or PolicyWalk-HMC drawn on "
+        "until max R-hat <= 1.01 and min bulk ESS >= 400 (it shares no move with ValueWalk). "
+        "Gap: |difference of a reward's posterior mean (or sd)| over the two runs' combined "
+        "Monte Carlo standard error, the largest over all states; compared only where both "
+        "runs converged (R-hat <= 1.01, ESS >= 400).")
+    table = markdown(sorted(recorded.values(), key=lambda r: r["name"]), header)
     print(table)
     if args.out:
         write_section(args.out, "agreement", table)

@@ -16,8 +16,15 @@ pairs of one Boltzmann trajectory, alpha 1), each with ``exact`` (the default gu
 ``auto``), ``exact-self-loop`` (the self-loop surrogate), ``exact-self-loop-sharp`` (the
 same with the per-state temperature ``--surrogate-sharpness SHARPNESS``), ``exact-refraction``
 (no guide: the exact density's jumps crossed by refraction, ``--correction refraction``, the
-default up to 300 states), ``paper`` (soft
-beta = 10, no Jacobian) or ``policywalk``. Before an exact row the script times one
+default up to 300 states), ``exact-refraction-dense`` (the same with a dense mass matrix
+adapted in warmup, ``--mass dense``: the chains' own covariance on top of the Laplace
+whitening), ``paper`` (soft beta = 10, no Jacobian), ``policywalk`` or ``policywalk-hmc``
+(NUTS in reward space, a policy iteration a gradient: the second exact sampler, which shares
+no move with ValueWalk). Besides the convergence figures a row records, for NUTS, the
+boundaries a draw (refraction: greedy-policy cells crossed along the trajectory), the
+seconds a chain's leapfrog step (the draws' seconds over all chains' steps) and the process's peak
+resident memory at the row's end (one row a process: ``--rows`` with one row). Before an
+exact row the script times one
 evaluation of the log determinant the sampler will use (``--determinant auto``:
 block-tridiagonal on the gridworlds, a sparse LU on the random MDP); above
 ``--max-factorization-seconds`` the row is recorded as not run, with that time.
@@ -31,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import time
 import warnings
@@ -58,6 +66,8 @@ VARIANTS = {"exact": dict(policy="hard", jacobian=True),  # --surrogate auto
             "exact-self-loop-sharp": dict(policy="hard", jacobian=True, surrogate="self-loop",
                                           surrogate_sharpness=SHARPNESS),
             "exact-refraction": dict(policy="hard", jacobian=True, correction="refraction"),
+            "exact-refraction-dense": dict(policy="hard", jacobian=True,
+                                           correction="refraction"),
             "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False)}
 TARGET_ESS, MAX_RHAT = 400.0, 1.01
 MAX_TREE_DEPTH = vw.NUTSConfig().max_tree_depth
@@ -114,7 +124,7 @@ def run_row(name: str, args) -> dict:
            "machine": machine()}
     if method == "policywalk":
         row["pw_thin"] = args.pw_thin
-    if method.startswith("exact"):
+    if method.startswith("exact") and "refraction" not in method:
         determinant, seconds = determinant_seconds(mdp, demos)
         row["determinant"], row["factorization_s"] = determinant, seconds
         if seconds > args.max_factorization_seconds:
@@ -139,13 +149,18 @@ def run_row(name: str, args) -> dict:
             config = PolicyWalkConfig(num_steps=steps, thin=args.pw_thin,
                                       burn_in=args.warmup * args.pw_thin)
             data = sample_policywalk(mdp, demos, model, config, chains)
+        elif method == "policywalk-hmc":
+            from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
+
+            data = sample_policywalk_hmc(mdp, demos, model, chains)
         else:
             checkpoint = (os.path.join(args.checkpoint_dir, name.replace(":", "-") + ".ckpt.npz")
                           if args.checkpoint_dir else None)
             if checkpoint and os.path.exists(checkpoint):
                 row["resumed"] = True
+            nuts = vw.NUTSConfig(dense_mass=method.endswith("-dense"))
             data = vw.sample_posterior(mdp, demos, model,
-                                       vw.ValueWalkConfig(**VARIANTS[method]), chains,
+                                       vw.ValueWalkConfig(**VARIANTS[method]), chains, nuts,
                                        checkpoint_path=checkpoint)
     wall = time.perf_counter() - start
     if row.get("resumed"):  # the pieces' warmup and sampling, and this piece's set-up
@@ -161,23 +176,36 @@ def run_row(name: str, args) -> dict:
                leapfrog=float(stats["n_steps"].mean()) if "n_steps" in stats else None,
                max_minutes=args.max_minutes)
     if "step_size" in stats:  # NUTS: what limits the leapfrog steps a draw
+        steps = float(stats["n_steps"].sum())  # every chain's, in the draws
+        draw_seconds = float(data.posterior.attrs.get("draw_time", np.nan))
+        row["s_per_step"] = draw_seconds / steps  # a chain's step (the 4 share the device)
+        if "boundaries" in stats:
+            row["boundaries"] = float(stats["boundaries"].mean())
         row["step_size"] = float(stats["step_size"].mean())
         row["acceptance"] = float(stats["acceptance_rate"].mean())
         row["max_depth_fraction"] = float((stats["tree_depth"] >= MAX_TREE_DEPTH).mean())
     if method.startswith("exact"):
         row["surrogate"] = data.posterior.attrs["surrogate_used"]
+    row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: KiB
     return row
+
+
+def _figure(row: dict, key: str, scale: float, spec: str) -> str:
+    """A recorded figure times ``scale``, or a dash for rows made before it was recorded."""
+    value = row.get(key)
+    return "—" if value is None or not np.isfinite(value) else format(value * scale, spec)
 
 
 def markdown(rows: list[dict], header: str) -> str:
     lines = [header, "",
              "| states | method | demo pairs | draws / chain | wall s | min bulk ESS | s / ESS "
-             "| × paper variant | leapfrog / draw | max R-hat | converged | notes |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| × paper variant | leapfrog / draw | boundaries / draw | ms / chain step "
+             "| peak MB | max R-hat | converged | notes |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     paper = {row["states"]: row["s_per_ess"] for row in rows
              if row["method"] == "paper" and "s_per_ess" in row}
     for row in rows:
-        refraction = row["method"] == "exact-refraction"
+        refraction = row["method"].startswith("exact-refraction")
         notes = ([] if "surrogate" not in row else ["no guide: the jumps crossed by refraction"]
                  if refraction else [f"guide surrogate {row['surrogate']}"])
         notes.insert(0, f"{row['date']}, {row['machine'].split(', ')[2]}")
@@ -187,7 +215,7 @@ def markdown(rows: list[dict], header: str) -> str:
         if "not_run" in row:
             notes.append(f"not run: {row['not_run']}")
             lines.append(f"| {row['states']} | {row['method']} | {row['pairs']} | — | — | — | — "
-                         f"| — | — | — | — | {'; '.join(notes)} |")
+                         f"| — | — | — | — | — | — | — | {'; '.join(notes)} |")
             continue
         if "warmup" in row:
             thin = row.get("pw_thin")
@@ -212,6 +240,8 @@ def markdown(rows: list[dict], header: str) -> str:
             f"{row['wall_s']:.0f} | {row['min_ess']:.0f} | {row['s_per_ess']:.3f} | "
             f"{'—' if ratio is None else format(ratio, '.1f') + 'x'} | "
             f"{'—' if row['leapfrog'] is None else format(row['leapfrog'], '.0f')} | "
+            f"{_figure(row, 'boundaries', 1, '.0f')} | {_figure(row, 's_per_step', 1e3, '.2f')} "
+            f"| {_figure(row, 'peak_rss_mb', 1, ',.0f')} | "
             f"{rhat} | {'yes' if row['converged'] else '**NOT CONVERGED**'} | "
             f"{'; '.join(notes)} |")
     return "\n".join(lines) + "\n"
@@ -250,7 +280,10 @@ def main(argv=None) -> int:
         "rewards, or until its wall-time budget (warmup included). Wall seconds include the MAP, "
         "whitening, compilation, warmup and sampling. × paper variant: s / ESS over the paper "
         "variant's on the same problem. PolicyWalk keeps every --pw-thin-th step of a grid "
-        "Metropolis chain.")
+        "Metropolis chain. Boundaries / draw (refraction rows): greedy-policy cells crossed "
+        "along a NUTS trajectory; ms / chain step: the draws' seconds over the leapfrog steps "
+        "of all 4 chains (vmapped chains run their steps together); peak MB: the process's "
+        "peak resident memory (a dash: a row made before the figure was recorded).")
 
     def write(recorded):
         table = markdown(sorted(recorded.values(), key=lambda r: (r["states"], r["method"])),

@@ -149,6 +149,37 @@ def test_a_drift_stopped_by_max_crossings_is_never_drawn_and_is_counted():
         assert bool(draws["truncated_drift"].any()) == some
         assert np.all(draws["diverging"][draws["truncated_drift"]])
         assert np.all(np.isfinite(draws["lp"]))  # a truncated state is never drawn
+        # boundaries met along the trajectory: at least one where a drift was truncated
+        assert np.all(draws["boundaries"][draws["truncated_drift"]] >= 1)
+    assert 0.5 < draws["boundaries"].mean() < draws["n_steps"].mean() * 10  # met, and bounded
+
+
+def test_the_trajectory_boundaries_add_the_steps_crossings():
+    """A trajectory's count adds each step's crossings from its start: two leapfrog steps
+    forward from a state count what the two drifts met, and a smooth NUTS kernel counts 0."""
+    leapfrog = refractive_leapfrog(smooth, GENERAL.jump)
+    one_step = leapfrog.integrator(None, KINETIC)
+    count = jax.vmap(crossings_fn(GENERAL.jump, KINETIC), in_axes=(0, 0, None))
+    positions, momenta = _random_drifts(100, seed=3)
+
+    def two_steps(position, momentum):
+        state = leapfrog.init(position)
+        first = one_step(IntegratorState(position, momentum, state.logdensity,
+                                         state.logdensity_grad), 0.7)
+        return first, one_step(first, 0.7)
+
+    first, second = jax.vmap(two_steps)(positions, momenta)
+    kicked = momenta + 0.35 * jax.vmap(jax.grad(smooth))(positions)  # the first half kick
+    np.testing.assert_array_equal(first.logdensity_grad.crossings,
+                                  count(positions, kicked, 0.7).crossings)
+    again = first.momentum + 0.35 * jax.vmap(jax.grad(smooth))(first.position)
+    np.testing.assert_array_equal(second.logdensity_grad.crossings,
+                                  first.logdensity_grad.crossings
+                                  + count(first.position, again, 0.7).crossings)
+    assert int(second.logdensity_grad.crossings.sum()) > 50  # boundaries are met
+    plain = build_kernel(smooth)
+    config = ChainConfig(num_chains=2, num_warmup=0, num_samples=20, seed=0, progress=False)
+    assert not run_chains(plain, np.zeros((2, 2)), config).draws["boundaries"].any()
 
 
 def iid_reference(toy):

@@ -116,6 +116,7 @@ class NUTSInfo(NamedTuple):
     correction_accepted: jax.Array
     step_size: jax.Array
     truncated_drift: jax.Array  # refraction: a drift met MAX_CROSSINGS (always False without)
+    boundaries: jax.Array  # refraction: cell boundaries met along the trajectory (else 0)
 
 
 UNADAPTED_STEP_SIZE = 0.1  # without warmup
@@ -177,6 +178,15 @@ def build_kernel(
         return (info.trajectory_leftmost_state.logdensity_grad.truncated
                 | info.trajectory_rightmost_state.logdensity_grad.truncated)
 
+    def boundaries(info):
+        """Refraction: the greedy-policy boundaries met (refracted or reflected) along the
+        final trajectory, from its start to either end; the steps of a subtree that NUTS
+        discarded (a U-turn or divergence inside it) are not counted. 0 without."""
+        if integrator is None:
+            return jnp.zeros((), jnp.int32)
+        return (info.trajectory_leftmost_state.logdensity_grad.crossings
+                + info.trajectory_rightmost_state.logdensity_grad.crossings)
+
     def init(position, rng_key=None):  # deterministic: the key is not used
         return NUTSState(hmc_init(position, sample_fn), correction(position))
 
@@ -203,6 +213,7 @@ def build_kernel(
             correction_accepted=accepted,
             step_size=parameters.step_size,
             truncated_drift=truncated_drift(info),
+            boundaries=boundaries(info),
         )
 
     def tuning(num_steps: int) -> Tuning:

@@ -87,13 +87,17 @@ class CellJump(NamedTuple):
 class JumpCarry(NamedTuple):
     """What the integrator keeps in the ``logdensity_grad`` slot of BlackJAX's states: the
     smooth part's gradient, and the cell with the jump's value and cache there (so that a
-    drift starts without recomputing them; all are functions of the position)."""
+    drift starts without recomputing them; all are functions of the position), and two
+    records that do not act on the dynamics: whether the drift into the state was truncated,
+    and the boundaries met on the way from the trajectory's start (``init`` sets 0), so that
+    a NUTS trajectory's boundaries are its two ends' counts added."""
 
     gradient: jax.Array
     policy: jax.Array
     value: jax.Array
     cache: Any
     truncated: jax.Array = False  # bool: the drift into this state met max_crossings
+    crossings: jax.Array = 0  # int: boundaries met from the draw's start to this state
 
 
 class DriftState(NamedTuple):
@@ -147,7 +151,8 @@ def refractive_leapfrog(smooth_logdensity_fn: Callable[[jax.Array], jax.Array],
         policy = jnp.argmax(jump.logits_fn(position), axis=-1)
         value, cache = jump.init_fn(policy)
         return HMCState(position, smooth + value,
-                        JumpCarry(gradient, policy, value, cache, jnp.zeros((), bool)))
+                        JumpCarry(gradient, policy, value, cache, jnp.zeros((), bool),
+                                  jnp.zeros((), jnp.int32)))
 
     def integrator(logdensity_fn, kinetic_energy_fn):
         del logdensity_fn
@@ -164,7 +169,8 @@ def refractive_leapfrog(smooth_logdensity_fn: Callable[[jax.Array], jax.Array],
             logdensity = jnp.where(truncated, -jnp.inf, smooth + end.value)
             return IntegratorState(end.position, momentum, logdensity,
                                    JumpCarry(gradient, end.policy, end.value, end.cache,
-                                             truncated))
+                                             truncated,
+                                             carry.crossings + end.crossings.astype(jnp.int32)))
 
         return one_step
 
