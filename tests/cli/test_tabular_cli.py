@@ -231,12 +231,12 @@ def test_cli_choices_and_defaults_come_from_the_library():
 
     from valuewalk.cli import build_parser
     from valuewalk.cli.options import config_from_args
-    from valuewalk.tabular.methods import METHODS, MethodConfigs
+    from valuewalk.tabular.methods import AUTO, METHODS, MethodConfigs
 
     parser = build_parser()
     sample = parser._subparsers._group_actions[0].choices["sample"]
     method = next(a for a in sample._actions if a.dest == "method")
-    assert list(method.choices) == list(METHODS)
+    assert list(method.choices) == [AUTO, *METHODS] and method.default == AUTO
     args = parser.parse_args(["sample", "--mdp", "m", "--demos", "d", "--out", "o.nc"])
     defaults = MethodConfigs()
     for field in dataclasses.fields(MethodConfigs):

@@ -265,3 +265,25 @@ def test_gaussian_kl_matches_numerical_integration(prior):
     closed = float(gaussian_kl_to_prior(jnp.asarray(mean), jnp.asarray(std), prior, prior_mean,
                                         prior_std))
     assert closed == pytest.approx(numeric, rel=1e-6)
+
+
+def test_method_auto_chooses_an_exact_sampler_by_the_determinant():
+    """``--method auto``: ValueWalk where its log determinant is dense or banded (gridworlds),
+    PolicyWalk-HMC on a large MDP without a band, ValueWalk whenever a ValueWalk-only option
+    asks for it; never an approximate variant that was not asked for."""
+    import dataclasses
+
+    import valuewalk as vw
+    from valuewalk.tabular.methods import MethodConfigs, choose_method
+    from valuewalk.tabular.random_mdp import random_mdp
+
+    configs = MethodConfigs()
+    assert choose_method(vw.gridworld(3)[0], configs)[0] == "valuewalk"
+    method, reason = choose_method(vw.gridworld(24)[0], configs)
+    assert method == "valuewalk" and "banded" in reason
+    expander = random_mdp(400, seed=0)[0]  # uniform random successors: no narrow band
+    method, reason = choose_method(expander, configs)
+    assert method == "policywalk-hmc" and "400 states" in reason
+    soft = dataclasses.replace(configs, valuewalk=vw.ValueWalkConfig(policy="soft"))
+    assert choose_method(expander, soft)[0] == "valuewalk"
+    assert choose_method(random_mdp(200, seed=0)[0], configs)[0] == "valuewalk"  # dense

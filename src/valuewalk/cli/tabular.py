@@ -11,7 +11,7 @@ from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.tabular.avril import AvrilConfig
 from valuewalk.tabular.dynamics import DynamicsConfig
 from valuewalk.tabular.experiment import GridworldConfig
-from valuewalk.tabular.methods import METHODS, MethodConfigs
+from valuewalk.tabular.methods import AUTO, METHODS, MethodConfigs, choose_method
 from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.policywalk import PolicyWalkConfig
 from valuewalk.tabular.valuewalk import ValueWalkConfig
@@ -32,10 +32,13 @@ def add_commands(commands) -> None:
                              "empirical|bayesian for every pair; -1 where not recorded)")
     sample.add_argument("--out", required=True, help="posterior file to write (.nc)")
     sample.add_argument(
-        "--method", choices=list(METHODS), default="valuewalk",
-        help="; ".join(f"{name}: {entry[1]}" for name, entry in METHODS.items())
+        "--method", choices=[AUTO, *METHODS], default=AUTO,
+        help="auto (default): the exact sampler for the MDP's size and structure, said when "
+             "it starts (valuewalk where its log determinant is dense or banded, else "
+             "policywalk-hmc); "
+        + "; ".join(f"{name}: {entry[1]}" for name, entry in METHODS.items())
         + ". All but AVRIL target the exact posterior; the ValueWalk options apply to "
-          "valuewalk only")
+          "valuewalk only (with auto they choose it)")
     sample.add_argument("--checkpoint", default=None,
                         help="checkpoint file (.npz) written while sampling; rerun the same "
                              "command to resume after an interruption (default: OUT.ckpt.npz)")
@@ -134,7 +137,8 @@ def command_sample(args) -> None:
     from valuewalk.tabular.io import load_demonstrations, load_mdp, load_mdp_structure
     from valuewalk.tabular.methods import sample_to_file
 
-    configs = method_configs(args, args.method)  # validates options before reading files
+    # validates options before reading files (auto: the ValueWalk options choose ValueWalk)
+    configs = method_configs(args, "valuewalk" if args.method == AUTO else args.method)
     mdp = (load_mdp(args.mdp) if configs.dynamics.is_known
            else load_mdp_structure(args.mdp))
     demos = load_demonstrations(args.demos)
@@ -147,17 +151,26 @@ def command_sample(args) -> None:
     out_dir = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(out_dir):
         raise InputError(f"output directory {out_dir} does not exist")
-    posterior = sample_to_file(args.method, mdp, demos, args.out, configs,
+    method = args.method
+    if method == AUTO:
+        method, reason = choose_method(mdp, configs)
+        print(f"method auto: {method} ({reason})", flush=True)
+    posterior = sample_to_file(method, mdp, demos, args.out, configs,
                                checkpoint_path=args.checkpoint)
-    report(args.method, posterior, args.out)
+    report(method, posterior, args.out)
 
 
 def command_gridworld(args) -> None:
     from valuewalk.tabular.experiment import gridworld_experiment
 
     config = config_from_args(GridworldConfig, args)
+    from valuewalk.tabular.gridworld import gridworld
+
     configs = method_configs(args, "valuewalk")
     print(f"gridworld {config.size}x{config.size}: {config.num_pairs} demonstration pairs")
+    # a gridworld's log determinant is dense or banded: auto's choice is always ValueWalk
+    method, reason = choose_method(gridworld(config.size)[0], configs)
+    print(f"method auto: {method} ({reason})", flush=True)
     result = gridworld_experiment(config, configs, report=report)
     table = result["ks_table"]
     if table is not None:

@@ -38,6 +38,9 @@ METHODS = {
 }
 
 
+AUTO = "auto"  # --method auto: the exact sampler chosen by size (choose_method)
+
+
 @dataclass(frozen=True)
 class MethodConfigs:
     """Settings of every method; each method reads the model and its own."""
@@ -51,11 +54,53 @@ class MethodConfigs:
     dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
 
 
+def choose_method(mdp, configs: MethodConfigs | None = None) -> tuple[str, str]:
+    """``(method, reason)``: the exact sampler that ``--method auto`` takes for ``mdp``.
+
+    ``valuewalk`` wherever its exact target costs a dense or banded log determinant a step
+    (up to ``DENSE_DETERMINANT_MAX_STATES`` states, or a union pattern whose band is narrow,
+    as on gridworlds), and wherever an option only ValueWalk has is set (a soft policy, no
+    Jacobian, unknown dynamics, state-action-state rewards: then the configs ask for
+    ValueWalk, approximate or not, and get it). ``policywalk-hmc`` otherwise: there
+    ValueWalk's exact target needs a sparse LU of ``I - gamma P_pi`` at every leapfrog point
+    (20.6 s at 10,000 random states; ``benchmarks/RESULTS.md``, section "scaling"), where
+    PolicyWalk-HMC needs a policy iteration on successor lists a gradient. Never an
+    approximate variant that was not asked for.
+    """
+    from valuewalk.tabular.valuewalk import DENSE_DETERMINANT_MAX_STATES
+
+    c = configs or MethodConfigs()
+    if not c.valuewalk.is_exact:
+        return "valuewalk", "the ValueWalk options ask for its approximate variant"
+    if not c.dynamics.is_known or c.model.reward_type == "state-action-state":
+        return "valuewalk", ("unknown dynamics" if not c.dynamics.is_known
+                             else "state-action-state rewards") + " are ValueWalk's alone"
+    indices, probabilities = mdp.successors
+    determinant, layout = c.valuewalk.determinant_layout(indices, probabilities > 0)
+    if determinant == "banded":
+        return "valuewalk", (f"exact target, {mdp.num_states} states with a banded log "
+                             f"determinant (blocks of {layout.block_size})")
+    if determinant == "dense" and mdp.num_states <= DENSE_DETERMINANT_MAX_STATES:
+        return "valuewalk", f"exact target, {mdp.num_states} states (dense log determinant)"
+    if c.valuewalk.determinant != "auto":
+        return "valuewalk", f"exact target with --determinant {c.valuewalk.determinant}"
+    return "policywalk-hmc", (f"{mdp.num_states} states without a narrow band: ValueWalk's "
+                              "exact target would need a sparse LU a leapfrog step")
+
+
 def run_method(method: str, mdp, demos, configs: MethodConfigs | None = None, log_prior=None,
                checkpoint_path: str | os.PathLike | None = None):
-    """Posterior draws of ``method`` as an InferenceData (see :mod:`valuewalk.tabular.results`)."""
+    """Posterior draws of ``method`` as an InferenceData (see :mod:`valuewalk.tabular.results`);
+    ``auto`` runs :func:`choose_method`'s choice and records it (attributes ``method`` and
+    ``method_choice``)."""
+    if method == AUTO:
+        chosen, reason = choose_method(mdp, configs)
+        posterior = run_method(chosen, mdp, demos, configs, log_prior, checkpoint_path)
+        posterior.posterior.attrs["method_choice"] = f"auto: {chosen} ({reason})"
+        return posterior
     if method not in METHODS:
-        raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+        raise InputError(f"unknown method {method!r}; choose one of "
+                         f"{', '.join([AUTO, *METHODS])}")
     c = configs or MethodConfigs()
     if method == "valuewalk":
         return sample_posterior(mdp, demos, c.model, c.valuewalk, c.chains, c.nuts, log_prior,

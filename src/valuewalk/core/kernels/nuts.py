@@ -181,11 +181,13 @@ def build_kernel(
     def boundaries(info):
         """Refraction: the greedy-policy boundaries met (refracted or reflected) along the
         final trajectory, from its start to either end; the steps of a subtree that NUTS
-        discarded (a U-turn or divergence inside it) are not counted. 0 without."""
-        if integrator is None:
+        discarded (a U-turn or divergence inside it) are not counted. 0 without (and for an
+        integrator whose carry counts none, e.g. PolicyWalk-HMC's)."""
+        ends = (info.trajectory_leftmost_state.logdensity_grad,
+                info.trajectory_rightmost_state.logdensity_grad)
+        if integrator is None or not hasattr(ends[0], "crossings"):  # no jumps crossed
             return jnp.zeros((), jnp.int32)
-        return (info.trajectory_leftmost_state.logdensity_grad.crossings
-                + info.trajectory_rightmost_state.logdensity_grad.crossings)
+        return ends[0].crossings + ends[1].crossings
 
     def init(position, rng_key=None):  # deterministic: the key is not used
         return NUTSState(hmc_init(position, sample_fn), correction(position))
