@@ -214,8 +214,10 @@ def table_text(records: dict, envs: list[str], counts: list[int]) -> str:
         "draws). `features (F, l = ...)`: F random Fourier features a action, the "
         "length-scale chosen by the held-out rule. The `mlp (grid, ...)` rows are "
         "the grid's jobs of split 0 (`experiments/grid`), at the grid's looser rule; their "
-        "posteriors are not kept, so the posterior comparison of issue 40's item 4 needs "
-        "`mlp` rows run here (`--models mlp`), as on Acrobot below.", "", *lines,
+        "posteriors are not kept, so the posterior comparison of issue 40's item 4 uses the "
+        "`mlp` rows run here at the strict rule (`--models mlp`; `mlp (MAMS)`: the same "
+        "target drawn by MAMS, `--sampler mams`, where NUTS did not converge in its budget). "
+        "The comparison tables list each linear row whose `mlp` job converged.", "", *lines,
         f"Machine: {'; '.join(machines) or 'none recorded'}."])
 
 
