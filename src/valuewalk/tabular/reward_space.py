@@ -10,7 +10,11 @@ import numpy as np
 
 from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.priors import RewardLogPrior
-from valuewalk.tabular.valuewalk import ValueWalkConfig, build_target
+from valuewalk.tabular.valuewalk import (
+    DENSE_DETERMINANT_MAX_STATES,
+    ValueWalkConfig,
+    build_target,
+)
 
 
 def starting_reward(mdp, demos, model: ModelConfig, log_prior: RewardLogPrior | None = None):
@@ -19,7 +23,12 @@ def starting_reward(mdp, demos, model: ModelConfig, log_prior: RewardLogPrior | 
     Both reward-space samplers start their chains around it, as the ValueWalk chains do, so
     that none of the compared methods pays for a burn-in the others skip.
     """
-    target = build_target(mdp, demos, model, ValueWalkConfig(preconditioner="policy"), log_prior)
+    # Only the MAP is used: the policy whitening is one dense solve where that is cheap; on
+    # larger MDPs (successor lists, no dense transitions) the target is built without the
+    # Jacobian, whose MAP is the same, and its default whitening.
+    small = mdp.num_states <= DENSE_DETERMINANT_MAX_STATES
+    config = ValueWalkConfig(preconditioner="policy") if small else ValueWalkConfig(jacobian=False)
+    target = build_target(mdp, demos, model, config, log_prior)
     position = target.position_fn(target.map_variable)
     reward = np.asarray(target.reward_fn(position))
     policy = np.asarray(jnp.argmax(target.q_values_fn(position), axis=-1))
