@@ -28,7 +28,7 @@ Rows are kept by name (``STATES:SECOND``) in ``benchmarks/agreement.json``.
 
 Usage: python benchmarks/agreement.py [--size 12] [--warmup 1000] [--samples 1000]
        [--second long|policywalk-hmc] [--second-warmup W] [--max-minutes 60]
-       [--out benchmarks/RESULTS.md]
+       [--checkpoint-dir DIR] [--table-only] [--out benchmarks/RESULTS.md]
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import arviz as az
 import numpy as np
-from records import record_row
+from records import load_records, record_row
 from speed import machine
 
 import valuewalk as vw
@@ -57,14 +57,14 @@ MAX_GAP = 4.0
 
 
 def run(mdp, demos, warmup: int, samples: int, seed: int, max_minutes: float,
-        method: str = "valuewalk"):
+        method: str = "valuewalk", checkpoint: str | None = None):
     """``(posterior, wall seconds)`` of ``method``; PolicyWalk-HMC draws on to the rule."""
     until = dict(target_ess=400.0, max_rhat=1.01) if method == "policywalk-hmc" else {}
     chains = vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
                             progress=False, max_minutes=max_minutes, **until)
     start = time.perf_counter()
     configs = MethodConfigs(model=vw.ModelConfig(rationality=1.0), chains=chains)
-    data = run_method(method, mdp, demos, configs)
+    data = run_method(method, mdp, demos, configs, checkpoint_path=checkpoint)
     return data, time.perf_counter() - start
 
 
@@ -88,8 +88,12 @@ def run_row(size: int, args) -> dict:
     if args.second == "long":
         long, long_s = run(mdp, demos, args.warmup, 4 * args.samples, 1, args.max_minutes)
     else:
+        checkpoint = (os.path.join(args.checkpoint_dir, f"agreement-{size * size}-"
+                                   f"{args.second}.ckpt.npz") if args.checkpoint_dir else None)
         long, long_s = run(mdp, demos, args.second_warmup or args.warmup, args.samples, 1,
-                           args.max_minutes, args.second)
+                           args.max_minutes, args.second, checkpoint)
+        if checkpoint:  # a resumed run: the seconds of all its pieces
+            long_s = float(long.posterior.attrs["sampling_time"])
     row = {"name": f"{size * size}:{args.second}", "second": args.second,
            "states": size * size, "date": time.strftime("%Y-%m-%d"),
            "command": " ".join(["python benchmarks/agreement.py", *sys.argv[1:]]),
@@ -129,7 +133,7 @@ def markdown(rows: list[dict], header: str) -> str:
                        else "PolicyWalk-HMC")
             label = "default" if first else ("long" if second == "long" else "to the rule")
             agree = ("yes" if row["agree"] else "**no**") if row.get(
-                "both_converged", True) else "not compared (a run did not converge)"
+                "both_converged", True) else "no verdict: a run did not converge"
             lines.append(
                 f"| {row['states']} | {sampler} | "
                 f"{label} (seed {0 if first else 1}) | {run_['draws']} | "
@@ -153,8 +157,14 @@ def main(argv=None) -> int:
     parser.add_argument("--max-minutes", type=float, default=60.0)
     parser.add_argument("--record", default=os.path.join(HERE, "agreement.json"))
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
+    parser.add_argument("--table-only", action="store_true",
+                        help="run nothing: rewrite the section from the recorded rows")
+    parser.add_argument("--checkpoint-dir",
+                        help="the second run writes its chains here after every chunk; the same "
+                             "command run again resumes it with what is left of --max-minutes")
     args = parser.parse_args(argv)
-    recorded = record_row(args.record, "name", run_row(args.size, args))
+    recorded = (load_records(args.record, "name") if args.table_only
+                else record_row(args.record, "name", run_row(args.size, args)))
     header = (
         "## Independent runs of the exact target agree (`python benchmarks/agreement.py`)\n\n"
         f"Machine: {machine()}. Rows kept in `benchmarks/agreement.json` (each with its date), "
