@@ -47,7 +47,8 @@ def test_gaussian_moments_within_monte_carlo_error():
     assert run.draws["diverging"].sum() == 0
     assert set(run.draws) == {"position", "diverging", "tree_depth", "n_steps", "acceptance_rate",
                               "energy", "lp", "correction_accepted", "step_size",
-                              "truncated_drift"}
+                              "truncated_drift", "boundaries"}
+    assert not run.draws["boundaries"].any()  # a smooth kernel crosses no cell boundary
 
 
 def test_dense_mass_matrix_adapts_to_a_correlated_gaussian():

@@ -162,10 +162,9 @@ def command_sample(args) -> None:
 
 def command_gridworld(args) -> None:
     from valuewalk.tabular.experiment import gridworld_experiment
-
-    config = config_from_args(GridworldConfig, args)
     from valuewalk.tabular.gridworld import gridworld
 
+    config = config_from_args(GridworldConfig, args)
     configs = method_configs(args, "valuewalk")
     print(f"gridworld {config.size}x{config.size}: {config.num_pairs} demonstration pairs")
     # a gridworld's log determinant is dense or banded: auto's choice is always ValueWalk

@@ -67,8 +67,6 @@ def choose_method(mdp, configs: MethodConfigs | None = None) -> tuple[str, str]:
     PolicyWalk-HMC needs a policy iteration on successor lists a gradient. Never an
     approximate variant that was not asked for.
     """
-    from valuewalk.tabular.valuewalk import DENSE_DETERMINANT_MAX_STATES
-
     c = configs or MethodConfigs()
     if not c.valuewalk.is_exact:
         return "valuewalk", "the ValueWalk options ask for its approximate variant"
@@ -80,7 +78,7 @@ def choose_method(mdp, configs: MethodConfigs | None = None) -> tuple[str, str]:
     if determinant == "banded":
         return "valuewalk", (f"exact target, {mdp.num_states} states with a banded log "
                              f"determinant (blocks of {layout.block_size})")
-    if determinant == "dense" and mdp.num_states <= DENSE_DETERMINANT_MAX_STATES:
+    if determinant == "dense":  # auto takes it up to DENSE_DETERMINANT_MAX_STATES states
         return "valuewalk", f"exact target, {mdp.num_states} states (dense log determinant)"
     if c.valuewalk.determinant != "auto":
         return "valuewalk", f"exact target with --determinant {c.valuewalk.determinant}"
