@@ -176,18 +176,26 @@ def run_row(name: str, args) -> dict:
                leapfrog=float(stats["n_steps"].mean()) if "n_steps" in stats else None,
                max_minutes=args.max_minutes)
     if "step_size" in stats:  # NUTS: what limits the leapfrog steps a draw
-        steps = float(stats["n_steps"].sum())  # every chain's, in the draws
-        draw_seconds = float(data.posterior.attrs.get("draw_time", np.nan))
-        row["s_per_step"] = draw_seconds / steps  # a chain's step (the 4 share the device)
-        if "boundaries" in stats:
-            row["boundaries"] = float(stats["boundaries"].mean())
-        row["step_size"] = float(stats["step_size"].mean())
-        row["acceptance"] = float(stats["acceptance_rate"].mean())
-        row["max_depth_fraction"] = float((stats["tree_depth"] >= MAX_TREE_DEPTH).mean())
+        row.update(nuts_figures(data))
     if method.startswith("exact"):
         row["surrogate"] = data.posterior.attrs["surrogate_used"]
     row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: KiB
     return row
+
+
+def nuts_figures(data) -> dict:
+    """A NUTS row's seconds a chain's step, boundaries a draw, step size, acceptance and share
+    of draws at the maximum tree depth."""
+    stats = data.sample_stats
+    steps = float(stats["n_steps"].sum())  # every chain's, in the draws
+    draw_seconds = float(data.posterior.attrs.get("draw_time", np.nan))
+    figures = {"s_per_step": draw_seconds / steps,  # a chain's step (the 4 share the device)
+               "step_size": float(stats["step_size"].mean()),
+               "acceptance": float(stats["acceptance_rate"].mean()),
+               "max_depth_fraction": float((stats["tree_depth"] >= MAX_TREE_DEPTH).mean())}
+    if "boundaries" in stats:
+        figures["boundaries"] = float(stats["boundaries"].mean())
+    return figures
 
 
 def _figure(row: dict, key: str, scale: float, spec: str) -> str:

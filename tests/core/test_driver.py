@@ -12,12 +12,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from valuewalk.core import driver
+from valuewalk.core import resume
 from valuewalk.core.checkpoints import held_lock
 from valuewalk.core.driver import ChainConfig, convergence_of, run_chains
 from valuewalk.core.errors import InputError, ValueWalkWarning
 from valuewalk.core.kernels import KERNELS, Kernel, Tuning, build_kernel
 from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.core.schedule import Schedule
 
 SCALES = jnp.array([1.0, 3.0, 0.3])
 
@@ -75,11 +76,15 @@ def test_metropolis_correction_targets_guide_times_correction():
     assert 0.2 < run.draws["correction_accepted"].mean() < 0.95
 
 
-def test_negative_control_uncorrected_guide_misses_the_target():
-    """Without the correction the guide N(0, 1) is sampled: the mean-1 check must fail."""
-    run = run_chains(nuts(lambda x: -0.5 * jnp.sum(x**2)), np.zeros((2, 1)),
-                     config(num_samples=3000))
-    assert abs(run.draws["position"].mean() - 1.0) > 0.5
+def test_negative_control_a_wrong_correction_misses_the_target():
+    """The same per-draw correction code with the tilt's sign flipped (exp(-x): N(-1, 1)) must
+    fail the mean-1 check above, while its moves are still accepted and rejected by it."""
+    kernel = build_kernel("nuts", lambda x: -0.5 * jnp.sum((x - 1) ** 2), NUTSConfig(),
+                          guide_logdensity_fn=lambda x: -0.5 * jnp.sum(x**2),
+                          log_correction_fn=lambda x: -jnp.sum(x))
+    run = run_chains(kernel, np.zeros((2, 1)), config(num_samples=3000))
+    assert abs(run.draws["position"].mean() - 1.0) > 1.5
+    assert 0.2 < run.draws["correction_accepted"].mean() < 0.95
 
 
 def test_draws_do_not_depend_on_the_chunk_size():
@@ -94,7 +99,7 @@ def _interrupt_after_two_warmup_checkpoints(monkeypatch, checkpoint, chain_confi
     """Run NUTS on the Gaussian into ``checkpoint`` and raise KeyboardInterrupt right after its
     second warmup checkpoint; returns ``warmup_done`` of each checkpoint written."""
     saves = []
-    save = driver.save_checkpoint
+    save = resume.save_checkpoint
 
     def save_then_stop(path, key, **arrays):
         save(path, key, **arrays)
@@ -102,10 +107,10 @@ def _interrupt_after_two_warmup_checkpoints(monkeypatch, checkpoint, chain_confi
         if len(saves) == 2:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(driver, "save_checkpoint", save_then_stop)
+    monkeypatch.setattr(resume, "save_checkpoint", save_then_stop)
     with pytest.raises(KeyboardInterrupt):
         run_chains(nuts(), np.zeros((2, 3)), chain_config, checkpoint_path=checkpoint)
-    monkeypatch.setattr(driver, "save_checkpoint", save)
+    monkeypatch.setattr(resume, "save_checkpoint", save)
     return saves
 
 
@@ -156,35 +161,38 @@ def _spend_checkpointed_seconds(checkpoint, field, seconds):
         arrays = {name: data[name] for name in data.files}
     key = str(arrays.pop("checkpoint_key"))
     arrays[field] = np.asarray(float(arrays[field]) + seconds)
-    driver.save_checkpoint(checkpoint, key, **arrays)
+    resume.save_checkpoint(checkpoint, key, **arrays)
 
 
 def test_a_resumed_run_has_what_its_checkpoint_leaves_of_the_budget(tmp_path):
     """The budget is the run's over its invocations. Resumed from a checkpoint that has spent an
     hour, a run with a 30-second budget and a target it cannot reach draws nothing more (the
-    budget counted afresh would draw for 30 s); with a few seconds of the budget left, the same
-    resume draws on, and stops."""
+    budget counted afresh would draw for 30 s); with 3 s of the budget left (96 draws' time),
+    the same resume draws on for about that, and stops."""
     checkpoint = tmp_path / "ckpt.npz"
-    first = run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=50, num_samples=20),
-                       checkpoint_path=checkpoint)
+    clock = StepClock()
+    first = run_chains(slow_kernel(clock), np.zeros((2, 3)),
+                       config(num_warmup=50, num_samples=20), checkpoint_path=checkpoint,
+                       schedule=on(clock))
+    assert first.warmup_seconds + first.sampling_seconds == 70 / 32
     spent = checkpoint.with_name("spent.npz")
     spent.write_bytes(checkpoint.read_bytes())
     _spend_checkpointed_seconds(spent, "sampling_seconds", 3600.0)
     unreachable = config(num_warmup=50, num_samples=20, target_ess=1e9, max_minutes=0.5)
-    start = time.perf_counter()
-    resumed = run_chains(nuts(), np.zeros((2, 3)), unreachable, checkpoint_path=spent)
-    assert time.perf_counter() - start < 20
+    resumed = run_chains(slow_kernel(clock), np.zeros((2, 3)), unreachable,
+                         checkpoint_path=spent, schedule=on(clock))
     np.testing.assert_array_equal(resumed.draws["position"], first.draws["position"])
     assert resumed.resumed_seconds > 3600
     assert not resumed.convergence.converged
-    # a few seconds left of the budget: the resume draws on (a chunk at least: its first is
-    # a tenth of one, which also compiles), and stops well short of the 30 s above
     left = config(num_warmup=50, num_samples=20, target_ess=1e9,
-                  max_minutes=(first.warmup_seconds + first.sampling_seconds + 3) / 60)
-    start = time.perf_counter()
-    more = run_chains(nuts(), np.zeros((2, 3)), left, checkpoint_path=checkpoint)
-    assert more.draws["position"].shape[1] > 20
-    assert time.perf_counter() - start < 20
+                  max_minutes=(70 / 32 + 3) / 60)
+    start = clock.now
+    more = run_chains(slow_kernel(clock), np.zeros((2, 3)), left, checkpoint_path=checkpoint,
+                      schedule=on(clock))
+    drawn = more.draws["position"].shape[1] - 20
+    assert 95 <= drawn <= 97, drawn
+    assert abs(clock.now - start - drawn / 32) < 1e-12
+    np.testing.assert_array_equal(more.draws["position"][:, :20], first.draws["position"])
 
 
 def test_a_resumed_warmup_past_its_budget_stops_where_it_was(tmp_path, monkeypatch):
@@ -284,8 +292,24 @@ def test_chains_in_different_modes_are_reported_as_not_converged():
     assert run.convergence.min_ess > 0
 
 
-def test_registry_names_build_and_unknown_names_are_refused():
-    assert "nuts" in KERNELS
+@pytest.mark.parametrize("name", sorted(KERNELS))
+def test_each_registered_kernel_builds_from_its_config_and_draws(name):
+    """A registry entry names a module and its config class: built from an instance of that
+    class, the kernel carries the entry's name and settings, and the driver runs it."""
+    import importlib
+
+    module_name, config_name = KERNELS[name]
+    settings = getattr(importlib.import_module(module_name), config_name)()
+    kernel = build_kernel(name, gaussian, settings)
+    assert kernel.name == name
+    assert kernel.settings.items() >= dataclasses.asdict(settings).items()
+    run = run_chains(kernel, np.zeros((2, 3)), config(num_warmup=20, num_samples=20))
+    positions = run.draws["position"]
+    assert positions.shape == (2, 20, 3) and np.all(np.isfinite(positions))
+    assert np.ptp(positions, axis=1).min() > 0  # every chain moved in every coordinate
+
+
+def test_unknown_kernel_names_are_refused():
     with pytest.raises(InputError, match="unknown sampler"):
         build_kernel("no-such-sampler", gaussian)
 
@@ -301,11 +325,28 @@ class SlowInfo(NamedTuple):
     lp: jax.Array
 
 
-def slow_kernel(seconds_per_step):
-    """A random walk without a tuning warmup (PolicyWalk's shape) that sleeps at every step."""
+class StepClock:
+    """A clock that stands still except at a kernel step, which advances it by the step's
+    seconds (a host callback, run once for the vmapped chains): a budget test reads this
+    instead of wall time, so it neither sleeps nor bounds the seconds it took, and its chunk
+    sizes are exact (1/32 s a draw, exact in binary)."""
+
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += seconds
+
+
+def slow_kernel(clock: StepClock, seconds_per_step: float = 1 / 32):
+    """A random walk without a tuning warmup (PolicyWalk's shape) whose every step takes
+    ``seconds_per_step`` on ``clock``."""
 
     def slow_step(rng_key, state, parameters):
-        jax.debug.callback(lambda: time.sleep(seconds_per_step))
+        jax.debug.callback(lambda: clock.advance(seconds_per_step))
         return state + jax.random.normal(rng_key, state.shape), SlowInfo(gaussian(state))
 
     return Kernel(name="slow", settings={}, init=lambda position, rng_key=None: position,
@@ -313,9 +354,9 @@ def slow_kernel(seconds_per_step):
                   default_parameters=lambda position: jnp.zeros(()))
 
 
-def slow_tuning_kernel(seconds_per_step):
+def slow_tuning_kernel(clock: StepClock, seconds_per_step: float = 1 / 32):
     """``slow_kernel`` with a tuning warmup whose parameter counts its iterations."""
-    walk = slow_kernel(seconds_per_step)
+    walk = slow_kernel(clock, seconds_per_step)
 
     def step(rng_key, state, index):
         position, count = state
@@ -326,87 +367,87 @@ def slow_tuning_kernel(seconds_per_step):
         final=lambda state: (state[0], state[1].astype(float))))
 
 
+def on(clock: StepClock, **settings) -> Schedule:
+    return Schedule(clock=clock, **settings)
+
+
 @pytest.mark.parametrize("tuned", [False, True], ids=["burn-in", "tuning"])
 def test_budget_ends_a_long_warmup_between_chunks(tuned):
-    """Slow steps: the budget stops the warmup (a burn-in, or a tuning warmup) after a chunk,
-    with a warning, instead of after all of it; a tuning warmup keeps what it has tuned."""
-    kernel = slow_tuning_kernel(0.01) if tuned else slow_kernel(0.01)
-    # compilation and start-up, with the one warmup chunk and the draws the budgeted run keeps
-    start = time.perf_counter()
-    run_chains(kernel, np.zeros((2, 3)), config(num_warmup=10, num_samples=10, chunk_size=10))
-    overhead = time.perf_counter() - start
-    start = time.perf_counter()
+    """A budget of 1/16 s and warmup chunks of 10 iterations (10/32 s): the budget stops the
+    warmup (a burn-in, or a tuning warmup) after its first chunk, with a warning, instead of
+    after all 1,000 iterations; the draws still come (one chunk); a tuning warmup keeps what
+    it has tuned."""
+    clock = StepClock()
+    kernel = slow_tuning_kernel(clock) if tuned else slow_kernel(clock)
     with pytest.warns(ValueWalkWarning, match="warmup after 10 of 1000"):
         run = run_chains(kernel, np.zeros((2, 3)),
                          config(num_warmup=1000, num_samples=10, chunk_size=10,
-                                max_minutes=0.001))
-    # the whole warmup sleeps 20 s (1,000 steps of 10 ms for each of 2 chains)
-    assert time.perf_counter() - start < overhead + 5, overhead
+                                max_minutes=1 / 960), schedule=on(clock))
     assert run.draws["position"].shape == (2, 10, 3)
     assert run.warmup_done == 10
+    assert clock.now == 20 / 32  # 10 warmup iterations and 10 draws, nothing more
+    assert run.warmup_seconds == 10 / 32 and run.sampling_seconds == 10 / 32
     if tuned:  # the parameters final() gives after the 10 iterations run
         np.testing.assert_array_equal(run.parameters, [10.0, 10.0])
 
 
 def test_slow_draws_come_in_chunks_of_about_chunk_seconds(tmp_path, monkeypatch):
-    """Without a budget too: once the rate is known, a chunk is cut to about CHUNK_SECONDS of
-    work (here 0.2 s, about 20 draws of 2 chains x 5 ms), so checkpoints keep coming on a slow
-    target; the draws are those of a run in whole chunks."""
-    monkeypatch.setattr(driver, "CHUNK_SECONDS", 0.2)
+    """Without a budget too: once the rate is known, a chunk is cut to ``chunk_seconds`` of
+    work (here 20/32 s: 20 draws), so checkpoints keep coming on a slow target; the draws are
+    those of a run in whole chunks."""
     saves = []
-    save = driver.save_checkpoint
+    save = resume.save_checkpoint
 
     def counting_save(path, key, **arrays):
         saves.append(int(arrays["num_done"]))
         save(path, key, **arrays)
 
-    monkeypatch.setattr(driver, "save_checkpoint", counting_save)
-    kernel = slow_kernel(0.005)
-    run = run_chains(kernel, np.zeros((2, 3)), config(num_warmup=0, num_samples=100),
-                     checkpoint_path=tmp_path / "ckpt.npz")
-    assert saves[0] == 10 and len(saves) >= 5 and saves[-1] == 100, saves
-    assert max(np.diff(saves)) < 60, saves
-    monkeypatch.setattr(driver, "CHUNK_SECONDS", 1e9)
-    whole = run_chains(kernel, np.zeros((2, 3)), config(num_warmup=0, num_samples=100))
+    monkeypatch.setattr(resume, "save_checkpoint", counting_save)
+    clock = StepClock()
+    run = run_chains(slow_kernel(clock), np.zeros((2, 3)), config(num_warmup=0, num_samples=100),
+                     checkpoint_path=tmp_path / "ckpt.npz",
+                     schedule=on(clock, chunk_seconds=20 / 32))
+    # a probe of a tenth of a chunk, then 20 draws a chunk, and the last save at the end
+    assert saves == [10, 30, 50, 70, 90, 100, 100], saves
+    whole = run_chains(slow_kernel(clock), np.zeros((2, 3)),
+                       config(num_warmup=0, num_samples=100), schedule=on(clock,
+                                                                          chunk_seconds=1e9))
     np.testing.assert_array_equal(run.draws["position"], whole.draws["position"])
 
 
 def test_budget_cuts_a_chunk_to_the_draws_that_fit():
-    """Slow steps (5 ms a chain) in 100-draw chunks (about 1 s each) under a budget of a few
-    chunks: once a chunk's rate is known, the next is cut to what is left of the budget, so the
-    run ends near its budget rather than up to a whole chunk past it."""
-    kernel = slow_kernel(0.005)
-    # An unbudgeted one-chunk run first: JAX's start-up falls outside the budgeted run, and its
-    # time (compilation and one chunk, as the budgeted run's first chunk) sets the budget.
-    start = time.perf_counter()
-    run_chains(kernel, np.zeros((2, 3)), config(num_warmup=0, num_samples=100, chunk_size=100))
-    budget_seconds = 2.5 * (time.perf_counter() - start)
-    budget = config(num_warmup=0, num_samples=100_000, chunk_size=100,
-                    max_minutes=budget_seconds / 60)
-    start = time.perf_counter()
-    run = run_chains(kernel, np.zeros((2, 3)), budget)
-    elapsed = time.perf_counter() - start
-    drawn = run.draws["position"].shape[1]
-    assert drawn > 100 and drawn % 100 != 0, drawn
-    assert elapsed < budget_seconds + 0.6, (elapsed, budget_seconds)
+    """100-draw chunks (100/32 s each) under a budget of 240 draws' time (7.5 s): the probe
+    (10 draws) measures the rate, two whole chunks follow, and the last is cut to the 30 draws
+    that fit, so the run ends at its budget rather than up to a whole chunk past it."""
+    clock = StepClock()
+    run = run_chains(slow_kernel(clock), np.zeros((2, 3)),
+                     config(num_warmup=0, num_samples=100_000, chunk_size=100,
+                            max_minutes=7.5 / 60), schedule=on(clock))
+    assert run.draws["position"].shape[1] == 240
+    assert clock.now == 7.5
 
 
 def test_budget_measures_the_rate_on_a_short_first_chunk():
-    """A budget shorter than one chunk: the first chunk is a tenth of a chunk, so the run stops
-    near its budget instead of after a whole chunk (1,000 draws of 5 ms, 5 s or more)."""
-    kernel = slow_kernel(0.005)
-    # compilation and start-up, which every run pays before its first chunk ends
-    start = time.perf_counter()
-    run_chains(kernel, np.zeros((2, 3)), config(num_warmup=0, num_samples=10, chunk_size=10))
-    overhead = time.perf_counter() - start
-    start = time.perf_counter()
-    run = run_chains(kernel, np.zeros((2, 3)),
+    """A budget shorter than the first chunk's time: the first chunk is a tenth of a chunk
+    (100 of 1,000 draws), so the run stops after it instead of after a whole chunk."""
+    clock = StepClock()
+    run = run_chains(slow_kernel(clock), np.zeros((2, 3)),
                      config(num_warmup=0, num_samples=1000, chunk_size=1000,
-                            max_minutes=(overhead + 1.5) / 60))
-    elapsed = time.perf_counter() - start
-    drawn = run.draws["position"].shape[1]
-    assert 100 <= drawn < 1000, drawn
-    assert elapsed < overhead + 4.0, (elapsed, overhead)  # a whole chunk: overhead + 10 s
+                            max_minutes=1.5 / 60), schedule=on(clock))
+    assert run.draws["position"].shape[1] == 100
+    assert clock.now == 100 / 32
+
+
+def test_the_schedule_does_not_change_the_draws():
+    """The same run timed by the wall clock and by a step clock, in chunks cut differently by
+    their budgets, gives the same draws."""
+    clock = StepClock()
+    timed = run_chains(slow_kernel(clock), np.zeros((2, 3)),
+                       config(num_warmup=30, num_samples=60, chunk_size=25),
+                       schedule=on(clock, chunk_seconds=7 / 32))
+    wall = run_chains(slow_kernel(StepClock()), np.zeros((2, 3)),
+                      config(num_warmup=30, num_samples=60, chunk_size=25))
+    np.testing.assert_array_equal(timed.draws["position"], wall.draws["position"])
 
 
 def test_a_new_option_at_its_default_keeps_checkpoint_keys():

@@ -271,13 +271,13 @@ def command_reward_predict(args) -> None:
 
     from valuewalk.continuous.reward_gp import QUANTILES, reward_gp_from_posterior
     from valuewalk.core.errors import InputError
+    from valuewalk.core.npz import read_npz, require_keys
     from valuewalk.core.results import load_posterior
-    from valuewalk.tabular.io import _read_npz, _require
 
     if not args.out.endswith(".npz"):
         raise InputError(f"--out must name a .npz file, got {args.out}")
-    inputs = _read_npz(args.inputs, "inputs")
-    _require(inputs, ("states", "actions"), "inputs", args.inputs)
+    inputs = read_npz(args.inputs, "inputs")
+    require_keys(inputs, ("states", "actions"), "inputs", args.inputs)
     gp = reward_gp_from_posterior(load_posterior(args.posterior), args.warp, seed=args.seed)
     prediction = gp.predict_reward(inputs["states"], inputs["actions"], seed=args.seed)
     temporary = f"{args.out}.partial.{os.getpid()}.npz"  # two runs never share a partial file

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from valuewalk.core.errors import InputError
-from valuewalk.tabular.io import _read_npz, _require
+from valuewalk.core.npz import read_npz, require_keys
 
 KEYS = ("observations", "actions", "next_observations", "terminated", "truncated", "episode",
         "returns")
@@ -46,27 +46,12 @@ class Transitions:
         if next_observations.shape != observations.shape:
             raise InputError(f"next_observations has shape {next_observations.shape}, "
                              f"observations {observations.shape}")
-        if np.ndim(self.actions) == 2:  # a Box action space
-            actions = _float_array(self.actions, "actions", 2)
-            if actions.shape[0] != length or actions.shape[1] == 0:
-                raise InputError(f"actions has shape {actions.shape} for {length} observations")
-        else:
-            actions = _int_array(self.actions, "actions", length)
-            if np.any(actions < 0):
-                raise InputError(f"actions must be non-negative, found {actions.min()}")
+        actions = _actions_array(self.actions, length)
         episode = _int_array(self.episode, "episode", length)
         if episode[0] != 0 or np.any(np.diff(episode) < 0) or np.any(np.diff(episode) > 1):
             raise InputError("episode must number contiguous episodes 0, 1, 2, ... in order")
-        flags = {}
-        for name in ("terminated", "truncated"):
-            flag = np.asarray(getattr(self, name))
-            if flag.shape != (length,):
-                raise InputError(f"{name} must have shape ({length},), got {flag.shape}")
-            if flag.dtype != bool:
-                if not np.issubdtype(flag.dtype, np.number) or not np.all(np.isin(flag, (0, 1))):
-                    raise InputError(f"{name} must be boolean")
-                flag = flag.astype(bool)
-            flags[name] = flag
+        flags = {name: _flag_array(getattr(self, name), name, length)
+                 for name in ("terminated", "truncated")}
         if np.any(flags["terminated"] & flags["truncated"]):
             raise InputError("a transition is marked both terminated and truncated")
         returns = _float_array(self.returns, "returns", 1)
@@ -168,8 +153,8 @@ def load_transitions(path: str | os.PathLike, env_id: str | None = None) -> Tran
             if message.startswith(("Minari dataset", "cannot read")):
                 raise
             raise InputError(f"Minari dataset {path}: {message}") from None
-    data = _read_npz(path, "demonstrations")
-    _require(data, KEYS, "demonstrations", path)
+    data = read_npz(path, "demonstrations")
+    require_keys(data, KEYS, "demonstrations", path)
     try:
         return Transitions(**{key: data[key] for key in KEYS})
     except InputError as error:
@@ -208,3 +193,29 @@ def training_and_test(data: Transitions, trajectories: int, split: int,
         raise InputError(f"--trajectories must lie in [1, {len(splits[split])}] for split "
                          f"{split}, got {trajectories}")
     return data.select_episodes(splits[split][:trajectories]), data.select_episodes(test)
+
+
+def _actions_array(actions, length: int) -> np.ndarray:
+    """Box actions ``[N, action_dim]`` as floats, or Discrete ones ``[N]`` as non-negative
+    ints."""
+    if np.ndim(actions) == 2:  # a Box action space
+        actions = _float_array(actions, "actions", 2)
+        if actions.shape[0] != length or actions.shape[1] == 0:
+            raise InputError(f"actions has shape {actions.shape} for {length} observations")
+        return actions
+    actions = _int_array(actions, "actions", length)
+    if np.any(actions < 0):
+        raise InputError(f"actions must be non-negative, found {actions.min()}")
+    return actions
+
+
+def _flag_array(flag, name: str, length: int) -> np.ndarray:
+    """A ``[N]`` bool array from bools or 0/1 numbers."""
+    flag = np.asarray(flag)
+    if flag.shape != (length,):
+        raise InputError(f"{name} must have shape ({length},), got {flag.shape}")
+    if flag.dtype != bool:
+        if not np.issubdtype(flag.dtype, np.number) or not np.all(np.isin(flag, (0, 1))):
+            raise InputError(f"{name} must be boolean")
+        flag = flag.astype(bool)
+    return flag

@@ -160,24 +160,8 @@ def read_minari(source: str | os.PathLike, env_id: str | None = None) -> dict:
         raise InputError(f"cannot read the episodes of Minari dataset {source}: "
                          f"{reason}") from None
     for number, episode in enumerate(episodes):
-        fields = {}
-        for name in REQUIRED_FIELDS:
-            value = getattr(episode, name, None)
-            if value is None or isinstance(value, dict | tuple):
-                raise InputError(f"Minari dataset {source}: episode {number} has no array "
-                                 f"field {name!r}")
-            fields[name] = np.asarray(value)
+        fields = _episode_fields(episode, f"Minari dataset {source}: episode {number}")
         length = len(fields["actions"])
-        if length == 0:
-            raise InputError(f"Minari dataset {source}: episode {number} has no steps")
-        if len(fields["observations"]) != length + 1:
-            raise InputError(f"Minari dataset {source}: episode {number} has "
-                             f"{len(fields['observations'])} observations for {length} actions "
-                             "(Minari stores one more observation than actions)")
-        for name in ("rewards", "terminations", "truncations"):
-            if fields[name].shape != (length,):
-                raise InputError(f"Minari dataset {source}: episode {number} has {name} of "
-                                 f"shape {fields[name].shape} for {length} actions")
         parts["observations"].append(fields["observations"][:-1])
         parts["next_observations"].append(fields["observations"][1:])
         parts["actions"].append(fields["actions"])
@@ -190,3 +174,25 @@ def read_minari(source: str | os.PathLike, env_id: str | None = None) -> dict:
         data["actions"] = data["actions"].reshape(-1)
     data["returns"] = np.asarray(returns)
     return data
+
+
+def _episode_fields(episode, label: str) -> dict[str, np.ndarray]:
+    """The ``REQUIRED_FIELDS`` of one Minari episode as arrays, their lengths checked (one
+    line naming ``label`` otherwise)."""
+    fields = {}
+    for name in REQUIRED_FIELDS:
+        value = getattr(episode, name, None)
+        if value is None or isinstance(value, dict | tuple):
+            raise InputError(f"{label} has no array field {name!r}")
+        fields[name] = np.asarray(value)
+    length = len(fields["actions"])
+    if length == 0:
+        raise InputError(f"{label} has no steps")
+    if len(fields["observations"]) != length + 1:
+        raise InputError(f"{label} has {len(fields['observations'])} observations for {length} "
+                         "actions (Minari stores one more observation than actions)")
+    for name in ("rewards", "terminations", "truncations"):
+        if fields[name].shape != (length,):
+            raise InputError(f"{label} has {name} of shape {fields[name].shape} for {length} "
+                             "actions")
+    return fields

@@ -103,9 +103,11 @@ def held_lock(path: str | os.PathLike):
     """Hold ``PATH.lock`` while the block runs; refuse if a live process holds it.
 
     A lock left by a process that no longer exists (killed) is taken over. The same process
-    may hold a lock twice (nested calls); only the outer one removes it.
+    may hold a lock twice (nested calls); only the outer one removes it. A missing folder of
+    ``path`` is created.
     """
     lock = f"{path}.lock"
+    os.makedirs(os.path.dirname(os.path.abspath(lock)), exist_ok=True)
     for _ in range(2):
         try:
             descriptor = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)

@@ -35,8 +35,6 @@ from __future__ import annotations
 import functools
 import math
 import os
-import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -45,11 +43,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.core.checkpoints import digest, held_lock, load_checkpoint, save_checkpoint
+from valuewalk.core.chain_map import chain_keys, map_chains
+from valuewalk.core.checkpoints import digest, held_lock, load_checkpoint
 from valuewalk.core.devices import chain_devices
-from valuewalk.core.errors import InputError, ValueWalkWarning
+from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import Kernel
 from valuewalk.core.options import option
+from valuewalk.core.resume import (
+    Sampling,
+    checkpointed_seconds,
+    concatenate,
+    in_sampling,
+    resumed_sampling,
+    save_sampling,
+    save_warmup,
+)
+from valuewalk.core.schedule import Schedule
+from valuewalk.core.warmup import ChainFunctions, default_parameters, run_warmup
 
 
 @dataclass(frozen=True)
@@ -180,6 +190,7 @@ def run_chains(
     fingerprint: str = "",
     monitor: Monitor | None = None,
     split_vmapped_chains: bool = False,
+    schedule: Schedule = Schedule(),
 ) -> ChainRun:
     """Run ``config.num_chains`` chains of ``kernel`` from ``initial_positions [C, ...]``.
 
@@ -191,19 +202,20 @@ def run_chains(
     driver applies it to each chunk of draws once, as the chunk comes, and joins the results.
     ``split_vmapped_chains``: split vmapped chains over the local devices too (see
     :func:`valuewalk.core.devices.chain_devices`; chains mapped one after another always are).
+    ``schedule``: how chunks are sized, and the clock of the budget and the recorded seconds
+    (:class:`~valuewalk.core.schedule.Schedule`; it does not change the draws).
     """
     initial_positions = jnp.asarray(initial_positions)
     if initial_positions.shape[0] != config.num_chains:
         raise InputError(f"expected {config.num_chains} initial positions, got "
                          f"{initial_positions.shape[0]}")
     key = checkpoint_key(kernel, config, initial_positions.shape, fingerprint)
-    monitor = monitor or (lambda draws: draws["position"])
+    run = _Run(kernel, config, checkpoint_path, key, monitor or (lambda draws: draws["position"]),
+               schedule)
     if checkpoint_path is None:
-        return _run(kernel, initial_positions, config, None, key, monitor,
-                    split_vmapped_chains)
+        return _run(run, initial_positions, split_vmapped_chains)
     with held_lock(checkpoint_path):
-        return _run(kernel, initial_positions, config, checkpoint_path, key, monitor,
-                    split_vmapped_chains)
+        return _run(run, initial_positions, split_vmapped_chains)
 
 
 def convergence_of(values: np.ndarray, config: ChainConfig) -> Convergence:
@@ -218,66 +230,23 @@ def convergence_of(values: np.ndarray, config: ChainConfig) -> Convergence:
     return Convergence(float(rhat), float(ess), converged)
 
 
-def _map_chains(kernel: Kernel, fn: Callable, shared: int = 0,
-                devices: list | None = None) -> Callable:
-    """``fn`` over the chains: the leading axis of every argument but the last ``shared``,
-    which all chains share. With several ``devices`` the chains are split evenly over them
-    (``shard_map``; :mod:`valuewalk.core.devices`), each device mapping its own."""
+class _Run(NamedTuple):
+    """What every phase of one run shares."""
 
-    def on_one_device(*args):
-        split = len(args) - shared
-        per_chain, common = args[:split], args[split:]
-        if kernel.chain_map == "sequential":
-            return jax.lax.map(lambda xs: fn(*xs, *common), per_chain)
-        return jax.vmap(fn, in_axes=(0,) * split + (None,) * shared)(*args)
-
-    if devices is None or len(devices) == 1:
-        return jax.jit(on_one_device)
-    mesh = jax.sharding.Mesh(np.asarray(devices), ("chains",))
-    chains, common = jax.sharding.PartitionSpec("chains"), jax.sharding.PartitionSpec()
-
-    def mapped(*args):
-        specs = (chains,) * (len(args) - shared) + (common,) * shared
-        return jax.shard_map(on_one_device, mesh=mesh, in_specs=specs, out_specs=chains,
-                             check_vma=False)(*args)
-
-    return jax.jit(mapped)
+    kernel: Kernel
+    config: ChainConfig
+    checkpoint_path: str | os.PathLike | None
+    key: str  # the checkpoint's
+    monitor: Monitor
+    schedule: Schedule
 
 
-RATE_PROBE_FRACTION = 10  # the first chunk is this fraction of a full one
-MIN_CHUNK = 10  # ... but no fewer draws than this (or the chunk, where smaller)
-CHUNK_SECONDS = 120.0  # once the rate is known, a chunk is cut to about this much work
-
-
-def _next_chunk_size(size: int, seconds_per_draw: float | None, deadline: float) -> int:
-    """``size`` cut to about ``CHUNK_SECONDS`` of work at ``seconds_per_draw`` (the last
-    chunk's rate), so that progress, checkpoints and convergence checks come at least that
-    often however slow a draw is, and to the draws that fit before ``deadline``; one at least.
-    While no rate is known, a tenth of ``size`` (``MIN_CHUNK`` at least) measures it, so a slow
-    first chunk cannot overrun a budget, or go without progress, for a whole chunk."""
-    if seconds_per_draw is None:
-        return min(size, max(MIN_CHUNK, size // RATE_PROBE_FRACTION))
-    seconds_per_draw = max(seconds_per_draw, 1e-9)
-    size = min(size, max(1, int(CHUNK_SECONDS / seconds_per_draw)))
-    if math.isfinite(deadline):
-        size = min(size, max(1, int((deadline - time.perf_counter()) / seconds_per_draw)))
-    return size
-
-
-def _chain_keys(base_key, first: int, count: int, num_chains: int):
-    """[C, count] keys of draws first .. first + count - 1 (one key per draw index)."""
-    draw_keys = jax.vmap(lambda i: jax.random.fold_in(base_key, i))(
-        jnp.arange(first, first + count))
-    return jnp.swapaxes(jax.vmap(lambda k: jax.random.split(k, num_chains))(draw_keys), 0, 1)
-
-
-def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path, key,
-         monitor: Monitor, split_vmapped_chains: bool = False) -> ChainRun:
+def _chain_functions(kernel: Kernel, config: ChainConfig, warmup_key,
+                     split_vmapped_chains: bool) -> ChainFunctions:
     num_chains = config.num_chains
-    warmup_key, sampling_key = jax.random.split(jax.random.key(config.seed))
     init_keys = jax.random.split(jax.random.fold_in(warmup_key, 1), num_chains)
     devices = chain_devices(num_chains, kernel.chain_map, split_vmapped_chains)
-    init_chains_with_keys = _map_chains(kernel, kernel.init, devices=devices)
+    init_chains_with_keys = map_chains(kernel, kernel.init, devices=devices)
 
     def init_chains(positions):
         return init_chains_with_keys(positions, init_keys)
@@ -299,233 +268,110 @@ def _run(kernel: Kernel, initial_positions, config: ChainConfig, checkpoint_path
 
         return jax.lax.scan(one, state, (keys, active))
 
-    chunk_chains = _map_chains(kernel, chunk_one, shared=1, devices=devices)
+    chunk_chains = map_chains(kernel, chunk_one, shared=1, devices=devices)
     chunk = min(config.chunk_size, config.num_samples)
 
     def run_chunk(states, base_key, first, size, parameters):
         # Keys for a whole chunk keep one compiled shape; steps past ``size`` are skipped.
-        keys = _chain_keys(base_key, first, chunk, num_chains)
+        keys = chain_keys(base_key, first, chunk, num_chains)
         return chunk_chains(states, keys, parameters, jnp.arange(chunk) < size)
 
-    resumed = load_checkpoint(checkpoint_path, key)
-    start = time.perf_counter()
-    resumed_seconds = _checkpointed_seconds(resumed)
+    return ChainFunctions(init_chains, run_chunk, chunk, devices)
+
+
+def _run(run: _Run, initial_positions, split_vmapped_chains: bool) -> ChainRun:
+    kernel, config = run.kernel, run.config
+    warmup_key, sampling_key = jax.random.split(jax.random.key(config.seed))
+    chains = _chain_functions(kernel, config, warmup_key, split_vmapped_chains)
+    resumed = load_checkpoint(run.checkpoint_path, run.key)
+    resumed_seconds = checkpointed_seconds(resumed)
     # The budget is the run's, over all its invocations: a resumed run has what the earlier
     # ones left of it.
-    deadline = math.inf if config.max_minutes is None else (
-        start + 60 * config.max_minutes - resumed_seconds)
-    if resumed is not None and str(resumed.get("phase", "sampling")) == "sampling":
-        states = _unflatten(jax.eval_shape(init_chains, initial_positions), resumed, "state")
-        parameters = _unflatten(_default_parameters(kernel, initial_positions), resumed,
-                                "parameter")
-        warmup_seconds = float(resumed["warmup_seconds"])
-        previous_seconds = float(resumed["sampling_seconds"])
-        # checkpoints written before warmup_done was recorded come from whole warmups
-        warmup_done = int(resumed.get("warmup_done", config.num_warmup))
-        done = int(resumed["num_done"])
-        if config.target_ess is None:
-            done = min(done, config.num_samples)
-        recorded = [{str(name): resumed[f"record_{name}"][:, :done]
-                     for name in resumed["record_names"]}]
-        monitored = [np.asarray(monitor(recorded[0]))]
-    else:
-        def save_tuning(tuning_states, warmup_done, seconds):
-            if checkpoint_path is not None:
-                save_checkpoint(checkpoint_path, key, phase=np.array("warmup"),
-                                warmup_done=warmup_done, warmup_seconds=seconds,
-                                **_leaves("tuning", tuning_states))
+    deadline = run.schedule.deadline(run.schedule.clock(), config.max_minutes, resumed_seconds)
+    sampling = _start_sampling(run, initial_positions, chains, warmup_key, deadline, resumed)
+    sampling, monitored, sampling_seconds = _draw(run, sampling, chains, sampling_key,
+                                                  deadline)
+    return ChainRun(concatenate(sampling.recorded), jax.tree.map(np.asarray,
+                                                                 sampling.parameters),
+                    sampling.warmup_seconds, sampling_seconds,
+                    convergence_of(monitored, config), monitored, len(chains.devices),
+                    sampling.warmup_done, resumed_seconds)
 
-        states, parameters, warmup_seconds, warmup_done = _warmup(
-            kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
-            deadline, resumed, save_tuning, devices)
-        previous_seconds, done, recorded, monitored = 0.0, 0, [], []
 
-    sample_start = time.perf_counter()
+def _start_sampling(run: _Run, initial_positions, chains: ChainFunctions, warmup_key,
+                    deadline: float, resumed: dict | None) -> Sampling:
+    """The sampling phase a checkpoint holds, or the one a warmup (resumed where the
+    checkpoint is in its warmup) leads to."""
+    kernel, config = run.kernel, run.config
+    if in_sampling(resumed):
+        return resumed_sampling(resumed, jax.eval_shape(chains.init, initial_positions),
+                                default_parameters(kernel, initial_positions),
+                                config.num_warmup,
+                                config.num_samples if config.target_ess is None else None)
+    save_tuning = (None if run.checkpoint_path is None
+                   else functools.partial(save_warmup, run.checkpoint_path, run.key))
+    bar = progress_bar(config.num_warmup, "warmup", config.progress)
+    warm = run_warmup(kernel, initial_positions, config, warmup_key, chains, run.schedule,
+                      deadline, bar, resumed, save_tuning)
+    return Sampling(warm.states, warm.parameters, 0, [], warm.seconds, 0.0,
+                    warm.iterations_done)
+
+
+def _draw(run: _Run, sampling: Sampling, chains: ChainFunctions, sampling_key,
+          deadline: float) -> tuple[Sampling, np.ndarray, float]:
+    """Draws in chunks until ``config.num_samples`` (and, with a target ESS, convergence) or
+    the deadline (a chunk at least, unless the checkpoint had draws): ``(the sampling phase,
+    the monitored values [C, N, ...], the draws' seconds over the invocations)``. A checkpoint
+    after every chunk and at the end."""
+    config, clock = run.config, run.schedule.clock
+    monitored = [np.asarray(run.monitor(chunk)) for chunk in sampling.recorded]
+    sample_start = clock()
     bar = progress_bar(config.num_samples, "sampling", config.progress)
-    if bar is not None and done:
-        bar.update(done)
+    if bar is not None and sampling.done:
+        bar.update(sampling.done)
 
-    def finished() -> bool:
-        if done < config.num_samples:
-            return False
-        if config.target_ess is None:
-            return True
-        current = convergence_of(np.concatenate(monitored, axis=1), config)
-        if bar is not None:
-            bar.set_postfix_str(f"R-hat {current.max_rhat:.3f}, ESS {current.min_ess:.0f}")
-        return current.converged
+    def seconds():
+        return sampling.previous_seconds + clock() - sample_start
 
     seconds_per_draw = None
-    while not finished() and (time.perf_counter() < deadline or not recorded):
-        size = chunk if done >= config.num_samples else min(chunk, config.num_samples - done)
-        size = _next_chunk_size(size, seconds_per_draw, deadline)
-        if bar is not None and done + size > bar.total:
-            bar.total = done + size
-        chunk_start = time.perf_counter()
-        states, (positions, info) = run_chunk(states, sampling_key, done, size, parameters)
+    while (not _finished(sampling.done, monitored, config, bar)
+           and (clock() < deadline or not sampling.recorded)):
+        done = sampling.done
+        size = chains.chunk if done >= config.num_samples else min(chains.chunk,
+                                                                   config.num_samples - done)
+        size = run.schedule.next_chunk_size(size, seconds_per_draw, deadline)
+        if bar is not None:
+            bar.total = max(bar.total, done + size)
+        chunk_start = clock()
+        states, (positions, info) = chains.run_chunk(sampling.states, sampling_key, done, size,
+                                                     sampling.parameters)
         jax.block_until_ready(positions)
-        seconds_per_draw = (time.perf_counter() - chunk_start) / size
+        seconds_per_draw = (clock() - chunk_start) / size
         record = {"position": positions, **info._asdict()}
-        recorded.append({name: np.asarray(value)[:, :size] for name, value in record.items()})
-        monitored.append(np.asarray(monitor(recorded[-1])))
-        done += size
+        chunk = {name: np.asarray(value)[:, :size] for name, value in record.items()}
+        monitored.append(np.asarray(run.monitor(chunk)))
+        sampling = sampling._replace(states=states, done=done + size,
+                                     recorded=[*sampling.recorded, chunk])
         if bar is not None:
             bar.update(size)
-        if checkpoint_path is not None:
-            _save(checkpoint_path, key, states, parameters, recorded, done, warmup_seconds,
-                  previous_seconds + time.perf_counter() - sample_start, warmup_done)
+        if run.checkpoint_path is not None:
+            save_sampling(run.checkpoint_path, run.key, sampling, seconds())
     if bar is not None:
         bar.close()
-    sampling_seconds = previous_seconds + time.perf_counter() - sample_start
-    draws = _concatenate(recorded)
-    if checkpoint_path is not None:
-        _save(checkpoint_path, key, states, parameters, recorded, done, warmup_seconds,
-              sampling_seconds, warmup_done)
-    monitored = np.concatenate(monitored, axis=1)
-    return ChainRun(draws, jax.tree.map(np.asarray, parameters), warmup_seconds,
-                    sampling_seconds, convergence_of(monitored, config), monitored, len(devices),
-                    warmup_done, resumed_seconds)
+    sampling_seconds = seconds()
+    if run.checkpoint_path is not None:
+        save_sampling(run.checkpoint_path, run.key, sampling, sampling_seconds)
+    return sampling, np.concatenate(monitored, axis=1), sampling_seconds
 
 
-def _checkpointed_seconds(resumed: dict | None) -> float:
-    """Sampler seconds (warmup and draws) that the invocations before this one spent, as
-    their last checkpoint recorded them (0 without a checkpoint)."""
-    if resumed is None:
-        return 0.0
-    sampling = resumed["sampling_seconds"] if "sampling_seconds" in resumed else 0.0
-    return float(resumed["warmup_seconds"]) + float(sampling)
-
-
-def _default_parameters(kernel: Kernel, initial_positions):
-    return jax.vmap(kernel.default_parameters)(initial_positions)
-
-
-def _warmup(kernel, initial_positions, config, warmup_key, init_chains, run_chunk, chunk,
-            deadline=math.inf, resumed=None, save_tuning=None, devices=None):
-    """(states, parameters, seconds, iterations run) after ``config.num_warmup`` iterations
-    per chain, or fewer where ``deadline`` ends the warmup.
-
-    A :class:`~valuewalk.core.kernels.Tuning` warmup runs a chunk of iterations per compiled
-    call (``config.chunk_size`` at most), calls ``save_tuning(tuning_states, iterations_done,
-    seconds)`` after each (``resumed``, a checkpoint in its warmup phase, continues from
-    there), and stops early (after one chunk at least) at ``deadline``, with the parameters
-    tuned so far. A kernel without a tuning warmup runs its discarded steps a chunk at a time
-    and stops early in the same way; a one-call warmup (``Kernel.warmup``) runs to its end.
-    """
-    num_chains, num_warmup = config.num_chains, config.num_warmup
-    parameters = _default_parameters(kernel, initial_positions)
-    start = time.perf_counter()
-    if num_warmup == 0:
-        return init_chains(initial_positions), parameters, 0.0, 0
-    bar = progress_bar(num_warmup, "warmup", config.progress)
-    iterations_done = num_warmup  # chunks() lowers it where the budget ends the warmup
-
-    def chunks(size, first=0):
-        """Yield (first, size) of each chunk until the warmup or the budget ends."""
-        nonlocal iterations_done
-        seconds_per_step = None
-        while first < num_warmup:
-            if first and time.perf_counter() >= deadline:
-                iterations_done = first
-                warnings.warn(f"the time budget ended the warmup after {first} of "
-                              f"{num_warmup} iterations", ValueWalkWarning, stacklevel=3)
-                return
-            step_count = _next_chunk_size(min(size, num_warmup - first), seconds_per_step,
-                                          deadline)
-            chunk_start = time.perf_counter()
-            yield first, step_count
-            seconds_per_step = (time.perf_counter() - chunk_start) / step_count
-            first += step_count
-            if bar is not None:
-                bar.update(step_count)
-
-    if kernel.tuning is not None:
-        tuning, chunk = kernel.tuning(num_warmup), min(config.chunk_size, num_warmup)
-        tuning_init = _map_chains(kernel, tuning.init, devices=devices)
-        tuning_chunk = _map_chains(kernel, functools.partial(_tuning_chunk, tuning), shared=2,
-                                   devices=devices)
-        # chain c's iteration i uses split(split(warmup_key, C)[c], num_warmup)[i], as
-        # blackjax.window_adaptation does
-        keys = jax.vmap(lambda k: jax.random.split(k, num_warmup))(
-            jax.random.split(warmup_key, num_chains))
-        previous_seconds, resumed_at = 0.0, 0
-        if resumed is None:
-            tuning_states = tuning_init(initial_positions)
-        else:
-            tuning_states = _unflatten(jax.eval_shape(tuning_init, initial_positions), resumed,
-                                       "tuning")
-            resumed_at = int(resumed["warmup_done"])
-            previous_seconds = float(resumed["warmup_seconds"])
-            if bar is not None:
-                bar.update(resumed_at)
-        for first, step_count in chunks(chunk, resumed_at):
-            # one compiled shape: iterations past step_count are skipped
-            indices = jnp.minimum(first + jnp.arange(chunk), num_warmup - 1)
-            tuning_states = jax.block_until_ready(tuning_chunk(
-                tuning_states, keys[:, indices], indices, jnp.arange(chunk) < step_count))
-            if save_tuning is not None:
-                save_tuning(tuning_states, first + step_count,
-                            previous_seconds + time.perf_counter() - start)
-        positions, parameters = _map_chains(kernel, tuning.final, devices=devices)(
-            tuning_states)
-        states = init_chains(jnp.asarray(np.asarray(positions)))
-        if bar is not None:
-            bar.close()
-        return (states, parameters, previous_seconds + time.perf_counter() - start,
-                iterations_done)
-    if kernel.warmup is not None:
-        # no progress bar, no host callback in the compiled warmup
-        tick = None if bar is None else (lambda: bar.update(1))
-        warm = _map_chains(kernel, lambda rng_key, position: kernel.warmup(
-            rng_key, position, num_warmup, tick), devices=devices)
-        positions, parameters = warm(jax.random.split(warmup_key, num_chains), initial_positions)
-        states = init_chains(jnp.asarray(np.asarray(positions)))
-    else:
-        states = init_chains(initial_positions)
-        for first, step_count in chunks(chunk):
-            states, _ = jax.block_until_ready(run_chunk(states, warmup_key, first, step_count,
-                                                        parameters))
+def _finished(done: int, monitored: list, config: ChainConfig, bar) -> bool:
+    """Whether the draws are enough: ``num_samples`` of them, and with a target ESS, converged
+    (shown on the progress bar)."""
+    if done < config.num_samples:
+        return False
+    if config.target_ess is None:
+        return True
+    current = convergence_of(np.concatenate(monitored, axis=1), config)
     if bar is not None:
-        bar.close()
-    return states, parameters, time.perf_counter() - start, iterations_done
-
-
-def _tuning_chunk(tuning, state, keys, indices, active):
-    """Tuning iterations ``indices`` of one chain (``keys`` [n], ``indices`` [n], ``active``
-    [n] shared by the chains: inactive iterations are skipped and leave the state as it is)."""
-
-    def one(state, inputs):
-        step_key, index, is_active = inputs
-        return jax.lax.cond(is_active, lambda s: tuning.step(step_key, s, index),
-                            lambda s: s, state), None
-
-    return jax.lax.scan(one, state, (keys, indices, active))[0]
-
-
-def _concatenate(recorded: list[dict]) -> dict[str, np.ndarray]:
-    return {name: np.concatenate([r[name] for r in recorded], axis=1) for name in recorded[0]}
-
-
-def _leaves(prefix: str, tree) -> dict[str, np.ndarray]:
-    return {f"{prefix}_{i}": np.asarray(leaf) for i, leaf in enumerate(jax.tree.leaves(tree))}
-
-
-def _save(path, key, states, parameters, recorded, done, warmup_seconds, sampling_seconds,
-          warmup_done):
-    draws = _concatenate(recorded)
-    save_checkpoint(
-        path, key, phase=np.array("sampling"), num_done=done, warmup_done=warmup_done,
-        warmup_seconds=warmup_seconds,
-        sampling_seconds=sampling_seconds, record_names=np.array(list(draws)),
-        **_leaves("state", states), **_leaves("parameter", parameters),
-        **{f"record_{name}": value for name, value in draws.items()},
-    )
-
-
-def _unflatten(like, arrays: dict, prefix: str):
-    """The pytree shaped like ``like`` (arrays or shape structs) from ``prefix_i`` arrays."""
-    leaves, structure = jax.tree.flatten(like)
-    if any(f"{prefix}_{i}" not in arrays for i in range(len(leaves))):
-        raise InputError(f"checkpoint lacks the sampler's {prefix}; remove it to start over")
-    return jax.tree.unflatten(structure, [
-        jnp.asarray(arrays[f"{prefix}_{i}"], dtype=leaf.dtype) for i, leaf in enumerate(leaves)])
+        bar.set_postfix_str(f"R-hat {current.max_rhat:.3f}, ESS {current.min_ess:.0f}")
+    return current.converged

@@ -16,11 +16,11 @@ Other keys are ignored. Posterior files are ArviZ netCDF, see :mod:`valuewalk.co
 from __future__ import annotations
 
 import os
-import zipfile
 
 import numpy as np
 
 from valuewalk.core.errors import InputError
+from valuewalk.core.npz import read_npz, require_keys
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 
@@ -28,32 +28,11 @@ SUCCESSOR_KEYS = ("successor_indices", "successor_probabilities")
 DENSE_FILE_MAX_STATES = 1024
 
 
-def _read_npz(path: str | os.PathLike, kind: str) -> dict[str, np.ndarray]:
-    if not os.path.exists(path):
-        raise InputError(f"{kind} file {path} does not exist")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if not hasattr(data, "files"):
-                raise InputError(f"{kind} file {path} is not an .npz archive")
-            return {key: np.asarray(data[key]) for key in data.files}
-    except InputError:
-        raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
-        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
-        raise InputError(f"cannot read {kind} file {path}: {reason}") from None
-
-
-def _require(data: dict, keys: tuple[str, ...], kind: str, path) -> None:
-    missing = [key for key in keys if key not in data]
-    if missing:
-        raise InputError(f"{kind} file {path} lacks key(s) {', '.join(missing)}")
-
-
 def load_mdp(path: str | os.PathLike) -> TabularMDP:
     """Read and validate an MDP file."""
-    data = _read_npz(path, "MDP")
+    data = read_npz(path, "MDP")
     sparse = "transitions" not in data and SUCCESSOR_KEYS[0] in data
-    _require(data, (*SUCCESSOR_KEYS, "gamma") if sparse else ("transitions", "gamma"), "MDP",
+    require_keys(data, (*SUCCESSOR_KEYS, "gamma") if sparse else ("transitions", "gamma"), "MDP",
              path)
     for key in SUCCESSOR_KEYS if sparse else ("transitions",):
         if data[key].dtype == object:
@@ -70,8 +49,8 @@ def load_mdp(path: str | os.PathLike) -> TabularMDP:
 def load_mdp_structure(path: str | os.PathLike) -> MDPStructure:
     """Read an MDP file for unknown dynamics: sizes, ``gamma``, terminal states and, when the file
     has ``transitions``, their non-zeros as the support."""
-    data = _read_npz(path, "MDP")
-    _require(data, ("gamma",), "MDP", path)
+    data = read_npz(path, "MDP")
+    require_keys(data, ("gamma",), "MDP", path)
     try:
         if "transitions" in data:
             if data["transitions"].dtype == object:
@@ -111,8 +90,8 @@ def save_mdp(path: str | os.PathLike, mdp: TabularMDP) -> None:
 
 def load_demonstrations(path: str | os.PathLike, mdp: TabularMDP | None = None) -> Demonstrations:
     """Read and validate a demonstrations file; with ``mdp``, check indices against it."""
-    data = _read_npz(path, "demonstrations")
-    _require(data, ("states", "actions"), "demonstrations", path)
+    data = read_npz(path, "demonstrations")
+    require_keys(data, ("states", "actions"), "demonstrations", path)
     try:
         demos = Demonstrations(data["states"], data["actions"], data.get("episode"),
                                data.get("next_states"))

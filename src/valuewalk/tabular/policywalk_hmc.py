@@ -66,12 +66,18 @@ def optimal_q_fn(mdp: TabularMDP, warm_start_policy: np.ndarray):
 
 class PolicyCarry(NamedTuple):
     """The ``logdensity_grad`` slot of the chain's states: the gradient and the optimal policy
-    at the state's reward, the next evaluation's warm start (``truncated`` is the refractive
-    integrator's field, never set here)."""
+    at the state's reward, the next evaluation's warm start. ``truncated`` and ``crossings``
+    are the refractive integrator's records (:class:`~valuewalk.core.kernels.refraction.JumpCarry`):
+    the density is continuous, so no drift is truncated and no boundary is crossed."""
 
     gradient: jax.Array
     policy: jax.Array
     truncated: jax.Array
+    crossings: jax.Array
+
+    @classmethod
+    def at(cls, gradient: jax.Array, policy: jax.Array) -> PolicyCarry:
+        return cls(gradient, policy, jnp.zeros((), bool), jnp.zeros((), jnp.int32))
 
 
 def warm_started_leapfrog(logdensity_and_policy_fn) -> RefractiveLeapfrog:
@@ -85,7 +91,7 @@ def warm_started_leapfrog(logdensity_and_policy_fn) -> RefractiveLeapfrog:
 
     def init(position):
         (value, policy), gradient = value_and_grad(position, None)
-        return HMCState(position, value, PolicyCarry(gradient, policy, jnp.zeros((), bool)))
+        return HMCState(position, value, PolicyCarry.at(gradient, policy))
 
     def integrator(logdensity_fn, kinetic_energy_fn):
         del logdensity_fn
@@ -98,7 +104,7 @@ def warm_started_leapfrog(logdensity_and_policy_fn) -> RefractiveLeapfrog:
             (value, policy), gradient = value_and_grad(position, carry.policy)
             momentum = momentum + 0.5 * step_size * gradient
             return IntegratorState(position, momentum, value,
-                                   PolicyCarry(gradient, policy, jnp.zeros((), bool)))
+                                   PolicyCarry.at(gradient, policy))
 
         return one_step
 

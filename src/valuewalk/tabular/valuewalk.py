@@ -80,6 +80,19 @@ BANDED_JUMP_MIN_STATES = DENSE_DETERMINANT_MAX_STATES
 REFRACTION_AUTO_MAX_STATES = DENSE_DETERMINANT_MAX_STATES  # RESULTS.md: "convergence", "scaling"
 
 
+def require_choice(field: str, value, choices) -> None:
+    """A one-line error naming ``field`` unless ``value`` is one of ``choices``."""
+    if value not in choices:
+        raise InputError(f"{field} must be one of {', '.join(map(str, choices))}, "
+                         f"got {value!r}")
+
+
+def require_positive(field: str, value: float | None) -> None:
+    """A one-line error naming ``field`` unless ``value`` is None or positive and finite."""
+    if value is not None and not (np.isfinite(value) and value > 0):
+        raise InputError(f"{field.replace('_', ' ')} must be positive and finite, got {value}")
+
+
 @dataclass(frozen=True)
 class ValueWalkConfig:
     """ValueWalk's own options (the model is a :class:`~valuewalk.tabular.model.ModelConfig`).
@@ -194,46 +207,26 @@ class ValueWalkConfig:
         choices=DETERMINANTS)
 
     def __post_init__(self) -> None:
-        if self.policy not in POLICIES:
-            raise InputError(f"policy must be hard or soft, got {self.policy!r}")
-        if self.preconditioner not in PRECONDITIONERS:
-            raise InputError(
-                f"preconditioner must be laplace or policy, got {self.preconditioner!r}")
-        if self.determinant not in DETERMINANTS:
-            raise InputError(f"determinant must be one of {', '.join(DETERMINANTS)}, "
-                             f"got {self.determinant!r}")
-        if self.surrogate not in SURROGATES:
-            raise InputError(f"surrogate must be one of {', '.join(SURROGATES)}, "
-                             f"got {self.surrogate!r}")
-        if self.surrogate_temperature is not None and not (
-                np.isfinite(self.surrogate_temperature) and self.surrogate_temperature > 0):
-            raise InputError("surrogate temperature must be positive and finite, got "
-                             f"{self.surrogate_temperature}")
-        if self.surrogate_sharpness is not None and not (
-                np.isfinite(self.surrogate_sharpness) and self.surrogate_sharpness > 0):
-            raise InputError("surrogate sharpness must be positive and finite, got "
-                             f"{self.surrogate_sharpness}")
+        for field, choices in (("policy", POLICIES), ("preconditioner", PRECONDITIONERS),
+                               ("determinant", DETERMINANTS), ("surrogate", SURROGATES),
+                               ("correction", CORRECTIONS)):
+            require_choice(field, getattr(self, field), choices)
+        for field in ("policy_temperature", "surrogate_temperature", "surrogate_sharpness",
+                      "guide_temperature"):
+            require_positive(field, getattr(self, field))
         if self.surrogate_sharpness is not None and self.surrogate_temperature is not None:
-            raise InputError("give --surrogate-temperature or --surrogate-sharpness, not both")
-        if self.guide_temperature is not None and not (
-                np.isfinite(self.guide_temperature) and self.guide_temperature > 0):
-            raise InputError("guide temperature must be positive and finite, got "
-                             f"{self.guide_temperature}")
-        if self.correction not in CORRECTIONS:
-            raise InputError(f"correction must be one of {', '.join(CORRECTIONS)}, "
-                             f"got {self.correction!r}")
-        if self.correction == "refraction" and self.surrogate not in ("auto", "none"):
-            raise InputError("--correction refraction integrates the exact density and takes "
-                             f"no surrogate (got --surrogate {self.surrogate})")
-        if self.correction == "refraction" and (self.guide_temperature is not None
-                                                or self.surrogate_sharpness is not None
-                                                or self.surrogate_temperature is not None):
-            raise InputError("--correction refraction has no guide: drop --guide-temperature, "
-                             "--surrogate-sharpness and --surrogate-temperature")
-        if not (np.isfinite(self.policy_temperature) and self.policy_temperature > 0):
-            raise InputError(
-                f"policy temperature must be positive and finite, got {self.policy_temperature}"
-            )
+            raise InputError("give surrogate_temperature or surrogate_sharpness, not both")
+        if self.correction != "refraction":
+            return
+        if self.surrogate not in ("auto", "none"):
+            raise InputError("correction 'refraction' integrates the exact density and takes "
+                             f"no surrogate (got surrogate {self.surrogate!r})")
+        guide_fields = [field for field in ("guide_temperature", "surrogate_sharpness",
+                                            "surrogate_temperature")
+                        if getattr(self, field) is not None]
+        if guide_fields:
+            raise InputError("correction 'refraction' has no guide: leave "
+                             f"{', '.join(guide_fields)} unset")
 
     def determinant_for(self, num_states: int, block_size: int | None = None) -> str:
         """``dense``, ``banded`` or ``sparse``: the determinant used at ``num_states`` states
@@ -375,81 +368,15 @@ def build_target(
     sparse = SparseMDP.from_mdp(mdp)
     prior = log_prior_of(model, log_prior)
     log_likelihood = boltzmann_log_likelihood_fn(mdp, demos, model)
-    temperature = config.temperature
+    pieces = _pieces_fn(sparse, model, config)
+    determinant, layout, surrogate_name, correction = _resolve_exact(config, mdp)
 
-    if model.reward_type == "state":
-
-        def pieces(values, temperature=temperature):
-            reward, q_values, weights = reward_from_state_values(sparse, values, temperature)
-            return reward, q_values, weights
-
-    elif model.reward_type == "state-action":
-
-        def pieces(q_values, temperature=temperature):
-            reward, weights = reward_from_q_values(sparse, q_values, temperature)
-            return reward, q_values, weights
-
-    else:
-        entries = support_entries(sparse)
-        if config.preconditioner == "policy":
-            raise InputError("--preconditioner policy supports state and state-action rewards; "
-                             "use laplace for state-action-state")
-
-        def pieces(transition_values, temperature=temperature):
-            return reward_from_transition_values(sparse, transition_values, entries, temperature)
-
-    indices, probabilities = mdp.successors
-    determinant, layout = config.determinant_layout(indices, probabilities > 0)
-    surrogate_name = config.surrogate_for(determinant, mdp.num_states)
-    if config.is_exact and surrogate_name == "soft-determinant" and determinant == "sparse":
-        raise InputError(f"--surrogate soft-determinant needs a banded or dense determinant, and "
-                         f"this {mdp.num_states}-state MDP gets the sparse LU: use --surrogate "
-                         f"self-loop or auto (or --determinant dense, an S x S LU per step)")
-    correction = config.correction_for(mdp.num_states) if config.is_exact else "none"
-    refraction = correction == "refraction"
-    if refraction and layout is None and mdp.num_states > REFRACTION_MAX_STATES:
-        raise InputError(f"--correction refraction keeps a dense {mdp.num_states} x "
-                         f"{mdp.num_states} inverse per chain without a banded determinant; "
-                         f"it takes up to {REFRACTION_MAX_STATES} states then (use "
-                         "--determinant banded where the MDP's band is narrow, or --correction "
-                         "trajectory)")
-    if config.is_exact and determinant == "sparse":
-        policy_log_det = policy_log_abs_det_fn(mdp)
-
-        def hard_log_det(weights):
-            return policy_log_det(jnp.argmax(weights, axis=-1))
-    else:
-
-        def hard_log_det(weights):
-            return log_abs_det_jacobian(sparse, weights, layout)
-
-    def guide_and_correction(variable):
-        """(smooth density NUTS integrates, piecewise-constant remainder of the target)."""
-        reward, q_values, weights = pieces(variable)
-        guide = prior(reward) + log_likelihood(q_values)
-        correction = jnp.zeros(())
-        if config.jacobian and temperature is not None:
-            guide = guide + log_abs_det_jacobian(sparse, weights, layout)  # differentiated
-        elif config.jacobian:
-            correction = hard_log_det(weights)  # piecewise constant in V
-            if config.guide_temperature is not None:  # the guide's greedy max made soft
-                soft_reward, soft_q_values, _ = pieces(variable, config.guide_temperature)
-                soft = prior(soft_reward) + log_likelihood(soft_q_values)
-                guide, correction = soft, correction + guide - soft
-            if surrogate is not None:
-                smooth_part = surrogate(variable)
-                guide, correction = guide + smooth_part, correction - smooth_part
-        return guide, correction
+    def density_of(reward, q_values):
+        return prior(reward) + log_likelihood(q_values)
 
     def smooth_logdensity_of(variable):
         reward, q_values, _ = pieces(variable)
-        return prior(reward) + log_likelihood(q_values)
-
-    def logdensity_of(variable):
-        # Value of the target, gradient of the guide: the remainder has zero gradient a.e. once
-        # the surrogate's smooth part is taken out of it (see valuewalk.core.driver).
-        guide, correction = guide_and_correction(variable)
-        return guide + jax.lax.stop_gradient(correction)
+        return density_of(reward, q_values)
 
     shape = model.reward_shape(mdp)
     map_variable = _map_estimate(smooth_logdensity_of, shape)
@@ -466,16 +393,20 @@ def build_target(
         beta = surrogate_temperatures(config, surrogate_name, lambda: logit_spread(
             logits_fn, chain_variable_fn, map_variable.shape, reference_policy))
         surrogate = _jacobian_surrogate(mdp, sparse, surrogate_name, logits_fn, beta, layout)
-    smooth_z, jump = None, None
-    if refraction:
-        from valuewalk.tabular.jumps import greedy_log_det_jump
+    guide_and_correction = _guide_and_correction_fn(
+        config, pieces, density_of, _log_det_fn(config, mdp, sparse, determinant, layout),
+        surrogate)
 
-        logits_fn = surrogate_logits_fn(sparse, model)
+    def logdensity_of(variable):
+        # Value of the target, gradient of the guide: the remainder has zero gradient a.e. once
+        # the surrogate's smooth part is taken out of it (see valuewalk.core.kernels.nuts).
+        guide, correction = guide_and_correction(variable)
+        return guide + jax.lax.stop_gradient(correction)
+
+    smooth_z, jump = None, None
+    if correction == "refraction":
         smooth_z = lambda z: smooth_logdensity_of(chain_variable_fn(z))  # noqa: E731
-        jump = greedy_log_det_jump(
-            sparse, lambda flat: logits_fn(chain_variable_fn(flat.reshape(shape))),
-            dimension=map_variable.size,
-            layout=layout if mdp.num_states > BANDED_JUMP_MIN_STATES else None)
+        jump = _refraction_jump(mdp, sparse, model, chain_variable_fn, shape, layout)
 
     return ValueWalkTarget(
         logdensity_fn=lambda z: logdensity_of(chain_variable_fn(z)),
@@ -496,6 +427,106 @@ def build_target(
         jump=jump,
         correction=correction,
     )
+
+
+def _pieces_fn(sparse: SparseMDP, model: ModelConfig, config: ValueWalkConfig):
+    """``(variable, temperature = config.temperature) -> (reward, q_values [S, A], policy
+    weights [S, A])``: the inverse Bellman map of the model's reward type, with the hard
+    policy where ``temperature`` is None."""
+    temperature = config.temperature
+    if model.reward_type == "state":
+
+        def pieces(values, temperature=temperature):
+            reward, q_values, weights = reward_from_state_values(sparse, values, temperature)
+            return reward, q_values, weights
+
+    elif model.reward_type == "state-action":
+
+        def pieces(q_values, temperature=temperature):
+            reward, weights = reward_from_q_values(sparse, q_values, temperature)
+            return reward, q_values, weights
+
+    else:
+        entries = support_entries(sparse)
+        if config.preconditioner == "policy":
+            raise InputError("preconditioner 'policy' supports state and state-action "
+                             "rewards; use 'laplace' for state-action-state")
+
+        def pieces(transition_values, temperature=temperature):
+            return reward_from_transition_values(sparse, transition_values, entries, temperature)
+
+    return pieces
+
+
+def _resolve_exact(config: ValueWalkConfig, mdp: TabularMDP):
+    """``(determinant, layout, surrogate, correction)`` this config takes on this MDP (its
+    ``auto`` choices resolved), or a one-line error where they do not go together."""
+    indices, probabilities = mdp.successors
+    determinant, layout = config.determinant_layout(indices, probabilities > 0)
+    surrogate = config.surrogate_for(determinant, mdp.num_states)
+    if config.is_exact and surrogate == "soft-determinant" and determinant == "sparse":
+        raise InputError(f"surrogate 'soft-determinant' needs a banded or dense determinant, "
+                         f"and this {mdp.num_states}-state MDP gets the sparse LU: use surrogate "
+                         "'self-loop' or 'auto' (or determinant 'dense', an S x S LU per step)")
+    correction = config.correction_for(mdp.num_states) if config.is_exact else "none"
+    if correction == "refraction" and layout is None and mdp.num_states > REFRACTION_MAX_STATES:
+        raise InputError(f"correction 'refraction' keeps a dense {mdp.num_states} x "
+                         f"{mdp.num_states} inverse per chain without a banded determinant; "
+                         f"it takes up to {REFRACTION_MAX_STATES} states then (use "
+                         "determinant 'banded' where the MDP's band is narrow, or correction "
+                         "'trajectory')")
+    return determinant, layout, surrogate, correction
+
+
+def _log_det_fn(config: ValueWalkConfig, mdp: TabularMDP, sparse: SparseMDP,
+                determinant: str, layout):
+    """``policy weights [S, A] -> log|det(I - diag(c) P_pi)|``: the sparse LU of the argmax
+    policy on the host for the exact target with the sparse determinant, else in JAX."""
+    if config.is_exact and determinant == "sparse":
+        policy_log_det = policy_log_abs_det_fn(mdp)
+        return lambda weights: policy_log_det(jnp.argmax(weights, axis=-1))
+    return lambda weights: log_abs_det_jacobian(sparse, weights, layout)
+
+
+def _guide_and_correction_fn(config: ValueWalkConfig, pieces, density_fn, log_det_fn,
+                             surrogate):
+    """``variable -> (guide, correction)``: the smooth density NUTS integrates and the
+    piecewise-constant remainder of the target (zero for the approximate variants, whose
+    Jacobian, where kept, is the soft policy's and differentiated in the guide).
+    ``density_fn(reward, q_values)``: log prior plus log likelihood."""
+    temperature = config.temperature
+
+    def guide_and_correction(variable):
+        reward, q_values, weights = pieces(variable)
+        guide = density_fn(reward, q_values)
+        correction = jnp.zeros(())
+        if config.jacobian and temperature is not None:
+            guide = guide + log_det_fn(weights)  # differentiated
+        elif config.jacobian:
+            correction = log_det_fn(weights)  # piecewise constant in V
+            if config.guide_temperature is not None:  # the guide's greedy max made soft
+                soft_reward, soft_q_values, _ = pieces(variable, config.guide_temperature)
+                soft = density_fn(soft_reward, soft_q_values)
+                guide, correction = soft, correction + guide - soft
+            if surrogate is not None:
+                smooth_part = surrogate(variable)
+                guide, correction = guide + smooth_part, correction - smooth_part
+        return guide, correction
+
+    return guide_and_correction
+
+
+def _refraction_jump(mdp, sparse, model, chain_variable_fn, shape, layout):
+    """The greedy policy's log determinant as a :class:`~valuewalk.core.kernels.refraction.
+    CellJump` of the chain's position, with the banded cache above ``BANDED_JUMP_MIN_STATES``
+    states where there is a layout."""
+    from valuewalk.tabular.jumps import greedy_log_det_jump
+
+    logits_fn = surrogate_logits_fn(sparse, model)
+    return greedy_log_det_jump(
+        sparse, lambda flat: logits_fn(chain_variable_fn(flat.reshape(shape))),
+        dimension=int(np.prod(shape)),
+        layout=layout if mdp.num_states > BANDED_JUMP_MIN_STATES else None)
 
 
 def _map_estimate(smooth_logdensity, shape) -> jax.Array:

@@ -123,6 +123,56 @@ UNADAPTED_STEP_SIZE = 0.1  # without warmup
 INITIAL_STEP_SIZE = 1.0  # where the window adaptation starts (BlackJAX's default)
 
 
+class _Leapfrog(NamedTuple):
+    """What differs between BlackJAX's velocity Verlet and a refractive integrator:
+
+    * ``nuts_step``: BlackJAX's NUTS kernel on that integrator;
+    * ``init``: ``(position [D], logdensity_fn) -> HMCState``;
+    * ``restart``: ``HMCState -> HMCState`` a trajectory starts from (a refractive state is
+      rebuilt from its position, so that its per-trajectory counters start at zero);
+    * ``gradient``: ``HMCState -> [D]``, the log density's gradient;
+    * ``trajectory_stats``: NUTS info -> ``(truncated_drift, boundaries)``: whether the
+      trajectory ended at a drift truncated by ``max_crossings`` (such a state has log density
+      -inf, so it is one of the trajectory's two ends), and the greedy-policy boundaries met
+      (refracted or reflected) along the final trajectory, from its start to either end (the
+      steps of a subtree that NUTS discarded are not counted); ``(False, 0)`` for Verlet.
+    """
+
+    nuts_step: Callable
+    init: Callable
+    restart: Callable
+    gradient: Callable
+    trajectory_stats: Callable
+
+
+def _verlet() -> _Leapfrog:
+    def trajectory_stats(info):
+        return jnp.zeros((), bool), jnp.zeros((), jnp.int32)
+
+    return _Leapfrog(blackjax.nuts.build_kernel(), blackjax.nuts.init, lambda hmc: hmc,
+                     lambda hmc: hmc.logdensity_grad, trajectory_stats)
+
+
+def _refractive(integrator: RefractiveLeapfrog) -> _Leapfrog:
+    def trajectory_stats(info):
+        left = info.trajectory_leftmost_state.logdensity_grad
+        right = info.trajectory_rightmost_state.logdensity_grad
+        return left.truncated | right.truncated, left.crossings + right.crossings
+
+    return _Leapfrog(blackjax.nuts.build_kernel(integrator=integrator.integrator),
+                     lambda position, logdensity_fn: integrator.init(position),
+                     lambda hmc: integrator.init(hmc.position),
+                     lambda hmc: hmc.logdensity_grad.gradient, trajectory_stats)
+
+
+def _metropolis_correction(rng_key, state: NUTSState, proposal, proposal_weight):
+    """``(hmc state, log weight, accepted)``: the Metropolis correction of a NUTS move on the
+    smooth density by the log weight ``exact - guide`` (module docstring)."""
+    accepted = jnp.log(jax.random.uniform(rng_key)) < proposal_weight - state.log_weight
+    hmc = jax.tree.map(lambda new, old: jnp.where(accepted, new, old), proposal, state.hmc)
+    return hmc, jnp.where(accepted, proposal_weight, state.log_weight), accepted
+
+
 def build_kernel(
     logdensity_fn: Callable[[jax.Array], jax.Array],
     config: NUTSConfig | None = None,
@@ -148,63 +198,30 @@ def build_kernel(
     config = config or NUTSConfig()
     if log_correction_fn is not None and guide_logdensity_fn is None:
         raise InputError("a per-draw correction needs the guide density it corrects")
+    if integrator is not None and (guide_logdensity_fn is not None
+                                   or log_correction_fn is not None):
+        raise InputError("the refractive integrator integrates the exact density: it takes "
+                         "no guide and no per-draw correction")
     adapt_fn = guide_logdensity_fn or logdensity_fn
     sample_fn = adapt_fn if log_correction_fn is not None else logdensity_fn
     correction = log_correction_fn or (lambda position: jnp.zeros(()))
-    if integrator is None:
-        nuts_step = blackjax.nuts.build_kernel()
-        hmc_init = blackjax.nuts.init
-
-        def gradient_of(hmc):
-            return hmc.logdensity_grad
-    else:
-        if guide_logdensity_fn is not None or log_correction_fn is not None:
-            raise InputError("the refractive integrator integrates the exact density: it takes "
-                             "no guide and no per-draw correction")
-        nuts_step = blackjax.nuts.build_kernel(integrator=integrator.integrator)
-
-        def hmc_init(position, logdensity_fn):
-            return integrator.init(position)
-
-        def gradient_of(hmc):
-            return hmc.logdensity_grad.gradient
+    leapfrog = _verlet() if integrator is None else _refractive(integrator)
+    nuts_step = leapfrog.nuts_step
     depth = int(config.max_tree_depth)
 
-    def truncated_drift(info):
-        """Whether the trajectory ended at a drift truncated by ``max_crossings`` (such a state
-        has log density -inf, so it is one of the trajectory's two ends)."""
-        if integrator is None:
-            return jnp.zeros((), bool)
-        return (info.trajectory_leftmost_state.logdensity_grad.truncated
-                | info.trajectory_rightmost_state.logdensity_grad.truncated)
-
-    def boundaries(info):
-        """Refraction: the greedy-policy boundaries met (refracted or reflected) along the
-        final trajectory, from its start to either end; the steps of a subtree that NUTS
-        discarded (a U-turn or divergence inside it) are not counted. 0 without (and for an
-        integrator whose carry counts none, e.g. PolicyWalk-HMC's)."""
-        ends = (info.trajectory_leftmost_state.logdensity_grad,
-                info.trajectory_rightmost_state.logdensity_grad)
-        if integrator is None or not hasattr(ends[0], "crossings"):  # no jumps crossed
-            return jnp.zeros((), jnp.int32)
-        return ends[0].crossings + ends[1].crossings
-
     def init(position, rng_key=None):  # deterministic: the key is not used
-        return NUTSState(hmc_init(position, sample_fn), correction(position))
+        return NUTSState(leapfrog.init(position, sample_fn), correction(position))
 
     def step(rng_key, state: NUTSState, parameters: NUTSParameters):
         nuts_key, accept_key = jax.random.split(rng_key)
-        start = state.hmc if integrator is None else integrator.init(state.hmc.position)
-        proposal, info = nuts_step(nuts_key, start, sample_fn, parameters.step_size,
-                                   parameters.inverse_mass_matrix, depth)
+        proposal, info = nuts_step(nuts_key, leapfrog.restart(state.hmc), sample_fn,
+                                   parameters.step_size, parameters.inverse_mass_matrix, depth)
         if log_correction_fn is None:
             hmc, log_weight, accepted = proposal, state.log_weight, jnp.ones((), bool)
         else:
-            # Metropolis correction of a NUTS move on the smooth density (module docstring).
-            proposal_weight = correction(proposal.position)
-            accepted = jnp.log(jax.random.uniform(accept_key)) < proposal_weight - state.log_weight
-            hmc = jax.tree.map(lambda new, old: jnp.where(accepted, new, old), proposal, state.hmc)
-            log_weight = jnp.where(accepted, proposal_weight, state.log_weight)
+            hmc, log_weight, accepted = _metropolis_correction(
+                accept_key, state, proposal, correction(proposal.position))
+        truncated_drift, boundaries = leapfrog.trajectory_stats(info)
         return NUTSState(hmc, log_weight), NUTSInfo(
             diverging=info.is_divergent,
             tree_depth=info.num_trajectory_expansions,
@@ -214,8 +231,8 @@ def build_kernel(
             lp=hmc.logdensity + log_weight,
             correction_accepted=accepted,
             step_size=parameters.step_size,
-            truncated_drift=truncated_drift(info),
-            boundaries=boundaries(info),
+            truncated_drift=truncated_drift,
+            boundaries=boundaries,
         )
 
     def tuning(num_steps: int) -> Tuning:
@@ -231,20 +248,19 @@ def build_kernel(
 
         def init(position):
             metric_state = metric.init(position.shape[-1])
-            return NUTSTuningState(hmc_init(position, adapt_fn),
+            return NUTSTuningState(leapfrog.init(position, adapt_fn),
                                    da_init(INITIAL_STEP_SIZE), metric_state,
                                    jnp.asarray(INITIAL_STEP_SIZE, position.dtype),
                                    metric_state.inverse_mass_matrix)
 
         def step(rng_key, state: NUTSTuningState, index):
-            start = state.hmc if integrator is None else integrator.init(state.hmc.position)
-            hmc, info = nuts_step(rng_key, start, adapt_fn, state.step_size,
-                                  state.inverse_mass_matrix, depth)
+            hmc, info = nuts_step(rng_key, leapfrog.restart(state.hmc), adapt_fn,
+                                  state.step_size, state.inverse_mass_matrix, depth)
             stage, window_end = schedule[index, 0], schedule[index, 1].astype(bool)
             dual = da_update(state.dual_averaging, info.acceptance_rate)
             metric_state = jax.lax.cond(stage == 1,  # slow window: the mass matrix learns
                                         lambda m: metric.update(m, hmc.position,
-                                                                gradient_of(hmc)),
+                                                                leapfrog.gradient(hmc)),
                                         lambda m: m, state.metric)
 
             def end_window(dual, metric_state):

@@ -190,15 +190,92 @@ def crossings_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int = MAX_CRO
     return crossings
 
 
+def _logit_rates(jump: CellJump, position: jax.Array, velocity: jax.Array) -> jax.Array:
+    """``[S, A]``: d logits / dt along ``velocity`` (the logits are affine in the position)."""
+    if jump.logit_rates_fn is not None:
+        return jump.logit_rates_fn(velocity)
+    if jump.logit_gradients is not None:
+        return jnp.einsum("sad,d->sa", jump.logit_gradients, velocity)
+    return jax.jvp(jump.logits_fn, (position,), (velocity,))[1]
+
+
+def _next_boundaries(state: DriftState) -> tuple[jax.Array, jax.Array]:
+    """``(row_times [S], row_actions [S])``: for each row, the time along the drift at which
+    its first other action's logit reaches the chosen one's, and that action (``inf`` where
+    none closes in)."""
+    num_actions = state.logits.shape[-1]
+    rows = jnp.arange(state.logits.shape[0])
+    chosen = state.logits[rows, state.policy]
+    chosen_rate = state.logit_rates[rows, state.policy]
+    gap = chosen[:, None] - state.logits  # >= 0 inside the cell
+    closing = state.logit_rates - chosen_rate[:, None]  # > 0: the gap shrinks
+    other = jnp.arange(num_actions)[None, :] != state.policy[:, None]
+    times = jnp.where(other & (closing > 0),
+                      jnp.maximum(gap, 0.0) / jnp.where(closing > 0, closing, 1.0),
+                      jnp.inf)
+    return jnp.min(times, axis=-1), jnp.argmin(times, axis=-1)
+
+
+def _change_together(jump: CellJump, state: DriftState, row, action, together, row_actions):
+    """``(policy, delta, cache)`` of the cell across the boundary: ``row`` takes ``action`` and
+    every other row in ``together`` its ``row_actions`` entry, one rank-one change after
+    another (the first outside the loop, so that the loop, when it runs at all, carries a
+    fresh cache rather than a copy of the state's)."""
+    delta, cache = jump.change_fn(state.cache, state.policy, row, action)
+    policy = state.policy.at[row].set(action)
+
+    def change_one(carry):
+        rows_left, policy, delta, cache = carry
+        row = jnp.argmax(rows_left)
+        action = row_actions[row]
+        change, cache = jump.change_fn(cache, policy, row, action)
+        delta = delta + change
+        return rows_left.at[row].set(False), policy.at[row].set(action), delta, cache
+
+    _, policy, delta, cache = jax.lax.while_loop(
+        lambda carry: jnp.any(carry[0]), change_one,
+        (together.at[row].set(False), policy, delta, cache))
+    return policy, delta, cache
+
+
+def _boundary_normal(jump: CellJump, state: DriftState, row, action) -> jax.Array:
+    """``[D]``: the gradient of ``logits[row, action] - logits[row, policy[row]]``."""
+    if jump.logit_gradients is None:
+        cotangent = jnp.zeros_like(state.logits).at[row, action].add(1.0).at[
+            row, state.policy[row]].add(-1.0)
+        return jax.vjp(jump.logits_fn, state.position)[1](cotangent)[0]
+    return jump.logit_gradients[row, action] - jump.logit_gradients[row, state.policy[row]]
+
+
+def _at_boundary(jump: CellJump, velocity_of, state: DriftState, row, action, together,
+                 row_actions) -> DriftState:
+    """The drift at a boundary: refracted into the cell across it when the momentum along the
+    normal pays for the jump ``delta``, reflected otherwise."""
+    normal = _boundary_normal(jump, state, row, action)
+    normal_norm = jnp.sqrt(jnp.vdot(normal, velocity_of(normal)))  # in M^-1
+    kappa = jnp.vdot(state.velocity, normal) / normal_norm  # > 0: towards it
+    policy, delta, cache = _change_together(jump, state, row, action, together, row_actions)
+    squared = kappa**2 + 2.0 * delta
+    enters = squared > 0
+    new_kappa = jnp.where(enters, jnp.sqrt(jnp.where(enters, squared, 1.0)), -kappa)
+    momentum = state.momentum + (new_kappa - kappa) * normal / normal_norm
+    velocity = velocity_of(momentum)
+    # a select rather than a branch: it fuses with the update instead of copying
+    state = state._replace(
+        policy=jnp.where(enters, policy, state.policy),
+        value=jnp.where(enters, state.value + delta, state.value),
+        cache=jax.tree.map(lambda new, old: jnp.where(enters, new, old), cache, state.cache),
+        fresh=state.fresh & ~enters)
+    return state._replace(momentum=momentum, velocity=velocity,
+                          logit_rates=_logit_rates(jump, state.position, velocity),
+                          crossings=state.crossings + 1)
+
+
 def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
     velocity_of = jax.grad(kinetic_energy_fn)
 
-    def rates(position, velocity):  # d logits / dt along velocity (the map is affine)
-        if jump.logit_rates_fn is not None:
-            return jump.logit_rates_fn(velocity)
-        if jump.logit_gradients is not None:
-            return jnp.einsum("sad,d->sa", jump.logit_gradients, velocity)
-        return jax.jvp(jump.logits_fn, (position,), (velocity,))[1]
+    def at_boundary(state: DriftState, *args) -> DriftState:
+        return _at_boundary(jump, velocity_of, state, *args)
 
     def drift(position, momentum, duration, policy, value, cache) -> DriftState:
         # NUTS integrates backwards with a negative step size: drift forwards for |duration|
@@ -211,7 +288,8 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
     def forward(position, momentum, duration, policy, value, cache) -> DriftState:
         logits = jump.logits_fn(position)
         velocity = velocity_of(momentum)
-        start = DriftState(position, momentum, velocity, logits, rates(position, velocity),
+        start = DriftState(position, momentum, velocity, logits,
+                           _logit_rates(jump, position, velocity),
                            jnp.asarray(duration, position.dtype), policy, value, cache,
                            jnp.zeros((), jnp.int32), jnp.zeros((), bool), jnp.zeros((), bool))
 
@@ -227,18 +305,7 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
                                   rebuild=jnp.zeros((), bool), fresh=jnp.ones((), bool))
 
         def advance(state: DriftState) -> DriftState:
-            num_actions = state.logits.shape[-1]
-            rows = jnp.arange(state.logits.shape[0])
-            chosen = state.logits[rows, state.policy]
-            chosen_rate = state.logit_rates[rows, state.policy]
-            gap = chosen[:, None] - state.logits  # >= 0 inside the cell
-            closing = state.logit_rates - chosen_rate[:, None]  # > 0: the gap shrinks
-            other = jnp.arange(num_actions)[None, :] != state.policy[:, None]
-            times = jnp.where(other & (closing > 0),
-                              jnp.maximum(gap, 0.0) / jnp.where(closing > 0, closing, 1.0),
-                              jnp.inf)
-            row_times = jnp.min(times, axis=-1)  # [S]: each row's first boundary
-            row_actions = jnp.argmin(times, axis=-1)
+            row_times, row_actions = _next_boundaries(state)
             row = jnp.argmin(row_times)
             time = row_times[row]
             hit = time < state.remaining
@@ -263,55 +330,6 @@ def _drift_fn(jump: CellJump, kinetic_energy_fn, max_crossings: int):
             return jax.lax.switch(branch, [
                 lambda *_: moved, lambda *args: at_boundary(moved, *args),
                 lambda *_: stopped], row, row_actions[row], together, row_actions)
-
-        def change_together(state: DriftState, row, action, together, row_actions):
-            """``(policy, delta, cache)`` of the cell across the boundary: ``row`` takes
-            ``action`` and every other row in ``together`` its ``row_actions`` entry, one
-            rank-one change after another (the first outside the loop, so that the loop, when
-            it runs at all, carries a fresh cache rather than a copy of the state's)."""
-            delta, cache = jump.change_fn(state.cache, state.policy, row, action)
-            policy = state.policy.at[row].set(action)
-
-            def change_one(carry):
-                rows_left, policy, delta, cache = carry
-                row = jnp.argmax(rows_left)
-                action = row_actions[row]
-                change, cache = jump.change_fn(cache, policy, row, action)
-                delta = delta + change
-                return rows_left.at[row].set(False), policy.at[row].set(action), delta, cache
-
-            _, policy, delta, cache = jax.lax.while_loop(
-                lambda carry: jnp.any(carry[0]), change_one,
-                (together.at[row].set(False), policy, delta, cache))
-            return policy, delta, cache
-
-        def at_boundary(state: DriftState, row, action, together, row_actions) -> DriftState:
-            # The boundary's normal: the gradient of logits[row, action] - logits[row, pi(row)].
-            if jump.logit_gradients is None:
-                cotangent = jnp.zeros_like(state.logits).at[row, action].add(1.0).at[
-                    row, state.policy[row]].add(-1.0)
-                normal = jax.vjp(jump.logits_fn, state.position)[1](cotangent)[0]
-            else:
-                normal = (jump.logit_gradients[row, action]
-                          - jump.logit_gradients[row, state.policy[row]])
-            normal_norm = jnp.sqrt(jnp.vdot(normal, velocity_of(normal)))  # in M^-1
-            kappa = jnp.vdot(state.velocity, normal) / normal_norm  # > 0: towards it
-            policy, delta, cache = change_together(state, row, action, together, row_actions)
-            squared = kappa**2 + 2.0 * delta
-            enters = squared > 0
-            new_kappa = jnp.where(enters, jnp.sqrt(jnp.where(enters, squared, 1.0)), -kappa)
-            momentum = state.momentum + (new_kappa - kappa) * normal / normal_norm
-            velocity = velocity_of(momentum)
-            # a select rather than a branch: it fuses with the update instead of copying
-            state = state._replace(
-                policy=jnp.where(enters, policy, state.policy),
-                value=jnp.where(enters, state.value + delta, state.value),
-                cache=jax.tree.map(lambda new, old: jnp.where(enters, new, old), cache,
-                                   state.cache),
-                fresh=state.fresh & ~enters)
-            return state._replace(momentum=momentum, velocity=velocity,
-                                  logit_rates=rates(state.position, velocity),
-                                  crossings=state.crossings + 1)
 
         end = crossing_loop(start)
         if jump.room_fn is not None:  # runs only where some drift ran out of room

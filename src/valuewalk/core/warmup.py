@@ -1,0 +1,189 @@
+"""The driver's warmup, in the three shapes a kernel can ask for.
+
+* a :class:`~valuewalk.core.kernels.Tuning` warmup (NUTS's window adaptation): iterations a
+  chunk at a time, a checkpoint of the tuning states after each (a resumed run continues from
+  there), stopped early by the deadline with the parameters tuned so far;
+* a one-call warmup (``Kernel.warmup``: MAMS, MCLMC), run to its end;
+* neither: discarded steps of the kernel at its default parameters (PolicyWalk's burn-in), a
+  chunk at a time, stopped early in the same way.
+
+Chain ``c`` warms up with ``split(warmup_key, C)[c]`` (tuning: iteration ``i`` uses
+``split(split(warmup_key, C)[c], num_warmup)[i]``, as ``blackjax.window_adaptation`` does;
+discarded step ``i`` uses ``split(fold_in(warmup_key, i), C)[c]``).
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from collections.abc import Callable, Iterator
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from valuewalk.core.chain_map import map_chains
+from valuewalk.core.errors import ValueWalkWarning
+from valuewalk.core.kernels import Kernel
+from valuewalk.core.resume import unflatten
+from valuewalk.core.schedule import Schedule
+
+
+class ChainFunctions(NamedTuple):
+    """The driver's compiled functions over all chains.
+
+    Attributes
+    ----------
+    init : positions ``[C, ...]`` -> the kernel's chain states.
+    run_chunk : ``(states, base_key, first, size, parameters) -> (states, (positions, info))``,
+        steps ``first .. first + size - 1`` of every chain (one compiled shape of ``chunk``
+        steps; those past ``size`` are skipped).
+    chunk : the compiled chunk's length.
+    devices : the devices the chains are split over.
+    """
+
+    init: Callable
+    run_chunk: Callable
+    chunk: int
+    devices: list
+
+
+class WarmupResult(NamedTuple):
+    """The chain states and parameters the draws start from, the warmup's seconds (with what
+    a resumed warmup's earlier invocations spent) and the iterations run (``num_warmup``
+    unless the deadline ended the warmup early)."""
+
+    states: Any
+    parameters: Any
+    seconds: float
+    iterations_done: int
+
+
+class _WarmupChunks:
+    """Iterating yields ``(first, size)`` of each chunk of iterations until the warmup or the
+    deadline ends (one chunk at least); ``done`` is then the iterations run."""
+
+    def __init__(self, num_warmup: int, chunk: int, schedule: Schedule, deadline: float,
+                 bar, first: int = 0):
+        self.num_warmup, self.chunk, self.schedule, self.deadline = (num_warmup, chunk,
+                                                                     schedule, deadline)
+        self.bar, self.first, self.done = bar, first, num_warmup
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        first, seconds_per_step, clock = self.first, None, self.schedule.clock
+        while first < self.num_warmup:
+            if first and clock() >= self.deadline:
+                self.done = first
+                warnings.warn(f"the time budget ended the warmup after {first} of "
+                              f"{self.num_warmup} iterations", ValueWalkWarning, stacklevel=4)
+                return
+            size = self.schedule.next_chunk_size(min(self.chunk, self.num_warmup - first),
+                                                 seconds_per_step, self.deadline)
+            chunk_start = clock()
+            yield first, size
+            seconds_per_step = (clock() - chunk_start) / size
+            first += size
+            if self.bar is not None:
+                self.bar.update(size)
+
+
+def default_parameters(kernel: Kernel, initial_positions):
+    """The kernel's parameters before any warmup, per chain."""
+    return jax.vmap(kernel.default_parameters)(initial_positions)
+
+
+def run_warmup(kernel: Kernel, initial_positions, config, warmup_key, chains: ChainFunctions,
+               schedule: Schedule, deadline: float, bar=None, resumed: dict | None = None,
+               save_tuning: Callable | None = None) -> WarmupResult:
+    """``config.num_warmup`` iterations per chain (``config``: the driver's
+    :class:`~valuewalk.core.driver.ChainConfig`), in the kernel's shape (module docstring), or
+    fewer where ``deadline`` (of ``schedule.clock``) ends the warmup. ``bar``: a progress bar
+    or None. A tuning warmup calls ``save_tuning(tuning_states, iterations_done, seconds)``
+    after each chunk and continues ``resumed``, a checkpoint in its warmup phase."""
+    start = schedule.clock()
+    if config.num_warmup == 0:
+        return WarmupResult(chains.init(initial_positions),
+                            default_parameters(kernel, initial_positions), 0.0, 0)
+    if kernel.tuning is not None:
+        result = _tuning_warmup(kernel, initial_positions, config, warmup_key, chains,
+                                schedule, deadline, bar, resumed, save_tuning)
+    elif kernel.warmup is not None:
+        result = _one_call_warmup(kernel, initial_positions, config, warmup_key, chains, bar)
+    else:
+        steps = _WarmupChunks(config.num_warmup, chains.chunk, schedule, deadline, bar)
+        states, parameters = _burn_in(chains, initial_positions, warmup_key, steps,
+                                      default_parameters(kernel, initial_positions))
+        result = WarmupResult(states, parameters, 0.0, steps.done)
+    if bar is not None:
+        bar.close()
+    return result._replace(seconds=result.seconds + schedule.clock() - start)
+
+
+def _tuning_warmup(kernel, initial_positions, config, warmup_key, chains: ChainFunctions,
+                   schedule, deadline, bar, resumed, save_tuning) -> WarmupResult:
+    """The tuning warmup; its ``seconds`` are those of the invocations before this one."""
+    num_warmup, start = config.num_warmup, schedule.clock()
+    tuning, chunk = kernel.tuning(num_warmup), min(config.chunk_size, num_warmup)
+    tuning_init = map_chains(kernel, tuning.init, devices=chains.devices)
+    tuning_chunk = map_chains(kernel, functools.partial(_tuning_chunk, tuning), shared=2,
+                              devices=chains.devices)
+    keys = jax.vmap(lambda k: jax.random.split(k, num_warmup))(
+        jax.random.split(warmup_key, config.num_chains))
+    previous_seconds, resumed_at = 0.0, 0
+    if resumed is None:
+        tuning_states = tuning_init(initial_positions)
+    else:
+        tuning_states = unflatten(jax.eval_shape(tuning_init, initial_positions), resumed,
+                                  "tuning")
+        resumed_at = int(resumed["warmup_done"])
+        previous_seconds = float(resumed["warmup_seconds"])
+        if bar is not None:
+            bar.update(resumed_at)
+    steps = _WarmupChunks(num_warmup, chunk, schedule, deadline, bar, first=resumed_at)
+    for first, step_count in steps:
+        # one compiled shape: iterations past step_count are skipped
+        indices = jnp.minimum(first + jnp.arange(chunk), num_warmup - 1)
+        tuning_states = jax.block_until_ready(tuning_chunk(
+            tuning_states, keys[:, indices], indices, jnp.arange(chunk) < step_count))
+        if save_tuning is not None:
+            save_tuning(tuning_states, first + step_count,
+                        previous_seconds + schedule.clock() - start)
+    positions, parameters = map_chains(kernel, tuning.final, devices=chains.devices)(
+        tuning_states)
+    return WarmupResult(chains.init(jnp.asarray(np.asarray(positions))), parameters,
+                        previous_seconds, steps.done)
+
+
+def _one_call_warmup(kernel, initial_positions, config, warmup_key, chains: ChainFunctions,
+                     bar) -> WarmupResult:
+    # no host callback in the compiled warmup without a progress bar
+    tick = None if bar is None else (lambda: bar.update(1))
+    warm = map_chains(kernel, lambda rng_key, position: kernel.warmup(
+        rng_key, position, config.num_warmup, tick), devices=chains.devices)
+    positions, parameters = warm(jax.random.split(warmup_key, config.num_chains),
+                                 initial_positions)
+    return WarmupResult(chains.init(jnp.asarray(np.asarray(positions))), parameters, 0.0,
+                        config.num_warmup)
+
+
+def _burn_in(chains: ChainFunctions, initial_positions, warmup_key, steps: _WarmupChunks,
+             parameters):
+    """``(states, parameters)`` after the discarded steps."""
+    states = chains.init(initial_positions)
+    for first, step_count in steps:
+        states, _ = jax.block_until_ready(chains.run_chunk(states, warmup_key, first,
+                                                           step_count, parameters))
+    return states, parameters
+
+
+def _tuning_chunk(tuning, state, keys, indices, active):
+    """Tuning iterations ``indices`` of one chain (``keys`` [n], ``indices`` [n], ``active``
+    [n] shared by the chains: inactive iterations are skipped and leave the state as it is)."""
+
+    def one(state, inputs):
+        step_key, index, is_active = inputs
+        return jax.lax.cond(is_active, lambda s: tuning.step(step_key, s, index),
+                            lambda s: s, state), None
+
+    return jax.lax.scan(one, state, (keys, indices, active))[0]
