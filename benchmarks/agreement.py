@@ -63,7 +63,7 @@ def run(mdp, demos, warmup: int, samples: int, seed: int, max_minutes: float,
     chains = vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
                             progress=False, max_minutes=max_minutes, **until)
     start = time.perf_counter()
-    configs = MethodConfigs(model=vw.ModelConfig(rationality=1.0), chains=chains)
+    configs = MethodConfigs(model=vw.tabular.ModelConfig(rationality=1.0), chains=chains)
     data = run_method(method, mdp, demos, configs, checkpoint_path=checkpoint)
     return data, time.perf_counter() - start
 
@@ -82,8 +82,8 @@ def gaps(first, second) -> dict[str, np.ndarray]:
 
 
 def run_row(size: int, args) -> dict:
-    mdp, reward = vw.gridworld(size)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    mdp, reward = vw.tabular.gridworld(size)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
     default, default_s = run(mdp, demos, args.warmup, args.samples, 0, args.max_minutes)
     if args.second == "long":
         long, long_s = run(mdp, demos, args.warmup, 4 * args.samples, 1, args.max_minutes)

@@ -84,7 +84,7 @@ def cache_bytes(jump, policy) -> int:
 
 
 def measure(size: int, changes: int, rank: int, repeats: int, seed: int = 0) -> list[dict]:
-    mdp, _ = vw.gridworld(size)
+    mdp, _ = vw.tabular.gridworld(size)
     sparse = SparseMDP.from_mdp(mdp)
     indices, probabilities = mdp.successors
     layout = block_layout(indices, probabilities > 0)
@@ -125,23 +125,26 @@ def sampler_rows(size: int, steps: int, step_size: float, repeats: int) -> list[
     from blackjax.mcmc.integrators import IntegratorState
 
     from valuewalk.core.kernels.refraction import refractive_leapfrog
-    from valuewalk.tabular import valuewalk as valuewalk_module
     from valuewalk.tabular.jumps import BANDED_JUMP_RANK
-    from valuewalk.tabular.valuewalk import BANDED_JUMP_MIN_STATES, build_target
+    from valuewalk.tabular.valuewalk import (
+        BANDED_JUMP_MIN_STATES,
+        REFRACTION_MAX_STATES,
+        build_target,
+    )
 
-    mdp, reward = vw.gridworld(size)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    mdp, reward = vw.tabular.gridworld(size)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
     rng = np.random.default_rng(0)
     rows, compiled = [], {}
     # the dense inverse for the comparison even above the sampler's limit for it (memory only)
-    valuewalk_module.REFRACTION_MAX_STATES = max(valuewalk_module.REFRACTION_MAX_STATES,
-                                                 mdp.num_states)
+    refraction_max_states = max(REFRACTION_MAX_STATES, mdp.num_states)
     for cache, determinant in (("dense", "dense"), (f"banded (rank {BANDED_JUMP_RANK})", "banded")):
         if determinant == "banded" and mdp.num_states <= BANDED_JUMP_MIN_STATES:
             continue  # the sampler keeps the dense inverse there
-        target = build_target(mdp, demos, vw.ModelConfig(rationality=1.0),
-                              vw.ValueWalkConfig(correction="refraction",
-                                                 determinant=determinant))
+        target = build_target(mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
+                              vw.tabular.ValueWalkConfig(
+                                  correction="refraction", determinant=determinant,
+                                  refraction_max_states=refraction_max_states))
         shape = target.map_variable.shape
         dimension = int(np.prod(shape))
         leapfrog = refractive_leapfrog(

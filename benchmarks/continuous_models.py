@@ -52,12 +52,12 @@ WARMUP, MIN_SAMPLES = CONVERGE_WARMUP, CONVERGE_MIN_SAMPLES  # control run's --b
 def demonstrations(env_id: str, work: str) -> str:
     """The grid's demonstrations file for ``env_id`` (generated once into ``work``)."""
     from valuewalk.continuous.data import save_transitions
-    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+    from valuewalk.continuous.experts import generate_demonstrations
 
     path = os.path.join(work, f"{env_id}.npz")
     if not os.path.exists(path):
         episodes = generate_demonstrations(env_id, 1000, 0, None, progress=False)
-        save_transitions(path, transitions_of(episodes))
+        save_transitions(path, episodes)
     return path
 
 

@@ -40,7 +40,7 @@ import valuewalk as vw  # noqa: E402
 from valuewalk.continuous.box_actions import ActionBox  # noqa: E402
 from valuewalk.continuous.config import ContinuousConfig  # noqa: E402
 from valuewalk.continuous.data import training_and_test  # noqa: E402
-from valuewalk.continuous.experts import generate_demonstrations, transitions_of  # noqa: E402
+from valuewalk.continuous.experts import generate_demonstrations  # noqa: E402
 from valuewalk.continuous.navigation_experiment import NavigationConfig  # noqa: E402
 from valuewalk.continuous.presets import PRESETS, preset_for  # noqa: E402
 from valuewalk.continuous.valuewalk import sample_continuous  # noqa: E402
@@ -53,15 +53,15 @@ CHAINS = 2
 
 def problems():
     """(name, data, action space, model) of each benchmarked target."""
-    cartpole = transitions_of(generate_demonstrations("CartPole-v1", 110, seed=0, progress=False))
+    cartpole = generate_demonstrations("CartPole-v1", 110, seed=0, progress=False)
     train, _ = training_and_test(cartpole, 1, 0, num_test=100)
     rows = [("CartPole-v1, 1 trajectory", train, 2, PRESETS["CartPole-v1"].model)]
     for env_id, num_actions in (("Acrobot-v1", 3), ("LunarLander-v3", 4)):
-        data = transitions_of(generate_demonstrations(env_id, 115, seed=0, progress=False))
+        data = generate_demonstrations(env_id, 115, seed=0, progress=False)
         train, _ = training_and_test(data, 3, 0, num_test=100)
         rows.append((f"{env_id}, 3 trajectories", train, num_actions, PRESETS[env_id].model))
-    navigation = transitions_of(generate_demonstrations("valuewalk/SafeNavigation-v0", 3,
-                                                       seed=0, progress=False))
+    navigation = generate_demonstrations("valuewalk/SafeNavigation-v0", 3,
+                                                       seed=0, progress=False)
     defaults = NavigationConfig(out_dir="unused")
     navigation_model = ContinuousConfig(hidden_sizes=defaults.hidden_sizes,
                                         rationality=defaults.rationality,

@@ -33,7 +33,7 @@ import speed  # noqa: E402  (the machine line)
 
 import valuewalk as vw  # noqa: E402
 from valuewalk.continuous.data import Transitions, training_and_test  # noqa: E402
-from valuewalk.continuous.experts import generate_demonstrations, transitions_of  # noqa: E402
+from valuewalk.continuous.experts import generate_demonstrations  # noqa: E402
 from valuewalk.continuous.gp import gp_log_density, rbf_kernel  # noqa: E402
 from valuewalk.continuous.presets import PRESETS  # noqa: E402
 from valuewalk.continuous.target import ContinuousTarget, gp_inputs  # noqa: E402
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
     parser.add_argument("--samples", type=int, default=100)
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
     args = parser.parse_args(argv)
-    data = transitions_of(generate_demonstrations("CartPole-v1", 175, seed=0, progress=False))
+    data = generate_demonstrations("CartPole-v1", 175, seed=0, progress=False)
     model = PRESETS["CartPole-v1"].model
     previous = dataclasses.replace(model, standardize_inputs=False, weight_prior_std=3.0)
     gradient_rows, nuts_rows = [], []

@@ -58,8 +58,8 @@ def surrogate_of(size: int, option: str, sharpness: float | None = None,
     refraction``, which has no guide."""
     if correction == "refraction":
         return "refraction"
-    mdp, _ = vw.gridworld(size)
-    config = vw.ValueWalkConfig(surrogate=option, correction=correction)
+    mdp, _ = vw.tabular.gridworld(size)
+    config = vw.tabular.ValueWalkConfig(surrogate=option, correction=correction)
     indices, probabilities = mdp.successors
     determinant = config.determinant_layout(indices, probabilities > 0)[0]
     return label(config.surrogate_for(determinant, mdp.num_states), sharpness)
@@ -70,18 +70,18 @@ def label(surrogate: str, sharpness: float | None) -> str:
 
 
 def run_row(size: int, seed: int, args) -> dict:
-    mdp, reward = vw.gridworld(size)
-    demos = vw.boltzmann_demonstrations(mdp, reward, args.pairs, 1.0, seed=seed)
+    mdp, reward = vw.tabular.gridworld(size)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, args.pairs, 1.0, seed=seed)
     chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
                             seed=seed, progress=False, max_rhat=MAX_RHAT,
                             target_ess=TARGET_ESS if args.until_converged else None,
                             max_minutes=args.max_minutes if args.until_converged else None)
     start = time.perf_counter()
-    data = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0),
-                               vw.ValueWalkConfig(surrogate=args.surrogate,
-                                                  surrogate_sharpness=args.sharpness,
-                                                  correction=args.correction),
-                               chains=chains)
+    data = vw.tabular.sample_posterior(mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
+                                       vw.tabular.ValueWalkConfig(surrogate=args.surrogate,
+                                                          surrogate_sharpness=args.sharpness,
+                                                          correction=args.correction),
+                                       chains=chains)
     wall = time.perf_counter() - start
     rhat, ess = rhat_and_ess(data)
     surrogate = (label(data.posterior.attrs["surrogate_used"], args.sharpness)

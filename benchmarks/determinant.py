@@ -44,9 +44,9 @@ from speed import machine
 import valuewalk as vw
 from valuewalk.core.sections import write_section
 from valuewalk.tabular import determinant
-from valuewalk.tabular import valuewalk as valuewalk_module
 from valuewalk.tabular.banded import block_layout
 from valuewalk.tabular.bellman import SparseMDP, log_abs_det_jacobian
+from valuewalk.tabular.valuewalk import target as valuewalk_module
 
 vw.enable_x64()
 
@@ -59,9 +59,9 @@ def recorded_policies(mdp, demos, warmup: int, samples: int, seed: int,
     original = valuewalk_module.policy_log_abs_det_fn
     valuewalk_module.policy_log_abs_det_fn = lambda m: original(m, statistics=statistics)
     try:
-        vw.sample_posterior(
-            mdp, demos, vw.ModelConfig(rationality=1.0),
-            valuewalk=vw.ValueWalkConfig(determinant="sparse", correction="trajectory"),
+        vw.tabular.sample_posterior(
+            mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
+            valuewalk=vw.tabular.ValueWalkConfig(determinant="sparse", correction="trajectory"),
             chains=vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples,
                                   seed=seed, progress=False))
     finally:
@@ -79,8 +79,8 @@ def replay(fn, sequence) -> tuple[float, np.ndarray]:
 
 def run_one(size: int, warmup: int, samples: int, points: int, dense_points: int,
             seed: int) -> dict:
-    mdp, reward = vw.gridworld(size)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 100, 1.0, seed=seed)
+    mdp, reward = vw.tabular.gridworld(size)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 100, 1.0, seed=seed)
     sequence = recorded_policies(mdp, demos, warmup, samples, seed, points)
     sparse_mdp = SparseMDP.from_mdp(mdp)
     dense_fn = jax.jit(jax.vmap(lambda policy: log_abs_det_jacobian(

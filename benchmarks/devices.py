@@ -85,12 +85,13 @@ def child(job: str, warmup: int, samples: int) -> dict:
         sampler_s, ess, rhat = (metrics["fit_time_s"], metrics["min_ess_reward"],
                                 metrics["max_rhat_reward"])
     else:
-        mdp, reward = vw.gridworld(12)
-        demos = vw.boltzmann_demonstrations(mdp, reward, 142, 1.0, seed=0)
+        mdp, reward = vw.tabular.gridworld(12)
+        demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 142, 1.0, seed=0)
         options = ({} if job == "exact-144" else
                    dict(policy="soft", policy_temperature=10.0, jacobian=False))
-        data = vw.sample_posterior(
-            mdp, demos, vw.ModelConfig(rationality=1.0), vw.ValueWalkConfig(**options),
+        data = vw.tabular.sample_posterior(
+            mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
+            vw.tabular.ValueWalkConfig(**options),
             chains=vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=0,
                                   progress=False))
         sampler_s = float(data.posterior.attrs["sampling_time"])

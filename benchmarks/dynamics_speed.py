@@ -45,15 +45,15 @@ MODES = {
 
 def run_one(size: int, mode: str, pairs: int, warmup: int, samples: int, seed: int,
             max_minutes: float | None = None) -> dict:
-    mdp, reward = vw.gridworld(size)
-    demos = vw.boltzmann_demonstrations(mdp, reward, pairs, 1.0, seed=seed)
+    mdp, reward = vw.tabular.gridworld(size)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, pairs, 1.0, seed=seed)
     dynamics = MODES[mode]
     model_input = mdp if dynamics.is_known else MDPStructure.from_mdp(mdp)
     chains = vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
                             progress=False, max_minutes=max_minutes)
     start = time.perf_counter()
-    data = vw.sample_posterior(model_input, demos, vw.ModelConfig(rationality=1.0),
-                               chains=chains, dynamics=dynamics)
+    data = vw.tabular.sample_posterior(model_input, demos, vw.tabular.ModelConfig(rationality=1.0),
+                                       chains=chains, dynamics=dynamics)
     wall = time.perf_counter() - start
     ess = min_bulk_ess(data)
     return {"states": size * size, "mode": mode, "pairs": len(demos), "wall_s": wall,

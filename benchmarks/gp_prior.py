@@ -35,7 +35,7 @@ from jax.flatten_util import ravel_pytree  # noqa: E402
 
 import valuewalk as vw  # noqa: E402
 from valuewalk.continuous import gp  # noqa: E402
-from valuewalk.continuous.experts import generate_demonstrations, transitions_of  # noqa: E402
+from valuewalk.continuous.experts import generate_demonstrations  # noqa: E402
 from valuewalk.continuous.presets import PRESETS  # noqa: E402
 from valuewalk.continuous.target import ContinuousTarget, gp_inputs  # noqa: E402
 from valuewalk.core.sections import write_section  # noqa: E402
@@ -85,7 +85,7 @@ def time_target_gradients(data, num_actions: int, model, priors: dict,
 
 
 def compare(env_id: str, num_actions: int, num_inducing: int) -> dict:
-    data = transitions_of(generate_demonstrations(env_id, TRAJECTORIES, seed=0, progress=False))
+    data = generate_demonstrations(env_id, TRAJECTORIES, seed=0, progress=False)
     model = PRESETS[env_id].model
     points = gp_inputs(data, num_actions)
     size = len(points)

@@ -69,7 +69,7 @@ def crossings_along_a_trajectory(target, mdp, step_size: float, steps: int, seed
     root of length)``, over ``steps`` steps of ``step_size``. The remainder is the log weight
     NUTS puts on each trajectory point beyond the guide's energy."""
     sparse = SparseMDP.from_mdp(mdp)
-    logits_fn = surrogate_logits_fn(sparse, vw.ModelConfig())
+    logits_fn = surrogate_logits_fn(sparse, vw.tabular.ModelConfig())
     policy = jax.jit(lambda z: jnp.argmax(logits_fn(target.chain_variable_fn(z)), axis=-1))
     gradient = jax.jit(jax.grad(target.guide_logdensity_fn))
     remainder = jax.jit(target.log_correction_fn)
@@ -100,19 +100,19 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "RESULTS.md"))
     args = parser.parse_args(argv)
-    model = vw.ModelConfig(rationality=1.0)
+    model = vw.tabular.ModelConfig(rationality=1.0)
     lines = ["| states | guide | whitening | largest curvature | most negative curvature "
              "| logit-gap sd, median | 90th percentile | greedy changes / length "
              "| remainder sd / sqrt(length) | s |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for size in (int(width) for width in args.sizes.split(",")):
-        mdp, reward = vw.gridworld(size)
-        demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+        mdp, reward = vw.tabular.gridworld(size)
+        demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
         for name in args.guides.split(","):
             start = time.perf_counter()
             target = build_target(mdp, demos, model,
-                                  vw.ValueWalkConfig(policy="hard", jacobian=True,
-                                                     **GUIDES[name]))
+                                  vw.tabular.ValueWalkConfig(policy="hard", jacobian=True,
+                                                             **GUIDES[name]))
             largest, smallest = extreme_curvatures(target, mdp.num_states)
             spread = logit_spread(surrogate_logits_fn(SparseMDP.from_mdp(mdp), model),
                                   target.chain_variable_fn, (mdp.num_states,),

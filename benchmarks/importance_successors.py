@@ -27,7 +27,7 @@ import valuewalk as vw
 from valuewalk.continuous import navigation
 from valuewalk.continuous.box_actions import ActionBox
 from valuewalk.continuous.config import ContinuousConfig
-from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+from valuewalk.continuous.experts import generate_demonstrations
 from valuewalk.continuous.successors import successor_set
 from valuewalk.continuous.target import ContinuousTarget
 from valuewalk.core.sections import write_section
@@ -43,7 +43,7 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
     args = parser.parse_args(argv)
-    data = transitions_of(generate_demonstrations(navigation.ENV_ID, 3, seed=0, progress=False))
+    data = generate_demonstrations(navigation.ENV_ID, 3, seed=0, progress=False)
     config = ContinuousConfig(hidden_sizes=(16,), rationality=5.0, lengthscale=1.0)
     box = ActionBox((-1.0, -1.0), (1.0, 1.0), 256, 64)
     empirical = ContinuousTarget(data, box, config)

@@ -35,7 +35,7 @@ from speed import machine
 
 import valuewalk as vw
 from valuewalk.continuous.data import training_and_test
-from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+from valuewalk.continuous.experts import generate_demonstrations
 from valuewalk.continuous.presets import PRESETS
 from valuewalk.continuous.valuewalk import sample_continuous
 from valuewalk.core.diagnostics import rhat_and_ess
@@ -53,7 +53,7 @@ PROBLEMS = {  # name -> (environment, demonstrations generated, trajectories kep
 
 def problem(name: str):
     env_id, generated, kept = PROBLEMS[name]
-    data = transitions_of(generate_demonstrations(env_id, generated, seed=0, progress=False))
+    data = generate_demonstrations(env_id, generated, seed=0, progress=False)
     train, _ = training_and_test(data, kept, 0, num_test=100)
     actions = {"CartPole-v1": 2, "Acrobot-v1": 3}[env_id]
     return f"{env_id}, {kept} trajector{'y' if kept == 1 else 'ies'}", train, actions, \

@@ -76,10 +76,10 @@ MAX_TREE_DEPTH = vw.NUTSConfig().max_tree_depth
 def problem(name: str):
     """``(mdp, demonstrations)`` of a row's problem."""
     if name.startswith("grid"):
-        mdp, reward = vw.gridworld(int(name[4:]))
-        return mdp, vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+        mdp, reward = vw.tabular.gridworld(int(name[4:]))
+        return mdp, vw.tabular.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
     mdp, reward = random_mdp(int(name[6:]), seed=0)
-    return mdp, vw.boltzmann_demonstrations(mdp, reward, 100, 1.0, seed=0)
+    return mdp, vw.tabular.boltzmann_demonstrations(mdp, reward, 100, 1.0, seed=0)
 
 
 def determinant_seconds(mdp, demos) -> tuple[str, float]:
@@ -97,7 +97,8 @@ def determinant_seconds(mdp, demos) -> tuple[str, float]:
     counts = demos.counts(mdp.num_states, mdp.num_actions, mdp.terminal)
     policy = np.argmax(counts + 1e-3 * np.random.default_rng(0).random(counts.shape), axis=1)
     indices, probabilities = mdp.successors
-    determinant, layout = vw.ValueWalkConfig().determinant_layout(indices, probabilities > 0)
+    determinant, layout = vw.tabular.ValueWalkConfig().determinant_layout(indices,
+                                                                          probabilities > 0)
     if determinant == "sparse":
         rows = PolicyRows(mdp)
 
@@ -138,7 +139,7 @@ def run_row(name: str, args) -> dict:
     chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
                             seed=0, progress=not args.no_progress, target_ess=TARGET_ESS,
                             max_rhat=MAX_RHAT, max_minutes=args.max_minutes, chunk_size=chunk)
-    model = vw.ModelConfig(rationality=1.0)
+    model = vw.tabular.ModelConfig(rationality=1.0)
     start = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", vw.ValueWalkWarning)
@@ -159,9 +160,9 @@ def run_row(name: str, args) -> dict:
             if checkpoint and os.path.exists(checkpoint):
                 row["resumed"] = True
             nuts = vw.NUTSConfig(dense_mass=method.endswith("-dense"))
-            data = vw.sample_posterior(mdp, demos, model,
-                                       vw.ValueWalkConfig(**VARIANTS[method]), chains, nuts,
-                                       checkpoint_path=checkpoint)
+            data = vw.tabular.sample_posterior(
+                mdp, demos, model, vw.tabular.ValueWalkConfig(**VARIANTS[method]), chains, nuts,
+                checkpoint_path=checkpoint)
     wall = time.perf_counter() - start
     if row.get("resumed"):  # the pieces' warmup and sampling, and this piece's set-up
         wall = float(data.posterior.attrs["sampling_time"])

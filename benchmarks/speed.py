@@ -73,10 +73,10 @@ def leapfrog_microseconds(target, num_states: int, repeats: int = 500) -> float:
 def guide_of(size: int, variant: str) -> str | None:
     """The guide surrogate ``variant`` resolves to on the ``size`` gridworld (``refraction``
     where it has no guide; None: not a guide variant)."""
-    config = vw.ValueWalkConfig(**VARIANTS[variant])
+    config = vw.tabular.ValueWalkConfig(**VARIANTS[variant])
     if "surrogate" not in VARIANTS[variant] and variant != "exact":
         return None
-    mdp, _ = vw.gridworld(size)
+    mdp, _ = vw.tabular.gridworld(size)
     if config.correction_for(mdp.num_states) == "refraction":
         return "refraction"
     indices, probabilities = mdp.successors
@@ -85,14 +85,14 @@ def guide_of(size: int, variant: str) -> str | None:
 
 
 def run_one(size: int, variant: str, warmup: int, samples: int, seed: int) -> dict:
-    mdp, reward = vw.gridworld(size)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
-    model = vw.ModelConfig(rationality=1.0)
-    config = vw.ValueWalkConfig(**VARIANTS[variant])
+    mdp, reward = vw.tabular.gridworld(size)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    model = vw.tabular.ModelConfig(rationality=1.0)
+    config = vw.tabular.ValueWalkConfig(**VARIANTS[variant])
     chains = vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
                             progress=False)
     start = time.perf_counter()
-    posterior = vw.sample_posterior(mdp, demos, model, config, chains)
+    posterior = vw.tabular.sample_posterior(mdp, demos, model, config, chains)
     wall = time.perf_counter() - start
     ess = min_bulk_ess(posterior)
     stats = posterior.sample_stats

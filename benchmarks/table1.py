@@ -41,14 +41,14 @@ METHODS = ("valuewalk", "policywalk", "policywalk-hmc")
 
 
 def run_baseline(method: str, size: int, args) -> dict:
-    mdp, reward = vw.gridworld(size)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
-    model = vw.ModelConfig(rationality=1.0)
+    mdp, reward = vw.tabular.gridworld(size)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    model = vw.tabular.ModelConfig(rationality=1.0)
     start = time.perf_counter()
     if method == "policywalk":
-        config = vw.PolicyWalkConfig(num_steps=args.pw_steps, thin=100, burn_in=10_000)
+        config = vw.tabular.PolicyWalkConfig(num_steps=args.pw_steps, thin=100, burn_in=10_000)
         chains = vw.ChainConfig(num_chains=4, seed=args.seed, progress=False)
-        posterior = vw.sample_policywalk(mdp, demos, model, config, chains)
+        posterior = vw.tabular.sample_policywalk(mdp, demos, model, config, chains)
         stats = posterior.sample_stats
         switches = float(stats["policy_switches"].sum()) / (4 * args.pw_steps)
         detail = (f"acceptance {float(stats['acceptance_rate'].mean()):.2f}, "
@@ -56,7 +56,7 @@ def run_baseline(method: str, size: int, args) -> dict:
     else:
         chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
                                 seed=args.seed, progress=False)
-        posterior = vw.sample_policywalk_hmc(mdp, demos, model, chains)
+        posterior = vw.tabular.sample_policywalk_hmc(mdp, demos, model, chains)
         stats = posterior.sample_stats
         detail = (f"leapfrog / draw {float(stats['n_steps'].mean()):.1f}, "
                   f"divergences {int(stats['diverging'].sum())}")

@@ -69,10 +69,10 @@ def rng():
 @pytest.fixture(scope="session")
 def cartpole():
     """3 CartPole episodes of the Boltzmann-rational scripted expert (no extra epsilon)."""
-    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+    from valuewalk.continuous.experts import generate_demonstrations
 
-    return transitions_of(generate_demonstrations("CartPole-v1", 3, seed=0, epsilon=0.0,
-                                                 progress=False))
+    return generate_demonstrations("CartPole-v1", 3, seed=0, epsilon=0.0,
+                                                 progress=False)
 
 
 @pytest.fixture(scope="session")

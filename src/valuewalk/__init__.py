@@ -3,9 +3,14 @@
 The curated public API, ``import valuewalk as vw``::
 
     vw.enable_x64()                                   # valuewalk samples in float64
-    mdp, reward = vw.gridworld(3)
-    demos = vw.boltzmann_demonstrations(mdp, reward, num_pairs=50, rationality=1.0)
-    posterior = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0))
+    mdp, reward = vw.tabular.gridworld(3)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, num_pairs=50, rationality=1.0)
+    posterior = vw.tabular.sample(mdp, demos)
+    print(vw.diagnose(posterior).summary)
+
+``vw.tabular`` and ``vw.continuous`` hold each kind of problem's names, with matching
+``sample`` functions; the earlier flat names (``vw.sample_posterior``, ...) still resolve,
+with a DeprecationWarning, for one release.
 
 Importing valuewalk has no side effects: it loads nothing heavy (the names below are imported
 on first use) and changes no JAX or thread setting. :func:`enable_x64` switches JAX to 64-bit
@@ -18,78 +23,62 @@ import importlib
 
 __version__ = "0.1.0"
 
-# public name -> module that defines it
+# public name -> module that defines it: the few names a newcomer needs
 _API = {
-    # core
     "enable_x64": "valuewalk.core.precision",
     "InputError": "valuewalk.core.errors",
     "ValueWalkWarning": "valuewalk.core.errors",
     "ChainConfig": "valuewalk.core.driver",
-    "run_chains": "valuewalk.core.driver",
-    "set_host_device_count": "valuewalk.core.devices",
-    "chain_devices": "valuewalk.core.devices",
-    "KERNELS": "valuewalk.core.kernels",
-    "build_kernel": "valuewalk.core.kernels",
     "NUTSConfig": "valuewalk.core.kernels.nuts",
     "load_posterior": "valuewalk.core.results",
     "save_posterior": "valuewalk.core.results",
-    "reward_summary": "valuewalk.core.diagnostics",
-    "sampler_warnings": "valuewalk.core.diagnostics",
-    "max_rhat": "valuewalk.core.diagnostics",
-    "min_bulk_ess": "valuewalk.core.diagnostics",
-    # tabular
-    "TabularMDP": "valuewalk.tabular.mdp",
-    "MDPStructure": "valuewalk.tabular.mdp",
-    "DynamicsConfig": "valuewalk.tabular.dynamics",
-    "load_mdp_structure": "valuewalk.tabular.io",
-    "dense_transitions": "valuewalk.tabular.bayesian_dynamics",
-    "Demonstrations": "valuewalk.tabular.demos",
-    "load_mdp": "valuewalk.tabular.io",
-    "save_mdp": "valuewalk.tabular.io",
-    "load_demonstrations": "valuewalk.tabular.io",
-    "save_demonstrations": "valuewalk.tabular.io",
-    "gridworld": "valuewalk.tabular.gridworld",
-    "random_mdp": "valuewalk.tabular.random_mdp",
-    "boltzmann_demonstrations": "valuewalk.tabular.gridworld",
-    "ModelConfig": "valuewalk.tabular.model",
-    "ValueWalkConfig": "valuewalk.tabular.valuewalk",
-    "PolicyWalkConfig": "valuewalk.tabular.policywalk",
-    "AvrilConfig": "valuewalk.tabular.avril",
-    "MethodConfigs": "valuewalk.tabular.methods",
-    "METHODS": "valuewalk.tabular.methods",
-    "run_method": "valuewalk.tabular.methods",
-    "sample_to_file": "valuewalk.tabular.methods",
-    "sample_posterior": "valuewalk.tabular.sampling",
-    "sample_policywalk": "valuewalk.tabular.policywalk",
-    "sample_policywalk_hmc": "valuewalk.tabular.policywalk_hmc",
-    "sample_avril": "valuewalk.tabular.avril",
-    # continuous
-    "Transitions": "valuewalk.continuous.data",
-    "load_transitions": "valuewalk.continuous.data",
-    "save_transitions": "valuewalk.continuous.data",
-    "generate_demonstrations": "valuewalk.continuous.experts",
-    "ContinuousConfig": "valuewalk.continuous.config",
-    "sample_continuous": "valuewalk.continuous.valuewalk",
-    "JobConfig": "valuewalk.continuous.jobs",
-    "run_job": "valuewalk.continuous.jobs",
-    "ActionBox": "valuewalk.continuous.box_actions",
-    "make_env": "valuewalk.continuous.environments",
-    "successor_set": "valuewalk.continuous.successors",
-    "fit_reward_gp": "valuewalk.continuous.reward_gp",
-    "reward_gp_from_posterior": "valuewalk.continuous.reward_gp",
-    "NavigationConfig": "valuewalk.continuous.navigation_experiment",
-    "run_navigation": "valuewalk.continuous.navigation_experiment",
+    "diagnose": "valuewalk.core.diagnostics",
+}
+_SUBPACKAGES = ("tabular", "continuous")
+
+# the earlier flat names, deprecated for one release: old name -> (module, where it lives now)
+_DEPRECATED = {
+    **{name: ("valuewalk.tabular", f"vw.tabular.{name}") for name in (
+        "TabularMDP", "MDPStructure", "DynamicsConfig", "load_mdp_structure",
+        "dense_transitions", "Demonstrations", "load_mdp", "save_mdp", "load_demonstrations",
+        "save_demonstrations", "gridworld", "random_mdp", "boltzmann_demonstrations",
+        "ModelConfig", "ValueWalkConfig", "PolicyWalkConfig", "AvrilConfig", "MethodConfigs",
+        "METHODS", "run_method", "sample_to_file", "sample_posterior", "sample_policywalk",
+        "sample_policywalk_hmc", "sample_avril")},
+    **{name: ("valuewalk.continuous", f"vw.continuous.{name}") for name in (
+        "Transitions", "load_transitions", "save_transitions", "generate_demonstrations",
+        "ContinuousConfig", "sample_continuous", "JobConfig", "run_job", "ActionBox",
+        "make_env", "successor_set", "fit_reward_gp", "reward_gp_from_posterior",
+        "NavigationConfig", "run_navigation")},
+    "run_chains": ("valuewalk.core.driver", "valuewalk.core.driver.run_chains"),
+    "set_host_device_count": ("valuewalk.core.devices",
+                              "valuewalk.core.devices.set_host_device_count"),
+    "chain_devices": ("valuewalk.core.devices", "valuewalk.core.devices.chain_devices"),
+    "KERNELS": ("valuewalk.core.kernels", "valuewalk.core.kernels.KERNELS"),
+    "build_kernel": ("valuewalk.core.kernels", "valuewalk.core.kernels.build_kernel"),
+    **{name: ("valuewalk.core.diagnostics", "vw.diagnose") for name in (
+        "reward_summary", "sampler_warnings", "max_rhat", "min_bulk_ess")},
 }
 
-__all__ = ["__version__", *_API]
+__all__ = ["__version__", *_API, *_SUBPACKAGES]
 
 
 def __getattr__(name: str):
     if name in _API:
         value = getattr(importlib.import_module(_API[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'valuewalk' has no attribute {name!r}")
+    elif name in _SUBPACKAGES:
+        value = importlib.import_module(f"valuewalk.{name}")
+    elif name in _DEPRECATED:
+        import warnings
+
+        module, new_home = _DEPRECATED[name]
+        warnings.warn(f"vw.{name} is deprecated and goes in the next release; use {new_home}",
+                      DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module(module), name)
+    else:
+        raise AttributeError(f"module 'valuewalk' has no attribute {name!r}")
+    globals()[name] = value
+    return value
 
 
 def __dir__():

@@ -225,18 +225,43 @@ def test_method_options_are_checked(files, capsys, extra, message):
     assert not out.exists()
 
 
-def test_cli_choices_and_defaults_come_from_the_library():
-    """--method reads the registry; every option's default is its dataclass field's."""
+def test_a_method_is_one_registry_entry(files, monkeypatch, capsys):
+    """An entry added to METHODS alone is a --method choice, listed in --help, and what
+    `valuewalk sample --method NAME` runs (with the configs the flags give), through the same
+    file writing as every method."""
+    from valuewalk.tabular import methods
+    from valuewalk.tabular.sampling import sample_posterior
+
+    tmp_path, _ = files
+    calls = []
+
+    def recorded(mdp, demos, configs, log_prior, checkpoint_path):
+        calls.append(configs.chains.num_samples)
+        return sample_posterior(mdp, demos, configs.model, configs.valuewalk, configs.chains)
+
+    monkeypatch.setitem(methods.METHODS, "recorded",
+                        methods.Method(recorded, "a test's method", needs_transitions=False))
+    with pytest.raises(SystemExit):
+        main(["sample", "--help"])
+    assert "recorded: a test's method" in " ".join(capsys.readouterr().out.split())
+    out = tmp_path / "recorded.nc"
+    code = main(["sample", "--mdp", str(tmp_path / "mdp.npz"), "--demos",
+                 str(tmp_path / "demos.npz"), "--out", str(out), "--method", "recorded",
+                 *TINY])
+    assert code == 0, capsys.readouterr().err
+    assert calls == [20]
+    assert load_posterior(out).posterior.sizes["draw"] == 20
+
+
+def test_cli_defaults_come_from_the_library():
+    """Every option's default is its dataclass field's."""
     import dataclasses
 
     from valuewalk.cli import build_parser
     from valuewalk.cli.options import config_from_args
-    from valuewalk.tabular.methods import AUTO, METHODS, MethodConfigs
+    from valuewalk.tabular.methods import MethodConfigs
 
     parser = build_parser()
-    sample = parser._subparsers._group_actions[0].choices["sample"]
-    method = next(a for a in sample._actions if a.dest == "method")
-    assert list(method.choices) == [AUTO, *METHODS] and method.default == AUTO
     args = parser.parse_args(["sample", "--mdp", "m", "--demos", "d", "--out", "o.nc"])
     defaults = MethodConfigs()
     for field in dataclasses.fields(MethodConfigs):

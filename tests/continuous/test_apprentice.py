@@ -27,12 +27,15 @@ def test_greedy_action_is_the_argmax_of_the_statistic(posterior_q, statistic, su
     np.testing.assert_array_equal(act(np.zeros((5, 2))), summary(q_values).argmax(-1))
 
 
-def test_the_statistics_choose_differently_here(posterior_q):
-    """So that the test above tells the three statistics apart."""
-    q_values, fn = posterior_q
-    choices = {statistic: tuple(greedy_action_fn(fn, statistic)(np.zeros((5, 2))))
-               for statistic in ("median", "mean", "quantile")}
-    assert len(set(choices.values())) > 1
+@pytest.mark.parametrize("statistic, action", [("mean", 0), ("median", 2), ("quantile", 1)])
+def test_each_statistic_picks_its_own_action_on_draws_built_to_disagree(statistic, action):
+    """Five draws of Q at one state: action 0 is best on average (one draw of 10), action 2 in
+    the median (1.5 four times in five), action 1 at the 10% quantile (always 1; action 2's
+    is -5 + 0.4 * 6.5 = -2.4). Worked out by hand, so each statistic must pick its own."""
+    draws = np.array([[0.0, 1.0, -5.0], [0.0, 1.0, 1.5], [0.0, 1.0, 1.5], [0.0, 1.0, 1.5],
+                      [10.0, 1.0, 1.5]])[:, None, :]  # [D=5, B=1, A=3]
+    act = greedy_action_fn(lambda observations: draws, statistic)
+    assert act(np.zeros((1, 2))).tolist() == [action]
 
 
 def test_predictive_is_the_mean_softmax_and_bad_statistics_are_refused(posterior_q):

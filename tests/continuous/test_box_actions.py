@@ -25,9 +25,9 @@ pytestmark = pytest.mark.xdist_group("test_box_actions")
 
 @pytest.fixture(scope="module")
 def navigation_demos():
-    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+    from valuewalk.continuous.experts import generate_demonstrations
 
-    return transitions_of(generate_demonstrations(navigation.ENV_ID, 2, seed=0, progress=False))
+    return generate_demonstrations(navigation.ENV_ID, 2, seed=0, progress=False)
 
 
 @pytest.mark.parametrize("kwargs, message", [

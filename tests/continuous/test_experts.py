@@ -15,11 +15,11 @@ from valuewalk.core.errors import InputError
 
 def test_experts_are_deterministic_and_cartpole_expert_is_perfect(cartpole):
     again = generate_demonstrations("CartPole-v1", 3, seed=0, epsilon=0.0, progress=False)
-    np.testing.assert_array_equal(again["observations"], cartpole.observations)
+    np.testing.assert_array_equal(again.observations, cartpole.observations)
     np.testing.assert_array_equal(cartpole.returns, [500.0, 500.0, 500.0])
     assert cartpole.truncated.sum() == 3 and not cartpole.terminated.any()
     other = generate_demonstrations("CartPole-v1", 3, seed=1, epsilon=0.2, progress=False)
-    assert not np.array_equal(other["actions"][:100], cartpole.actions[:100])
+    assert not np.array_equal(other.actions[:100], cartpole.actions[:100])
 
 
 @pytest.mark.parametrize("env_id", ["CartPole-v1", "Acrobot-v1", "LunarLander-v3"])
@@ -31,12 +31,12 @@ def test_discrete_experts_err_at_the_rate_their_softmax_says(env_id):
     data = generate_demonstrations(env_id, 2, seed=4, progress=False)
     preset = EXPERTS[env_id]
     env = make_env(env_id)
-    preferences = np.array([preset.preferences(o, env) for o in data["observations"]])
+    preferences = np.array([preset.preferences(o, env) for o in data.observations])
     env.close()
     logits = preset.rationality * preferences
     probabilities = np.exp(logits - logits.max(1, keepdims=True))
     probabilities /= probabilities.sum(1, keepdims=True)
-    not_greedy = data["actions"] != preferences.argmax(1)
+    not_greedy = data.actions != preferences.argmax(1)
     expected = 1 - probabilities.max(1)
     # a sum of independent Bernoulli draws: within 4 sd of its mean
     sd = np.sqrt(np.sum(expected * (1 - expected)))
@@ -46,9 +46,9 @@ def test_discrete_experts_err_at_the_rate_their_softmax_says(env_id):
     greedy = generate_demonstrations(env_id, 1, seed=4, progress=False,
                                      rationality=preset.rationality * 1000)
     env = make_env(env_id)
-    greedy_pref = np.array([preset.preferences(o, env) for o in greedy["observations"]])
+    greedy_pref = np.array([preset.preferences(o, env) for o in greedy.observations])
     env.close()
-    assert np.mean(greedy["actions"] != greedy_pref.argmax(1)) < expected.mean() / 3
+    assert np.mean(greedy.actions != greedy_pref.argmax(1)) < expected.mean() / 3
 
 
 def test_boltzmann_action_frequencies_and_bad_rationality(capsys, tmp_path):
@@ -73,5 +73,5 @@ def test_boltzmann_action_frequencies_and_bad_rationality(capsys, tmp_path):
 def test_experts_reach_the_papers_level_over_1000_episodes(env_id, target):
     """Issue 10's targets (the paper's PPO experts: 500, -87, 269), with the experts' own
     randomness, on the 1,000 episodes ``demos generate --seed 0`` writes."""
-    returns = generate_demonstrations(env_id, 1000, seed=0, progress=False)["returns"]
+    returns = generate_demonstrations(env_id, 1000, seed=0, progress=False).returns
     assert returns.mean() >= target

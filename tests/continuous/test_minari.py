@@ -26,7 +26,7 @@ def _one_line_error(capsys, code):
 def test_minari_round_trip_matches_the_npz_file(tmp_path, env_id):
     episodes = generate_demonstrations(env_id, 3, seed=1, progress=False)
     write_minari(tmp_path / "dataset", episodes, env_id, "test/round-trip-v0", "test")
-    save_transitions(tmp_path / "d.npz", {key: episodes[key] for key in KEYS})
+    save_transitions(tmp_path / "d.npz", episodes)
     from_minari = load_transitions(tmp_path / "dataset", env_id)
     from_npz = load_transitions(tmp_path / "d.npz")
     for key in KEYS:
@@ -34,7 +34,7 @@ def test_minari_round_trip_matches_the_npz_file(tmp_path, env_id):
     # the data/ directory itself is a source too, and the returns are the rewards' sums
     again = load_transitions(tmp_path / "dataset" / "data")
     np.testing.assert_allclose(again.returns, [
-        episodes["rewards"][episodes["episode"] == e].sum() for e in range(3)])
+        episodes.rewards[episodes.episode == e].sum() for e in range(3)])
 
 
 def test_minari_id_from_the_local_database(tmp_path, monkeypatch):
@@ -47,7 +47,7 @@ def test_minari_id_from_the_local_database(tmp_path, monkeypatch):
                  "mine/cartpole-v0", "test")
     assert "mine/cartpole-v0" in minari.list_local_datasets()
     data = load_transitions("minari:mine/cartpole-v0", "CartPole-v1")
-    assert data.num_episodes == 2 and len(data) == len(episodes["actions"])
+    assert data.num_episodes == 2 and len(data) == len(episodes.actions)
     with pytest.raises(InputError, match="cannot read Minari dataset minari:mine/other-v0"):
         load_transitions("minari:mine/other-v0")
 

@@ -41,11 +41,11 @@ def test_the_expert_reaches_the_goal_around_the_hazard():
     from valuewalk.continuous.experts import generate_demonstrations
 
     data = generate_demonstrations(navigation.ENV_ID, 60, seed=3, progress=False)
-    assert data["actions"].shape[1] == 2 and data["actions"].dtype == np.float64
-    assert not navigation.in_hazard(data["next_observations"]).any()
-    ends = data["next_observations"][data["terminated"]]
+    assert data.actions.shape[1] == 2 and data.actions.dtype == np.float64
+    assert not navigation.in_hazard(data.next_observations).any()
+    ends = data.next_observations[data.terminated]
     assert len(ends) >= 55 and navigation.in_goal(ends).all()
-    assert np.median(data["returns"]) > -10
+    assert np.median(data.returns) > -10
 
 
 def _simulated(state, action, count, seed=0):
@@ -105,11 +105,11 @@ def test_importance_set_agrees_with_the_simulator_set_in_the_model():
 
     from valuewalk.continuous.box_actions import ActionBox
     from valuewalk.continuous.config import ContinuousConfig
-    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+    from valuewalk.continuous.experts import generate_demonstrations
     from valuewalk.continuous.successors import successor_set
     from valuewalk.continuous.target import ContinuousTarget
 
-    data = transitions_of(generate_demonstrations(navigation.ENV_ID, 1, seed=0, progress=False))
+    data = generate_demonstrations(navigation.ENV_ID, 1, seed=0, progress=False)
     config = ContinuousConfig(hidden_sizes=(4,), lengthscale=1.0)
     box = ActionBox((-1.0, -1.0), (1.0, 1.0), 64, 64)
     sets = {kind: successor_set(kind, navigation.ENV_ID, data, None, 512, seed=1)
@@ -155,11 +155,11 @@ def test_importance_set_at_its_default_size_is_accurate():
 
     from valuewalk.continuous.box_actions import ActionBox
     from valuewalk.continuous.config import ContinuousConfig
-    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+    from valuewalk.continuous.experts import generate_demonstrations
     from valuewalk.continuous.successors import DEFAULT_NUM_SUCCESSORS, successor_set
     from valuewalk.continuous.target import ContinuousTarget
 
-    data = transitions_of(generate_demonstrations(navigation.ENV_ID, 1, seed=0, progress=False))
+    data = generate_demonstrations(navigation.ENV_ID, 1, seed=0, progress=False)
     config = ContinuousConfig(hidden_sizes=(4,), lengthscale=1.0)
     box = ActionBox((-1.0, -1.0), (1.0, 1.0), 64, 64)
     reference = ContinuousTarget(data, box, config, successor_set(

@@ -57,4 +57,7 @@ def test_simulator_successors_refuse_environments_that_cannot_be_set(tmp_path, c
     assert code == 0, capsys.readouterr().err
     import json
 
-    assert json.loads((out / "metrics.json").read_text())["successors"] == "simulator"
+    metrics = json.loads((out / "metrics.json").read_text())
+    # the simulator set was built and sampled with: every demonstrated state with each of
+    # CartPole's 2 actions (the empirical set has the demonstrated pairs alone)
+    assert metrics["successor_points"] == 2 * metrics["train_pairs"] > 0

@@ -18,7 +18,9 @@ SCRIPT = textwrap.dedent("""
     import jax.numpy as jnp
     import numpy as np
     import valuewalk as vw
-    from valuewalk.core import driver
+    from valuewalk.core import devices, driver
+    from valuewalk.core.driver import run_chains
+    from valuewalk.core.kernels import build_kernel
 
     vw.enable_x64()
     assert jax.local_device_count() == 2
@@ -31,23 +33,23 @@ SCRIPT = textwrap.dedent("""
                             progress=False)
     found = {}
     for chain_map in ("sequential", "vmap"):
-        kernel = vw.build_kernel("nuts", logdensity)._replace(chain_map=chain_map)
-        split = vw.run_chains(kernel, initial, config)
+        kernel = build_kernel("nuts", logdensity)._replace(chain_map=chain_map)
+        split = run_chains(kernel, initial, config)
         driver.chain_devices = lambda *args: jax.local_devices()[:1]
-        single = vw.run_chains(kernel, initial, config)
-        driver.chain_devices = vw.chain_devices
+        single = run_chains(kernel, initial, config)
+        driver.chain_devices = devices.chain_devices
         found[chain_map] = dict(
             devices=[split.num_devices, single.num_devices],
             gap=float(np.max(np.abs(split.draws["position"] - single.draws["position"]))),
             moved=float(np.std(split.draws["position"])))
     # a checkpointed run extended on two devices resumes where it stopped
     import dataclasses, os, tempfile
-    kernel = vw.build_kernel("nuts", logdensity)._replace(chain_map="sequential")
+    kernel = build_kernel("nuts", logdensity)._replace(chain_map="sequential")
     with tempfile.TemporaryDirectory() as folder:
         path = os.path.join(folder, "run.ckpt.npz")
-        short = vw.run_chains(kernel, initial, dataclasses.replace(config, num_samples=15),
-                              checkpoint_path=path)
-        longer = vw.run_chains(kernel, initial, config, checkpoint_path=path)
+        short = run_chains(kernel, initial, dataclasses.replace(config, num_samples=15),
+                           checkpoint_path=path)
+        longer = run_chains(kernel, initial, config, checkpoint_path=path)
     found["resumed"] = dict(
         devices=[short.num_devices, longer.num_devices],
         gap=float(np.max(np.abs(longer.draws["position"][:, :15]

@@ -79,3 +79,18 @@ def test_average_ranks_equal_scipy_with_ties():
     np.testing.assert_array_equal(_average_ranks(rows), rankdata(rows, method="average", axis=1))
     rows = np.random.default_rng(6).normal(size=(3, 200))  # no ties
     np.testing.assert_array_equal(_average_ranks(rows), rankdata(rows, method="average", axis=1))
+
+
+def test_diagnose_gives_the_verdict_of_the_rule_and_the_warnings():
+    """One entry point: mixed chains pass the rule; the same draws with one chain offset by
+    5 sd fail it, with the R-hat warning, and its summary table covers every reward."""
+    from valuewalk.core.diagnostics import diagnose
+
+    values = np.random.default_rng(1).normal(size=(4, 500, 3))
+    good = diagnose(az.from_dict(posterior={"reward": values}))
+    assert good.converged and good.max_rhat < 1.01 and good.min_ess > 400
+    assert good.warnings == [] and len(good.summary) == 3
+    values[3] += 5.0
+    stuck = diagnose(az.from_dict(posterior={"reward": values}))
+    assert not stuck.converged and stuck.max_rhat > 1.5
+    assert any("R-hat" in line for line in stuck.warnings)

@@ -139,7 +139,7 @@ def test_an_interrupted_warmup_resumes_to_the_same_draws(tmp_path, monkeypatch):
 
 def test_resume_gives_the_same_draws(tmp_path):
     straight = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=250))
-    checkpoint = tmp_path / "ckpt.npz"
+    checkpoint = tmp_path / "not" / "yet" / "ckpt.npz"  # its folders are made
     first = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=100),
                        checkpoint_path=checkpoint)
     assert checkpoint.exists()

@@ -20,10 +20,10 @@ assert "jax" not in sys.modules and "numpy" not in sys.modules, "import loaded h
 assert "OPENBLAS_NUM_THREADS" not in os.environ, "import set a thread option"
 import jax
 assert not jax.config.jax_enable_x64, "import switched on float64"
-mdp, reward = vw.gridworld(2)
-demos = vw.boltzmann_demonstrations(mdp, reward, 5, 1.0)
+mdp, reward = vw.tabular.gridworld(2)
+demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 5, 1.0)
 try:
-    vw.sample_posterior(mdp, demos)
+    vw.tabular.sample_posterior(mdp, demos)
 except vw.InputError as error:
     print(error)
 else:
@@ -39,11 +39,39 @@ def test_import_has_no_side_effects_and_sampling_asks_for_x64():
     assert "call valuewalk.enable_x64()" in done.stdout
 
 
-def test_every_public_name_resolves():
-    for name in vw.__all__:
-        assert getattr(vw, name) is not None, name
+@pytest.mark.parametrize("namespace", ["valuewalk", "valuewalk.tabular", "valuewalk.continuous"])
+def test_every_public_name_is_the_object_its_module_defines(namespace):
+    """Each name a namespace lists resolves, to the object of that name in the module its map
+    names (a wrong module raises here), and an unknown name is refused."""
+    import importlib
+
+    module = importlib.import_module(namespace)
+    for name, home in module._API.items():
+        assert getattr(module, name) is getattr(importlib.import_module(home), name), name
+    assert set(module._API) <= set(module.__all__) <= set(dir(module)) | {"__version__"}
     with pytest.raises(AttributeError):
-        vw.no_such_name  # noqa: B018
+        module.no_such_name  # noqa: B018
+
+
+def test_functions_named_like_their_modules_stay_functions():
+    """``gridworld`` and ``random_mdp`` share their modules' names: importing the module must
+    not turn the namespace's name into the module."""
+    import importlib
+
+    importlib.import_module("valuewalk.tabular.gridworld")
+    importlib.import_module("valuewalk.tabular.random_mdp")
+    assert callable(vw.tabular.gridworld) and callable(vw.tabular.random_mdp)
+    assert vw.tabular.gridworld.__module__ == "valuewalk.tabular.gridworld"
+
+
+def test_the_earlier_flat_names_warn_and_give_the_same_objects():
+    with pytest.warns(DeprecationWarning, match="use vw.tabular.sample_posterior"):
+        old = vw.sample_posterior
+    assert old is vw.tabular.sample_posterior
+    with pytest.warns(DeprecationWarning, match="use vw.continuous.Transitions"):
+        assert vw.Transitions is vw.continuous.Transitions
+    with pytest.warns(DeprecationWarning, match="use vw.diagnose"):
+        assert callable(vw.reward_summary)
 
 
 def test_sections_rewrite_only_their_own_text(tmp_path):

@@ -14,7 +14,7 @@ from valuewalk.tabular.bellman import SparseMDP, reward_from_state_values
 from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
 from valuewalk.tabular.model import ModelConfig, boltzmann_log_likelihood_fn, log_prior_of
 from valuewalk.tabular.random_mdp import random_mdp
-from valuewalk.tabular.valuewalk import _map_estimate
+from valuewalk.tabular.valuewalk import map_estimate
 
 
 def _smooth_density(mdp, demos, temperature):
@@ -46,7 +46,7 @@ def test_band_holds_the_whole_hessian_and_the_map_whitens_it(problem):
         mdp, reward = random_mdp(40, num_successors=2, seed=3)
     demos = boltzmann_demonstrations(mdp, reward, 30, 1.0, seed=1)
     density = _smooth_density(mdp, demos, 10.0)
-    at = _map_estimate(density, (mdp.num_states,))  # where the whitening is built
+    at = map_estimate(density, (mdp.num_states,))  # where the whitening is built
     indices, probabilities = mdp.successors
     order, half_bandwidth = hessian_band_order(indices, probabilities > 0)
     assert half_bandwidth < mdp.num_states - 1  # a band, not the whole matrix
@@ -74,7 +74,7 @@ def test_a_too_narrow_band_is_caught_by_the_whitening_check():
     mdp, reward = gridworld(7)
     demos = boltzmann_demonstrations(mdp, reward, 30, 1.0, seed=1)
     density = _smooth_density(mdp, demos, 10.0)
-    at = _map_estimate(density, (mdp.num_states,))
+    at = map_estimate(density, (mdp.num_states,))
     indices, probabilities = mdp.successors
     order, half_bandwidth = hessian_band_order(indices, probabilities > 0)
     maps = band_laplace_whitening(density, at, order, half_bandwidth // 2)

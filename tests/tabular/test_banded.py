@@ -48,7 +48,7 @@ def test_blocks_match_dense_slogdet_for_hard_and_soft_policies(case, rng):
     if case == "random":
         mdp = random_mdp(rng, 40, 3, num_terminal=2, sparsity=0.9)
     else:
-        mdp = vw.gridworld(7)[0]  # self-loops, a terminal state, 49 states in 7 blocks
+        mdp = vw.tabular.gridworld(7)[0]  # self-loops, a terminal state, 49 states in 7 blocks
         if case == "shuffled gridworld":
             mdp = permuted(mdp, rng.permutation(49))
     layout = layout_of(mdp)
@@ -66,7 +66,7 @@ def test_blocks_match_dense_slogdet_for_hard_and_soft_policies(case, rng):
 def test_reverse_cuthill_mckee_recovers_a_shuffled_grids_band(rng):
     """A 12 x 12 gridworld has bandwidth 12 in row-major order; shuffled, its natural order
     has a band of almost the whole matrix, and the ordering must find a narrow one again."""
-    grid = vw.gridworld(12)[0]
+    grid = vw.tabular.gridworld(12)[0]
     assert layout_of(grid).block_size == 12
     shuffled = layout_of(permuted(grid, rng.permutation(144)))
     assert shuffled.block_size <= 24
@@ -75,7 +75,7 @@ def test_reverse_cuthill_mckee_recovers_a_shuffled_grids_band(rng):
 
 def test_gradients_match_the_dense_lu(rng):
     """In the policy weights and the transition probabilities (the Bayesian-dynamics path)."""
-    mdp = vw.gridworld(6)[0]
+    mdp = vw.tabular.gridworld(6)[0]
     layout = layout_of(mdp)
     model = SparseMDP.from_mdp(mdp)
     weights = jax.nn.softmax(jnp.asarray(rng.normal(size=(36, 5))), axis=-1)
@@ -121,7 +121,7 @@ def test_selected_inversion_gradient_is_the_inverse_transpose_on_the_blocks(rng)
 
 @pytest.mark.parametrize("case", ["gridworld", "shuffled gridworld"])
 def test_the_block_factor_solves_like_numpy_in_elimination_order(case, rng):
-    mdp = vw.gridworld(6)[0]
+    mdp = vw.tabular.gridworld(6)[0]
     if case == "shuffled gridworld":
         mdp = permuted(mdp, rng.permutation(36))
     layout = layout_of(mdp)
@@ -145,7 +145,7 @@ def test_the_block_factor_solves_like_numpy_in_elimination_order(case, rng):
 
 
 def test_absent_slots_are_dropped_and_a_larger_block_changes_nothing(rng):
-    mdp = vw.gridworld(5)[0]
+    mdp = vw.tabular.gridworld(5)[0]
     model = SparseMDP.from_mdp(mdp)
     weights = jnp.asarray(np.eye(5)[rng.integers(0, 5, 25)])
     expected = numpy_log_abs_det(mdp, np.asarray(weights))
@@ -164,10 +164,10 @@ def test_auto_takes_blocks_on_narrow_bands_only():
     assert config.determinant_for(BANDED_MIN_STATES - 1, 2) == "dense"
     assert config.determinant_for(2000, 1000) == "sparse"  # a random MDP's band
     assert config.determinant_for(DENSE_DETERMINANT_MAX_STATES, 200) == "dense"
-    grid = vw.gridworld(12)[0]
+    grid = vw.tabular.gridworld(12)[0]
     indices, probabilities = grid.successors
     assert config.determinant_layout(indices, probabilities > 0)[0] == "banded"
-    expander = vw.random_mdp(400, seed=0)[0]
+    expander = vw.tabular.random_mdp(400, seed=0)[0]
     indices, probabilities = expander.successors
     assert config.determinant_layout(indices, probabilities > 0) == ("sparse", None)
     assert ValueWalkConfig(jacobian=False).determinant_layout(
@@ -176,9 +176,9 @@ def test_auto_takes_blocks_on_narrow_bands_only():
 
 @pytest.mark.parametrize("policy", ["hard", "soft"])
 def test_banded_and_dense_targets_give_the_same_density_and_gradient(policy, rng):
-    mdp, reward = vw.gridworld(4)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
-    model = vw.ModelConfig(rationality=1.0)
+    mdp, reward = vw.tabular.gridworld(4)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    model = vw.tabular.ModelConfig(rationality=1.0)
     targets = [build_target(mdp, demos, model, ValueWalkConfig(policy=policy, determinant=mode))
                for mode in ("dense", "banded")]
     positions = jnp.asarray(rng.normal(size=(6, 16)) * 2)
@@ -190,9 +190,9 @@ def test_banded_and_dense_targets_give_the_same_density_and_gradient(policy, rng
 
 def test_the_surrogate_changes_the_guide_never_the_target(rng):
     """The exact density is the same whatever smooth surrogate the guide carries."""
-    mdp, reward = vw.gridworld(4)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
-    model = vw.ModelConfig(rationality=1.0)
+    mdp, reward = vw.tabular.gridworld(4)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    model = vw.tabular.ModelConfig(rationality=1.0)
     configs = [dict(surrogate="self-loop"), dict(surrogate="soft-determinant"),
                dict(surrogate="none"), dict(surrogate="self-loop", surrogate_sharpness=5.0),
                dict(surrogate="soft-determinant", surrogate_sharpness=5.0),
@@ -218,9 +218,9 @@ def test_auto_surrogate_is_the_soft_determinant_on_large_mdps_unless_the_lu_is_s
     assert config.surrogate_for("sparse", 10_000) == config.surrogate_for("dense", 36) \
         == "self-loop"
     assert ValueWalkConfig(surrogate="none").surrogate_for("banded", 576) == "none"
-    mdp, reward = vw.gridworld(10)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
-    model = vw.ModelConfig(rationality=1.0)
+    mdp, reward = vw.tabular.gridworld(10)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    model = vw.tabular.ModelConfig(rationality=1.0)
     target = build_target(mdp, demos, model, config)
     assert (target.determinant, target.surrogate) == ("banded", "soft-determinant")
     default = build_target(mdp, demos, model)
@@ -231,8 +231,8 @@ def test_auto_surrogate_is_the_soft_determinant_on_large_mdps_unless_the_lu_is_s
 
 
 def test_soft_determinant_guide_with_the_sparse_lu_is_refused():
-    mdp, reward = vw.gridworld(4)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    mdp, reward = vw.tabular.gridworld(4)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
     config = ValueWalkConfig(surrogate="soft-determinant", determinant="sparse")
     with pytest.raises(vw.InputError, match="needs a banded or dense determinant"):
-        build_target(mdp, demos, vw.ModelConfig(rationality=1.0), config)
+        build_target(mdp, demos, vw.tabular.ModelConfig(rationality=1.0), config)

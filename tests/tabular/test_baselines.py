@@ -278,12 +278,12 @@ def test_method_auto_chooses_an_exact_sampler_by_the_determinant():
     from valuewalk.tabular.random_mdp import random_mdp
 
     configs = MethodConfigs()
-    assert choose_method(vw.gridworld(3)[0], configs)[0] == "valuewalk"
-    method, reason = choose_method(vw.gridworld(24)[0], configs)
+    assert choose_method(vw.tabular.gridworld(3)[0], configs)[0] == "valuewalk"
+    method, reason = choose_method(vw.tabular.gridworld(24)[0], configs)
     assert method == "valuewalk" and "banded" in reason
     expander = random_mdp(400, seed=0)[0]  # uniform random successors: no narrow band
     method, reason = choose_method(expander, configs)
     assert method == "policywalk-hmc" and "400 states" in reason
-    soft = dataclasses.replace(configs, valuewalk=vw.ValueWalkConfig(policy="soft"))
+    soft = dataclasses.replace(configs, valuewalk=vw.tabular.ValueWalkConfig(policy="soft"))
     assert choose_method(expander, soft)[0] == "valuewalk"
     assert choose_method(random_mdp(200, seed=0)[0], configs)[0] == "valuewalk"  # dense

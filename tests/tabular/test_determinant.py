@@ -21,7 +21,7 @@ def dense_log_abs_det(mdp, policy):
 @pytest.mark.parametrize("case", ["gridworld", "random"])
 def test_sparse_factor_matches_dense_slogdet(case, rng):
     if case == "gridworld":
-        mdp = vw.gridworld(5)[0]  # self-loops merge with the diagonal; a terminal state
+        mdp = vw.tabular.gridworld(5)[0]  # self-loops merge with the diagonal; a terminal state
     else:
         mdp = random_mdp(rng, 30, 3, num_terminal=2, sparsity=0.8)
     rows = determinant.PolicyRows(mdp)
@@ -33,7 +33,7 @@ def test_sparse_factor_matches_dense_slogdet(case, rng):
 
 def test_the_host_function_is_vmapped_jitted_and_matches_dense(rng):
     """Two vmapped slots under jit, a fresh factorisation a policy, each counted."""
-    mdp = vw.gridworld(6)[0]
+    mdp = vw.tabular.gridworld(6)[0]
     statistics = determinant.DeterminantStatistics(record=3)
     fn = jax.jit(jax.vmap(determinant.policy_log_abs_det_fn(mdp, statistics=statistics)))
     for _ in range(5):
@@ -46,9 +46,9 @@ def test_the_host_function_is_vmapped_jitted_and_matches_dense(rng):
 
 @pytest.mark.parametrize("reward_type", ["state", "state-action"])
 def test_sparse_and_dense_targets_give_the_same_density_and_gradient(reward_type, rng):
-    mdp, reward = vw.gridworld(3)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
-    model = vw.ModelConfig(rationality=1.0, reward_type=reward_type)
+    mdp, reward = vw.tabular.gridworld(3)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    model = vw.tabular.ModelConfig(rationality=1.0, reward_type=reward_type)
     targets = [build_target(mdp, demos, model, ValueWalkConfig(determinant=mode))
                for mode in ("dense", "sparse")]
     value_and_grad = [jax.jit(jax.vmap(jax.value_and_grad(t.logdensity_fn))) for t in targets]
@@ -96,7 +96,7 @@ def test_the_bellman_whitening_is_attempted_on_grids_not_on_expanders():
     Cuthill-McKee; uniform random successors do not (and their LU fills in)."""
     from valuewalk.tabular.valuewalk import bellman_factor_affordable
 
-    grid, _ = vw.gridworld(64)
+    grid, _ = vw.tabular.gridworld(64)
     assert bellman_factor_affordable(grid, np.zeros(grid.num_states, dtype=int))
-    expander, _ = vw.random_mdp(4096, seed=0)
+    expander, _ = vw.tabular.random_mdp(4096, seed=0)
     assert not bellman_factor_affordable(expander, np.zeros(4096, dtype=int))

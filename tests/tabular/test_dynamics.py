@@ -14,9 +14,10 @@ from reference import (
     transition_reward_metropolis,
 )
 
-from valuewalk import ChainConfig, ModelConfig, sample_posterior
 from valuewalk.core.diagnostics import sampler_warnings
+from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
+from valuewalk.tabular import ModelConfig, sample_posterior
 from valuewalk.tabular.bayesian_dynamics import dense_transitions
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.dynamics import (

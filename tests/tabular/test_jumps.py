@@ -1,6 +1,8 @@
 """The exact target's log Jacobian as a cell jump (valuewalk.tabular.jumps) against dense LUs,
 and the ValueWalk target's refraction pieces against its exact density."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -20,7 +22,7 @@ def _dense_log_det(mdp, policy):
 
 
 def test_a_chain_of_greedy_changes_tracks_the_dense_determinant_and_inverse():
-    mdp, _ = vw.gridworld(4)
+    mdp, _ = vw.tabular.gridworld(4)
     jump = greedy_log_det_jump(SparseMDP.from_mdp(mdp), lambda z: z)
     rng = np.random.default_rng(0)
     policy = rng.integers(0, mdp.num_actions, mdp.num_states)
@@ -44,7 +46,7 @@ def test_a_chain_of_greedy_changes_tracks_the_dense_determinant_and_inverse():
 def test_the_banded_cache_tracks_the_dense_determinant_through_its_rebuilds(rank):
     from valuewalk.tabular.banded import block_layout
 
-    mdp, _ = vw.gridworld(6)
+    mdp, _ = vw.tabular.gridworld(6)
     indices, probabilities = mdp.successors
     jump = greedy_log_det_jump(SparseMDP.from_mdp(mdp), lambda z: z,
                                layout=block_layout(indices, probabilities > 0), rank=rank)
@@ -84,9 +86,9 @@ def test_refraction_with_the_banded_cache_drifts_as_with_the_dense_inverse():
     # rebuilt many times a drift
     from valuewalk.tabular.banded import block_layout
 
-    mdp, reward = vw.gridworld(6)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
-    target = build_target(mdp, demos, vw.ModelConfig(rationality=1.0),
+    mdp, reward = vw.tabular.gridworld(6)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
+    target = build_target(mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
                           ValueWalkConfig(correction="refraction"))
     indices, probabilities = mdp.successors
     banded = greedy_log_det_jump(SparseMDP.from_mdp(mdp), target.jump.logits_fn,
@@ -107,35 +109,32 @@ def test_refraction_with_the_banded_cache_drifts_as_with_the_dense_inverse():
 
 
 @pytest.mark.slow  # two samplers' compilations, about a minute
-def test_the_sampler_with_the_banded_cache_draws_what_it_draws_with_the_dense_inverse(
-        monkeypatch):
-    # the exact target on the 6x6 gridworld, the banded cache forced (it is taken from
-    # BANDED_JUMP_MIN_STATES states on): same seed, same draws to rounding over a few draws
+def test_the_sampler_with_the_banded_cache_draws_what_it_draws_with_the_dense_inverse():
+    # the exact target on the 6x6 gridworld, the banded cache forced (it is taken above
+    # banded_jump_min_states states): same seed, same draws to rounding over a few draws
     # (over many, rounding differences grow through the trajectories' reflect-or-refract
     # decisions, as between any two floating-point paths of the same chain)
-    from valuewalk.tabular import valuewalk
-
-    mdp, reward = vw.gridworld(6)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
+    mdp, reward = vw.tabular.gridworld(6)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
     chains = vw.ChainConfig(num_chains=2, num_warmup=2, num_samples=3, seed=0,
                             progress=False)
     config = ValueWalkConfig(correction="refraction", determinant="banded")
 
     def draws():
-        posterior = vw.sample_posterior(mdp, demos, vw.ModelConfig(rationality=1.0),
-                                        valuewalk=config, chains=chains)
+        posterior = vw.tabular.sample_posterior(mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
+                                                valuewalk=config, chains=chains)
         return posterior.posterior["reward"].values
 
     dense = draws()
-    monkeypatch.setattr(valuewalk, "BANDED_JUMP_MIN_STATES", 0)
-    monkeypatch.setattr(valuewalk, "REFRACTION_MAX_STATES", 4)  # the dense inverse refused
+    # the banded cache from 0 states on; the dense inverse refused
+    config = dataclasses.replace(config, banded_jump_min_states=0, refraction_max_states=4)
     np.testing.assert_allclose(draws(), dense, atol=1e-6)
 
 
 def test_refraction_pieces_add_up_to_the_exact_density():
-    mdp, reward = vw.gridworld(3)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
-    model = vw.ModelConfig(rationality=1.0)
+    mdp, reward = vw.tabular.gridworld(3)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
+    model = vw.tabular.ModelConfig(rationality=1.0)
     target = build_target(mdp, demos, model, ValueWalkConfig(correction="refraction"))
     assert target.surrogate == "none" and target.jump is not None
     rng = np.random.default_rng(1)
@@ -155,18 +154,14 @@ def test_refraction_pieces_add_up_to_the_exact_density():
     np.testing.assert_allclose(default.logdensity_fn(z), target.logdensity_fn(z), atol=1e-9)
 
 
-def test_a_whitening_without_forward_mode_takes_its_rates_from_the_tabulated_gradients(
-        monkeypatch):
+def test_a_whitening_without_forward_mode_takes_its_rates_from_the_tabulated_gradients():
     # the bellman-diagonal whitening of large state-value chains (forced at 9 states) solves by
     # a sparse LU whose custom VJP has no forward mode
-    from valuewalk.tabular import valuewalk
-
-    monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
-    monkeypatch.setattr(valuewalk, "band_whitening_affordable", lambda *args: False)
-    mdp, reward = vw.gridworld(3)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
-    target = build_target(mdp, demos, vw.ModelConfig(rationality=1.0),
-                          ValueWalkConfig(correction="refraction"))
+    mdp, reward = vw.tabular.gridworld(3)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
+    target = build_target(mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
+                          ValueWalkConfig(correction="refraction",
+                                          dense_whitening_max_dimension=2, band_whitening=False))
     assert target.whitening == "bellman-diagonal"
     assert target.jump.logit_rates_fn is None and target.jump.logit_gradients is not None
     z = jnp.ones(mdp.num_states)
@@ -184,14 +179,12 @@ def test_refraction_refuses_guide_options(options, message):
         ValueWalkConfig(correction="refraction", **options)
 
 
-def test_refraction_refuses_mdps_beyond_its_dense_inverse(monkeypatch):
-    from valuewalk.tabular import valuewalk
-
-    monkeypatch.setattr(valuewalk, "REFRACTION_MAX_STATES", 4)
-    mdp, reward = vw.gridworld(3)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+def test_refraction_refuses_mdps_beyond_its_dense_inverse():
+    mdp, reward = vw.tabular.gridworld(3)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
     with pytest.raises(InputError, match="takes up to 4 states then"):
-        build_target(mdp, demos, vw.ModelConfig(), ValueWalkConfig(correction="refraction"))
+        build_target(mdp, demos, vw.tabular.ModelConfig(),
+                     ValueWalkConfig(correction="refraction", refraction_max_states=4))
 
 
 def test_auto_correction_is_refraction_up_to_its_limit_unless_a_guide_is_asked_for():

@@ -48,9 +48,9 @@ def test_successor_lists_give_the_same_mdp_as_the_dense_array(rng):
 
 
 def test_fingerprint_does_not_depend_on_how_the_mdp_was_given():
-    mdp, reward = vw.gridworld(3)
+    mdp, reward = vw.tabular.gridworld(3)
     again = TabularMDP(np.array(mdp.transitions), mdp.discount, mdp.terminal)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
     model = ModelConfig()
     assert fingerprint(mdp, demos, model, None) == fingerprint(again, demos, model, None)
     other = TabularMDP(np.array(mdp.transitions)[::-1, :, ::-1], mdp.discount, mdp.terminal)
@@ -58,7 +58,7 @@ def test_fingerprint_does_not_depend_on_how_the_mdp_was_given():
 
 
 def test_mdp_is_immutable():
-    mdp, _ = vw.gridworld(2)
+    mdp, _ = vw.tabular.gridworld(2)
     with pytest.raises(AttributeError, match="immutable"):
         mdp.discount = 0.5
     with pytest.raises(ValueError):
@@ -153,4 +153,4 @@ def test_gridworld_from_successor_lists_is_the_dense_construction_bit_for_bit(wi
                 dense[row * width + col, action, target] += 0.9
                 for other in targets:
                     dense[row * width + col, action, other] += 0.02
-    np.testing.assert_array_equal(vw.gridworld(width)[0].transitions, dense)
+    np.testing.assert_array_equal(vw.tabular.gridworld(width)[0].transitions, dense)

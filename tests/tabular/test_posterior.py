@@ -17,7 +17,8 @@ from problems import (
 )
 from reference import quadrature_moments, random_walk_metropolis
 
-from valuewalk import ChainConfig, ModelConfig, ValueWalkConfig, sample_posterior
+from valuewalk.core.driver import ChainConfig
+from valuewalk.tabular import ModelConfig, ValueWalkConfig, sample_posterior
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
 
@@ -131,15 +132,14 @@ def _state_action_gap(state_action_reference, **options):
     return moments_gap(data, mean, sd, mcse_mean.ravel(), mcse_sd.ravel())
 
 
-def test_diagonal_whitening_above_the_dense_limit_is_diagonal(monkeypatch):
+def test_diagonal_whitening_above_the_dense_limit_is_diagonal():
     """The whitening that large state-action chains get (the Hessian's diagonal), forced at
     3 x 2 Q-values: each chain coordinate moves one Q-value, upwards."""
-    from valuewalk.tabular import valuewalk
+    from valuewalk.tabular.valuewalk import build_target
 
-    monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
     mdp, demos, _ = three_state_action_problem()
     model = ModelConfig(reward_type="state-action", rationality=1.0, prior_std=PRIOR_STD)
-    target = valuewalk.build_target(mdp, demos, model)
+    target = build_target(mdp, demos, model, ValueWalkConfig(dense_whitening_max_dimension=2))
     zero = np.asarray(target.chain_variable_fn(np.zeros((3, 2)))).ravel()
     for index in range(6):
         moved = np.asarray(target.chain_variable_fn(np.eye(6)[index].reshape(3, 2))).ravel()
@@ -149,31 +149,25 @@ def test_diagonal_whitening_above_the_dense_limit_is_diagonal(monkeypatch):
 
 @pytest.mark.slow  # the sampler with that whitening (make test-slow); the map: test above
 def test_diagonal_whitening_above_the_dense_limit_matches_independent_metropolis(
-        state_action_reference, monkeypatch):
-    from valuewalk.tabular import valuewalk
-
-    monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
-    assert _state_action_gap(state_action_reference) < K
+        state_action_reference):
+    assert _state_action_gap(state_action_reference, dense_whitening_max_dimension=2) < K
 
 
-def _force_large_state_whitening(monkeypatch, whitening):
-    """At 5 states, the whitening that large state-value chains get: ``band-laplace`` (the
-    default there) or ``bellman-diagonal`` (where the band is not affordable)."""
-    from valuewalk.tabular import valuewalk
-
-    monkeypatch.setattr(valuewalk, "DENSE_WHITENING_MAX_DIMENSION", 2)
-    if whitening == "bellman-diagonal":
-        monkeypatch.setattr(valuewalk, "band_whitening_affordable", lambda *args: False)
-    return valuewalk
+def _large_state_whitening(whitening) -> dict:
+    """At 5 states, the options that force the whitening large state-value chains get:
+    ``band-laplace`` (the default there) or ``bellman-diagonal`` (where the band is not
+    affordable)."""
+    return dict(dense_whitening_max_dimension=2, band_whitening=whitening == "band-laplace")
 
 
 @pytest.mark.parametrize("whitening", ["band-laplace", "bellman-diagonal"])
-def test_large_state_whitening_is_invertible(monkeypatch, whitening):
+def test_large_state_whitening_is_invertible(whitening):
     """Forced at 5 states: the position map inverts the chain-variable map."""
-    valuewalk = _force_large_state_whitening(monkeypatch, whitening)
+    from valuewalk.tabular.valuewalk import build_target
+
     mdp, demos, _ = five_state_problem()
-    target = valuewalk.build_target(mdp, demos, ModelConfig(rationality=1.0,
-                                                            prior_std=PRIOR_STD))
+    target = build_target(mdp, demos, ModelConfig(rationality=1.0, prior_std=PRIOR_STD),
+                          ValueWalkConfig(**_large_state_whitening(whitening)))
     assert target.whitening == whitening
     values = target.chain_variable_fn(np.ones(5))
     np.testing.assert_allclose(target.position_fn(values), np.ones(5), atol=1e-10)
@@ -182,9 +176,8 @@ def test_large_state_whitening_is_invertible(monkeypatch, whitening):
 @pytest.mark.slow  # the sampler with those whitenings (make test-slow); the maps: test above
 @pytest.mark.parametrize("whitening", ["band-laplace", "bellman-diagonal"])
 def test_large_state_whitening_matches_independent_metropolis(five_state_reference,
-                                                              monkeypatch, whitening):
-    _force_large_state_whitening(monkeypatch, whitening)
-    assert _five_state_gap(five_state_reference) < K
+                                                              whitening):
+    assert _five_state_gap(five_state_reference, **_large_state_whitening(whitening)) < K
 
 
 @pytest.mark.slow  # tests/tabular/test_determinant.py checks its values against dense

@@ -20,9 +20,9 @@ def test_logit_spread_is_the_laplace_sd_of_the_action_value_gaps():
     """Against the gaps' covariance built by hand: the Laplace covariance (the inverse negative
     Hessian of the smooth density at the MAP, by jax.hessian) and the gap rows
     ``gamma (P[s, a] - P[s, pi0(s)])`` from the transition array."""
-    mdp, reward = vw.gridworld(4)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
-    model = vw.ModelConfig(rationality=1.0)
+    mdp, reward = vw.tabular.gridworld(4)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    model = vw.tabular.ModelConfig(rationality=1.0)
     target = build_target(mdp, demos, model, ValueWalkConfig(jacobian=False))
     assert target.whitening == "dense-laplace"
 
@@ -49,9 +49,9 @@ def test_surrogate_sharpness_bounds_the_guide_curvature_where_one_temperature_do
     """On a 24 x 24 gridworld the self-loop surrogate at inverse temperature 2 puts whitened
     curvatures of thousands into the guide (the far states' value gaps spread widely); the
     per-state temperature keeps them near the smooth density's (1 at the MAP)."""
-    mdp, reward = vw.gridworld(24)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
-    model = vw.ModelConfig(rationality=1.0)
+    mdp, reward = vw.tabular.gridworld(24)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
+    model = vw.tabular.ModelConfig(rationality=1.0)
 
     def largest_curvature(**options):
         target = build_target(mdp, demos, model, ValueWalkConfig(surrogate="self-loop",
@@ -73,9 +73,9 @@ def test_surrogate_sharpness_bounds_the_guide_curvature_where_one_temperature_do
     ("state", "policy"), ("state-action", "laplace"), ("state-action", "policy"),
     ("state-action-state", "laplace")])
 def test_the_per_state_temperature_never_changes_the_target(reward_type, preconditioner):
-    mdp, reward = vw.gridworld(3)
-    demos = vw.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
-    model = vw.ModelConfig(rationality=1.0, reward_type=reward_type)
+    mdp, reward = vw.tabular.gridworld(3)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 20, 1.0, seed=0)
+    model = vw.tabular.ModelConfig(rationality=1.0, reward_type=reward_type)
     plain, sharp = (build_target(mdp, demos, model, ValueWalkConfig(
         preconditioner=preconditioner, surrogate="self-loop", **options))
         for options in ({}, dict(surrogate_sharpness=5.0, guide_temperature=3.0)))

@@ -24,6 +24,8 @@ import logging  # noqa: E402
 import sys  # noqa: E402
 import warnings  # noqa: E402
 
+__all__ = ["OneLineParser", "build_parser", "main", "run"]
+
 
 class OneLineParser(argparse.ArgumentParser):
     """argparse, with usage errors as one line (``valuewalk: error: ...``) and status 2."""

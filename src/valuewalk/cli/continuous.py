@@ -15,6 +15,12 @@ from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 
+__all__ = [
+    "JOB_REQUIRED", "CONTROL_CHAIN_DEFAULTS", "CONTROL_CHAIN_HELP", "PER_JOB", "add_commands",
+    "command_demos", "command_control_run", "command_control_sweep", "command_navigation",
+    "command_reward_predict", "command_reward_slice",
+]
+
 JOB_REQUIRED = ("env_id", "demos_path")
 # Control jobs draw until the rewards at the evaluation points converge, within a wall-time
 # budget; warmup and draws None: those of --budget (valuewalk.continuous.presets).
@@ -186,7 +192,7 @@ def command_demos(args) -> None:
     import numpy as np
 
     from valuewalk.continuous.data import save_transitions
-    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+    from valuewalk.continuous.experts import generate_demonstrations
     from valuewalk.continuous.minari_format import default_dataset_id, write_minari
     from valuewalk.core.errors import InputError
 
@@ -199,13 +205,11 @@ def command_demos(args) -> None:
     out_dir = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(out_dir):
         raise InputError(f"output directory {out_dir} does not exist")
-    episodes = generate_demonstrations(args.env, args.trajectories, args.seed, args.epsilon,
-                                       progress=not args.no_progress,
-                                       rationality=args.rationality)
-    data = transitions_of(episodes)
+    data = generate_demonstrations(args.env, args.trajectories, args.seed, args.epsilon,
+                                   progress=not args.no_progress, rationality=args.rationality)
     if minari:
         dataset_id = args.dataset_id or default_dataset_id(args.env, args.seed)
-        write_minari(args.out, episodes, args.env, dataset_id,
+        write_minari(args.out, data, args.env, dataset_id,
                      algorithm_name=f"valuewalk scripted expert, seed {args.seed}")
     else:
         save_transitions(args.out, data)

@@ -12,6 +12,8 @@ import argparse
 import dataclasses
 from typing import Any
 
+__all__ = ["add_options", "config_from_args", "option_value"]
+
 
 def _dest(cls, name: str) -> str:
     return f"{cls.__name__}.{name}"

@@ -16,6 +16,10 @@ from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.policywalk import PolicyWalkConfig
 from valuewalk.tabular.valuewalk import ValueWalkConfig
 
+__all__ = [
+    "add_commands", "method_configs", "report", "run_line", "command_sample", "command_gridworld",
+]
+
 
 def add_commands(commands) -> None:
     sample = commands.add_parser(
@@ -36,7 +40,7 @@ def add_commands(commands) -> None:
         help="auto (default): the exact sampler for the MDP's size and structure, said when "
              "it starts (valuewalk where its log determinant is dense or banded, else "
              "policywalk-hmc); "
-        + "; ".join(f"{name}: {entry[1]}" for name, entry in METHODS.items())
+        + "; ".join(f"{name}: {entry.help}" for name, entry in METHODS.items())
         + ". All but AVRIL target the exact posterior; the ValueWalk options apply to "
           "valuewalk only (with auto they choose it)")
     sample.add_argument("--checkpoint", default=None,

@@ -1,0 +1,53 @@
+"""Continuous-state IRL: gymnasium environments, their demonstrations, ValueWalk over the
+parameters of a Q-model, the baselines and the control experiments.
+
+``vw.continuous.sample(data, action_space, config)`` runs continuous ValueWalk and returns
+``(posterior, run)``. Names load on first use (the package imports nothing heavy).
+"""
+
+from __future__ import annotations
+
+from valuewalk.core.lazy import lazy_names
+
+# public name -> module that defines it
+_API = {
+    "Transitions": "valuewalk.continuous.data",
+    "load_transitions": "valuewalk.continuous.data",
+    "save_transitions": "valuewalk.continuous.data",
+    "generate_demonstrations": "valuewalk.continuous.experts",
+    "ContinuousConfig": "valuewalk.continuous.config",
+    "sample_continuous": "valuewalk.continuous.valuewalk",
+    "ActionBox": "valuewalk.continuous.box_actions",
+    "make_env": "valuewalk.continuous.environments",
+    "successor_set": "valuewalk.continuous.successors",
+    "BASELINES": "valuewalk.continuous.imitation",
+    "fit_baseline": "valuewalk.continuous.imitation",
+    "JobConfig": "valuewalk.continuous.jobs",
+    "CONTROL_METHODS": "valuewalk.continuous.jobs",
+    "run_job": "valuewalk.continuous.jobs",
+    "fit_reward_gp": "valuewalk.continuous.reward_gp",
+    "reward_gp_from_posterior": "valuewalk.continuous.reward_gp",
+    "NavigationConfig": "valuewalk.continuous.navigation_experiment",
+    "run_navigation": "valuewalk.continuous.navigation_experiment",
+}
+
+__all__ = ["sample", *_API]
+
+
+def sample(data, action_space, config, chains=None, sampler=None, checkpoint_path=None,
+           successors=None):
+    """Continuous ValueWalk: ``(posterior, run)`` of the Q-model ``config`` on ``data``
+    (:class:`Transitions`), ``action_space`` the number of Discrete actions or an
+    :class:`ActionBox`; ``chains`` and ``sampler`` (a kernel config: NUTS, MAMS or MCLMC)
+    default to :func:`sample_continuous`'s. See :func:`valuewalk.continuous.valuewalk.
+    sample_continuous`."""
+    from valuewalk.continuous.valuewalk import sample_continuous
+    from valuewalk.core.driver import ChainConfig
+    from valuewalk.core.kernels.nuts import NUTSConfig
+
+    return sample_continuous(data, action_space, config, chains or ChainConfig(),
+                             sampler or NUTSConfig(), checkpoint_path=checkpoint_path,
+                             successors=successors)
+
+
+__getattr__, __dir__ = lazy_names(__name__, _API, __all__)

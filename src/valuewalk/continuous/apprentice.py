@@ -24,6 +24,15 @@ import numpy as np
 from valuewalk.continuous.data import Transitions
 from valuewalk.core.errors import InputError
 
+__all__ = [
+    "APPRENTICE_STATISTICS", "MAX_DRAWS", "thinned_draws", "posterior_q_fn", "greedy_action_fn",
+    "box_greedy_action_fn", "box_log_likelihood_fn", "predictive_probabilities_fn",
+    "evaluate_policy", "Rollouts", "rollouts", "held_out_metrics", "held_out_box_metrics",
+]
+
+# the statistics over posterior draws an apprentice may act on (greedy_action_fn)
+APPRENTICE_STATISTICS = ("median", "mean", "quantile")
+
 MAX_DRAWS = 500
 
 
@@ -41,8 +50,9 @@ def posterior_q_fn(q_values_fn, unravel, theta: np.ndarray) -> Callable[[jax.Arr
 
 
 def _check_statistic(statistic: str) -> None:
-    if statistic not in ("median", "mean", "quantile"):
-        raise InputError(f"apprentice statistic must be median, mean or quantile, got {statistic}")
+    if statistic not in APPRENTICE_STATISTICS:
+        raise InputError(f"apprentice statistic must be one of {', '.join(APPRENTICE_STATISTICS)}"
+                         f", got {statistic}")
 
 
 def _over_draws(q_values: jax.Array, statistic: str, quantile: float) -> jax.Array:

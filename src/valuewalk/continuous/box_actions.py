@@ -32,6 +32,8 @@ import numpy as np
 
 from valuewalk.core.errors import InputError
 
+__all__ = ["NORMALISER_SETS", "ActionBox", "log_normaliser", "normaliser_error"]
+
 NORMALISER_SETS = ("sobol", "uniform")
 
 

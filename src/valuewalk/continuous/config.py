@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.core.errors import InputError
 
+__all__ = ["ContinuousConfig"]
+
 
 @dataclass(frozen=True)
 class ContinuousConfig:

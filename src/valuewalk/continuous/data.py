@@ -19,6 +19,11 @@ import numpy as np
 from valuewalk.core.errors import InputError
 from valuewalk.core.npz import read_npz, require_keys
 
+__all__ = [
+    "KEYS", "NUM_TEST_TRAJECTORIES", "NUM_SPLITS", "Transitions", "load_transitions",
+    "save_transitions", "paper_splits", "training_and_test",
+]
+
 KEYS = ("observations", "actions", "next_observations", "terminated", "truncated", "episode",
         "returns")
 NUM_TEST_TRAJECTORIES = 100
@@ -36,6 +41,7 @@ class Transitions:
     truncated: np.ndarray
     episode: np.ndarray
     returns: np.ndarray
+    rewards: np.ndarray | None = None  # [N] the environment's per-step rewards, where known
 
     def __post_init__(self) -> None:
         observations = _float_array(self.observations, "observations", 2)
@@ -58,10 +64,13 @@ class Transitions:
         if returns.shape[0] != episode[-1] + 1:
             raise InputError(f"returns has {returns.shape[0]} entries for {episode[-1] + 1} "
                              "episodes")
+        rewards = None if self.rewards is None else _float_array(self.rewards, "rewards", 1)
+        if rewards is not None and rewards.shape[0] != length:
+            raise InputError(f"rewards has {rewards.shape[0]} entries for {length} transitions")
         for name, value in (("observations", observations), ("next_observations",
                                                              next_observations),
                             ("actions", actions), ("episode", episode),
-                            ("returns", returns), *flags.items()):
+                            ("returns", returns), ("rewards", rewards), *flags.items()):
             object.__setattr__(self, name, value)
         del dimension
 
@@ -89,7 +98,8 @@ class Transitions:
         renumbered = np.concatenate([np.full(len(p), i) for i, p in enumerate(parts)])
         return Transitions(self.observations[index], self.actions[index],
                            self.next_observations[index], self.terminated[index],
-                           self.truncated[index], renumbered, self.returns[episodes])
+                           self.truncated[index], renumbered, self.returns[episodes],
+                           None if self.rewards is None else self.rewards[index])
 
     def check_actions(self, num_actions: int) -> None:
         """Discrete actions in ``[0, num_actions)``."""

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from valuewalk.core.errors import InputError
 
+__all__ = ["make_env", "action_space_kind"]
+
 
 def make_env(env_id: str, **kwargs):
     """``gymnasium.make(env_id)``; an unknown id is an :class:`InputError` in one line."""

@@ -34,6 +34,13 @@ import numpy as np
 
 from valuewalk.core.errors import InputError
 
+__all__ = [
+    "CARTPOLE_GAINS", "ACROBOT_WEIGHTS", "LUNAR_LANDER_GAINS", "cartpole_preferences",
+    "acrobot_features", "acrobot_preferences", "lunar_lander_preferences",
+    "safe_navigation_expert", "ExpertPreset", "EXPERTS", "boltzmann_action", "expert_for",
+    "rollout", "generate_demonstrations",
+]
+
 CARTPOLE_GAINS = np.array([0.5, 1.0, 20.0, 3.0])  # x, x_dot, theta, theta_dot
 # theta1_dot, theta2_dot, sin t1, cos t1, sin t2, cos t2, sin(t1 + t2), cos(t1 + t2), 1
 ACROBOT_WEIGHTS = np.array([-0.77, 1.05, 0.62, 0.31, -0.38, 0.05, -1.46, -0.81, 0.51])
@@ -141,11 +148,12 @@ def rollout(env, policy: Callable[[np.ndarray], int], seed: int) -> dict:
 
 def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
                             epsilon: float | None = None, progress: bool = True,
-                            rationality: float | None = None) -> dict:
-    """Flat transitions of ``num_trajectories`` expert episodes: the keys of
-    :class:`valuewalk.continuous.data.Transitions` and the per-step ``rewards [T]`` (which the
-    Minari writer needs; :func:`transitions_of` drops them). Episode ``i`` is reset with
-    seed ``seed * 100_000 + i`` and its random actions come from ``default_rng((seed, i))``."""
+                            rationality: float | None = None):
+    """The :class:`~valuewalk.continuous.data.Transitions` of ``num_trajectories`` expert
+    episodes, with their per-step ``rewards [T]`` (which the Minari writer needs). Episode
+    ``i`` is reset with seed ``seed * 100_000 + i`` and its random actions come from
+    ``default_rng((seed, i))``."""
+    from valuewalk.continuous.data import Transitions
     from valuewalk.continuous.environments import action_space_kind, make_env
 
     if num_trajectories < 1:
@@ -192,12 +200,5 @@ def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
     data["episode"] = np.concatenate([np.full(len(e["actions"]), i) for i, e in
                                       enumerate(episodes)])
     data["returns"] = np.array([e["return"] for e in episodes])
-    return data
+    return Transitions(**data)
 
-
-def transitions_of(data: dict):
-    """The :class:`~valuewalk.continuous.data.Transitions` of
-    :func:`generate_demonstrations`' output."""
-    from valuewalk.continuous.data import KEYS, Transitions
-
-    return Transitions(**{key: data[key] for key in KEYS})

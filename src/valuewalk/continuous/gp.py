@@ -41,6 +41,11 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+__all__ = [
+    "EXACT_MAX_POINTS", "NEGLIGIBLE_COVARIANCE", "SMALL_BLOCK", "rbf_kernel",
+    "GaussianProcessPrior", "independent_blocks", "exact_prior", "gp_prior", "gp_log_density",
+]
+
 EXACT_MAX_POINTS = 4000
 # kernel values below this share of the variance are zero to float64 beside the diagonal
 # (variance + jitter), so points with none between them form independent blocks

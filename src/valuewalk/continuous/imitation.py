@@ -27,14 +27,19 @@
   ``-5e10`` on Acrobot with one trajectory): that box, and Du & Mordatch's (2019) penalty
   ``energy_penalty * mean(logsumexp f(s)^2)`` over the data and model states.
 
-All four return a function ``observations [B, d] -> action probabilities [B, A]``, which the
-apprentice and the held-out metrics use exactly as they use ValueWalk's posterior predictive.
+Each ``fit_...`` returns a :class:`FittedPolicy`, whose ``probabilities``, ``observations
+[B, d] -> action probabilities [B, A]``, the apprentice and the held-out metrics use exactly as
+they use ValueWalk's posterior predictive; :data:`BASELINES` names them and
+:func:`fit_baseline` fits one by name (the shape of ``imitation``'s ``DemonstrationAlgorithm``:
+fit on demonstrations, then a policy).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -45,7 +50,28 @@ from jax.scipy.stats import norm
 from valuewalk.continuous.data import Transitions
 from valuewalk.continuous.networks import init_mlp, mlp
 
+__all__ = [
+    "ProbabilityFn", "FittedPolicy", "TrainingConfig", "BC_CONFIG", "AVRIL_CONFIG", "fit_bc",
+    "avril_pairs", "fit_avril", "EDMConfig", "EDM_CONFIG", "fit_edm", "BASELINES", "fit_baseline",
+]
+
 ProbabilityFn = Callable[[jax.Array], jax.Array]
+
+
+class FittedPolicy(NamedTuple):
+    """A fitted baseline.
+
+    Attributes
+    ----------
+    probabilities : ``observations [B, d] -> action probabilities [B, A]``, the policy.
+    losses : ``[num_steps]`` the training loss at each step.
+    learned : what else the method learns: AVRIL its reward, ``observations -> (mean, sd)``;
+        EDM its log occupancy, ``observations -> [B]``; BC nothing (None).
+    """
+
+    probabilities: ProbabilityFn
+    losses: np.ndarray
+    learned: Any = None
 
 
 @dataclass(frozen=True)
@@ -95,7 +121,7 @@ AVRIL_CONFIG = TrainingConfig()
 
 
 def fit_bc(data: Transitions, num_actions: int, config: TrainingConfig = BC_CONFIG):
-    """Behavioural cloning; returns ``(probabilities_fn, losses [num_steps])``."""
+    """Behavioural cloning."""
     sizes = (data.observation_dim, *config.hidden_sizes, num_actions)
     params = init_mlp(jax.random.key(config.seed), sizes)
     observations, actions = jnp.asarray(data.observations), jnp.asarray(data.actions)
@@ -105,7 +131,8 @@ def fit_bc(data: Transitions, num_actions: int, config: TrainingConfig = BC_CONF
         return -jnp.mean(jnp.take_along_axis(jax.nn.log_softmax(logits), actions[index, None], 1))
 
     params, losses = _train(loss_fn, params, len(data), config)
-    return (lambda obs: jax.nn.softmax(mlp(params, obs, config.activation))), np.asarray(losses)
+    return FittedPolicy(lambda obs: jax.nn.softmax(mlp(params, obs, config.activation)),
+                        np.asarray(losses))
 
 
 def avril_pairs(data: Transitions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -151,7 +178,7 @@ def fit_avril(data: Transitions, num_actions: int, config: TrainingConfig = AVRI
         encoded = mlp(params["encoder"], obs, act)
         return encoded[..., 0], jnp.exp(encoded[..., 1])
 
-    return probabilities, np.asarray(losses), reward
+    return FittedPolicy(probabilities, np.asarray(losses), reward)
 
 
 @dataclass(frozen=True)
@@ -261,4 +288,22 @@ def fit_edm(data: Transitions, num_actions: int, config: EDMConfig = EDM_CONFIG)
     def log_occupancy_fn(obs):
         return log_occupancy(params, standardise(obs))
 
-    return probabilities, np.asarray(losses), log_occupancy_fn
+    return FittedPolicy(probabilities, np.asarray(losses), log_occupancy_fn)
+
+
+# name -> (fit function, default settings): the baselines of the control jobs
+BASELINES = {"bc": (fit_bc, BC_CONFIG), "avril": (fit_avril, AVRIL_CONFIG),
+             "edm": (fit_edm, EDM_CONFIG)}
+
+
+def fit_baseline(name: str, data: Transitions, num_actions: int, seed: int = 0,
+                 num_steps: int | None = None) -> tuple[FittedPolicy, int]:
+    """``(fitted, training steps)``: baseline ``name`` of :data:`BASELINES` at its default
+    settings, with ``seed`` and ``num_steps`` (None: the default's) Adam steps."""
+    fit, defaults = BASELINES[name]
+    training = defaults.training if isinstance(defaults, EDMConfig) else defaults
+    training = dataclasses.replace(training, seed=seed,
+                                   num_steps=num_steps or training.num_steps)
+    settings = (dataclasses.replace(defaults, training=training)
+                if isinstance(defaults, EDMConfig) else training)
+    return fit(data, num_actions, settings), training.num_steps

@@ -13,10 +13,13 @@ import dataclasses
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
+from valuewalk.continuous.apprentice import APPRENTICE_STATISTICS
 from valuewalk.continuous.presets import BUDGETS
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.continuous.successors import SUCCESSOR_SETS
@@ -27,9 +30,143 @@ from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.options import option
 
-CONTROL_METHODS = ("valuewalk", "avril", "bc", "edm")
+__all__ = [
+    "BOX_APPRENTICE_GRID", "Fitted", "ControlMethod", "CONTROL_METHODS", "JobConfig", "run_job",
+    "run_job_in_worker", "job_directory", "sweep", "collect", "random_policy_return",
+]
+
 BOX_APPRENTICE_GRID = 21  # grid points per action dimension of the Box apprentice (dense_set)
-APPRENTICES = ("median", "mean", "quantile")
+
+
+class Fitted(NamedTuple):
+    """What a control method gives its job.
+
+    Attributes
+    ----------
+    act : ``observations [N, d] -> actions [N]`` (``[N, k]`` for Box actions): the apprentice.
+    probabilities : the predictive the held-out metrics score: ``observations -> [N, A]``
+        probabilities for Discrete actions, a log-density function for Box ones.
+    metrics : the method's own entries of ``metrics.json`` (``resumed_time_s``: sampler
+        seconds of earlier invocations, added to the job's times).
+    """
+
+    act: Callable
+    probabilities: Callable
+    metrics: dict
+
+
+class ControlMethod(NamedTuple):
+    """``fit(config, train, num_actions, box) -> Fitted`` (``num_actions`` None and ``box`` an
+    :class:`~valuewalk.continuous.box_actions.ActionBox` for Box actions, else ``box`` None),
+    and whether it takes Box actions."""
+
+    fit: Callable
+    box_actions: bool
+
+
+def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
+    """The posterior (written to ``posterior.nc``), its apprentice and predictive."""
+    from valuewalk.continuous.apprentice import (
+        box_greedy_action_fn,
+        box_log_likelihood_fn,
+        greedy_action_fn,
+        posterior_q_fn,
+        predictive_probabilities_fn,
+    )
+    from valuewalk.continuous.presets import preset_chains, preset_for
+    from valuewalk.continuous.successors import successor_set
+    from valuewalk.continuous.valuewalk import sample_continuous
+    from valuewalk.core.results import save_posterior
+
+    preset = preset_for(config.env_id, train)
+    model = dataclasses.replace(
+        preset.model, q_model=config.q_model or preset.model.q_model,
+        num_features=config.num_features,
+        lengthscale=config.gp_lengthscale or preset.model.lengthscale)
+    if config.q_model is None and config.progress:
+        print(f"Q-model {model.q_model}: the default for {config.env_id} "
+              f"(--q-model mlp is the paper's network)", flush=True)
+    chains = config.chains or preset_chains(config.env_id, seed=config.seed,
+                                            progress=config.progress, budget=config.budget)
+    successors = successor_set(config.successors, config.env_id, train, num_actions,
+                               config.num_successors, config.seed)
+    posterior, run = sample_continuous(
+        train, num_actions if box is None else box, model, chains,
+        config.sampler_config,
+        checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
+        extra_attrs={"env_id": config.env_id, "trajectories": config.trajectories,
+                     "split": config.split}, successors=successors)
+    save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
+    if box is None:
+        posterior_q = posterior_q_fn(run.target.q_values_fn, run.target.unravel, run.theta)
+        act = greedy_action_fn(posterior_q, config.apprentice)
+        probabilities = predictive_probabilities_fn(posterior_q, model.rationality)
+    else:
+        act = box_greedy_action_fn(run.target, run.theta,
+                                   box.dense_set(BOX_APPRENTICE_GRID), config.apprentice)
+        probabilities = box_log_likelihood_fn(run.target, run.theta)  # log densities
+    return Fitted(act, probabilities, _valuewalk_metrics(config, posterior, chains, model, box,
+                                                         train, successors))
+
+
+def _valuewalk_metrics(config: JobConfig, posterior, chains, model, box, train,
+                       successors) -> dict:
+    stats = posterior.sample_stats
+    attrs = posterior.posterior.attrs
+    return {"converged": bool(attrs["converged"]),
+            "max_rhat_reward": float(attrs["max_rhat"]),
+            "min_ess_reward": float(attrs["min_ess"]),
+            "num_draws": int(posterior.posterior.sizes["draw"]),
+            "gradient_evaluations_sampling": int(stats["n_steps"].sum()) * (
+                1 if config.sampler == "nuts" else 2),  # MCLMC integrators: 2 per step
+            "sampler": config.sampler,
+            **({} if box is None else {"test_log_likelihood_note": (
+                f"density over the action box, Boltzmann normaliser on the run's fixed "
+                f"{box.normaliser_size}-action set")}),
+            "target_ess": chains.target_ess, "max_rhat": chains.max_rhat,
+            "max_minutes": chains.max_minutes,
+            "leapfrog_per_draw": float(stats["n_steps"].mean()),
+            "divergences": int(stats["diverging"].sum()),
+            "resumed_time_s": float(attrs.get("resumed_time", 0.0)),
+            "num_warmup": chains.num_warmup,
+            "warmup_done": int(attrs.get("warmup_done", chains.num_warmup)),
+            "num_samples": chains.num_samples,
+            "num_chains": chains.num_chains,
+            "chain_devices": int(attrs.get("chain_devices", 1)),
+            "max_tree_depth": config.nuts.max_tree_depth,
+            "successors": config.successors,
+            # the points the Bellman map is evaluated at: the pairs themselves for the
+            # empirical set, the set's own points otherwise
+            "train_pairs": int(train.observations.shape[0]),
+            "successor_points": int(train.observations.shape[0] if successors is None
+                                    else successors.state_index.shape[0]),
+            "q_model": model.q_model,
+            "gp_lengthscale": model.lengthscale,
+            **({"num_features": config.num_features} if model.q_model == "features"
+               else {})}
+
+
+def _fit_baseline(config: JobConfig, train, num_actions, box) -> Fitted:
+    """An imitation baseline (:func:`valuewalk.continuous.imitation.fit_baseline`); its
+    apprentice takes the most probable action."""
+    import jax.numpy as jnp
+
+    from valuewalk.continuous.imitation import fit_baseline
+
+    fitted, num_steps = fit_baseline(config.method, train, num_actions, config.seed,
+                                     config.training_steps)
+
+    def act(observations):
+        return np.asarray(jnp.argmax(fitted.probabilities(jnp.asarray(observations)), axis=-1))
+
+    return Fitted(act, fitted.probabilities, {"final_loss": float(fitted.losses[-1]),
+                                              "training_steps": num_steps})
+
+
+CONTROL_METHODS = {"valuewalk": ControlMethod(_fit_valuewalk, box_actions=True),
+                   "avril": ControlMethod(_fit_baseline, box_actions=False),
+                   "bc": ControlMethod(_fit_baseline, box_actions=False),
+                   "edm": ControlMethod(_fit_baseline, box_actions=False)}
 
 
 @dataclass(frozen=True)
@@ -68,7 +205,7 @@ class JobConfig:
 
     env_id: str = option(None, "gymnasium environment id (Box observations, Discrete actions)",
                          flag="--env")
-    method: str = option(None, "method to fit", choices=CONTROL_METHODS)
+    method: str = option(None, "method to fit", choices=tuple(CONTROL_METHODS))
     demos_path: str = option(
         None, "demonstrations: an .npz file (demos generate), a Minari dataset directory, or "
         "minari:DATASET_ID (the local Minari database)", flag="--demos")
@@ -90,7 +227,7 @@ class JobConfig:
     mclmc: MCLMCConfig = option(MCLMCConfig(), "ValueWalk unadjusted MCLMC settings", cli=False)
     apprentice: str = option(
         "median", "greedy in the posterior median of Q (the paper's), the mean, or the 10%% "
-        "quantile (risk-averse)", choices=APPRENTICES)
+        "quantile (risk-averse)", choices=APPRENTICE_STATISTICS)
     successors: str = option(
         "empirical", "the one recorded successor of each pair (the strictly batch setting), "
         "or every demonstrated state with every action and successors from the simulator "
@@ -111,6 +248,12 @@ class JobConfig:
     training_steps: int | None = option(None, "Adam steps of BC / AVRIL / EDM (default: 10000)")
     progress: bool = option(True, "hide progress bars", flag="--no-progress")
 
+    @property
+    def sampler_config(self) -> NUTSConfig | MAMSConfig | MCLMCConfig:
+        """The settings of ``sampler`` (their type picks the kernel,
+        :func:`valuewalk.core.sampling.kernel_for`)."""
+        return {"nuts": self.nuts, "mams": self.mams, "mclmc": self.mclmc}[self.sampler]
+
     def __post_init__(self) -> None:
         if self.method not in CONTROL_METHODS:
             raise InputError(f"unknown method {self.method!r}; choose one of "
@@ -118,8 +261,8 @@ class JobConfig:
         if self.successors not in SUCCESSOR_SETS:
             raise InputError(f"successors must be one of {', '.join(SUCCESSOR_SETS)}, "
                              f"got {self.successors!r}")
-        if self.apprentice not in APPRENTICES:
-            raise InputError(f"apprentice must be one of {', '.join(APPRENTICES)}, "
+        if self.apprentice not in APPRENTICE_STATISTICS:
+            raise InputError(f"apprentice must be one of {', '.join(APPRENTICE_STATISTICS)}, "
                              f"got {self.apprentice!r}")
         if self.episodes < 1:
             raise InputError(f"--episodes must be at least 1, got {self.episodes}")
@@ -137,18 +280,11 @@ class JobConfig:
                              f"{self.num_features!r}")
 
 
-def run_job(config: JobConfig) -> dict:
-    """Fit, evaluate and write ``metrics.json``; returns the metrics."""
+def _job_problem(config: JobConfig):
+    """``(train, test, num_actions, box)`` of a job, its data checked against the
+    environment."""
     import gymnasium as gym
 
-    from valuewalk.continuous.apprentice import (
-        evaluate_policy,
-        greedy_action_fn,
-        held_out_box_metrics,
-        held_out_metrics,
-        posterior_q_fn,
-        predictive_probabilities_fn,
-    )
     from valuewalk.continuous.box_actions import ActionBox
     from valuewalk.continuous.data import load_transitions, training_and_test
     from valuewalk.continuous.environments import action_space_kind, make_env
@@ -158,14 +294,13 @@ def run_job(config: JobConfig) -> dict:
     env = make_env(config.env_id)
     if not isinstance(env.observation_space, gym.spaces.Box):
         raise InputError(f"{config.env_id} must have Box observations")
-    box = None
+    box, num_actions = None, None
     if action_space_kind(env, config.env_id) == "box":
-        if config.method != "valuewalk":
+        if not CONTROL_METHODS[config.method].box_actions:
             raise InputError(f"{config.method} takes Discrete actions; {config.env_id} has a Box "
                              "action space (valuewalk takes both)")
         box = ActionBox.of(env.action_space)
         data.check_action_box(np.asarray(box.low), np.asarray(box.high))
-        num_actions = None
     else:
         num_actions = int(env.action_space.n)
         data.check_actions(num_actions)
@@ -173,110 +308,38 @@ def run_job(config: JobConfig) -> dict:
         raise InputError(f"{config.demos_path} has {data.observation_dim}-dimensional "
                          f"observations, {config.env_id} {env.observation_space.shape}")
     env.close()
+    return train, test, num_actions, box
+
+
+def run_job(config: JobConfig) -> dict:
+    """Fit, evaluate and write ``metrics.json``; returns the metrics."""
+    from valuewalk.continuous.apprentice import (
+        evaluate_policy,
+        held_out_box_metrics,
+        held_out_metrics,
+    )
+
+    train, test, num_actions, box = _job_problem(config)
     os.makedirs(config.out_dir, exist_ok=True)
     start = time.perf_counter()
-    extra = {}
-    if config.method == "valuewalk":
-        from valuewalk.continuous.apprentice import box_greedy_action_fn, box_log_likelihood_fn
-        from valuewalk.continuous.presets import preset_chains, preset_for
-        from valuewalk.continuous.successors import successor_set
-        from valuewalk.continuous.valuewalk import sample_continuous
-        from valuewalk.core.results import save_posterior
-
-        preset = preset_for(config.env_id, train)
-        model = dataclasses.replace(
-            preset.model, q_model=config.q_model or preset.model.q_model,
-            num_features=config.num_features,
-            lengthscale=config.gp_lengthscale or preset.model.lengthscale)
-        if config.q_model is None and config.progress:
-            print(f"Q-model {model.q_model}: the default for {config.env_id} "
-                  f"(--q-model mlp is the paper's network)", flush=True)
-        chains = config.chains or preset_chains(config.env_id, seed=config.seed,
-                                                progress=config.progress, budget=config.budget)
-        successors = successor_set(config.successors, config.env_id, train, num_actions,
-                                   config.num_successors, config.seed)
-        posterior, run = sample_continuous(
-            train, num_actions if box is None else box, model, chains,
-            {"mams": config.mams, "mclmc": config.mclmc}.get(config.sampler, config.nuts),
-            checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
-            extra_attrs={"env_id": config.env_id, "trajectories": config.trajectories,
-                         "split": config.split}, successors=successors)
-        save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
-        if box is None:
-            posterior_q = posterior_q_fn(run.target.q_values_fn, run.target.unravel, run.theta)
-            act = greedy_action_fn(posterior_q, config.apprentice)
-            probabilities = predictive_probabilities_fn(posterior_q, model.rationality)
-        else:
-            act = box_greedy_action_fn(run.target, run.theta,
-                                       box.dense_set(BOX_APPRENTICE_GRID), config.apprentice)
-            probabilities = box_log_likelihood_fn(run.target, run.theta)  # log densities
-        stats = posterior.sample_stats
-        attrs = posterior.posterior.attrs
-        extra = {"converged": bool(attrs["converged"]),
-                 "max_rhat_reward": float(attrs["max_rhat"]),
-                 "min_ess_reward": float(attrs["min_ess"]),
-                 "num_draws": int(posterior.posterior.sizes["draw"]),
-                 "gradient_evaluations_sampling": int(stats["n_steps"].sum()) * (
-                     1 if config.sampler == "nuts" else 2),  # MCLMC integrators: 2 per step
-                 "sampler": config.sampler,
-                 **({} if box is None else {"test_log_likelihood_note": (
-                     f"density over the action box, Boltzmann normaliser on the run's fixed "
-                     f"{box.normaliser_size}-action set")}),
-                 "target_ess": chains.target_ess, "max_rhat": chains.max_rhat,
-                 "max_minutes": chains.max_minutes,
-                 "leapfrog_per_draw": float(stats["n_steps"].mean()),
-                 "divergences": int(stats["diverging"].sum()),
-                 "resumed_time_s": float(attrs.get("resumed_time", 0.0)),
-                 "num_warmup": chains.num_warmup,
-                 "warmup_done": int(attrs.get("warmup_done", chains.num_warmup)),
-                 "num_samples": chains.num_samples,
-                 "num_chains": chains.num_chains,
-                 "chain_devices": int(attrs.get("chain_devices", 1)),
-                 "max_tree_depth": config.nuts.max_tree_depth,
-                 "successors": config.successors,
-                 "q_model": model.q_model,
-                 "gp_lengthscale": model.lengthscale,
-                 **({"num_features": config.num_features} if model.q_model == "features"
-                    else {})}
-    else:
-        import jax.numpy as jnp
-
-        from valuewalk.continuous import imitation
-
-        if config.method == "edm":
-            training = dataclasses.replace(imitation.EDM_CONFIG.training, seed=config.seed,
-                                           num_steps=config.training_steps or
-                                           imitation.EDM_CONFIG.training.num_steps)
-            probabilities, losses, _ = imitation.fit_edm(
-                train, num_actions, dataclasses.replace(imitation.EDM_CONFIG, training=training))
-        else:
-            defaults = imitation.BC_CONFIG if config.method == "bc" else imitation.AVRIL_CONFIG
-            training = dataclasses.replace(
-                defaults, seed=config.seed,
-                num_steps=config.training_steps or defaults.num_steps)
-            fit = imitation.fit_bc if config.method == "bc" else imitation.fit_avril
-            probabilities, losses, *_ = fit(train, num_actions, training)
-
-        def act(observations):
-            return np.asarray(jnp.argmax(probabilities(jnp.asarray(observations)), axis=-1))
-
-        extra = {"final_loss": float(losses[-1]), "training_steps": training.num_steps}
+    fitted = CONTROL_METHODS[config.method].fit(config, train, num_actions, box)
     # a resumed job's times add the sampler seconds (warmup and draws) of the invocations it
     # resumed; their set-up is not added, as this invocation repeated it
-    resumed_seconds = extra.get("resumed_time_s", 0.0)
+    resumed_seconds = fitted.metrics.get("resumed_time_s", 0.0)
     fit_seconds = time.perf_counter() - start + resumed_seconds
-    returns = evaluate_policy(config.env_id, act, config.episodes, config.seed, config.progress)
+    returns = evaluate_policy(config.env_id, fitted.act, config.episodes, config.seed,
+                              config.progress)
+    held_out = held_out_metrics if box is None else held_out_box_metrics
     metrics = {
         "env_id": config.env_id, "method": config.method, "trajectories": config.trajectories,
         "split": config.split, "seed": config.seed,
         "mean_return": float(returns.mean()), "std_return": float(returns.std()),
         "episodes": config.episodes,
-        **(held_out_metrics(probabilities, test, seed=config.seed) if box is None else
-           held_out_box_metrics(probabilities, test, seed=config.seed)),
+        **held_out(fitted.probabilities, test, seed=config.seed),
         "wall_time_s": float(time.perf_counter() - start + resumed_seconds),
         "fit_time_s": float(fit_seconds),
         "expert_train_return": float(train.returns.mean()),
-        **extra,
+        **fitted.metrics,
     }
     path = os.path.join(config.out_dir, "metrics.json")
     with open(path + ".partial", "w") as handle:

@@ -24,6 +24,11 @@ import numpy as np
 
 from valuewalk.core.errors import InputError
 
+__all__ = [
+    "ID_PREFIX", "REQUIRED_FIELDS", "is_minari_source", "default_dataset_id", "write_minari",
+    "read_minari",
+]
+
 ID_PREFIX = "minari:"
 REQUIRED_FIELDS = ("observations", "actions", "rewards", "terminations", "truncations")
 
@@ -54,14 +59,15 @@ def _datasets_root(path: str):
             os.environ["MINARI_DATASETS_PATH"] = previous
 
 
-def write_minari(out_dir: str | os.PathLike, episodes: dict, env_id: str, dataset_id: str,
+def write_minari(out_dir: str | os.PathLike, episodes, env_id: str, dataset_id: str,
                  algorithm_name: str) -> None:
     """Write demonstrations as a Minari dataset in ``out_dir`` (which must not exist).
 
-    ``episodes`` holds the flat arrays of :func:`valuewalk.continuous.experts
-    .generate_demonstrations` including its per-step ``rewards [T]``. The dataset is built in a
-    temporary directory beside ``out_dir`` and moved there when complete, so an interrupted or
-    concurrent run never leaves a half-written dataset under that name.
+    ``episodes``: :class:`~valuewalk.continuous.data.Transitions` with their per-step
+    ``rewards`` (as :func:`valuewalk.continuous.experts.generate_demonstrations` gives them).
+    The dataset is built in a temporary directory beside ``out_dir`` and moved there when
+    complete, so an interrupted or concurrent run never leaves a half-written dataset under that
+    name.
     """
     import minari
     from minari.data_collector import EpisodeBuffer
@@ -80,19 +86,22 @@ def write_minari(out_dir: str | os.PathLike, episodes: dict, env_id: str, datase
         raise InputError(f"output directory {parent} does not exist")
     from valuewalk.continuous.environments import make_env
 
+    if episodes.rewards is None:
+        raise InputError("a Minari dataset needs the per-step rewards, and these transitions "
+                         "have none")
     env = make_env(env_id)
     dtypes = env.observation_space.dtype, env.action_space.dtype  # stored as the spaces say
     env.close()
     buffers = []
-    for index in range(int(episodes["episode"][-1]) + 1):
-        rows = np.flatnonzero(episodes["episode"] == index)
-        observations = np.concatenate([episodes["observations"][rows],
-                                       episodes["next_observations"][rows[-1:]]])
+    for index in range(episodes.num_episodes):
+        rows = np.flatnonzero(episodes.episode == index)
+        observations = np.concatenate([episodes.observations[rows],
+                                       episodes.next_observations[rows[-1:]]])
         buffers.append(EpisodeBuffer(
             id=index, observations=observations.astype(dtypes[0]),
-            actions=episodes["actions"][rows].astype(dtypes[1]),
-            rewards=episodes["rewards"][rows].astype(np.float64),
-            terminations=episodes["terminated"][rows], truncations=episodes["truncated"][rows]))
+            actions=episodes.actions[rows].astype(dtypes[1]),
+            rewards=episodes.rewards[rows].astype(np.float64),
+            terminations=episodes.terminated[rows], truncations=episodes.truncated[rows]))
     staging = tempfile.mkdtemp(prefix=".minari-", dir=parent)
     try:
         with _datasets_root(staging), warnings.catch_warnings():

@@ -26,6 +26,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import log_ndtr
 
+__all__ = [
+    "ENV_ID", "BOUND", "NOISE_SD", "GOAL_LOW", "HAZARD", "MAX_STEPS", "EXPERT_NOISE_SD",
+    "EXPERT_MARGIN", "GOAL_TARGET", "WAYPOINTS", "in_hazard", "in_goal", "step_reward",
+    "expected_reward", "transition_log_density", "propose_successors", "navigation_expert",
+    "SafeNavigationEnv",
+]
+
 ENV_ID = "valuewalk/SafeNavigation-v0"
 BOUND = 10.0
 NOISE_SD = 0.1

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from valuewalk.continuous.data import NUM_TEST_TRAJECTORIES
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.continuous.successors import SUCCESSOR_SETS
 from valuewalk.core.driver import ChainConfig
@@ -42,7 +43,11 @@ from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.options import option
 
-NUM_TEST_TRAJECTORIES = 100
+__all__ = [
+    "GRID_ACTIONS", "NAVIGATION_CHAINS", "NavigationConfig", "Grid", "grid_apprentice",
+    "run_navigation",
+]
+
 GRID_ACTIONS = np.stack(np.meshgrid(*[np.linspace(-1, 1, 5)] * 2, indexing="ij"), -1).reshape(
     -1, 2)
 NAVIGATION_CHAINS = ChainConfig(num_chains=4, num_warmup=300, num_samples=300,
@@ -192,7 +197,7 @@ def run_navigation(config: NavigationConfig) -> dict:
     )
     from valuewalk.continuous.box_actions import ActionBox, normaliser_error
     from valuewalk.continuous.data import save_transitions
-    from valuewalk.continuous.experts import generate_demonstrations, transitions_of
+    from valuewalk.continuous.experts import generate_demonstrations
     from valuewalk.continuous.plots import navigation_figure
     from valuewalk.continuous.reward_gp import fit_reward_gp, held_out_calibration
     from valuewalk.continuous.successors import successor_set, weight_effective_size
@@ -204,9 +209,9 @@ def run_navigation(config: NavigationConfig) -> dict:
     os.makedirs(config.out_dir, exist_ok=True)
     start = time.perf_counter()
     env_id = navigation.ENV_ID
-    demos = transitions_of(generate_demonstrations(
+    demos = generate_demonstrations(
         env_id, config.trajectories + NUM_TEST_TRAJECTORIES, config.seed,
-        progress=config.progress))
+        progress=config.progress)
     save_transitions(os.path.join(config.out_dir, "demonstrations.npz"), demos)
     train = demos.select_episodes(np.arange(config.trajectories))
     test = demos.select_episodes(np.arange(config.trajectories, demos.num_episodes))

@@ -13,6 +13,8 @@ from collections.abc import Callable, Sequence
 import jax
 import jax.numpy as jnp
 
+__all__ = ["Params", "ACTIVATIONS", "init_mlp", "mlp"]
+
 Params = list[tuple[jax.Array, jax.Array]]
 
 ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {

@@ -11,6 +11,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+__all__ = [
+    "unconverged_jobs", "unconverged_cells", "control_figures", "navigation_figure",
+    "reward_slice_figure",
+]
+
 
 def _save_atomically(fig, path: str, dpi: int) -> None:
     """Two sweeps collecting into one directory never leave a half-written figure."""

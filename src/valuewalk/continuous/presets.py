@@ -25,6 +25,11 @@ from valuewalk.continuous.data import Transitions
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 
+__all__ = [
+    "EnvironmentPreset", "PRESETS", "default_lengthscale", "preset_for", "BUDGETS",
+    "CONVERGE_RULE", "preset_chains",
+]
+
 
 @dataclass(frozen=True)
 class EnvironmentPreset:

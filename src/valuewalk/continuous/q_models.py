@@ -41,6 +41,11 @@ import numpy as np
 
 from valuewalk.continuous.networks import ACTIVATIONS, init_mlp, mlp
 
+__all__ = [
+    "Q_MODELS", "QModel", "standardiser", "hidden_layers_fn", "mlp_q_model", "fourier_basis",
+    "features_q_model", "last_layer_q_model", "unflatten_layers",
+]
+
 Q_MODELS = ("mlp", "features", "last-layer")
 
 

@@ -36,6 +36,12 @@ from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 from valuewalk.core.errors import InputError
 
+__all__ = [
+    "WARPS", "SKEW_THRESHOLD", "LENGTHSCALE_FACTORS", "NUGGET_SHARES", "LAMBDAS", "MAX_POINTS",
+    "Warp", "fit_warp", "RewardPrediction", "QUANTILES", "RewardGP", "fit_reward_gp",
+    "held_out_calibration", "StoredRewards", "stored_rewards", "reward_gp_from_posterior",
+]
+
 WARPS = ("auto", "yeo-johnson", "none")
 SKEW_THRESHOLD = 0.5
 LENGTHSCALE_FACTORS = (0.5, 0.71, 1.0, 1.41, 2.0)

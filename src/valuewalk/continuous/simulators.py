@@ -17,6 +17,8 @@ import numpy as np
 
 from valuewalk.core.errors import InputError
 
+__all__ = ["STATE_FROM_OBSERVATION", "simulator_successors", "simulate_steps"]
+
 
 def _observation_is_state(observation: np.ndarray) -> np.ndarray:
     return np.asarray(observation, dtype=np.float64)

@@ -34,6 +34,13 @@ import numpy as np
 from valuewalk.continuous.data import Transitions
 from valuewalk.core.errors import InputError
 
+__all__ = [
+    "SUCCESSOR_SETS", "DEFAULT_NUM_SUCCESSORS", "SuccessorSet", "TransitionDensity",
+    "TRANSITION_DENSITIES", "evaluation_pairs", "importance_successor_set",
+    "weight_effective_size", "box_simulator_successor_set", "simulator_successor_set",
+    "successor_set",
+]
+
 SUCCESSOR_SETS = ("empirical", "simulator", "importance", "importance-unnormalised")
 # successors per point when none is given: one simulated successor (the paper's model-based
 # variant); 16 importance-sampled ones (RESULTS.md, "importance successors")

@@ -50,6 +50,12 @@ from valuewalk.continuous.q_models import (
 )
 from valuewalk.continuous.successors import SuccessorSet
 
+__all__ = [
+    "FEATURE_LENGTHSCALES", "LBFGS_ITERATIONS", "distinct_states", "gp_inputs", "standardisation",
+    "fit_map", "fit_map_lbfgs", "ActionEncoding", "validation_split", "choose_feature_lengthscale",
+    "build_q_model", "ContinuousTarget", "build_target",
+]
+
 # the candidates of the features model's length-scale rule (standardised state units)
 FEATURE_LENGTHSCALES = (0.5, 1.0, 2.0, 4.0)
 # L-BFGS iterations of a linear Q-model's MAP fit

@@ -3,8 +3,8 @@
 The target (log density, rewards at the evaluation points) is
 :class:`valuewalk.continuous.target.ContinuousTarget`, built from the Q-model
 (:mod:`valuewalk.continuous.q_models`), the action space, the successors and the GP prior. The
-sampler runs through the one driver (:func:`valuewalk.core.driver.run_chains`: chains, warmup,
-checkpoints, resume).
+sampler runs through the one sampling path (:func:`valuewalk.core.sampling.sample`: the kernel
+of the sampler's config, chains, warmup, checkpoints, resume).
 
 * ``mlp`` (the paper's network): chains start at independent MAP fits (Adam from different
   initialisations), so that they explore different modes of the weight posterior rather
@@ -23,7 +23,6 @@ import time
 from dataclasses import dataclass, field
 
 import arviz as az
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -37,13 +36,13 @@ from valuewalk.continuous.whitening import (
     whitened_logdensity,
 )
 from valuewalk.core.checkpoints import digest
-from valuewalk.core.driver import ChainConfig, run_chains
-from valuewalk.core.kernels import build_kernel
+from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
 from valuewalk.core.results import inference_data, run_attrs, sample_stats_of
+from valuewalk.core.sampling import Target, sample
 
 MAX_STORED_REWARD_POINTS = 200
 
@@ -116,13 +115,12 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
     count = target.num_evaluation_points
     points = np.unique(np.linspace(0, count - 1, min(stored_reward_points, count))
                        .astype(int))
-    reward_fn = jax.jit(jax.vmap(jax.vmap(lambda flat: target.reward_fn(to_theta(flat))[points])))
-    kernel_name = ("mams" if isinstance(sampler, MAMSConfig) else
-                   "mclmc" if isinstance(sampler, MCLMCConfig) else "nuts")
-    run = run_chains(build_kernel(kernel_name, logdensity_fn, sampler), initial, chains,
-                     checkpoint_path=checkpoint_path, fingerprint=fingerprint,
-                     monitor=lambda draws: np.asarray(reward_fn(jnp.asarray(draws["position"]))),
-                     split_vmapped_chains=True)  # 1.18-2.02x on 2 cores (RESULTS.md)
+    sampled = sample(
+        Target(logdensity_fn, initial, fingerprint,
+               monitored_fn=lambda flat: target.reward_fn(to_theta(flat))[points],
+               split_vmapped_chains=True),  # 1.18-2.02x on 2 cores (RESULTS.md)
+        sampler, chains, checkpoint_path)
+    run, kernel_name = sampled.run, sampled.kernel.name
     theta = np.asarray(to_theta(run.draws["position"]))
     constant_data = {"reward_inputs": target.evaluation_inputs[points]}
     constant_dims = {"reward_inputs": ["point", "input"]}

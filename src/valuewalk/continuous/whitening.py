@@ -22,6 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+__all__ = ["Whitening", "hessian_of", "laplace_whitening", "whitened_logdensity"]
+
 
 class Whitening(NamedTuple):
     """``theta = mode + z @ factor.T``: ``mode [P]``, ``factor [P, P]``; ``eigenvalues [P]``

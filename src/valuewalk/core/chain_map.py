@@ -10,6 +10,8 @@ import numpy as np
 
 from valuewalk.core.kernels import Kernel
 
+__all__ = ["map_chains", "chain_keys"]
+
 
 def map_chains(kernel: Kernel, fn: Callable, shared: int = 0,
                devices: list | None = None) -> Callable:

@@ -13,6 +13,8 @@ import numpy as np
 
 from valuewalk.core.errors import InputError
 
+__all__ = ["digest", "save_checkpoint", "load_checkpoint", "held_lock", "waiting_lock"]
+
 
 def _differs(value, default) -> bool:
     if default is dataclasses.MISSING:

@@ -30,6 +30,11 @@ from __future__ import annotations
 import os
 import re
 
+__all__ = [
+    "DEVICE_COUNT_FLAG", "SPLIT_VMAPPED_VARIABLE", "usable_cores", "set_host_device_count",
+    "chain_devices",
+]
+
 DEVICE_COUNT_FLAG = "--xla_force_host_platform_device_count"
 SPLIT_VMAPPED_VARIABLE = "VALUEWALK_SPLIT_VMAPPED_CHAINS"
 

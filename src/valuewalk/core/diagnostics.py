@@ -13,11 +13,18 @@ from __future__ import annotations
 
 import json
 import math
+from typing import Any, NamedTuple
 
 import arviz as az
 import numpy as np
 import scipy.fft
 import scipy.special
+
+__all__ = [
+    "BLOM_OFFSET", "RHAT_LIMIT", "ESS_PER_CHAIN_LIMIT", "reward_summary",
+    "split_rhat_and_bulk_ess", "rhat_and_ess", "min_bulk_ess", "max_rhat", "max_rhat_and_min_ess",
+    "sampler_warnings", "Diagnosis", "diagnose", "thinned_to_ess", "ks_table",
+]
 
 BLOM_OFFSET = 3 / 8  # the ranks' fractional offset in the normal scores (ArviZ's)
 
@@ -205,6 +212,36 @@ def sampler_warnings(data: az.InferenceData) -> list[str]:
                         f"(max R-hat {attrs['max_rhat']:.3f}, target {rule['max_rhat']}; min "
                         f"ESS {attrs['min_ess']:.0f}, target {rule['target_ess']:g})")
     return notes
+
+
+class Diagnosis(NamedTuple):
+    """What :func:`diagnose` says of a posterior's rewards.
+
+    Attributes
+    ----------
+    max_rhat, min_ess : the largest rank-normalised split R-hat and the smallest bulk ESS.
+    converged : whether they meet the rule: R-hat at most ``max_rhat`` (of :func:`diagnose`;
+        not checked for one chain) and ESS at least ``target_ess``.
+    warnings : :func:`sampler_warnings`, the lines a user should see.
+    summary : ArviZ's table (:func:`reward_summary`).
+    """
+
+    max_rhat: float
+    min_ess: float
+    converged: bool
+    warnings: list[str]
+    summary: Any
+
+
+def diagnose(data: az.InferenceData, max_rhat: float = RHAT_LIMIT,
+             target_ess: float = 400.0) -> Diagnosis:
+    """The diagnostics of a posterior file's rewards in one call (R-hat, ESS, the verdict of
+    the rule, the warnings and the summary table)."""
+    rhat, ess = rhat_and_ess(data)
+    single_chain = data.posterior.sizes["chain"] == 1
+    converged = bool(np.isfinite(ess) and ess >= target_ess
+                     and (single_chain or (np.isfinite(rhat) and rhat <= max_rhat)))
+    return Diagnosis(rhat, ess, converged, sampler_warnings(data), reward_summary(data))
 
 
 def thinned_to_ess(data: az.InferenceData, index: tuple) -> np.ndarray:

@@ -61,6 +61,11 @@ from valuewalk.core.resume import (
 from valuewalk.core.schedule import Schedule
 from valuewalk.core.warmup import ChainFunctions, default_parameters, run_warmup
 
+__all__ = [
+    "ChainConfig", "ChainRun", "Convergence", "progress_bar", "checkpoint_key", "Monitor",
+    "run_chains", "convergence_of",
+]
+
 
 @dataclass(frozen=True)
 class ChainConfig:

@@ -4,6 +4,8 @@ Every validation in valuewalk raises :class:`InputError` with a short message th
 problem; the CLI prints that message on one line and exits with status 2.
 """
 
+__all__ = ["InputError", "ValueWalkWarning"]
+
 
 class InputError(ValueError):
     """Malformed or inconsistent input (files, shapes, probabilities, options)."""

@@ -10,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+__all__ = ["option"]
+
 
 def option(default: Any, help: str, *, flag: str | None = None,
            choices: tuple | dict | None = None, cli: bool = True) -> Any:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from valuewalk.core.errors import InputError
 
+__all__ = ["enable_x64", "require_x64"]
+
 
 def enable_x64() -> None:
     """Switch JAX to 64-bit floats for this process (``jax_enable_x64``)."""

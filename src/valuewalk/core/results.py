@@ -18,6 +18,11 @@ import numpy as np
 
 from valuewalk.core.errors import InputError
 
+__all__ = [
+    "package_versions", "sample_stats_of", "run_attrs", "inference_data", "save_posterior",
+    "load_posterior",
+]
+
 _PACKAGES = ("valuewalk", "jax", "jaxlib", "blackjax", "arviz", "numpy")
 
 

@@ -17,6 +17,11 @@ import numpy as np
 from valuewalk.core.checkpoints import save_checkpoint
 from valuewalk.core.errors import InputError
 
+__all__ = [
+    "leaves", "unflatten", "checkpointed_seconds", "concatenate", "Sampling", "in_sampling",
+    "resumed_sampling", "save_sampling", "save_warmup",
+]
+
 
 def leaves(prefix: str, tree) -> dict[str, np.ndarray]:
     """``{prefix_i: leaf i}`` of a pytree."""

@@ -17,6 +17,8 @@ import os
 from valuewalk.core.checkpoints import waiting_lock
 from valuewalk.core.errors import InputError
 
+__all__ = ["markers", "replace_section", "write_section"]
+
 
 def markers(name: str) -> tuple[str, str]:
     return f"<!-- begin {name} -->", f"<!-- end {name} -->"

@@ -29,6 +29,8 @@ from valuewalk.core.kernels import Kernel
 from valuewalk.core.resume import unflatten
 from valuewalk.core.schedule import Schedule
 
+__all__ = ["ChainFunctions", "WarmupResult", "default_parameters", "run_warmup"]
+
 
 class ChainFunctions(NamedTuple):
     """The driver's compiled functions over all chains.

@@ -50,6 +50,11 @@ from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.results import tabular_inference_data
 
+__all__ = [
+    "AvrilConfig", "gaussian_kl_to_prior", "successor_pairs", "MIN_LOG_STD", "avril_objective",
+    "initial_params", "fit_tabular_avril", "sample_avril",
+]
+
 
 @dataclass(frozen=True)
 class AvrilConfig:

@@ -33,6 +33,11 @@ import scipy.sparse.csgraph
 
 from valuewalk.tabular.banded import union_pattern
 
+__all__ = [
+    "HESSIAN_PRODUCT_BATCH", "MAX_BAND_ENTRIES", "hessian_band_order", "band_whitening_affordable",
+    "hessian_band", "band_laplace_whitening",
+]
+
 HESSIAN_PRODUCT_BATCH = 256
 MAX_BAND_ENTRIES = 2**22  # states x half bandwidth: the largest band the whitening builds
 

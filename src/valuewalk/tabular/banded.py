@@ -28,6 +28,11 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
 
+__all__ = [
+    "BlockLayout", "union_pattern", "block_layout", "block_matrix", "block_log_abs_det",
+    "BlockFactor", "block_factor", "block_solve", "block_tridiagonal_log_abs_det",
+]
+
 
 class BlockLayout(NamedTuple):
     """Where each entry of ``I - diag(c) P_pi`` sits in the block-tridiagonal array

@@ -27,11 +27,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.core.driver import ChainConfig, run_chains
+from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
-from valuewalk.core.kernels import build_kernel
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
+from valuewalk.core.sampling import Target, sample
 from valuewalk.tabular.bellman import (
     SparseMDP,
     log_abs_det_jacobian,
@@ -60,6 +60,8 @@ from valuewalk.tabular.model import (
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import tabular_inference_data
 from valuewalk.tabular.valuewalk import ValueWalkConfig, build_target
+
+__all__ = ["JointTarget", "build_joint_target", "sample_joint_posterior", "dense_transitions"]
 
 
 class JointTarget(NamedTuple):
@@ -181,24 +183,22 @@ def sample_joint_posterior(
     rng = np.random.default_rng(chains.seed)
     initial = target.initial_center[None] + rng.normal(size=(chains.num_chains, dimension))
     draw_correction = valuewalk.correction == "draw" and valuewalk.is_exact
-    kernel = build_kernel(
-        "nuts", target.logdensity_fn, nuts, guide_logdensity_fn=target.guide_logdensity_fn,
-        log_correction_fn=target.log_correction_fn if draw_correction else None)
-
-    def per_draw(fn):
-        mapped = jax.jit(jax.vmap(jax.vmap(fn)))
-        return lambda positions: np.asarray(mapped(jnp.asarray(positions)))
-
-    reward_of = per_draw(target.reward_fn)
     setup_seconds = time.perf_counter() - start
-    run = run_chains(kernel, initial, chains, checkpoint_path=checkpoint_path,
-                     fingerprint=fingerprint(target.mean_mdp, demos, model, log_prior, valuewalk,
-                                             dynamics, target.counts),
-                     monitor=lambda draws: reward_of(draws["position"]))
-    positions = run.draws["position"]
+    sampled = sample(
+        Target(target.logdensity_fn, initial,
+               fingerprint(target.mean_mdp, demos, model, log_prior, valuewalk, dynamics,
+                           target.counts),
+               monitored_fn=target.reward_fn,
+               derived={"chain_variable": target.chain_variable_fn,
+                        "transitions": target.transitions_fn},
+               kernel_options={"guide_logdensity_fn": target.guide_logdensity_fn,
+                               "log_correction_fn": target.log_correction_fn
+                               if draw_correction else None}),
+        nuts, chains, checkpoint_path)
+    run = sampled.run
     attrs, constant, constant_dims = dynamics_record(target.counts, dynamics)
     data = tabular_inference_data(
-        run, run.monitored, per_draw(target.chain_variable_fn)(positions),
+        run, run.monitored, sampled.values["chain_variable"],
         "value" if model.reward_type == "state" else "q",
         method="valuewalk", configs={"model": model, "valuewalk": valuewalk, "chains": chains,
                                      "nuts": nuts, "dynamics": dynamics},
@@ -207,7 +207,7 @@ def sample_joint_posterior(
         constant_data={**constant, "successor_state": target.layout.successor_indices.astype(
             np.int64)},
         constant_dims={**constant_dims, "successor_state": ["state", "action", "successor"]})
-    transitions = per_draw(target.transitions_fn)(positions).astype(np.float32)
+    transitions = sampled.values["transitions"].astype(np.float32)
     data.posterior["transitions"] = (("chain", "draw", "state", "action", "successor"),
                                      transitions)
     return data

@@ -19,6 +19,13 @@ import numpy as np
 from valuewalk.tabular.banded import BlockLayout, block_log_abs_det
 from valuewalk.tabular.mdp import TabularMDP
 
+__all__ = [
+    "SparseMDP", "SLOTWISE_MIN_STATES", "expected_next", "policy_weights",
+    "reward_from_state_values", "reward_from_q_values", "support_entries",
+    "reward_from_transition_values", "policy_transition_matrix", "log_abs_det_jacobian",
+    "policy_evaluation_matrix",
+]
+
 
 class SparseMDP(NamedTuple):
     """A :class:`~valuewalk.tabular.mdp.TabularMDP` as JAX arrays.

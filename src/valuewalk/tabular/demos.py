@@ -10,6 +10,8 @@ import numpy as np
 
 from valuewalk.core.errors import InputError, ValueWalkWarning
 
+__all__ = ["Demonstrations"]
+
 
 def _as_index_array(values, name: str) -> np.ndarray:
     array = np.asarray(values)

@@ -32,6 +32,11 @@ import scipy.sparse.linalg
 
 from valuewalk.tabular.mdp import TabularMDP
 
+__all__ = [
+    "DETERMINANTS", "PolicyRows", "sparse_factor", "DeterminantStatistics",
+    "policy_log_abs_det_fn",
+]
+
 DETERMINANTS = ("auto", "dense", "banded", "sparse")
 
 

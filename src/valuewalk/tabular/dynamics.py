@@ -49,6 +49,13 @@ from valuewalk.core.options import option
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 
+__all__ = [
+    "TRANSITION_MODES", "SUPPORTS", "DynamicsConfig", "as_structure", "support_mask",
+    "observed_transitions", "empirical_mdp", "dirichlet_mean_mdp", "SimplexLayout",
+    "simplex_layout", "transition_log_probabilities", "transition_log_density", "dynamics_record",
+    "filled_greedy_share", "model_for",
+]
+
 TRANSITION_MODES = ("known", "empirical", "bayesian")
 SUPPORTS = ("all", "mdp")
 

@@ -13,6 +13,8 @@ from valuewalk.tabular.dynamics import TRANSITION_MODES, DynamicsConfig
 from valuewalk.tabular.mdp import MDPStructure
 from valuewalk.tabular.methods import MethodConfigs, sample_to_file
 
+__all__ = ["COMPARED_METHODS", "GridworldConfig", "gridworld_experiment"]
+
 COMPARED_METHODS = ("policywalk", "avril", "mb-avril")
 
 

@@ -17,6 +17,8 @@ from valuewalk.core.errors import InputError
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP, boltzmann_policy, optimal_q_values
 
+__all__ = ["ACTIONS", "gridworld", "boltzmann_demonstrations"]
+
 ACTIONS = ("stay", "down", "right", "up", "left")
 _MOVES = ((0, 0), (1, 0), (0, 1), (-1, 0), (0, -1))  # (row, column) steps; row 0 at the top
 GOAL_REWARD, OBSTACLE_REWARD, STEP_REWARD = 10.0, -30.0, -1.0

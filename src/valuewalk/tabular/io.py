@@ -24,6 +24,11 @@ from valuewalk.core.npz import read_npz, require_keys
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 
+__all__ = [
+    "SUCCESSOR_KEYS", "DENSE_FILE_MAX_STATES", "load_mdp", "load_mdp_structure", "save_mdp",
+    "load_demonstrations", "save_demonstrations",
+]
+
 SUCCESSOR_KEYS = ("successor_indices", "successor_probabilities")
 DENSE_FILE_MAX_STATES = 1024
 

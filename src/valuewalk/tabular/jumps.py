@@ -43,6 +43,8 @@ from valuewalk.tabular.banded import (
 )
 from valuewalk.tabular.bellman import SparseMDP, policy_transition_matrix
 
+__all__ = ["BANDED_JUMP_RANK", "greedy_log_det_jump", "BandedCache"]
+
 BANDED_JUMP_RANK = 32  # rows changed before the banded cache is refactored
 
 

@@ -33,6 +33,12 @@ import scipy.sparse.linalg
 
 from valuewalk.core.errors import InputError
 
+__all__ = [
+    "ROW_SUM_TOLERANCE", "DENSE_MAX_ENTRIES", "DENSE_SOLVE_MAX_STATES", "ITERATIVE_TOLERANCE",
+    "TabularMDP", "MDPStructure", "sparse_successors", "state_action_reward", "policy_q_values",
+    "optimal_q_values", "boltzmann_policy",
+]
+
 ROW_SUM_TOLERANCE = 1e-6
 DENSE_MAX_ENTRIES = 2**27  # 1 GiB of float64: the largest dense [S, A, S] made on demand
 DENSE_SOLVE_MAX_STATES = 1024  # policy evaluation by a dense solve up to here, GMRES above

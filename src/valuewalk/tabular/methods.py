@@ -1,14 +1,14 @@
 """Every tabular method behind one call, each writing the same posterior layout.
 
-``METHODS`` is the registry the CLI's ``--method`` choices read: name -> (sampling function,
-one line for ``--help``). ``valuewalk`` (this package's sampler), ``policywalk``,
-``policywalk-hmc`` (reward-space samplers of the exact posterior), ``avril`` and ``mb-avril``
-(variational baselines; their files hold draws from the Gaussian variational posterior, so
-every downstream tool reads them alike). With empirical dynamics every method plans in the
-estimated MDP; bayesian dynamics and state-action-state rewards are ValueWalk's alone.
-Adding a method is a module with a ``sample_...`` function, its name here and its call in
-:func:`run_method` (and, for a new MCMC sampler, a kernel run through
-:func:`valuewalk.core.driver.run_chains`).
+``METHODS`` is the registry that :func:`run_method` calls through and the CLI's ``--method``
+choices and help read: name -> :class:`Method`. ``valuewalk`` (this package's sampler),
+``policywalk``, ``policywalk-hmc`` (reward-space samplers of the exact posterior), ``avril``
+and ``mb-avril`` (variational baselines; their files hold draws from the Gaussian variational
+posterior, so every downstream tool reads them alike). With empirical dynamics every method
+plans in the estimated MDP; bayesian dynamics and state-action-state rewards are ValueWalk's
+alone.
+Adding a method is a module with a ``sample_...`` function and one entry here (and, for a new
+MCMC sampler, a kernel run through :func:`valuewalk.core.driver.run_chains`).
 """
 
 from __future__ import annotations
@@ -16,7 +16,9 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
@@ -29,14 +31,9 @@ from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
 from valuewalk.tabular.sampling import sample_posterior
 from valuewalk.tabular.valuewalk import ValueWalkConfig
 
-METHODS = {
-    "valuewalk": (sample_posterior, "NUTS in value space (default)"),
-    "policywalk": (sample_policywalk, "Metropolis on a reward grid, re-solving the MDP"),
-    "policywalk-hmc": (sample_policywalk_hmc, "NUTS in reward space, re-solving the MDP"),
-    "avril": (sample_avril, "variational: draws from the fitted Gaussian"),
-    "mb-avril": (sample_avril, "model-based AVRIL, variational"),
-}
-
+__all__ = [
+    "AUTO", "MethodConfigs", "Method", "METHODS", "choose_method", "run_method", "sample_to_file",
+]
 
 AUTO = "auto"  # --method auto: the exact sampler chosen by size (choose_method)
 
@@ -53,6 +50,58 @@ class MethodConfigs:
     avril: AvrilConfig = field(default_factory=AvrilConfig)
     dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
 
+
+
+class Method(NamedTuple):
+    """One tabular method.
+
+    Attributes
+    ----------
+    sample : ``(mdp, demos, configs, log_prior, checkpoint_path) -> InferenceData``.
+    help : one line for ``--help``.
+    needs_transitions : whether it reads transition probabilities (the baselines: then no
+        bayesian dynamics, and with empirical ones it runs on the estimated MDP) and takes
+        state and state-action rewards only.
+    """
+
+    sample: Callable
+    help: str
+    needs_transitions: bool = True
+
+
+def _valuewalk(mdp, demos, c: MethodConfigs, log_prior, checkpoint_path):
+    return sample_posterior(mdp, demos, c.model, c.valuewalk, c.chains, c.nuts, log_prior,
+                            checkpoint_path, c.dynamics)
+
+
+def _policywalk(mdp, demos, c: MethodConfigs, log_prior, checkpoint_path):
+    return sample_policywalk(mdp, demos, c.model, c.policywalk, c.chains, log_prior,
+                             checkpoint_path)
+
+
+def _policywalk_hmc(mdp, demos, c: MethodConfigs, log_prior, checkpoint_path):
+    return sample_policywalk_hmc(mdp, demos, c.model, c.chains, c.nuts, log_prior,
+                                 checkpoint_path)
+
+
+def _avril_fn(model_based: bool):
+    def avril(mdp, demos, c: MethodConfigs, log_prior, checkpoint_path):
+        del checkpoint_path  # a fit of seconds: nothing to resume
+        if log_prior is not None:
+            raise InputError("AVRIL's KL is closed form for the normal and laplace priors only")
+        return sample_avril(mdp, demos, c.model,
+                            dataclasses.replace(c.avril, model_based=model_based), c.chains)
+
+    return avril
+
+
+METHODS = {
+    "valuewalk": Method(_valuewalk, "NUTS in value space (default)", needs_transitions=False),
+    "policywalk": Method(_policywalk, "Metropolis on a reward grid, re-solving the MDP"),
+    "policywalk-hmc": Method(_policywalk_hmc, "NUTS in reward space, re-solving the MDP"),
+    "avril": Method(_avril_fn(False), "variational: draws from the fitted Gaussian"),
+    "mb-avril": Method(_avril_fn(True), "model-based AVRIL, variational"),
+}
 
 def choose_method(mdp, configs: MethodConfigs | None = None) -> tuple[str, str]:
     """``(method, reason)``: the exact sampler that ``--method auto`` takes for ``mdp``.
@@ -100,26 +149,16 @@ def run_method(method: str, mdp, demos, configs: MethodConfigs | None = None, lo
         raise InputError(f"unknown method {method!r}; choose one of "
                          f"{', '.join([AUTO, *METHODS])}")
     c = configs or MethodConfigs()
-    if method == "valuewalk":
-        return sample_posterior(mdp, demos, c.model, c.valuewalk, c.chains, c.nuts, log_prior,
-                                checkpoint_path, c.dynamics)
-    if c.model.reward_type == "state-action-state":
-        raise InputError(f"{method} supports state and state-action rewards; "
-                         "state-action-state rewards are sampled by valuewalk")
-    if c.dynamics.transitions == "bayesian":
-        raise InputError(f"{method} needs transition probabilities: use --transitions known or "
-                         "empirical (bayesian dynamics are sampled by valuewalk)")
-    mdp, _ = model_for(mdp, demos, c.dynamics)  # empirical: the estimated MDP
-    if method == "policywalk":
-        return sample_policywalk(mdp, demos, c.model, c.policywalk, c.chains, log_prior,
-                                 checkpoint_path)
-    if method == "policywalk-hmc":
-        return sample_policywalk_hmc(mdp, demos, c.model, c.chains, c.nuts, log_prior,
-                                     checkpoint_path)
-    if log_prior is not None:
-        raise InputError("AVRIL's KL is closed form for the normal and laplace priors only")
-    avril = dataclasses.replace(c.avril, model_based=method == "mb-avril")
-    return sample_avril(mdp, demos, c.model, avril, c.chains)
+    entry = METHODS[method]
+    if entry.needs_transitions:
+        if c.model.reward_type == "state-action-state":
+            raise InputError(f"{method} supports state and state-action rewards; "
+                             "state-action-state rewards are sampled by valuewalk")
+        if c.dynamics.transitions == "bayesian":
+            raise InputError(f"{method} needs transition probabilities: use --transitions "
+                             "known or empirical (bayesian dynamics are sampled by valuewalk)")
+        mdp, _ = model_for(mdp, demos, c.dynamics)  # empirical: the estimated MDP
+    return entry.sample(mdp, demos, c, log_prior, checkpoint_path)
 
 
 def sample_to_file(method: str, mdp, demos, out_path: str | os.PathLike,

@@ -22,6 +22,12 @@ from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.priors import RewardLogPrior, make_prior
 
+__all__ = [
+    "RewardType", "REWARD_TYPES", "PRIORS", "ModelConfig", "log_prior_of", "demonstration_counts",
+    "boltzmann_log_likelihood_fn", "log_posterior_fn", "NUM_PRIOR_PROBES", "prior_probe_values",
+    "fingerprint",
+]
+
 RewardType = Literal["state", "state-action", "state-action-state"]
 REWARD_TYPES = ("state", "state-action", "state-action-state")
 PRIORS = ("normal", "laplace")

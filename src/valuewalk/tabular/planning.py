@@ -24,6 +24,11 @@ import numpy as np
 from valuewalk.tabular.bellman import SparseMDP, expected_next
 from valuewalk.tabular.mdp import TabularMDP
 
+__all__ = [
+    "IMPROVEMENT_TOLERANCE", "SOLVE_TOLERANCE", "DenseMDP", "policy_matrix", "policy_values",
+    "q_from_values", "improvable", "policy_iteration", "reward_per_action",
+]
+
 IMPROVEMENT_TOLERANCE = 1e-10
 # the sparse evaluation's fixed point stops when its bound on the error, |dV| c / (1 - c),
 # falls below this relative to 1 + max |V|

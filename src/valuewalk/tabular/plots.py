@@ -8,6 +8,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+__all__ = [
+    "MAX_PAIRWISE_STATES", "true_reward_figure", "reward_histograms", "pairwise_histograms",
+    "comparison_figure", "gridworld_figures", "DYNAMICS_STYLES", "dynamics_histograms",
+    "transition_posterior_figure",
+]
+
 MAX_PAIRWISE_STATES = 36
 
 

@@ -20,6 +20,8 @@ import numpy as np
 from valuewalk.tabular.determinant import PolicyRows, sparse_factor
 from valuewalk.tabular.mdp import TabularMDP
 
+__all__ = ["policy_solve_fn"]
+
 
 def policy_solve_fn(mdp: TabularMDP, policy: np.ndarray) -> tuple[
         Callable[[jax.Array], jax.Array], Callable[[np.ndarray], np.ndarray]]:

@@ -36,11 +36,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.core.driver import ChainConfig, run_chains
+from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import Kernel
 from valuewalk.core.options import option
 from valuewalk.core.precision import require_x64
+from valuewalk.core.sampling import Target, sample
 from valuewalk.tabular.bellman import SparseMDP, expected_next
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
@@ -55,6 +56,11 @@ from valuewalk.tabular.planning import (
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import tabular_inference_data
 from valuewalk.tabular.reward_space import starting_reward
+
+__all__ = [
+    "SEQUENTIAL_CHAINS_FROM_STATES", "PROPOSALS", "PolicyWalkConfig", "ChainState",
+    "PolicyWalkInfo", "build_chain", "build_kernel", "sample_policywalk",
+]
 
 # Measured on the 2-core benchmark machine: vmap is faster on small MDPs, one chain after the
 # other on large ones (vmap turns the branches into selects of S x S matrices).
@@ -269,8 +275,8 @@ def sample_policywalk(
     driven = dataclasses.replace(chains, num_warmup=config.num_burn_in_draws,
                                  num_samples=config.num_draws)
     setup_seconds = time.perf_counter() - start
-    run = run_chains(kernel, rewards, driven, checkpoint_path=checkpoint_path,
-                     fingerprint=fingerprint(mdp, demos, model, log_prior, "policywalk"))
+    run = sample(Target(None, rewards, fingerprint(mdp, demos, model, log_prior, "policywalk")),
+                 kernel, driven, checkpoint_path).run
     q_values = run.draws.pop("q_values")  # a posterior variable, not a sampler statistic
     return tabular_inference_data(
         run, run.draws["position"], q_values, "q", method="policywalk",

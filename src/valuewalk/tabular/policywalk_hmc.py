@@ -27,11 +27,11 @@ import numpy as np
 from blackjax.mcmc.hmc import HMCState
 from blackjax.mcmc.integrators import IntegratorState
 
-from valuewalk.core.driver import ChainConfig, run_chains
-from valuewalk.core.kernels import build_kernel
+from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.kernels.refraction import RefractiveLeapfrog
 from valuewalk.core.precision import require_x64
+from valuewalk.core.sampling import Target, sample
 from valuewalk.tabular.bellman import SparseMDP
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
@@ -45,6 +45,8 @@ from valuewalk.tabular.planning import (
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import tabular_inference_data
 from valuewalk.tabular.reward_space import starting_reward
+
+__all__ = ["optimal_q_fn", "PolicyCarry", "warm_started_leapfrog", "sample_policywalk_hmc"]
 
 
 def optimal_q_fn(mdp: TabularMDP, warm_start_policy: np.ndarray):
@@ -143,15 +145,16 @@ def sample_policywalk_hmc(
     rng = np.random.default_rng(chains.seed)
     initial = reward0.ravel()[None] + rng.normal(size=(chains.num_chains, reward0.size))
     setup_seconds = time.perf_counter() - start
-    kernel = build_kernel("nuts", logdensity_fn, nuts,
-                          integrator=warm_started_leapfrog(logdensity_and_policy_fn))
-    run = run_chains(kernel, initial, chains,
-                     checkpoint_path=checkpoint_path,
-                     fingerprint=fingerprint(mdp, demos, model, log_prior, "policywalk-hmc"))
+    sampled = sample(
+        Target(logdensity_fn, initial,
+               fingerprint(mdp, demos, model, log_prior, "policywalk-hmc"),
+               derived={"q_values": lambda flat: optimal_q(flat.reshape(shape))[0]},
+               kernel_options={"integrator": warm_started_leapfrog(logdensity_and_policy_fn)}),
+        nuts, chains, checkpoint_path)
+    run = sampled.run
     flat = run.draws["position"]
     rewards = flat.reshape(flat.shape[:2] + shape)
-    q_values = np.asarray(jax.jit(jax.vmap(jax.vmap(lambda r: optimal_q(r)[0])))(
-        jnp.asarray(rewards)))
+    q_values = sampled.values["q_values"]
     return tabular_inference_data(
         run, rewards, q_values, "q", method="policywalk-hmc",
         configs={"model": model, "chains": chains, "nuts": nuts}, seed=chains.seed,

@@ -13,6 +13,8 @@ import jax.numpy as jnp
 
 from valuewalk.core.errors import InputError
 
+__all__ = ["RewardLogPrior", "normal_prior", "laplace_prior", "make_prior"]
+
 RewardLogPrior = Callable[[jax.Array], jax.Array]
 
 

@@ -18,6 +18,8 @@ import numpy as np
 from valuewalk.core.errors import InputError
 from valuewalk.tabular.mdp import TabularMDP
 
+__all__ = ["random_mdp"]
+
 
 def random_mdp(num_states: int, num_actions: int = 5, num_successors: int = 5,
                discount: float = 0.9, seed: int = 0) -> tuple[TabularMDP, np.ndarray]:

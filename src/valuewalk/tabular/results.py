@@ -13,6 +13,8 @@ import numpy as np
 from valuewalk.core.driver import ChainRun
 from valuewalk.core.results import inference_data, run_attrs, sample_stats_of
 
+__all__ = ["DIMS", "dense_transition_array", "tabular_inference_data"]
+
 DIMS = {3: ["state"], 4: ["state", "action"], 5: ["state", "action", "next_state"]}
 
 

@@ -16,6 +16,8 @@ from valuewalk.tabular.valuewalk import (
     build_target,
 )
 
+__all__ = ["starting_reward"]
+
 
 def starting_reward(mdp, demos, model: ModelConfig, log_prior: RewardLogPrior | None = None):
     """``(reward, greedy policy [S])`` at the MAP of ValueWalk's smooth (no-Jacobian) density.

@@ -6,15 +6,13 @@ import os
 import time
 
 import arviz as az
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.core.driver import ChainConfig, run_chains
-from valuewalk.core.kernels import build_kernel
+from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.kernels.refraction import refractive_leapfrog
 from valuewalk.core.precision import require_x64
+from valuewalk.core.sampling import Target, sample
 from valuewalk.tabular.bellman import SparseMDP, support_entries
 from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.dynamics import (
@@ -28,6 +26,8 @@ from valuewalk.tabular.model import ModelConfig, fingerprint
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import dense_transition_array, tabular_inference_data
 from valuewalk.tabular.valuewalk import ValueWalkConfig, build_target
+
+__all__ = ["CHAIN_VARIABLE_NAMES", "sample_posterior"]
 
 CHAIN_VARIABLE_NAMES = {"state": "value", "state-action": "q",
                         "state-action-state": "transition_value"}
@@ -62,10 +62,10 @@ def sample_posterior(
     -------
     >>> import valuewalk as vw
     >>> vw.enable_x64()
-    >>> mdp, reward = vw.gridworld(3)
-    >>> demos = vw.boltzmann_demonstrations(mdp, reward, num_pairs=50, rationality=1.0)
-    >>> model = vw.ModelConfig(rationality=1.0)
-    >>> posterior = vw.sample_posterior(mdp, demos, model)  # doctest: +SKIP
+    >>> mdp, reward = vw.tabular.gridworld(3)
+    >>> demos = vw.tabular.boltzmann_demonstrations(mdp, reward, num_pairs=50, rationality=1.0)
+    >>> model = vw.tabular.ModelConfig(rationality=1.0)
+    >>> posterior = vw.tabular.sample_posterior(mdp, demos, model)  # doctest: +SKIP
     >>> posterior.posterior["reward"].mean(("chain", "draw"))  # doctest: +SKIP
     """
     require_x64()
@@ -87,41 +87,33 @@ def sample_posterior(
     rng = np.random.default_rng(chains.seed)
     center = np.asarray(target.position_fn(target.map_variable)).ravel()
     initial = center[None] + rng.normal(size=(chains.num_chains, dimension))
-    draw_correction = valuewalk.correction == "draw" and target.log_correction_fn is not None
     if target.jump is not None:  # the exact density, its jumps crossed by refraction
-        kernel = build_kernel(
-            "nuts", flat(target.logdensity_fn), nuts,
-            integrator=refractive_leapfrog(flat(target.smooth_logdensity_fn), target.jump))
+        options = {"integrator": refractive_leapfrog(flat(target.smooth_logdensity_fn),
+                                                     target.jump)}
     else:
-        kernel = build_kernel(
-            "nuts", flat(target.logdensity_fn), nuts,
-            guide_logdensity_fn=flat(target.guide_logdensity_fn),
-            log_correction_fn=flat(target.log_correction_fn) if draw_correction else None)
-
-    def per_draw(fn):
-        """``fn`` of a position, over ``[C, N, D]`` flat positions."""
-        mapped = jax.jit(jax.vmap(jax.vmap(fn)))
-        return lambda flat: np.asarray(mapped(jnp.asarray(flat).reshape(flat.shape[:2] + shape)))
-
-    reward_of, chain_variable_of = per_draw(target.reward_fn), per_draw(target.chain_variable_fn)
+        draw_correction = valuewalk.correction == "draw" and target.log_correction_fn is not None
+        options = {"guide_logdensity_fn": flat(target.guide_logdensity_fn),
+                   "log_correction_fn": flat(target.log_correction_fn) if draw_correction
+                   else None}
+    derived = {"chain_variable": flat(target.chain_variable_fn)}
+    if counts is not None:  # empirical: how often the greedy policy leans on a filled row
+        derived["q_values"] = flat(target.q_values_fn)
     to_file = _file_layout(mdp, model)
-
-    def rewards_of(draws):  # the quantities whose convergence counts
-        return reward_of(draws["position"])
-
     setup_seconds = time.perf_counter() - start
-    run = run_chains(kernel, initial, chains, checkpoint_path=checkpoint_path,
-                     fingerprint=fingerprint(mdp, demos, model, log_prior, valuewalk, dynamics),
-                     monitor=rewards_of)
+    sampled = sample(
+        Target(flat(target.logdensity_fn), initial,
+               fingerprint(mdp, demos, model, log_prior, valuewalk, dynamics),
+               monitored_fn=flat(target.reward_fn), derived=derived, kernel_options=options),
+        nuts, chains, checkpoint_path)
+    run = sampled.run
     attrs, constant, constant_dims = ({}, None, None) if counts is None else dynamics_record(
         counts, dynamics)
-    if counts is not None:  # empirical: how often the greedy policy leans on a filled row
-        positions = run.draws["position"]
-        q_values = per_draw(target.q_values_fn)(positions)
+    if counts is not None:
+        q_values = sampled.values["q_values"]
         attrs["filled_greedy_share"] = filled_greedy_share(
             q_values.reshape((-1,) + q_values.shape[2:]), counts, demos)
     return tabular_inference_data(
-        run, to_file(run.monitored), to_file(chain_variable_of(run.draws["position"])),
+        run, to_file(run.monitored), to_file(sampled.values["chain_variable"]),
         CHAIN_VARIABLE_NAMES[model.reward_type],
         method="valuewalk", configs={"model": model, "valuewalk": valuewalk, "chains": chains,
                                      "nuts": nuts, "dynamics": dynamics},

@@ -22,6 +22,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+__all__ = ["KERNELS", "Tuning", "Kernel", "host_tick", "build_kernel"]
+
 # name -> (module, config class name): each module has build_kernel(logdensity_fn, config, ...).
 KERNELS = {
     "nuts": ("valuewalk.core.kernels.nuts", "NUTSConfig"),

@@ -38,6 +38,11 @@ from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import Kernel, host_tick
 from valuewalk.core.options import option
 
+__all__ = [
+    "MAMSConfig", "MAMSState", "MAMSParameters", "MAMSInfo", "UNTUNED_STEP_SIZE",
+    "INITIAL_STEP_PER_SQRT_DIMENSION", "tuner_num_steps", "build_kernel",
+]
+
 
 @dataclass(frozen=True)
 class MAMSConfig:

@@ -53,6 +53,11 @@ from valuewalk.core.kernels import Kernel, Tuning
 from valuewalk.core.kernels.refraction import RefractiveLeapfrog
 from valuewalk.core.options import option
 
+__all__ = [
+    "NUTSConfig", "NUTSState", "NUTSParameters", "NUTSTuningState", "NUTSInfo",
+    "UNADAPTED_STEP_SIZE", "INITIAL_STEP_SIZE", "build_kernel",
+]
+
 
 @dataclass(frozen=True)
 class NUTSConfig:

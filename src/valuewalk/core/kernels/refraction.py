@@ -43,6 +43,11 @@ import jax.numpy as jnp
 from blackjax.mcmc.hmc import HMCState
 from blackjax.mcmc.integrators import IntegratorState
 
+__all__ = [
+    "MAX_CROSSINGS", "COINCIDENT", "CellJump", "JumpCarry", "DriftState", "RefractiveLeapfrog",
+    "refractive_leapfrog", "crossings_fn",
+]
+
 MAX_CROSSINGS = 100_000  # per drift; a drift that reaches it stops early (see crossings_fn)
 COINCIDENT = 1e-10  # boundaries met within this relative time are one boundary
 
