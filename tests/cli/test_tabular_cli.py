@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pytest
 
+import valuewalk as vw
 from valuewalk.cli import main
 from valuewalk.core.results import load_posterior
 from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
@@ -115,7 +116,8 @@ def test_unreadable_and_missing_files(files, capsys):
 @pytest.mark.parametrize("option,message", [
     (["--alpha", "-1"], "alpha must be positive"),
     (["--prior-std", "0"], "prior std must be positive"),
-    (["--policy-temperature", "nan"], "policy temperature"),
+    (["--policy-temperature", "nan"], "--policy-temperature must be positive and finite"),
+    (["--surrogate-temperature", "-2"], "--surrogate-temperature must be positive"),
     (["--chains", "0"], "chains must be at least 1"),
 ])
 def test_bad_options(files, capsys, option, message):
@@ -123,6 +125,21 @@ def test_bad_options(files, capsys, option, message):
     code, captured, out = _run_sample(tmp_path, capsys, extra=option)
     assert code == 2 and message in captured.err
     assert not out.exists()
+
+
+def test_errors_name_the_flags_of_the_fields_they_are_about(tmp_path, capsys):
+    """The library names config fields (`size`, `num_pairs`); the command line shows their
+    flags (`--size`, and `--pairs`, a flag named unlike its field)."""
+    from valuewalk.tabular.experiment import GridworldConfig
+
+    with pytest.raises(vw.InputError, match="^num_pairs must be at least 1"):
+        GridworldConfig(size=3, num_pairs=0)
+    for option, message in ((["--size", "1"], "--size must be at least 2, got 1"),
+                            (["--size", "3", "--pairs", "0"],
+                             "--pairs must be at least 1, got 0")):
+        code = main(["gridworld", *option, "--out", str(tmp_path / "out"), "--no-progress"])
+        err = capsys.readouterr().err
+        assert code == 2 and err.strip() == f"valuewalk: error: {message}", err
 
 
 def test_demonstrations_in_terminal_states_are_ignored_with_warning(files, capsys):

@@ -91,7 +91,7 @@ def test_the_per_state_temperature_never_changes_the_target(reward_type, precond
     (dict(surrogate_sharpness=0.0), "sharpness must be positive"),
     (dict(surrogate_sharpness=float("nan")), "sharpness must be positive"),
     (dict(surrogate_sharpness=5.0, surrogate_temperature=2.0), "not both"),
-    (dict(guide_temperature=-1.0), "guide temperature must be positive"),
+    (dict(guide_temperature=-1.0), "guide_temperature must be positive"),
 ])
 def test_bad_guide_options_are_one_line_errors(options, message):
     with pytest.raises(vw.InputError, match=message):

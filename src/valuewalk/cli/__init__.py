@@ -82,7 +82,10 @@ def main(argv: list[str] | None = None) -> int:
         try:
             args.handler(args)
         except InputError as error:
-            print(f"valuewalk: error: {error}", file=sys.stderr)
+            from valuewalk.cli.options import for_command_line
+
+            print(f"valuewalk: error: {for_command_line(str(error), error.field)}",
+                  file=sys.stderr)
             return 2
         except KeyboardInterrupt:
             print("valuewalk: interrupted; rerun the same command to resume from the checkpoint",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
 from typing import Any
 
 __all__ = ["add_options", "config_from_args", "option_value"]
@@ -28,6 +29,19 @@ def _value_type(field: dataclasses.Field):
     return str
 
 
+# field name -> its flag, for every option added (the error messages' translation)
+FLAGS: dict[str, str] = {}
+
+
+def for_command_line(message: str, field: str | None = None) -> str:
+    """A library message with the configuration fields it names shown as their flags:
+    ``field`` (a one-word name too) and every name with an underscore that is an option's."""
+    names = {name for name in FLAGS if "_" in name} | ({field} if field in FLAGS else set())
+    for name in sorted(names, key=len, reverse=True):
+        message = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", FLAGS[name], message)
+    return message
+
+
 def add_options(parser, cls, title: str | None = None, *, defaults: dict | None = None,
                 required: tuple[str, ...] = (), exclude: tuple[str, ...] = (),
                 help_overrides: dict | None = None) -> None:
@@ -43,6 +57,7 @@ def add_options(parser, cls, title: str | None = None, *, defaults: dict | None 
             continue
         default = (defaults or {}).get(field.name, field.default)
         flag = meta["flag"] or "--" + field.name.replace("_", "-")
+        FLAGS.setdefault(field.name, flag)
         help_text = (help_overrides or {}).get(field.name, meta["help"])
         dest = _dest(cls, field.name)
         choices = meta["choices"]

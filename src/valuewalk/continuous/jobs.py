@@ -265,18 +265,18 @@ class JobConfig:
             raise InputError(f"apprentice must be one of {', '.join(APPRENTICE_STATISTICS)}, "
                              f"got {self.apprentice!r}")
         if self.episodes < 1:
-            raise InputError(f"--episodes must be at least 1, got {self.episodes}")
+            raise InputError(f"episodes must be at least 1, got {self.episodes}", "episodes")
         if self.num_successors is not None and self.num_successors < 1:
-            raise InputError(f"--num-successors must be at least 1, got {self.num_successors}")
+            raise InputError(f"num_successors must be at least 1, got {self.num_successors}")
         if self.gp_lengthscale is not None and not (
                 np.isfinite(self.gp_lengthscale) and self.gp_lengthscale > 0):
-            raise InputError(f"--gp-lengthscale must be positive, got {self.gp_lengthscale}")
+            raise InputError(f"gp_lengthscale must be positive, got {self.gp_lengthscale}")
         if self.q_model is not None and self.q_model not in Q_MODELS:
             raise InputError(f"unknown Q-model {self.q_model!r}; choose one of "
                              f"{', '.join(Q_MODELS)}")
         if (isinstance(self.num_features, bool) or not isinstance(self.num_features, int)
                 or self.num_features < 1):
-            raise InputError(f"--num-features must be a positive integer, got "
+            raise InputError(f"num_features must be a positive integer, got "
                              f"{self.num_features!r}")
 
 

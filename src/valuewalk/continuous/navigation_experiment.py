@@ -105,15 +105,16 @@ class NavigationConfig:
 
     def __post_init__(self) -> None:
         if self.trajectories < 1:
-            raise InputError(f"--trajectories must be at least 1, got {self.trajectories}")
+            raise InputError(f"trajectories must be at least 1, got {self.trajectories}",
+                             "trajectories")
         if self.episodes < 1:
-            raise InputError(f"--episodes must be at least 1, got {self.episodes}")
+            raise InputError(f"episodes must be at least 1, got {self.episodes}", "episodes")
         if not 0 < self.risk_quantile < 1:
-            raise InputError(f"--risk-quantile must lie in (0, 1), got {self.risk_quantile}")
+            raise InputError(f"risk_quantile must lie in (0, 1), got {self.risk_quantile}")
         if not 0 < self.grid_spacing <= 5:
-            raise InputError(f"--grid-spacing must lie in (0, 5], got {self.grid_spacing}")
+            raise InputError(f"grid_spacing must lie in (0, 5], got {self.grid_spacing}")
         if self.num_successors is not None and self.num_successors < 1:
-            raise InputError(f"--num-successors must be at least 1, got {self.num_successors}")
+            raise InputError(f"num_successors must be at least 1, got {self.num_successors}")
         from valuewalk.continuous.box_actions import ActionBox
 
         ActionBox((-1.0, -1.0), (1.0, 1.0), self.normaliser_size, self.value_size)  # validates

@@ -44,9 +44,9 @@ class GridworldConfig:
 
     def __post_init__(self) -> None:
         if self.size is None or self.size < 2:
-            raise InputError(f"--size must be at least 2, got {self.size}")
+            raise InputError(f"size must be at least 2, got {self.size}", "size")
         if self.num_pairs < 1:
-            raise InputError(f"--pairs must be at least 1, got {self.num_pairs}")
+            raise InputError(f"num_pairs must be at least 1, got {self.num_pairs}")
 
 
 def gridworld_experiment(config: GridworldConfig, configs: MethodConfigs = MethodConfigs(),

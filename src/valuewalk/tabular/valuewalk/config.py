@@ -45,13 +45,13 @@ def require_choice(field: str, value, choices) -> None:
     """A one-line error naming ``field`` unless ``value`` is one of ``choices``."""
     if value not in choices:
         raise InputError(f"{field} must be one of {', '.join(map(str, choices))}, "
-                         f"got {value!r}")
+                         f"got {value!r}", field)
 
 
 def require_positive(field: str, value: float | None) -> None:
     """A one-line error naming ``field`` unless ``value`` is None or positive and finite."""
     if value is not None and not (np.isfinite(value) and value > 0):
-        raise InputError(f"{field.replace('_', ' ')} must be positive and finite, got {value}")
+        raise InputError(f"{field} must be positive and finite, got {value}", field)
 
 
 @dataclass(frozen=True)
