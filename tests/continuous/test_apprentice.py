@@ -45,5 +45,5 @@ def test_predictive_is_the_mean_softmax_and_bad_statistics_are_refused(posterior
     softmax /= softmax.sum(-1, keepdims=True)
     np.testing.assert_allclose(predictive_probabilities_fn(fn, 2.0)(np.zeros((5, 2))),
                                softmax.mean(0), rtol=1e-12)
-    with pytest.raises(InputError, match="median, mean or quantile"):
+    with pytest.raises(InputError, match="one of median, mean, quantile, got mode"):
         greedy_action_fn(fn, "mode")

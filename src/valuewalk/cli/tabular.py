@@ -95,14 +95,15 @@ def report(method: str, posterior, path) -> None:
     """Print the summary, one line of sampler figures and the warnings of a written posterior."""
     import pandas as pd
 
-    from valuewalk.core.diagnostics import reward_summary, sampler_warnings
+    from valuewalk.core.diagnostics import diagnose
 
+    diagnosis = diagnose(posterior)
     print(f"method {method}")
     with pd.option_context("display.max_rows", 60, "display.max_columns", 20,
                            "display.width", 200):
-        print(reward_summary(posterior))
+        print(diagnosis.summary)
     print(run_line(posterior))
-    for note in sampler_warnings(posterior):
+    for note in diagnosis.warnings:
         print(f"valuewalk: warning: {note}", file=sys.stderr)
     print(f"wrote {path}")
 

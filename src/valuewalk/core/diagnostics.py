@@ -174,13 +174,15 @@ def max_rhat_and_min_ess(values: np.ndarray) -> tuple[float, float]:
     return extreme(np.max, rhat), extreme(np.min, ess)
 
 
-def sampler_warnings(data: az.InferenceData) -> list[str]:
+def sampler_warnings(data: az.InferenceData,
+                     extremes: tuple[float, float] | None = None) -> list[str]:
     """Human-readable warnings: R-hat above 1.01, low ESS, divergences, saturated trees, an
-    ``empirical``-dynamics run whose greedy policies lean on filled transition rows."""
+    ``empirical``-dynamics run whose greedy policies lean on filled transition rows.
+    ``extremes``: the rewards' ``(max R-hat, min ESS)`` where already computed."""
     notes = []
     posterior = data.posterior
     num_chains = posterior.sizes["chain"]
-    rhat, ess = rhat_and_ess(data)
+    rhat, ess = extremes if extremes is not None else rhat_and_ess(data)
     if num_chains > 1 and (not np.isfinite(rhat) or rhat > RHAT_LIMIT):
         notes.append(f"max R-hat of rewards is {rhat:.3f} (> {RHAT_LIMIT}): chains disagree")
     if not np.isfinite(ess) or ess < ESS_PER_CHAIN_LIMIT * num_chains:
@@ -241,7 +243,8 @@ def diagnose(data: az.InferenceData, max_rhat: float = RHAT_LIMIT,
     single_chain = data.posterior.sizes["chain"] == 1
     converged = bool(np.isfinite(ess) and ess >= target_ess
                      and (single_chain or (np.isfinite(rhat) and rhat <= max_rhat)))
-    return Diagnosis(rhat, ess, converged, sampler_warnings(data), reward_summary(data))
+    return Diagnosis(rhat, ess, converged, sampler_warnings(data, (rhat, ess)),
+                     reward_summary(data))
 
 
 def thinned_to_ess(data: az.InferenceData, index: tuple) -> np.ndarray:
