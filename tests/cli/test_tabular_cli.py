@@ -13,7 +13,9 @@ from valuewalk.core.results import load_posterior
 from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
 from valuewalk.tabular.io import load_mdp, save_demonstrations, save_mdp
 
-TINY = ["--chains", "2", "--warmup", "30", "--samples", "20", "--no-progress"]
+# shallow trees: these tests check files, layouts and messages, not the draws' quality
+TINY = ["--chains", "2", "--warmup", "30", "--samples", "20", "--max-tree-depth", "5",
+        "--no-progress"]
 
 
 @pytest.fixture
