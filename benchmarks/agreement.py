@@ -84,7 +84,8 @@ def gaps(first, second) -> dict[str, np.ndarray]:
 def run_row(size: int, args) -> dict:
     mdp, reward = vw.tabular.gridworld(size)
     demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
-    default, default_s = run(mdp, demos, args.warmup, args.samples, 0, args.max_minutes)
+    default, default_s = run(mdp, demos, args.warmup, args.default_samples or args.samples, 0,
+                             args.max_minutes)
     if args.second == "long":
         long, long_s = run(mdp, demos, args.warmup, 4 * args.samples, 1, args.max_minutes)
     else:
@@ -152,6 +153,8 @@ def main(argv=None) -> int:
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--second", default="long", choices=("long", "policywalk-hmc"),
                         help="the second run: ValueWalk with 4x the draws, or PolicyWalk-HMC")
+    parser.add_argument("--default-samples", type=int, default=None,
+                        help="draws a chain of the default ValueWalk run (default: --samples)")
     parser.add_argument("--second-warmup", type=int, default=None,
                         help="warmup of the second run (default: --warmup)")
     parser.add_argument("--max-minutes", type=float, default=60.0)
