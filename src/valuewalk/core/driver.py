@@ -3,7 +3,11 @@
 Warmup (the kernel's own, or discarded steps) with a live progress bar, then draws in chunks:
 each chunk is one compiled ``lax.scan`` over the chains (``vmap``, or one after another for
 kernels that ask for it), with progress and a checkpoint between chunks. What a kernel reports
-is recorded by name: ``position`` and every field of its Info.
+is recorded by name: ``position`` and every field of its Info. The loop is here; its parts are
+:mod:`~valuewalk.core.schedule` (chunk sizes, the deadline, the clock),
+:mod:`~valuewalk.core.warmup` (the three warmup shapes), :mod:`~valuewalk.core.resume` (what a
+checkpoint holds) and :mod:`~valuewalk.core.chain_map` (the chains over vmap or devices, their
+keys).
 
 Random keys
 -----------
