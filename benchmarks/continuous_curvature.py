@@ -32,7 +32,6 @@ from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
 from speed import machine
 
 import valuewalk as vw
-from valuewalk.continuous.data import training_and_test
 from valuewalk.continuous.presets import PRESETS
 from valuewalk.continuous.target import ContinuousTarget
 from valuewalk.continuous.valuewalk import sample_continuous
@@ -40,6 +39,7 @@ from valuewalk.continuous.whitening import laplace_whitening
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.sections import write_section
+from valuewalk.data.transitions import training_and_test
 
 vw.enable_x64()
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -91,7 +91,7 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     from continuous_models import demonstrations
 
-    from valuewalk.continuous.data import load_transitions
+    from valuewalk.data.transitions import load_transitions
 
     os.makedirs(args.work, exist_ok=True)
     lines = [

@@ -51,8 +51,8 @@ WARMUP, MIN_SAMPLES = CONVERGE_WARMUP, CONVERGE_MIN_SAMPLES  # control run's --b
 
 def demonstrations(env_id: str, work: str) -> str:
     """The grid's demonstrations file for ``env_id`` (generated once into ``work``)."""
-    from valuewalk.continuous.data import save_transitions
     from valuewalk.continuous.experts import generate_demonstrations
+    from valuewalk.data.transitions import save_transitions
 
     path = os.path.join(work, f"{env_id}.npz")
     if not os.path.exists(path):

@@ -32,7 +32,6 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import speed  # noqa: E402  (the machine line)
 
 import valuewalk as vw  # noqa: E402
-from valuewalk.continuous.data import Transitions, training_and_test  # noqa: E402
 from valuewalk.continuous.experts import generate_demonstrations  # noqa: E402
 from valuewalk.continuous.gp import gp_log_density, rbf_kernel  # noqa: E402
 from valuewalk.continuous.presets import PRESETS  # noqa: E402
@@ -40,6 +39,7 @@ from valuewalk.continuous.target import ContinuousTarget, gp_inputs  # noqa: E40
 from valuewalk.continuous.valuewalk import sample_continuous  # noqa: E402
 from valuewalk.core.diagnostics import min_bulk_ess  # noqa: E402
 from valuewalk.core.sections import write_section  # noqa: E402
+from valuewalk.data.transitions import Transitions, training_and_test  # noqa: E402
 
 vw.enable_x64()
 PAPER_DRAWS = 2000 + 5000  # the paper's CartPole budget per chain

@@ -34,7 +34,6 @@ import numpy as np
 from speed import machine
 
 import valuewalk as vw
-from valuewalk.continuous.data import training_and_test
 from valuewalk.continuous.experts import generate_demonstrations
 from valuewalk.continuous.presets import PRESETS
 from valuewalk.continuous.valuewalk import sample_continuous
@@ -42,6 +41,7 @@ from valuewalk.core.diagnostics import rhat_and_ess
 from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.sections import write_section
+from valuewalk.data.transitions import training_and_test
 
 CHAINS = 4
 MAX_GAP, MAX_BIAS_SD = 4.0, 0.1

@@ -4,7 +4,7 @@ import arviz as az
 import numpy as np
 from reference import random_walk_metropolis
 
-from valuewalk.tabular.demos import Demonstrations
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
 
 PRIOR_STD = 3.0
@@ -68,7 +68,7 @@ def three_state_action_problem():
 
 def tiny_transitions(rng, length=12, dimension=2, num_actions=3):
     """Random continuous-state transitions in two episodes (the first terminated)."""
-    from valuewalk.continuous.data import Transitions
+    from valuewalk.data.transitions import Transitions
 
     terminated = np.zeros(length, bool)
     terminated[5] = True

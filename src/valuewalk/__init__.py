@@ -19,7 +19,7 @@ floats for the process; the sampling functions refuse to run without it.
 
 from __future__ import annotations
 
-import importlib
+from valuewalk.core.lazy import lazy_names
 
 __version__ = "0.1.0"
 
@@ -34,7 +34,7 @@ _API = {
     "save_posterior": "valuewalk.core.results",
     "diagnose": "valuewalk.core.diagnostics",
 }
-_SUBPACKAGES = ("tabular", "continuous")
+_SUBPACKAGES = ("tabular", "continuous", "data")
 
 # the earlier flat names, deprecated for one release: old name -> (module, where it lives now)
 _DEPRECATED = {
@@ -62,24 +62,5 @@ _DEPRECATED = {
 
 __all__ = ["__version__", *_API, *_SUBPACKAGES]
 
-
-def __getattr__(name: str):
-    if name in _API:
-        value = getattr(importlib.import_module(_API[name]), name)
-    elif name in _SUBPACKAGES:
-        value = importlib.import_module(f"valuewalk.{name}")
-    elif name in _DEPRECATED:
-        import warnings
-
-        module, new_home = _DEPRECATED[name]
-        warnings.warn(f"vw.{name} is deprecated and goes in the next release; use {new_home}",
-                      DeprecationWarning, stacklevel=2)
-        return getattr(importlib.import_module(module), name)
-    else:
-        raise AttributeError(f"module 'valuewalk' has no attribute {name!r}")
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_names(__name__, _API, __all__, submodules=_SUBPACKAGES,
+                                  deprecated=_DEPRECATED)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from valuewalk.cli import main
-from valuewalk.continuous.data import (
+from valuewalk.data.transitions import (
     load_transitions,
 )
 
@@ -111,9 +111,16 @@ def test_control_run_on_unadjusted_mclmc(tmp_path, capsys, cartpole_file):
     code = main(["control", "run", "--method", "valuewalk", "--sampler", "mclmc",
                  "--demos", str(cartpole_file), "--trajectories", "1", "--out", str(out),
                  *CONTROL_TINY])
-    assert code == 0, capsys.readouterr().err
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["sampler"] == "mclmc"
+    # the first line says what is fitted; a run cut short says so as `sample` does
+    assert captured.out.startswith("valuewalk on CartPole-v1: 1 training trajectory of "
+                                   "split 0 (")
+    assert "MCLMC, 2 chains" in captured.out.splitlines()[0]
+    assert not metrics["converged"]
+    assert "valuewalk: warning: NOT CONVERGED: stopped after" in captured.err
     code = main(["control", "run", "--method", "valuewalk", "--sampler", "mclmc",
                  "--mclmc-energy-variance", "0", "--demos", str(cartpole_file),
                  "--trajectories", "1", "--out", str(tmp_path / "bad"), *CONTROL_TINY])
@@ -147,8 +154,8 @@ def test_control_run_with_a_linear_q_model(tmp_path, capsys, cartpole_file, q_mo
     import jax.numpy as jnp
     from jax.flatten_util import ravel_pytree
 
-    from valuewalk.continuous.data import load_transitions, training_and_test
     from valuewalk.continuous.valuewalk import q_model_from_posterior
+    from valuewalk.data.transitions import load_transitions, training_and_test
 
     train, _ = training_and_test(load_transitions(cartpole_file), 1, 0)
     points = np.asarray(json.loads(posterior.posterior.attrs["reward_points"]))
@@ -179,3 +186,35 @@ def test_control_run_rejects_bad_q_model_options(tmp_path, capsys, cartpole_file
         code = stop.code
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_file_too_small_for_the_held_out_trajectories_is_caught_early(tmp_path, capsys):
+    """``demos generate`` warns when the file leaves nothing to train on after the default
+    held-out trajectories; ``control run`` says what to pass, and runs with ``--held-out``."""
+    import json
+
+    small = tmp_path / "small.npz"
+    code = main(["demos", "generate", "--env", "CartPole-v1", "--trajectories", "20", "--out",
+                 str(small), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 0 and ("valuewalk: warning: 20 trajectories: control run holds out the last "
+                          "100 for testing by default; pass it --held-out N") in err
+    arguments = ["control", "run", "--method", "bc", "--demos", str(small), "--trajectories",
+                 "1", "--out", str(tmp_path / "bc"), *CONTROL_TINY]
+    assert main(arguments) == 2
+    assert ("20 trajectories: need more than the 100 held out for testing (set --held-out "
+            "below 20, or generate more)") in capsys.readouterr().err
+    assert main([*arguments, "--held-out", "10"]) == 0
+    metrics = json.loads((tmp_path / "bc" / "metrics.json").read_text())
+    assert metrics["held_out"] == 10
+
+
+def test_an_unknown_environment_gets_gymnasiums_own_message(tmp_path, capsys, cartpole_file):
+    code = main(["control", "run", "--method", "bc", "--demos", str(cartpole_file),
+                 "--trajectories", "1", "--out", str(tmp_path), "--env", "MountainCar-v9",
+                 "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.strip() == (
+        "valuewalk: error: cannot make environment 'MountainCar-v9': Environment version `v9` "
+        "for environment `MountainCar` doesn't exist. It provides versioned environments: "
+        "[ `v0` ].")

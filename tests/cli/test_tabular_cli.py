@@ -10,8 +10,9 @@ import pytest
 import valuewalk as vw
 from valuewalk.cli import main
 from valuewalk.core.results import load_posterior
+from valuewalk.data.demonstrations import save_demonstrations
 from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
-from valuewalk.tabular.io import load_mdp, save_demonstrations, save_mdp
+from valuewalk.tabular.io import load_mdp, save_mdp
 
 # shallow trees: these tests check files, layouts and messages, not the draws' quality
 TINY = ["--chains", "2", "--warmup", "30", "--samples", "20", "--max-tree-depth", "5",

@@ -14,9 +14,9 @@ from valuewalk.continuous.box_actions import (
     normaliser_error,
 )
 from valuewalk.continuous.config import ContinuousConfig
-from valuewalk.continuous.data import Transitions
 from valuewalk.continuous.target import ContinuousTarget
 from valuewalk.core.errors import InputError
+from valuewalk.data.transitions import Transitions
 
 # Its module fixtures are computed once: all its tests run in one xdist worker (--dist
 # loadgroup in the Makefile).

@@ -63,7 +63,7 @@ def test_boltzmann_action_frequencies_and_bad_rationality(capsys, tmp_path):
     code = main(["demos", "generate", "--env", "valuewalk/SafeNavigation-v0", "--trajectories",
                  "1", "--rationality", "3", "--out", str(tmp_path / "n.npz"), "--no-progress"])
     captured = capsys.readouterr()
-    assert code == 2 and "not Boltzmann-rational" in captured.err
+    assert code == 2 and "not Boltzmann-rational; --rationality applies" in captured.err
     assert len(captured.err.strip().splitlines()) == 1
 
 

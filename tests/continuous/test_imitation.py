@@ -8,7 +8,7 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from valuewalk.continuous import imitation
-from valuewalk.continuous.data import Transitions
+from valuewalk.data.transitions import Transitions
 
 CENTRES = np.array([[-1.5, 0.5], [1.5, -0.5]])
 SD = 0.4

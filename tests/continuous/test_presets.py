@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from valuewalk.continuous.data import Transitions
 from valuewalk.continuous.presets import PRESETS, preset_chains, preset_for
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.core.errors import InputError
+from valuewalk.data.transitions import Transitions
 
 
 def test_the_default_q_model_is_the_presets_and_linear():

@@ -10,11 +10,11 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from valuewalk.continuous.config import ContinuousConfig
-from valuewalk.continuous.data import Transitions
 from valuewalk.continuous.target import ContinuousTarget
 from valuewalk.continuous.valuewalk import sample_continuous
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
+from valuewalk.data.transitions import Transitions
 
 pytestmark = pytest.mark.xdist_group("test_q_models")
 

@@ -7,11 +7,11 @@ import pytest
 
 from valuewalk.cli import main
 from valuewalk.continuous.config import ContinuousConfig
-from valuewalk.continuous.data import (
+from valuewalk.core.errors import InputError
+from valuewalk.data.transitions import (
     KEYS,
     Transitions,
 )
-from valuewalk.core.errors import InputError
 
 
 def test_simulator_successors_reproduce_the_recorded_ones_and_cover_every_action(cartpole):

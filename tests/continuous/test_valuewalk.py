@@ -13,15 +13,15 @@ from problems import moments_gap, tiny_transitions
 from scipy.stats import multivariate_normal
 
 from valuewalk.continuous.config import ContinuousConfig
-from valuewalk.continuous.data import (
-    Transitions,
-)
 from valuewalk.continuous.presets import default_lengthscale
 from valuewalk.continuous.q_models import mlp_q_model
 from valuewalk.continuous.target import ContinuousTarget
 from valuewalk.continuous.valuewalk import sample_continuous
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.data.transitions import (
+    Transitions,
+)
 
 # Its module fixtures are computed once: all its tests run in one xdist worker (--dist
 # loadgroup in the Makefile).

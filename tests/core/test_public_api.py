@@ -39,7 +39,8 @@ def test_import_has_no_side_effects_and_sampling_asks_for_x64():
     assert "call valuewalk.enable_x64()" in done.stdout
 
 
-@pytest.mark.parametrize("namespace", ["valuewalk", "valuewalk.tabular", "valuewalk.continuous"])
+@pytest.mark.parametrize("namespace", ["valuewalk", "valuewalk.tabular", "valuewalk.continuous",
+                                       "valuewalk.data"])
 def test_every_public_name_is_the_object_its_module_defines(namespace):
     """Each name a namespace lists resolves, to the object of that name in the module its map
     names (a wrong module raises here), and an unknown name is refused."""
@@ -68,6 +69,10 @@ def test_the_earlier_flat_names_warn_and_give_the_same_objects():
     with pytest.warns(DeprecationWarning, match="use vw.tabular.sample_posterior"):
         old = vw.sample_posterior
     assert old is vw.tabular.sample_posterior
+    with pytest.warns(DeprecationWarning, match="valuewalk.continuous.data moved to "
+                      "valuewalk.data.transitions"):
+        from valuewalk.continuous.data import Transitions
+    assert Transitions is vw.data.Transitions
     with pytest.warns(DeprecationWarning, match="use vw.continuous.Transitions"):
         assert vw.Transitions is vw.continuous.Transitions
     with pytest.warns(DeprecationWarning, match="use vw.diagnose"):

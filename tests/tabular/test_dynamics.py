@@ -17,9 +17,9 @@ from reference import (
 from valuewalk.core.diagnostics import sampler_warnings
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular import ModelConfig, sample_posterior
 from valuewalk.tabular.bayesian_dynamics import dense_transitions
-from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.dynamics import (
     DynamicsConfig,
     dirichlet_mean_mdp,
@@ -232,9 +232,9 @@ def test_many_transitions_concentrate_on_the_truth():
      "lies outside the support"),
     (lambda: observed_transitions(TWO_STATE_STRUCTURE, TWO_STATE_DEMOS,
                                   DynamicsConfig(support="mdp")),
-     "--support mdp needs transitions"),
+     "^support mdp needs transition probabilities"),
     (lambda: sample_posterior(TWO_STATE_STRUCTURE, TWO_STATE_DEMOS, MODEL),
-     "--transitions known needs transitions"),
+     "^transitions known needs transition probabilities"),
     (lambda: MDPStructure(0, 2, 0.9), "num_states must be a positive integer"),
 ])
 def test_bad_dynamics_input_is_one_clear_error(make, message):

@@ -94,18 +94,15 @@ def test_an_index_at_probability_zero_may_be_anything():
     np.testing.assert_array_equal(mdp.transitions[:, 0], np.eye(2))
 
 
-def test_dense_transitions_of_a_huge_mdp_are_refused_in_one_line(monkeypatch):
-    monkeypatch.setattr(mdp_module, "DENSE_MAX_ENTRIES", 1000)
-    mdp, _ = sparse_random_mdp(200, 3, 4)
-    with pytest.raises(InputError, match="dense transitions of a 200-state MDP"):
+def test_dense_transitions_of_a_huge_mdp_are_refused_in_one_line():
+    mdp, _ = sparse_random_mdp(6000, 4, 3)  # 6000 x 4 x 6000 entries: 1.07 GiB, above the limit
+    assert mdp.num_states ** 2 * mdp.num_actions > mdp_module.DENSE_MAX_ENTRIES
+    with pytest.raises(InputError, match="dense transitions of a 6000-state MDP"):
         mdp.transitions  # noqa: B018
 
 
-def test_sparse_file_round_trip(tmp_path, monkeypatch):
-    from valuewalk.tabular import io
-
-    monkeypatch.setattr(io, "DENSE_FILE_MAX_STATES", 10)
-    mdp, _ = sparse_random_mdp(50, 3, 4, seed=2)
+def test_sparse_file_round_trip(tmp_path):
+    mdp, _ = sparse_random_mdp(1100, 3, 4, seed=2)  # above DENSE_FILE_MAX_STATES (1024)
     save_mdp(tmp_path / "mdp.npz", mdp)
     with np.load(tmp_path / "mdp.npz") as data:
         assert "transitions" not in data.files
@@ -115,18 +112,17 @@ def test_sparse_file_round_trip(tmp_path, monkeypatch):
     assert again.discount == mdp.discount
 
 
-def test_policy_evaluation_by_gmres_matches_the_dense_solve(monkeypatch):
+def test_policy_evaluation_by_gmres_matches_the_dense_solve():
     mdp, reward = sparse_random_mdp(300, 4, 5, seed=3)
-    dense_q, dense_policy = optimal_q_values(mdp, reward)
-    monkeypatch.setattr(mdp_module, "DENSE_SOLVE_MAX_STATES", 10)
-    sparse_q, sparse_policy = optimal_q_values(mdp, reward)
+    dense_q, dense_policy = optimal_q_values(mdp, reward, solver="dense")
+    sparse_q, sparse_policy = optimal_q_values(mdp, reward, solver="gmres")
     np.testing.assert_array_equal(sparse_policy, dense_policy)
     np.testing.assert_allclose(sparse_q, dense_q, atol=1e-9)
     policy = np.random.default_rng(0).integers(0, 4, size=300)
-    monkeypatch.setattr(mdp_module, "DENSE_SOLVE_MAX_STATES", 1024)
-    reference = policy_q_values(mdp, reward, policy)
-    monkeypatch.setattr(mdp_module, "DENSE_SOLVE_MAX_STATES", 10)
-    np.testing.assert_allclose(policy_q_values(mdp, reward, policy), reference, atol=1e-9)
+    np.testing.assert_allclose(policy_q_values(mdp, reward, policy, "gmres"),
+                               policy_q_values(mdp, reward, policy, "dense"), atol=1e-9)
+    with pytest.raises(InputError, match="solver must be one of"):
+        policy_q_values(mdp, reward, policy, "lu")
 
 
 def test_next_state_draws_follow_the_transitions():

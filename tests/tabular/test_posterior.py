@@ -18,8 +18,8 @@ from problems import (
 from reference import quadrature_moments, random_walk_metropolis
 
 from valuewalk.core.driver import ChainConfig
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular import ModelConfig, ValueWalkConfig, sample_posterior
-from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
 
 # Its module fixtures are computed once: all its tests run in one xdist worker (--dist

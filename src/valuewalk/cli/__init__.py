@@ -28,7 +28,13 @@ __all__ = ["OneLineParser", "build_parser", "main", "run"]
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """argparse, with usage errors as one line (``valuewalk: error: ...``) and status 2."""
+    """argparse, with usage errors as one line (``valuewalk: error: ...``) and status 2, and
+    no abbreviated options (``--sample 10`` is an error, not ``--samples 10``). Subcommands'
+    parsers are of this class too (argparse makes them of the parent's class)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):  # noqa: D102
         self.exit(2, f"valuewalk: error: {message}\n")
@@ -49,7 +55,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"valuewalk: warning: {message}", file=sys.stderr)
+    """A warning as one line of its own: through tqdm, which clears a progress bar being
+    drawn, prints the line and draws the bar again below it."""
+    from tqdm import tqdm
+
+    tqdm.write(f"valuewalk: warning: {message}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -84,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
         except InputError as error:
             from valuewalk.cli.options import for_command_line
 
-            print(f"valuewalk: error: {for_command_line(str(error), error.field)}",
+            flags = getattr(args, "field_flags", None) or {}
+            print(f"valuewalk: error: {for_command_line(str(error), error.field, flags)}",
                   file=sys.stderr)
             return 2
         except KeyboardInterrupt:

@@ -4,10 +4,11 @@ library call."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 
-from valuewalk.cli.options import add_options, config_from_args, option_value
+from valuewalk.cli.options import add_options, config_from_args, name_flags, option_value
 from valuewalk.continuous.jobs import CONTROL_METHODS, JobConfig
 from valuewalk.continuous.presets import CONVERGE_RULE
 from valuewalk.core.driver import ChainConfig
@@ -52,7 +53,7 @@ def add_commands(commands) -> None:
                                "preferences) (default: the environment's preset)")
     generate.add_argument("--epsilon", type=float, default=None,
                           help="probability of an extra uniformly random action (default: "
-                               "0)")
+                               "the expert's own, none for every scripted expert)")
     generate.add_argument("--out", required=True,
                           help="demonstrations file to write (.npz), or the directory of the "
                                "Minari dataset (--format minari)")
@@ -64,6 +65,7 @@ def add_commands(commands) -> None:
                                "valuewalk/<env>/expert-seed<seed>-v0)")
     generate.add_argument("--no-progress", action="store_true", help="hide progress bars")
     generate.set_defaults(handler=command_demos)
+    name_flags(generate, num_trajectories="--trajectories", rationality="--rationality")
 
     control = commands.add_parser(
         "control", help="continuous-state imitation: ValueWalk, AVRIL, BC on gymnasium tasks")
@@ -72,7 +74,8 @@ def add_commands(commands) -> None:
     run = control_commands.add_parser(
         "run", help="fit one method on one training set and evaluate it",
         description="Fit METHOD on the first N trajectories of training split K of a "
-                    "demonstrations file (the last 100 trajectories are held out), evaluate the "
+                    "demonstrations file (the last --held-out trajectories, 100 by default, are "
+                    "held out for the test metrics), evaluate the "
                     "apprentice for --episodes episodes and write DIR/metrics.json (and, for "
                     "valuewalk, DIR/posterior.nc).")
     add_options(run, JobConfig, required=JOB_REQUIRED + ("method", "trajectories", "out_dir"))
@@ -97,6 +100,8 @@ def add_commands(commands) -> None:
     add_options(sweep, JobConfig, required=JOB_REQUIRED, exclude=PER_JOB)
     _add_sampler_options(sweep)
     sweep.set_defaults(handler=command_control_sweep)
+    name_flags(sweep, splits="--splits", trajectories="--trajectories",
+               ray_address="--ray-address", out_dir="--out")
 
     from valuewalk.continuous.navigation_experiment import NAVIGATION_CHAINS, NavigationConfig
 
@@ -189,12 +194,14 @@ def _job_config(args, **per_job) -> JobConfig:
 
 
 def command_demos(args) -> None:
+    import warnings
+
     import numpy as np
 
-    from valuewalk.continuous.data import save_transitions
     from valuewalk.continuous.experts import generate_demonstrations
-    from valuewalk.continuous.minari_format import default_dataset_id, write_minari
-    from valuewalk.core.errors import InputError
+    from valuewalk.core.errors import InputError, ValueWalkWarning
+    from valuewalk.data.minari import default_dataset_id, write_minari
+    from valuewalk.data.transitions import NUM_TEST_TRAJECTORIES, save_transitions
 
     minari = args.format == "minari"
     if not minari and not args.out.endswith(".npz"):
@@ -213,6 +220,11 @@ def command_demos(args) -> None:
                      algorithm_name=f"valuewalk scripted expert, seed {args.seed}")
     else:
         save_transitions(args.out, data)
+    if data.num_episodes <= NUM_TEST_TRAJECTORIES:
+        warnings.warn(f"{data.num_episodes} trajectories: control run holds out the last "
+                      f"{NUM_TEST_TRAJECTORIES} for testing by default; pass it --held-out N "
+                      f"with N below {data.num_episodes}, or generate more", ValueWalkWarning,
+                      stacklevel=1)
     returns = data.returns
     print(f"{args.env}: {data.num_episodes} episodes, {len(data)} transitions; expert return "
           f"{np.mean(returns):.1f} +- {np.std(returns):.1f} (worst episode "
@@ -224,7 +236,7 @@ def command_control_run(args) -> None:
     from valuewalk.continuous.jobs import run_job
 
     config = _job_config(args)
-    metrics = run_job(config)
+    metrics = run_job(config, report=functools.partial(print, flush=True))
     print(json.dumps(metrics, indent=2))
     print(f"wrote {os.path.join(config.out_dir, 'metrics.json')}")
 
@@ -275,7 +287,7 @@ def command_reward_predict(args) -> None:
 
     from valuewalk.continuous.reward_gp import QUANTILES, reward_gp_from_posterior
     from valuewalk.core.errors import InputError
-    from valuewalk.core.npz import read_npz, require_keys
+    from valuewalk.core.npz import read_npz, require_keys, write_npz
     from valuewalk.core.results import load_posterior
 
     if not args.out.endswith(".npz"):
@@ -284,11 +296,9 @@ def command_reward_predict(args) -> None:
     require_keys(inputs, ("states", "actions"), "inputs", args.inputs)
     gp = reward_gp_from_posterior(load_posterior(args.posterior), args.warp, seed=args.seed)
     prediction = gp.predict_reward(inputs["states"], inputs["actions"], seed=args.seed)
-    temporary = f"{args.out}.partial.{os.getpid()}.npz"  # two runs never share a partial file
-    np.savez(temporary, mean=prediction.mean, sd=prediction.sd, draws=prediction.draws,
-             quantiles=prediction.quantiles, quantile_levels=np.asarray(QUANTILES),
-             states=inputs["states"], actions=inputs["actions"])
-    os.replace(temporary, args.out)
+    write_npz(args.out, mean=prediction.mean, sd=prediction.sd, draws=prediction.draws,
+              quantiles=prediction.quantiles, quantile_levels=np.asarray(QUANTILES),
+              states=inputs["states"], actions=inputs["actions"])
     print(f"predicted the reward posterior at {len(prediction.mean)} inputs "
           f"({'warped' if gp.warp.lam is not None else 'unwarped'} GP, length-scale "
           f"{gp.lengthscale:.3g}); wrote {args.out}")

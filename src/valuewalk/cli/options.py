@@ -13,7 +13,7 @@ import dataclasses
 import re
 from typing import Any
 
-__all__ = ["add_options", "config_from_args", "option_value"]
+__all__ = ["add_options", "config_from_args", "option_value", "name_flags", "for_command_line"]
 
 
 def _dest(cls, name: str) -> str:
@@ -29,17 +29,27 @@ def _value_type(field: dataclasses.Field):
     return str
 
 
-# field name -> its flag, for every option added (the error messages' translation)
-FLAGS: dict[str, str] = {}
-
-
-def for_command_line(message: str, field: str | None = None) -> str:
-    """A library message with the configuration fields it names shown as their flags:
-    ``field`` (a one-word name too) and every name with an underscore that is an option's."""
-    names = {name for name in FLAGS if "_" in name} | ({field} if field in FLAGS else set())
+def for_command_line(message: str, field: str | tuple[str, ...] | None,
+                     flags: dict[str, str]) -> str:
+    """A library message with the configuration fields it names shown as their flags, from
+    ``flags`` (field name -> flag: the ``field_flags`` of the command that ran): ``field`` (one
+    name or several; one-word names too) and every name with an underscore that is an
+    option's."""
+    fields = (field,) if isinstance(field, str) else field or ()
+    names = {name for name in flags if "_" in name} | {name for name in fields if name in flags}
     for name in sorted(names, key=len, reverse=True):
-        message = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", FLAGS[name], message)
+        message = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", flags[name], message)
     return message
+
+
+def name_flags(parser, **flags: str) -> None:
+    """Record, in ``parser``'s ``field_flags`` default, the flags of its options under the
+    names library messages use for them (a command's own field names, as
+    :func:`add_options` records them, or e.g. ``num_trajectories="--trajectories"``)."""
+    known = dict(parser.get_default("field_flags") or {})
+    for name, flag in flags.items():
+        known.setdefault(name, flag)
+    parser.set_defaults(field_flags=known)
 
 
 def add_options(parser, cls, title: str | None = None, *, defaults: dict | None = None,
@@ -57,8 +67,10 @@ def add_options(parser, cls, title: str | None = None, *, defaults: dict | None 
             continue
         default = (defaults or {}).get(field.name, field.default)
         flag = meta["flag"] or "--" + field.name.replace("_", "-")
-        FLAGS.setdefault(field.name, flag)
+        name_flags(parser, **{field.name: flag})
         help_text = (help_overrides or {}).get(field.name, meta["help"])
+        if default is not field.default:  # this command's own default replaces the field's
+            help_text = re.sub(r" \(default: [^)]*\)$", "", help_text)
         dest = _dest(cls, field.name)
         choices = meta["choices"]
         if isinstance(default, bool) and not isinstance(choices, dict):

@@ -139,7 +139,8 @@ def run_line(posterior) -> str:
 
 def command_sample(args) -> None:
     from valuewalk.core.errors import InputError
-    from valuewalk.tabular.io import load_demonstrations, load_mdp, load_mdp_structure
+    from valuewalk.data.demonstrations import load_demonstrations
+    from valuewalk.tabular.io import load_mdp, load_mdp_structure
     from valuewalk.tabular.methods import sample_to_file
 
     # validates options before reading files (auto: the ValueWalk options choose ValueWalk)

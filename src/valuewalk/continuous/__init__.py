@@ -11,9 +11,9 @@ from valuewalk.core.lazy import lazy_names
 
 # public name -> module that defines it
 _API = {
-    "Transitions": "valuewalk.continuous.data",
-    "load_transitions": "valuewalk.continuous.data",
-    "save_transitions": "valuewalk.continuous.data",
+    "Transitions": "valuewalk.data.transitions",
+    "load_transitions": "valuewalk.data.transitions",
+    "save_transitions": "valuewalk.data.transitions",
     "generate_demonstrations": "valuewalk.continuous.experts",
     "ContinuousConfig": "valuewalk.continuous.config",
     "sample_continuous": "valuewalk.continuous.valuewalk",

@@ -21,8 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.continuous.data import Transitions
 from valuewalk.core.errors import InputError
+from valuewalk.data.transitions import Transitions
 
 __all__ = [
     "APPRENTICE_STATISTICS", "MAX_DRAWS", "thinned_draws", "posterior_q_fn", "greedy_action_fn",

@@ -10,20 +10,23 @@ before ``gymnasium.make``, or use gymnasium's ``"module:id"`` form:
 from __future__ import annotations
 
 from valuewalk.core.errors import InputError
+from valuewalk.core.extras import import_optional
 
 __all__ = ["make_env", "action_space_kind"]
 
 
 def make_env(env_id: str, **kwargs):
-    """``gymnasium.make(env_id)``; an unknown id is an :class:`InputError` in one line."""
-    import gymnasium as gym
+    """``gymnasium.make(env_id)``; an unknown id is an :class:`InputError` in one line, and so
+    is a missing gymnasium (the ``control`` extra)."""
+    gym = import_optional("gymnasium")
 
     import valuewalk.continuous.navigation  # noqa: F401  (registers valuewalk's environments)
 
     try:
         return gym.make(env_id, **kwargs)
     except Exception as error:  # gymnasium raises several types for unknown ids
-        raise InputError(f"cannot make environment {env_id!r}: {type(error).__name__}") from None
+        message = (str(error).splitlines() or [""])[0].strip() or type(error).__name__
+        raise InputError(f"cannot make environment {env_id!r}: {message}") from None
 
 
 def action_space_kind(env, env_id: str) -> str:

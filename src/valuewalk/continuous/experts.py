@@ -149,23 +149,23 @@ def rollout(env, policy: Callable[[np.ndarray], int], seed: int) -> dict:
 def generate_demonstrations(env_id: str, num_trajectories: int, seed: int = 0,
                             epsilon: float | None = None, progress: bool = True,
                             rationality: float | None = None):
-    """The :class:`~valuewalk.continuous.data.Transitions` of ``num_trajectories`` expert
+    """The :class:`~valuewalk.data.transitions.Transitions` of ``num_trajectories`` expert
     episodes, with their per-step ``rewards [T]`` (which the Minari writer needs). Episode
     ``i`` is reset with seed ``seed * 100_000 + i`` and its random actions come from
     ``default_rng((seed, i))``."""
-    from valuewalk.continuous.data import Transitions
     from valuewalk.continuous.environments import action_space_kind, make_env
+    from valuewalk.data.transitions import Transitions
 
     if num_trajectories < 1:
-        raise InputError(f"--trajectories must be at least 1, got {num_trajectories}")
+        raise InputError(f"num_trajectories must be at least 1, got {num_trajectories}")
     preset = expert_for(env_id)
     epsilon = preset.epsilon if epsilon is None else epsilon
     if not 0.0 <= epsilon <= 1.0:
         raise InputError(f"epsilon must lie in [0, 1], got {epsilon}")
     if rationality is not None:
         if preset.preferences is None:
-            raise InputError(f"the {env_id} expert is not Boltzmann-rational; --rationality "
-                             "applies to the Discrete experts")
+            raise InputError(f"the {env_id} expert is not Boltzmann-rational; rationality "
+                             "applies to the Discrete experts", field="rationality")
         if not np.isfinite(rationality) or rationality <= 0:
             raise InputError(f"rationality must be positive and finite, got {rationality}")
     rationality = preset.rationality if rationality is None else rationality

@@ -47,8 +47,8 @@ import numpy as np
 import optax
 from jax.scipy.stats import norm
 
-from valuewalk.continuous.data import Transitions
 from valuewalk.continuous.networks import init_mlp, mlp
+from valuewalk.data.transitions import Transitions
 
 __all__ = [
     "ProbabilityFn", "FittedPolicy", "TrainingConfig", "BC_CONFIG", "AVRIL_CONFIG", "fit_bc",

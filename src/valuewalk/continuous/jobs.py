@@ -23,15 +23,19 @@ from valuewalk.continuous.apprentice import APPRENTICE_STATISTICS
 from valuewalk.continuous.presets import BUDGETS
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.continuous.successors import SUCCESSOR_SETS
+from valuewalk.core.atomic import write_json
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
+from valuewalk.core.extras import import_optional
 from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.options import option
+from valuewalk.data.transitions import NUM_TEST_TRAJECTORIES
 
 __all__ = [
-    "BOX_APPRENTICE_GRID", "Fitted", "ControlMethod", "CONTROL_METHODS", "JobConfig", "run_job",
+    "BOX_APPRENTICE_GRID", "Fitted", "ControlMethod", "CONTROL_METHODS", "JobConfig", "job_header",
+    "run_job",
     "run_job_in_worker", "job_directory", "sweep", "collect", "random_policy_return",
 ]
 
@@ -48,20 +52,25 @@ class Fitted(NamedTuple):
         probabilities for Discrete actions, a log-density function for Box ones.
     metrics : the method's own entries of ``metrics.json`` (``resumed_time_s``: sampler
         seconds of earlier invocations, added to the job's times).
+    warnings : what a user must know about the fit (``NOT CONVERGED``, R-hat, ESS,
+        divergences: :func:`valuewalk.core.diagnostics.sampler_warnings`).
     """
 
     act: Callable
     probabilities: Callable
     metrics: dict
+    warnings: tuple[str, ...] = ()
 
 
 class ControlMethod(NamedTuple):
     """``fit(config, train, num_actions, box) -> Fitted`` (``num_actions`` None and ``box`` an
     :class:`~valuewalk.continuous.box_actions.ActionBox` for Box actions, else ``box`` None),
-    and whether it takes Box actions."""
+    whether it takes Box actions, and ``describe(config) -> str``: how it will fit (the
+    sampler and its budget, or the training steps), for the job's first line."""
 
     fit: Callable
     box_actions: bool
+    describe: Callable
 
 
 def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
@@ -73,7 +82,7 @@ def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
         posterior_q_fn,
         predictive_probabilities_fn,
     )
-    from valuewalk.continuous.presets import preset_chains, preset_for
+    from valuewalk.continuous.presets import preset_for
     from valuewalk.continuous.successors import successor_set
     from valuewalk.continuous.valuewalk import sample_continuous
     from valuewalk.core.results import save_posterior
@@ -86,8 +95,7 @@ def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
     if config.q_model is None and config.progress:
         print(f"Q-model {model.q_model}: the default for {config.env_id} "
               f"(--q-model mlp is the paper's network)", flush=True)
-    chains = config.chains or preset_chains(config.env_id, seed=config.seed,
-                                            progress=config.progress, budget=config.budget)
+    chains = _valuewalk_chains(config)
     successors = successor_set(config.successors, config.env_id, train, num_actions,
                                config.num_successors, config.seed)
     posterior, run = sample_continuous(
@@ -105,8 +113,35 @@ def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
         act = box_greedy_action_fn(run.target, run.theta,
                                    box.dense_set(BOX_APPRENTICE_GRID), config.apprentice)
         probabilities = box_log_likelihood_fn(run.target, run.theta)  # log densities
+    from valuewalk.core.diagnostics import sampler_warnings
+
     return Fitted(act, probabilities, _valuewalk_metrics(config, posterior, chains, model, box,
-                                                         train, successors))
+                                                         train, successors),
+                  tuple(sampler_warnings(posterior)))
+
+
+def _valuewalk_chains(config: JobConfig) -> ChainConfig:
+    from valuewalk.continuous.presets import preset_chains
+
+    return config.chains or preset_chains(config.env_id, seed=config.seed,
+                                          progress=config.progress, budget=config.budget)
+
+
+def _describe_valuewalk(config: JobConfig) -> str:
+    chains = _valuewalk_chains(config)
+    text = (f"{config.sampler.upper()}, {chains.num_chains} chains, warmup {chains.num_warmup}, "
+            f"{chains.num_samples} draws")
+    if chains.target_ess is not None:
+        text += (f" at least, then on until ESS {chains.target_ess:g} and R-hat "
+                 f"{chains.max_rhat:g}")
+    if chains.max_minutes is not None:
+        text += f", within {chains.max_minutes:g} min"
+    return text
+
+
+def _describe_baseline(config: JobConfig) -> str:
+    steps = config.training_steps
+    return f"{'its default number of' if steps is None else steps} Adam steps"
 
 
 def _valuewalk_metrics(config: JobConfig, posterior, chains, model, box, train,
@@ -163,10 +198,11 @@ def _fit_baseline(config: JobConfig, train, num_actions, box) -> Fitted:
                                               "training_steps": num_steps})
 
 
-CONTROL_METHODS = {"valuewalk": ControlMethod(_fit_valuewalk, box_actions=True),
-                   "avril": ControlMethod(_fit_baseline, box_actions=False),
-                   "bc": ControlMethod(_fit_baseline, box_actions=False),
-                   "edm": ControlMethod(_fit_baseline, box_actions=False)}
+CONTROL_METHODS = {
+    "valuewalk": ControlMethod(_fit_valuewalk, box_actions=True, describe=_describe_valuewalk),
+    **{name: ControlMethod(_fit_baseline, box_actions=False, describe=_describe_baseline)
+       for name in ("avril", "bc", "edm")},
+}
 
 
 @dataclass(frozen=True)
@@ -200,6 +236,8 @@ class JobConfig:
     gp_lengthscale : the GP prior's length-scale (None: the environment's preset, see
         :mod:`valuewalk.continuous.presets`); the rest of the model is the preset's.
     training_steps : Adam steps of BC / AVRIL / EDM (None: their defaults).
+    held_out : trajectories held out for the test metrics, the last ``held_out`` of the
+        demonstrations (the paper's 100); the others are dealt into the five training splits.
     progress : show progress bars.
     """
 
@@ -211,6 +249,8 @@ class JobConfig:
         "minari:DATASET_ID (the local Minari database)", flag="--demos")
     trajectories: int = option(None, "number of training trajectories")
     split: int = option(0, "training split 0..4")
+    held_out: int = option(NUM_TEST_TRAJECTORIES, "trajectories held out for testing: the last "
+                           "N of the demonstrations")
     out_dir: str = option(None, "output directory", flag="--out")
     episodes: int = option(300, "evaluation episodes of the apprentice")
     seed: int = option(0, "random seed")
@@ -245,7 +285,8 @@ class JobConfig:
     num_features: int = option(256, "random Fourier features of --q-model features")
     gp_lengthscale: float | None = option(
         None, "length-scale of the GP prior on the rewards (default: the environment's preset)")
-    training_steps: int | None = option(None, "Adam steps of BC / AVRIL / EDM (default: 10000)")
+    training_steps: int | None = option(None, "Adam steps of BC / AVRIL / EDM (default: each "
+                                                  "method's own, 10,000 for all three)")
     progress: bool = option(True, "hide progress bars", flag="--no-progress")
 
     @property
@@ -264,6 +305,8 @@ class JobConfig:
         if self.apprentice not in APPRENTICE_STATISTICS:
             raise InputError(f"apprentice must be one of {', '.join(APPRENTICE_STATISTICS)}, "
                              f"got {self.apprentice!r}")
+        if self.held_out < 1:
+            raise InputError(f"held_out must be at least 1, got {self.held_out}", "held_out")
         if self.episodes < 1:
             raise InputError(f"episodes must be at least 1, got {self.episodes}", "episodes")
         if self.num_successors is not None and self.num_successors < 1:
@@ -283,16 +326,14 @@ class JobConfig:
 def _job_problem(config: JobConfig):
     """``(train, test, num_actions, box)`` of a job, its data checked against the
     environment."""
-    import gymnasium as gym
-
     from valuewalk.continuous.box_actions import ActionBox
-    from valuewalk.continuous.data import load_transitions, training_and_test
     from valuewalk.continuous.environments import action_space_kind, make_env
+    from valuewalk.data.transitions import load_transitions, training_and_test
 
     data = load_transitions(config.demos_path, config.env_id)
-    train, test = training_and_test(data, config.trajectories, config.split)
+    train, test = training_and_test(data, config.trajectories, config.split, config.held_out)
     env = make_env(config.env_id)
-    if not isinstance(env.observation_space, gym.spaces.Box):
+    if not isinstance(env.observation_space, import_optional("gymnasium").spaces.Box):
         raise InputError(f"{config.env_id} must have Box observations")
     box, num_actions = None, None
     if action_space_kind(env, config.env_id) == "box":
@@ -311,18 +352,38 @@ def _job_problem(config: JobConfig):
     return train, test, num_actions, box
 
 
-def run_job(config: JobConfig) -> dict:
-    """Fit, evaluate and write ``metrics.json``; returns the metrics."""
+def job_header(config: JobConfig, train, test) -> str:
+    """The job's first line: what is fitted on what, and how."""
+    method = CONTROL_METHODS[config.method]
+    count = train.num_episodes
+    return (f"{config.method} on {config.env_id}: {count} training "
+            f"trajector{'y' if count == 1 else 'ies'} of split {config.split} ({len(train)} "
+            f"pairs), {test.num_episodes} held out "
+            f"({len(test)} pairs); {method.describe(config)}; the apprentice is evaluated over "
+            f"{config.episodes} episodes")
+
+
+def run_job(config: JobConfig, report: Callable[[str], None] | None = None) -> dict:
+    """Fit, evaluate and write ``metrics.json``; returns the metrics. ``report`` (e.g.
+    ``print``) gets :func:`job_header` before the fit; what the fit warns of (an unconverged
+    posterior, ...) is a :class:`~valuewalk.core.errors.ValueWalkWarning` each."""
+    import warnings
+
     from valuewalk.continuous.apprentice import (
         evaluate_policy,
         held_out_box_metrics,
         held_out_metrics,
     )
+    from valuewalk.core.errors import ValueWalkWarning
 
     train, test, num_actions, box = _job_problem(config)
+    if report is not None:
+        report(job_header(config, train, test))
     os.makedirs(config.out_dir, exist_ok=True)
     start = time.perf_counter()
     fitted = CONTROL_METHODS[config.method].fit(config, train, num_actions, box)
+    for note in fitted.warnings:
+        warnings.warn(note, ValueWalkWarning, stacklevel=2)
     # a resumed job's times add the sampler seconds (warmup and draws) of the invocations it
     # resumed; their set-up is not added, as this invocation repeated it
     resumed_seconds = fitted.metrics.get("resumed_time_s", 0.0)
@@ -332,7 +393,7 @@ def run_job(config: JobConfig) -> dict:
     held_out = held_out_metrics if box is None else held_out_box_metrics
     metrics = {
         "env_id": config.env_id, "method": config.method, "trajectories": config.trajectories,
-        "split": config.split, "seed": config.seed,
+        "split": config.split, "seed": config.seed, "held_out": config.held_out,
         "mean_return": float(returns.mean()), "std_return": float(returns.std()),
         "episodes": config.episodes,
         **held_out(fitted.probabilities, test, seed=config.seed),
@@ -342,9 +403,7 @@ def run_job(config: JobConfig) -> dict:
         **fitted.metrics,
     }
     path = os.path.join(config.out_dir, "metrics.json")
-    with open(path + ".partial", "w") as handle:
-        json.dump(metrics, handle, indent=2)
-    os.replace(path + ".partial", path)
+    write_json(path, metrics)
     return metrics
 
 
@@ -382,15 +441,17 @@ def sweep(base: JobConfig, methods: list[str], trajectories: list[int], splits: 
     Jobs run in ``max_workers`` local processes (default one: NUTS already uses both cores of
     the machines this was written on), or as Ray tasks on the cluster at ``ray_address``.
     """
-    from valuewalk.continuous.data import load_transitions, paper_splits
+    from valuewalk.data.transitions import load_transitions, paper_splits
 
-    _, split_episodes = paper_splits(load_transitions(base.demos_path, base.env_id))
+    _, split_episodes = paper_splits(load_transitions(base.demos_path, base.env_id),
+                                     base.held_out)
     if splits > len(split_episodes):
-        raise InputError(f"--splits must be at most {len(split_episodes)}, got {splits}")
+        raise InputError(f"splits must be at most {len(split_episodes)}, got {splits}",
+                         field="splits")
     shortest = min(len(episodes) for episodes in split_episodes[:splits])
     if max(trajectories) > shortest:
-        raise InputError(f"--trajectories up to {max(trajectories)} but the shortest split has "
-                         f"{shortest} trajectories")
+        raise InputError(f"trajectories up to {max(trajectories)}, but the shortest split has "
+                         f"only {shortest}", field="trajectories")
     jobs = []  # split-major, so that a sweep stopped early leaves whole splits
     for split in range(splits):
         for count in trajectories:
@@ -405,7 +466,7 @@ def sweep(base: JobConfig, methods: list[str], trajectories: list[int], splits: 
         try:
             import ray
         except ImportError:
-            raise InputError("--ray-address needs Ray: pip install 'valuewalk[ray]'") from None
+            raise InputError("ray_address needs Ray: pip install 'valuewalk[ray]'") from None
         _check_reachable(ray_address)
         try:
             ray.init(address=ray_address, logging_level="ERROR", log_to_driver=False)

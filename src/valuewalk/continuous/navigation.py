@@ -26,6 +26,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import log_ndtr
 
+from valuewalk.core.extras import import_optional
+
 __all__ = [
     "ENV_ID", "BOUND", "NOISE_SD", "GOAL_LOW", "HAZARD", "MAX_STEPS", "EXPERT_NOISE_SD",
     "EXPERT_MARGIN", "GOAL_TARGET", "WAYPOINTS", "in_hazard", "in_goal", "step_reward",
@@ -125,7 +127,7 @@ def navigation_expert(observation: np.ndarray, rng: np.random.Generator) -> np.n
 
 
 def _environment_class():
-    import gymnasium as gym
+    gym = import_optional("gymnasium")
 
     class SafeNavigationEnv(gym.Env):
         """See :mod:`valuewalk.continuous.navigation`. ``info["hazard"]`` and
@@ -160,7 +162,7 @@ SafeNavigationEnv = _environment_class()
 
 
 def _register() -> None:
-    import gymnasium as gym
+    gym = import_optional("gymnasium")
 
     if ENV_ID not in gym.registry:  # a string entry point: the spec serialises (Minari)
         gym.register(id=ENV_ID, entry_point=f"{__name__}:SafeNavigationEnv",

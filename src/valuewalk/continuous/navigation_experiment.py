@@ -27,21 +27,21 @@ is the statistic of the predicted reward posterior there.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from valuewalk.continuous.data import NUM_TEST_TRAJECTORIES
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.continuous.successors import SUCCESSOR_SETS
+from valuewalk.core.atomic import write_json
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.options import option
+from valuewalk.data.transitions import NUM_TEST_TRAJECTORIES
 
 __all__ = [
     "GRID_ACTIONS", "NAVIGATION_CHAINS", "NavigationConfig", "Grid", "grid_apprentice",
@@ -197,16 +197,16 @@ def run_navigation(config: NavigationConfig) -> dict:
         thinned_draws,
     )
     from valuewalk.continuous.box_actions import ActionBox, normaliser_error
-    from valuewalk.continuous.data import save_transitions
     from valuewalk.continuous.experts import generate_demonstrations
     from valuewalk.continuous.plots import navigation_figure
     from valuewalk.continuous.reward_gp import fit_reward_gp, held_out_calibration
     from valuewalk.continuous.successors import successor_set, weight_effective_size
     from valuewalk.continuous.valuewalk import sample_continuous
     from valuewalk.core.results import save_posterior
+    from valuewalk.data.transitions import save_transitions
 
     if config.out_dir is None:
-        raise InputError("--out is required")
+        raise InputError("out_dir is required")
     os.makedirs(config.out_dir, exist_ok=True)
     start = time.perf_counter()
     env_id = navigation.ENV_ID
@@ -301,8 +301,5 @@ def run_navigation(config: NavigationConfig) -> dict:
                                                                           grid.per_axis)
     navigation_figure(state_mean, state_sd, grid, paths, train,
                       os.path.join(config.out_dir, "navigation.png"), report["converged"])
-    partial = os.path.join(config.out_dir, f"report.json.partial.{os.getpid()}")
-    with open(partial, "w") as handle:
-        json.dump(report, handle, indent=2)
-    os.replace(partial, os.path.join(config.out_dir, "report.json"))
+    write_json(os.path.join(config.out_dir, "report.json"), report)
     return report

@@ -11,6 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from valuewalk.core.atomic import replacing
+
 __all__ = [
     "unconverged_jobs", "unconverged_cells", "control_figures", "navigation_figure",
     "reward_slice_figure",
@@ -19,9 +21,8 @@ __all__ = [
 
 def _save_atomically(fig, path: str, dpi: int) -> None:
     """Two sweeps collecting into one directory never leave a half-written figure."""
-    temporary = f"{path}.partial.{os.getpid()}.png"
-    fig.savefig(temporary, dpi=dpi)
-    os.replace(temporary, path)
+    with replacing(path, ".png") as temporary:
+        fig.savefig(temporary, dpi=dpi)
 
 
 def unconverged_jobs(table):

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from valuewalk.continuous.config import ContinuousConfig
-from valuewalk.continuous.data import Transitions
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
+from valuewalk.data.transitions import Transitions
 
 __all__ = [
     "EnvironmentPreset", "PRESETS", "default_lengthscale", "preset_for", "BUDGETS",

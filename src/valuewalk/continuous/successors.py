@@ -31,8 +31,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from valuewalk.continuous.data import Transitions
 from valuewalk.core.errors import InputError
+from valuewalk.data.transitions import Transitions
 
 __all__ = [
     "SUCCESSOR_SETS", "DEFAULT_NUM_SUCCESSORS", "SuccessorSet", "TransitionDensity",
@@ -112,9 +112,9 @@ def importance_successor_set(env_id: str, data: Transitions, num_actions: int | 
     their weights ``p / q``, divided by their mean over the K where ``self_normalised``
     (``num_actions`` None for Box actions)."""
     if env_id not in TRANSITION_DENSITIES:
-        raise InputError(f"--successors importance needs the transition density of the "
-                         f"environment; valuewalk has it for {', '.join(TRANSITION_DENSITIES)}, "
-                         f"not {env_id}")
+        raise InputError(f"successors importance needs the environment's transition density; "
+                         f"valuewalk has it for {', '.join(TRANSITION_DENSITIES)}, not {env_id}",
+                         field="successors")
     if num_successors < 1:
         raise InputError(f"successors per pair must be at least 1, got {num_successors}")
     density = TRANSITION_DENSITIES[env_id]()

@@ -40,7 +40,6 @@ from jax.flatten_util import ravel_pytree
 
 from valuewalk.continuous.box_actions import ActionBox, log_normaliser
 from valuewalk.continuous.config import ContinuousConfig
-from valuewalk.continuous.data import Transitions
 from valuewalk.continuous.gp import gp_log_density, gp_prior
 from valuewalk.continuous.q_models import (
     QModel,
@@ -49,6 +48,7 @@ from valuewalk.continuous.q_models import (
     mlp_q_model,
 )
 from valuewalk.continuous.successors import SuccessorSet
+from valuewalk.data.transitions import Transitions
 
 __all__ = [
     "FEATURE_LENGTHSCALES", "LBFGS_ITERATIONS", "distinct_states", "gp_inputs", "standardisation",

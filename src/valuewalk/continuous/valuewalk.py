@@ -27,7 +27,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from valuewalk.continuous.config import ContinuousConfig
-from valuewalk.continuous.data import Transitions
 from valuewalk.continuous.successors import SuccessorSet
 from valuewalk.continuous.target import ContinuousTarget, build_target
 from valuewalk.continuous.whitening import (
@@ -43,6 +42,7 @@ from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
 from valuewalk.core.results import inference_data, run_attrs, sample_stats_of
 from valuewalk.core.sampling import Target, sample
+from valuewalk.data.transitions import Transitions
 
 MAX_STORED_REWARD_POINTS = 200
 

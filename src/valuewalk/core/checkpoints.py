@@ -8,10 +8,13 @@ import contextlib
 import dataclasses
 import hashlib
 import os
+import warnings
+import zipfile
 
 import numpy as np
 
-from valuewalk.core.errors import InputError
+from valuewalk.core.atomic import replacing
+from valuewalk.core.errors import InputError, ValueWalkWarning
 
 __all__ = ["digest", "save_checkpoint", "load_checkpoint", "held_lock", "waiting_lock"]
 
@@ -58,32 +61,47 @@ def digest(*parts) -> str:
     return hasher.hexdigest()
 
 
-def _temporary_name(path) -> str:
-    """A name of this process's own for a file being written (never the final name)."""
-    return f"{path}.partial.{os.getpid()}"
-
-
 def save_checkpoint(path: str | os.PathLike, key: str, **arrays) -> None:
-    """Write ``arrays`` and the key; a partial file never carries the final name."""
-    temporary = _temporary_name(path)
-    with open(temporary, "wb") as handle:
+    """Write ``arrays`` and the key, atomically: a partial file never carries the final name."""
+    with replacing(path) as temporary, open(temporary, "wb") as handle:
         np.savez(handle, checkpoint_key=np.array(key), **arrays)
-    os.replace(temporary, path)
 
 
-def load_checkpoint(path: str | os.PathLike | None, key: str) -> dict | None:
+def _read_checkpoint(path, required: tuple[str, ...]) -> tuple[dict | None, str | None]:
+    """``(arrays, None)`` of a readable checkpoint holding ``checkpoint_key`` and ``required``,
+    else ``(None, why not)``."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if not hasattr(data, "files"):
+                return None, "not an .npz archive"
+            arrays = {name: data[name] for name in data.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:
+        return None, (str(error).splitlines() or [type(error).__name__])[0]
+    missing = [name for name in ("checkpoint_key", *required) if name not in arrays]
+    if missing:
+        return None, f"lacks {', '.join(missing)}"
+    return arrays, None
+
+
+def load_checkpoint(path: str | os.PathLike | None, key: str,
+                    required: tuple[str, ...] = ()) -> dict | None:
     """The arrays of the checkpoint at ``path``, or None when there is none.
 
-    Raises :class:`InputError` when the file was written by a run with another key.
+    A file that cannot be read (truncated, as a full disk leaves it; not an ``.npz``; without
+    the key or an array of ``required``) is set aside as ``PATH.corrupt`` with one
+    :class:`ValueWalkWarning`, and None is returned: the run starts afresh. Raises
+    :class:`InputError` when the file is a readable checkpoint of a run with another key (it
+    may be another run's work, so it is never moved).
     """
     if path is None or not os.path.exists(path):
         return None
-    try:
-        with np.load(path) as data:
-            arrays = {name: data[name] for name in data.files}
-    except (OSError, ValueError, EOFError) as error:
-        raise InputError(f"cannot read checkpoint {path}: {type(error).__name__}") from None
-    if str(arrays.get("checkpoint_key")) != key:
+    arrays, problem = _read_checkpoint(path, required)
+    if arrays is None:
+        os.replace(path, f"{path}.corrupt")
+        warnings.warn(f"checkpoint {path} cannot be read ({problem}); set aside as "
+                      f"{path}.corrupt, starting afresh", ValueWalkWarning, stacklevel=2)
+        return None
+    if str(arrays["checkpoint_key"]) != key:
         raise InputError(
             f"checkpoint {path} was written by a run with other settings; remove it to start over"
         )

@@ -53,6 +53,7 @@ from valuewalk.core.devices import chain_devices
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import Kernel
 from valuewalk.core.options import option
+from valuewalk.core.progress import advance, progress_bar, sampler_stats
 from valuewalk.core.resume import (
     Sampling,
     checkpointed_seconds,
@@ -66,7 +67,7 @@ from valuewalk.core.schedule import Schedule
 from valuewalk.core.warmup import ChainFunctions, default_parameters, run_warmup
 
 __all__ = [
-    "ChainConfig", "ChainRun", "Convergence", "progress_bar", "checkpoint_key", "Monitor",
+    "ChainConfig", "ChainRun", "Convergence", "checkpoint_key", "Monitor",
     "run_chains", "convergence_of",
 ]
 
@@ -171,15 +172,6 @@ class Convergence(NamedTuple):
     max_rhat: float
     min_ess: float
     converged: bool
-
-
-def progress_bar(total: int, description: str, enabled: bool):
-    """A tqdm bar of ``total`` steps, or None when disabled."""
-    if not enabled or total <= 0:
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=description, unit="it", leave=True)
 
 
 def checkpoint_key(kernel: Kernel, config: ChainConfig, shape: tuple, fingerprint: str) -> str:
@@ -292,7 +284,7 @@ def _run(run: _Run, initial_positions, split_vmapped_chains: bool) -> ChainRun:
     kernel, config = run.kernel, run.config
     warmup_key, sampling_key = jax.random.split(jax.random.key(config.seed))
     chains = _chain_functions(kernel, config, warmup_key, split_vmapped_chains)
-    resumed = load_checkpoint(run.checkpoint_path, run.key)
+    resumed = load_checkpoint(run.checkpoint_path, run.key, required=("warmup_seconds",))
     resumed_seconds = checkpointed_seconds(resumed)
     # The budget is the run's, over all its invocations: a resumed run has what the earlier
     # ones left of it.
@@ -343,7 +335,10 @@ def _draw(run: _Run, sampling: Sampling, chains: ChainFunctions, sampling_key,
         return sampling.previous_seconds + clock() - sample_start
 
     seconds_per_draw = None
-    while (not _finished(sampling.done, monitored, config, bar)
+    resumed_chunks = len(sampling.recorded)
+    status = _status(sampling.done, monitored, config)
+    divergences = sum(int(np.sum(c["diverging"])) for c in sampling.recorded if "diverging" in c)
+    while (not _enough(sampling.done, status, config)
            and (clock() < deadline or not sampling.recorded)):
         done = sampling.done
         size = chains.chunk if done >= config.num_samples else min(chains.chunk,
@@ -361,8 +356,16 @@ def _draw(run: _Run, sampling: Sampling, chains: ChainFunctions, sampling_key,
         monitored.append(np.asarray(run.monitor(chunk)))
         sampling = sampling._replace(states=states, done=done + size,
                                      recorded=[*sampling.recorded, chunk])
-        if bar is not None:
-            bar.update(size)
+        status = _status(sampling.done, monitored, config)
+        divergences += int(np.sum(chunk["diverging"])) if "diverging" in chunk else 0
+        details = sampler_stats(chunk, divergences)
+        if status is not None:
+            details += f", R-hat {status.max_rhat:.3f}, ESS {status.min_ess:.0f}"
+        remaining = config.num_samples - sampling.done
+        if remaining <= 0 and status is not None and not status.converged:
+            remaining = None  # drawing on towards the target ESS
+        advance(bar, size, seconds_per_draw, remaining, deadline - clock(), details,
+                compiled=len(sampling.recorded) == 1 + resumed_chunks)
         if run.checkpoint_path is not None:
             save_sampling(run.checkpoint_path, run.key, sampling, seconds())
     if bar is not None:
@@ -373,14 +376,17 @@ def _draw(run: _Run, sampling: Sampling, chains: ChainFunctions, sampling_key,
     return sampling, np.concatenate(monitored, axis=1), sampling_seconds
 
 
-def _finished(done: int, monitored: list, config: ChainConfig, bar) -> bool:
+def _status(done: int, monitored: list, config: ChainConfig) -> Convergence | None:
+    """The convergence of the draws so far, where a target ESS makes it decide whether to go
+    on (``num_samples`` drawn already); else None."""
+    if config.target_ess is None or done < config.num_samples or not monitored:
+        return None
+    return convergence_of(np.concatenate(monitored, axis=1), config)
+
+
+def _enough(done: int, status: Convergence | None, config: ChainConfig) -> bool:
     """Whether the draws are enough: ``num_samples`` of them, and with a target ESS, converged
-    (shown on the progress bar)."""
+    (``status``, from :func:`_status`)."""
     if done < config.num_samples:
         return False
-    if config.target_ess is None:
-        return True
-    current = convergence_of(np.concatenate(monitored, axis=1), config)
-    if bar is not None:
-        bar.set_postfix_str(f"R-hat {current.max_rhat:.3f}, ESS {current.min_ess:.0f}")
-    return current.converged
+    return config.target_ess is None or (status is not None and status.converged)

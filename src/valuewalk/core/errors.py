@@ -10,12 +10,12 @@ __all__ = ["InputError", "ValueWalkWarning"]
 class InputError(ValueError):
     """Malformed or inconsistent input (files, shapes, probabilities, options).
 
-    ``field``: the configuration field the message is about, where there is one. Library
-    messages name fields (``num_successors must be at least 1``); the command line shows the
-    field's flag in their place (``--num-successors must be at least 1``).
+    ``field``: the configuration field (or fields) the message is about, where there is one.
+    Library messages name fields (``num_successors must be at least 1``); the command line shows
+    each field's flag in its place (``--num-successors must be at least 1``).
     """
 
-    def __init__(self, message: str, field: str | None = None):
+    def __init__(self, message: str, field: str | tuple[str, ...] | None = None):
         super().__init__(message)
         self.field = field
 

@@ -1,5 +1,5 @@
-"""Reading ``.npz`` archives with one-line errors: the data files of both kinds of problem
-(:mod:`valuewalk.tabular.io`, :mod:`valuewalk.continuous.data`) are read through these."""
+"""``.npz`` archives: read with one-line errors, written atomically. The data files of both
+kinds of problem (:mod:`valuewalk.tabular.io`, :mod:`valuewalk.data`) go through these."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ import zipfile
 
 import numpy as np
 
+from valuewalk.core.atomic import replacing
 from valuewalk.core.errors import InputError
 
-__all__ = ["read_npz", "require_keys"]
+__all__ = ["read_npz", "require_keys", "write_npz"]
 
 
 def read_npz(path: str | os.PathLike, kind: str) -> dict[str, np.ndarray]:
@@ -35,3 +36,15 @@ def require_keys(data: dict, keys: tuple[str, ...], kind: str, path) -> None:
     missing = [key for key in keys if key not in data]
     if missing:
         raise InputError(f"{kind} file {path} lacks key(s) {', '.join(missing)}")
+
+
+def write_npz(path: str | os.PathLike, **arrays) -> str:
+    """``arrays`` as an uncompressed ``.npz`` archive, atomically (see
+    :func:`valuewalk.core.atomic.replacing`); returns the name written: ``path``, with ``.npz``
+    appended when it lacks it (as :func:`numpy.savez` does)."""
+    path = os.fspath(path)
+    if not path.endswith(".npz"):
+        path += ".npz"
+    with replacing(path) as temporary, open(temporary, "wb") as handle:
+        np.savez(handle, **arrays)
+    return path

@@ -16,6 +16,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 import numpy as np
 
+from valuewalk.core.atomic import replacing
 from valuewalk.core.errors import InputError
 
 __all__ = [
@@ -91,9 +92,8 @@ def inference_data(posterior: dict, dims: dict, *, sample_stats: dict | None, me
 
 def save_posterior(path: str | os.PathLike, data) -> None:
     """Write ``data`` atomically (a partial file never carries the final name)."""
-    temporary = f"{path}.partial.{os.getpid()}"
-    data.to_netcdf(temporary)
-    os.replace(temporary, path)
+    with replacing(path) as temporary:
+        data.to_netcdf(temporary)
 
 
 def load_posterior(path: str | os.PathLike):

@@ -26,6 +26,7 @@ import numpy as np
 from valuewalk.core.chain_map import map_chains
 from valuewalk.core.errors import ValueWalkWarning
 from valuewalk.core.kernels import Kernel
+from valuewalk.core.progress import advance, tick
 from valuewalk.core.resume import unflatten
 from valuewalk.core.schedule import Schedule
 
@@ -86,8 +87,8 @@ class _WarmupChunks:
             yield first, size
             seconds_per_step = (clock() - chunk_start) / size
             first += size
-            if self.bar is not None:
-                self.bar.update(size)
+            advance(self.bar, size, seconds_per_step, self.num_warmup - first,
+                    self.deadline - clock(), compiled=first == self.first + size)
 
 
 def default_parameters(kernel: Kernel, initial_positions):
@@ -160,9 +161,9 @@ def _tuning_warmup(kernel, initial_positions, config, warmup_key, chains: ChainF
 def _one_call_warmup(kernel, initial_positions, config, warmup_key, chains: ChainFunctions,
                      bar) -> WarmupResult:
     # no host callback in the compiled warmup without a progress bar
-    tick = None if bar is None else (lambda: bar.update(1))
+    one_step = None if bar is None else (lambda: tick(bar))
     warm = map_chains(kernel, lambda rng_key, position: kernel.warmup(
-        rng_key, position, config.num_warmup, tick), devices=chains.devices)
+        rng_key, position, config.num_warmup, one_step), devices=chains.devices)
     positions, parameters = warm(jax.random.split(warmup_key, config.num_chains),
                                  initial_positions)
     return WarmupResult(chains.init(jnp.asarray(np.asarray(positions))), parameters, 0.0,

@@ -44,8 +44,8 @@ from jax.scipy.stats import norm
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.options import option
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import SparseMDP, expected_next
-from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.results import tabular_inference_data

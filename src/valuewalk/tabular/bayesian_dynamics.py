@@ -32,13 +32,13 @@ from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import Target, sample
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import (
     SparseMDP,
     log_abs_det_jacobian,
     reward_from_q_values,
     reward_from_state_values,
 )
-from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.dynamics import (
     DynamicsConfig,
     SimplexLayout,
@@ -94,7 +94,8 @@ def build_joint_target(mdp: TabularMDP | MDPStructure, demos: Demonstrations,
                        model: ModelConfig, config: ValueWalkConfig, dynamics: DynamicsConfig,
                        log_prior: RewardLogPrior | None = None) -> JointTarget:
     if model.reward_type == "state-action-state":
-        raise InputError("--reward state-action-state needs known or empirical transitions")
+        raise InputError("reward_type state-action-state needs transitions known or empirical",
+                         field=("reward_type", "transitions"))
     structure = as_structure(mdp)
     counts, support = observed_transitions(structure, demos, dynamics)
     concentration = dynamics.dirichlet_concentration
@@ -175,8 +176,8 @@ def sample_joint_posterior(
     """
     require_x64()
     if valuewalk.correction == "refraction":
-        raise InputError("--correction refraction needs known transitions (--transitions "
-                         "known or empirical); bayesian dynamics use the guide")
+        raise InputError("correction refraction needs transitions known or empirical; "
+                         "bayesian dynamics use the guide", field=("correction", "transitions"))
     start = time.perf_counter()
     target = build_joint_target(mdp, demos, model, valuewalk, dynamics, log_prior)
     dimension = target.initial_center.shape[0]

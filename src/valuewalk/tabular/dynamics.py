@@ -46,7 +46,7 @@ import scipy.special
 
 from valuewalk.core.errors import InputError
 from valuewalk.core.options import option
-from valuewalk.tabular.demos import Demonstrations
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 
 __all__ = [
@@ -111,8 +111,9 @@ def support_mask(structure: MDPStructure, config: DynamicsConfig) -> np.ndarray:
     """``[S, A, S]`` bool: where each ``P(.|s,a)`` may put mass."""
     if config.support == "mdp":
         if structure.support is None:
-            raise InputError("--support mdp needs transitions in the MDP file (their non-zeros "
-                             "are the support)")
+            raise InputError("support mdp needs transition probabilities in the MDP file "
+                             "(their non-zeros mark where each P(.|s,a) may put mass)",
+                             field="support")
         return structure.support
     shape = (structure.num_states, structure.num_actions, structure.num_states)
     return np.ones(shape, dtype=bool)
@@ -248,8 +249,9 @@ def model_for(mdp: TabularMDP | MDPStructure, demos: Demonstrations,
     known dynamics)."""
     if config.is_known:
         if not isinstance(mdp, TabularMDP):
-            raise InputError("--transitions known needs transitions in the MDP file; use "
-                             "--transitions empirical or bayesian when they are unknown")
+            raise InputError("transitions known needs transition probabilities in the MDP "
+                             "file; use transitions empirical or bayesian when they are unknown",
+                             field="transitions")
         return mdp, None
     if config.transitions == "bayesian":
         raise InputError("bayesian dynamics are sampled jointly by ValueWalk only "

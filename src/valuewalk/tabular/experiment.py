@@ -63,9 +63,10 @@ def gridworld_experiment(config: GridworldConfig, configs: MethodConfigs = Metho
     compare them: the per-state reward histograms of the three on the same axes, and the
     bayesian posterior of ``P(.|s,a)`` for the most demonstrated pairs.
     """
+    from valuewalk.data.demonstrations import save_demonstrations
     from valuewalk.tabular import plots
     from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
-    from valuewalk.tabular.io import save_demonstrations, save_mdp
+    from valuewalk.tabular.io import save_mdp
 
     if configs.model.reward_type == "state-action-state":
         raise InputError("the gridworld figures are drawn per state; sample state-action-state "

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from valuewalk.core.errors import InputError
-from valuewalk.tabular.demos import Demonstrations
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP, boltzmann_policy, optimal_q_values
 
 __all__ = ["ACTIONS", "gridworld", "boltzmann_demonstrations"]

@@ -1,4 +1,5 @@
-"""Reading and writing MDP and demonstration files, with one-line errors.
+"""Reading and writing MDP files, with one-line errors (demonstration files:
+:mod:`valuewalk.data.demonstrations`).
 
 File formats (pinned: other tools depend on these names)
 --------------------------------------------------------
@@ -8,8 +9,6 @@ float (S, A, K) instead of ``transitions`` (see :class:`~valuewalk.tabular.mdp.T
 When the dynamics are unknown (``--transitions empirical|bayesian``) the file needs only ``gamma``,
 ``num_states`` and ``num_actions`` (int scalars), optional ``terminal``, and optionally
 ``transitions``, whose non-zeros then serve as the support of the unknown dynamics.
-Demonstrations ``.npz``: ``states`` int (N,), ``actions`` int (N,), optional ``episode`` int (N,),
-optional ``next_states`` int (N,) (``-1`` where not recorded).
 Other keys are ignored. Posterior files are ArviZ netCDF, see :mod:`valuewalk.core.results`.
 """
 
@@ -20,13 +19,11 @@ import os
 import numpy as np
 
 from valuewalk.core.errors import InputError
-from valuewalk.core.npz import read_npz, require_keys
-from valuewalk.tabular.demos import Demonstrations
+from valuewalk.core.npz import read_npz, require_keys, write_npz
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 
 __all__ = [
     "SUCCESSOR_KEYS", "DENSE_FILE_MAX_STATES", "load_mdp", "load_mdp_structure", "save_mdp",
-    "load_demonstrations", "save_demonstrations",
 ]
 
 SUCCESSOR_KEYS = ("successor_indices", "successor_probabilities")
@@ -87,30 +84,7 @@ def save_mdp(path: str | os.PathLike, mdp: TabularMDP) -> None:
     """Write ``mdp``: dense ``transitions`` up to ``DENSE_FILE_MAX_STATES`` states, successor
     lists above."""
     if mdp.num_states <= DENSE_FILE_MAX_STATES:
-        np.savez(path, transitions=mdp.transitions, gamma=mdp.discount, terminal=mdp.terminal)
+        write_npz(path, transitions=mdp.transitions, gamma=mdp.discount, terminal=mdp.terminal)
     else:
-        np.savez(path, **dict(zip(SUCCESSOR_KEYS, mdp.successors)), gamma=mdp.discount,
-                 terminal=mdp.terminal)
-
-
-def load_demonstrations(path: str | os.PathLike, mdp: TabularMDP | None = None) -> Demonstrations:
-    """Read and validate a demonstrations file; with ``mdp``, check indices against it."""
-    data = read_npz(path, "demonstrations")
-    require_keys(data, ("states", "actions"), "demonstrations", path)
-    try:
-        demos = Demonstrations(data["states"], data["actions"], data.get("episode"),
-                               data.get("next_states"))
-        if mdp is not None:
-            demos.check_against(mdp.num_states, mdp.num_actions)
-    except InputError as error:
-        raise InputError(f"demonstrations file {path}: {error}") from None
-    return demos
-
-
-def save_demonstrations(path: str | os.PathLike, demos: Demonstrations) -> None:
-    arrays = {"states": demos.states, "actions": demos.actions}
-    if demos.episode is not None:
-        arrays["episode"] = demos.episode
-    if demos.next_states is not None:
-        arrays["next_states"] = demos.next_states
-    np.savez(path, **arrays)
+        write_npz(path, **dict(zip(SUCCESSOR_KEYS, mdp.successors)), gamma=mdp.discount,
+                  terminal=mdp.terminal)

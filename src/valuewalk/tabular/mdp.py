@@ -35,6 +35,7 @@ from valuewalk.core.errors import InputError
 
 __all__ = [
     "ROW_SUM_TOLERANCE", "DENSE_MAX_ENTRIES", "DENSE_SOLVE_MAX_STATES", "ITERATIVE_TOLERANCE",
+    "SOLVERS",
     "TabularMDP", "MDPStructure", "sparse_successors", "state_action_reward", "policy_q_values",
     "optimal_q_values", "boltzmann_policy",
 ]
@@ -341,20 +342,27 @@ def state_action_reward(mdp: TabularMDP, reward: np.ndarray) -> np.ndarray:
     )
 
 
-def policy_q_values(mdp: TabularMDP, reward: np.ndarray, policy: np.ndarray) -> np.ndarray:
+SOLVERS = ("auto", "dense", "gmres")
+
+
+def policy_q_values(mdp: TabularMDP, reward: np.ndarray, policy: np.ndarray,
+                    solver: str = "auto") -> np.ndarray:
     """Q-values ``[S, A]`` of the deterministic ``policy [S]`` (one linear solve).
 
     Solves ``Q(s,a) = R(s,a) + c(s) sum_s' P(s'|s,a) Q(s', policy(s'))`` with
-    ``c = discount * (1 - terminal)``: by a dense solve up to ``DENSE_SOLVE_MAX_STATES`` states,
-    by GMRES on the sparse ``I - diag(c) P_policy`` (relative residual ``ITERATIVE_TOLERANCE``)
-    above. (A sparse LU is no option in general: on a random MDP with uniform successors it
-    fills in; figures in ``benchmarks/RESULTS.md``, section "scaling".)
+    ``c = discount * (1 - terminal)``: by a dense solve (``solver="dense"``), or by GMRES on the
+    sparse ``I - diag(c) P_policy`` to a relative residual of ``ITERATIVE_TOLERANCE``
+    (``"gmres"``); ``"auto"`` solves densely up to ``DENSE_SOLVE_MAX_STATES`` states. (A sparse
+    LU is no option in general: on a random MDP with uniform successors it fills in; figures in
+    ``benchmarks/RESULTS.md``, section "scaling".)
     """
+    if solver not in SOLVERS:
+        raise InputError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     reward_sa = state_action_reward(mdp, reward)
     states = np.arange(mdp.num_states)
     continuation = mdp.continuation
     policy_reward = reward_sa[states, policy]
-    if mdp.num_states <= DENSE_SOLVE_MAX_STATES:
+    if solver == "dense" or (solver == "auto" and mdp.num_states <= DENSE_SOLVE_MAX_STATES):
         policy_transitions = mdp.transitions[states, policy]  # [S, S]
         values = np.linalg.solve(
             np.eye(mdp.num_states) - continuation[:, None] * policy_transitions, policy_reward
@@ -375,6 +383,7 @@ def optimal_q_values(
     reward: np.ndarray,
     initial_policy: np.ndarray | None = None,
     max_iterations: int = 10_000,
+    solver: str = "auto",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Optimal Q-values by policy iteration.
 
@@ -382,6 +391,7 @@ def optimal_q_values(
     ----------
     reward : [S] or [S, A]
     initial_policy : optional int [S], a warm start.
+    solver : each policy evaluation's, see :func:`policy_q_values`.
 
     Returns
     -------
@@ -394,7 +404,7 @@ def optimal_q_values(
         else np.asarray(initial_policy, dtype=np.int64)
     )
     for _ in range(max_iterations):
-        q_values = policy_q_values(mdp, reward, policy)
+        q_values = policy_q_values(mdp, reward, policy, solver)
         current = q_values[np.arange(mdp.num_states), policy]
         best = q_values.max(axis=1)
         # Only switch where the improvement is beyond round-off, so ties cannot cycle.

@@ -155,8 +155,9 @@ def run_method(method: str, mdp, demos, configs: MethodConfigs | None = None, lo
             raise InputError(f"{method} supports state and state-action rewards; "
                              "state-action-state rewards are sampled by valuewalk")
         if c.dynamics.transitions == "bayesian":
-            raise InputError(f"{method} needs transition probabilities: use --transitions "
-                             "known or empirical (bayesian dynamics are sampled by valuewalk)")
+            raise InputError(f"{method} needs transition probabilities: use transitions "
+                             "known or empirical (bayesian dynamics are sampled by valuewalk)",
+                             field="transitions")
         mdp, _ = model_for(mdp, demos, c.dynamics)  # empirical: the estimated MDP
     return entry.sample(mdp, demos, c, log_prior, checkpoint_path)
 

@@ -18,7 +18,7 @@ import numpy as np
 from valuewalk.core.checkpoints import digest
 from valuewalk.core.errors import InputError
 from valuewalk.core.options import option
-from valuewalk.tabular.demos import Demonstrations
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.priors import RewardLogPrior, make_prior
 

@@ -42,8 +42,8 @@ from valuewalk.core.kernels import Kernel
 from valuewalk.core.options import option
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import Target, sample
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import SparseMDP, expected_next
-from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig, fingerprint, log_posterior_fn
 from valuewalk.tabular.planning import (

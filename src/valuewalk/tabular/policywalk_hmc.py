@@ -32,8 +32,8 @@ from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.kernels.refraction import RefractiveLeapfrog
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import Target, sample
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import SparseMDP
-from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig, fingerprint, log_posterior_fn
 from valuewalk.tabular.planning import (

@@ -13,8 +13,8 @@ from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.kernels.refraction import refractive_leapfrog
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import Target, sample
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import SparseMDP, support_entries
-from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.dynamics import (
     DynamicsConfig,
     dynamics_record,

@@ -14,6 +14,7 @@ import scipy.optimize
 
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.refraction import CellJump
+from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import (
     SparseMDP,
     log_abs_det_jacobian,
@@ -22,7 +23,6 @@ from valuewalk.tabular.bellman import (
     reward_from_transition_values,
     support_entries,
 )
-from valuewalk.tabular.demos import Demonstrations
 from valuewalk.tabular.determinant import policy_log_abs_det_fn
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig, boltzmann_log_likelihood_fn, log_prior_of

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from problems import tiny_transitions
 
-from valuewalk.continuous.data import (
+from valuewalk.core.errors import InputError
+from valuewalk.data.transitions import (
     KEYS,
     Transitions,
     load_transitions,
@@ -13,7 +14,6 @@ from valuewalk.continuous.data import (
     save_transitions,
     training_and_test,
 )
-from valuewalk.core.errors import InputError
 
 
 def test_splits_hold_out_the_last_100_and_deal_five(rng):
@@ -28,8 +28,9 @@ def test_splits_hold_out_the_last_100_and_deal_five(rng):
     train, held_out = training_and_test(data, 1, 3)
     assert train.num_episodes == 1 and held_out.num_episodes == 100
     np.testing.assert_array_equal(train.returns, [6.0])
-    with pytest.raises(InputError, match="--trajectories must lie in"):
+    with pytest.raises(InputError, match="^trajectories must lie in") as raised:
         training_and_test(data, 3, 0)
+    assert raised.value.field == "trajectories"  # the command line shows its flag instead
 
 
 BAD = {

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from valuewalk.cli import main
-from valuewalk.continuous.data import KEYS, load_transitions, save_transitions
 from valuewalk.continuous.experts import generate_demonstrations
-from valuewalk.continuous.minari_format import write_minari
 from valuewalk.core.errors import InputError
+from valuewalk.data.minari import write_minari
+from valuewalk.data.transitions import KEYS, load_transitions, save_transitions
 
 
 def _one_line_error(capsys, code):
