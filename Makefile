@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 SIZE ?= 3
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: demo test test-slow bench install install-test clean
+.PHONY: demo test test-slow bench docs install install-test install-docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -17,14 +17,23 @@ install: $(BIN)/python
 install-test: $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 
+install-docs: $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e ".[docs]"
+
 demo: install
 	$(BIN)/valuewalk gridworld --size $(SIZE) --out out
 
 # --dist loadgroup: tests go to whichever worker is free, but a module with module fixtures (the
 # reference posteriors) marks itself as one xdist_group, so they are computed once, in one worker
+# the docs build with warnings as errors; the examples they show run in the test suite
 test: install-test
-	$(BIN)/ruff check src tests benchmarks experiments
+	$(BIN)/ruff check src tests benchmarks experiments examples
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	$(BIN)/sphinx-build -q -W --keep-going -b html docs docs/_build/html
+
+docs: install-docs
+	$(BIN)/sphinx-build -q -W --keep-going -b html docs docs/_build/html
+	@echo "open docs/_build/html/index.html"
 
 test-slow: install-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m slow
@@ -44,4 +53,4 @@ bench: install
 	$(BIN)/python benchmarks/continuous_models.py  # resumable: rows in continuous_models.json
 
 clean:
-	rm -rf $(VENV) out
+	rm -rf $(VENV) out docs/_build

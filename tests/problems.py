@@ -3,9 +3,10 @@
 import arviz as az
 import numpy as np
 from reference import random_walk_metropolis
+from scipy.special import log_softmax
 
 from valuewalk.data.demonstrations import Demonstrations
-from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp import TabularMDP, optimal_q_values
 
 PRIOR_STD = 3.0
 
@@ -77,3 +78,19 @@ def tiny_transitions(rng, length=12, dimension=2, num_actions=3):
     return Transitions(rng.normal(size=(length, dimension)), rng.integers(num_actions, size=length),
                        rng.normal(size=(length, dimension)), terminated, truncated,
                        np.r_[np.zeros(6, int), np.ones(length - 6, int)], np.array([1.0, 2.0]))
+
+
+def assert_log_likelihood_is_the_model_at_q_star(posterior, mdp, demos, alpha, atol=1e-8):
+    """Each stored value against Q*_R by NumPy policy iteration of its reward draw (a few
+    draws) and a plain loop over the demonstrations outside terminal states."""
+    kept = ~mdp.terminal[demos.states]
+    stored = posterior.log_likelihood["action"].values
+    chains, draws = posterior.posterior.sizes["chain"], posterior.posterior.sizes["draw"]
+    assert stored.shape == (chains, draws, kept.sum())
+    for chain, draw in {(0, 0), (chains - 1, draws // 2), (chains - 1, draws - 1)}:
+        q_values, _ = optimal_q_values(mdp, posterior.posterior["reward"].values[chain, draw])
+        expected = [log_softmax(alpha * q_values[s])[a]
+                    for s, a in zip(demos.states[kept], demos.actions[kept])]
+        np.testing.assert_allclose(stored[chain, draw], expected, atol=atol)
+    np.testing.assert_array_equal(posterior.observed_data["state"].values, demos.states[kept])
+    np.testing.assert_array_equal(posterior.observed_data["action"].values, demos.actions[kept])

@@ -62,10 +62,12 @@ def test_control_run_writes_metrics(tmp_path, capsys, cartpole_file, method):
         captured = capsys.readouterr()
         assert code == 0, captured.err
         assert figure.stat().st_size > 5_000 and "coverage_90" in captured.out
+        # drawn from a run cut short: said in one line
+        assert "posterior.nc did NOT CONVERGE (max R-hat" in captured.err
         code = main(["reward", "slice", "--posterior", str(out / "posterior.nc"), "--dims",
                      "2,4", "--out", str(figure)])
         err = capsys.readouterr().err
-        assert code == 2 and "two different state dimensions in [0, 4)" in err
+        assert code == 2 and "two different state dimensions in [0, 4)" in err.splitlines()[-1]
 
 
 def test_control_sweep_skips_finished_jobs_and_collects(tmp_path, capsys, cartpole_file):

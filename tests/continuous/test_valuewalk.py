@@ -105,27 +105,36 @@ def tiny_problem():
     return data, config
 
 
-def numpy_log_density(theta, data, config, rationality):
-    """``theta [K, 11] -> [K]``, written from the model's definition with NumPy and SciPy only:
-    a [3 -> 2 -> 1] tanh MLP on ((s - mean) / sd) ⊕ one_hot(a), weights then bias per layer."""
+def numpy_q(theta, data, observations):
+    """``Q [K, N, A]`` of ``theta [K, 11]`` at ``observations [N, 1]``, written from the model's
+    definition with NumPy only: a [3 -> 2 -> 1] tanh MLP on ((s - mean) / sd) ⊕ one_hot(a),
+    weights then bias per layer."""
     mean, sd = data.observations.mean(0), data.observations.std(0)
     w1, b1 = theta[:, 0:6].reshape(-1, 3, 2), theta[:, 6:8]
     w2, b2 = theta[:, 8:10].reshape(-1, 2, 1), theta[:, 10:11]
+    values = []
+    for action in (0, 1):
+        inputs = np.concatenate([(observations - mean) / sd,
+                                 np.tile(np.eye(2)[action], (len(observations), 1))], 1)
+        hidden = np.tanh(np.einsum("nd,kdh->knh", inputs, w1) + b1[:, None])
+        values.append(np.einsum("knh,kho->kno", hidden, w2)[..., 0] + b2)
+    return np.stack(values, -1)
 
-    def q(observations):  # [N, 1] -> [K, N, A]
-        values = []
-        for action in (0, 1):
-            inputs = np.concatenate([(observations - mean) / sd,
-                                     np.tile(np.eye(2)[action], (len(observations), 1))], 1)
-            hidden = np.tanh(np.einsum("nd,kdh->knh", inputs, w1) + b1[:, None])
-            values.append(np.einsum("knh,kho->kno", hidden, w2)[..., 0] + b2)
-        return np.stack(values, -1)
 
-    q_now, q_next = q(data.observations), q(data.next_observations)
-    logits = rationality * q_now
+def numpy_pair_log_likelihood(theta, data, rationality):
+    """``[K, N]``: log softmax(rationality Q(s_n, .))[a_n] of each pair."""
+    logits = rationality * numpy_q(theta, data, data.observations)
     log_policy = logits - np.logaddexp(logits[..., 0], logits[..., 1])[..., None]
+    return log_policy[:, np.arange(len(data)), data.actions]
+
+
+def numpy_log_density(theta, data, config, rationality):
+    """``theta [K, 11] -> [K]``, written from the model's definition with NumPy and SciPy only
+    (:func:`numpy_q`)."""
+    q_now, q_next = numpy_q(theta, data, data.observations), numpy_q(theta, data,
+                                                                      data.next_observations)
     n = np.arange(len(data))
-    log_likelihood = log_policy[:, n, data.actions].sum(1)
+    log_likelihood = numpy_pair_log_likelihood(theta, data, rationality).sum(1)
     rewards = q_now[:, n, data.actions] - config.discount * np.where(
         data.terminated, 0.0, q_next.max(-1))
     points = np.c_[data.observations, np.eye(2)[data.actions]]
@@ -174,6 +183,21 @@ def test_sampler_agrees_with_independent_metropolis(tiny_posterior, rationality,
                       az.mcse(reference, method="sd")["reward"].values)
     print(f"alpha {rationality}: largest moment gap {gap:.2f} MCSE")  # shown by pytest -s
     assert (gap < 4.5) == should_agree, gap
+
+
+def test_the_log_likelihood_group_holds_each_pair_of_each_draw(tiny_posterior):
+    """``log_likelihood`` (what ``az.loo`` reads) against the model written with NumPy, at the
+    file's own theta draws; ``observed_data`` holds the demonstrations."""
+    data, config = tiny_problem()
+    theta = tiny_posterior.posterior["theta"].values[:, ::250]  # [4, 10, 11]
+    expected = numpy_pair_log_likelihood(theta.reshape(-1, 11), data, config.rationality)
+    stored = tiny_posterior.log_likelihood["action"].values[:, ::250]
+    assert stored.shape == (4, 10, len(data))
+    np.testing.assert_allclose(stored.reshape(-1, len(data)), expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(tiny_posterior.observed_data["action"].values, data.actions)
+    np.testing.assert_array_equal(tiny_posterior.observed_data["observation"].values,
+                                  data.observations)
+    assert np.isfinite(az.loo(tiny_posterior).elpd_loo)
 
 
 def test_fused_target_equals_the_density_written_separately():

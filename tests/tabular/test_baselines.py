@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from problems import (
     PRIOR_STD,
+    assert_log_likelihood_is_the_model_at_q_star,
     five_state_problem,
     moments_gap,
     rwm_reference,
@@ -163,6 +164,7 @@ def test_policywalk_hmc_matches_independent_metropolis_state(five_state):
     data = sample_policywalk_hmc(mdp, demos, MODEL, HMC)
     assert az.ess(data, var_names=["reward"])["reward"].min() > 300
     assert _gap(five_state, data) < K
+    assert_log_likelihood_is_the_model_at_q_star(data, mdp, demos, MODEL.rationality)
 
 
 @pytest.mark.slow  # the state-reward test above runs by default
@@ -237,6 +239,8 @@ def test_avril_posterior_is_the_fitted_gaussian(gridworld_problem):
     assert np.all(np.abs(draws.std(0) / std - 1) < 4 / math.sqrt(2 * n))
     for state in range(mdp.num_states):
         assert stats.kstest((draws[:, state] - mean[state]) / std[state], "norm").pvalue > 1e-3
+    # the log_likelihood group scores each draw by its Q*_R (a policy iteration per draw)
+    assert_log_likelihood_is_the_model_at_q_star(data, mdp, demos, 1.0, atol=1e-6)
 
 
 def test_mb_avril_updates_an_unvisited_state_and_avril_does_not(gridworld_problem):

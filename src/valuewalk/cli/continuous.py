@@ -294,7 +294,9 @@ def command_reward_predict(args) -> None:
         raise InputError(f"--out must name a .npz file, got {args.out}")
     inputs = read_npz(args.inputs, "inputs")
     require_keys(inputs, ("states", "actions"), "inputs", args.inputs)
-    gp = reward_gp_from_posterior(load_posterior(args.posterior), args.warp, seed=args.seed)
+    posterior = load_posterior(args.posterior)
+    _warn_unless_converged(posterior, args.posterior)
+    gp = reward_gp_from_posterior(posterior, args.warp, seed=args.seed)
     prediction = gp.predict_reward(inputs["states"], inputs["actions"], seed=args.seed)
     write_npz(args.out, mean=prediction.mean, sd=prediction.sd, draws=prediction.draws,
               quantiles=prediction.quantiles, quantile_levels=np.asarray(QUANTILES),
@@ -302,6 +304,22 @@ def command_reward_predict(args) -> None:
     print(f"predicted the reward posterior at {len(prediction.mean)} inputs "
           f"({'warped' if gp.warp.lam is not None else 'unwarped'} GP, length-scale "
           f"{gp.lengthscale:.3g}); wrote {args.out}")
+
+
+def _warn_unless_converged(posterior, path) -> bool:
+    """Warn (one line) when the posterior file records that its chains did not converge;
+    returns whether they did (a file without the record counts as converged)."""
+    import warnings
+
+    from valuewalk.core.errors import ValueWalkWarning
+
+    attrs = posterior.posterior.attrs
+    if attrs.get("converged", 1):
+        return True
+    warnings.warn(f"{path} did NOT CONVERGE (max R-hat {attrs['max_rhat']:.3f}, min ESS "
+                  f"{attrs['min_ess']:.0f}): what is drawn from it is not the posterior yet",
+                  ValueWalkWarning, stacklevel=2)
+    return False
 
 
 def command_reward_slice(args) -> None:
@@ -320,7 +338,9 @@ def command_reward_slice(args) -> None:
         raise InputError(f"--out must name a .png file, got {args.out}")
     if args.resolution < 2:
         raise InputError(f"--resolution must be at least 2, got {args.resolution}")
-    stored = stored_rewards(load_posterior(args.posterior))
+    posterior = load_posterior(args.posterior)
+    converged = _warn_unless_converged(posterior, args.posterior)
+    stored = stored_rewards(posterior)
     try:
         dims = [int(d) for d in args.dims.split(",")]
         action = [float(a) for a in args.action.split(",")]
@@ -351,7 +371,7 @@ def command_reward_slice(args) -> None:
                                        args.warp, seed=args.seed)
     title = (f"{args.posterior}: action {args.action}, other dimensions at the points' mean; "
              f"held-out coverage 50%: {calibration['coverage_50']:.2f}, 90%: "
-             f"{calibration['coverage_90']:.2f}")
+             f"{calibration['coverage_90']:.2f}" + ("" if converged else "; NOT CONVERGED"))
     reward_slice_figure(axes[0], axes[1], prediction.mean.reshape(shape),
                         prediction.sd.reshape(shape), states[:, dims],
                         (f"state[{dims[0]}]", f"state[{dims[1]}]"), title, args.out)

@@ -267,6 +267,8 @@ class ContinuousTarget:
     log_density_terms : ``flat [P] -> {"boltzmann", "gp", "weight_prior"}``, the likelihood,
         the GP prior on the rewards and the prior on the parameters.
     reward_fn : ``flat [P] -> [M]`` rewards at the evaluation points.
+    pair_log_likelihood_fn : ``flat [P] -> [N]`` the Boltzmann log-likelihood of each
+        demonstrated pair (their sum is ``log_density_terms``' ``boltzmann``).
     q_model : the :class:`~valuewalk.continuous.q_models.QModel`; ``unravel`` its
         ``flat -> params``; ``init_params`` its ``init``.
     evaluation_inputs : ``[M, d + e]`` the GP's inputs at the evaluation points.
@@ -317,9 +319,13 @@ class ContinuousTarget:
                 return on_now[states, point_actions]
             return model.at_pairs(params, observations[states], point_inputs)
 
-        def log_likelihood(params, on_now):
+        def pair_log_likelihood(params, on_now):
             q_taken = taken(params, on_now, jnp.arange(size), demo_actions, demo_inputs)
-            return jnp.sum(alpha * q_taken - actions.log_normaliser(alpha, on_now)), q_taken
+            return alpha * q_taken - actions.log_normaliser(alpha, on_now), q_taken
+
+        def log_likelihood(params, on_now):
+            per_pair, q_taken = pair_log_likelihood(params, on_now)
+            return jnp.sum(per_pair), q_taken
 
         if successors is None:
             states, next_index = distinct_states(data)
@@ -358,6 +364,12 @@ class ContinuousTarget:
         self.log_density_terms = log_density_terms
         self.logdensity_fn = logdensity_fn
         self.reward_fn = lambda flat: likelihood_and_rewards(self.unravel(flat))[1]
+
+        def pair_log_likelihood_fn(flat):
+            params = self.unravel(flat)
+            return pair_log_likelihood(params, model.on_set(params, observations, set_inputs))[0]
+
+        self.pair_log_likelihood_fn = pair_log_likelihood_fn
         self.action_description = actions.description()
 
     @property

@@ -118,6 +118,8 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
     sampled = sample(
         Target(logdensity_fn, initial, fingerprint,
                monitored_fn=lambda flat: target.reward_fn(to_theta(flat))[points],
+               derived={"pair_log_likelihood": lambda flat: target.pair_log_likelihood_fn(
+                   to_theta(flat))},
                split_vmapped_chains=True),  # 1.18-2.02x on 2 cores (RESULTS.md)
         sampler, chains, checkpoint_path)
     run, kernel_name = sampled.run, sampled.kernel.name
@@ -135,6 +137,10 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
         sample_stats=sample_stats_of(run.draws), method="valuewalk",
         constant_data=constant_data, constant_dims=constant_dims,
         configs={"model": config, "chains": chains, kernel_name: sampler}, seed=chains.seed,
+        observed_data={"observation": data.observations, "action": data.actions},
+        log_likelihood={"action": sampled.values["pair_log_likelihood"].astype(np.float32)},
+        observed_dims={"observation": ["pair", "observation_dim"],
+                       "action": ["pair"] if data.action_dim is None else ["pair", "action_dim"]},
         warmup_seconds=setup_seconds + run.warmup_seconds, draw_seconds=run.sampling_seconds,
         extra_attrs={
             "reward_points": json.dumps(points.tolist()),

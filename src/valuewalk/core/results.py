@@ -62,7 +62,8 @@ def run_attrs(run) -> dict:
 def inference_data(posterior: dict, dims: dict, *, sample_stats: dict | None, method: str,
                    configs: dict, seed: int, warmup_seconds: float, draw_seconds: float,
                    extra_attrs: dict | None = None, constant_data: dict | None = None,
-                   constant_dims: dict | None = None):
+                   constant_dims: dict | None = None, observed_data: dict | None = None,
+                   log_likelihood: dict | None = None, observed_dims: dict | None = None):
     """Assemble the InferenceData of one run.
 
     Parameters
@@ -71,12 +72,28 @@ def inference_data(posterior: dict, dims: dict, *, sample_stats: dict | None, me
     sample_stats : name -> [C, N] per-draw statistics, or None.
     configs : name -> dataclass, stored as JSON in the attrs.
     constant_data, constant_dims : name -> array (no chain or draw axis) and its dimension names.
+    observed_data : name -> the data the likelihood conditions on, ``[pair, ...]``;
+        observed_dims : name -> its dimension names (``["pair", ...]``).
+    log_likelihood : name (an ``observed_data`` name) -> ``[C, N, pair]`` log-likelihood of
+        each observation in each draw (what ``az.loo`` and ``az.compare`` read).
     """
     import arviz as az
+    import xarray as xr
 
     data = az.from_dict(posterior=posterior, sample_stats=sample_stats or None,
                         dims={**dims, **(constant_dims or {})},
                         constant_data=constant_data or None)
+    groups = {}
+    if observed_data:
+        groups["observed_data"] = xr.Dataset({
+            name: ((observed_dims or {}).get(name, ["pair"]), np.asarray(value))
+            for name, value in observed_data.items()})
+    if log_likelihood:
+        groups["log_likelihood"] = xr.Dataset({
+            name: (("chain", "draw", "pair"), np.asarray(value))
+            for name, value in log_likelihood.items()})
+    if groups:
+        data.add_groups(groups)
     data.posterior.attrs.update({
         "method": method,
         "sampling_time": float(warmup_seconds + draw_seconds),

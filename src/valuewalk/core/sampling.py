@@ -80,10 +80,32 @@ def kernel_for(sampler: Any, logdensity_fn: Callable, **options) -> Kernel:
                      + ", ".join(config for _, config in KERNELS.values()))
 
 
+PER_DRAW_BATCH = 256
+
+
 def per_draw(fn: Callable) -> Callable[[np.ndarray], np.ndarray]:
-    """``fn`` of one position, over positions ``[C, N, ...]`` (one compiled call)."""
+    """``fn`` of one position, over positions ``[C, N, ...]``: one compiled call over the chains
+    and up to ``PER_DRAW_BATCH`` draws at a time (the last batch padded to the same shape), so
+    that a value with large intermediates (a Q-network at thousands of pairs) never holds them
+    for every draw at once."""
     mapped = jax.jit(jax.vmap(jax.vmap(fn)))
-    return lambda positions: np.asarray(mapped(jnp.asarray(positions)))
+
+    def over(positions):
+        positions = jnp.asarray(positions)
+        count = positions.shape[1]
+        if count <= PER_DRAW_BATCH:
+            return np.asarray(mapped(positions))
+        parts = []
+        for first in range(0, count, PER_DRAW_BATCH):
+            batch = positions[:, first:first + PER_DRAW_BATCH]
+            size = batch.shape[1]
+            if size < PER_DRAW_BATCH:
+                batch = jnp.concatenate([batch, jnp.repeat(batch[:, -1:], PER_DRAW_BATCH - size,
+                                                           axis=1)], axis=1)
+            parts.append(np.asarray(mapped(batch))[:, :size])
+        return np.concatenate(parts, axis=1)
+
+    return over
 
 
 def sample(target: Target, sampler: Any, chains: ChainConfig,

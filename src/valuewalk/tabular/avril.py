@@ -46,6 +46,12 @@ from valuewalk.core.errors import InputError
 from valuewalk.core.options import option
 from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import SparseMDP, expected_next
+from valuewalk.tabular.likelihood import (
+    demonstrated_pairs,
+    likelihood_groups,
+    per_pair_of_q_draws,
+    q_star_draws,
+)
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.results import tabular_inference_data
@@ -197,6 +203,8 @@ def sample_avril(mdp: TabularMDP, demos: Demonstrations, model: ModelConfig = Mo
     mean, std = params["mean"], np.exp(np.maximum(params["log_std"], MIN_LOG_STD))
     rng = np.random.default_rng(chains.seed)
     draws = mean + std * rng.standard_normal((chains.num_chains, chains.num_samples) + mean.shape)
+    pairs = demonstrated_pairs(mdp.terminal, demos)
+    per_pair = per_pair_of_q_draws(pairs, model.rationality, q_star_draws(mdp, draws))
     return tabular_inference_data(
         None, draws, None, None, method="mb-avril" if config.model_based else "avril",
         configs={"model": model, "avril": config, "chains": chains}, seed=chains.seed,
@@ -206,4 +214,5 @@ def sample_avril(mdp: TabularMDP, demos: Demonstrations, model: ModelConfig = Mo
             "variational_std": json.dumps(std.tolist()),
             "final_loss": float(losses[-1]),
         },
+        likelihood=likelihood_groups(pairs, demos, per_pair),
     )

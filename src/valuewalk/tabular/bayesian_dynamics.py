@@ -50,6 +50,11 @@ from valuewalk.tabular.dynamics import (
     transition_log_density,
     transition_log_probabilities,
 )
+from valuewalk.tabular.likelihood import (
+    demonstrated_pairs,
+    likelihood_groups,
+    pair_log_likelihood_fn,
+)
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 from valuewalk.tabular.model import (
     ModelConfig,
@@ -73,6 +78,7 @@ class JointTarget(NamedTuple):
     log_correction_fn : z -> ``logdensity - guide`` (for the per-draw correction).
     reward_fn : z -> reward [S] or [S, A]; chain_variable_fn : z -> V [S] or Q [S, A].
     transitions_fn : z -> P [S, A, K] on ``layout.successor_indices``.
+    q_values_fn : z -> Q [S, A], the Q-values the likelihood reads.
     initial_center : float [D + F], the position of the MAP values and the Dirichlet mean.
     layout : the simplex layout; mean_mdp : the Dirichlet posterior-mean MDP.
     """
@@ -83,6 +89,7 @@ class JointTarget(NamedTuple):
     reward_fn: Callable
     chain_variable_fn: Callable
     transitions_fn: Callable
+    q_values_fn: Callable
     initial_center: np.ndarray
     layout: SimplexLayout
     mean_mdp: TabularMDP
@@ -123,16 +130,16 @@ def build_joint_target(mdp: TabularMDP | MDPStructure, demos: Demonstrations,
             reward, weights = reward_from_q_values(sparse, variable, temperature)
             q_values = variable
         smooth = prior(reward) + log_likelihood(q_values) + transition_log_density(layout, log_p)
-        return variable, log_p, sparse, reward, weights, smooth
+        return variable, log_p, sparse, reward, weights, smooth, q_values
 
     def logdensity_fn(z):
-        _, _, sparse, _, weights, smooth = pieces(z)
+        _, _, sparse, _, weights, smooth, _ = pieces(z)
         if not config.jacobian:
             return smooth
         return smooth + log_abs_det_jacobian(sparse, weights, determinant_layout)
 
     def guide_logdensity_fn(z):
-        _, _, sparse, _, weights, smooth = pieces(z)
+        _, _, sparse, _, weights, smooth, _ = pieces(z)
         if not config.jacobian:
             return smooth
         fixed = reference_weights if temperature is None else weights
@@ -147,6 +154,7 @@ def build_joint_target(mdp: TabularMDP | MDPStructure, demos: Demonstrations,
         reward_fn=lambda z: pieces(z)[3],
         chain_variable_fn=lambda z: pieces(z)[0],
         transitions_fn=lambda z: jnp.exp(pieces(z)[1]),
+        q_values_fn=lambda z: pieces(z)[6],
         initial_center=center,
         layout=layout,
         mean_mdp=mean_mdp,
@@ -184,6 +192,8 @@ def sample_joint_posterior(
     rng = np.random.default_rng(chains.seed)
     initial = target.initial_center[None] + rng.normal(size=(chains.num_chains, dimension))
     draw_correction = valuewalk.correction == "draw" and valuewalk.is_exact
+    pairs = demonstrated_pairs(as_structure(mdp).terminal, demos)
+    pair_log_likelihood = pair_log_likelihood_fn(pairs, model.rationality)
     setup_seconds = time.perf_counter() - start
     sampled = sample(
         Target(target.logdensity_fn, initial,
@@ -191,7 +201,9 @@ def sample_joint_posterior(
                            target.counts),
                monitored_fn=target.reward_fn,
                derived={"chain_variable": target.chain_variable_fn,
-                        "transitions": target.transitions_fn},
+                        "transitions": target.transitions_fn,
+                        "pair_log_likelihood": lambda z: pair_log_likelihood(
+                            target.q_values_fn(z))},
                kernel_options={"guide_logdensity_fn": target.guide_logdensity_fn,
                                "log_correction_fn": target.log_correction_fn
                                if draw_correction else None}),
@@ -207,7 +219,8 @@ def sample_joint_posterior(
         extra_attrs={"reference_policy": target.reference_policy.tolist(), **attrs},
         constant_data={**constant, "successor_state": target.layout.successor_indices.astype(
             np.int64)},
-        constant_dims={**constant_dims, "successor_state": ["state", "action", "successor"]})
+        constant_dims={**constant_dims, "successor_state": ["state", "action", "successor"]},
+        likelihood=likelihood_groups(pairs, demos, sampled.values["pair_log_likelihood"]))
     transitions = sampled.values["transitions"].astype(np.float32)
     data.posterior["transitions"] = (("chain", "draw", "state", "action", "successor"),
                                      transitions)

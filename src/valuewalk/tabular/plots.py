@@ -43,24 +43,51 @@ def true_reward_figure(reward: np.ndarray, size: int, path: str, demos=None) -> 
     return path
 
 
-def reward_histograms(posterior, size: int, path: str,
-                      true_reward: np.ndarray | None = None) -> str:
-    """One histogram of posterior rewards per state, laid out as the grid, mean marked."""
-    draws = _draws(posterior)
-    low, high = np.percentile(draws, [0.5, 99.5])
-    bins = np.linspace(low, high, 40)
-    fig, axes = plt.subplots(size, size, figsize=(1.6 * size + 1, 1.3 * size + 1),
-                             sharex=True, squeeze=False)
+def panel_range(samples: list[np.ndarray], marks=()) -> tuple[float, float]:
+    """``(low, high)`` of one state's panel: everything its draws reach (the 0.1 and 99.9
+    percentiles of each method's draws, so one wild draw does not squash the panel) and the
+    marked values (the true reward), padded by 5%."""
+    lows = [np.percentile(values, 0.1) for values in samples] + list(marks)
+    highs = [np.percentile(values, 99.9) for values in samples] + list(marks)
+    low, high = min(lows), max(highs)
+    pad = 0.05 * (high - low) or 0.5
+    return low - pad, high + pad
+
+
+def _state_panels(size: int, width: float, height: float):
+    """A ``size x size`` grid of per-state panels, each with its own x-range, titled by the
+    state index, the bottom row labelled ``reward``."""
+    fig, axes = plt.subplots(size, size, figsize=(width * size + 1, height * size + 1),
+                             squeeze=False)
     for state in range(size * size):
         ax = axes[state // size, state % size]
-        ax.hist(draws[:, state], bins=bins, color="tab:blue", alpha=0.8)
+        ax.set_title(f"state {state}", fontsize=7, pad=2)
+        ax.set_yticks([])
+        ax.tick_params(labelsize=6)
+        if state // size == size - 1:
+            ax.set_xlabel("reward", fontsize=7)
+    return fig, axes
+
+
+def reward_histograms(posterior, size: int, path: str,
+                      true_reward: np.ndarray | None = None) -> str:
+    """One histogram of posterior rewards per state, laid out as the grid, mean marked; each
+    panel's range holds its own state's draws."""
+    draws = _draws(posterior)
+    fig, axes = _state_panels(size, 1.7, 1.4)
+    for state in range(size * size):
+        ax = axes[state // size, state % size]
+        marks = () if true_reward is None else (true_reward[state],)
+        bins = np.linspace(*panel_range([draws[:, state]], marks), 40)
+        ax.hist(np.clip(draws[:, state], bins[0], bins[-1]), bins=bins, color="tab:blue",
+                alpha=0.8)
         ax.axvline(draws[:, state].mean(), color="black", lw=1.2, label="posterior mean")
         if true_reward is not None:
             ax.axvline(true_reward[state], color="tab:red", lw=1, ls="--", label="true")
-        ax.set_yticks([])
-        ax.tick_params(labelsize=6)
     axes[0, 0].legend(fontsize=5, loc="upper left")
-    fig.suptitle("posterior reward per state (ValueWalk, exact target)")
+    fig.suptitle("posterior reward per state (ValueWalk, exact target)\n"
+                 "each panel its own range; the outermost 0.1% of draws in the end bins",
+                 fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -68,23 +95,35 @@ def reward_histograms(posterior, size: int, path: str,
 
 
 def pairwise_histograms(posterior, path: str, max_states: int = MAX_PAIRWISE_STATES) -> str:
-    """2-D histograms of every pair of states (the appendix figure), first ``max_states`` states."""
+    """2-D histograms of every pair of states (the appendix figure), first ``max_states``
+    states: the lower triangle (the upper one would mirror it), the marginals on the diagonal,
+    each state's own range on its row and column, with ticks on the outer panels."""
     draws = _draws(posterior)[:, :max_states]
     num = draws.shape[1]
-    fig, axes = plt.subplots(num, num, figsize=(1.1 * num + 1, 1.1 * num + 1), squeeze=False)
+    ranges = [panel_range([draws[:, i]]) for i in range(num)]
+    fig, axes = plt.subplots(num, num, figsize=(1.2 * num + 1, 1.2 * num + 1), squeeze=False)
     for i in range(num):
         for j in range(num):
             ax = axes[i, j]
-            ax.set_xticks([])
-            ax.set_yticks([])
+            if j > i:
+                ax.axis("off")
+                continue
             if i == j:
-                ax.hist(draws[:, i], bins=30, color="tab:blue")
+                ax.hist(draws[:, i], bins=np.linspace(*ranges[i], 30), color="tab:blue")
+                ax.set_yticks([])
             else:
-                ax.hist2d(draws[:, j], draws[:, i], bins=30, cmap="Blues")
-            if j == 0:
-                ax.set_ylabel(str(i), fontsize=6)
-            if i == num - 1:
-                ax.set_xlabel(str(j), fontsize=6)
+                ax.hist2d(draws[:, j], draws[:, i], bins=30, range=[ranges[j], ranges[i]],
+                          cmap="Blues")
+            ax.set_xlim(ranges[j])
+            ax.tick_params(labelsize=5)
+            if i < num - 1:
+                ax.set_xticklabels([])
+            else:
+                ax.set_xlabel(f"R(state {j})", fontsize=6)
+            if j > 0 and i != j:
+                ax.set_yticklabels([])
+            if j == 0 and i > 0:
+                ax.set_ylabel(f"R(state {i})", fontsize=6)
     fig.suptitle("pairwise posterior of state rewards")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
@@ -104,18 +143,19 @@ def comparison_figure(posterior, others: dict, size: int, path: str,
     from scipy.stats import norm
 
     draws = _draws(posterior)
-    low, high = np.percentile(draws, [0.5, 99.5])
-    bins = np.linspace(low, high, 40)
-    grid = np.linspace(low, high, 200)
+    walked = _draws(others["policywalk"]) if "policywalk" in others else None
     styles = {"avril": ("tab:orange", "-"), "mb-avril": ("tab:green", "--")}
-    fig, axes = plt.subplots(size, size, figsize=(1.9 * size + 1, 1.5 * size + 1),
-                             sharex=True, squeeze=False)
+    fig, axes = _state_panels(size, 1.9, 1.5)
     for state in range(size * size):
         ax = axes[state // size, state % size]
+        samples = [draws[:, state]] + ([] if walked is None else [walked[:, state]])
+        marks = () if true_reward is None else (true_reward[state],)
+        low, high = panel_range(samples, marks)
+        bins, grid = np.linspace(low, high, 40), np.linspace(low, high, 200)
         ax.hist(draws[:, state], bins=bins, density=True, color="tab:blue", alpha=0.6,
                 label="ValueWalk")
-        if "policywalk" in others:
-            ax.hist(_draws(others["policywalk"])[:, state], bins=bins, density=True,
+        if walked is not None:
+            ax.hist(walked[:, state], bins=bins, density=True,
                     histtype="step", color="black", lw=0.8, label="PolicyWalk")
         for method, (color, style) in styles.items():
             if method in others:
@@ -126,8 +166,7 @@ def comparison_figure(posterior, others: dict, size: int, path: str,
                         label=method.upper())
         if true_reward is not None:
             ax.axvline(true_reward[state], color="tab:red", lw=1, ls=":", label="true")
-        ax.set_yticks([])
-        ax.tick_params(labelsize=6)
+        ax.set_xlim(low, high)
         top = np.histogram(draws[:, state], bins=bins, density=True)[0].max()
         ax.set_ylim(0, 1.6 * top)  # a collapsed AVRIL density would flatten the histogram
     axes[0, 0].legend(fontsize=5, loc="upper left")
@@ -156,20 +195,17 @@ def dynamics_histograms(posteriors: dict, size: int, path: str,
     """Per state, the reward histograms of the known, empirical and bayesian dynamics
     posteriors on the same axes, laid out as the grid (``posteriors``: mode -> result)."""
     draws = {mode: _draws(result) for mode, result in posteriors.items()}
-    pooled = np.concatenate(list(draws.values()))
-    low, high = np.percentile(pooled, [0.5, 99.5])
-    bins = np.linspace(low, high, 40)
-    fig, axes = plt.subplots(size, size, figsize=(1.9 * size + 1, 1.5 * size + 1),
-                             sharex=True, squeeze=False)
+    fig, axes = _state_panels(size, 1.9, 1.5)
     for state in range(size * size):
         ax = axes[state // size, state % size]
+        marks = () if true_reward is None else (true_reward[state],)
+        bins = np.linspace(*panel_range([values[:, state] for values in draws.values()],
+                                        marks), 40)
         for mode, values in draws.items():
             ax.hist(values[:, state], bins=bins, density=True, histtype="step", lw=1.1,
                     color=DYNAMICS_STYLES.get(mode), label=f"{mode} dynamics")
         if true_reward is not None:
             ax.axvline(true_reward[state], color="tab:red", lw=1, ls=":", label="true")
-        ax.set_yticks([])
-        ax.tick_params(labelsize=6)
     axes[0, 0].legend(fontsize=5, loc="upper left")
     fig.suptitle("posterior reward per state with known, empirical and bayesian dynamics")
     fig.tight_layout()

@@ -44,6 +44,11 @@ from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import Target, sample
 from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import SparseMDP, expected_next
+from valuewalk.tabular.likelihood import (
+    demonstrated_pairs,
+    likelihood_groups,
+    per_pair_of_q_draws,
+)
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig, fingerprint, log_posterior_fn
 from valuewalk.tabular.planning import (
@@ -278,7 +283,10 @@ def sample_policywalk(
     run = sample(Target(None, rewards, fingerprint(mdp, demos, model, log_prior, "policywalk")),
                  kernel, driven, checkpoint_path).run
     q_values = run.draws.pop("q_values")  # a posterior variable, not a sampler statistic
+    pairs = demonstrated_pairs(mdp.terminal, demos)
     return tabular_inference_data(
         run, run.draws["position"], q_values, "q", method="policywalk",
         configs={"model": model, "policywalk": config, "chains": driven}, seed=chains.seed,
-        setup_seconds=setup_seconds)
+        setup_seconds=setup_seconds,
+        likelihood=likelihood_groups(pairs, demos, per_pair_of_q_draws(
+            pairs, model.rationality, q_values)))

@@ -34,6 +34,11 @@ from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import Target, sample
 from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import SparseMDP
+from valuewalk.tabular.likelihood import (
+    demonstrated_pairs,
+    likelihood_groups,
+    per_pair_of_q_draws,
+)
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig, fingerprint, log_posterior_fn
 from valuewalk.tabular.planning import (
@@ -155,7 +160,10 @@ def sample_policywalk_hmc(
     flat = run.draws["position"]
     rewards = flat.reshape(flat.shape[:2] + shape)
     q_values = sampled.values["q_values"]
+    pairs = demonstrated_pairs(mdp.terminal, demos)
     return tabular_inference_data(
         run, rewards, q_values, "q", method="policywalk-hmc",
         configs={"model": model, "chains": chains, "nuts": nuts}, seed=chains.seed,
-        setup_seconds=setup_seconds)
+        setup_seconds=setup_seconds,
+        likelihood=likelihood_groups(pairs, demos, per_pair_of_q_draws(
+            pairs, model.rationality, q_values)))

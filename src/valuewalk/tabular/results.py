@@ -47,6 +47,7 @@ def tabular_inference_data(
     extra_attrs: dict | None = None,
     constant_data: dict | None = None,
     constant_dims: dict | None = None,
+    likelihood: dict | None = None,
 ):
     """InferenceData of a tabular run.
 
@@ -57,6 +58,8 @@ def tabular_inference_data(
     rewards : [C, N, S], [C, N, S, A] or [C, N, S, A, S].
     chain_variable : of the same kind, or None.
     constant_data, constant_dims : extra per-run arrays (no chain or draw axis) and their dims.
+    likelihood : the ``observed_data`` and ``log_likelihood`` groups
+        (:func:`valuewalk.tabular.likelihood.likelihood_groups`).
     """
     posterior, dims = {"reward": rewards}, {"reward": _dims(rewards)}
     if chain_variable is not None:
@@ -68,4 +71,5 @@ def tabular_inference_data(
     return inference_data(posterior, dims, sample_stats=stats, method=method, configs=configs,
                           seed=seed, warmup_seconds=warmup, draw_seconds=draws,
                           extra_attrs={**run_attrs(run), **(extra_attrs or {})},
-                          constant_data=constant_data, constant_dims=constant_dims)
+                          constant_data=constant_data, constant_dims=constant_dims,
+                          **(likelihood or {}))

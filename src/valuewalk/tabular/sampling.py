@@ -21,6 +21,11 @@ from valuewalk.tabular.dynamics import (
     filled_greedy_share,
     model_for,
 )
+from valuewalk.tabular.likelihood import (
+    demonstrated_pairs,
+    likelihood_groups,
+    pair_log_likelihood_fn,
+)
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 from valuewalk.tabular.model import ModelConfig, fingerprint
 from valuewalk.tabular.priors import RewardLogPrior
@@ -95,7 +100,11 @@ def sample_posterior(
         options = {"guide_logdensity_fn": flat(target.guide_logdensity_fn),
                    "log_correction_fn": flat(target.log_correction_fn) if draw_correction
                    else None}
-    derived = {"chain_variable": flat(target.chain_variable_fn)}
+    pairs = demonstrated_pairs(mdp.terminal, demos)
+    pair_log_likelihood = pair_log_likelihood_fn(pairs, model.rationality)
+    derived = {"chain_variable": flat(target.chain_variable_fn),
+               "pair_log_likelihood": flat(lambda q: pair_log_likelihood(
+                   target.q_values_fn(q)))}
     if counts is not None:  # empirical: how often the greedy policy leans on a filled row
         derived["q_values"] = flat(target.q_values_fn)
     to_file = _file_layout(mdp, model)
@@ -123,7 +132,8 @@ def sample_posterior(
                      "correction_used": target.correction,
                      "whitening_used": target.whitening,
                      **attrs},
-        constant_data=constant, constant_dims=constant_dims)
+        constant_data=constant, constant_dims=constant_dims,
+        likelihood=likelihood_groups(pairs, demos, sampled.values["pair_log_likelihood"]))
 
 
 def _file_layout(mdp: TabularMDP, model: ModelConfig):

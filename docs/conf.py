@@ -1,0 +1,36 @@
+"""Sphinx configuration: the pages are MyST Markdown, the API reference is autodoc over the
+docstrings (NumPy style, read by napoleon), and the CLI reference is generated from the parser
+itself (sphinx-argparse), so none of them can drift from the code. ``make docs`` builds it with
+warnings as errors."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.abspath("../src"))
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+project = "valuewalk"
+author = "The valuewalk developers"
+copyright = "2026, The valuewalk developers"
+
+extensions = [
+    "myst_parser",
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
+    "sphinxarg.ext",
+]
+source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
+exclude_patterns = ["_build"]
+myst_heading_anchors = 3
+myst_enable_extensions = ["dollarmath"]
+
+napoleon_google_docstring = False
+napoleon_numpy_docstring = True
+napoleon_use_ivar = True
+autodoc_member_order = "bysource"
+autodoc_typehints = "none"
+autodoc_default_options = {"members": True, "show-inheritance": False}
+
+html_theme = "alabaster"
+html_static_path = []
+html_title = "valuewalk"

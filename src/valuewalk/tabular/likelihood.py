@@ -1,0 +1,95 @@
+"""The demonstrations' log-likelihood per pair and per draw: ArviZ's ``observed_data`` and
+``log_likelihood`` groups of a tabular posterior file, so that ``az.loo`` and ``az.compare``
+work on it.
+
+The model's likelihood of pair ``n`` is ``log softmax(alpha Q(s_n, .))[a_n]`` with the draw's
+Q-values: the chain's own Q for ValueWalk (for the exact target ``Q*_R``; for the softmax-policy
+approximation the soft Q the sampled density used), ``Q*_R`` of the reward draw for the
+reward-space samplers and AVRIL. Pairs in terminal states do not enter the model and are left
+out. Observations that repeat a (state, action) pair share its value, so samplers compute it
+per distinct pair (``[M]`` a draw, :func:`pair_log_likelihood_fn`) and the file expands it to
+one value per demonstration (:func:`likelihood_groups`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from valuewalk.data.demonstrations import Demonstrations
+from valuewalk.tabular.mdp import TabularMDP
+
+__all__ = ["DemonstratedPairs", "demonstrated_pairs", "pair_log_likelihood_fn",
+           "per_pair_of_q_draws", "q_star_draws", "likelihood_groups"]
+
+
+class DemonstratedPairs(NamedTuple):
+    """``states, actions [M]``: the distinct (state, action) pairs outside terminal states;
+    ``kept [N]``: which demonstrations they cover (those outside terminal states);
+    ``pair_of [K]``: the distinct pair of each kept demonstration (``K = kept.sum()``)."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    kept: np.ndarray
+    pair_of: np.ndarray
+
+
+def demonstrated_pairs(terminal: np.ndarray, demos: Demonstrations) -> DemonstratedPairs:
+    kept = ~np.asarray(terminal)[demos.states]
+    pairs, pair_of = np.unique(np.stack([demos.states[kept], demos.actions[kept]]), axis=1,
+                               return_inverse=True)
+    return DemonstratedPairs(pairs[0], pairs[1], kept, pair_of.ravel())
+
+
+def pair_log_likelihood_fn(pairs: DemonstratedPairs, rationality: float):
+    """``q_values [S, A] -> [M]``: ``log softmax(alpha Q(s, .))[a]`` of each distinct pair."""
+    states, actions = jnp.asarray(pairs.states), jnp.asarray(pairs.actions)
+
+    def pair_log_likelihood(q_values: jax.Array) -> jax.Array:
+        return jax.nn.log_softmax(rationality * q_values[states], axis=-1)[
+            jnp.arange(states.shape[0]), actions]
+
+    return pair_log_likelihood
+
+
+def per_pair_of_q_draws(pairs: DemonstratedPairs, rationality: float,
+                        q_draws: np.ndarray) -> np.ndarray:
+    """``[C, N, M]``: :func:`pair_log_likelihood_fn` of Q-value draws ``[C, N, S, A]``."""
+    from scipy.special import log_softmax
+
+    rows = log_softmax(rationality * np.asarray(q_draws)[:, :, pairs.states], axis=-1)
+    return rows[:, :, np.arange(len(pairs.states)), pairs.actions]
+
+
+def q_star_draws(mdp: TabularMDP, rewards: np.ndarray) -> np.ndarray:
+    """``[C, N, S, A]`` optimal Q-values of reward draws ``[C, N, S(, A)]``: JAX policy
+    iteration on the successor lists (:func:`valuewalk.tabular.planning.policy_iteration`),
+    compiled once over the draws."""
+    from valuewalk.core.sampling import per_draw
+    from valuewalk.tabular.bellman import SparseMDP
+    from valuewalk.tabular.planning import policy_iteration, reward_per_action
+
+    model = SparseMDP.from_mdp(mdp)
+    start = jnp.zeros(mdp.num_states, dtype=jnp.int32)
+
+    def q_star(reward):
+        return policy_iteration(model, reward_per_action(reward, mdp.num_actions), start)[0]
+
+    return per_draw(q_star)(np.asarray(rewards))
+
+
+def likelihood_groups(pairs: DemonstratedPairs, demos: Demonstrations,
+                      per_pair: np.ndarray) -> dict:
+    """The keyword arguments of :func:`valuewalk.core.results.inference_data` for the two
+    groups, from ``per_pair [C, N, M]`` (:func:`pair_log_likelihood_fn` of every draw):
+    ``observed_data`` ``state``, ``action`` (and ``next_state`` where recorded) ``[pair]`` of
+    the kept demonstrations, ``log_likelihood`` ``action`` ``[chain, draw, pair]``."""
+    observed = {"state": demos.states[pairs.kept], "action": demos.actions[pairs.kept]}
+    if demos.next_states is not None:
+        observed["next_state"] = demos.next_states[pairs.kept]
+    return {"observed_data": observed,
+            "log_likelihood": {"action": np.asarray(per_pair)[:, :, pairs.pair_of]},
+            "observed_dims": {name: ["pair"] for name in observed}}
