@@ -20,6 +20,6 @@ chains = vw.ChainConfig(num_chains=2, num_warmup=pick(1000, 150), num_samples=pi
 posteriors = {
     f"alpha={alpha}": vw.tabular.sample(mdp, demos, vw.tabular.MethodConfigs(
         model=vw.tabular.ModelConfig(rationality=alpha), chains=chains))
-    for alpha in (0.05, 1.0, 5.0)
+    for alpha in pick((0.05, 1.0, 5.0), (0.05, 1.0))
 }
 print(az.compare(posteriors))

@@ -18,11 +18,30 @@ TINY = ["--trajectories", "2", "--chains", "2", "--warmup", "20", "--samples", "
 
 
 @pytest.fixture(scope="module")
-def navigation_run(tmp_path_factory):
+def navigation_output(tmp_path_factory):
+    """The run's directory and what it printed (stdout, stderr)."""
+    import contextlib
+    import io
+
     out = tmp_path_factory.mktemp("navigation")
-    code = main(["navigation", "--out", str(out), *TINY])
-    assert code == 0
-    return out
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        code = main(["navigation", "--out", str(out), *TINY])
+    assert code == 0, stderr.getvalue()
+    return out, stdout.getvalue(), stderr.getvalue()
+
+
+@pytest.fixture(scope="module")
+def navigation_run(navigation_output):
+    return navigation_output[0]
+
+
+def test_navigation_says_what_it_fits_and_that_it_did_not_converge(navigation_output):
+    _, stdout, stderr = navigation_output
+    assert stdout.startswith("navigation on valuewalk/SafeNavigation-v0: 2 training "
+                             "trajectories (")
+    assert "NUTS, 2 chains, warmup 20, 20 draws at least, then on until ESS 400" in stdout
+    assert "valuewalk: warning: NOT CONVERGED: stopped after" in stderr
 
 
 def test_navigation_writes_its_report_figure_and_posterior(navigation_run, capsys):

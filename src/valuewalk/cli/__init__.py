@@ -41,7 +41,7 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from valuewalk.cli import continuous, tabular
+    from valuewalk.cli import active, continuous, tabular
 
     parser = OneLineParser(
         prog="valuewalk",
@@ -51,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
     tabular.add_commands(commands)
     continuous.add_commands(commands)
+    active.add_commands(commands)
     return parser
 
 

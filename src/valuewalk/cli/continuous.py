@@ -268,7 +268,7 @@ def command_navigation(args) -> None:
     config = config_from_args(NavigationConfig, args, chains=chains,
                               nuts=config_from_args(NUTSConfig, args),
                               mams=config_from_args(MAMSConfig, args))
-    report = run_navigation(config)
+    report = run_navigation(config, report=functools.partial(print, flush=True))
     status = "converged" if report["converged"] else (
         f"NOT CONVERGED (max R-hat {report['max_rhat_reward']:.3f}, min ESS "
         f"{report['min_ess_reward']:.0f})")

@@ -24,7 +24,7 @@ from valuewalk.continuous.presets import BUDGETS
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.continuous.successors import SUCCESSOR_SETS
 from valuewalk.core.atomic import write_json
-from valuewalk.core.driver import ChainConfig
+from valuewalk.core.driver import ChainConfig, budget_text
 from valuewalk.core.errors import InputError
 from valuewalk.core.extras import import_optional
 from valuewalk.core.kernels.mams import MAMSConfig
@@ -128,15 +128,7 @@ def _valuewalk_chains(config: JobConfig) -> ChainConfig:
 
 
 def _describe_valuewalk(config: JobConfig) -> str:
-    chains = _valuewalk_chains(config)
-    text = (f"{config.sampler.upper()}, {chains.num_chains} chains, warmup {chains.num_warmup}, "
-            f"{chains.num_samples} draws")
-    if chains.target_ess is not None:
-        text += (f" at least, then on until ESS {chains.target_ess:g} and R-hat "
-                 f"{chains.max_rhat:g}")
-    if chains.max_minutes is not None:
-        text += f", within {chains.max_minutes:g} min"
-    return text
+    return f"{config.sampler.upper()}, {budget_text(_valuewalk_chains(config))}"
 
 
 def _describe_baseline(config: JobConfig) -> str:

@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,7 +37,7 @@ import numpy as np
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.continuous.successors import SUCCESSOR_SETS
 from valuewalk.core.atomic import write_json
-from valuewalk.core.driver import ChainConfig
+from valuewalk.core.driver import ChainConfig, budget_text
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
@@ -184,9 +185,14 @@ def _summary(rollouts) -> dict:
             "episodes": int(len(rollouts.returns))}
 
 
-def run_navigation(config: NavigationConfig) -> dict:
+def run_navigation(config: NavigationConfig, report: Callable[[str], None] | None = None
+                   ) -> dict:
     """Run the experiment of the module docstring; returns the report (also in
-    ``out_dir/report.json``)."""
+    ``out_dir/report.json``). ``report`` (e.g. ``print``) gets the run's first line (what is
+    fitted, pairs, chains, sampler, budget); what the posterior warns of (``NOT CONVERGED``,
+    R-hat, ESS, divergences) is a :class:`~valuewalk.core.errors.ValueWalkWarning` each."""
+    import warnings
+
     import jax.numpy as jnp
 
     from valuewalk.continuous import navigation
@@ -202,6 +208,8 @@ def run_navigation(config: NavigationConfig) -> dict:
     from valuewalk.continuous.reward_gp import fit_reward_gp, held_out_calibration
     from valuewalk.continuous.successors import successor_set, weight_effective_size
     from valuewalk.continuous.valuewalk import sample_continuous
+    from valuewalk.core.diagnostics import sampler_warnings
+    from valuewalk.core.errors import ValueWalkWarning
     from valuewalk.core.results import save_posterior
     from valuewalk.data.transitions import save_transitions
 
@@ -222,12 +230,20 @@ def run_navigation(config: NavigationConfig) -> dict:
     successors = successor_set(config.successors, env_id, train, None, config.num_successors,
                                config.seed)
     chains = dataclasses.replace(config.chains, seed=config.seed, progress=config.progress)
+    if report is not None:
+        report(f"navigation on {env_id}: {config.trajectories} training trajectories "
+               f"({len(train)} pairs), {test.num_episodes} held out ({len(test)} pairs); "
+               f"Q-model {config.q_model}, successors {config.successors}; "
+               f"{config.sampler.upper()}, {budget_text(chains)}; each apprentice evaluated "
+               f"over {config.episodes} episodes")
     posterior, run = sample_continuous(
         train, box, model, chains, config.mams if config.sampler == "mams" else config.nuts,
         checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
         extra_attrs={"env_id": env_id, "trajectories": config.trajectories},
         successors=successors, stored_reward_points=1000)
     save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
+    for note in sampler_warnings(posterior):
+        warnings.warn(note, ValueWalkWarning, stacklevel=2)
     attrs = posterior.posterior.attrs
     target = run.target
 

@@ -67,7 +67,7 @@ from valuewalk.core.schedule import Schedule
 from valuewalk.core.warmup import ChainFunctions, default_parameters, run_warmup
 
 __all__ = [
-    "ChainConfig", "ChainRun", "Convergence", "checkpoint_key", "Monitor",
+    "ChainConfig", "ChainRun", "Convergence", "budget_text", "checkpoint_key", "Monitor",
     "run_chains", "convergence_of",
 ]
 
@@ -172,6 +172,19 @@ class Convergence(NamedTuple):
     max_rhat: float
     min_ess: float
     converged: bool
+
+
+def budget_text(config: ChainConfig) -> str:
+    """``"4 chains, warmup 300, 200 draws at least, then on until ESS 400 and R-hat 1.01,
+    within 120 min"``: a run's chains and budget in words (for its first line)."""
+    text = (f"{config.num_chains} chains, warmup {config.num_warmup}, {config.num_samples} "
+            "draws")
+    if config.target_ess is not None:
+        text += (f" at least, then on until ESS {config.target_ess:g} and R-hat "
+                 f"{config.max_rhat:g}")
+    if config.max_minutes is not None:
+        text += f", within {config.max_minutes:g} min"
+    return text
 
 
 def checkpoint_key(kernel: Kernel, config: ChainConfig, shape: tuple, fingerprint: str) -> str:

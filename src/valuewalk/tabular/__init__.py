@@ -43,7 +43,7 @@ _API = {
 from valuewalk.tabular.gridworld import gridworld  # noqa: E402
 from valuewalk.tabular.random_mdp import random_mdp  # noqa: E402
 
-__all__ = ["sample", "gridworld", "random_mdp", *_API]
+__all__ = ["sample", "gridworld", "random_mdp", "active", *_API]
 
 
 def sample(mdp, demos, configs=None, method: str = "auto", log_prior=None,
@@ -57,4 +57,4 @@ def sample(mdp, demos, configs=None, method: str = "auto", log_prior=None,
     return run_method(method, mdp, demos, configs, log_prior, checkpoint_path)
 
 
-__getattr__, __dir__ = lazy_names(__name__, _API, __all__)
+__getattr__, __dir__ = lazy_names(__name__, _API, __all__, submodules=("active",))

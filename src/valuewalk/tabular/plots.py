@@ -8,6 +8,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from valuewalk.core.atomic import replacing
+
 __all__ = [
     "MAX_PAIRWISE_STATES", "true_reward_figure", "reward_histograms", "pairwise_histograms",
     "comparison_figure", "gridworld_figures", "DYNAMICS_STYLES", "dynamics_histograms",
@@ -245,5 +247,27 @@ def transition_posterior_figure(bayesian, true_transitions: np.ndarray, path: st
     fig.suptitle("transition posterior of the most demonstrated pairs")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def acquisition_figure(table, size: int, path: str, acquisition: str) -> str:
+    """A gridworld heat map of an acquisition's value per state (``table``: the DataFrame of
+    :func:`valuewalk.tabular.active.rank`; terminal states blank), the best marked."""
+    grid = np.full(size * size, np.nan)
+    grid[table["state"].to_numpy()] = table["value"].to_numpy()
+    fig, ax = plt.subplots(figsize=(1.0 * size + 2, 1.0 * size + 1))
+    image = ax.imshow(grid.reshape(size, size), cmap="magma")
+    fig.colorbar(image, ax=ax, shrink=0.8, label=f"{acquisition} (nats)")
+    best = int(table["state"].iloc[0])
+    ax.scatter([best % size], [best // size], marker="*", s=120, c="cyan", edgecolors="black",
+               label=f"best query: state {best}")
+    ax.legend(loc="lower right", fontsize=7)
+    ax.set_xticks(range(size))
+    ax.set_yticks(range(size))
+    ax.set_title(f"where to ask next: {acquisition}")
+    fig.tight_layout()
+    with replacing(path, ".png") as temporary:
+        fig.savefig(temporary, dpi=110)
     plt.close(fig)
     return path

@@ -1,0 +1,264 @@
+"""Where to ask the expert next: acquisition functions from posterior draws.
+
+Each function scores candidate queries from ``q_draws [D, S, A]`` (``Q*_R`` of ``D`` posterior
+reward draws; :func:`posterior_q_draws` makes them from a posterior file) under the model's
+Boltzmann expert, ``pi_d(a | s) = softmax(alpha Q_d(s, .))[a]``. Higher is a better query.
+Every score comes with a Monte Carlo standard error from ``num_batches`` batches of the draws
+(the spread of the batch estimates over ``sqrt(num_batches)``), so that two states whose scores
+differ by less than their errors are not told apart.
+
+Single-state queries (the expert answers with one action at ``s``):
+
+* **Reward-EIG** (:func:`reward_eig`), the mutual information between the answer and the
+  reward, ``I(a; R | s) = H[mean_d pi_d(. | s)] - mean_d H[pi_d(. | s)]`` (BALD's form). The
+  plug-in estimator is consistent; with ``D`` draws its bias is of order ``(A - 1) / (2 D)``
+  nats, downward (the entropy of an average of ``D`` distributions is underestimated).
+* **Optimal-action EIG** (:func:`optimal_action_eig`), a regret-targeted score in the spirit
+  of PAC-EIG: the information the answer at ``s`` carries about the optimal action at each
+  state ``t``, weighted by how often the posterior-mean apprentice visits ``t``,
+  ``sum_t w_t I(a_s; a*_t)`` with ``I(a_s; a*_t) = H[p(a_s)] - sum_k p(a*_t = k)
+  H[p(a_s | a*_t = k)]`` and ``p(a_s | a*_t = k)`` the mean of ``pi_d(. | s)`` over the draws
+  whose greedy action at ``t`` is ``k``. Regret arises where the apprentice's action is wrong at
+  states it visits, so this spends queries on what changes its policy there. (An estimator, not
+  the paper's PAC-EIG: the grouping by ``a*_t`` is exact for the posterior's draws, and its
+  bias, like Reward-EIG's, shrinks as ``1 / D``.)
+* Baselines: **action entropy** (:func:`action_entropy`, uncertainty sampling, ``H[mean_d
+  pi_d(. | s)]``), **reward variance** (:func:`reward_variance`, ``Var_d R_d(s)``, summed over
+  actions for state-action rewards) and **random** (:func:`random_scores`).
+
+Trajectory queries (the expert demonstrates ``H`` steps from a chosen start):
+
+* :func:`trajectory_eig`: ``I(tau; R | s0)`` by nested Monte Carlo,
+  ``(1/N) sum_i [log p(tau_i | R_i) - log (1/M) sum_j p(tau_i | R_j)]`` with ``tau_i`` simulated
+  from draw ``i``'s expert and the MDP's dynamics (which cancel in the ratio), ``M`` inner draws
+  other than ``i``. The log of an average is biased low, so the estimate is biased **high**, by
+  about ``Var_j[p(tau | R_j)] / (2 M E_j[p(tau | R_j)]^2)`` per trajectory; it is bounded by
+  ``log M`` (the inner sum holds ``M`` terms), so long trajectories need many inner draws.
+  ``tests/tabular/test_active.py`` measures the bias against an exact enumeration.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.special import logsumexp, softmax
+
+from valuewalk.core.errors import InputError
+from valuewalk.tabular.mdp import TabularMDP
+
+__all__ = [
+    "ACQUISITIONS", "Scores", "posterior_q_draws", "boltzmann_policies", "reward_eig",
+    "optimal_action_eig", "action_entropy", "reward_variance", "random_scores",
+    "trajectory_eig", "visitation", "posterior_rationality", "rank",
+]
+
+
+class Scores(NamedTuple):
+    """``value [Q]`` the acquisition of each candidate query and ``error [Q]`` its Monte Carlo
+    standard error (0 where the score is exact given the draws)."""
+
+    value: np.ndarray
+    error: np.ndarray
+
+
+def posterior_q_draws(mdp: TabularMDP, posterior, max_draws: int = 1000) -> np.ndarray:
+    """``[D, S, A]``: ``Q*_R`` of up to ``max_draws`` reward draws of a posterior file, spread
+    evenly over its chains and draws (the model's expert acts on ``Q*_R``)."""
+    from valuewalk.tabular.likelihood import q_star_draws
+
+    rewards = np.asarray(posterior.posterior["reward"].values)
+    if rewards.shape[2] != mdp.num_states:
+        raise InputError(f"the posterior has rewards for {rewards.shape[2]} states, the MDP "
+                         f"{mdp.num_states}")
+    if rewards.ndim == 5:
+        raise InputError("acquisition on state-action-state rewards is not supported")
+    flat = rewards.reshape((-1,) + rewards.shape[2:])
+    keep = np.unique(np.linspace(0, len(flat) - 1, min(max_draws, len(flat))).astype(int))
+    return q_star_draws(mdp, flat[keep][None])[0]
+
+
+def boltzmann_policies(q_draws: np.ndarray, rationality: float) -> np.ndarray:
+    """``[D, S, A]`` the expert's action probabilities of each draw."""
+    return softmax(rationality * np.asarray(q_draws), axis=-1)
+
+
+def _entropy(p: np.ndarray, axis: int = -1) -> np.ndarray:
+    return -np.sum(np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0), axis=axis)
+
+
+def _batched(estimate, num_draws: int, num_batches: int) -> Scores:
+    """``estimate(index)`` on all draws, and the standard error of its batch estimates."""
+    full = estimate(np.arange(num_draws))
+    if num_draws < 2 * num_batches:
+        return Scores(full, np.full_like(full, np.nan))
+    batches = np.stack([estimate(part) for part in np.array_split(np.arange(num_draws),
+                                                                   num_batches)])
+    return Scores(full, batches.std(axis=0, ddof=1) / np.sqrt(num_batches))
+
+
+def reward_eig(policies: np.ndarray, num_batches: int = 10) -> Scores:
+    """Reward-EIG of each state from ``policies [D, S, A]`` (module docstring)."""
+
+    def estimate(index):
+        p = policies[index]
+        return _entropy(p.mean(axis=0)) - _entropy(p).mean(axis=0)
+
+    return _batched(estimate, len(policies), num_batches)
+
+
+def action_entropy(policies: np.ndarray, num_batches: int = 10) -> Scores:
+    """The entropy of the posterior predictive action at each state (uncertainty sampling)."""
+    return _batched(lambda index: _entropy(policies[index].mean(axis=0)), len(policies),
+                    num_batches)
+
+
+def reward_variance(rewards: np.ndarray, num_batches: int = 10) -> Scores:
+    """``Var_d R_d(s)`` of reward draws ``[D, S]`` or ``[D, S, A]`` (summed over actions)."""
+    rewards = np.asarray(rewards)
+
+    def estimate(index):
+        variance = rewards[index].var(axis=0)
+        return variance if variance.ndim == 1 else variance.sum(axis=1)
+
+    return _batched(estimate, len(rewards), num_batches)
+
+
+def random_scores(num_states: int, seed: int = 0) -> Scores:
+    """Uniform random scores: the random-query baseline."""
+    return Scores(np.random.default_rng(seed).uniform(size=num_states), np.zeros(num_states))
+
+
+def visitation(mdp: TabularMDP, policy: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """``[S]`` discounted state occupancy of the deterministic ``policy [S]`` from the start
+    distribution ``start [S]``, normalised to sum to one."""
+    states = np.arange(mdp.num_states)
+    p_pi = mdp.transitions[states, policy] * mdp.continuation[:, None]
+    occupancy = np.linalg.solve(np.eye(mdp.num_states) - p_pi.T, start)
+    return occupancy / occupancy.sum()
+
+
+def optimal_action_eig(policies: np.ndarray, q_draws: np.ndarray, weights: np.ndarray,
+                       num_batches: int = 10) -> Scores:
+    """The optimal-action EIG of each queried state (module docstring): ``policies`` and
+    ``q_draws`` ``[D, S, A]``, ``weights [S]`` over the target states (e.g.
+    :func:`visitation` of the posterior-mean apprentice)."""
+    greedy = np.asarray(q_draws).argmax(axis=-1)  # [D, S]
+    num_actions = policies.shape[-1]
+    targets = np.flatnonzero(np.asarray(weights) > 0)
+
+    def estimate(index):
+        p, best = policies[index], greedy[index]  # [d, S, A], [d, S]
+        marginal = _entropy(p.mean(axis=0))  # [S]
+        total = np.zeros(p.shape[1])
+        for target in targets:
+            conditional = np.zeros(p.shape[1])
+            for action in range(num_actions):
+                group = best[:, target] == action
+                if group.any():
+                    conditional += group.mean() * _entropy(p[group].mean(axis=0))
+            total += weights[target] * (marginal - conditional)
+        return total
+
+    return _batched(estimate, len(policies), num_batches)
+
+
+def _simulate(mdp: TabularMDP, policy: np.ndarray, start: int, length: int,
+              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``(states, actions)`` of up to ``length`` steps of the stochastic ``policy [S, A]`` from
+    ``start``, stopping after a terminal state's step."""
+    states, actions, state = [], [], start
+    for _ in range(length):
+        action = rng.choice(policy.shape[1], p=policy[state])
+        states.append(state)
+        actions.append(action)
+        if mdp.terminal[state]:
+            break
+        state = rng.choice(mdp.num_states, p=mdp.transitions[state, action])
+    return np.array(states), np.array(actions)
+
+
+def trajectory_eig(mdp: TabularMDP, policies: np.ndarray, starts: np.ndarray, length: int,
+                   num_outer: int = 200, num_inner: int | None = None, seed: int = 0,
+                   num_batches: int = 10) -> Scores:
+    """The nested Monte Carlo EIG of a ``length``-step demonstration from each state of
+    ``starts`` (module docstring): ``num_outer`` simulated trajectories, each scored against
+    ``num_inner`` other draws (default: all the others)."""
+    if length < 1:
+        raise InputError(f"trajectory length must be at least 1, got {length}")
+    num_draws = len(policies)
+    if num_draws < 2:
+        raise InputError("trajectory EIG needs at least 2 posterior draws")
+    rng = np.random.default_rng(seed)
+    log_policies = np.log(np.maximum(policies, 1e-300))
+    values, errors = [], []
+    for start in np.atleast_1d(starts):
+        terms = []
+        for _ in range(num_outer):
+            outer = rng.integers(num_draws)
+            states, actions = _simulate(mdp, policies[outer], int(start), length, rng)
+            log_p = log_policies[:, states, actions].sum(axis=1)  # [D]
+            others = np.delete(np.arange(num_draws), outer)
+            if num_inner is not None and num_inner < len(others):
+                others = rng.choice(others, size=num_inner, replace=False)
+            terms.append(log_p[outer] - (logsumexp(log_p[others]) - np.log(len(others))))
+        terms = np.array(terms)
+        values.append(terms.mean())
+        parts = np.array([part.mean() for part in np.array_split(terms, num_batches)])
+        errors.append(parts.std(ddof=1) / np.sqrt(num_batches))
+    return Scores(np.array(values), np.array(errors))
+
+
+ACQUISITIONS = ("reward-eig", "optimal-action-eig", "action-entropy", "reward-variance",
+                "random")
+
+
+def posterior_rationality(posterior) -> float:
+    """The rationality alpha the posterior was sampled with (its recorded configuration)."""
+    import json
+
+    configuration = json.loads(posterior.posterior.attrs.get("configuration", "{}"))
+    alpha = configuration.get("model", {}).get("rationality")
+    if alpha is None:
+        raise InputError("the posterior file records no model rationality; pass it")
+    return float(alpha)
+
+
+def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
+                 trajectory_length: int | None = None, rationality: float | None = None,
+                 seed: int = 0, max_draws: int = 1000):
+    """Every state as a query, ranked by ``acquisition`` (one of :data:`ACQUISITIONS`; with
+    ``trajectory_length`` H, the trajectory EIG of an H-step demonstration from each state):
+    a DataFrame with ``state``, ``value`` and ``error`` (Monte Carlo standard error), best
+    first. ``rationality`` defaults to the posterior's own."""
+    import pandas as pd
+
+    if acquisition not in ACQUISITIONS:
+        raise InputError(f"acquisition must be one of {', '.join(ACQUISITIONS)}, got "
+                         f"{acquisition!r}", field="acquisition")
+    alpha = posterior_rationality(posterior) if rationality is None else rationality
+    q_draws = posterior_q_draws(mdp, posterior, max_draws)
+    policies = boltzmann_policies(q_draws, alpha)
+    states = np.arange(mdp.num_states)
+    if trajectory_length is not None:
+        if acquisition != "reward-eig":
+            raise InputError("trajectory_length scores trajectories by their reward EIG; "
+                             "give acquisition reward-eig",
+                             field=("trajectory_length", "acquisition"))
+        scores = trajectory_eig(mdp, policies, states, trajectory_length, seed=seed)
+    elif acquisition == "reward-eig":
+        scores = reward_eig(policies)
+    elif acquisition == "optimal-action-eig":
+        apprentice = q_draws.mean(axis=0).argmax(axis=1)
+        start = np.full(mdp.num_states, 1.0 / mdp.num_states)
+        scores = optimal_action_eig(policies, q_draws, visitation(mdp, apprentice, start))
+    elif acquisition == "action-entropy":
+        scores = action_entropy(policies)
+    elif acquisition == "reward-variance":
+        rewards = posterior.posterior["reward"].values
+        scores = reward_variance(rewards.reshape((-1,) + rewards.shape[2:]))
+    else:
+        scores = random_scores(mdp.num_states, seed)
+    table = pd.DataFrame({"state": states, "value": scores.value, "error": scores.error})
+    table = table[~mdp.terminal]  # the expert's answer in a terminal state carries nothing
+    return table.sort_values("value", ascending=False, kind="stable").reset_index(drop=True)

@@ -1,0 +1,125 @@
+"""Acquisition functions: Reward-EIG against the Jensen-Shannon divergence (SciPy), the
+trajectory EIG's nested Monte Carlo against exact enumeration (its bias measured), and the
+baselines' invariants."""
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import jensenshannon
+
+from valuewalk.core.errors import InputError
+from valuewalk.tabular import active
+from valuewalk.tabular.mdp import TabularMDP
+
+
+def draws_of_q(rng, num_draws, num_states=4, num_actions=3, spread=1.0):
+    return rng.normal(size=(num_draws, num_states, num_actions)) * spread
+
+
+def test_reward_eig_of_two_draws_is_their_jensen_shannon_divergence(rng):
+    policies = active.boltzmann_policies(draws_of_q(rng, 2), rationality=2.0)
+    scores = active.reward_eig(policies)
+    for state in range(policies.shape[1]):
+        expected = jensenshannon(policies[0, state], policies[1, state]) ** 2  # nats
+        assert scores.value[state] == pytest.approx(expected, rel=1e-9)
+
+
+def test_reward_eig_vanishes_where_the_draws_agree_and_is_bounded(rng):
+    q = draws_of_q(rng, 200)
+    q[:, 0] = q[0, 0]  # every draw has the same Q at state 0
+    policies = active.boltzmann_policies(q, 1.0)
+    scores = active.reward_eig(policies)
+    assert abs(scores.value[0]) < 1e-12
+    assert np.all(scores.value >= -1e-12) and np.all(scores.value <= np.log(3) + 1e-12)
+    entropy = active.action_entropy(policies)
+    assert np.all(entropy.value >= scores.value - 1e-12)  # H[p] >= I(a; R)
+    assert np.all(np.isfinite(scores.error[1:]))
+
+
+def test_optimal_action_eig_is_zero_without_weight_or_disagreement(rng):
+    q = draws_of_q(rng, 100)
+    q[:, :, 0] += 100.0  # action 0 optimal everywhere in every draw
+    policies = active.boltzmann_policies(draws_of_q(rng, 100), 1.0)
+    scores = active.optimal_action_eig(policies, q, np.full(4, 0.25))
+    np.testing.assert_allclose(scores.value, 0.0, atol=1e-12)
+    free = draws_of_q(rng, 100)
+    linked = active.boltzmann_policies(free, 3.0)  # answers follow the draws' own Q
+    assert np.all(active.optimal_action_eig(linked, free, np.zeros(4)).value == 0)
+    assert active.optimal_action_eig(linked, free, np.full(4, 0.25)).value.min() > 0
+
+
+def corridor():
+    """3 states in a line, 2 actions (left, right), slippery, state 2 terminal."""
+    transitions = np.zeros((3, 2, 3))
+    for state in range(3):
+        transitions[state, 0, max(state - 1, 0)] += 0.8
+        transitions[state, 1, min(state + 1, 2)] += 0.8
+        transitions[state, :, state] += 0.2
+    return TabularMDP(transitions, 0.9, np.array([False, False, True]))
+
+
+def exact_trajectory_eig(mdp, policies, start, length):
+    """``I(tau; R)`` over the empirical distribution of the draws, by enumerating every
+    trajectory of ``length`` steps (the dynamics' factors cancel, but enter the weights)."""
+    num_states, num_actions = mdp.num_states, mdp.num_actions
+    total = 0.0
+    for actions in itertools.product(range(num_actions), repeat=length):
+        for states_after in itertools.product(range(num_states), repeat=length - 1):
+            states = (start, *states_after)
+            dynamics, likelihood = 1.0, np.ones(len(policies))
+            for step, (state, action) in enumerate(zip(states, actions)):
+                likelihood *= policies[:, state, action]
+                if step + 1 < length:
+                    dynamics *= mdp.transitions[state, action, states[step + 1]]
+            if mdp.terminal[list(states[:-1])].any():
+                continue  # the enumeration stops at terminal states as the simulator does
+            joint = dynamics * likelihood
+            marginal = joint.mean()
+            if marginal > 0:
+                total += np.mean(joint * np.log(likelihood / likelihood.mean()))
+    return total
+
+
+def test_trajectory_eig_matches_enumeration_and_its_bias_shrinks_with_inner_draws(rng):
+    mdp = corridor()
+    policies = active.boltzmann_policies(draws_of_q(rng, 100, 3, 2, spread=1.5), 1.0)
+    exact = exact_trajectory_eig(mdp, policies, 0, 2)
+    many = active.trajectory_eig(mdp, policies, [0], 2, num_outer=4000, seed=1)
+    few = active.trajectory_eig(mdp, policies, [0], 2, num_outer=4000, num_inner=3, seed=1)
+    print(f"exact {exact:.4f}, nested M=99 {many.value[0]:.4f} +- {many.error[0]:.4f}, "
+          f"M=3 {few.value[0]:.4f} +- {few.error[0]:.4f}")
+    assert abs(many.value[0] - exact) < 4 * many.error[0] + 0.01
+    assert few.value[0] - exact > 4 * few.error[0]  # biased high with few inner draws
+    one_step = active.trajectory_eig(mdp, policies, [0], 1, num_outer=4000, seed=2)
+    plug_in = active.reward_eig(policies).value[0]
+    assert abs(one_step.value[0] - plug_in) < 4 * one_step.error[0] + 0.01
+    with pytest.raises(InputError, match="at least 1"):
+        active.trajectory_eig(mdp, policies, [0], 0)
+
+
+def test_query_ranks_a_gridworld_posteriors_states(tmp_path, capsys):
+    """``valuewalk query`` on a small posterior: every non-terminal state scored, best first,
+    the heat map written; the error names the acquisition flag for a bad combination."""
+    import pandas as pd
+
+    from valuewalk.cli import main
+
+    out = tmp_path / "grid"
+    assert main(["gridworld", "--size", "3", "--out", str(out), "--chains", "2", "--warmup",
+                 "30", "--samples", "20", "--max-tree-depth", "5", "--no-progress"]) == 0
+    capsys.readouterr()
+    arguments = ["query", "--mdp", str(out / "gridworld3_mdp.npz"), "--posterior",
+                 str(out / "gridworld3_posterior.nc"), "--top", "3"]
+    assert main([*arguments, "--out", str(tmp_path / "eig.csv")]) == 0
+    printed = capsys.readouterr().out
+    table = pd.read_csv(tmp_path / "eig.csv")
+    assert len(table) == 8 and (tmp_path / "eig.png").exists()  # state 8 is terminal
+    assert np.all(np.diff(table["value"]) <= 0)
+    assert f"state {table['state'][0]:>5d}" in printed
+    assert main([*arguments, "--acquisition", "random", "--trajectory-length", "3", "--out",
+                 str(tmp_path / "bad.csv")]) == 2
+    assert ("--trajectory-length scores trajectories by their reward EIG; give --acquisition "
+            "reward-eig") in capsys.readouterr().err
+    assert main([*arguments, "--trajectory-length", "3", "--out",
+                 str(tmp_path / "trajectory.csv")]) == 0
