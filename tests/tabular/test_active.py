@@ -123,3 +123,26 @@ def test_query_ranks_a_gridworld_posteriors_states(tmp_path, capsys):
             "reward-eig") in capsys.readouterr().err
     assert main([*arguments, "--trajectory-length", "3", "--out",
                  str(tmp_path / "trajectory.csv")]) == 0
+
+
+@pytest.mark.slow  # three posteriors, each compiled anew (the counts are the density's constants)
+def test_the_active_loop_adds_one_answer_a_round_and_scores_its_apprentice():
+    from valuewalk.core.driver import ChainConfig
+    from valuewalk.tabular.active_loop import ActiveConfig, apprentice_regret, run_active
+    from valuewalk.tabular.gridworld import gridworld
+    from valuewalk.tabular.mdp import optimal_q_values
+
+    mdp, reward = gridworld(3)
+    best = optimal_q_values(mdp, reward)[1]
+    assert apprentice_regret(mdp, reward, best, 0) == pytest.approx(0.0, abs=1e-9)
+    worst = np.full(mdp.num_states, 4)  # always "stay": never reaches the goal
+    assert apprentice_regret(mdp, reward, worst, 0) > 1.0
+    config = ActiveConfig(rounds=2, initial_pairs=4, chains=ChainConfig(
+        num_chains=2, num_warmup=40, num_samples=30, progress=False))
+    table = run_active(mdp, reward, config)
+    assert list(table["round"]) == [0, 1, 2] and list(np.diff(table["pairs"])) == [1, 1]
+    assert table["queried_state"].iloc[0] == -1
+    assert not mdp.terminal[table["queried_state"].iloc[1:]].any()
+    assert (table["regret_mean_reward"] >= -1e-9).all() and (table["seconds"] > 0).all()
+    with pytest.raises(InputError, match="rounds must be at least 1"):
+        ActiveConfig(rounds=0)

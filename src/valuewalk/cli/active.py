@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["add_commands", "command_query"]
+__all__ = ["add_commands", "command_query", "command_active"]
 
 
 def add_commands(commands) -> None:
@@ -34,6 +34,25 @@ def add_commands(commands) -> None:
     query.add_argument("--out", required=True, help="CSV file of every state's score")
     query.set_defaults(handler=command_query)
     name_flags(query, acquisition="--acquisition", trajectory_length="--trajectory-length")
+
+    from valuewalk.cli.options import add_options
+    from valuewalk.core.driver import ChainConfig
+    from valuewalk.tabular.active_loop import ACTIVE_CHAINS, ActiveConfig
+
+    loop = commands.add_parser(
+        "active", help="a simulated active-learning loop on a gridworld",
+        description="On a SIZE x SIZE gridworld with its true reward: sample the posterior, "
+                    "ask the simulated Boltzmann expert at the state the acquisition ranks "
+                    "first, add the answer, resample; write DIR/active_ACQUISITION_seedK.csv "
+                    "(per round: pairs, the queried state, the regret of the apprentice, the "
+                    "posterior's reward variance, R-hat, ESS, seconds) and a figure.")
+    loop.add_argument("--size", type=int, required=True, help="gridworld width = height")
+    loop.add_argument("--out", required=True, help="output directory")
+    add_options(loop, ActiveConfig)
+    add_options(loop, ChainConfig, "each round's chains", exclude=("seed",),
+                defaults={name: getattr(ACTIVE_CHAINS, name) for name in (
+                    "num_chains", "num_warmup", "num_samples", "progress")})
+    loop.set_defaults(handler=command_active)
 
 
 def command_query(args) -> None:
@@ -68,3 +87,30 @@ def command_query(args) -> None:
         print(f"wrote {args.out} and {figure}")
     else:
         print(f"wrote {args.out}")
+
+
+def command_active(args) -> None:
+    import dataclasses
+
+    from valuewalk.cli.options import config_from_args
+    from valuewalk.core.atomic import replacing
+    from valuewalk.core.driver import ChainConfig
+    from valuewalk.tabular.active_loop import ActiveConfig, run_active
+    from valuewalk.tabular.gridworld import gridworld
+    from valuewalk.tabular.plots import active_figure
+
+    mdp, true_reward = gridworld(args.size)
+    config = config_from_args(ActiveConfig, args, chains=config_from_args(ChainConfig, args))
+    config = dataclasses.replace(config, chains=dataclasses.replace(config.chains,
+                                                                    seed=config.seed))
+    os.makedirs(args.out, exist_ok=True)
+    print(f"active learning on the {args.size}x{args.size} gridworld: {config.acquisition}, "
+          f"{config.rounds} queries of "
+          + (f"{config.trajectory_length} steps" if config.trajectory_length else "one action")
+          + f", {config.initial_pairs} pairs to start, seed {config.seed}", flush=True)
+    table = run_active(mdp, true_reward, config, report=lambda line: print(line, flush=True))
+    stem = os.path.join(args.out, f"active_{config.acquisition}_seed{config.seed}")
+    with replacing(stem + ".csv") as temporary:
+        table.to_csv(temporary, index=False)
+    active_figure({config.acquisition: [table]}, stem + ".png")
+    print(f"wrote {stem}.csv and {stem}.png")

@@ -271,3 +271,30 @@ def acquisition_figure(table, size: int, path: str, acquisition: str) -> str:
         fig.savefig(temporary, dpi=110)
     plt.close(fig)
     return path
+
+
+def active_figure(runs: dict, path: str) -> str:
+    """Regret of the mean-reward apprentice and the posterior's summed reward variance against
+    the number of queries; ``runs``: acquisition -> list of per-seed tables of
+    :func:`valuewalk.tabular.active_loop.run_active` (mean +- standard error over seeds)."""
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    for acquisition, tables in runs.items():
+        for ax, column in zip(axes, ("regret_mean_reward", "reward_variance")):
+            values = np.stack([table[column].to_numpy() for table in tables])
+            mean = values.mean(axis=0)
+            error = (values.std(axis=0, ddof=1) / np.sqrt(len(values)) if len(values) > 1
+                     else np.zeros_like(mean))
+            rounds = np.arange(values.shape[1])
+            ax.plot(rounds, mean, label=f"{acquisition} ({len(values)} seed"
+                    f"{'s' if len(values) > 1 else ''})")
+            ax.fill_between(rounds, mean - error, mean + error, alpha=0.2)
+    axes[0].set_ylabel("regret of the mean-reward apprentice")
+    axes[1].set_ylabel("sum of posterior reward variances")
+    for ax in axes:
+        ax.set_xlabel("queries")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    with replacing(path, ".png") as temporary:
+        fig.savefig(temporary, dpi=110)
+    plt.close(fig)
+    return path

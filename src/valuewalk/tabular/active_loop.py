@@ -1,0 +1,163 @@
+"""A simulated active-learning loop on a tabular MDP with a known true reward.
+
+Each round: rank the states by an acquisition (:func:`valuewalk.tabular.active.rank`), ask the
+simulated expert at the best one (an action from ``softmax(alpha Q*_true(s, .))``, and its next
+state from the dynamics; with ``trajectory_length`` H, an H-step demonstration from that start),
+add the answer to the demonstrations, and sample the posterior afresh (a new run each round:
+warm starts from the previous round's chains are not used, since the posterior moves with every
+answer and a run's warmup would have to be redone anyway).
+
+What each round records (:class:`ActiveConfig`, :func:`run_active`):
+
+* ``regret_mean_reward``: ``V*_true(s0) - V^pi_true(s0)`` of the apprentice that acts optimally
+  for the posterior-mean reward. With known dynamics the expected return under the posterior is
+  linear in the reward, so this policy is also the posterior's Bayes-optimal policy.
+* ``regret_mean_q``: the same for the greedy policy of the posterior mean of ``Q*_R``.
+* ``reward_variance``: the sum over states of the posterior variance of the reward.
+* ``max_rhat``, ``min_ess``, ``converged`` (R-hat at most 1.01 and ESS at least
+  ``ROUND_ESS``) of the round's posterior, and its ``seconds`` (posterior and acquisition).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from valuewalk.core.driver import ChainConfig
+from valuewalk.core.errors import InputError
+from valuewalk.core.options import option
+from valuewalk.data.demonstrations import Demonstrations
+from valuewalk.tabular.active import ACQUISITIONS, rank
+from valuewalk.tabular.mdp import TabularMDP, boltzmann_policy, optimal_q_values, policy_q_values
+
+__all__ = ["ActiveConfig", "ACTIVE_CHAINS", "ROUND_ESS", "answer", "apprentice_regret",
+           "run_active"]
+
+ACTIVE_CHAINS = ChainConfig(num_chains=2, num_warmup=300, num_samples=300, progress=False)
+ROUND_ESS = 200.0
+
+
+@dataclass(frozen=True)
+class ActiveConfig:
+    """One simulated loop.
+
+    Attributes
+    ----------
+    acquisition : one of :data:`~valuewalk.tabular.active.ACQUISITIONS`.
+    rounds : queries asked.
+    rationality : alpha of the simulated expert and of the model.
+    initial_pairs : demonstration pairs before the first query (from the start state).
+    trajectory_length : None (one action per query) or H (an H-step demonstration).
+    start_state : where the apprentice's return (and the initial demonstrations) start.
+    chains : the chains of each round's posterior.
+    seed : of the answers, the initial demonstrations and the chains.
+    """
+
+    acquisition: str = option("reward-eig", "acquisition function", choices=ACQUISITIONS)
+    rounds: int = option(10, "queries to ask")
+    rationality: float = option(1.0, "alpha of the simulated expert and of the model",
+                                flag="--alpha")
+    initial_pairs: int = option(5, "demonstration pairs before the first query")
+    trajectory_length: int | None = option(
+        None, "ask for an H-step demonstration from the chosen start instead of one action")
+    start_state: int = option(0, "start state of the apprentice's return")
+    chains: ChainConfig = field(default=ACTIVE_CHAINS)
+    seed: int = option(0, "random seed")
+
+    def __post_init__(self) -> None:
+        if self.acquisition not in ACQUISITIONS:
+            raise InputError(f"acquisition must be one of {', '.join(ACQUISITIONS)}, got "
+                             f"{self.acquisition!r}", field="acquisition")
+        for name in ("rounds", "initial_pairs"):
+            if getattr(self, name) < 1:
+                raise InputError(f"{name} must be at least 1, got {getattr(self, name)}",
+                                 field=name)
+
+
+def answer(mdp: TabularMDP, true_q: np.ndarray, rationality: float, start: int, length: int,
+           rng: np.random.Generator) -> Demonstrations:
+    """The simulated expert's answer: ``length`` steps (1: one action) of the Boltzmann expert
+    of ``true_q`` from ``start``, with their next states; a terminal state ends it."""
+    policy = boltzmann_policy(true_q, rationality)
+    states, actions, next_states, state = [], [], [], start
+    for _ in range(length):
+        action = int(rng.choice(mdp.num_actions, p=policy[state]))
+        following = int(rng.choice(mdp.num_states, p=mdp.transitions[state, action]))
+        states.append(state)
+        actions.append(action)
+        next_states.append(following)
+        if mdp.terminal[state]:
+            break
+        state = following
+    return Demonstrations(states, actions, next_states=next_states)
+
+
+def apprentice_regret(mdp: TabularMDP, true_reward: np.ndarray, policy: np.ndarray,
+                      start: int) -> float:
+    """``V*_true(start) - V^policy_true(start)`` (0 for an optimal ``policy [S]``)."""
+    optimal, best = optimal_q_values(mdp, true_reward)
+    value = policy_q_values(mdp, true_reward, policy)
+    return float(optimal[start, best[start]] - value[start, policy[start]])
+
+
+def _joined(first: Demonstrations, second: Demonstrations) -> Demonstrations:
+    return Demonstrations(np.r_[first.states, second.states], np.r_[first.actions,
+                                                                     second.actions],
+                          next_states=np.r_[first.next_states, second.next_states])
+
+
+def run_active(mdp: TabularMDP, true_reward: np.ndarray, config: ActiveConfig,
+               report: Callable[[str], None] | None = None):
+    """The loop of the module docstring; a DataFrame with one row per round (round 0: the
+    initial demonstrations, before any query)."""
+    import pandas as pd
+
+    from valuewalk.core.diagnostics import diagnose
+    from valuewalk.tabular.likelihood import q_star_draws
+    from valuewalk.tabular.methods import MethodConfigs, run_method
+    from valuewalk.tabular.model import ModelConfig
+
+    rng = np.random.default_rng(config.seed)
+    true_q, _ = optimal_q_values(mdp, true_reward)
+    demos = answer(mdp, true_q, config.rationality, config.start_state, config.initial_pairs,
+                   rng)
+    chains = dataclasses.replace(config.chains, seed=config.seed)
+    configs = MethodConfigs(model=ModelConfig(rationality=config.rationality), chains=chains)
+    rows, queried = [], None
+    for round_index in range(config.rounds + 1):
+        start = time.perf_counter()
+        if queried is not None:
+            demos = _joined(demos, answer(mdp, true_q, config.rationality, queried,
+                                          config.trajectory_length or 1, rng))
+        posterior = run_method("valuewalk", mdp, demos, configs)
+        rewards = posterior.posterior["reward"].values.reshape((-1, mdp.num_states))
+        mean_policy = optimal_q_values(mdp, rewards.mean(axis=0))[1]
+        mean_q = q_star_draws(mdp, rewards[None, ::max(1, len(rewards) // 200)])[0].mean(0)
+        diagnosis = diagnose(posterior, target_ess=ROUND_ESS)
+        row = {"round": round_index, "pairs": len(demos),
+               "queried_state": -1 if queried is None else queried,
+               "regret_mean_reward": apprentice_regret(mdp, true_reward, mean_policy,
+                                                       config.start_state),
+               "regret_mean_q": apprentice_regret(mdp, true_reward, mean_q.argmax(axis=1),
+                                                  config.start_state),
+               "reward_variance": float(rewards.var(axis=0).sum()),
+               "max_rhat": diagnosis.max_rhat, "min_ess": diagnosis.min_ess,
+               "converged": diagnosis.converged}
+        if round_index < config.rounds:
+            table = rank(mdp, posterior, config.acquisition, config.trajectory_length,
+                         config.rationality, seed=config.seed + round_index)
+            queried = int(table["state"].iloc[0])
+        row["seconds"] = time.perf_counter() - start
+        rows.append(row)
+        if report is not None:
+            report(f"round {round_index}: {row['pairs']} pairs, regret "
+                   f"{row['regret_mean_reward']:.3f} (mean reward) / "
+                   f"{row['regret_mean_q']:.3f} (mean Q), reward variance "
+                   f"{row['reward_variance']:.2f}, R-hat {row['max_rhat']:.3f}, ESS "
+                   f"{row['min_ess']:.0f}" + ("" if row["converged"] else " NOT CONVERGED")
+                   + (f"; next query: state {queried}" if round_index < config.rounds else ""))
+    return pd.DataFrame(rows)
