@@ -100,9 +100,9 @@ def test_navigation_refuses_bad_settings(tmp_path, capsys, arguments, message):
 def test_control_run_with_box_actions(tmp_path, capsys):
     demos = tmp_path / "navigation.npz"
     assert main(["demos", "generate", "--env", "valuewalk/SafeNavigation-v0", "--trajectories",
-                 "101", "--out", str(demos), "--no-progress"]) == 0
+                 "3", "--out", str(demos), "--no-progress"]) == 0
     common = ["--env", "valuewalk/SafeNavigation-v0", "--demos", str(demos), "--trajectories",
-              "1", "--episodes", "2", "--no-progress"]
+              "1", "--held-out", "1", "--episodes", "2", "--no-progress"]
     code = main(["control", "run", "--method", "valuewalk", "--out", str(tmp_path / "vw"),
                  "--chains", "2", "--warmup", "5", "--samples", "5", "--max-tree-depth", "3",
                  "--max-minutes", "0.05", "--successors", "importance", "--num-successors", "2",

@@ -314,9 +314,11 @@ def test_one_chain_run_is_quiet_and_shows_warmup_progress(files):
          "--chains", "1", "--warmup", "30", "--samples", "20"],
         capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    assert "warmup" in done.stderr and "sampling" in done.stderr  # the two progress bars
+    # the two progress bars: compiling first, then the sampler's state after each chunk
+    assert "warmup (compiling):" in done.stderr and "sampling (compiling):" in done.stderr
+    assert "step " in done.stderr and "divergences]" in done.stderr
     others = [line for line in done.stderr.splitlines()
-              if line.strip() and not line.startswith(("warmup:", "sampling:"))]
+              if line.strip() and not line.startswith(("warmup", "sampling"))]
     assert all(line.startswith("valuewalk: warning:") for line in others), done.stderr
     assert "Shape validation" not in done.stderr and "Warning" not in done.stderr
 

@@ -209,31 +209,32 @@ def test_a_resumed_warmup_past_its_budget_stops_where_it_was(tmp_path, monkeypat
     assert resumed.draws["position"].shape[1] == 10  # one chunk of draws at least
 
 
-@pytest.mark.parametrize("damage", ["truncated", "not an npz", "no key"])
-def test_an_unreadable_checkpoint_is_set_aside_and_the_run_starts_afresh(tmp_path, damage):
+def test_an_unreadable_checkpoint_is_set_aside_and_the_run_starts_afresh(tmp_path):
     """A checkpoint cut to half its bytes (a full disk), a file of another kind, or an archive
-    without the checkpoint's arrays: one warning, the file kept as ``.corrupt``, and the draws
-    of a fresh run."""
+    without the checkpoint's arrays: one warning each, the file kept as ``.corrupt``, and the
+    draws of a fresh run."""
     chains = config(num_warmup=50, num_samples=40)
     fresh = run_chains(nuts(), np.zeros((2, 3)), chains)
     checkpoint = tmp_path / "ckpt.npz"
     run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=50, num_samples=20),
                checkpoint_path=checkpoint)
     written = checkpoint.read_bytes()
-    if damage == "truncated":
-        checkpoint.write_bytes(written[:len(written) // 2])
-    elif damage == "not an npz":
-        checkpoint.write_text("position,lp\n1,2\n")
-    else:
-        np.savez(checkpoint, draws=np.zeros(3))
-    damaged = checkpoint.read_bytes()
-    with pytest.warns(ValueWalkWarning, match="cannot be read .*set aside as .*corrupt") as seen:
-        rerun = run_chains(nuts(), np.zeros((2, 3)), chains, checkpoint_path=checkpoint)
-    assert len([w for w in seen if issubclass(w.category, ValueWalkWarning)]) == 1
-    assert (tmp_path / "ckpt.npz.corrupt").read_bytes() == damaged
-    for name in ("position", "lp"):
-        np.testing.assert_array_equal(rerun.draws[name], fresh.draws[name])
-    assert checkpoint.exists()  # the rerun's own checkpoint
+    for damage in ("truncated", "not an npz", "no key"):
+        if damage == "truncated":
+            checkpoint.write_bytes(written[:len(written) // 2])
+        elif damage == "not an npz":
+            checkpoint.write_text("position,lp\n1,2\n")
+        else:
+            np.savez(checkpoint, draws=np.zeros(3))
+        damaged = checkpoint.read_bytes()
+        with pytest.warns(ValueWalkWarning, match="cannot be read .*set aside as .*corrupt"
+                          ) as seen:
+            rerun = run_chains(nuts(), np.zeros((2, 3)), chains, checkpoint_path=checkpoint)
+        assert len([w for w in seen if issubclass(w.category, ValueWalkWarning)]) == 1, damage
+        assert (tmp_path / "ckpt.npz.corrupt").read_bytes() == damaged
+        for name in ("position", "lp"):
+            np.testing.assert_array_equal(rerun.draws[name], fresh.draws[name])
+        assert checkpoint.exists()  # the rerun's own checkpoint
 
 
 def test_checkpoints_are_written_atomically(tmp_path, monkeypatch):
