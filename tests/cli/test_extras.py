@@ -5,12 +5,14 @@ to install."""
 import subprocess
 import sys
 
+from valuewalk.tabular.io import load_mdp
+
 WITHOUT_CONTROL = """
 import sys
 for name in ("gymnasium", "minari", "Box2D"):
     sys.modules[name] = None  # import raises ImportError, as when not installed
 from valuewalk.cli import main
-code = main(["gridworld", "--size", "2", "--out", sys.argv[1], "--chains", "2", "--warmup", "30",
+code = main(["gridworld", "--size", "3", "--out", sys.argv[1], "--chains", "2", "--warmup", "30",
              "--samples", "20", "--max-tree-depth", "5", "--no-progress"])
 assert code == 0, code
 code = main(["demos", "generate", "--env", "CartPole-v1", "--trajectories", "2",
@@ -23,7 +25,10 @@ def test_tabular_runs_without_the_control_extra_and_continuous_says_what_to_inst
     done = subprocess.run([sys.executable, "-c", WITHOUT_CONTROL, str(tmp_path)],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    assert (tmp_path / "gridworld2_posterior.nc").exists()
+    for suffix in ("mdp.npz", "demos.npz", "posterior.nc", "true_reward.png",
+                   "reward_histograms.png", "pairwise.png"):
+        assert (tmp_path / f"gridworld3_{suffix}").exists()
+    assert load_mdp(tmp_path / "gridworld3_mdp.npz").num_states == 9
     errors = [line for line in done.stderr.splitlines() if "error" in line]
     assert errors == ["valuewalk: error: this needs gymnasium, which is not installed: pip "
                       "install 'valuewalk[control]'"]

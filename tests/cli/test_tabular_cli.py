@@ -12,7 +12,7 @@ from valuewalk.cli import main
 from valuewalk.core.results import load_posterior
 from valuewalk.data.demonstrations import save_demonstrations
 from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
-from valuewalk.tabular.io import load_mdp, save_mdp
+from valuewalk.tabular.io import save_mdp
 
 # shallow trees: these tests check files, layouts and messages, not the draws' quality
 TINY = ["--chains", "2", "--warmup", "30", "--samples", "20", "--max-tree-depth", "5",
@@ -195,21 +195,15 @@ def test_same_seed_same_draws(files, capsys):
     assert not np.array_equal(draws[0], other)
 
 
-def test_console_script_help_and_gridworld_smoke(tmp_path):
-    helped = subprocess.run([sys.executable, "-m", "valuewalk", "sample", "--help"],
+def test_console_script_help():
+    """``python -m valuewalk.cli``; the gridworld's smoke run is tests/cli/test_extras.py's,
+    in a process without the control extra."""
+    helped = subprocess.run([sys.executable, "-m", "valuewalk.cli", "sample", "--help"],
                             capture_output=True, text=True, check=True)
     for option in ("--mdp", "--demos", "--reward", "--alpha", "--prior", "--prior-mean",
                    "--prior-std", "--policy", "--policy-temperature", "--no-jacobian",
                    "--chains", "--warmup", "--samples", "--seed", "--out"):
         assert option in helped.stdout
-    done = subprocess.run(
-        [sys.executable, "-m", "valuewalk.cli", "gridworld", "--size", "3", "--out",
-         str(tmp_path), *TINY], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-    for suffix in ("mdp.npz", "demos.npz", "posterior.nc", "true_reward.png",
-                   "reward_histograms.png", "pairwise.png"):
-        assert (tmp_path / f"gridworld3_{suffix}").exists()
-    assert load_mdp(tmp_path / "gridworld3_mdp.npz").num_states == 9
 
 
 PW_TINY = ["--pw-steps", "400", "--pw-thin", "20", "--pw-burn-in", "20", "--avril-steps", "50"]

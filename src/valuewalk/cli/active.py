@@ -1,10 +1,12 @@
-"""``valuewalk query``: rank the states of an MDP by where a demonstration teaches the most."""
+"""Decisions from a tabular posterior: ``valuewalk query`` (where a demonstration teaches the
+most), ``valuewalk active`` (the simulated loop) and ``valuewalk apprentice`` (the mean-reward
+and the risk-aware BROIL policies, with their return and CVaR under the posterior)."""
 
 from __future__ import annotations
 
 import os
 
-__all__ = ["add_commands", "command_query", "command_active"]
+__all__ = ["add_commands", "command_query", "command_active", "command_apprentice"]
 
 
 def add_commands(commands) -> None:
@@ -53,6 +55,26 @@ def add_commands(commands) -> None:
                 defaults={name: getattr(ACTIVE_CHAINS, name) for name in (
                     "num_chains", "num_warmup", "num_samples", "progress")})
     loop.set_defaults(handler=command_active)
+
+    apprentice = commands.add_parser(
+        "apprentice", help="the mean-reward and BROIL policies of a tabular posterior",
+        description="Solve for the apprentice of the posterior-mean reward and the BROIL policy "
+                    "(lambda E[return] + (1 - lambda) CVaR_alpha[return] over the posterior's "
+                    "reward draws, a linear programme over occupancy measures), print each "
+                    "one's expected return and CVaR under the posterior, and, where the MDP "
+                    "file holds a true reward (key true_reward), its true return.")
+    apprentice.add_argument("--mdp", required=True, help="MDP .npz (the posterior's)")
+    apprentice.add_argument("--posterior", required=True, help="posterior file (.nc)")
+    apprentice.add_argument("--risk-weight", type=float, default=0.5,
+                            help="lambda in [0, 1]: 1 is the mean-reward policy (default: 0.5)")
+    apprentice.add_argument("--cvar-alpha", type=float, default=0.95,
+                            help="the CVaR level in [0, 1) (default: 0.95)")
+    apprentice.add_argument("--start-state", type=int, default=0,
+                            help="where the returns start (default: 0)")
+    apprentice.add_argument("--max-draws", type=int, default=500,
+                            help="posterior draws in the programme (default: 500)")
+    apprentice.set_defaults(handler=command_apprentice)
+    name_flags(apprentice, risk_weight="--risk-weight", cvar_alpha="--cvar-alpha")
 
 
 def command_query(args) -> None:
@@ -114,3 +136,37 @@ def command_active(args) -> None:
         table.to_csv(temporary, index=False)
     active_figure({config.acquisition: [table]}, stem + ".png")
     print(f"wrote {stem}.csv and {stem}.png")
+
+
+def command_apprentice(args) -> None:
+    import numpy as np
+
+    from valuewalk.core.errors import InputError
+    from valuewalk.core.npz import read_npz
+    from valuewalk.core.results import load_posterior
+    from valuewalk.tabular.io import load_mdp
+    from valuewalk.tabular.robust import broil_policy, returns_of
+
+    mdp = load_mdp(args.mdp)
+    if not 0 <= args.start_state < mdp.num_states:
+        raise InputError(f"--start-state must lie in [0, {mdp.num_states}), got "
+                         f"{args.start_state}")
+    rewards = np.asarray(load_posterior(args.posterior).posterior["reward"].values)
+    if rewards.shape[2] != mdp.num_states or rewards.ndim > 4:
+        raise InputError(f"the posterior's rewards {rewards.shape[2:]} do not fit the MDP's "
+                         f"{mdp.num_states} states and {mdp.num_actions} actions")
+    flat = rewards.reshape((-1,) + rewards.shape[2:])
+    flat = flat[np.unique(np.linspace(0, len(flat) - 1, min(args.max_draws, len(flat)))
+                          .astype(int))]
+    start = np.eye(mdp.num_states)[args.start_state]
+    true_reward = read_npz(args.mdp, "MDP").get("true_reward")
+    policies = {"mean reward": broil_policy(mdp, flat, start, 1.0, args.cvar_alpha),
+                f"BROIL (lambda {args.risk_weight:g})": broil_policy(
+                    mdp, flat, start, args.risk_weight, args.cvar_alpha)}
+    header = f"{'apprentice':<22} {'E[return]':>10} {f'CVaR {args.cvar_alpha:g}':>10}"
+    print(header + (f" {'true return':>12}" if true_reward is not None else ""))
+    for name, result in policies.items():
+        line = f"{name:<22} {result.expected_return:>10.3f} {result.cvar:>10.3f}"
+        if true_reward is not None:
+            line += f" {float(returns_of(mdp, result.policy, true_reward[None], start)[0]):>12.3f}"
+        print(line)

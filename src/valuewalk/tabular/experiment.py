@@ -77,7 +77,7 @@ def gridworld_experiment(config: GridworldConfig, configs: MethodConfigs = Metho
                                      configs.model.rationality, seed=config.demo_seed)
     prefix = os.path.join(config.out_dir, f"gridworld{config.size}")
     files = [f"{prefix}_mdp.npz", f"{prefix}_demos.npz"]
-    save_mdp(files[0], mdp)
+    save_mdp(files[0], mdp, true_reward)
     save_demonstrations(files[1], demos)
 
     def run(method: str, method_configs: MethodConfigs):

@@ -6,6 +6,7 @@ File formats (pinned: other tools depend on these names)
 MDP ``.npz``: ``transitions`` float (S, A, S), ``gamma`` scalar, optional ``terminal`` bool (S,);
 or, for a large sparse MDP, ``successor_indices`` int (S, A, K) and ``successor_probabilities``
 float (S, A, K) instead of ``transitions`` (see :class:`~valuewalk.tabular.mdp.TabularMDP`).
+Optional ``true_reward`` float (S,) or (S, A): the reward a simulated expert acted on.
 When the dynamics are unknown (``--transitions empirical|bayesian``) the file needs only ``gamma``,
 ``num_states`` and ``num_actions`` (int scalars), optional ``terminal``, and optionally
 ``transitions``, whose non-zeros then serve as the support of the unknown dynamics.
@@ -80,11 +81,15 @@ def _scalar_int(value, name: str) -> int:
     return int(array)
 
 
-def save_mdp(path: str | os.PathLike, mdp: TabularMDP) -> None:
+def save_mdp(path: str | os.PathLike, mdp: TabularMDP,
+             true_reward: np.ndarray | None = None) -> None:
     """Write ``mdp``: dense ``transitions`` up to ``DENSE_FILE_MAX_STATES`` states, successor
-    lists above."""
+    lists above; ``true_reward`` ([S] or [S, A], where known: a simulated expert's) as the key
+    ``true_reward``, which ``valuewalk apprentice`` scores apprentices against."""
+    extra = {} if true_reward is None else {"true_reward": np.asarray(true_reward)}
     if mdp.num_states <= DENSE_FILE_MAX_STATES:
-        write_npz(path, transitions=mdp.transitions, gamma=mdp.discount, terminal=mdp.terminal)
+        write_npz(path, transitions=mdp.transitions, gamma=mdp.discount, terminal=mdp.terminal,
+                  **extra)
     else:
         write_npz(path, **dict(zip(SUCCESSOR_KEYS, mdp.successors)), gamma=mdp.discount,
-                  terminal=mdp.terminal)
+                  terminal=mdp.terminal, **extra)

@@ -1,0 +1,112 @@
+"""Acting under the posterior's uncertainty: the BROIL apprentice.
+
+A quantile of each state's reward is not a risk measure of a policy's return. BROIL (Brown,
+Niekum and Petrik, *Bayesian Robust Optimization for Imitation Learning*, NeurIPS 2020) picks
+the policy that maximises
+
+    lambda E_R[rho(pi, R)] + (1 - lambda) CVaR_alpha[rho(pi, R)]
+
+over the posterior's reward draws ``R_d`` (equal weights), ``rho(pi, R) = sum_{s,a} u(s, a)
+R(s, a)`` the return from the start distribution, ``u`` the policy's discounted occupancy. In a
+finite MDP this is one linear programme over occupancy measures (Rockafellar and Uryasev's
+CVaR form, a variable ``sigma`` and one slack ``z_d`` per draw):
+
+    max  lambda mean_d r_d^T u + (1 - lambda) (sigma - mean_d z_d / (1 - alpha))
+    s.t. z_d >= sigma - r_d^T u,  z_d >= 0,  u >= 0,
+         sum_a u(s, a) - sum_{s', a'} c(s') P(s | s', a') u(s', a') = p0(s)  for every s,
+
+with ``c = gamma (1 - terminal)``; SciPy's HiGHS solves it. The policy is
+``pi(a | s) = u(s, a) / sum_a u(s, a)`` (uniform where a state is never reached). ``alpha`` is
+the CVaR level (0.95: the mean of the worst 5% of the draws' returns); ``lambda = 1`` is the
+posterior-mean-reward policy, ``lambda = 0`` the most robust one.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from valuewalk.core.errors import InputError
+from valuewalk.tabular.mdp import TabularMDP, state_action_reward
+
+__all__ = ["RobustPolicy", "occupancy", "returns_of", "cvar", "broil_policy"]
+
+
+class RobustPolicy(NamedTuple):
+    """``policy [S, A]`` (stochastic), and under the posterior draws its ``expected_return``
+    and ``cvar`` (at the programme's alpha)."""
+
+    policy: np.ndarray
+    expected_return: float
+    cvar: float
+
+
+def _flow_matrix(mdp: TabularMDP) -> np.ndarray:
+    """``[S, S * A]``: ``sum_a u(s, a) - sum_{s', a'} c(s') P(s | s', a') u(s', a')``."""
+    num_states, num_actions = mdp.num_states, mdp.num_actions
+    outflow = np.repeat(np.eye(num_states), num_actions, axis=1)
+    inflow = (mdp.transitions * mdp.continuation[:, None, None]).reshape(
+        num_states * num_actions, num_states).T
+    return outflow - inflow
+
+
+def occupancy(mdp: TabularMDP, policy: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """``[S, A]`` discounted occupancy of the stochastic ``policy [S, A]`` from ``start [S]``."""
+    p_pi = np.einsum("sa,sat->st", policy, mdp.transitions) * mdp.continuation[:, None]
+    visits = np.linalg.solve(np.eye(mdp.num_states) - p_pi.T, start)
+    return visits[:, None] * policy
+
+
+def returns_of(mdp: TabularMDP, policy: np.ndarray, rewards: np.ndarray,
+               start: np.ndarray) -> np.ndarray:
+    """``[D]`` returns of ``policy [S, A]`` under reward draws ``[D, S]`` or ``[D, S, A]``."""
+    u = occupancy(mdp, policy, start)
+    per_action = np.stack([state_action_reward(mdp, r) for r in np.asarray(rewards)])
+    return np.einsum("dsa,sa->d", per_action, u)
+
+
+def cvar(values: np.ndarray, alpha: float) -> float:
+    """The mean of the worst ``1 - alpha`` share of ``values`` (equal weights; the
+    Rockafellar-Uryasev value, so fractional draws count in part)."""
+    values = np.sort(np.asarray(values, dtype=np.float64))
+    tail = (1.0 - alpha) * len(values)
+    whole = int(np.floor(tail))
+    total = values[:whole].sum() + (tail - whole) * (values[whole] if whole < len(values) else 0)
+    return float(total / tail)
+
+
+def broil_policy(mdp: TabularMDP, rewards: np.ndarray, start: np.ndarray,
+                 risk_weight: float = 0.5, cvar_alpha: float = 0.95) -> RobustPolicy:
+    """The BROIL policy of the module docstring for reward draws ``[D, S]`` or ``[D, S, A]``,
+    start distribution ``start [S]``, ``risk_weight`` lambda in [0, 1] and CVaR level
+    ``cvar_alpha`` in [0, 1)."""
+    from scipy.optimize import linprog
+
+    if not 0.0 <= risk_weight <= 1.0:
+        raise InputError(f"risk_weight must lie in [0, 1], got {risk_weight}",
+                         field="risk_weight")
+    if not 0.0 <= cvar_alpha < 1.0:
+        raise InputError(f"cvar_alpha must lie in [0, 1), got {cvar_alpha}", field="cvar_alpha")
+    start = np.asarray(start, dtype=np.float64)
+    if start.shape != (mdp.num_states,) or np.any(start < 0) or abs(start.sum() - 1) > 1e-9:
+        raise InputError("the start distribution must be [S] non-negative and sum to one")
+    draws = np.stack([state_action_reward(mdp, r).ravel() for r in np.asarray(rewards)])
+    num_draws, width = draws.shape
+    # variables: u [S * A], sigma, z [D]; linprog minimises
+    objective = np.concatenate([-risk_weight * draws.mean(axis=0), [-(1 - risk_weight)],
+                                np.full(num_draws, (1 - risk_weight) / ((1 - cvar_alpha)
+                                                                        * num_draws))])
+    # sigma - r_d^T u - z_d <= 0
+    upper = np.hstack([-draws, np.ones((num_draws, 1)), -np.eye(num_draws)])
+    equality = np.hstack([_flow_matrix(mdp), np.zeros((mdp.num_states, 1 + num_draws))])
+    bounds = [(0, None)] * width + [(None, None)] + [(0, None)] * num_draws
+    solved = linprog(objective, A_ub=upper, b_ub=np.zeros(num_draws), A_eq=equality,
+                     b_eq=start, bounds=bounds, method="highs")
+    if not solved.success:  # pragma: no cover - the programme is feasible and bounded
+        raise RuntimeError(f"the BROIL linear programme failed: {solved.message}")
+    u = solved.x[:width].reshape(mdp.num_states, mdp.num_actions)
+    visits = u.sum(axis=1, keepdims=True)
+    policy = np.where(visits > 1e-12, u / np.maximum(visits, 1e-300), 1.0 / mdp.num_actions)
+    values = returns_of(mdp, policy, rewards, start)
+    return RobustPolicy(policy, float(values.mean()), cvar(values, cvar_alpha))

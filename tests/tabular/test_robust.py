@@ -1,0 +1,68 @@
+"""The BROIL apprentice: against the mean-reward optimum at lambda = 1 and against every
+deterministic policy (enumerated) at lambda = 0; the CVaR against a sort."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from valuewalk.core.errors import InputError
+from valuewalk.tabular import robust
+from valuewalk.tabular.mdp import TabularMDP, optimal_q_values
+
+
+def small_problem(rng):
+    transitions = rng.dirichlet(np.ones(3), size=(3, 2))
+    mdp = TabularMDP(transitions, 0.9)
+    # two kinds of hypotheses: most draws favour state 2, a few punish it hard
+    rewards = rng.normal(size=(200, 3)) * 0.3 + np.array([0.0, 0.5, 1.0])
+    rewards[:15, 2] -= 8.0
+    start = np.array([1.0, 0.0, 0.0])
+    return mdp, rewards, start
+
+
+def test_cvar_is_the_mean_of_the_worst_tail():
+    values = np.arange(100.0)
+    assert robust.cvar(values, 0.95) == pytest.approx(2.0)  # mean of 0..4
+    assert robust.cvar(values, 0.0) == pytest.approx(values.mean())
+
+
+def test_lambda_one_is_the_mean_reward_policy(rng):
+    mdp, rewards, start = small_problem(rng)
+    result = robust.broil_policy(mdp, rewards, start, risk_weight=1.0)
+    q_values, best = optimal_q_values(mdp, rewards.mean(axis=0))
+    assert result.expected_return == pytest.approx(q_values[0, best[0]], rel=1e-6)
+
+
+def test_lambda_zero_beats_every_deterministic_policy_on_cvar(rng):
+    mdp, rewards, start = small_problem(rng)
+    result = robust.broil_policy(mdp, rewards, start, risk_weight=0.0, cvar_alpha=0.9)
+    best_deterministic = max(
+        robust.cvar(robust.returns_of(mdp, np.eye(2)[list(actions)], rewards, start), 0.9)
+        for actions in itertools.product(range(2), repeat=3))
+    assert result.cvar >= best_deterministic - 1e-6
+    mean_policy = robust.broil_policy(mdp, rewards, start, risk_weight=1.0)
+    assert result.cvar > mean_policy.cvar  # the risk the mean-reward policy takes is priced
+    assert np.allclose(result.policy.sum(axis=1), 1.0)
+    with pytest.raises(InputError, match="risk_weight must lie in"):
+        robust.broil_policy(mdp, rewards, start, risk_weight=1.5)
+
+
+def test_the_apprentice_command_scores_both_policies(tmp_path, capsys):
+    """On a gridworld posterior: BROIL's CVaR at least the mean-reward policy's, the true
+    returns printed from the MDP file's true reward, and one-line errors."""
+    from valuewalk.cli import main
+
+    out = tmp_path / "grid"
+    assert main(["gridworld", "--size", "3", "--out", str(out), "--chains", "2", "--warmup",
+                 "30", "--samples", "20", "--max-tree-depth", "5", "--no-progress"]) == 0
+    capsys.readouterr()
+    arguments = ["apprentice", "--mdp", str(out / "gridworld3_mdp.npz"), "--posterior",
+                 str(out / "gridworld3_posterior.nc")]
+    assert main([*arguments, "--risk-weight", "0"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "true return" in lines[0] and len(lines) == 3
+    mean_cvar, broil_cvar = (float(line.split()[-2]) for line in lines[1:])
+    assert broil_cvar >= mean_cvar - 1e-6
+    assert main([*arguments, "--risk-weight", "2"]) == 2
+    assert "--risk-weight must lie in [0, 1]" in capsys.readouterr().err
