@@ -2,14 +2,14 @@
 
 A quantile of each state's reward is not a risk measure of a policy's return. BROIL (Brown,
 Niekum and Petrik, *Bayesian Robust Optimization for Imitation Learning*, NeurIPS 2020) picks
-the policy that maximises
+the policy that maximises::
 
     lambda E_R[rho(pi, R)] + (1 - lambda) CVaR_alpha[rho(pi, R)]
 
 over the posterior's reward draws ``R_d`` (equal weights), ``rho(pi, R) = sum_{s,a} u(s, a)
 R(s, a)`` the return from the start distribution, ``u`` the policy's discounted occupancy. In a
 finite MDP this is one linear programme over occupancy measures (Rockafellar and Uryasev's
-CVaR form, a variable ``sigma`` and one slack ``z_d`` per draw):
+CVaR form, a variable ``sigma`` and one slack ``z_d`` per draw)::
 
     max  lambda mean_d r_d^T u + (1 - lambda) (sigma - mean_d z_d / (1 - alpha))
     s.t. z_d >= sigma - r_d^T u,  z_d >= 0,  u >= 0,
