@@ -51,6 +51,7 @@ bench: install
 	$(BIN)/python benchmarks/importance_successors.py
 	$(BIN)/python benchmarks/continuous_curvature.py
 	$(BIN)/python benchmarks/continuous_models.py  # resumable: rows in continuous_models.json
+	$(BIN)/python benchmarks/active.py  # resumable: rows in active.json; about 3 h in all
 
 clean:
 	rm -rf $(VENV) out docs/_build
