@@ -6,32 +6,25 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import tempfile
+import secrets
 from collections.abc import Iterator
 
 __all__ = ["replacing", "write_json"]
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 @contextlib.contextmanager
 def replacing(path: str | os.PathLike, suffix: str = "") -> Iterator[str]:
-    """Yield a temporary name beside ``path`` (ending in ``suffix``, for writers that read the
-    format from it, e.g. ``".png"``); when the block ends normally the temporary file replaces
-    ``path`` in one rename, otherwise it is removed. The file gets the permissions a plain
-    ``open`` would give it."""
+    """Yield a temporary name beside ``path``, of this process and call alone (its pid and a
+    random token; ending in ``suffix``, for writers that read the format from it, e.g.
+    ``".png"``); when the block ends normally the temporary file replaces ``path`` in one
+    rename, otherwise it is removed. The writer creates the file, so it gets the permissions a
+    plain ``open`` gives."""
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.",
-                                         suffix=f".partial{suffix}", dir=directory)
-    os.close(handle)
+    temporary = os.path.join(directory, f".{os.path.basename(path)}.{os.getpid()}."
+                                        f"{secrets.token_hex(4)}.partial{suffix}")
     try:
         yield temporary
-        os.chmod(temporary, 0o666 & ~_umask())
         os.replace(temporary, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
