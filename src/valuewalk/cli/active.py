@@ -78,6 +78,7 @@ def add_commands(commands) -> None:
 
 
 def command_query(args) -> None:
+    from valuewalk.core.atomic import replacing
     from valuewalk.core.errors import InputError
     from valuewalk.core.results import load_posterior
     from valuewalk.tabular.active import rank
@@ -89,14 +90,12 @@ def command_query(args) -> None:
         raise InputError(f"--top must be at least 1, got {args.top}")
     mdp = load_mdp(args.mdp)
     posterior = load_posterior(args.posterior)
-    table = rank(mdp, posterior, args.acquisition, args.trajectory_length, args.alpha,
-                         args.seed)
+    table = rank(mdp, posterior, args.acquisition, args.trajectory_length, args.alpha, args.seed)
     what = (f"{args.trajectory_length}-step demonstration from the state"
             if args.trajectory_length else "answer at the state")
     print(f"{args.acquisition} of an expert's {what} (nats; +- Monte Carlo error):")
     for row in table.head(args.top).itertuples():
         print(f"  state {row.state:>5d}  {row.value:.4f} +- {row.error:.4f}")
-    from valuewalk.core.atomic import replacing
 
     with replacing(args.out) as temporary:
         table.to_csv(temporary, index=False)
