@@ -103,8 +103,8 @@ def sample_posterior(
     pairs = demonstrated_pairs(mdp.terminal, demos)
     pair_log_likelihood = pair_log_likelihood_fn(pairs, model.rationality)
     derived = {"chain_variable": flat(target.chain_variable_fn),
-               "pair_log_likelihood": flat(lambda q: pair_log_likelihood(
-                   target.q_values_fn(q)))}
+               "pair_log_likelihood": flat(lambda z: pair_log_likelihood(
+                   target.q_values_fn(z)))}
     if counts is not None:  # empirical: how often the greedy policy leans on a filled row
         derived["q_values"] = flat(target.q_values_fn)
     to_file = _file_layout(mdp, model)
