@@ -22,4 +22,5 @@ posteriors = {
         model=vw.tabular.ModelConfig(rationality=alpha), chains=chains))
     for alpha in pick((0.05, 1.0, 5.0), (0.05, 1.0))
 }
-print(az.compare(posteriors))
+table = az.compare(posteriors)
+print(table[["rank", "elpd_loo", "p_loo", "elpd_diff", "dse", "weight"]].round(2))
