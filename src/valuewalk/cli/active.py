@@ -51,9 +51,9 @@ def add_commands(commands) -> None:
     loop.add_argument("--size", type=int, required=True, help="gridworld width = height")
     loop.add_argument("--out", required=True, help="output directory")
     add_options(loop, ActiveConfig)
-    add_options(loop, ChainConfig, "each round's chains", exclude=("seed",),
+    add_options(loop, ChainConfig, "each round's chains", exclude=("seed", "progress"),
                 defaults={name: getattr(ACTIVE_CHAINS, name) for name in (
-                    "num_chains", "num_warmup", "num_samples", "progress")})
+                    "num_chains", "num_warmup", "num_samples")})
     loop.set_defaults(handler=command_active)
 
     apprentice = commands.add_parser(
@@ -121,7 +121,8 @@ def command_active(args) -> None:
     from valuewalk.tabular.plots import active_figure
 
     mdp, true_reward = gridworld(args.size)
-    config = config_from_args(ActiveConfig, args, chains=config_from_args(ChainConfig, args))
+    config = config_from_args(ActiveConfig, args,
+                              chains=config_from_args(ChainConfig, args, progress=False))
     config = dataclasses.replace(config, chains=dataclasses.replace(config.chains,
                                                                     seed=config.seed))
     os.makedirs(args.out, exist_ok=True)
