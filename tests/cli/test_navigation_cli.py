@@ -65,7 +65,9 @@ def test_reward_predict_from_the_navigation_posterior(navigation_run, tmp_path, 
     out = tmp_path / "predicted.npz"
     code = main(["reward", "predict", "--posterior", str(navigation_run / "posterior.nc"),
                  "--inputs", str(inputs), "--out", str(out)])
-    assert code == 0, capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "posterior.nc did NOT CONVERGE" in err  # a 20 + 20 draw run, said in one line
     predicted = np.load(out)
     assert predicted["mean"].shape == (2,) and predicted["quantiles"].shape == (5, 2)
     assert np.all(np.diff(predicted["quantiles"], axis=0) >= 0)
@@ -73,8 +75,8 @@ def test_reward_predict_from_the_navigation_posterior(navigation_run, tmp_path, 
     np.savez(bad, states=np.array([[0.0, 0.0]]), actions=np.array([1]))
     code = main(["reward", "predict", "--posterior", str(navigation_run / "posterior.nc"),
                  "--inputs", str(bad), "--out", str(out)])
-    err = capsys.readouterr().err
-    assert code == 2 and len(err.strip().splitlines()) == 1 and "actions" in err
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 2 and "NOT CONVERGE" in lines[0] and "actions" in lines[1]
     figure = tmp_path / "slice.png"
     code = main(["reward", "slice", "--posterior", str(navigation_run / "posterior.nc"),
                  "--action", "0.5,0.5", "--resolution", "10", "--out", str(figure)])
