@@ -169,7 +169,7 @@ class TabularMDP:
 
     @property
     def num_nonzero(self) -> int:
-        """Number of (s, a, s') with P(s'|s, a) > 0."""
+        """Number of (s, a, s') with ``P(s'|s, a) > 0``."""
         return int(np.count_nonzero(self.successor_probabilities))
 
     def policy_matrix(self, policy: np.ndarray) -> scipy.sparse.csr_matrix:

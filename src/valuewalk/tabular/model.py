@@ -65,7 +65,7 @@ class ModelConfig:
 
     def reward_shape(self, mdp: TabularMDP) -> tuple[int, ...]:
         """Shape of the reward the methods work with: ``(S,)``, ``(S, A)``, or for
-        state-action-state rewards ``(E,)``, one entry per (s, a, s') with P(s'|s,a) > 0 (in
+        state-action-state rewards ``(E,)``, one entry per (s, a, s') with ``P(s'|s,a) > 0`` (in
         the order of :func:`valuewalk.tabular.bellman.support_entries`)."""
         if self.reward_type == "state":
             return (mdp.num_states,)
