@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 
+from valuewalk.core.atomic import replacing
 from valuewalk.core.checkpoints import waiting_lock
 
 
@@ -19,10 +20,8 @@ def load_records(path: str, key: str) -> dict:
 def save_records(path: str, records: dict) -> None:
     """Write the rows atomically (a temporary file per process, then a rename)."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    temporary = f"{path}.partial.{os.getpid()}"
-    with open(temporary, "w") as handle:
+    with replacing(path) as temporary, open(temporary, "w") as handle:
         json.dump(list(records.values()), handle, indent=1)
-    os.replace(temporary, path)
 
 
 def record_row(path: str, key: str, row: dict) -> dict:

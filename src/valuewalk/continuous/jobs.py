@@ -23,7 +23,7 @@ from valuewalk.continuous.apprentice import APPRENTICE_STATISTICS
 from valuewalk.continuous.presets import BUDGETS
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.continuous.successors import SUCCESSOR_SETS
-from valuewalk.core.atomic import write_json
+from valuewalk.core.atomic import replacing, write_json
 from valuewalk.core.driver import ChainConfig, budget_text
 from valuewalk.core.errors import InputError
 from valuewalk.core.extras import import_optional
@@ -502,9 +502,8 @@ def collect(out_dir: str) -> list[dict]:
         table[f"{column}_high"] = [v[1] for v in table[column]]
     table = table.drop(columns=["test_log_likelihood_ci", "predictive_entropy_ci"])
     path = os.path.join(out_dir, "results.csv")
-    temporary = f"{path}.partial.{os.getpid()}"  # two sweeps into one directory: no torn file
-    table.to_csv(temporary, index=False)
-    os.replace(temporary, path)
+    with replacing(path) as temporary:  # two sweeps into one directory: no torn file
+        table.to_csv(temporary, index=False)
     random_returns = {env_id: random_policy_return(env_id) for env_id in table["env_id"].unique()}
     control_figures(table, out_dir, random_returns)
     return rows

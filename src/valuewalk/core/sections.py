@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 
+from valuewalk.core.atomic import replacing
 from valuewalk.core.checkpoints import waiting_lock
 from valuewalk.core.errors import InputError
 
@@ -40,7 +41,5 @@ def write_section(path: str | os.PathLike, name: str, text: str) -> None:
     """Rewrite section ``name`` of the file at ``path`` (atomically, one writer at a time)."""
     with waiting_lock(path):
         document = open(path).read() if os.path.exists(path) else ""
-        temporary = f"{path}.partial.{os.getpid()}"
-        with open(temporary, "w") as handle:
+        with replacing(path) as temporary, open(temporary, "w") as handle:
             handle.write(replace_section(document, name, text))
-        os.replace(temporary, path)
