@@ -23,26 +23,46 @@ vw.enable_x64()
 # process, in the other xdist worker, or in a CLI subprocess. JAX's persistent compilation cache
 # lets them compile once. The controller makes one fresh directory per run, before it starts the
 # workers, which inherit it through the environment, as the CLI subprocesses do; so a run's
-# timings never depend on an earlier run. A size limit turns on the cache's file lock (filelock),
-# so no process reads a half-written entry. Programs that compile in under 0.5 s are not kept:
-# with them (a few hundred small eager operations a process, about 60 ms each) the suite was
-# slower, since every write with a size limit scans the whole directory.
-CACHE_VARIABLES = {"JAX_COMPILATION_CACHE_MAX_SIZE": str(2 * 1024**3),
-                   "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.5"}
+# timings never depend on an earlier run. The cache has no size limit: with one, JAX takes a
+# file lock (polled every 50 ms) for every read and write and scans the directory at each
+# write, and two workers waiting on each other made a CLI-heavy third of the suite 16% slower
+# (197 s against 166 s). Without the lock, the test processes write each entry to a temporary
+# file and rename it (JAX's own write is not atomic), so no process reads a half-written entry;
+# the CLI subprocesses, which write with JAX's own, read the cache and write nothing.
+CACHE_VARIABLES = {"JAX_COMPILATION_CACHE_MAX_SIZE": "-1",
+                   "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1e9"}  # the subprocesses'
+TEST_PROCESS_MIN_COMPILE_SECONDS = 0.05
+OWN_CACHE = "VALUEWALK_TESTS_OWN_CACHE"
+
+
+def _write_cache_entries_atomically() -> None:
+    from jax._src import lru_cache
+
+    def put(self, key: str, value: bytes) -> None:
+        path = self.path / f"{key}{lru_cache._CACHE_SUFFIX}"
+        if path.exists():
+            return
+        temporary = self.path / f".{key}.{os.getpid()}.partial"
+        temporary.write_bytes(value)
+        os.replace(temporary, path)
+
+    lru_cache.LRUCache.put = put
 
 
 def pytest_configure(config):
-    if hasattr(config, "workerinput") or "JAX_COMPILATION_CACHE_DIR" in os.environ:
-        return  # a worker (it inherited the controller's cache) or a cache the user chose
-    config.compilation_cache = tempfile.mkdtemp(prefix="valuewalk-tests-jax-cache-")
-    os.environ.update(CACHE_VARIABLES, JAX_COMPILATION_CACHE_DIR=config.compilation_cache)
-    import jax  # this process imported JAX above: tell its config too (no -n: it runs the tests)
+    import jax
 
-    jax.config.update("jax_compilation_cache_dir", config.compilation_cache)
-    jax.config.update("jax_compilation_cache_max_size",
-                      int(CACHE_VARIABLES["JAX_COMPILATION_CACHE_MAX_SIZE"]))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs",
-                      float(CACHE_VARIABLES["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+    if not hasattr(config, "workerinput") and "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+        config.compilation_cache = tempfile.mkdtemp(prefix="valuewalk-tests-jax-cache-")
+        os.environ.update(CACHE_VARIABLES, JAX_COMPILATION_CACHE_DIR=config.compilation_cache,
+                          **{OWN_CACHE: "1"})
+        # this process imported JAX above: tell its config too (without -n it runs the tests)
+        jax.config.update("jax_compilation_cache_dir", config.compilation_cache)
+        jax.config.update("jax_compilation_cache_max_size", -1)
+    if os.environ.get(OWN_CACHE) == "1":  # not a cache the user chose: the test processes
+        _write_cache_entries_atomically()  # (the workers, the controller) write entries
+        jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                          TEST_PROCESS_MIN_COMPILE_SECONDS)
 
 
 def pytest_unconfigure(config):

@@ -139,15 +139,19 @@ def test_control_run_with_a_linear_q_model(tmp_path, capsys, cartpole_file, q_mo
     import arviz as az
 
     out = tmp_path / q_model
+    # a given feature length-scale skips the held-out rule (tests/continuous/test_q_models.py)
     code = main(["control", "run", "--method", "valuewalk", "--q-model", q_model,
-                 "--num-features", "8", "--demos", str(cartpole_file), "--trajectories", "1",
-                 "--out", str(out), *CONTROL_TINY])
+                 "--num-features", "8", "--feature-lengthscale", "0.7", "--demos",
+                 str(cartpole_file), "--trajectories", "1", "--out", str(out), *CONTROL_TINY])
     assert code == 0, capsys.readouterr().err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["q_model"] == q_model
     posterior = az.from_netcdf(out / "posterior.nc")
     description = json.loads(posterior.posterior.attrs["q_model"])
     assert description["name"] == q_model
+    if q_model == "features":
+        assert description["feature_lengthscale"] == 0.7
+        assert "lengthscale_scores" not in description
     assert ("frozen_layers" in posterior.constant_data) == (q_model == "last-layer")
     # features: w [8, 2] and c [2]; last-layer: the output layer of the 8-unit preset network
     assert posterior.posterior.sizes["weight"] == (18 if q_model == "features" else 9)
@@ -176,6 +180,8 @@ def test_control_run_with_a_linear_q_model(tmp_path, capsys, cartpole_file, q_mo
     (["--q-model", "spline"], "invalid choice: 'spline'"),
     (["--q-model", "features", "--num-features", "0"], "--num-features must be a positive"),
     (["--q-model", "features", "--num-features", "two"], "invalid int value: 'two'"),
+    (["--q-model", "features", "--feature-lengthscale", "-1"],
+     "--feature-lengthscale must be positive"),
 ])
 def test_control_run_rejects_bad_q_model_options(tmp_path, capsys, cartpole_file, options,
                                                  message):

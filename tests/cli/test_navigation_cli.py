@@ -49,9 +49,17 @@ def test_navigation_writes_its_report_figure_and_posterior(navigation_run, capsy
     assert (navigation_run / "navigation.png").stat().st_size > 10_000
     assert (navigation_run / "posterior.nc").exists()
     assert set(report["apprentices"]) == {"q_median", "rl_mean_reward", "rl_risk_averse",
-                                          "rl_true_reward", "expert"}
+                                          "rl_broil", "rl_true_reward", "expert"}
     for row in report["apprentices"].values():
         assert row["episodes"] == 3 and 0 <= row["hazard_rate"] <= 1
+    grid = {name: report["apprentices"][name] for name in ("rl_mean_reward", "rl_risk_averse",
+                                                          "rl_broil", "rl_true_reward")}
+    for row in grid.values():  # the CVaR is the mean of the worst 5%: below the mean
+        assert row["posterior_cvar_0.95"] <= row["posterior_expected_return"] + 1e-9
+    # BROIL maximises 0.5 E + 0.5 CVaR over every policy of the grid, greedy ones included
+    objective = {name: 0.5 * row["posterior_expected_return"] + 0.5 * row["posterior_cvar_0.95"]
+                 for name, row in grid.items()}
+    assert objective["rl_broil"] >= max(objective.values()) - 1e-6 * abs(objective["rl_broil"])
     assert report["converged"] is False  # 20 + 20 draws: reported as not converged
     assert 0 <= report["reward_gp"]["coverage_50"] <= report["reward_gp"]["coverage_90"] <= 1
     assert report["normaliser_error"]["normaliser_size"] == 32
@@ -104,7 +112,8 @@ def test_control_run_with_box_actions(tmp_path, capsys):
     assert main(["demos", "generate", "--env", "valuewalk/SafeNavigation-v0", "--trajectories",
                  "3", "--out", str(demos), "--no-progress"]) == 0
     common = ["--env", "valuewalk/SafeNavigation-v0", "--demos", str(demos), "--trajectories",
-              "1", "--held-out", "1", "--episodes", "2", "--no-progress"]
+              "1", "--held-out", "1", "--episodes", "2", "--feature-lengthscale", "1.0",
+              "--no-progress"]
     code = main(["control", "run", "--method", "valuewalk", "--out", str(tmp_path / "vw"),
                  "--chains", "2", "--warmup", "5", "--samples", "5", "--max-tree-depth", "3",
                  "--max-minutes", "0.05", "--successors", "importance", "--num-successors", "2",

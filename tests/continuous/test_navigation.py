@@ -177,3 +177,38 @@ def test_importance_set_at_its_default_size_is_accurate():
     print({kind: error / scale for kind, error in errors.items()})  # shown by pytest -s
     assert errors["importance"] < 0.05 * scale
     assert errors["importance"] < 0.25 * errors["importance-unnormalised"]
+
+
+def test_the_grid_as_an_mdp_has_the_planners_values_and_its_start_distribution():
+    """``grid_mdp`` (terminal goal cells, zero reward there) gives the Q-values of
+    ``grid_apprentice``'s value iteration, so BROIL and the greedy apprentices plan in one
+    model; ``grid_start`` is the clipped N(0, I) start on the cells, and the stochastic
+    policy's actions follow its probabilities."""
+    from valuewalk.continuous import navigation
+    from valuewalk.continuous.navigation_experiment import (
+        GRID_ACTIONS,
+        Grid,
+        grid_apprentice,
+        grid_mdp,
+        grid_policy_act,
+        grid_start,
+    )
+    from valuewalk.tabular.mdp import optimal_q_values
+
+    grid = Grid.over(navigation.BOUND, 2.0)
+    terminal = navigation.in_goal(grid.centres)
+    rng = np.random.default_rng(0)
+    reward = np.where(terminal[:, None], 0.0, rng.normal(size=(len(grid.centres),
+                                                               len(GRID_ACTIONS))))
+    _, planned = grid_apprentice(reward, grid, GRID_ACTIONS, 0.95, terminal, tolerance=1e-12)
+    solved, _ = optimal_q_values(grid_mdp(grid, GRID_ACTIONS, 0.95, terminal), reward)
+    np.testing.assert_allclose(solved, planned, atol=1e-8)
+    start = grid_start(grid, seed=0)
+    assert start.sum() == pytest.approx(1.0) and start[grid.nearest(np.zeros((1, 2)))[0]] > 0.1
+    assert start[grid.nearest(np.array([[8.0, 8.0]]))[0]] == 0.0  # 8 sd away
+    policy = np.zeros((len(grid.centres), len(GRID_ACTIONS)))
+    policy[:, 3], policy[:, 7] = 0.25, 0.75
+    actions = grid_policy_act(policy, grid, GRID_ACTIONS, seed=0)(np.zeros((4000, 2)))
+    share = np.mean(np.all(actions == GRID_ACTIONS[7], axis=1))
+    assert abs(share - 0.75) < 0.03 and np.all(np.all(actions == GRID_ACTIONS[3], axis=1)
+                                               | np.all(actions == GRID_ACTIONS[7], axis=1))

@@ -146,3 +146,28 @@ def test_the_active_loop_adds_one_answer_a_round_and_scores_its_apprentice():
     assert (table["regret_mean_reward"] >= -1e-9).all() and (table["seconds"] > 0).all()
     with pytest.raises(InputError, match="rounds must be at least 1"):
         ActiveConfig(rounds=0)
+
+
+def test_the_active_command_runs_on_an_mdp_file_with_a_true_reward(tmp_path, capsys):
+    """``valuewalk active --mdp``: one query on a gridworld file, its table and figure; a file
+    without a true reward is refused in one line."""
+    import pandas as pd
+
+    from valuewalk.cli import main
+    from valuewalk.tabular.gridworld import gridworld
+    from valuewalk.tabular.io import save_mdp
+
+    mdp, reward = gridworld(3)
+    save_mdp(tmp_path / "with.npz", mdp, reward)
+    save_mdp(tmp_path / "without.npz", mdp)
+    common = ["--rounds", "1", "--chains", "2", "--warmup", "30", "--samples", "20",
+              "--acquisition", "action-entropy", "--out", str(tmp_path / "out")]
+    assert main(["active", "--mdp", str(tmp_path / "without.npz"), *common]) == 2
+    err = capsys.readouterr().err
+    assert "holds no true reward" in err and len(err.strip().splitlines()) == 1
+    assert main(["active", "--mdp", str(tmp_path / "with.npz"), *common]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"active learning on {tmp_path / 'with.npz'} (9 states)")
+    table = pd.read_csv(tmp_path / "out" / "active_action-entropy_seed0.csv")
+    assert list(table["round"]) == [0, 1] and list(table["pairs"]) == [5, 6]
+    assert (tmp_path / "out" / "active_action-entropy_seed0.png").exists()

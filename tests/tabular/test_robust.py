@@ -59,10 +59,20 @@ def test_the_apprentice_command_scores_both_policies(tmp_path, capsys):
     capsys.readouterr()
     arguments = ["apprentice", "--mdp", str(out / "gridworld3_mdp.npz"), "--posterior",
                  str(out / "gridworld3_posterior.nc")]
-    assert main([*arguments, "--risk-weight", "0"]) == 0
+    policies = tmp_path / "policies.npz"
+    assert main([*arguments, "--risk-weight", "0", "--out", str(policies)]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert "true return" in lines[0] and len(lines) == 3
-    mean_cvar, broil_cvar = (float(line.split()[-2]) for line in lines[1:])
-    assert broil_cvar >= mean_cvar - 1e-6
-    assert main([*arguments, "--risk-weight", "2"]) == 2
-    assert "--risk-weight must lie in [0, 1]" in capsys.readouterr().err
+    assert "true return" in lines[0] and len(lines) == 5
+    assert [line.split()[0] for line in lines[1:4]] == ["mean", "quantile", "BROIL"]
+    mean_cvar, _, broil_cvar = (float(line.split()[-2]) for line in lines[1:4])
+    assert broil_cvar >= mean_cvar - 1e-6  # lambda 0: the best CVaR of any policy
+    with np.load(policies) as written:
+        assert sorted(written) == ["policy_broil", "policy_mean", "policy_quantile"]
+        assert np.allclose(written["policy_broil"].sum(axis=1), 1.0)
+    assert main([*arguments, "--apprentice", "quantile"]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == 2
+    for option, message in ((["--risk-weight", "2"], "--risk-weight must lie in [0, 1]"),
+                            (["--quantile", "1"], "--quantile must lie in (0, 1)")):
+        assert main([*arguments, *option]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1

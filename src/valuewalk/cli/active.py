@@ -42,13 +42,17 @@ def add_commands(commands) -> None:
     from valuewalk.tabular.active_loop import ACTIVE_CHAINS, ActiveConfig
 
     loop = commands.add_parser(
-        "active", help="a simulated active-learning loop on a gridworld",
-        description="On a SIZE x SIZE gridworld with its true reward: sample the posterior, "
+        "active", help="a simulated active-learning loop on a gridworld or an MDP file",
+        description="On a SIZE x SIZE gridworld with its true reward (or an MDP file that "
+                    "holds one, key true_reward): sample the posterior, "
                     "ask the simulated Boltzmann expert at the state the acquisition ranks "
                     "first, add the answer, resample; write DIR/active_ACQUISITION_seedK.csv "
                     "(per round: pairs, the queried state, the regret of the apprentice, the "
                     "posterior's reward variance, R-hat, ESS, seconds) and a figure.")
-    loop.add_argument("--size", type=int, required=True, help="gridworld width = height")
+    problem = loop.add_mutually_exclusive_group(required=True)
+    problem.add_argument("--size", type=int, help="gridworld width = height")
+    problem.add_argument("--mdp", help="an MDP .npz with its true reward (key true_reward, as "
+                                       "valuewalk gridworld writes)")
     loop.add_argument("--out", required=True, help="output directory")
     add_options(loop, ActiveConfig)
     add_options(loop, ChainConfig, "each round's chains", exclude=("seed", "progress"),
@@ -57,8 +61,10 @@ def add_commands(commands) -> None:
     loop.set_defaults(handler=command_active)
 
     apprentice = commands.add_parser(
-        "apprentice", help="the mean-reward and BROIL policies of a tabular posterior",
-        description="Solve for the apprentice of the posterior-mean reward and the BROIL policy "
+        "apprentice", help="the mean-reward, quantile and BROIL policies of a tabular "
+                           "posterior",
+        description="Solve for the apprentice of the posterior-mean reward, the greedy policy "
+                    "of each state's reward quantile, and the BROIL policy "
                     "(lambda E[return] + (1 - lambda) CVaR_alpha[return] over the posterior's "
                     "reward draws, a linear programme over occupancy measures), print each "
                     "one's expected return and CVaR under the posterior, and, where the MDP "
@@ -73,8 +79,18 @@ def add_commands(commands) -> None:
                             help="where the returns start (default: 0)")
     apprentice.add_argument("--max-draws", type=int, default=500,
                             help="posterior draws in the programme (default: 500)")
+    apprentice.add_argument("--apprentice", default="all",
+                            choices=("mean", "quantile", "broil", "all"),
+                            help="which apprentice: greedy for the posterior-mean reward, "
+                                 "greedy for each state's --quantile of the reward, BROIL, "
+                                 "or all three (default: all)")
+    apprentice.add_argument("--quantile", type=float, default=0.1,
+                            help="the quantile apprentice's level in (0, 1) (default: 0.1)")
+    apprentice.add_argument("--out", default=None,
+                            help="write the policies [S, A] to this .npz (key: policy_NAME)")
     apprentice.set_defaults(handler=command_apprentice)
-    name_flags(apprentice, risk_weight="--risk-weight", cvar_alpha="--cvar-alpha")
+    name_flags(apprentice, risk_weight="--risk-weight", cvar_alpha="--cvar-alpha",
+               quantile="--quantile")
 
 
 def command_query(args) -> None:
@@ -120,13 +136,25 @@ def command_active(args) -> None:
     from valuewalk.tabular.gridworld import gridworld
     from valuewalk.tabular.plots import active_figure
 
-    mdp, true_reward = gridworld(args.size)
+    if args.mdp is not None:
+        from valuewalk.core.errors import InputError
+        from valuewalk.core.npz import read_npz
+        from valuewalk.tabular.io import load_mdp
+
+        mdp, true_reward = load_mdp(args.mdp), read_npz(args.mdp, "MDP").get("true_reward")
+        if true_reward is None:
+            raise InputError(f"{args.mdp} holds no true reward (key true_reward): the loop "
+                             "simulates the expert from it")
+        where = f"{args.mdp} ({mdp.num_states} states)"
+    else:
+        mdp, true_reward = gridworld(args.size)
+        where = f"the {args.size}x{args.size} gridworld"
     config = config_from_args(ActiveConfig, args,
                               chains=config_from_args(ChainConfig, args, progress=False))
     config = dataclasses.replace(config, chains=dataclasses.replace(config.chains,
                                                                     seed=config.seed))
     os.makedirs(args.out, exist_ok=True)
-    print(f"active learning on the {args.size}x{args.size} gridworld: {config.acquisition}, "
+    print(f"active learning on {where}: {config.acquisition}, "
           f"{config.rounds} queries of "
           + (f"{config.trajectory_length} steps" if config.trajectory_length else "one action")
           + f", {config.initial_pairs} pairs to start, seed {config.seed}", flush=True)
@@ -145,7 +173,8 @@ def command_apprentice(args) -> None:
     from valuewalk.core.npz import read_npz
     from valuewalk.core.results import load_posterior
     from valuewalk.tabular.io import load_mdp
-    from valuewalk.tabular.robust import broil_policy, returns_of
+    from valuewalk.tabular.mdp import optimal_q_values
+    from valuewalk.tabular.robust import RobustPolicy, broil_policy, cvar, returns_of
 
     mdp = load_mdp(args.mdp)
     if not 0 <= args.start_state < mdp.num_states:
@@ -158,11 +187,25 @@ def command_apprentice(args) -> None:
     flat = rewards.reshape((-1,) + rewards.shape[2:])
     flat = flat[np.unique(np.linspace(0, len(flat) - 1, min(args.max_draws, len(flat)))
                           .astype(int))]
+    if not 0 < args.quantile < 1:
+        raise InputError(f"--quantile must lie in (0, 1), got {args.quantile}")
+    if args.out is not None and not args.out.endswith(".npz"):
+        raise InputError(f"--out must name a .npz file, got {args.out}")
     start = np.eye(mdp.num_states)[args.start_state]
     true_reward = read_npz(args.mdp, "MDP").get("true_reward")
-    policies = {"mean reward": broil_policy(mdp, flat, start, 1.0, args.cvar_alpha),
-                f"BROIL (lambda {args.risk_weight:g})": broil_policy(
-                    mdp, flat, start, args.risk_weight, args.cvar_alpha)}
+    chosen = ("mean", "quantile", "broil") if args.apprentice == "all" else (args.apprentice,)
+    policies = {}
+    if "mean" in chosen:
+        policies["mean reward"] = broil_policy(mdp, flat, start, 1.0, args.cvar_alpha)
+    if "quantile" in chosen:
+        low = np.quantile(flat, args.quantile, axis=0)
+        greedy = np.eye(mdp.num_actions)[optimal_q_values(mdp, low)[1]]
+        values = returns_of(mdp, greedy, flat, start)
+        policies[f"quantile {args.quantile:g}"] = RobustPolicy(
+            greedy, float(values.mean()), cvar(values, args.cvar_alpha))
+    if "broil" in chosen:
+        policies[f"BROIL (lambda {args.risk_weight:g})"] = broil_policy(
+            mdp, flat, start, args.risk_weight, args.cvar_alpha)
     header = f"{'apprentice':<22} {'E[return]':>10} {f'CVaR {args.cvar_alpha:g}':>10}"
     print(header + (f" {'true return':>12}" if true_reward is not None else ""))
     for name, result in policies.items():
@@ -170,3 +213,9 @@ def command_apprentice(args) -> None:
         if true_reward is not None:
             line += f" {float(returns_of(mdp, result.policy, true_reward[None], start)[0]):>12.3f}"
         print(line)
+    if args.out is not None:
+        from valuewalk.core.npz import write_npz
+
+        write_npz(args.out, **{f"policy_{name.split()[0].lower()}": result.policy
+                               for name, result in policies.items()})
+        print(f"wrote {args.out}")

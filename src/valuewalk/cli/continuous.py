@@ -110,7 +110,8 @@ def add_commands(commands) -> None:
         description="Demonstrations of the navigation expert, continuous-action ValueWalk, the "
                     "Q-median apprentice, the reward posterior over the whole state space (a "
                     "GP fitted to the reward draws) with its held-out calibration, value-"
-                    "iteration apprentices on that reward (mean and risk-averse), heat maps "
+                    "iteration apprentices on that reward (mean and risk-averse), the BROIL "
+                    "apprentice over its draws (mean and CVaR of the return), heat maps "
                     "(DIR/navigation.png) and DIR/report.json.")
     add_options(navigation, NavigationConfig, required=("out_dir",))
     add_options(navigation, ChainConfig, "chains (drawn on until --target-ess and --max-rhat "
@@ -273,9 +274,15 @@ def command_navigation(args) -> None:
         f"NOT CONVERGED (max R-hat {report['max_rhat_reward']:.3f}, min ESS "
         f"{report['min_ess_reward']:.0f})")
     print(f"posterior: {report['draws_per_chain']} draws per chain, {status}")
-    print(f"{'policy':<16} {'return':>10} {'hazard rate':>12}")
+    level = f"{config.cvar_alpha:g}"
+    print(f"{'policy':<16} {'return':>10} {'hazard rate':>12}   under the posterior (grid): "
+          f"{'E[return]':>10} {f'CVaR {level}':>10}")
     for name, row in report["apprentices"].items():
-        print(f"{name:<16} {row['mean_return']:>10.1f} {row['hazard_rate']:>12.2f}")
+        line = f"{name:<16} {row['mean_return']:>10.1f} {row['hazard_rate']:>12.2f}"
+        if "posterior_expected_return" in row:
+            line += (f"   {'':28}{row['posterior_expected_return']:>10.1f} "
+                     f"{row[f'posterior_cvar_{level}']:>10.1f}")
+        print(line)
     gp = report["reward_gp"]
     print(f"reward GP: coverage of the 50% / 90% intervals at held-out points "
           f"{gp['coverage_50']:.2f} / {gp['coverage_90']:.2f}")

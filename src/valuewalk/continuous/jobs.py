@@ -90,7 +90,7 @@ def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
     preset = preset_for(config.env_id, train)
     model = dataclasses.replace(
         preset.model, q_model=config.q_model or preset.model.q_model,
-        num_features=config.num_features,
+        num_features=config.num_features, feature_lengthscale=config.feature_lengthscale,
         lengthscale=config.gp_lengthscale or preset.model.lengthscale)
     if config.q_model is None and config.progress:
         print(f"Q-model {model.q_model}: the default for {config.env_id} "
@@ -225,6 +225,8 @@ class JobConfig:
     q_model, num_features : ValueWalk's Q-model (:mod:`valuewalk.continuous.q_models`; None:
         the environment's preset, see :mod:`valuewalk.continuous.presets`) and the number of
         random Fourier features of ``features``.
+    feature_lengthscale : the features' length-scale (None: chosen by
+        :func:`valuewalk.continuous.target.choose_feature_lengthscale`).
     gp_lengthscale : the GP prior's length-scale (None: the environment's preset, see
         :mod:`valuewalk.continuous.presets`); the rest of the model is the preset's.
     training_steps : Adam steps of BC / AVRIL / EDM (None: their defaults).
@@ -275,6 +277,9 @@ class JobConfig:
         "(default: the environment's preset, last-layer on CartPole and Acrobot, features "
         "otherwise)", choices=Q_MODELS)
     num_features: int = option(256, "random Fourier features of --q-model features")
+    feature_lengthscale: float | None = option(
+        None, "length-scale of the random Fourier features, in standardised state units "
+        "(default: the best held-out likelihood of a few candidates)")
     gp_lengthscale: float | None = option(
         None, "length-scale of the GP prior on the rewards (default: the environment's preset)")
     training_steps: int | None = option(None, "Adam steps of BC / AVRIL / EDM (default: each "
@@ -306,6 +311,10 @@ class JobConfig:
         if self.gp_lengthscale is not None and not (
                 np.isfinite(self.gp_lengthscale) and self.gp_lengthscale > 0):
             raise InputError(f"gp_lengthscale must be positive, got {self.gp_lengthscale}")
+        if self.feature_lengthscale is not None and not (
+                np.isfinite(self.feature_lengthscale) and self.feature_lengthscale > 0):
+            raise InputError(f"feature_lengthscale must be positive, got "
+                             f"{self.feature_lengthscale}")
         if self.q_model is not None and self.q_model not in Q_MODELS:
             raise InputError(f"unknown Q-model {self.q_model!r}; choose one of "
                              f"{', '.join(Q_MODELS)}")

@@ -12,8 +12,10 @@ From one command (:func:`run_navigation`):
 4. the reward posterior beyond the evaluation points (:mod:`valuewalk.continuous.reward_gp`),
    its held-out calibration, and two apprentices by value iteration on a grid over the state
    space with that reward: the posterior mean (risk-neutral) and a low quantile
-   (risk-averse, ``risk_quantile``); and, for reference, the same planner with the true
-   expected reward (what the discretisation itself can reach);
+   (risk-averse, ``risk_quantile``); the BROIL policy (:mod:`valuewalk.tabular.robust`) over
+   the predicted reward draws, from the environment's start distribution on the grid; and, for
+   reference, the same planner with the true expected reward (what the discretisation itself
+   can reach); each grid apprentice's expected return and CVaR under the posterior's draws;
 5. heat maps of the posterior mean and sd of the reward over the state space (hazard and goal
    outlined, the apprentices' trajectories drawn), and ``report.json`` with every figure.
 
@@ -72,6 +74,8 @@ class NavigationConfig:
         ``importance``) and its size per evaluation point.
     episodes : evaluation episodes of each apprentice.
     risk_quantile : the risk-averse apprentice's quantile of the reward.
+    risk_weight, cvar_alpha : the BROIL apprentice's lambda and CVaR level
+        (:mod:`valuewalk.tabular.robust`).
     grid_spacing : the discretised apprentice's cell side.
     warp : the reward GP's warp (``auto``, ``yeo-johnson``, ``none``).
     sampler : ``nuts`` or ``mams``; chains, nuts, mams : their settings.
@@ -95,6 +99,9 @@ class NavigationConfig:
         "importance sampling)")
     episodes: int = option(100, "evaluation episodes of each apprentice")
     risk_quantile: float = option(0.1, "quantile of the reward for the risk-averse apprentice")
+    risk_weight: float = option(0.5, "lambda of the BROIL apprentice: lambda E[return] + "
+                                "(1 - lambda) CVaR[return] over the reward draws")
+    cvar_alpha: float = option(0.95, "CVaR level of the BROIL apprentice")
     grid_spacing: float = option(0.5, "cell side of the discretised apprentice")
     warp: str = option("auto", "warp of the reward GP", choices=("auto", "yeo-johnson", "none"))
     chains: ChainConfig = option(NAVIGATION_CHAINS, "chains", cli=False)
@@ -112,6 +119,10 @@ class NavigationConfig:
             raise InputError(f"episodes must be at least 1, got {self.episodes}", "episodes")
         if not 0 < self.risk_quantile < 1:
             raise InputError(f"risk_quantile must lie in (0, 1), got {self.risk_quantile}")
+        if not 0 <= self.risk_weight <= 1:
+            raise InputError(f"risk_weight must lie in [0, 1], got {self.risk_weight}")
+        if not 0 <= self.cvar_alpha < 1:
+            raise InputError(f"cvar_alpha must lie in [0, 1), got {self.cvar_alpha}")
         if not 0 < self.grid_spacing <= 5:
             raise InputError(f"grid_spacing must lie in (0, 5], got {self.grid_spacing}")
         if self.num_successors is not None and self.num_successors < 1:
@@ -154,14 +165,53 @@ class Grid:
         return index[:, 0] * self.per_axis + index[:, 1]
 
 
+def grid_successors(grid: Grid, actions: np.ndarray) -> np.ndarray:
+    """``[C, A]``: the cell each action moves each cell's centre to (noise ignored)."""
+    return grid.nearest((grid.centres[:, None, :] + actions[None]).reshape(-1, 2)).reshape(
+        len(grid.centres), len(actions))
+
+
+def grid_mdp(grid: Grid, actions: np.ndarray, discount: float, terminal: np.ndarray):
+    """The grid as a deterministic :class:`~valuewalk.tabular.mdp.TabularMDP`, ``terminal``
+    cells terminal. With zero reward in the terminal cells its values are
+    :func:`grid_apprentice`'s (no value after entering one)."""
+    from valuewalk.tabular.mdp import TabularMDP
+
+    successor = grid_successors(grid, actions)
+    return TabularMDP.from_successors(successor[..., None], np.ones(successor.shape + (1,)),
+                                      discount, terminal)
+
+
+def grid_start(grid: Grid, seed: int, count: int = 20_000) -> np.ndarray:
+    """``[C]``: the start distribution of the environment (``N(0, I)`` clipped to the box)
+    on the grid's cells, from ``count`` draws."""
+    from valuewalk.continuous.navigation import BOUND
+
+    starts = np.clip(np.random.default_rng((seed, 11)).standard_normal((count, 2)), -BOUND,
+                     BOUND)
+    return np.bincount(grid.nearest(starts), minlength=len(grid.centres)) / count
+
+
+def grid_policy_act(policy: np.ndarray, grid: Grid, actions: np.ndarray, seed: int):
+    """``act(observations [B, 2]) -> [B, 2]`` of the stochastic grid ``policy [C, A]``."""
+    rng = np.random.default_rng((seed, 13))
+    cumulative = np.cumsum(policy, axis=1)
+
+    def act(observations):
+        rows = cumulative[grid.nearest(np.asarray(observations))]
+        chosen = (rows < rng.uniform(size=(len(rows), 1)) * rows[:, -1:]).sum(axis=1)
+        return actions[np.minimum(chosen, len(actions) - 1)]
+
+    return act
+
+
 def grid_apprentice(reward: np.ndarray, grid: Grid, actions: np.ndarray, discount: float,
                     terminal: np.ndarray, tolerance: float = 1e-8, max_iterations: int = 5000):
     """Value iteration on the grid; returns ``(act(observations [B, 2]) -> [B, 2], Q [C, A])``.
 
     ``reward [C, A]``, ``actions [A, 2]``, ``terminal [C]`` bool (no value after entering).
     """
-    successor = grid.nearest((grid.centres[:, None, :] + actions[None]).reshape(-1, 2)).reshape(
-        len(grid.centres), len(actions))
+    successor = grid_successors(grid, actions)
     continues = discount * ~terminal[successor]
     value = np.zeros(len(grid.centres))
     for _ in range(max_iterations):
@@ -212,6 +262,7 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
     from valuewalk.core.errors import ValueWalkWarning
     from valuewalk.core.results import save_posterior
     from valuewalk.data.transitions import save_transitions
+    from valuewalk.tabular.robust import broil_policy, cvar, returns_of
 
     if config.out_dir is None:
         raise InputError("out_dir is required")
@@ -266,18 +317,33 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
                                              np.tile(GRID_ACTIONS, (cells, 1)), 64,
                                              config.seed).reshape(cells, actions)
 
+    # BROIL over the predicted reward draws on the grid (terminal cells hold no reward)
+    mdp = grid_mdp(grid, GRID_ACTIONS, model.discount, terminal)
+    start_cells = grid_start(grid, config.seed)
+    reward_draws = np.where(terminal[None, :, None], 0.0, prediction.draws.reshape(
+        -1, cells, actions))
+    broil = broil_policy(mdp, reward_draws, start_cells, config.risk_weight, config.cvar_alpha)
+
+    def greedy(reward):
+        act, q_values = grid_apprentice(reward, grid, GRID_ACTIONS, model.discount, terminal)
+        return act, np.eye(actions)[np.argmax(q_values, axis=1)]
+
     apprentices = {}
     paths = {}
+    grid_policies = {"rl_mean_reward": greedy(mean_reward), "rl_risk_averse": greedy(low_reward),
+                     "rl_broil": (grid_policy_act(broil.policy, grid, GRID_ACTIONS, config.seed),
+                                  broil.policy),
+                     "rl_true_reward": greedy(true_reward)}
     median_act = box_greedy_action_fn(target, run.theta, box.dense_set(21))
     for name, act in (("q_median", median_act),
-                      ("rl_mean_reward", grid_apprentice(mean_reward, grid, GRID_ACTIONS,
-                                                         model.discount, terminal)[0]),
-                      ("rl_risk_averse", grid_apprentice(low_reward, grid, GRID_ACTIONS,
-                                                         model.discount, terminal)[0]),
-                      ("rl_true_reward", grid_apprentice(true_reward, grid, GRID_ACTIONS,
-                                                         model.discount, terminal)[0])):
+                      *((name, act) for name, (act, _) in grid_policies.items())):
         result = rollouts(env_id, act, config.episodes, config.seed, config.progress)
         apprentices[name], paths[name] = _summary(result), result.paths
+    for name, (_, policy) in grid_policies.items():  # each one's return under the posterior
+        values = returns_of(mdp, policy, reward_draws, start_cells)
+        apprentices[name]["posterior_expected_return"] = float(values.mean())
+        apprentices[name][f"posterior_cvar_{config.cvar_alpha:g}"] = cvar(values,
+                                                                          config.cvar_alpha)
     expert_noise = [np.random.default_rng((config.seed, 7, i)) for i in range(config.episodes)]
     expert = rollouts(env_id, lambda obs: np.stack([
         navigation.navigation_expert(o, rng) for o, rng in zip(obs, expert_noise, strict=True)]),

@@ -157,7 +157,7 @@ def navigation_figure(mean: np.ndarray, sd: np.ndarray, grid, paths: dict, train
         states = train.observations[train.episode == episode]
         axes[0].plot(states[:, 0], states[:, 1], color="white", lw=0.6, alpha=0.7)
     colors = {"q_median": "tab:blue", "rl_mean_reward": "tab:orange",
-              "rl_risk_averse": "tab:green", "rl_true_reward": "tab:grey"}
+              "rl_risk_averse": "tab:green", "rl_broil": "tab:red", "rl_true_reward": "tab:grey"}
     ax = axes[2]
     _outline_navigation(ax)
     for name, trajectories in paths.items():

@@ -26,6 +26,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
 
 from valuewalk.core.errors import InputError
 from valuewalk.tabular.mdp import TabularMDP, state_action_reward
@@ -42,20 +44,29 @@ class RobustPolicy(NamedTuple):
     cvar: float
 
 
-def _flow_matrix(mdp: TabularMDP) -> np.ndarray:
-    """``[S, S * A]``: ``sum_a u(s, a) - sum_{s', a'} c(s') P(s | s', a') u(s', a')``."""
+def _flow_matrix(mdp: TabularMDP) -> scipy.sparse.csr_matrix:
+    """``[S, S * A]`` (sparse, from the successor lists): ``sum_a u(s, a) - sum_{s', a'} c(s')
+    P(s | s', a') u(s', a')``."""
     num_states, num_actions = mdp.num_states, mdp.num_actions
-    outflow = np.repeat(np.eye(num_states), num_actions, axis=1)
-    inflow = (mdp.transitions * mdp.continuation[:, None, None]).reshape(
-        num_states * num_actions, num_states).T
-    return outflow - inflow
+    columns = np.arange(num_states * num_actions)
+    outflow = scipy.sparse.csr_matrix((np.ones(columns.size), (columns // num_actions, columns)),
+                                      shape=(num_states, columns.size))
+    indices, probabilities = mdp.successors
+    weights = probabilities * mdp.continuation[:, None, None]
+    inflow = scipy.sparse.csr_matrix(
+        (weights.ravel(), (indices.ravel(), np.repeat(columns, indices.shape[2]))),
+        shape=(num_states, columns.size))
+    return (outflow - inflow).tocsr()
 
 
 def occupancy(mdp: TabularMDP, policy: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """``[S, A]`` discounted occupancy of the stochastic ``policy [S, A]`` from ``start [S]``."""
-    p_pi = np.einsum("sa,sat->st", policy, mdp.transitions) * mdp.continuation[:, None]
-    visits = np.linalg.solve(np.eye(mdp.num_states) - p_pi.T, start)
-    return visits[:, None] * policy
+    """``[S, A]`` discounted occupancy of the stochastic ``policy [S, A]`` from ``start
+    [S]`` (a sparse solve of ``(I - P_pi^T C) d = start``)."""
+    flow = _flow_matrix(mdp)  # [S, S * A]: d = flow-balance of u = d[:, None] * policy
+    per_state = flow.multiply(np.asarray(policy).ravel()[None]) @ scipy.sparse.kron(
+        scipy.sparse.identity(mdp.num_states), np.ones((mdp.num_actions, 1)))
+    visits = scipy.sparse.linalg.spsolve(per_state.tocsc(), np.asarray(start, np.float64))
+    return np.asarray(visits)[:, None] * policy
 
 
 def returns_of(mdp: TabularMDP, policy: np.ndarray, rewards: np.ndarray,
@@ -98,8 +109,10 @@ def broil_policy(mdp: TabularMDP, rewards: np.ndarray, start: np.ndarray,
                                 np.full(num_draws, (1 - risk_weight) / ((1 - cvar_alpha)
                                                                         * num_draws))])
     # sigma - r_d^T u - z_d <= 0
-    upper = np.hstack([-draws, np.ones((num_draws, 1)), -np.eye(num_draws)])
-    equality = np.hstack([_flow_matrix(mdp), np.zeros((mdp.num_states, 1 + num_draws))])
+    upper = scipy.sparse.hstack([scipy.sparse.csr_matrix(-draws), np.ones((num_draws, 1)),
+                                 -scipy.sparse.identity(num_draws)]).tocsr()
+    equality = scipy.sparse.hstack([_flow_matrix(mdp), scipy.sparse.csr_matrix(
+        (mdp.num_states, 1 + num_draws))]).tocsr()
     bounds = [(0, None)] * width + [(None, None)] + [(0, None)] * num_draws
     solved = linprog(objective, A_ub=upper, b_ub=np.zeros(num_draws), A_eq=equality,
                      b_eq=start, bounds=bounds, method="highs")
