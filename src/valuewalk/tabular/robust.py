@@ -62,7 +62,9 @@ def _flow_matrix(mdp: TabularMDP) -> scipy.sparse.csr_matrix:
 def occupancy(mdp: TabularMDP, policy: np.ndarray, start: np.ndarray) -> np.ndarray:
     """``[S, A]`` discounted occupancy of the stochastic ``policy [S, A]`` from ``start
     [S]`` (a sparse solve of ``(I - P_pi^T C) d = start``)."""
-    flow = _flow_matrix(mdp)  # [S, S * A]: d = flow-balance of u = d[:, None] * policy
+    # u = d[:, None] * policy meets the flow constraints: (flow diag(policy) K) d = start, K the
+    # [S * A, S] map from a pair to its state
+    flow = _flow_matrix(mdp)
     per_state = flow.multiply(np.asarray(policy).ravel()[None]) @ scipy.sparse.kron(
         scipy.sparse.identity(mdp.num_states), np.ones((mdp.num_actions, 1)))
     visits = scipy.sparse.linalg.spsolve(per_state.tocsc(), np.asarray(start, np.float64))
