@@ -35,8 +35,15 @@ TEST_PROCESS_MIN_COMPILE_SECONDS = 0.05
 OWN_CACHE = "VALUEWALK_TESTS_OWN_CACHE"
 
 
-def _write_cache_entries_atomically() -> None:
-    from jax._src import lru_cache
+def _write_cache_entries_atomically() -> bool:
+    """Replace JAX's cache write by an atomic one; False where this JAX's cache is not the one
+    this was written for (then the caller turns the lock on instead)."""
+    try:
+        from jax._src import lru_cache
+
+        lru_cache.LRUCache.put, lru_cache._CACHE_SUFFIX  # noqa: B018
+    except (ImportError, AttributeError):
+        return False
 
     def put(self, key: str, value: bytes) -> None:
         path = self.path / f"{key}{lru_cache._CACHE_SUFFIX}"
@@ -47,6 +54,7 @@ def _write_cache_entries_atomically() -> None:
         os.replace(temporary, path)
 
     lru_cache.LRUCache.put = put
+    return True
 
 
 def pytest_configure(config):
@@ -60,7 +68,9 @@ def pytest_configure(config):
         jax.config.update("jax_compilation_cache_dir", config.compilation_cache)
         jax.config.update("jax_compilation_cache_max_size", -1)
     if os.environ.get(OWN_CACHE) == "1":  # not a cache the user chose: the test processes
-        _write_cache_entries_atomically()  # (the workers, the controller) write entries
+        # (the workers, the controller) write entries
+        if not _write_cache_entries_atomically():
+            jax.config.update("jax_compilation_cache_max_size", 2 * 1024**3)  # with the lock
         jax.config.update("jax_persistent_cache_min_compile_time_secs",
                           TEST_PROCESS_MIN_COMPILE_SECONDS)
 
