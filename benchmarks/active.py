@@ -67,12 +67,21 @@ def markdown(rows: list[dict], size: int) -> str:
              f"Machine: {machine()}. Rows in `benchmarks/active.json`, one per (acquisition, "
              "seed), each with its date. Regret of the mean-reward apprentice from state 0, "
              "mean +- SE over the seeds, after q queries (a round's posterior: ValueWalk's "
-             "exact target, the chains of the rows; converged: R-hat <= 1.01 and ESS >= 200).",
+             "exact target, the chains of the rows; converged: R-hat <= 1.01 and ESS >= 200). "
+             "Seconds per round: wall time of the posterior and the acquisition, with the "
+             "compilation (rows run beside other jobs count as upper bounds).",
              "", "| acquisition | seeds | " + " | ".join(f"regret after {q}" for q in CHECKPOINTS)
              + " | rounds converged | s per round |", "|---" * (4 + len(CHECKPOINTS)) + "|"]
     by_acquisition: dict[str, list] = {}
     for row in rows:
         by_acquisition.setdefault(row["acquisition"], []).append(pd.DataFrame(row["table"]))
+    unconverged = sum(int((~pd.DataFrame(row["table"])["converged"].astype(bool)).sum())
+                      for row in rows)
+    rounds = sum(len(row["table"]["round"]) for row in rows)
+    if unconverged:
+        lines.insert(4, f"**NOT CONVERGED: {unconverged} of {rounds} rounds' posteriors** "
+                     "(column \"rounds converged\"); their regrets are in the means, so the "
+                     "figures below are from short, partly unconverged runs.\n")
     for acquisition, tables in sorted(by_acquisition.items()):
         cells = [_mean_and_error([t["regret_mean_reward"].iloc[queries] for t in tables
                                   if len(t) > queries]) for queries in CHECKPOINTS]
