@@ -28,7 +28,7 @@ from records import load_records, record_row
 import valuewalk as vw
 from valuewalk.core.sections import write_section
 from valuewalk.tabular.mdp import optimal_q_values
-from valuewalk.tabular.robust import broil_policy, cvar, returns_of
+from valuewalk.tabular.robust import broil_policy, evaluate, returns_of
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CVAR_ALPHA = 0.95
@@ -67,10 +67,10 @@ def run_seed(size: int, pairs: int, seed: int, chains: vw.ChainConfig) -> dict:
            "converged": bool(diagnosis.converged), "max_rhat": float(diagnosis.max_rhat),
            "min_ess": float(diagnosis.min_ess), "apprentices": {}}
     for name, policy in policies.items():
-        under = returns_of(mdp, policy, draws, start)
+        scored = evaluate(mdp, policy, draws, start, CVAR_ALPHA)
         row["apprentices"][name] = {
             "true_return": float(returns_of(mdp, policy, reward[None], start)[0]),
-            "posterior_mean": float(under.mean()), "posterior_cvar": cvar(under, CVAR_ALPHA)}
+            "posterior_mean": scored.expected_return, "posterior_cvar": scored.cvar}
     print(f"seed {seed}: " + ", ".join(f"{name} {value['true_return']:.2f}" for name, value
                                        in row["apprentices"].items())
           + f" (optimal {optimal:.2f})" + ("" if row["converged"] else " NOT CONVERGED"),

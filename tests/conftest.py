@@ -25,9 +25,13 @@ vw.enable_x64()
 # workers, which inherit it through the environment, as the CLI subprocesses do; so a run's
 # timings never depend on an earlier run. The cache has no size limit: with one, JAX takes a
 # file lock (polled every 50 ms) for every read and write and scans the directory at each
-# write, and two workers waiting on each other made a CLI-heavy third of the suite 16% slower
-# (197 s against 166 s). Without the lock, the test processes write each entry to a temporary
-# file and rename it (JAX's own write is not atomic), so no process reads a half-written entry;
+# write, and two workers waiting on each other made a CLI-heavy third of the suite 16% slower:
+# `pytest -n 2 tests/cli/test_tabular_cli.py tests/tabular/test_posterior.py` took 197 s with
+# JAX_COMPILATION_CACHE_DIR=$(mktemp -d) JAX_COMPILATION_CACHE_MAX_SIZE=2147483648
+# JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0.5 (a cache this file leaves alone) and 166 s
+# with MAX_SIZE=-1 and MIN_COMPILE_TIME_SECS=0.05 (before the atomic write below). Without the
+# lock, the test processes write each entry to a temporary file and rename it (JAX's own write
+# is not atomic), so no process reads a half-written entry;
 # the CLI subprocesses, which write with JAX's own, read the cache and write nothing.
 CACHE_VARIABLES = {"JAX_COMPILATION_CACHE_MAX_SIZE": "-1",
                    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1e9"}  # the subprocesses'

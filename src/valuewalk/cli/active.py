@@ -174,7 +174,7 @@ def command_apprentice(args) -> None:
     from valuewalk.core.results import load_posterior
     from valuewalk.tabular.io import load_mdp
     from valuewalk.tabular.mdp import optimal_q_values
-    from valuewalk.tabular.robust import RobustPolicy, broil_policy, cvar, returns_of
+    from valuewalk.tabular.robust import broil_policy, evaluate, returns_of
 
     mdp = load_mdp(args.mdp)
     if not 0 <= args.start_state < mdp.num_states:
@@ -195,14 +195,16 @@ def command_apprentice(args) -> None:
     true_reward = read_npz(args.mdp, "MDP").get("true_reward")
     chosen = ("mean", "quantile", "broil") if args.apprentice == "all" else (args.apprentice,)
     policies = {}
-    if "mean" in chosen:
-        policies["mean reward"] = broil_policy(mdp, flat, start, 1.0, args.cvar_alpha)
+
+    def greedy_for(reward):
+        policy = np.eye(mdp.num_actions)[optimal_q_values(mdp, reward)[1]]
+        return evaluate(mdp, policy, flat, start, args.cvar_alpha)
+
+    if "mean" in chosen:  # lambda = 1 of BROIL, without the programme
+        policies["mean reward"] = greedy_for(flat.mean(axis=0))
     if "quantile" in chosen:
-        low = np.quantile(flat, args.quantile, axis=0)
-        greedy = np.eye(mdp.num_actions)[optimal_q_values(mdp, low)[1]]
-        values = returns_of(mdp, greedy, flat, start)
-        policies[f"quantile {args.quantile:g}"] = RobustPolicy(
-            greedy, float(values.mean()), cvar(values, args.cvar_alpha))
+        policies[f"quantile {args.quantile:g}"] = greedy_for(
+            np.quantile(flat, args.quantile, axis=0))
     if "broil" in chosen:
         policies[f"BROIL (lambda {args.risk_weight:g})"] = broil_policy(
             mdp, flat, start, args.risk_weight, args.cvar_alpha)

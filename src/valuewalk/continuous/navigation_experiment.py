@@ -262,7 +262,7 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
     from valuewalk.core.errors import ValueWalkWarning
     from valuewalk.core.results import save_posterior
     from valuewalk.data.transitions import save_transitions
-    from valuewalk.tabular.robust import broil_policy, cvar, returns_of
+    from valuewalk.tabular.robust import broil_policy, evaluate
 
     if config.out_dir is None:
         raise InputError("out_dir is required")
@@ -340,10 +340,9 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
         result = rollouts(env_id, act, config.episodes, config.seed, config.progress)
         apprentices[name], paths[name] = _summary(result), result.paths
     for name, (_, policy) in grid_policies.items():  # each one's return under the posterior
-        values = returns_of(mdp, policy, reward_draws, start_cells)
-        apprentices[name]["posterior_expected_return"] = float(values.mean())
-        apprentices[name][f"posterior_cvar_{config.cvar_alpha:g}"] = cvar(values,
-                                                                          config.cvar_alpha)
+        scored = evaluate(mdp, policy, reward_draws, start_cells, config.cvar_alpha)
+        apprentices[name]["posterior_expected_return"] = scored.expected_return
+        apprentices[name][f"posterior_cvar_{config.cvar_alpha:g}"] = scored.cvar
     expert_noise = [np.random.default_rng((config.seed, 7, i)) for i in range(config.episodes)]
     expert = rollouts(env_id, lambda obs: np.stack([
         navigation.navigation_expert(o, rng) for o, rng in zip(obs, expert_noise, strict=True)]),

@@ -32,7 +32,7 @@ import scipy.sparse.linalg
 from valuewalk.core.errors import InputError
 from valuewalk.tabular.mdp import TabularMDP, state_action_reward
 
-__all__ = ["RobustPolicy", "occupancy", "returns_of", "cvar", "broil_policy"]
+__all__ = ["RobustPolicy", "occupancy", "returns_of", "cvar", "evaluate", "broil_policy"]
 
 
 class RobustPolicy(NamedTuple):
@@ -89,6 +89,14 @@ def cvar(values: np.ndarray, alpha: float) -> float:
     return float(total / tail)
 
 
+def evaluate(mdp: TabularMDP, policy: np.ndarray, rewards: np.ndarray, start: np.ndarray,
+             cvar_alpha: float = 0.95) -> RobustPolicy:
+    """``policy [S, A]`` with its mean return and CVaR over reward draws ``[D, S]`` or
+    ``[D, S, A]`` from ``start [S]``."""
+    values = returns_of(mdp, policy, rewards, start)
+    return RobustPolicy(policy, float(values.mean()), cvar(values, cvar_alpha))
+
+
 def broil_policy(mdp: TabularMDP, rewards: np.ndarray, start: np.ndarray,
                  risk_weight: float = 0.5, cvar_alpha: float = 0.95) -> RobustPolicy:
     """The BROIL policy of the module docstring for reward draws ``[D, S]`` or ``[D, S, A]``,
@@ -123,5 +131,4 @@ def broil_policy(mdp: TabularMDP, rewards: np.ndarray, start: np.ndarray,
     u = solved.x[:width].reshape(mdp.num_states, mdp.num_actions)
     visits = u.sum(axis=1, keepdims=True)
     policy = np.where(visits > 1e-12, u / np.maximum(visits, 1e-300), 1.0 / mdp.num_actions)
-    values = returns_of(mdp, policy, rewards, start)
-    return RobustPolicy(policy, float(values.mean()), cvar(values, cvar_alpha))
+    return evaluate(mdp, policy, rewards, start, cvar_alpha)
