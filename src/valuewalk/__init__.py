@@ -5,7 +5,8 @@ The curated public API, ``import valuewalk as vw``::
     vw.enable_x64()                                   # valuewalk samples in float64
     mdp, reward = vw.tabular.gridworld(3)
     demos = vw.tabular.boltzmann_demonstrations(mdp, reward, num_pairs=50, rationality=1.0)
-    posterior = vw.tabular.sample(mdp, demos)
+    configs = vw.tabular.MethodConfigs(model=vw.tabular.ModelConfig(rationality=1.0))
+    posterior = vw.tabular.sample(mdp, demos, configs)
     print(vw.diagnose(posterior).summary)
 
 ``vw.tabular`` and ``vw.continuous`` hold each kind of problem's names, with matching

@@ -57,7 +57,7 @@ def add_options(parser, cls, title: str | None = None, *, defaults: dict | None 
                 help_overrides: dict | None = None) -> None:
     """Add an option per CLI field of the dataclass ``cls`` to ``parser`` (in a group ``title``).
 
-    ``defaults`` overrides a field's default for this command (e.g. alpha 1 for the gridworld),
+    ``defaults`` overrides a field's default for this command (e.g. its chain budget),
     ``required`` names fields without a default here, ``exclude`` fields this command omits.
     """
     group = parser.add_argument_group(title) if title else parser

@@ -46,21 +46,21 @@ def add_commands(commands) -> None:
     sample.add_argument("--checkpoint", default=None,
                         help="checkpoint file (.npz) written while sampling; rerun the same "
                              "command to resume after an interruption (default: OUT.ckpt.npz)")
-    _add_method_options(sample, default_alpha=None)
+    _add_method_options(sample)
     sample.set_defaults(handler=command_sample)
 
     grid = commands.add_parser(
         "gridworld", help="the paper's gridworld experiment (Figure 1)",
-        description="Build the WxW gridworld and Boltzmann demonstrations (alpha = 1 by "
-                    "default), sample the exact posterior and draw the figures into DIR.")
+        description="Build the WxW gridworld and Boltzmann demonstrations (at --alpha, 1 by "
+                    "default; the model assumes the same alpha), sample the exact posterior "
+                    "and draw the figures into DIR.")
     add_options(grid, GridworldConfig, required=("size",))
-    _add_method_options(grid, default_alpha=1.0)
+    _add_method_options(grid)
     grid.set_defaults(handler=command_gridworld)
 
 
-def _add_method_options(parser, default_alpha: float | None) -> None:
-    add_options(parser, ModelConfig, "model",
-                defaults=None if default_alpha is None else {"rationality": default_alpha})
+def _add_method_options(parser) -> None:
+    add_options(parser, ModelConfig, "model")
     add_options(parser, DynamicsConfig, "dynamics (known, or estimated from the demonstrations' "
                                         "next states)")
     add_options(parser, ValueWalkConfig, "ValueWalk (--method valuewalk)")
@@ -157,6 +157,7 @@ def command_sample(args) -> None:
     out_dir = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(out_dir):
         raise InputError(f"output directory {out_dir} does not exist")
+    print(model_line(configs.model, len(demos.states)), flush=True)
     method = args.method
     if method == AUTO:
         method, reason = choose_method(mdp, configs)
@@ -166,17 +167,30 @@ def command_sample(args) -> None:
     report(method, posterior, args.out)
 
 
+def model_line(model, num_pairs: int | None = None) -> str:
+    """What the posterior assumes, the rationality above all (a rationality that differs from
+    the expert's gives another posterior, silently): the run's first line."""
+    pairs = "" if num_pairs is None else f"{num_pairs} demonstration pairs, "
+    return (f"model: {pairs}{model.reward_type} rewards, rationality alpha = "
+            f"{model.rationality:g} (--alpha), prior {model.prior}(mean {model.prior_mean:g}, "
+            f"sd {model.prior_std:g})")
+
+
 def command_gridworld(args) -> None:
     from valuewalk.tabular.experiment import gridworld_experiment
     from valuewalk.tabular.gridworld import gridworld
 
     config = config_from_args(GridworldConfig, args)
     configs = method_configs(args, "valuewalk")
-    print(f"gridworld {config.size}x{config.size}: {config.num_pairs} demonstration pairs")
     # a gridworld's log determinant is dense or banded: auto's choice is always ValueWalk
     method, reason = choose_method(gridworld(config.size)[0], configs)
-    print(f"method auto: {method} ({reason})", flush=True)
-    result = gridworld_experiment(config, configs, report=report)
+
+    def announce(line: str) -> None:
+        print(line)
+        print(model_line(configs.model), flush=True)
+        print(f"method auto: {method} ({reason})", flush=True)
+
+    result = gridworld_experiment(config, configs, report=report, announce=announce)
     table = result["ks_table"]
     if table is not None:
         import pandas as pd

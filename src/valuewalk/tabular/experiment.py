@@ -50,10 +50,13 @@ class GridworldConfig:
 
 
 def gridworld_experiment(config: GridworldConfig, configs: MethodConfigs = MethodConfigs(),
-                         report: Callable | None = None) -> dict:
+                         report: Callable | None = None,
+                         announce: Callable[[str], None] | None = None) -> dict:
     """Run the experiment into ``config.out_dir``.
 
-    ``report(method, posterior, path)`` is called after each posterior is written. Returns
+    ``announce(line)`` is called once the demonstrations are drawn, with their count (the
+    unfinished last episode is dropped, so it can be below ``config.num_pairs``) and the
+    rationality; ``report(method, posterior, path)`` after each posterior is written. Returns
     ``{"posteriors": method -> InferenceData, "files": [paths written], "ks_table": DataFrame
     or None}``.
 
@@ -75,6 +78,13 @@ def gridworld_experiment(config: GridworldConfig, configs: MethodConfigs = Metho
     mdp, true_reward = gridworld(config.size)
     demos = boltzmann_demonstrations(mdp, true_reward, config.num_pairs,
                                      configs.model.rationality, seed=config.demo_seed)
+    if announce is not None:
+        kept = len(demos)
+        asked = "" if kept == config.num_pairs else (
+            f" ({config.num_pairs} asked for; the unfinished last episode is dropped)")
+        announce(f"gridworld {config.size}x{config.size}: {kept} demonstration pairs{asked} "
+                 f"from a Boltzmann expert at alpha = {configs.model.rationality:g}, the "
+                 "model's rationality")
     prefix = os.path.join(config.out_dir, f"gridworld{config.size}")
     files = [f"{prefix}_mdp.npz", f"{prefix}_demos.npz"]
     save_mdp(files[0], mdp, true_reward)

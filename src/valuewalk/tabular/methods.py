@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import logging
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -36,6 +37,7 @@ __all__ = [
 ]
 
 AUTO = "auto"  # --method auto: the exact sampler chosen by size (choose_method)
+LOGGER = logging.getLogger("valuewalk")
 
 
 @dataclass(frozen=True)
@@ -137,11 +139,15 @@ def choose_method(mdp, configs: MethodConfigs | None = None) -> tuple[str, str]:
 
 def run_method(method: str, mdp, demos, configs: MethodConfigs | None = None, log_prior=None,
                checkpoint_path: str | os.PathLike | None = None):
-    """Posterior draws of ``method`` as an InferenceData (see :mod:`valuewalk.tabular.results`);
-    ``auto`` runs :func:`choose_method`'s choice and records it (attributes ``method`` and
-    ``method_choice``)."""
+    """Posterior draws of ``method`` as an InferenceData (see :mod:`valuewalk.tabular.results`).
+
+    ``auto`` runs :func:`choose_method`'s choice, says it in an INFO record of the
+    ``valuewalk`` logger before sampling (``logging.basicConfig(level=logging.INFO)`` shows it)
+    and records it in ``posterior.attrs["method_choice"]`` (``attrs["method"]`` is the method
+    that ran). ``posterior.attrs["rationality"]`` is the alpha the model assumed."""
     if method == AUTO:
         chosen, reason = choose_method(mdp, configs)
+        LOGGER.info("method auto: %s (%s)", chosen, reason)
         posterior = run_method(chosen, mdp, demos, configs, log_prior, checkpoint_path)
         posterior.posterior.attrs["method_choice"] = f"auto: {chosen} ({reason})"
         return posterior
@@ -159,7 +165,9 @@ def run_method(method: str, mdp, demos, configs: MethodConfigs | None = None, lo
                              "known or empirical (bayesian dynamics are sampled by valuewalk)",
                              field="transitions")
         mdp, _ = model_for(mdp, demos, c.dynamics)  # empirical: the estimated MDP
-    return entry.sample(mdp, demos, c, log_prior, checkpoint_path)
+    posterior = entry.sample(mdp, demos, c, log_prior, checkpoint_path)
+    posterior.posterior.attrs["rationality"] = float(c.model.rationality)
+    return posterior
 
 
 def sample_to_file(method: str, mdp, demos, out_path: str | os.PathLike,

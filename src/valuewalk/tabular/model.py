@@ -41,7 +41,12 @@ class ModelConfig:
     ----------
     reward_type : ``"state"`` (rewards R [S]), ``"state-action"`` (R [S, A]) or
         ``"state-action-state"`` (R [S, A, S'] on the transitions' support; ValueWalk only).
-    rationality : alpha > 0 of the Boltzmann expert, ``P[a|s] ∝ exp(alpha Q*(s, a))``.
+    rationality : alpha > 0 of the Boltzmann expert, ``P[a|s] ∝ exp(alpha Q*(s, a))``. Default
+        1, the same as :func:`~valuewalk.tabular.gridworld.boltzmann_demonstrations`, the
+        ``gridworld`` command and the active loop; the posterior file records it
+        (``posterior.attrs["rationality"]``). With demonstrations of your own, state it: nothing
+        can infer it from the pairs alone (compare candidates with ``az.compare``, see the
+        model-comparison page).
     prior, prior_mean, prior_std : independent ``normal`` or ``laplace`` prior per reward entry.
     """
 
@@ -50,7 +55,9 @@ class ModelConfig:
         "Q[S,A]) or R[S,A,S'] (chain over U = R + gamma V(s') on the transitions' support)",
         flag="--reward", choices=REWARD_TYPES)
     rationality: float = option(
-        3.0, "expert rationality alpha in P[a|s] ∝ exp(alpha Q*(s,a))", flag="--alpha")
+        1.0, "expert rationality alpha in P[a|s] ∝ exp(alpha Q*(s,a)); the same default as "
+        "the demonstration generators and the gridworld; state it for your own data",
+        flag="--alpha")
     prior: str = option("normal", "independent prior on every reward entry", choices=PRIORS)
     prior_mean: float = option(0.0, "prior mean")
     prior_std: float = option(10.0, "prior standard deviation")
