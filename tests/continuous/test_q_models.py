@@ -1,6 +1,6 @@
-"""The linear Q-models (features, last-layer): their density against one written separately in
-NumPy, the whitened sampler against a closed-form Gaussian posterior (with a wrong-scale
-negative control), and their one-line errors."""
+"""The linear Q-models (features, last-layer, linearised): their density against one written
+separately in NumPy, the whitened sampler against a closed-form Gaussian posterior (with a
+wrong-scale negative control), and their one-line errors."""
 
 import arviz as az
 import jax
@@ -187,6 +187,9 @@ def test_posterior_file_records_the_q_model(one_action_posterior):
     ({"q_model": "features", "num_features": 0}, "number of features must be a positive"),
     ({"q_model": "features", "num_features": 2.5}, "number of features must be a positive"),
     ({"q_model": "last-layer", "hidden_sizes": ()}, "needs a network with a hidden layer"),
+    ({"q_model": "linearised", "hidden_sizes": ()}, "linearised Q-model needs a network with"),
+    ({"q_model": "mlp", "hidden_sizes": (8, 0)}, "hidden layer of positive sizes"),
+    ({"q_model": "features", "weight_prior_std": 0.0}, "weight prior std must be positive"),
     ({"q_model": "features", "feature_lengthscale": -1.0}, "feature lengthscale must be"),
 ])
 def test_bad_q_model_options_give_one_line_errors(options, message):
@@ -250,3 +253,182 @@ def assert_rebuilds_the_runs_q(posterior, run, data, num_actions):
             model.on_set(unravel(jnp.asarray(flat)), states,
                          action_inputs(np.arange(num_actions))),
             run.target.q_values_fn(run.target.unravel(jnp.asarray(flat)), states), rtol=1e-12)
+
+
+def numpy_network_q(flat, states, data, sizes, num_actions):
+    """``[N, A]``: the tanh network of ``sizes`` (input ``d + A``, output 1) at every action,
+    from the flat weights (per layer ``W [i, o]`` row-major, then ``b [o]``)."""
+    layers, offset = [], 0
+    for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+        weights = flat[offset:offset + fan_in * fan_out].reshape(fan_in, fan_out)
+        offset += fan_in * fan_out
+        layers.append((weights, flat[offset:offset + fan_out]))
+        offset += fan_out
+    standard = (states - data.observations.mean(0)) / data.observations.std(0)
+    out = np.empty((len(states), num_actions))
+    for action in range(num_actions):
+        hidden = np.c_[standard, np.tile(np.eye(num_actions)[action], (len(states), 1))]
+        for weights, bias in layers[:-1]:
+            hidden = np.tanh(hidden @ weights + bias)
+        out[:, action] = (hidden @ layers[-1][0] + layers[-1][1])[:, 0]
+    return out
+
+
+def numpy_linearised_q(theta, point, states, data, sizes, num_actions, step=1e-5):
+    """The network at ``point`` plus its Jacobian times ``theta - point``, the Jacobian by
+    central differences of :func:`numpy_network_q` (shares no code with the model)."""
+    delta = theta - point
+    jvp = (numpy_network_q(point + step * delta, states, data, sizes, num_actions)
+           - numpy_network_q(point - step * delta, states, data, sizes, num_actions)) / (2 * step)
+    return numpy_network_q(point, states, data, sizes, num_actions) + jvp
+
+
+def numpy_log_density(q_now, q_next, theta, data, config):
+    """The continuous ValueWalk density from Q at the pairs' states and successors ``[N, A]``."""
+    logits = config.rationality * q_now
+    log_policy = logits - np.log(np.exp(logits).sum(1, keepdims=True))
+    n = np.arange(len(data))
+    num_actions = q_now.shape[1]
+    rewards = q_now[n, data.actions] - config.discount * np.where(
+        data.terminated, 0.0, q_next.max(1))
+    points = np.c_[data.observations, np.eye(num_actions)[data.actions]]
+    distances = ((points[:, None] - points[None]) ** 2).sum(-1)
+    covariance = (config.gp_variance * np.exp(-distances / (2 * config.lengthscale ** 2))
+                  + config.gp_jitter * np.eye(len(data)))
+    gp = multivariate_normal(np.zeros(len(data)), covariance).logpdf(rewards)
+    return (log_policy[n, data.actions].sum() + gp
+            - 0.5 * np.sum(theta ** 2) / config.weight_prior_std ** 2)
+
+
+@pytest.fixture(scope="module")
+def linearised_target():
+    data = small_transitions(3)
+    config = ContinuousConfig(q_model="linearised", hidden_sizes=(4, 3), map_steps=200,
+                              rationality=2.0, discount=0.9, lengthscale=1.0)
+    return data, config, ContinuousTarget(data, 3, config)
+
+
+def test_linearised_model_is_the_network_at_its_point_and_linear_off_it(linearised_target):
+    data, config, target = linearised_target
+    point = target.q_model.frozen
+    sizes = (2 + 3, 4, 3, 1)
+    states = jnp.asarray(data.observations)
+    at_point = target.q_values_fn(target.unravel(jnp.asarray(point)), states)
+    np.testing.assert_allclose(at_point, numpy_network_q(point, data.observations, data, sizes,
+                                                         3), rtol=1e-12)
+    # off the point, Q moves along the network's Jacobian (against central differences)
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        theta = point + 0.3 * rng.normal(size=point.size)
+        np.testing.assert_allclose(
+            target.q_values_fn(target.unravel(jnp.asarray(theta)), states),
+            numpy_linearised_q(theta, point, data.observations, data, sizes, 3), rtol=1e-7,
+            atol=1e-9)
+        # and it is linear in theta: the midpoint's Q is the mean of the ends'
+        mid = target.q_values_fn(target.unravel(jnp.asarray((theta + point) / 2)), states)
+        np.testing.assert_allclose(mid, (np.asarray(target.q_values_fn(
+            target.unravel(jnp.asarray(theta)), states)) + np.asarray(at_point)) / 2,
+            rtol=1e-10, atol=1e-12)
+    # the negative control: the network itself is not linear off its point
+    far = point + 0.3 * rng.normal(size=point.size)
+    assert not np.allclose(numpy_network_q(far, data.observations, data, sizes, 3),
+                           numpy_linearised_q(far, point, data.observations, data, sizes, 3),
+                           rtol=1e-4)
+
+
+def test_linearised_density_equals_one_written_in_numpy(linearised_target):
+    data, config, target = linearised_target
+    point = target.q_model.frozen
+    sizes = (2 + 3, 4, 3, 1)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        theta = point + 0.5 * rng.normal(size=point.size)
+        q_now = numpy_linearised_q(theta, point, data.observations, data, sizes, 3)
+        q_next = numpy_linearised_q(theta, point, data.next_observations, data, sizes, 3)
+        assert float(target.logdensity_fn(jnp.asarray(theta))) == pytest.approx(
+            numpy_log_density(q_now, q_next, theta, data, config), rel=1e-7)
+
+
+def test_linearised_posterior_file_rebuilds_the_runs_q(tmp_path):
+    from valuewalk.core.results import load_posterior, save_posterior
+
+    data = small_transitions(2)
+    config = ContinuousConfig(q_model="linearised", hidden_sizes=(3,), map_steps=100)
+    chains = ChainConfig(num_chains=2, num_warmup=50, num_samples=20, progress=False)
+    posterior, run = sample_continuous(data, 2, config, chains)
+    assert run.whitening is not None  # a linear model: whitened at its MAP
+    save_posterior(tmp_path / "p.nc", posterior)
+    assert_rebuilds_the_runs_q(load_posterior(tmp_path / "p.nc"), run, data, 2)
+
+
+def test_successors_within_keeps_the_fitted_pairs_points():
+    from valuewalk.continuous.successors import SuccessorSet
+    from valuewalk.continuous.target import successors_within
+
+    index = np.array([0, 1, 2, 2, 4])
+    successors = SuccessorSet(index, np.array([0, 1, 0, 1, 1]), np.arange(10.0).reshape(5, 1, 2),
+                              np.ones((5, 1), bool), np.arange(5.0)[:, None])
+    keep = np.array([True, False, True, True, False])
+    within = successors_within(successors, keep)
+    assert within.state_index.tolist() == [0, 1, 1]  # pairs 0, 2, 2 renumbered among 0, 2, 3
+    assert within.weights[:, 0].tolist() == [0.0, 2.0, 3.0]
+    assert within.next_observations.shape == (3, 1, 2)
+
+
+def test_feature_lengthscale_rule_standardises_as_the_final_model(monkeypatch):
+    """The candidates see the state standardised by all the demonstrations, as the final model
+    does, not by the 80% they are fitted on."""
+    import valuewalk.continuous.target as target_module
+
+    shifts = []
+    original = target_module.features_q_model
+
+    def recording(config, observation_dim, action_dim, shift, scale, discrete):
+        shifts.append(np.asarray(shift))
+        return original(config, observation_dim, action_dim, shift, scale, discrete)
+
+    monkeypatch.setattr(target_module, "features_q_model", recording)
+    data = small_transitions(2, length=30)
+    target_module.choose_feature_lengthscale(
+        data, 2, ContinuousConfig(q_model="features", num_features=4, map_steps=50),
+        candidates=(1.0, 2.0))
+    assert len(shifts) == 2
+    for shift in shifts:
+        np.testing.assert_allclose(shift, data.observations.mean(0))
+
+
+def test_convergence_is_checked_on_all_points_or_a_fixed_subset_of_1000():
+    from valuewalk.continuous.valuewalk import monitored_points
+
+    points, rule = monitored_points(560)
+    assert points.tolist() == list(range(560)) and rule == "all 560 evaluation points"
+    points, rule = monitored_points(7500)
+    assert points.size == 1000 == np.unique(points).size and points.max() < 7500
+    assert "random subset of 1000 of the 7500" in rule
+    np.testing.assert_array_equal(points, monitored_points(7500)[0])  # a fixed seed
+
+
+def test_feature_scale_multiplies_the_features_and_its_rule_takes_the_best_score():
+    """``feature_scale k``: Q - c is k times the unit-scale model's at ``w``; without a scale
+    the model takes the candidate of the best held-out score and records all of them."""
+    from valuewalk.continuous.target import FEATURE_SCALES, choose_feature_scale
+
+    data = small_transitions(2, length=30)
+    unit = ContinuousConfig(q_model="features", num_features=5, feature_lengthscale=1.0)
+    scaled = ContinuousConfig(q_model="features", num_features=5, feature_lengthscale=1.0,
+                              feature_scale=3.0)
+    theta = jnp.asarray(np.random.default_rng(2).normal(size=5 * 2 + 2))
+    states = jnp.asarray(data.observations)
+    bias_free = theta.at[-2:].set(0.0)
+    one, three = (ContinuousTarget(data, 2, config) for config in (unit, scaled))
+    np.testing.assert_allclose(three.q_values_fn(three.unravel(bias_free), states),
+                               3 * np.asarray(one.q_values_fn(one.unravel(bias_free), states)),
+                               rtol=1e-12)
+    config = ContinuousConfig(q_model="features", num_features=8, feature_lengthscale=1.0,
+                              feature_scale=None)
+    choice = choose_feature_scale(data, 2, config)
+    assert set(choice["scores"]) == set(FEATURE_SCALES)
+    assert choice["scores"][choice["scale"]] == max(choice["scores"].values())
+    chosen = ContinuousTarget(data, 2, config).q_model.description
+    assert chosen.get("feature_scale", 1.0) == choice["scale"]
+    assert set(chosen["scale_scores"]) == {f"{scale:g}" for scale in FEATURE_SCALES}

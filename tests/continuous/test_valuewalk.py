@@ -75,7 +75,7 @@ def test_continuous_sampler_resume_gives_the_same_draws(tmp_path, cartpole):
     resumed, _ = sample_continuous(short, 2, config, sampler, nuts, checkpoint_path=checkpoint)
     np.testing.assert_array_equal(resumed.posterior["theta"].values,
                                   straight.posterior["theta"].values)
-    assert resumed.posterior["reward"].shape == (2, 20, 200)
+    assert resumed.posterior["reward"].shape == (2, 20, 500)  # all 500 evaluation points
     # the attrs say which of the sampler's seconds the first invocation spent
     attrs = {name: data.posterior.attrs for name, data in
              (("straight", straight), ("first", first), ("resumed", resumed))}

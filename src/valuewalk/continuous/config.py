@@ -8,7 +8,14 @@ from dataclasses import dataclass
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.core.errors import InputError
 
-__all__ = ["ContinuousConfig"]
+__all__ = ["ContinuousConfig", "require_q_model"]
+
+
+def require_q_model(name) -> None:
+    """One line naming the choices unless ``name`` is a key of :data:`Q_MODELS`."""
+    if name not in Q_MODELS:
+        raise InputError(f"unknown Q-model {name!r}; choose one of {', '.join(Q_MODELS)}",
+                         "q_model")
 
 
 @dataclass(frozen=True)
@@ -17,24 +24,31 @@ class ContinuousConfig:
 
     Attributes
     ----------
-    q_model : ``mlp`` (the paper's network, every weight sampled), ``features`` (linear in
-        random Fourier features of the state) or ``last-layer`` (the output layer of a frozen
-        MAP network); see :mod:`valuewalk.continuous.q_models`. This dataclass defaults to
-        ``mlp``; ``control run`` and ``sweep`` take the environment's preset
+    q_model : a key of :data:`~valuewalk.continuous.q_models.Q_MODELS`: ``mlp`` (the paper's
+        network, every weight sampled), ``features`` (linear in random Fourier features of the
+        state), ``last-layer`` (the output layer of a frozen MAP network) or ``linearised``
+        (the network linearised at its MAP); see :mod:`valuewalk.continuous.q_models`. This
+        dataclass defaults to ``mlp``; ``control run`` and ``sweep`` take the environment's preset
         (:mod:`valuewalk.continuous.presets`: ``last-layer`` or ``features``).
     hidden_sizes : hidden layers of the Q-network (``mlp``, ``last-layer``).
     activation : ``tanh`` (default, smooth for HMC), ``elu`` or ``relu``.
     rationality : alpha of the Boltzmann expert (paper: 3).
     discount : gamma (paper: 0.95).
     lengthscale, gp_variance, gp_jitter : the RBF GP prior on rewards (jitter on the diagonal).
-    weight_prior_std : sd of the weak Gaussian prior on every sampled parameter (see
-        :mod:`valuewalk.continuous.target`).
+    weight_prior_std : sd of the Gaussian prior on every sampled parameter; what it does to
+        each Q-model (for the linear ones it bounds Q's spread) is in
+        :mod:`valuewalk.continuous.q_models`.
     standardize_inputs : feed the Q-model the state standardised by the demonstrations'
         mean and sd (see :mod:`valuewalk.continuous.target`).
     num_features : random Fourier features of ``features``.
     feature_lengthscale : their length-scale, in standardised state units; None (default)
         chooses it by held-out likelihood among 0.5, 1, 2 and 4
         (:func:`valuewalk.continuous.target.choose_feature_lengthscale`).
+    feature_scale : the output scale ``s`` of ``features``, ``Q(s, a) = s phi(s)^T w_a + c_a``:
+        under the weight prior ``Q(., a) - c_a`` is then a GP of variance about
+        ``(s weight_prior_std)^2``. 1 (default) is the model before it had a scale; None
+        chooses it by held-out likelihood among 1, 3 and 10 at the chosen length-scale
+        (:func:`valuewalk.continuous.target.choose_feature_scale`).
     feature_seed : seed of the Fourier basis (``features``) and of the frozen MAP network
         (``last-layer``).
     num_inducing : inducing points of the low-rank GP above 4,000 evaluation points.
@@ -55,17 +69,12 @@ class ContinuousConfig:
     q_model: str = "mlp"
     num_features: int = 256
     feature_lengthscale: float | None = None
+    feature_scale: float | None = 1.0
     feature_seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.q_model not in Q_MODELS:
-            raise InputError(f"unknown Q-model {self.q_model!r}; choose one of "
-                             f"{', '.join(Q_MODELS)}")
-        if self.q_model == "last-layer" and not self.hidden_sizes:
-            raise InputError("the last-layer Q-model needs a network with a hidden layer, got "
-                             "hidden sizes ()")
-        if self.q_model != "features" and (not self.hidden_sizes or min(self.hidden_sizes) < 1):
-            raise InputError(f"hidden sizes must be positive, got {self.hidden_sizes}")
+        require_q_model(self.q_model)
+        Q_MODELS[self.q_model].check(self)
         if (isinstance(self.num_features, bool) or not isinstance(self.num_features, int)
                 or self.num_features < 1):
             raise InputError(f"the number of features must be a positive integer, got "
@@ -75,9 +84,9 @@ class ContinuousConfig:
         if not 0 < self.discount < 1:
             raise InputError(f"gamma must lie strictly between 0 and 1, got {self.discount}")
         for name in ("rationality", "lengthscale", "gp_variance", "gp_jitter",
-                     "weight_prior_std", "feature_lengthscale"):
+                     "weight_prior_std", "feature_lengthscale", "feature_scale"):
             value = getattr(self, name)
-            if value is None and name == "feature_lengthscale":
+            if value is None and name in ("feature_lengthscale", "feature_scale"):
                 continue
             if not (math.isfinite(value) and value > 0):
                 raise InputError(f"{name.replace('_', ' ')} must be positive, got {value}")

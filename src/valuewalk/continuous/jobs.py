@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from valuewalk.continuous.apprentice import APPRENTICE_STATISTICS
+from valuewalk.continuous.config import require_q_model
 from valuewalk.continuous.presets import BUDGETS
 from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.continuous.successors import SUCCESSOR_SETS
@@ -91,7 +92,10 @@ def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
     model = dataclasses.replace(
         preset.model, q_model=config.q_model or preset.model.q_model,
         num_features=config.num_features, feature_lengthscale=config.feature_lengthscale,
-        lengthscale=config.gp_lengthscale or preset.model.lengthscale)
+        feature_scale=config.feature_scale,
+        lengthscale=config.gp_lengthscale or preset.model.lengthscale,
+        weight_prior_std=config.weight_prior_std or preset.model.weight_prior_std,
+        rationality=config.rationality or preset.model.rationality)
     if config.q_model is None and config.progress:
         print(f"Q-model {model.q_model}: the default for {config.env_id} "
               f"(--q-model mlp is the paper's network)", flush=True)
@@ -142,6 +146,7 @@ def _valuewalk_metrics(config: JobConfig, posterior, chains, model, box, train,
     attrs = posterior.posterior.attrs
     return {"converged": bool(attrs["converged"]),
             "max_rhat_reward": float(attrs["max_rhat"]),
+            "convergence_points": attrs["reward_points_rule"],
             "min_ess_reward": float(attrs["min_ess"]),
             "num_draws": int(posterior.posterior.sizes["draw"]),
             "gradient_evaluations_sampling": int(stats["n_steps"].sum()) * (
@@ -169,6 +174,7 @@ def _valuewalk_metrics(config: JobConfig, posterior, chains, model, box, train,
                                     else successors.state_index.shape[0]),
             "q_model": model.q_model,
             "gp_lengthscale": model.lengthscale,
+            "weight_prior_std": model.weight_prior_std, "rationality": model.rationality,
             **({"num_features": config.num_features} if model.q_model == "features"
                else {})}
 
@@ -227,8 +233,12 @@ class JobConfig:
         random Fourier features of ``features``.
     feature_lengthscale : the features' length-scale (None: chosen by
         :func:`valuewalk.continuous.target.choose_feature_lengthscale`).
-    gp_lengthscale : the GP prior's length-scale (None: the environment's preset, see
-        :mod:`valuewalk.continuous.presets`); the rest of the model is the preset's.
+    feature_scale : their output scale (None: chosen by
+        :func:`valuewalk.continuous.target.choose_feature_scale`; not a flag yet).
+    gp_lengthscale, weight_prior_std, rationality : the GP prior's length-scale, the sd of the
+        prior on the Q-model's parameters and the rationality the model assumes (None: the
+        environment's preset, see :mod:`valuewalk.continuous.presets`); the rest of the model
+        is the preset's.
     training_steps : Adam steps of BC / AVRIL / EDM (None: their defaults).
     held_out : trajectories held out for the test metrics, the last ``held_out`` of the
         demonstrations (the paper's 100); the others are dealt into the five training splits.
@@ -272,16 +282,25 @@ class JobConfig:
         None, "successors per point of the simulator and importance sets (default: 1 for the "
         "simulator, 16 for importance sampling)")
     q_model: str | None = option(
-        None, "ValueWalk's Q-model: the paper's network over all weights (mlp), linear in "
-        "random Fourier features of the state, or the output layer of a frozen MAP network "
-        "(default: the environment's preset, last-layer on CartPole and Acrobot, features "
-        "otherwise)", choices=Q_MODELS)
+        None, "ValueWalk's Q-model: " + "; ".join(
+            f"{name}: {model.summary}" for name, model in Q_MODELS.items())
+        + " (default: the environment's preset, see valuewalk.continuous.presets)",
+        choices=tuple(Q_MODELS))
     num_features: int = option(256, "random Fourier features of --q-model features")
     feature_lengthscale: float | None = option(
         None, "length-scale of the random Fourier features, in standardised state units "
         "(default: the best held-out likelihood of a few candidates)")
     gp_lengthscale: float | None = option(
         None, "length-scale of the GP prior on the rewards (default: the environment's preset)")
+    feature_scale: float | None = option(
+        1.0, "output scale of --q-model features (None: chosen by the held-out rule among 1, 3 "
+        "and 10)", cli=False)
+    weight_prior_std: float | None = option(
+        None, "sd of the Gaussian prior on every sampled parameter of the Q-model (default: "
+        "the preset's, 1); for a linear Q-model it bounds how far Q spreads across states")
+    rationality: float | None = option(
+        None, "the Boltzmann rationality alpha the model assumes (default: the preset's, 3, "
+        "the paper's)", flag="--alpha")
     training_steps: int | None = option(None, "Adam steps of BC / AVRIL / EDM (default: each "
                                                   "method's own, 10,000 for all three)")
     progress: bool = option(True, "hide progress bars", flag="--no-progress")
@@ -308,16 +327,16 @@ class JobConfig:
             raise InputError(f"episodes must be at least 1, got {self.episodes}", "episodes")
         if self.num_successors is not None and self.num_successors < 1:
             raise InputError(f"num_successors must be at least 1, got {self.num_successors}")
-        if self.gp_lengthscale is not None and not (
-                np.isfinite(self.gp_lengthscale) and self.gp_lengthscale > 0):
-            raise InputError(f"gp_lengthscale must be positive, got {self.gp_lengthscale}")
+        for name in ("gp_lengthscale", "weight_prior_std", "rationality"):
+            value = getattr(self, name)
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise InputError(f"{name} must be positive, got {value}", name)
         if self.feature_lengthscale is not None and not (
                 np.isfinite(self.feature_lengthscale) and self.feature_lengthscale > 0):
             raise InputError(f"feature_lengthscale must be positive, got "
                              f"{self.feature_lengthscale}")
-        if self.q_model is not None and self.q_model not in Q_MODELS:
-            raise InputError(f"unknown Q-model {self.q_model!r}; choose one of "
-                             f"{', '.join(Q_MODELS)}")
+        if self.q_model is not None:
+            require_q_model(self.q_model)
         if (isinstance(self.num_features, bool) or not isinstance(self.num_features, int)
                 or self.num_features < 1):
             raise InputError(f"num_features must be a positive integer, got "

@@ -89,9 +89,9 @@ class NavigationConfig:
     lengthscale: float = option(1.0, "length-scale of the GP prior over state + action")
     normaliser_size: int = option(256, "actions in the fixed set of the Boltzmann normaliser")
     value_size: int = option(64, "first actions of that set over which V = max Q is taken")
-    q_model: str = option("mlp", "Q-model: the paper's network over all weights, linear in "
-                          "random Fourier features of (state, action), or the output layer of "
-                          "a frozen MAP network", choices=Q_MODELS)
+    q_model: str = option("mlp", "Q-model: " + "; ".join(
+        f"{name}: {model.summary}" for name, model in Q_MODELS.items()),
+        choices=tuple(Q_MODELS))
     num_features: int = option(256, "random Fourier features of --q-model features")
     successors: str = option("empirical", "successor set", choices=SUCCESSOR_SETS)
     num_successors: int | None = option(
@@ -291,7 +291,7 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
         train, box, model, chains, config.mams if config.sampler == "mams" else config.nuts,
         checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
         extra_attrs={"env_id": env_id, "trajectories": config.trajectories},
-        successors=successors, stored_reward_points=1000)
+        successors=successors)
     save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
     for note in sampler_warnings(posterior):
         warnings.warn(note, ValueWalkWarning, stacklevel=2)

@@ -9,28 +9,52 @@ input*: the one-hot vector of a Discrete action, or a Box action scaled to ``[-1
   metric whitens it.
 * ``features``: linear in random Fourier features (Rahimi & Recht 2007) of the standardised
   state, ``phi(s) = sqrt(2 / F) cos(s Omega / l + b)`` with ``Omega ~ N(0, I) [d, F]``,
-  ``b ~ U(0, 2 pi) [F]`` drawn once from ``feature_seed``: ``Q(s, a) = phi(s)^T w_a + c_a`` for
-  Discrete actions; for Box actions the features are of ``(state, action input)`` jointly and
-  ``Q(s, a) = phi(s, a)^T w + c``. ``l`` is ``feature_lengthscale`` in standardised units.
+  ``b ~ U(0, 2 pi) [F]`` drawn once from ``feature_seed``: ``Q(s, a) = k phi(s)^T w_a + c_a``
+  for Discrete actions, ``k`` the output scale ``feature_scale`` (1 unless chosen); for Box
+  actions the features are of ``(state, action input)`` jointly and
+  ``Q(s, a) = k phi(s, a)^T w + c``. ``l`` is ``feature_lengthscale`` in standardised units.
   Under a ``N(0, sigma^2)`` prior on ``w``, ``phi^T w`` is a finite approximation of a GP on Q
   with an RBF kernel of length-scale ``l``.
 * ``last-layer``: the hidden layers of one MAP fit of the ``mlp`` model are frozen (the same
   for every chain, so that R-hat compares like with like), the output layer ``(w, c)`` is
   sampled: a features model whose features were learnt.
+* ``linearised``: the paper's network fitted to one MAP ``theta*`` of the ValueWalk density
+  (the ``mlp`` target: GP prior, Boltzmann likelihood, weight prior) and linearised there,
+  ``Q(s, a; theta) = Q(s, a; theta*) + J(s, a) (theta - theta*)``, every weight sampled
+  (the linearised-Laplace model of Immer, Korzepa and Bauer, AISTATS 2021; here its posterior
+  is sampled, not approximated). It equals the network at ``theta*`` and is linear in
+  ``theta``; ``J (theta - theta*)`` is a Jacobian-vector product (``jax.jvp``), no Jacobian is
+  stored.
 
-The two linear models: with the greedy action at every successor fixed, the rewards at the
-evaluation points are linear in the parameters, so the GP term is Gaussian in them and the
-Boltzmann term concave; the posterior is log-concave inside each greedy cell and continuous
-across cells, and a dense Laplace factor at the MAP whitens it
-(:func:`valuewalk.continuous.whitening.laplace_whitening`).
+The linear models (``features``, ``last-layer``, ``linearised``): with the greedy action at
+every successor fixed, the rewards at the evaluation points are linear in the parameters, so
+the GP term is Gaussian in them and the Boltzmann term concave; the posterior is log-concave
+inside each greedy cell and continuous across cells, and a dense Laplace factor at the MAP
+whitens it (:func:`valuewalk.continuous.whitening.laplace_whitening`).
 
-A model is a :class:`QModel`. Its ``description`` is recorded with the posterior (with the
-frozen network of ``last-layer`` in ``constant_data``), so that the same function can be
-rebuilt from the file (:func:`valuewalk.continuous.valuewalk.q_model_from_posterior`).
+What the weight prior ``N(0, weight_prior_std^2)`` on every sampled parameter does to each:
+``mlp``: makes the posterior proper (the reward prior alone leaves symmetric and flat
+directions of the weights unbounded); the network's scale comes mostly from its hidden units.
+``features``: with ``phi(s)^T phi(s) ~ 1``, ``Q(., a) - c_a`` is a GP of variance about
+``weight_prior_std^2`` whatever the number of features, so the prior bounds how far Q can
+spread across states, and how deterministic a Boltzmann expert can look (an action gap of
+``g`` needs ``alpha g`` nats). For a linear model this prior is not weak. ``last-layer``: the
+same for the frozen hidden units' span. ``linearised``: a Gaussian on the whole weight vector
+``theta`` (not on ``theta - theta*``), so the linearisation point is where the network's MAP
+left it, and the spread away from it is the prior's and the data's.
+
+A model is built by its class in :data:`Q_MODELS` (name -> :class:`QModelType` subclass, the only
+table: the config check, the CLI's choices, the jobs and ``reward predict`` read it), which
+returns a :class:`QModel` of pure functions. Its ``description`` is recorded with the posterior
+(with the frozen network of ``last-layer`` or the linearisation point of ``linearised`` in
+``constant_data["frozen_layers"]``), and the class's ``rebuild`` makes the same function from the
+file (:func:`valuewalk.continuous.valuewalk.q_model_from_posterior`). Adding a Q-model is one
+subclass here and its entry in :data:`Q_MODELS`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -38,15 +62,16 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
 from valuewalk.continuous.networks import ACTIVATIONS, init_mlp, mlp
+from valuewalk.core.errors import InputError
 
 __all__ = [
-    "Q_MODELS", "QModel", "standardiser", "hidden_layers_fn", "mlp_q_model", "fourier_basis",
-    "features_q_model", "last_layer_q_model", "unflatten_layers",
+    "Q_MODELS", "QModel", "ModelInputs", "Fitter", "QModelType", "MLP", "Features", "LastLayer",
+    "Linearised", "standardiser", "hidden_layers_fn", "mlp_q_model", "fourier_basis",
+    "features_q_model", "last_layer_q_model", "linearised_q_model", "unflatten_layers",
 ]
-
-Q_MODELS = ("mlp", "features", "last-layer")
 
 
 class QModel(NamedTuple):
@@ -54,14 +79,15 @@ class QModel(NamedTuple):
 
     Attributes
     ----------
-    name : one of :data:`Q_MODELS`.
+    name : a key of :data:`Q_MODELS`.
     init : ``key -> params`` (a pytree; the chain moves over its flat vector).
     on_set : ``(params, states [..., d], action_inputs [J, e]) -> [..., J]``: Q of every state
         with every action of a set (the state part computed once for all J).
     at_pairs : ``(params, states [..., d], action_inputs [..., e]) -> [...]``: Q at pairs.
     linear : Q is linear in the params (whitened by the Laplace factor at the MAP).
     description : what rebuilds the model (JSON-serialisable), recorded with the posterior.
-    frozen : the frozen hidden layers of ``last-layer`` as a flat ``[F]`` array, else None.
+    frozen : a flat ``[F]`` array the model is built on and the file keeps (``last-layer``: its
+        frozen hidden layers; ``linearised``: the linearisation point ``theta*``), else None.
     """
 
     name: str
@@ -136,15 +162,18 @@ def features_q_model(config, observation_dim: int, action_dim: int, input_shift,
     """Random Fourier features (see the module docstring). Params ``(w, c)``: ``w [F, A]``,
     ``c [A]`` for Discrete actions (``action_dim`` = A), ``w [F]``, ``c []`` for Box ones."""
     count, lengthscale = config.num_features, config.feature_lengthscale
+    scale = 1.0 if config.feature_scale is None else config.feature_scale
     input_dim = observation_dim if discrete else observation_dim + action_dim
     frequencies, phases = fourier_basis(config.feature_seed, input_dim, count)
     omega = jnp.asarray(frequencies / lengthscale)
     phase = jnp.asarray(phases)
-    amplitude = math.sqrt(2.0 / count)
+    amplitude = scale * math.sqrt(2.0 / count)
     standardise = standardiser(input_shift, input_scale)
     description = {"name": "features", "num_features": count,
                    "feature_lengthscale": lengthscale, "feature_seed": config.feature_seed,
                    "joint_state_action": not discrete}
+    if scale != 1.0:
+        description["feature_scale"] = scale
 
     if discrete:
         def init(key):
@@ -218,3 +247,173 @@ def unflatten_layers(flat: np.ndarray, sizes: tuple[int, ...]) -> list:
         layers.append((weights, flat[offset:offset + fan_out]))
         offset += fan_out
     return layers
+
+
+def network_sizes(config, inputs: ModelInputs, output: bool = True) -> tuple[int, ...]:
+    """The layer sizes of the paper's network on these inputs (with or without the output)."""
+    sizes = (inputs.observation_dim + inputs.action_dim, *config.hidden_sizes)
+    return (*sizes, 1) if output else sizes
+
+
+def linearised_q_model(config, inputs: ModelInputs, point) -> QModel:
+    """The paper's network linearised at ``point`` (its layers ``[(weights, bias), ...]``, the
+    output layer included): ``Q(theta) = Q(point) + J(point) (theta - point)`` by
+    ``jax.jvp``. Params: the network's own pytree; ``init`` returns ``point`` (the MAP fit
+    of the linear model starts there, where it is already stationary up to the network MAP's
+    own tolerance)."""
+    network = mlp_q_model(config, inputs.observation_dim, inputs.action_dim, inputs.input_shift,
+                          inputs.input_scale)
+    centre = [(jnp.asarray(w), jnp.asarray(b)) for w, b in point]
+    flat, _ = ravel_pytree(centre)
+
+    def linear(evaluate):
+        def at(params, states, action_inputs):
+            delta = jax.tree.map(jnp.subtract, params, centre)
+            value, tangent = jax.jvp(lambda p: evaluate(p, states, action_inputs), (centre,),
+                                     (delta,))
+            return value + tangent
+
+        return at
+
+    description = {"name": "linearised", "hidden_sizes": list(config.hidden_sizes),
+                   "activation": config.activation, "frozen_seed": config.feature_seed}
+    return QModel("linearised", lambda key: centre, linear(network.on_set),
+                  linear(network.at_pairs), True, description, np.asarray(flat))
+
+
+class ModelInputs(NamedTuple):
+    """What every Q-model is built on: the state's dimension, the action input's width (the
+    number of Discrete actions, one-hot, or the Box's dimension), the standardisation of the
+    state (``(s - input_shift) / input_scale``) and whether the actions are Discrete."""
+
+    observation_dim: int
+    action_dim: int
+    input_shift: np.ndarray
+    input_scale: np.ndarray
+    discrete: bool
+
+
+class Fitter(NamedTuple):
+    """What a Q-model fitted to the data needs of the target
+    (:func:`valuewalk.continuous.target.build_q_model` supplies it).
+
+    map_network : ``config -> layers``: one MAP fit of the ``mlp`` target with ``config``'s
+        network, from ``config.feature_seed``, as ``[(weights [i, o], bias [o]), ...]``.
+    feature_lengthscale : ``config -> {"lengthscale": best, "scores": {...}}``: the held-out
+        rule of :func:`valuewalk.continuous.target.choose_feature_lengthscale`.
+    feature_scale : ``config -> {"scale": best, "scores": {...}}``: the same rule over output
+        scales (:func:`valuewalk.continuous.target.choose_feature_scale`).
+    """
+
+    map_network: Callable[[Any], list]
+    feature_lengthscale: Callable[[Any], dict]
+    feature_scale: Callable[[Any], dict]
+
+
+class QModelType:
+    """One Q-model: how to check its settings, build it on data, and rebuild it from a posterior
+    file. Subclasses set ``name``, ``summary`` (one line for ``--help``) and ``linear``."""
+
+    name: str = ""
+    summary: str = ""
+    linear: bool = False
+    needs_hidden_layer: bool = True
+
+    @classmethod
+    def check(cls, config) -> None:
+        """One-line :class:`~valuewalk.core.errors.InputError` for settings this model
+        cannot take."""
+        if cls.needs_hidden_layer and (not config.hidden_sizes or min(config.hidden_sizes) < 1):
+            raise InputError(f"the {cls.name} Q-model needs a network with a hidden layer of "
+                             f"positive sizes, got hidden sizes {tuple(config.hidden_sizes)}",
+                             "hidden_sizes")
+
+    @classmethod
+    def build(cls, config, inputs: ModelInputs, fitter: Fitter) -> QModel:
+        raise NotImplementedError
+
+    @classmethod
+    def rebuild(cls, config, description: dict, inputs: ModelInputs,
+                frozen: np.ndarray | None) -> QModel:
+        raise NotImplementedError
+
+
+class MLP(QModelType):
+    name, linear = "mlp", False
+    summary = "the paper's network, every weight sampled"
+
+    @classmethod
+    def build(cls, config, inputs, fitter):
+        return mlp_q_model(config, inputs.observation_dim, inputs.action_dim,
+                           inputs.input_shift, inputs.input_scale)
+
+    @classmethod
+    def rebuild(cls, config, description, inputs, frozen):
+        return cls.build(config, inputs, None)
+
+
+class Features(QModelType):
+    name, linear, needs_hidden_layer = "features", True, False
+    summary = "linear in random Fourier features of the state"
+
+    @classmethod
+    def build(cls, config, inputs, fitter):
+        scores = {}
+        if config.feature_lengthscale is None:  # at the given scale, or 1 while it is chosen
+            choice = fitter.feature_lengthscale(dataclasses.replace(
+                config, feature_scale=config.feature_scale or 1.0))
+            config = dataclasses.replace(config, feature_lengthscale=choice["lengthscale"])
+            scores["lengthscale_scores"] = {
+                f"{length:g}": score for length, score in choice["scores"].items()}
+        if config.feature_scale is None:
+            choice = fitter.feature_scale(config)
+            config = dataclasses.replace(config, feature_scale=choice["scale"])
+            scores["scale_scores"] = {
+                f"{scale:g}": score for scale, score in choice["scores"].items()}
+        model = features_q_model(config, inputs.observation_dim, inputs.action_dim,
+                                 inputs.input_shift, inputs.input_scale, inputs.discrete)
+        model.description.update(scores)
+        return model
+
+    @classmethod
+    def rebuild(cls, config, description, inputs, frozen):
+        config = dataclasses.replace(config,
+                                     feature_lengthscale=description["feature_lengthscale"],
+                                     feature_scale=description.get("feature_scale", 1.0))
+        return features_q_model(config, inputs.observation_dim, inputs.action_dim,
+                                inputs.input_shift, inputs.input_scale, inputs.discrete)
+
+
+class LastLayer(QModelType):
+    name, linear = "last-layer", True
+    summary = "the output layer of a frozen MAP network"
+
+    @classmethod
+    def build(cls, config, inputs, fitter):
+        layers = fitter.map_network(config)[:-1]
+        return last_layer_q_model(config, inputs.observation_dim, inputs.action_dim,
+                                  inputs.input_shift, inputs.input_scale, layers)
+
+    @classmethod
+    def rebuild(cls, config, description, inputs, frozen):
+        layers = unflatten_layers(frozen, network_sizes(config, inputs, output=False))
+        return last_layer_q_model(config, inputs.observation_dim, inputs.action_dim,
+                                  inputs.input_shift, inputs.input_scale, layers)
+
+
+class Linearised(QModelType):
+    name, linear = "linearised", True
+    summary = "the paper's network linearised at its MAP, every weight sampled"
+
+    @classmethod
+    def build(cls, config, inputs, fitter):
+        return linearised_q_model(config, inputs, fitter.map_network(config))
+
+    @classmethod
+    def rebuild(cls, config, description, inputs, frozen):
+        return linearised_q_model(config, inputs,
+                                  unflatten_layers(frozen, network_sizes(config, inputs)))
+
+
+Q_MODELS: dict[str, type[QModelType]] = {
+    model.name: model for model in (MLP, Features, LastLayer, Linearised)}

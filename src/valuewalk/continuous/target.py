@@ -42,22 +42,27 @@ from valuewalk.continuous.box_actions import ActionBox, log_normaliser
 from valuewalk.continuous.config import ContinuousConfig
 from valuewalk.continuous.gp import gp_log_density, gp_prior
 from valuewalk.continuous.q_models import (
+    Q_MODELS,
+    Fitter,
+    ModelInputs,
     QModel,
     features_q_model,
-    last_layer_q_model,
-    mlp_q_model,
 )
 from valuewalk.continuous.successors import SuccessorSet
 from valuewalk.data.transitions import Transitions
 
 __all__ = [
-    "FEATURE_LENGTHSCALES", "LBFGS_ITERATIONS", "distinct_states", "gp_inputs", "standardisation",
-    "fit_map", "fit_map_lbfgs", "ActionEncoding", "validation_split", "choose_feature_lengthscale",
-    "build_q_model", "ContinuousTarget", "build_target",
+    "FEATURE_LENGTHSCALES", "FEATURE_SCALES", "LBFGS_ITERATIONS", "distinct_states", "gp_inputs",
+    "standardisation",
+    "fit_map", "fit_map_lbfgs", "ActionEncoding", "validation_split", "successors_within",
+    "held_out_scores", "choose_feature_lengthscale", "choose_feature_scale",
+    "model_inputs", "build_q_model", "ContinuousTarget", "build_target",
 ]
 
 # the candidates of the features model's length-scale rule (standardised state units)
 FEATURE_LENGTHSCALES = (0.5, 1.0, 2.0, 4.0)
+# the candidates of its output-scale rule
+FEATURE_SCALES = (1.0, 3.0, 10.0)
 # L-BFGS iterations of a linear Q-model's MAP fit
 LBFGS_ITERATIONS = 200
 
@@ -202,59 +207,105 @@ def validation_split(data: Transitions, share: float = 0.2) -> tuple[Transitions
     return fit, np.flatnonzero(~keep)
 
 
-def choose_feature_lengthscale(data: Transitions, action_space, config: ContinuousConfig,
-                               candidates: tuple[float, ...] = FEATURE_LENGTHSCALES) -> dict:
-    """The ``features`` model's length-scale by held-out likelihood: for each candidate, the MAP
-    of the empirical target on the first 80% of every episode's pairs, scored by the mean
-    Boltzmann log-likelihood of the last 20%. Returns ``{"lengthscale": best, "scores":
-    {candidate: score}}``."""
+def successors_within(successors: SuccessorSet | None, keep: np.ndarray
+                      ) -> SuccessorSet | None:
+    """The points of ``successors`` whose state is a kept pair (``keep [N]`` a mask over the
+    demonstrations), their ``state_index`` renumbered into the kept pairs."""
+    if successors is None:
+        return None
+    rows = keep[successors.state_index]
+    renumbered = (np.cumsum(keep) - 1)[successors.state_index[rows]]
+    return successors._replace(
+        state_index=renumbered, actions=successors.actions[rows],
+        next_observations=successors.next_observations[rows],
+        continues=successors.continues[rows],
+        weights=None if successors.weights is None else successors.weights[rows])
+
+
+def held_out_scores(data: Transitions, action_space, candidates: dict,
+                    successors: SuccessorSet | None = None) -> dict:
+    """``{key: score}`` for ``candidates`` (``{key: ContinuousConfig}`` of the ``features``
+    model): each candidate's MAP on the first 80% of every episode's pairs
+    (:func:`validation_split`), scored by the mean Boltzmann log-likelihood per pair of the
+    last 20%. Each candidate is the final model but for its data: the state standardised by
+    all of ``data`` (as the final model is) and ``successors`` restricted to the fitted pairs'
+    points (the empirical ones when None)."""
     fit, held_out = validation_split(data)
+    keep = np.ones(len(data), bool)
+    keep[held_out] = False
+    fit_successors = successors_within(successors, keep)
     actions = ActionEncoding(action_space, data)
+    inputs = model_inputs(data, action_space, next(iter(candidates.values())))
     observations = jnp.asarray(data.observations[held_out])
     held_actions = jnp.asarray(data.actions[held_out])
-    alpha = config.rationality
     scores = {}
-    for lengthscale in candidates:
-        candidate = dataclasses.replace(config, feature_lengthscale=lengthscale)
-        target = ContinuousTarget(fit, action_space, candidate)
-        params = target.unravel(jnp.asarray(target.map_fits(1, config.feature_seed)[0]))
-        model = target.q_model
+    for key, candidate in candidates.items():
+        model = features_q_model(candidate, inputs.observation_dim, inputs.action_dim,
+                                 inputs.input_shift, inputs.input_scale, inputs.discrete)
+        target = ContinuousTarget(fit, action_space, candidate, fit_successors, q_model=model)
+        params = target.unravel(jnp.asarray(target.map_fits(1, candidate.feature_seed)[0]))
         on_set = model.on_set(params, observations, jnp.asarray(actions.set_inputs))
         taken = (jnp.take_along_axis(on_set, held_actions[:, None], axis=1)[:, 0]
                  if actions.box is None else
                  model.at_pairs(params, observations, actions.inputs(held_actions)))
-        scores[lengthscale] = float(jnp.mean(alpha * taken
-                                             - actions.log_normaliser(alpha, on_set)))
+        alpha = candidate.rationality
+        scores[key] = float(jnp.mean(alpha * taken - actions.log_normaliser(alpha, on_set)))
+    return scores
+
+
+def choose_feature_lengthscale(data: Transitions, action_space, config: ContinuousConfig,
+                               candidates: tuple[float, ...] = FEATURE_LENGTHSCALES,
+                               successors: SuccessorSet | None = None) -> dict:
+    """The ``features`` model's length-scale by :func:`held_out_scores` over ``candidates``
+    (the rest of ``config`` as given). Returns ``{"lengthscale": best, "scores": {candidate:
+    score}}``."""
+    scores = held_out_scores(data, action_space, {
+        length: dataclasses.replace(config, feature_lengthscale=length)
+        for length in candidates}, successors)
     return {"lengthscale": max(scores, key=scores.get), "scores": scores}
+
+
+def choose_feature_scale(data: Transitions, action_space, config: ContinuousConfig,
+                         candidates: tuple[float, ...] = FEATURE_SCALES,
+                         successors: SuccessorSet | None = None) -> dict:
+    """The ``features`` model's output scale by :func:`held_out_scores` over ``candidates`` at
+    ``config``'s length-scale. Returns ``{"scale": best, "scores": {candidate: score}}``."""
+    scores = held_out_scores(data, action_space, {
+        scale: dataclasses.replace(config, feature_scale=scale) for scale in candidates},
+        successors)
+    return {"scale": max(scores, key=scores.get), "scores": scores}
+
+
+def model_inputs(data: Transitions, action_space, config: ContinuousConfig) -> ModelInputs:
+    """What the Q-model is built on for these demonstrations (the standardisation is theirs,
+    :func:`standardisation`)."""
+    actions = ActionEncoding(action_space, data)
+    shift, scale = standardisation(data, config)
+    return ModelInputs(data.observation_dim, actions.dimension, shift, scale,
+                       actions.box is None)
 
 
 def build_q_model(data: Transitions, action_space, config: ContinuousConfig,
                   successors: SuccessorSet | None = None) -> QModel:
-    """The Q-model ``config.q_model`` for these demonstrations (``last-layer`` fits one MAP
-    network of the ``mlp`` target first, from ``feature_seed``; ``features`` without a
-    ``feature_lengthscale`` chooses one by :func:`choose_feature_lengthscale`)."""
-    actions = ActionEncoding(action_space, data)
-    shift, scale = standardisation(data, config)
-    dimension = data.observation_dim
-    if config.q_model == "mlp":
-        return mlp_q_model(config, dimension, actions.dimension, shift, scale)
-    if config.q_model == "features":
-        choice = None
-        if config.feature_lengthscale is None:
-            choice = choose_feature_lengthscale(data, action_space, config)
-            config = dataclasses.replace(config, feature_lengthscale=choice["lengthscale"])
-        model = features_q_model(config, dimension, actions.dimension, shift, scale,
-                                 discrete=actions.box is None)
-        if choice is not None:
-            model.description["lengthscale_scores"] = {
-                f"{length:g}": score for length, score in choice["scores"].items()}
-        return model
-    network = ContinuousTarget(data, action_space, dataclasses.replace(config, q_model="mlp"),
-                               successors)
-    flat = network.map_fits(1, config.feature_seed)[0]
-    layers = network.unravel(jnp.asarray(flat))[:-1]
-    return last_layer_q_model(config, dimension, actions.dimension, shift, scale,
-                              [(np.asarray(w), np.asarray(b)) for w, b in layers])
+    """The Q-model ``config.q_model`` (a class of :data:`Q_MODELS`) for these demonstrations.
+    ``last-layer`` and ``linearised`` fit one MAP network of the ``mlp`` target first (on the
+    same data and successors, from ``feature_seed``); ``features`` without a
+    ``feature_lengthscale`` chooses one by :func:`choose_feature_lengthscale`."""
+
+    def map_network(model_config: ContinuousConfig) -> list:
+        network = ContinuousTarget(data, action_space,
+                                   dataclasses.replace(model_config, q_model="mlp"), successors)
+        flat = network.map_fits(1, model_config.feature_seed)[0]
+        return [(np.asarray(w), np.asarray(b)) for w, b in network.unravel(jnp.asarray(flat))]
+
+    fitter = Fitter(
+        map_network,
+        lambda model_config: choose_feature_lengthscale(data, action_space, model_config,
+                                                        successors=successors),
+        lambda model_config: choose_feature_scale(data, action_space, model_config,
+                                                  successors=successors))
+    return Q_MODELS[config.q_model].build(config, model_inputs(data, action_space, config),
+                                          fitter)
 
 
 class ContinuousTarget:

@@ -44,10 +44,25 @@ from valuewalk.core.results import inference_data, run_attrs, sample_stats_of
 from valuewalk.core.sampling import Target, sample
 from valuewalk.data.transitions import Transitions
 
-MAX_STORED_REWARD_POINTS = 200
+# the rewards the convergence rule is checked on (and the file stores): all evaluation points
+# up to this many, else a random subset of this size (seed MONITORED_POINTS_SEED)
+MONITORED_REWARD_POINTS = 1000
+MONITORED_POINTS_SEED = 0
 
-__all__ = ["ContinuousConfig", "ContinuousRun", "q_model_from_posterior", "sample_continuous",
-           "starting_positions"]
+__all__ = ["ContinuousConfig", "ContinuousRun", "MONITORED_REWARD_POINTS", "monitored_points",
+           "q_model_from_posterior", "sample_continuous", "starting_positions"]
+
+
+def monitored_points(count: int, size: int = MONITORED_REWARD_POINTS) -> tuple[np.ndarray, str]:
+    """``(indices, rule)``: the evaluation points whose rewards are stored and checked for
+    convergence, all ``count`` of them up to ``size``, else ``size`` drawn without replacement
+    by NumPy's generator of seed ``MONITORED_POINTS_SEED`` (sorted); ``rule`` says which, for
+    the file and the terminal."""
+    if count <= size:
+        return np.arange(count), f"all {count} evaluation points"
+    chosen = np.sort(np.random.default_rng(MONITORED_POINTS_SEED).choice(count, size, False))
+    return chosen, (f"a random subset of {size} of the {count} evaluation points "
+                    f"(seed {MONITORED_POINTS_SEED})")
 
 
 def starting_positions(target: ContinuousTarget, num_chains: int, seed: int
@@ -81,7 +96,7 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
                       checkpoint_path: str | os.PathLike | None = None,
                       extra_attrs: dict | None = None,
                       successors: SuccessorSet | None = None,
-                      stored_reward_points: int = MAX_STORED_REWARD_POINTS,
+                      stored_reward_points: int = MONITORED_REWARD_POINTS,
                       ) -> tuple[az.InferenceData, ContinuousRun]:
     """Draws of the Q-model's parameters by NUTS, or MAMS when ``sampler`` is a
     :class:`~valuewalk.core.kernels.mams.MAMSConfig`, or unadjusted MCLMC (biased, see
@@ -89,14 +104,17 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
     :class:`~valuewalk.core.kernels.mclmc.MCLMCConfig`.
 
     Returns an InferenceData whose ``posterior`` holds ``theta [chain, draw, weight]`` and
-    ``reward [chain, draw, point]`` at up to ``stored_reward_points`` evaluation points
-    spread evenly through them (their indices in ``posterior.attrs["reward_points"]``, their
-    GP inputs, state ⊕ action, in ``constant_data["reward_inputs"] [point, input]``), and the
-    run itself. ``action_space``: the number of Discrete actions, or an
+    ``reward [chain, draw, point]`` at the evaluation points of :func:`monitored_points` (all
+    up to ``stored_reward_points``, else a fixed random subset of that size; their indices in
+    ``posterior.attrs["reward_points"]``, the rule in ``attrs["reward_points_rule"]``, their
+    GP inputs, state ⊕ action, in ``constant_data["reward_inputs"] [point, input]``): the
+    convergence rule (R-hat, ESS) is checked on these rewards. Returns it and the run
+    itself. ``action_space``: the number of Discrete actions, or an
     :class:`~valuewalk.continuous.box_actions.ActionBox`. ``successors``: see
     :class:`~valuewalk.continuous.target.ContinuousTarget` (None: the empirical successors).
-    ``posterior.attrs["q_model"]`` describes the Q-model (JSON), and ``last-layer``'s frozen
-    hidden layers are in ``constant_data["frozen_layers"]``; with a linear Q-model
+    ``posterior.attrs["q_model"]`` describes the Q-model (JSON), and the array it is built on
+    (``last-layer``'s frozen hidden layers, ``linearised``'s linearisation point) is in
+    ``constant_data["frozen_layers"]``; with a linear Q-model
     ``constant_data`` also holds the whitening (``whitening_mode``, ``whitening_factor``).
     """
     require_x64()
@@ -112,9 +130,7 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
     fingerprint = digest(data.observations, data.actions, data.next_observations,
                          data.terminated, config, action_space,
                          *(() if successors is None else tuple(successors)))
-    count = target.num_evaluation_points
-    points = np.unique(np.linspace(0, count - 1, min(stored_reward_points, count))
-                       .astype(int))
+    points, points_rule = monitored_points(target.num_evaluation_points, stored_reward_points)
     sampled = sample(
         Target(logdensity_fn, initial, fingerprint,
                monitored_fn=lambda flat: target.reward_fn(to_theta(flat))[points],
@@ -144,6 +160,7 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
         warmup_seconds=setup_seconds + run.warmup_seconds, draw_seconds=run.sampling_seconds,
         extra_attrs={
             "reward_points": json.dumps(points.tolist()),
+            "reward_points_rule": points_rule,
             "sampler": kernel_name,
             "q_model": json.dumps(target.q_model.description),
             "successors": "empirical" if successors is None else
@@ -167,14 +184,7 @@ def q_model_from_posterior(posterior: az.InferenceData):
     and ``q_model.at_pairs(...)`` then evaluate Q, with ``params`` from
     ``jax.flatten_util.ravel_pytree(q_model.init(key))[1](theta[c, n])``.
     """
-    import dataclasses
-
-    from valuewalk.continuous.q_models import (
-        features_q_model,
-        last_layer_q_model,
-        mlp_q_model,
-        unflatten_layers,
-    )
+    from valuewalk.continuous.q_models import Q_MODELS, ModelInputs
 
     attrs = posterior.posterior.attrs
     config = ContinuousConfig(**{
@@ -194,16 +204,10 @@ def q_model_from_posterior(posterior: az.InferenceData):
         action_dim = low.size
         action_inputs = lambda actions: (  # noqa: E731
             (jnp.asarray(actions) - (low + high) / 2) / ((high - low) / 2))
-    if description["name"] == "mlp":
-        model = mlp_q_model(config, dimension, action_dim, shift, scale)
-    elif description["name"] == "features":
-        config = dataclasses.replace(config, feature_lengthscale=description[
-            "feature_lengthscale"])
-        model = features_q_model(config, dimension, action_dim, shift, scale,
-                                 discrete="discrete" in space)
-    else:
-        sizes = (dimension + action_dim, *config.hidden_sizes)
-        layers = unflatten_layers(posterior.constant_data["frozen_layers"].values, sizes)
-        model = last_layer_q_model(config, dimension, action_dim, shift, scale, layers)
+    inputs = ModelInputs(dimension, action_dim, shift, scale, "discrete" in space)
+    frozen = (posterior.constant_data["frozen_layers"].values
+              if "constant_data" in posterior and "frozen_layers" in posterior.constant_data
+              else None)
+    model = Q_MODELS[description["name"]].rebuild(config, description, inputs, frozen)
     return model, posterior.posterior["theta"].values, action_inputs
 
