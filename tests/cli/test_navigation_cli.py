@@ -1,6 +1,7 @@
 """``valuewalk navigation``, ``valuewalk reward predict`` and Box actions in ``control run``."""
 
 import json
+import pathlib
 
 import numpy as np
 import pytest
@@ -42,6 +43,12 @@ def test_navigation_says_what_it_fits_and_that_it_did_not_converge(navigation_ou
                              "trajectories (")
     assert "NUTS, 2 chains, warmup 20, 20 draws at least, then on until ESS 400" in stdout
     assert "valuewalk: warning: NOT CONVERGED: stopped after" in stderr
+    # it ends with the held-out fit, the seconds and the files, and keeps no checkpoint
+    last = stdout.strip().splitlines()[-3:]
+    assert last[0].startswith("held-out log-likelihood") and "in all" in last[1]
+    assert last[2].startswith("wrote") and "posterior.nc" in last[2]
+    assert not any(path.name.endswith(".ckpt.npz") for path in
+                   pathlib.Path(last[2].split()[1].rstrip(",")).parent.iterdir())
 
 
 def test_navigation_writes_its_report_figure_and_posterior(navigation_run, capsys):

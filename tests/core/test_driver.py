@@ -114,18 +114,23 @@ def _interrupt_after_two_warmup_checkpoints(monkeypatch, checkpoint, chain_confi
     return saves
 
 
-def test_an_interrupted_warmup_resumes_to_the_same_draws(tmp_path, monkeypatch):
+def test_an_interrupted_warmup_resumes_to_the_same_draws(tmp_path, monkeypatch, caplog):
     """Killed after its second checkpointed warmup chunk (the first, of 10 iterations, measures
     the rate; the second has 100), a run resumes the window adaptation from there and ends with
-    the draws of a run that was not interrupted."""
+    the draws of a run that was not interrupted, and says where it resumed."""
+    import logging
+
     straight = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50))
     checkpoint = tmp_path / "ckpt.npz"
     saves = _interrupt_after_two_warmup_checkpoints(monkeypatch, checkpoint, config(num_samples=50))
     assert saves == [10, 110]
     with np.load(checkpoint) as data:
         assert str(data["phase"]) == "warmup" and int(data["warmup_done"]) == 110
-    resumed = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50),
-                         checkpoint_path=checkpoint)
+    with caplog.at_level(logging.INFO, logger="valuewalk"):
+        resumed = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=50),
+                             checkpoint_path=checkpoint)
+    assert "resuming from the checkpoint" in caplog.text
+    assert "warmup iteration 110 of 200" in caplog.text
     np.testing.assert_array_equal(resumed.parameters.step_size, straight.parameters.step_size)
     for name in ("position", "tree_depth", "lp"):
         np.testing.assert_array_equal(resumed.draws[name], straight.draws[name])
@@ -137,14 +142,19 @@ def test_an_interrupted_warmup_resumes_to_the_same_draws(tmp_path, monkeypatch):
     assert resumed.warmup_done == 200
 
 
-def test_resume_gives_the_same_draws(tmp_path):
+def test_resume_gives_the_same_draws(tmp_path, caplog):
+    import logging
+
     straight = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=250))
     checkpoint = tmp_path / "not" / "yet" / "ckpt.npz"  # its folders are made
     first = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=100),
                        checkpoint_path=checkpoint)
     assert checkpoint.exists()
-    resumed = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=250),
-                         checkpoint_path=checkpoint)
+    assert "resuming" not in caplog.text
+    with caplog.at_level(logging.INFO, logger="valuewalk"):
+        resumed = run_chains(nuts(), np.zeros((2, 3)), config(num_samples=250),
+                             checkpoint_path=checkpoint)
+    assert f"resuming from the checkpoint {checkpoint}: 100 draws a chain" in caplog.text
     np.testing.assert_array_equal(first.draws["position"], straight.draws["position"][:, :100])
     for name in ("position", "tree_depth", "lp"):
         np.testing.assert_array_equal(resumed.draws[name], straight.draws[name])

@@ -91,6 +91,11 @@ def test_trajectory_eig_matches_enumeration_and_its_bias_shrinks_with_inner_draw
           f"M=3 {few.value[0]:.4f} +- {few.error[0]:.4f}")
     assert abs(many.value[0] - exact) < 4 * many.error[0] + 0.01
     assert few.value[0] - exact > 4 * few.error[0]  # biased high with few inner draws
+    # the prior-contrastive bound: below the exact value, at most log(M + 1) = log 4, and
+    # below the leave-one-out estimate on the same trajectories
+    assert few.lower[0] <= np.log(4) and few.lower[0] < exact < few.value[0]
+    assert few.lower[0] < many.lower[0] <= many.value[0]
+    assert abs(many.lower[0] - exact) < 4 * many.error[0] + 0.01
     one_step = active.trajectory_eig(mdp, policies, [0], 1, num_outer=4000, seed=2)
     plug_in = active.reward_eig(policies).value[0]
     assert abs(one_step.value[0] - plug_in) < 4 * one_step.error[0] + 0.01

@@ -234,12 +234,11 @@ def command_demos(args) -> None:
 
 
 def command_control_run(args) -> None:
-    from valuewalk.continuous.jobs import run_job
+    from valuewalk.continuous.jobs import job_summary, run_job
 
     config = _job_config(args)
     metrics = run_job(config, report=functools.partial(print, flush=True))
-    print(json.dumps(metrics, indent=2))
-    print(f"wrote {os.path.join(config.out_dir, 'metrics.json')}")
+    print("\n".join(job_summary(metrics, config.out_dir)))
 
 
 def command_control_sweep(args) -> None:
@@ -286,7 +285,13 @@ def command_navigation(args) -> None:
     gp = report["reward_gp"]
     print(f"reward GP: coverage of the 50% / 90% intervals at held-out points "
           f"{gp['coverage_50']:.2f} / {gp['coverage_90']:.2f}")
-    print(f"wrote {os.path.join(config.out_dir, 'report.json')} and navigation.png")
+    print(f"held-out log-likelihood {report['test_log_likelihood']:.4f} a pair "
+          f"({report['test_log_likelihood_note']})")
+    print(f"posterior fit {report['sampling_seconds']:.0f} s, in all "
+          f"{report['wall_seconds']:.0f} s")
+    written = [os.path.join(config.out_dir, name)
+               for name in ("report.json", "posterior.nc", "navigation.png")]
+    print(f"wrote {', '.join(written)}")
 
 
 def command_reward_predict(args) -> None:

@@ -165,9 +165,14 @@ def rollouts(env_id: str, act: Callable[[np.ndarray], np.ndarray], episodes: int
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=episodes, desc="evaluation episodes", unit="episode")
+        bar = tqdm(total=episodes, desc="evaluation episodes (compiling)", unit="episode")
+    first_call = True
     while running:
         actions = np.asarray(act(np.stack(observations)))
+        if first_call and bar is not None:  # the policy compiled: rates and ETAs start here
+            bar.set_description_str("evaluation episodes", refresh=False)
+            bar.reset(total=episodes)
+        first_call = False
         still = []
         for index in running:
             action = actions[index] if actions.ndim == 2 else int(actions[index])

@@ -9,6 +9,7 @@ address is given (Ray is an optional extra: ``pip install valuewalk[ray]``).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -36,7 +37,7 @@ from valuewalk.data.transitions import NUM_TEST_TRAJECTORIES
 
 __all__ = [
     "BOX_APPRENTICE_GRID", "Fitted", "ControlMethod", "CONTROL_METHODS", "JobConfig", "job_header",
-    "run_job",
+    "run_job", "job_summary",
     "run_job_in_worker", "job_directory", "sweep", "collect", "random_policy_return",
 ]
 
@@ -424,7 +425,32 @@ def run_job(config: JobConfig, report: Callable[[str], None] | None = None) -> d
     }
     path = os.path.join(config.out_dir, "metrics.json")
     write_json(path, metrics)
+    # a finished job keeps its posterior and metrics, not its checkpoint (as `sample` does)
+    with contextlib.suppress(FileNotFoundError):
+        os.remove(os.path.join(config.out_dir, "posterior.ckpt.npz"))
     return metrics
+
+
+def job_summary(metrics: dict, out_dir: str) -> list[str]:
+    """The lines a finished job ends with: the apprentice's return against the expert's, the
+    held-out log-likelihood, whether the posterior converged, the seconds and the files (the
+    rest is in ``metrics.json``)."""
+    lines = [f"apprentice return {metrics['mean_return']:.1f} +- {metrics['std_return']:.1f} "
+             f"over {metrics['episodes']} episodes; the expert's on the training trajectories "
+             f"{metrics['expert_train_return']:.1f}"]
+    low, high = metrics["test_log_likelihood_ci"]
+    lines.append(f"held-out log-likelihood {metrics['test_log_likelihood']:.4f} a pair (90% "
+                 f"interval {low:.4f} to {high:.4f})")
+    if "converged" in metrics:
+        verdict = "converged" if metrics["converged"] else "NOT CONVERGED"
+        lines.append(f"posterior {verdict}: max R-hat {metrics['max_rhat_reward']:.3f}, min "
+                     f"ESS {metrics['min_ess_reward']:,.0f} on "
+                     f"{metrics.get('convergence_points', 'the rewards')}, "
+                     f"{metrics['num_draws']} draws a chain")
+    lines.append(f"fit {metrics['fit_time_s']:.0f} s, in all {metrics['wall_time_s']:.0f} s")
+    files = ["metrics.json"] + (["posterior.nc"] if "converged" in metrics else [])
+    lines.append(f"wrote {', '.join(os.path.join(out_dir, name) for name in files)}")
+    return lines
 
 
 def _check_reachable(address: str, timeout: float = 5.0) -> None:

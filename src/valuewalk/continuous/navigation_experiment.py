@@ -28,6 +28,7 @@ is the statistic of the predicted reward posterior there.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import time
@@ -383,4 +384,7 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
     navigation_figure(state_mean, state_sd, grid, paths, train,
                       os.path.join(config.out_dir, "navigation.png"), report["converged"])
     write_json(os.path.join(config.out_dir, "report.json"), report)
+    # a finished run keeps its posterior and report, not its checkpoint (as `sample` does)
+    with contextlib.suppress(FileNotFoundError):
+        os.remove(os.path.join(config.out_dir, "posterior.ckpt.npz"))
     return report

@@ -318,10 +318,17 @@ def _start_sampling(run: _Run, initial_positions, chains: ChainFunctions, warmup
     checkpoint is in its warmup) leads to."""
     kernel, config = run.kernel, run.config
     if in_sampling(resumed):
-        return resumed_sampling(resumed, jax.eval_shape(chains.init, initial_positions),
-                                default_parameters(kernel, initial_positions),
-                                config.num_warmup,
-                                config.num_samples if config.target_ess is None else None)
+        sampling = resumed_sampling(resumed, jax.eval_shape(chains.init, initial_positions),
+                                    default_parameters(kernel, initial_positions),
+                                    config.num_warmup,
+                                    config.num_samples if config.target_ess is None else None)
+        say_resumed(run.checkpoint_path, f"{sampling.done} draws a chain after the warmup",
+                    config.progress)
+        return sampling
+    if resumed is not None:
+        done = int(resumed.get("warmup_done", 0))
+        say_resumed(run.checkpoint_path, f"warmup iteration {done} of {config.num_warmup}",
+                    config.progress)
     save_tuning = (None if run.checkpoint_path is None
                    else functools.partial(save_warmup, run.checkpoint_path, run.key))
     bar = progress_bar(config.num_warmup, "warmup", config.progress)
@@ -329,6 +336,18 @@ def _start_sampling(run: _Run, initial_positions, chains: ChainFunctions, warmup
                       deadline, bar, resumed, save_tuning)
     return Sampling(warm.states, warm.parameters, 0, [], warm.seconds, 0.0,
                     warm.iterations_done)
+
+
+def say_resumed(path, where: str, progress: bool) -> None:
+    """A resumed run says where it resumed: on stderr beside the bars (``progress``), and in
+    an INFO record of the ``valuewalk`` logger."""
+    import logging
+    import sys
+
+    line = f"resuming from the checkpoint {path}: {where}"
+    logging.getLogger("valuewalk").info(line)
+    if progress:
+        print(line, file=sys.stderr, flush=True)
 
 
 def _draw(run: _Run, sampling: Sampling, chains: ChainFunctions, sampling_key,

@@ -32,9 +32,13 @@ Trajectory queries (the expert demonstrates ``H`` steps from a chosen start):
   ``(1/N) sum_i [log p(tau_i | R_i) - log (1/M) sum_j p(tau_i | R_j)]`` with ``tau_i`` simulated
   from draw ``i``'s expert and the MDP's dynamics (which cancel in the ratio), ``M`` inner draws
   other than ``i``. The log of an average is biased low, so the estimate is biased **high**, by
-  about ``Var_j[p(tau | R_j)] / (2 M E_j[p(tau | R_j)]^2)`` per trajectory; it is bounded by
-  ``log M`` (the inner sum holds ``M`` terms), so long trajectories need many inner draws.
-  ``tests/tabular/test_active.py`` measures the bias against an exact enumeration.
+  about ``Var_j[p(tau | R_j)] / (2 M E_j[p(tau | R_j)]^2)`` per trajectory, and is not bounded
+  (draw ``i`` is left out of the inner sum, so one trajectory's term can exceed ``log M``
+  without limit). Beside it, :attr:`Scores.lower` is the prior-contrastive bound (Foster et
+  al., AISTATS 2020), the same sum with draw ``i`` inside the inner average of ``M + 1``
+  terms: biased **low**, and at most ``log(M + 1)`` for every trajectory. The exact value
+  lies between the two in expectation; long trajectories need many inner draws to close the
+  gap. ``tests/tabular/test_active.py`` measures both against an exact enumeration.
 """
 
 from __future__ import annotations
@@ -56,10 +60,12 @@ __all__ = [
 
 class Scores(NamedTuple):
     """``value [Q]`` the acquisition of each candidate query and ``error [Q]`` its Monte Carlo
-    standard error (0 where the score is exact given the draws)."""
+    standard error (0 where the score is exact given the draws); ``lower [Q]`` a lower bound of
+    the same quantity where the estimator has one (:func:`trajectory_eig`), else None."""
 
     value: np.ndarray
     error: np.ndarray
+    lower: np.ndarray | None = None
 
 
 def posterior_q_draws(mdp: TabularMDP, posterior, max_draws: int = 1000) -> np.ndarray:
@@ -183,7 +189,9 @@ def trajectory_eig(mdp: TabularMDP, policies: np.ndarray, starts: np.ndarray, le
                    num_batches: int = 10) -> Scores:
     """The nested Monte Carlo EIG of a ``length``-step demonstration from each state of
     ``starts`` (module docstring): ``num_outer`` simulated trajectories, each scored against
-    ``num_inner`` other draws (default: all the others)."""
+    ``num_inner`` other draws (default: all the others). ``value``: the leave-one-out estimate
+    (biased high, unbounded); ``lower``: the prior-contrastive bound on the same trajectories
+    (biased low, at most ``log(num_inner + 1)``)."""
     if length < 1:
         raise InputError(f"trajectory length must be at least 1, got {length}")
     num_draws = len(policies)
@@ -191,9 +199,9 @@ def trajectory_eig(mdp: TabularMDP, policies: np.ndarray, starts: np.ndarray, le
         raise InputError("trajectory EIG needs at least 2 posterior draws")
     rng = np.random.default_rng(seed)
     log_policies = np.log(np.maximum(policies, 1e-300))
-    values, errors = [], []
+    values, errors, lowers = [], [], []
     for start in np.atleast_1d(starts):
-        terms = []
+        terms, bounds = [], []
         for _ in range(num_outer):
             outer = rng.integers(num_draws)
             states, actions = _simulate(mdp, policies[outer], int(start), length, rng)
@@ -202,11 +210,14 @@ def trajectory_eig(mdp: TabularMDP, policies: np.ndarray, starts: np.ndarray, le
             if num_inner is not None and num_inner < len(others):
                 others = rng.choice(others, size=num_inner, replace=False)
             terms.append(log_p[outer] - (logsumexp(log_p[others]) - np.log(len(others))))
+            with_outer = np.append(log_p[others], log_p[outer])
+            bounds.append(log_p[outer] - (logsumexp(with_outer) - np.log(len(with_outer))))
         terms = np.array(terms)
         values.append(terms.mean())
+        lowers.append(np.mean(bounds))
         parts = np.array([part.mean() for part in np.array_split(terms, num_batches)])
         errors.append(parts.std(ddof=1) / np.sqrt(num_batches))
-    return Scores(np.array(values), np.array(errors))
+    return Scores(np.array(values), np.array(errors), np.array(lowers))
 
 
 ACQUISITIONS = ("reward-eig", "optimal-action-eig", "action-entropy", "reward-variance",
@@ -230,8 +241,9 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
     """Every state as a query, ranked by ``acquisition`` (one of :data:`ACQUISITIONS`; with
     ``trajectory_length`` H, each state as the start of an H-step demonstration, scored by its
     trajectory EIG, ``reward-eig``, or at random, ``random``):
-    a DataFrame with ``state``, ``value`` and ``error`` (Monte Carlo standard error), best
-    first. ``rationality`` defaults to the posterior's own."""
+    a DataFrame with ``state``, ``value`` and ``error`` (Monte Carlo standard error), and for
+    trajectory EIG ``lower`` (its prior-contrastive lower bound), best first.
+    ``rationality`` defaults to the posterior's own."""
     import pandas as pd
 
     if acquisition not in ACQUISITIONS:
@@ -260,6 +272,7 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
         scores = reward_variance(rewards.reshape((-1,) + rewards.shape[2:]))
     else:
         scores = random_scores(mdp.num_states, seed)
-    table = pd.DataFrame({"state": states, "value": scores.value, "error": scores.error})
+    table = pd.DataFrame({"state": states, "value": scores.value, "error": scores.error,
+                          **({} if scores.lower is None else {"lower": scores.lower})})
     table = table[~mdp.terminal]  # the expert's answer in a terminal state carries nothing
     return table.sort_values("value", ascending=False, kind="stable").reset_index(drop=True)
