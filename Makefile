@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 SIZE ?= 3
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: demo test test-slow bench docs install install-test install-docs clean
+.PHONY: demo test test-slow bench docs install install-test install-docs release-check clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -53,5 +53,19 @@ bench: install
 	$(BIN)/python benchmarks/continuous_models.py  # resumable: rows in continuous_models.json
 	$(BIN)/python benchmarks/active.py  # resumable: rows in active.json; about 3 h in all
 
+# what a user installs: the wheel and sdist build and pass twine check, and the wheel, installed
+# alone into a fresh environment, runs the gridworld there (called by .ci/run)
+RELEASE := build/release
+release-check: install-test
+	rm -rf $(RELEASE) && mkdir -p $(RELEASE)
+	$(BIN)/python -m build --outdir $(RELEASE)/dist . > $(RELEASE)/build.log
+	$(BIN)/twine check --strict $(RELEASE)/dist/*
+	$(PYTHON) -m venv $(RELEASE)/venv
+	$(RELEASE)/venv/bin/python -m pip install --quiet $(RELEASE)/dist/*.whl
+	cd $(RELEASE) && venv/bin/valuewalk --version && \
+		venv/bin/valuewalk gridworld --size 3 --out gridworld --no-progress > gridworld.log
+	test -s $(RELEASE)/gridworld/gridworld3_posterior.nc
+	@echo "release check passed: $$(ls $(RELEASE)/dist)"
+
 clean:
-	rm -rf $(VENV) out docs/_build
+	rm -rf $(VENV) out docs/_build build

@@ -31,4 +31,4 @@ def test_tabular_runs_without_the_control_extra_and_continuous_says_what_to_inst
     assert load_mdp(tmp_path / "gridworld3_mdp.npz").num_states == 9
     errors = [line for line in done.stderr.splitlines() if "error" in line]
     assert errors == ["valuewalk: error: this needs gymnasium, which is not installed: pip "
-                      "install 'valuewalk[control]'"]
+                      "install -e \".[control]\" from a checkout of valuewalk"]

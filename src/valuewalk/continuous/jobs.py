@@ -4,7 +4,7 @@ A job (``valuewalk control run``) writes ``DIR/metrics.json`` (and, for ValueWal
 ``DIR/posterior.nc``); a sweep (``valuewalk control sweep``) runs every (method, trajectories,
 split) job into its own directory, skips jobs whose ``metrics.json`` exists, and collects
 ``results.csv`` and the figures. Jobs run in local processes, or on a Ray cluster when an
-address is given (Ray is an optional extra: ``pip install valuewalk[ray]``).
+address is given (Ray is an optional extra: ``pip install -e ".[ray]"`` from a checkout).
 """
 
 from __future__ import annotations
@@ -512,7 +512,8 @@ def sweep(base: JobConfig, methods: list[str], trajectories: list[int], splits: 
         try:
             import ray
         except ImportError:
-            raise InputError("ray_address needs Ray: pip install 'valuewalk[ray]'") from None
+            raise InputError("ray_address needs Ray: pip install -e \".[ray]\" from a checkout "
+                             "of valuewalk") from None
         _check_reachable(ray_address)
         try:
             ray.init(address=ray_address, logging_level="ERROR", log_to_driver=False)

@@ -1,6 +1,7 @@
 """The optional dependencies: the tabular library needs none of them; the continuous side
-(gymnasium environments, Box2D, Minari datasets) installs with ``pip install
-'valuewalk[control]'``, and without it says so in one line."""
+(gymnasium environments, Box2D, Minari datasets) installs with ``pip install -e ".[control]"``
+from a checkout (``pip install 'valuewalk[control]'`` once valuewalk is on a package index),
+and without it says so in one line."""
 
 from __future__ import annotations
 
@@ -21,5 +22,5 @@ def import_optional(module: str) -> ModuleType:
         return importlib.import_module(module)
     except ImportError:
         extra = EXTRAS.get(module.split(".")[0], "control")
-        raise InputError(f"this needs {module}, which is not installed: pip install "
-                         f"'valuewalk[{extra}]'") from None
+        raise InputError(f"this needs {module}, which is not installed: pip install -e "
+                         f"\".[{extra}]\" from a checkout of valuewalk") from None
