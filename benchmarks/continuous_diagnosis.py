@@ -11,7 +11,8 @@ features an action, N(0, 1) weights, alpha 3) and one factor changed:
   and 10 (``JobConfig(feature_scale=None)``);
 * ``alpha-A``: the rationality the model assumes (``--alpha A``; the expert's was 100);
 * ``linearised``: the paper's (24, 24) network linearised at its MAP (``--q-model linearised``);
-  ``linearised-sd-S`` the same with the weight prior's sd S.
+  ``linearised-sd-S`` the same with the weight prior's sd S; ``linearised-features``: the
+  linearised network plus the features term (``--q-model linearised-features``).
 
 The data are the grid's (``demos generate --trajectories 1000 --seed 0``, the last 100 held
 out, the rest dealt into 5 splits); the chains are ``control run``'s (4 chains of NUTS, warmup
@@ -68,8 +69,8 @@ def factor_options(factor: str) -> dict:
         return {"feature_scale": None}
     if factor.startswith("alpha-"):
         return {"rationality": float(factor.removeprefix("alpha-"))}
-    if factor == "linearised":
-        return {"q_model": "linearised"}
+    if factor in ("linearised", "linearised-features"):
+        return {"q_model": factor}
     if factor.startswith("linearised-sd-"):
         return {"q_model": "linearised",
                 "weight_prior_std": float(factor.removeprefix("linearised-sd-"))}

@@ -432,3 +432,38 @@ def test_feature_scale_multiplies_the_features_and_its_rule_takes_the_best_score
     chosen = ContinuousTarget(data, 2, config).q_model.description
     assert chosen.get("feature_scale", 1.0) == choice["scale"]
     assert set(chosen["scale_scores"]) == {f"{scale:g}" for scale in FEATURE_SCALES}
+
+
+def test_linearised_features_is_the_sum_and_rebuilds_from_its_description():
+    """``linearised-features``: the linearised network plus the features term (numpy's), the
+    features' weights starting at 0, rebuilt from its description and linearisation point."""
+    from jax.flatten_util import ravel_pytree
+
+    from valuewalk.continuous.q_models import Q_MODELS
+    from valuewalk.continuous.target import model_inputs
+
+    data = small_transitions(3)
+    config = ContinuousConfig(q_model="linearised-features", hidden_sizes=(4, 3), map_steps=100,
+                              num_features=5, feature_lengthscale=0.8, feature_scale=2.0,
+                              rationality=2.0, discount=0.9, lengthscale=1.0)
+    target = ContinuousTarget(data, 3, config)
+    point = target.q_model.frozen
+    start, _ = ravel_pytree(target.init_params(jax.random.key(0)))
+    np.testing.assert_array_equal(start[point.size:], 0.0)  # the features' weights start at 0
+    rng = np.random.default_rng(6)
+    theta = np.asarray(start) + 0.3 * rng.normal(size=start.size)
+    features_part = theta[point.size:]
+    weights, bias = features_part[:15].reshape(5, 3), features_part[15:]
+    feature_config = ContinuousConfig(q_model="features", num_features=5,
+                                      feature_lengthscale=0.8)
+    expected = (numpy_linearised_q(theta[:point.size], point, data.observations, data,
+                                   (2 + 3, 4, 3, 1), 3)
+                + 2.0 * numpy_features(data.observations, data, feature_config) @ weights + bias)
+    states = jnp.asarray(data.observations)
+    params = target.unravel(jnp.asarray(theta))
+    np.testing.assert_allclose(target.q_values_fn(params, states), expected, rtol=1e-7,
+                               atol=1e-9)
+    rebuilt = Q_MODELS["linearised-features"].rebuild(
+        config, target.q_model.description, model_inputs(data, 3, config), point)
+    np.testing.assert_allclose(rebuilt.on_set(params, states, jnp.eye(3)),
+                               target.q_values_fn(params, states), rtol=1e-12)

@@ -25,6 +25,8 @@ input*: the one-hot vector of a Discrete action, or a Box action scaled to ``[-1
   is sampled, not approximated). It equals the network at ``theta*`` and is linear in
   ``theta``; ``J (theta - theta*)`` is a Jacobian-vector product (``jax.jvp``), no Jacobian is
   stored.
+* ``linearised-features``: ``linearised`` plus a ``features`` term, whose weights start at 0
+  (the spread away from the data that the network's Jacobian does not give).
 
 The linear models (``features``, ``last-layer``, ``linearised``): with the greedy action at
 every successor fixed, the rewards at the evaluation points are linear in the parameters, so
@@ -415,5 +417,50 @@ class Linearised(QModelType):
                                   unflatten_layers(frozen, network_sizes(config, inputs)))
 
 
+def sum_q_model(name: str, first: QModel, second: QModel, description: dict) -> QModel:
+    """``Q = Q_first + Q_second`` over the params ``(first's, second's)``; linear where both
+    are; ``frozen`` is the first's."""
+    return QModel(
+        name, lambda key: (first.init(key), second.init(key)),
+        lambda params, states, inputs: (first.on_set(params[0], states, inputs)
+                                        + second.on_set(params[1], states, inputs)),
+        lambda params, states, inputs: (first.at_pairs(params[0], states, inputs)
+                                        + second.at_pairs(params[1], states, inputs)),
+        first.linear and second.linear, description, first.frozen)
+
+
+class LinearisedFeatures(QModelType):
+    """``linearised`` plus a ``features`` term: the network's fit at its MAP, and random
+    Fourier features for the spread away from the data (their weights start at 0; their
+    length-scale and scale as ``features``' own, chosen by its rules where not given)."""
+
+    name, linear = "linearised-features", True
+    summary = "the linearised network plus random Fourier features of the state"
+
+    @classmethod
+    def build(cls, config, inputs, fitter):
+        features = Features.build(config, inputs, fitter)
+        return cls._combine(config, inputs, fitter.map_network(config), features)
+
+    @classmethod
+    def rebuild(cls, config, description, inputs, frozen):
+        features = Features.rebuild(config, description["features"], inputs, None)
+        return cls._combine(config, inputs,
+                            unflatten_layers(frozen, network_sizes(config, inputs)), features)
+
+    @staticmethod
+    def _combine(config, inputs, point, features: QModel) -> QModel:
+        network = linearised_q_model(config, inputs, point)
+        start = features.init
+
+        def zero_start(key):  # the sum starts at the network's MAP, the features at 0
+            return jax.tree.map(jnp.zeros_like, start(key))
+
+        description = {**network.description, "name": LinearisedFeatures.name,
+                       "features": features.description}
+        return sum_q_model(LinearisedFeatures.name, network, features._replace(init=zero_start),
+                           description)
+
+
 Q_MODELS: dict[str, type[QModelType]] = {
-    model.name: model for model in (MLP, Features, LastLayer, Linearised)}
+    model.name: model for model in (MLP, Features, LastLayer, Linearised, LinearisedFeatures)}
