@@ -17,6 +17,7 @@ extensions = [
     "myst_parser",
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
+    "sphinx.ext.mathjax",
     "sphinxarg.ext",
 ]
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
@@ -31,6 +32,14 @@ autodoc_member_order = "bysource"
 autodoc_typehints = "none"
 autodoc_default_options = {"members": True, "show-inheritance": False}
 
-html_theme = "alabaster"
+html_theme = "furo"
 html_static_path = []
 html_title = "valuewalk"
+
+# The $...$ math renders with MathJax, from its CDN by default. VALUEWALK_DOCS_MATHJAX names a
+# local copy (a MathJax 3 tex-svg.js) for a build that is viewed offline, as
+# docs/screenshots.py does.
+_local_mathjax = os.environ.get("VALUEWALK_DOCS_MATHJAX")
+if _local_mathjax:
+    html_static_path = [os.path.dirname(os.path.abspath(_local_mathjax))]
+    mathjax_path = os.path.basename(_local_mathjax)

@@ -1,8 +1,9 @@
-"""Where to ask the expert next: acquisition functions from posterior draws.
+r"""Where to ask the expert next: acquisition functions from posterior draws.
 
 Each function scores candidate queries from ``q_draws [D, S, A]`` (``Q*_R`` of ``D`` posterior
 reward draws; :func:`posterior_q_draws` makes them from a posterior file) under the model's
-Boltzmann expert, ``pi_d(a | s) = softmax(alpha Q_d(s, .))[a]``. Higher is a better query.
+Boltzmann expert, :math:`\pi_d(a \mid s) = \operatorname{softmax}(\alpha Q_d(s, \cdot))[a]`.
+Higher is a better query.
 Every score comes with a Monte Carlo standard error from ``num_batches`` batches of the draws
 (the spread of the batch estimates over ``sqrt(num_batches)``), so that two states whose scores
 differ by less than their errors are not told apart.
@@ -10,33 +11,41 @@ differ by less than their errors are not told apart.
 Single-state queries (the expert answers with one action at ``s``):
 
 * **Reward-EIG** (:func:`reward_eig`), the mutual information between the answer and the
-  reward, ``I(a; R | s) = H[mean_d pi_d(. | s)] - mean_d H[pi_d(. | s)]`` (BALD's form). The
-  plug-in estimator is consistent; with ``D`` draws its bias is of order ``(A - 1) / (2 D)``
+  reward,
+  :math:`I(a; R \mid s) = H[\bar\pi(\cdot \mid s)] - \frac1D \sum_d H[\pi_d(\cdot \mid s)]`
+  with :math:`\bar\pi = \frac1D \sum_d \pi_d` (BALD's form). The
+  plug-in estimator is consistent; with ``D`` draws its bias is of order :math:`(A - 1) / (2 D)`
   nats, downward (the entropy of an average of ``D`` distributions is underestimated).
 * **Optimal-action EIG** (:func:`optimal_action_eig`), a regret-targeted score in the spirit
   of PAC-EIG: the information the answer at ``s`` carries about the optimal action at each
-  state ``t``, weighted by how often the posterior-mean apprentice visits ``t``,
-  ``sum_t w_t I(a_s; a*_t)`` with ``I(a_s; a*_t) = H[p(a_s)] - sum_k p(a*_t = k)
-  H[p(a_s | a*_t = k)]`` and ``p(a_s | a*_t = k)`` the mean of ``pi_d(. | s)`` over the draws
-  whose greedy action at ``t`` is ``k``. Regret arises where the apprentice's action is wrong at
+  state ``t``, weighted by :math:`w_t`, the visits of ``t`` given to it (:func:`rank` gives
+  the discounted visits of the greedy policy of the draws' mean ``Q*`` from a uniform start;
+  the active loop's regret measures another policy, the mean-reward apprentice, from state 0),
+  :math:`\sum_t w_t I(a_s; a^*_t)` with :math:`I(a_s; a^*_t) = H[p(a_s)] - \sum_k p(a^*_t = k)
+  H[p(a_s \mid a^*_t = k)]` and :math:`p(a_s \mid a^*_t = k)` the mean of
+  :math:`\pi_d(\cdot \mid s)` over the draws whose greedy action at :math:`t` is :math:`k`.
+  Regret arises where the apprentice's action is wrong at
   states it visits, so this spends queries on what changes its policy there. (An estimator, not
   the paper's PAC-EIG: the grouping by ``a*_t`` is exact for the posterior's draws, and its
   bias, like Reward-EIG's, shrinks as ``1 / D``.)
-* Baselines: **action entropy** (:func:`action_entropy`, uncertainty sampling, ``H[mean_d
-  pi_d(. | s)]``), **reward variance** (:func:`reward_variance`, ``Var_d R_d(s)``, summed over
+* Baselines: **action entropy** (:func:`action_entropy`, uncertainty sampling,
+  :math:`H[\bar\pi(\cdot \mid s)]`), **reward variance** (:func:`reward_variance`,
+  :math:`\operatorname{Var}_d R_d(s)`, summed over
   actions for state-action rewards) and **random** (:func:`random_scores`).
 
 Trajectory queries (the expert demonstrates ``H`` steps from a chosen start):
 
-* :func:`trajectory_eig`: ``I(tau; R | s0)`` by nested Monte Carlo,
-  ``(1/N) sum_i [log p(tau_i | R_i) - log (1/M) sum_j p(tau_i | R_j)]`` with ``tau_i`` simulated
+* :func:`trajectory_eig`: :math:`I(\tau; R \mid s_0)` by nested Monte Carlo,
+  :math:`\frac1N \sum_i [\log p(\tau_i \mid R_i) - \log \frac1M \sum_{j \ne i} p(\tau_i \mid R_j)]`
+  with :math:`\tau_i` simulated
   from draw ``i``'s expert and the MDP's dynamics (which cancel in the ratio), ``M`` inner draws
   other than ``i``. The log of an average is biased low, so the estimate is biased **high**, by
-  about ``Var_j[p(tau | R_j)] / (2 M E_j[p(tau | R_j)]^2)`` per trajectory, and is not bounded
-  (draw ``i`` is left out of the inner sum, so one trajectory's term can exceed ``log M``
+  about :math:`\operatorname{Var}_j[p(\tau \mid R_j)] / (2 M\, \mathbb E_j[p(\tau \mid R_j)]^2)`
+  per trajectory, and is not bounded
+  (draw ``i`` is left out of the inner sum, so one trajectory's term can exceed :math:`\log M`
   without limit). Beside it, :attr:`Scores.lower` is the prior-contrastive bound (Foster et
   al., AISTATS 2020), the same sum with draw ``i`` inside the inner average of ``M + 1``
-  terms: biased **low**, and at most ``log(M + 1)`` for every trajectory. The exact value
+  terms: biased **low**, and at most :math:`\log(M + 1)` for every trajectory. The exact value
   lies between the two in expectation; long trajectories need many inner draws to close the
   gap. ``tests/tabular/test_active.py`` measures both against an exact enumeration.
 """
