@@ -14,14 +14,19 @@ author = "The valuewalk developers"
 copyright = "2026, The valuewalk developers"
 
 extensions = [
-    "myst_parser",
+    "myst_nb",  # MyST Markdown pages, and the tutorial notebook executed at each build
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
     "sphinx.ext.mathjax",
     "sphinxarg.ext",
 ]
-source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
-exclude_patterns = ["_build"]
+exclude_patterns = ["_build", "screenshots.py"]
+# the tutorial runs at each build; an error in it fails the build
+nb_execution_mode = "force"
+nb_execution_timeout = 600
+nb_execution_raise_on_error = True
+nb_execution_show_tb = True
+nb_execution_in_temp = True  # the figures it writes go to a temporary folder, not docs/
 myst_heading_anchors = 3
 myst_enable_extensions = ["dollarmath"]
 
