@@ -9,6 +9,8 @@ features an action, N(0, 1) weights, alpha 3) and one factor changed:
 * ``features-F``: F random Fourier features an action (``--num-features F``);
 * ``feature-scale-rule``: the features' output scale chosen by the held-out rule among 1, 3
   and 10 (``JobConfig(feature_scale=None)``);
+* ``evidence-rule``: the length-scale chosen by the Laplace evidence at the MAP instead of
+  the held-out rule (``--feature-rule evidence``); ``evidence-rule-scale`` the scale too;
 * ``alpha-A``: the rationality the model assumes (``--alpha A``; the expert's was 100);
 * ``linearised``: the paper's (24, 24) network linearised at its MAP (``--q-model linearised``);
   ``linearised-sd-S`` the same with the weight prior's sd S; ``linearised-features``: the
@@ -67,6 +69,10 @@ def factor_options(factor: str) -> dict:
         return {"num_features": int(factor.removeprefix("features-"))}
     if factor == "feature-scale-rule":
         return {"feature_scale": None}
+    if factor == "evidence-rule":
+        return {"feature_rule": "evidence"}
+    if factor == "evidence-rule-scale":
+        return {"feature_rule": "evidence", "feature_scale": None}
     if factor.startswith("alpha-"):
         return {"rationality": float(factor.removeprefix("alpha-"))}
     if factor in ("linearised", "linearised-features"):

@@ -467,3 +467,32 @@ def test_linearised_features_is_the_sum_and_rebuilds_from_its_description():
         config, target.q_model.description, model_inputs(data, 3, config), point)
     np.testing.assert_allclose(rebuilt.on_set(params, states, jnp.eye(3)),
                                target.q_values_fn(params, states), rtol=1e-12)
+
+
+@pytest.mark.parametrize("weight_prior_std", [1.0, 3.0])
+def test_laplace_evidence_is_exact_for_a_linear_gaussian_case(weight_prior_std):
+    """One action: the likelihood is constant and the rewards linear in theta, R = B theta, so
+    the evidence is a Gaussian convolution, log N(0; 0, K + sd^2 B B^T), and the Laplace
+    approximation is exact. The negative control: the evidence of the other prior scale."""
+    from valuewalk.continuous.whitening import laplace_evidence
+
+    data = small_transitions(1, length=12)
+    config = ContinuousConfig(q_model="features", num_features=6, feature_lengthscale=1.0,
+                              lengthscale=0.7, discount=0.9, weight_prior_std=weight_prior_std)
+    target = ContinuousTarget(data, 1, config)
+    ones = np.ones((len(data), 1))
+    now = np.c_[numpy_features(data.observations, data, config), ones]
+    following = np.c_[numpy_features(data.next_observations, data, config), ones]
+    design = now - config.discount * np.where(data.terminated, 0.0, 1.0)[:, None] * following
+    distances = ((data.observations[:, None] - data.observations[None]) ** 2).sum(-1)
+    kernel = np.exp(-distances / (2 * config.lengthscale ** 2)) + config.gp_jitter * np.eye(12)
+
+    def exact(sd):
+        return multivariate_normal(np.zeros(12), kernel + sd ** 2 * design @ design.T).logpdf(
+            np.zeros(12))
+
+    mode = np.zeros(design.shape[1])  # the posterior is centred: its mode is 0
+    evidence = laplace_evidence(target.logdensity_fn, mode, weight_prior_std)
+    assert evidence == pytest.approx(exact(weight_prior_std), rel=1e-9)
+    other = 3.0 if weight_prior_std == 1.0 else 1.0
+    assert abs(evidence - exact(other)) > 0.5

@@ -49,6 +49,10 @@ class ContinuousConfig:
         ``(s weight_prior_std)^2``. 1 (default) is the model before it had a scale; None
         chooses it by held-out likelihood among 1, 3 and 10 at the chosen length-scale
         (:func:`valuewalk.continuous.target.choose_feature_scale`).
+    feature_rule : how the features' length-scale and scale are chosen where not given:
+        ``held-out`` (the MAP on the first 80% of every episode scored on the last 20%) or
+        ``evidence`` (the Laplace approximation of the marginal likelihood at the MAP on all
+        the data); :data:`valuewalk.continuous.target.FEATURE_RULES`.
     feature_seed : seed of the Fourier basis (``features``) and of the frozen MAP network
         (``last-layer``).
     num_inducing : inducing points of the low-rank GP above 4,000 evaluation points.
@@ -70,6 +74,7 @@ class ContinuousConfig:
     num_features: int = 256
     feature_lengthscale: float | None = None
     feature_scale: float | None = 1.0
+    feature_rule: str = "held-out"
     feature_seed: int = 0
 
     def __post_init__(self) -> None:
@@ -79,6 +84,9 @@ class ContinuousConfig:
                 or self.num_features < 1):
             raise InputError(f"the number of features must be a positive integer, got "
                              f"{self.num_features!r}")
+        if self.feature_rule not in ("held-out", "evidence"):
+            raise InputError(f"feature rule must be held-out or evidence, got "
+                             f"{self.feature_rule!r}", "feature_rule")
         if self.activation not in ("tanh", "elu", "relu"):
             raise InputError(f"activation must be tanh, elu or relu, got {self.activation!r}")
         if not 0 < self.discount < 1:

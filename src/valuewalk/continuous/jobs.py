@@ -93,7 +93,7 @@ def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
     model = dataclasses.replace(
         preset.model, q_model=config.q_model or preset.model.q_model,
         num_features=config.num_features, feature_lengthscale=config.feature_lengthscale,
-        feature_scale=config.feature_scale,
+        feature_scale=config.feature_scale, feature_rule=config.feature_rule,
         lengthscale=config.gp_lengthscale or preset.model.lengthscale,
         weight_prior_std=config.weight_prior_std or preset.model.weight_prior_std,
         rationality=config.rationality or preset.model.rationality)
@@ -236,6 +236,7 @@ class JobConfig:
         :func:`valuewalk.continuous.target.choose_feature_lengthscale`).
     feature_scale : their output scale (None: chosen by
         :func:`valuewalk.continuous.target.choose_feature_scale`; not a flag yet).
+    feature_rule : the rule of both choices (``held-out`` or ``evidence``).
     gp_lengthscale, weight_prior_std, rationality : the GP prior's length-scale, the sd of the
         prior on the Q-model's parameters and the rationality the model assumes (None: the
         environment's preset, see :mod:`valuewalk.continuous.presets`); the rest of the model
@@ -294,8 +295,12 @@ class JobConfig:
     gp_lengthscale: float | None = option(
         None, "length-scale of the GP prior on the rewards (default: the environment's preset)")
     feature_scale: float | None = option(
-        1.0, "output scale of --q-model features (None: chosen by the held-out rule among 1, 3 "
+        1.0, "output scale of --q-model features (None: chosen by --feature-rule among 1, 3 "
         "and 10)", cli=False)
+    feature_rule: str = option(
+        "held-out", "how --q-model features chooses its length-scale (and scale) where not "
+        "given: the held-out likelihood of a MAP on each episode's first 80%, or the Laplace "
+        "evidence at the MAP on all pairs", choices=("held-out", "evidence"))
     weight_prior_std: float | None = option(
         None, "sd of the Gaussian prior on every sampled parameter of the Q-model (default: "
         "the preset's, 1); for a linear Q-model it bounds how far Q spreads across states")

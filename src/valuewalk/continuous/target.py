@@ -55,7 +55,8 @@ __all__ = [
     "FEATURE_LENGTHSCALES", "FEATURE_SCALES", "LBFGS_ITERATIONS", "distinct_states", "gp_inputs",
     "standardisation",
     "fit_map", "fit_map_lbfgs", "ActionEncoding", "validation_split", "successors_within",
-    "held_out_scores", "choose_feature_lengthscale", "choose_feature_scale",
+    "held_out_scores", "evidence_scores", "FEATURE_RULES", "choose_feature_lengthscale",
+    "choose_feature_scale",
     "model_inputs", "build_q_model", "ContinuousTarget", "build_target",
 ]
 
@@ -253,13 +254,36 @@ def held_out_scores(data: Transitions, action_space, candidates: dict,
     return scores
 
 
+def evidence_scores(data: Transitions, action_space, candidates: dict,
+                    successors: SuccessorSet | None = None) -> dict:
+    """``{key: log evidence}`` for ``candidates`` (``{key: ContinuousConfig}`` of the
+    ``features`` model): each candidate's MAP on all of ``data`` and the Laplace approximation
+    of its log marginal likelihood there
+    (:func:`valuewalk.continuous.whitening.laplace_evidence`), per pair."""
+    from valuewalk.continuous.whitening import laplace_evidence
+
+    inputs = model_inputs(data, action_space, next(iter(candidates.values())))
+    scores = {}
+    for key, candidate in candidates.items():
+        model = features_q_model(candidate, inputs.observation_dim, inputs.action_dim,
+                                 inputs.input_shift, inputs.input_scale, inputs.discrete)
+        target = ContinuousTarget(data, action_space, candidate, successors, q_model=model)
+        mode = target.map_fits(1, candidate.feature_seed)[0]
+        scores[key] = laplace_evidence(target.logdensity_fn, mode,
+                                       candidate.weight_prior_std) / len(data)
+    return scores
+
+
+FEATURE_RULES = {"held-out": held_out_scores, "evidence": evidence_scores}
+
+
 def choose_feature_lengthscale(data: Transitions, action_space, config: ContinuousConfig,
                                candidates: tuple[float, ...] = FEATURE_LENGTHSCALES,
                                successors: SuccessorSet | None = None) -> dict:
-    """The ``features`` model's length-scale by :func:`held_out_scores` over ``candidates``
-    (the rest of ``config`` as given). Returns ``{"lengthscale": best, "scores": {candidate:
-    score}}``."""
-    scores = held_out_scores(data, action_space, {
+    """The ``features`` model's length-scale by ``config.feature_rule`` (:data:`FEATURE_RULES`:
+    :func:`held_out_scores` or :func:`evidence_scores`) over ``candidates`` (the rest of
+    ``config`` as given). Returns ``{"lengthscale": best, "scores": {candidate: score}}``."""
+    scores = FEATURE_RULES[config.feature_rule](data, action_space, {
         length: dataclasses.replace(config, feature_lengthscale=length)
         for length in candidates}, successors)
     return {"lengthscale": max(scores, key=scores.get), "scores": scores}
@@ -268,9 +292,9 @@ def choose_feature_lengthscale(data: Transitions, action_space, config: Continuo
 def choose_feature_scale(data: Transitions, action_space, config: ContinuousConfig,
                          candidates: tuple[float, ...] = FEATURE_SCALES,
                          successors: SuccessorSet | None = None) -> dict:
-    """The ``features`` model's output scale by :func:`held_out_scores` over ``candidates`` at
+    """The ``features`` model's output scale by ``config.feature_rule`` over ``candidates`` at
     ``config``'s length-scale. Returns ``{"scale": best, "scores": {candidate: score}}``."""
-    scores = held_out_scores(data, action_space, {
+    scores = FEATURE_RULES[config.feature_rule](data, action_space, {
         scale: dataclasses.replace(config, feature_scale=scale) for scale in candidates},
         successors)
     return {"scale": max(scores, key=scores.get), "scores": scores}

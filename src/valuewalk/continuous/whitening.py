@@ -22,7 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Whitening", "hessian_of", "laplace_whitening", "whitened_logdensity"]
+__all__ = ["Whitening", "hessian_of", "laplace_whitening", "laplace_evidence",
+           "whitened_logdensity"]
 
 
 class Whitening(NamedTuple):
@@ -59,6 +60,22 @@ def laplace_whitening(logdensity_fn: Callable, mode: np.ndarray,
     eigenvalues, vectors = np.linalg.eigh(precision)
     eigenvalues = np.maximum(eigenvalues, min_precision)
     return Whitening(np.asarray(mode), vectors / np.sqrt(eigenvalues), eigenvalues)
+
+
+def laplace_evidence(logdensity_fn: Callable, mode: np.ndarray, weight_prior_std: float) -> float:
+    """The Laplace approximation of the log marginal likelihood at ``mode [P]``,
+    ``log p(D, theta*) + (P / 2) log 2 pi - (1 / 2) log det H``, for ``logdensity_fn`` the
+    unnormalised ValueWalk density whose weight prior ``N(0, weight_prior_std^2 I)`` lacks its
+    normaliser ``-P log(weight_prior_std) - (P / 2) log 2 pi`` (added here, so that evidences
+    of different prior scales compare). The other unnormalised terms (the GP factor's
+    determinant) depend on the evaluation points only, so evidences of models on the same data
+    compare as they are. Precision eigenvalues are clipped at ``1 / weight_prior_std^2``, as in
+    :func:`laplace_whitening`."""
+    mode = np.asarray(mode)
+    whitening = laplace_whitening(logdensity_fn, mode, weight_prior_std ** -2)
+    size = mode.size
+    return float(logdensity_fn(jnp.asarray(mode)) - size * np.log(weight_prior_std)
+                 - 0.5 * np.sum(np.log(whitening.eigenvalues)))
 
 
 def whitened_logdensity(logdensity_fn: Callable, whitening: Whitening) -> Callable:
