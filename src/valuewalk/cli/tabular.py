@@ -39,7 +39,9 @@ def add_commands(commands) -> None:
         "--method", choices=[AUTO, *METHODS], default=AUTO,
         help="auto (default): the exact sampler for the MDP's size and structure, said when "
              "it starts (valuewalk where its log determinant is dense or banded, else "
-             "policywalk-hmc); "
+             "policywalk-hmc; measured converged up to 144 states, not yet above: "
+             "benchmarks/RESULTS.md, 'scaling'; the paper's smooth variant, --policy soft "
+             "--no-jacobian, converged at 10,000 states); "
         + "; ".join(f"{name}: {entry.help}" for name, entry in METHODS.items())
         + ". All but AVRIL target the exact posterior; the ValueWalk options apply to "
           "valuewalk only (with auto they choose it)")
