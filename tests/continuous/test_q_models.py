@@ -51,18 +51,7 @@ def numpy_features_log_density(theta, data, config, num_actions):
         theta[count * num_actions:]
     q_now = numpy_features(data.observations, data, config) @ weights + bias
     q_next = numpy_features(data.next_observations, data, config) @ weights + bias
-    logits = config.rationality * q_now
-    log_policy = logits - np.log(np.exp(logits).sum(1, keepdims=True))
-    n = np.arange(len(data))
-    rewards = q_now[n, data.actions] - config.discount * np.where(
-        data.terminated, 0.0, q_next.max(1))
-    points = np.c_[data.observations, np.eye(num_actions)[data.actions]]
-    distances = ((points[:, None] - points[None]) ** 2).sum(-1)
-    covariance = (config.gp_variance * np.exp(-distances / (2 * config.lengthscale ** 2))
-                  + config.gp_jitter * np.eye(len(data)))
-    gp = multivariate_normal(np.zeros(len(data)), covariance).logpdf(rewards)
-    return (log_policy[n, data.actions].sum() + gp
-            - 0.5 * np.sum(theta ** 2) / config.weight_prior_std ** 2)
+    return numpy_log_density(q_now, q_next, theta, data, config)
 
 
 def test_features_density_equals_one_written_in_numpy():

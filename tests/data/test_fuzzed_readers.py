@@ -57,11 +57,32 @@ def assert_reads_or_one_line_error(read, path):
         assert "Traceback" not in message
 
 
+def assert_reader_on_bytes(name: str, content: bytes) -> None:
+    """The reader of ``name``'s kind on a file holding ``content``."""
+    handle, path = tempfile.mkstemp(suffix=pathlib.Path(name).suffix)
+    os.close(handle)
+    pathlib.Path(path).write_bytes(content)
+    try:
+        assert_reads_or_one_line_error(READERS[name], path)
+    finally:
+        os.remove(path)
+
+
 def write_npz(arrays_by_key) -> str:
     handle, path = tempfile.mkstemp(suffix=".npz")
     os.close(handle)
     np.savez(path, **arrays_by_key)
     return path
+
+
+def assert_readers_on_archive(contents: dict, *readers) -> None:
+    """Each of ``readers`` on an ``.npz`` archive of ``contents``."""
+    path = write_npz(contents)
+    try:
+        for read in readers:
+            assert_reads_or_one_line_error(read, path)
+    finally:
+        os.remove(path)
 
 
 MDP_KEYS = ("transitions", "gamma", "terminal", "num_states", "num_actions", "successors",
@@ -71,32 +92,19 @@ MDP_KEYS = ("transitions", "gamma", "terminal", "num_states", "num_actions", "su
 @FUZZ
 @given(archives(MDP_KEYS))
 def test_mdp_readers_on_random_archives(contents):
-    path = write_npz(contents)
-    try:
-        assert_reads_or_one_line_error(load_mdp, path)
-        assert_reads_or_one_line_error(load_mdp_structure, path)
-    finally:
-        os.remove(path)
+    assert_readers_on_archive(contents, load_mdp, load_mdp_structure)
 
 
 @FUZZ
 @given(archives(("states", "actions", "episode", "next_states")))
 def test_demonstrations_reader_on_random_archives(contents):
-    path = write_npz(contents)
-    try:
-        assert_reads_or_one_line_error(load_demonstrations, path)
-    finally:
-        os.remove(path)
+    assert_readers_on_archive(contents, load_demonstrations)
 
 
 @FUZZ
 @given(archives((*TRANSITION_KEYS, "rewards")))
 def test_transitions_reader_on_random_archives(contents):
-    path = write_npz(contents)
-    try:
-        assert_reads_or_one_line_error(load_transitions, path)
-    finally:
-        os.remove(path)
+    assert_readers_on_archive(contents, load_transitions)
 
 
 def valid_transitions() -> dict:
@@ -114,11 +122,7 @@ def valid_transitions() -> dict:
 def test_transitions_reader_with_one_field_replaced(key, value):
     """A valid file with one field replaced by a random array: the closest a malformed file
     gets to passing, so the checks behind the first ones are reached."""
-    path = write_npz({**valid_transitions(), key: value})
-    try:
-        assert_reads_or_one_line_error(load_transitions, path)
-    finally:
-        os.remove(path)
+    assert_readers_on_archive({**valid_transitions(), key: value}, load_transitions)
 
 
 @pytest.fixture(scope="module")
@@ -156,13 +160,7 @@ def test_truncated_or_corrupted_files(valid_files, name, fraction, corrupt):
         content = content[:cut] + bytes(reversed(content[cut:cut + 64])) + content[cut + 64:]
     else:
         content = content[:cut]
-    handle, path = tempfile.mkstemp(suffix=pathlib.Path(name).suffix)
-    os.close(handle)
-    pathlib.Path(path).write_bytes(content)
-    try:
-        assert_reads_or_one_line_error(READERS[name], path)
-    finally:
-        os.remove(path)
+    assert_reader_on_bytes(name, content)
 
 
 def test_the_valid_files_are_read(valid_files):
@@ -174,13 +172,7 @@ def test_the_valid_files_are_read(valid_files):
 @FUZZ
 @given(st.sampled_from(sorted(READERS)), st.binary(max_size=300))
 def test_foreign_bytes(name, content):
-    handle, path = tempfile.mkstemp(suffix=pathlib.Path(name).suffix)
-    os.close(handle)
-    pathlib.Path(path).write_bytes(content)
-    try:
-        assert_reads_or_one_line_error(READERS[name], path)
-    finally:
-        os.remove(path)
+    assert_reader_on_bytes(name, content)
 
 
 @settings(max_examples=20, deadline=None, derandomize=True)
@@ -207,11 +199,7 @@ def test_negative_control_a_naive_reader_is_caught():
     @FUZZ
     @given(archives(("states", "actions")))
     def probe(contents):
-        path = write_npz(contents)
-        try:
-            assert_reads_or_one_line_error(naive, path)
-        finally:
-            os.remove(path)
+        assert_readers_on_archive(contents, naive)
 
     with pytest.raises(BaseException) as caught:  # noqa: B017 (hypothesis groups the errors)
         probe()
