@@ -40,11 +40,12 @@ def test_control_run_writes_metrics(tmp_path, capsys, cartpole_file, method):
     printed = capsys.readouterr()
     assert code == 0, printed.err
     # it ends with a summary, not the JSON (which stays in metrics.json), and keeps no checkpoint
-    summary = printed.out.strip().splitlines()[-5:]
+    summary = printed.out.strip().splitlines()[-(5 if method == "valuewalk" else 4):]
     assert summary[0].startswith("apprentice return") and "the expert's" in summary[0]
     assert summary[1].startswith("held-out log-likelihood") and "{" not in printed.out
+    assert summary[-2].startswith("fit ") and " in all " in summary[-2]
     assert summary[-1].startswith("wrote") and "metrics.json" in summary[-1]
-    assert ("posterior NOT CONVERGED" in printed.out) == (method == "valuewalk")
+    assert ("posterior NOT CONVERGED" in summary[2]) == (method == "valuewalk")
     assert not (out / "posterior.ckpt.npz").exists()
     metrics = json.loads((out / "metrics.json").read_text())
     for key in ("mean_return", "std_return", "test_log_likelihood", "test_log_likelihood_ci",

@@ -2,7 +2,9 @@
 parameters of a Q-model, the baselines and the control experiments.
 
 ``vw.continuous.sample(data, action_space, config)`` runs continuous ValueWalk and returns
-``(posterior, run)``. Names load on first use (the package imports nothing heavy).
+``(posterior, run)``; ``vw.continuous.apprentice_policy(run)`` is its apprentice and
+``vw.continuous.evaluate_policy(env_id, policy, episodes, seed)`` its returns. Names load on
+first use (the package imports nothing heavy).
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ _API = {
     "generate_demonstrations": "valuewalk.continuous.experts",
     "ContinuousConfig": "valuewalk.continuous.config",
     "sample_continuous": "valuewalk.continuous.valuewalk",
+    "apprentice_policy": "valuewalk.continuous.apprentice",
+    "evaluate_policy": "valuewalk.continuous.apprentice",
     "ActionBox": "valuewalk.continuous.box_actions",
     "make_env": "valuewalk.continuous.environments",
     "successor_set": "valuewalk.continuous.successors",

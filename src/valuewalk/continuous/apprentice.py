@@ -28,7 +28,10 @@ __all__ = [
     "APPRENTICE_STATISTICS", "MAX_DRAWS", "thinned_draws", "posterior_q_fn", "greedy_action_fn",
     "box_greedy_action_fn", "box_log_likelihood_fn", "predictive_probabilities_fn",
     "evaluate_policy", "Rollouts", "rollouts", "held_out_metrics", "held_out_box_metrics",
+    "BOX_APPRENTICE_GRID", "apprentice_policy",
 ]
+
+BOX_APPRENTICE_GRID = 21  # grid points per action dimension of the Box apprentice (dense_set)
 
 # the statistics over posterior draws an apprentice may act on (greedy_action_fn)
 APPRENTICE_STATISTICS = ("median", "mean", "quantile")
@@ -119,6 +122,21 @@ def box_log_likelihood_fn(target, theta: np.ndarray, max_draws: int = MAX_DRAWS)
 
     return lambda observations, actions: np.asarray(log_predictive(
         jnp.asarray(observations, dtype=jnp.float64), jnp.asarray(actions, dtype=jnp.float64)))
+
+
+def apprentice_policy(run, statistic: str = "median", quantile: float = 0.1):
+    """The apprentice of a continuous ValueWalk run (the ``run`` that
+    :func:`valuewalk.continuous.sample` returns beside the posterior): ``observations [B, d] ->
+    actions [B]`` (Discrete) or ``[B, k]`` (Box, maximised over a grid of
+    ``BOX_APPRENTICE_GRID`` points a dimension), greedy in a statistic of the posterior's Q
+    (``median``, the paper's; ``mean``; or the ``quantile``, risk-averse). Evaluate it with
+    :func:`evaluate_policy`."""
+    target = run.target
+    if target.box is None:
+        posterior_q = posterior_q_fn(target.q_values_fn, target.unravel, run.theta)
+        return greedy_action_fn(posterior_q, statistic, quantile)
+    return box_greedy_action_fn(target, run.theta, target.box.dense_set(BOX_APPRENTICE_GRID),
+                                statistic, quantile)
 
 
 def predictive_probabilities_fn(posterior_q, rationality: float):

@@ -36,12 +36,11 @@ from valuewalk.core.options import option
 from valuewalk.data.transitions import NUM_TEST_TRAJECTORIES
 
 __all__ = [
-    "BOX_APPRENTICE_GRID", "Fitted", "ControlMethod", "CONTROL_METHODS", "JobConfig", "job_header",
+    "Fitted", "ControlMethod", "CONTROL_METHODS", "JobConfig", "job_header",
     "run_job", "job_summary",
     "run_job_in_worker", "job_directory", "sweep", "collect", "random_policy_return",
 ]
 
-BOX_APPRENTICE_GRID = 21  # grid points per action dimension of the Box apprentice (dense_set)
 
 
 class Fitted(NamedTuple):
@@ -78,9 +77,8 @@ class ControlMethod(NamedTuple):
 def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
     """The posterior (written to ``posterior.nc``), its apprentice and predictive."""
     from valuewalk.continuous.apprentice import (
-        box_greedy_action_fn,
+        apprentice_policy,
         box_log_likelihood_fn,
-        greedy_action_fn,
         posterior_q_fn,
         predictive_probabilities_fn,
     )
@@ -110,13 +108,11 @@ def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
         extra_attrs={"env_id": config.env_id, "trajectories": config.trajectories,
                      "split": config.split}, successors=successors)
     save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
+    act = apprentice_policy(run, config.apprentice)
     if box is None:
         posterior_q = posterior_q_fn(run.target.q_values_fn, run.target.unravel, run.theta)
-        act = greedy_action_fn(posterior_q, config.apprentice)
         probabilities = predictive_probabilities_fn(posterior_q, model.rationality)
     else:
-        act = box_greedy_action_fn(run.target, run.theta,
-                                   box.dense_set(BOX_APPRENTICE_GRID), config.apprentice)
         probabilities = box_log_likelihood_fn(run.target, run.theta)  # log densities
     from valuewalk.core.diagnostics import sampler_warnings
 

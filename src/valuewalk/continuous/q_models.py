@@ -462,5 +462,7 @@ class LinearisedFeatures(QModelType):
                            description)
 
 
+#: name -> :class:`QModelType` subclass: the one table of Q-models (the config check, the
+#: CLI's ``--q-model`` choices, the jobs and the posterior file's rebuild read it).
 Q_MODELS: dict[str, type[QModelType]] = {
     model.name: model for model in (MLP, Features, LastLayer, Linearised, LinearisedFeatures)}
