@@ -12,10 +12,10 @@ estimates (``--successors``):
   error at small ``K``, and it keeps the effective discount ``gamma`` at every point;
 * ``importance-unnormalised`` (the paper's equation, Section 3.2):
   ``E[V(s')] ≈ mean_k w_k V(s'_k)``, unbiased for any proposal that covers ``p``, but its
-  effective discount ``gamma mean_k w_k`` varies between points (on SafeNavigation with
-  ``K = 4``: 0.16-1.91 between the 5% and 95% points, above 1 at 43% of them), which puts
-  ``|V|``-sized errors into the rewards (``benchmarks/importance_successors.py``, section
-  "importance successors" of ``benchmarks/RESULTS.md``).
+  effective discount ``gamma mean_k w_k`` varies between points (above 1 at some of them),
+  which puts ``|V|``-sized errors into the rewards (measured by
+  ``benchmarks/importance_successors.py``: section "importance successors" of
+  ``benchmarks/RESULTS.md``).
 
 Both need no simulator that can be set to a state, only the density and a proposal
 (:data:`TRANSITION_DENSITIES`).
