@@ -152,6 +152,18 @@ def markdown(rows: list[dict], setup: str, command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def draw_figure(rows: list[dict], setup: str) -> None:
+    """``docs/figures/active_<setup>.png`` from the set-up's rows: each acquisition over the
+    rounds all its seeds reached (not cut to the shortest acquisition's)."""
+    runs: dict[str, list] = {}
+    for row in rows:
+        runs.setdefault(row["acquisition"], []).append(pd.DataFrame(row["table"]))
+    if runs:
+        active_figure({a: [t.iloc[:min(len(x) for x in tables)] for t in tables]
+                       for a, tables in runs.items()},
+                      os.path.join(HERE, "..", "docs", "figures", f"active_{setup}.png"))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=3)
@@ -188,13 +200,7 @@ def main(argv=None) -> int:
                + f" --rounds {args.rounds}")
     table = markdown(rows, setup, command)
     print(table)
-    runs: dict[str, list] = {}
-    for row in rows:
-        runs.setdefault(row["acquisition"], []).append(pd.DataFrame(row["table"]))
-    if runs:
-        shortest = min(len(t) for tables in runs.values() for t in tables)
-        active_figure({a: [t.iloc[:shortest] for t in tables] for a, tables in runs.items()},
-                      os.path.join(HERE, "..", "docs", "figures", f"active_{setup}.png"))
+    draw_figure(rows, setup)
     if args.out:
         write_section(args.out, f"active-{setup}", table)
     return 0
