@@ -1,24 +1,32 @@
-"""Acting under the posterior's uncertainty: the BROIL apprentice.
+r"""Acting under the posterior's uncertainty: the BROIL apprentice.
 
 A quantile of each state's reward is not a risk measure of a policy's return. BROIL (Brown,
 Niekum and Petrik, *Bayesian Robust Optimization for Imitation Learning*, NeurIPS 2020) picks
-the policy that maximises::
+the policy that maximises
 
-    lambda E_R[rho(pi, R)] + (1 - lambda) CVaR_alpha[rho(pi, R)]
+.. math::
 
-over the posterior's reward draws ``R_d`` (equal weights), ``rho(pi, R) = sum_{s,a} u(s, a)
-R(s, a)`` the return from the start distribution, ``u`` the policy's discounted occupancy. In a
-finite MDP this is one linear programme over occupancy measures (Rockafellar and Uryasev's
-CVaR form, a variable ``sigma`` and one slack ``z_d`` per draw)::
+    \lambda\, \mathbb E_R[\rho(\pi, R)] + (1 - \lambda)\, \mathrm{CVaR}_\alpha[\rho(\pi, R)]
 
-    max  lambda mean_d r_d^T u + (1 - lambda) (sigma - mean_d z_d / (1 - alpha))
-    s.t. z_d >= sigma - r_d^T u,  z_d >= 0,  u >= 0,
-         sum_a u(s, a) - sum_{s', a'} c(s') P(s | s', a') u(s', a') = p0(s)  for every s,
+over the posterior's reward draws :math:`R_d` (equal weights),
+:math:`\rho(\pi, R) = \sum_{s,a} u(s, a) R(s, a)` the return from the start distribution,
+:math:`u` the policy's discounted occupancy. In a finite MDP this is one linear programme over
+occupancy measures (Rockafellar and Uryasev's CVaR form, a variable :math:`\sigma` and one
+slack :math:`z_d` per draw):
 
-with ``c = gamma (1 - terminal)``; SciPy's HiGHS solves it. The policy is
-``pi(a | s) = u(s, a) / sum_a u(s, a)`` (uniform where a state is never reached). ``alpha`` is
-the CVaR level (0.95: the mean of the worst 5% of the draws' returns); ``lambda = 1`` is the
-posterior-mean-reward policy, ``lambda = 0`` the most robust one.
+.. math::
+
+    \max_{u, \sigma, z}\ & \lambda \frac1D \sum_d r_d^\top u
+        + (1 - \lambda) \Big(\sigma - \frac{1}{D (1 - \alpha)} \sum_d z_d\Big) \\
+    \text{s.t.}\ & z_d \ge \sigma - r_d^\top u, \quad z_d \ge 0, \quad u \ge 0, \\
+    & \sum_a u(s, a) - \sum_{s', a'} c(s') P(s \mid s', a')\, u(s', a') = p_0(s)
+      \quad \text{for every } s,
+
+with :math:`c = \gamma (1 - \text{terminal})`; SciPy's HiGHS solves it. The policy is
+:math:`\pi(a \mid s) = u(s, a) / \sum_a u(s, a)` (uniform where a state is never reached).
+:math:`\alpha` is the CVaR level (0.95: the mean of the worst 5% of the draws' returns);
+:math:`\lambda = 1` is the posterior-mean-reward policy, :math:`\lambda = 0` the most robust
+one.
 """
 
 from __future__ import annotations
