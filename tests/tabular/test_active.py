@@ -128,6 +128,21 @@ def test_query_ranks_a_gridworld_posteriors_states(tmp_path, capsys):
             "--acquisition reward-eig or random") in capsys.readouterr().err
     assert main([*arguments, "--trajectory-length", "3", "--out",
                  str(tmp_path / "trajectory.csv")]) == 0
+    assert "lower" in pd.read_csv(tmp_path / "trajectory.csv")  # its lower bound beside it
+    # optimal-action EIG weighs the states the mean-reward apprentice (the loop's regret
+    # policy) visits from the given start: from the goal's neighbour (state 1, next to the
+    # terminal state 2 in the paper's gridworld) it visits fewer states than from the far
+    # corner (state 6), so the two weightings rank differently or at least score differently
+    from valuewalk.core.results import load_posterior
+    from valuewalk.tabular import active
+    from valuewalk.tabular.io import load_mdp
+
+    mdp, posterior = load_mdp(out / "gridworld3_mdp.npz"), load_posterior(
+        out / "gridworld3_posterior.nc")
+    near, far = (active.rank(mdp, posterior, "optimal-action-eig", start_state=s)
+                 for s in (1, 6))
+    assert not np.allclose(near.sort_values("state")["value"],
+                           far.sort_values("state")["value"])
 
 
 @pytest.mark.slow  # three posteriors (the fast CLI test below runs two rounds of the loop)

@@ -19,8 +19,8 @@ Single-state queries (the expert answers with one action at ``s``):
 * **Optimal-action EIG** (:func:`optimal_action_eig`), a regret-targeted score in the spirit
   of PAC-EIG: the information the answer at ``s`` carries about the optimal action at each
   state ``t``, weighted by :math:`w_t`, the visits of ``t`` given to it (:func:`rank` gives
-  the discounted visits of the greedy policy of the draws' mean ``Q*`` from a uniform start;
-  the active loop's regret measures another policy, the mean-reward apprentice, from state 0),
+  the discounted visits of the mean-reward apprentice, the policy whose regret the active loop
+  reports, from the loop's start state, or from a uniform start),
   :math:`\sum_t w_t I(a_s; a^*_t)` with :math:`I(a_s; a^*_t) = H[p(a_s)] - \sum_k p(a^*_t = k)
   H[p(a_s \mid a^*_t = k)]` and :math:`p(a_s \mid a^*_t = k)` the mean of
   :math:`\pi_d(\cdot \mid s)` over the draws whose greedy action at :math:`t` is :math:`k`.
@@ -246,13 +246,16 @@ def posterior_rationality(posterior) -> float:
 
 def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
          trajectory_length: int | None = None, rationality: float | None = None,
-         seed: int = 0, max_draws: int = 1000):
+         seed: int = 0, max_draws: int = 1000, start_state: int | None = None):
     """Every state as a query, ranked by ``acquisition`` (one of :data:`ACQUISITIONS`; with
     ``trajectory_length`` H, each state as the start of an H-step demonstration, scored by its
     trajectory EIG, ``reward-eig``, or at random, ``random``):
     a DataFrame with ``state``, ``value`` and ``error`` (Monte Carlo standard error), and for
     trajectory EIG ``lower`` (its prior-contrastive lower bound), best first.
-    ``rationality`` defaults to the posterior's own."""
+    ``rationality`` defaults to the posterior's own. ``optimal-action-eig`` weights the target
+    states by the discounted visits of the mean-reward apprentice (the policy optimal for the
+    posterior-mean reward, whose regret the active loop reports) from ``start_state``, or from
+    a uniform start over the states where it is None."""
     import pandas as pd
 
     if acquisition not in ACQUISITIONS:
@@ -271,8 +274,13 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
     elif acquisition == "reward-eig":
         scores = reward_eig(policies)
     elif acquisition == "optimal-action-eig":
-        apprentice = q_draws.mean(axis=0).argmax(axis=1)
-        start = np.full(mdp.num_states, 1.0 / mdp.num_states)
+        from valuewalk.tabular.mdp import optimal_q_values
+
+        rewards = posterior.posterior["reward"].values
+        mean_reward = rewards.reshape((-1,) + rewards.shape[2:]).mean(axis=0)
+        apprentice = optimal_q_values(mdp, mean_reward)[1]
+        start = (np.full(mdp.num_states, 1.0 / mdp.num_states) if start_state is None
+                 else np.eye(mdp.num_states)[start_state])
         scores = optimal_action_eig(policies, q_draws, visitation(mdp, apprentice, start))
     elif acquisition == "action-entropy":
         scores = action_entropy(policies)

@@ -163,7 +163,8 @@ def run_active(mdp: TabularMDP, true_reward: np.ndarray, config: ActiveConfig,
                "converged": diagnosis.converged}
         if round_index < config.rounds:
             table = rank(mdp, posterior, config.acquisition, config.trajectory_length,
-                         config.rationality, seed=config.seed + round_index)
+                         config.rationality, seed=config.seed + round_index,
+                         start_state=config.start_state)
             queried = int(table["state"].iloc[0])
         row["seconds"] = time.perf_counter() - start
         rows.append(row)
