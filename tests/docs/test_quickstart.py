@@ -43,8 +43,12 @@ def test_readme_quickstart_and_make_demo_give_one_posterior(tmp_path, capsys):
     assert f"{len(demos)} demonstration pairs" in first and "alpha = 1" in first
     cli = az.from_netcdf(tmp_path / "out" / "gridworld3_posterior.nc")
     assert cli.observed_data.sizes["pair"] == len(demos)
-    np.testing.assert_array_equal(cli.posterior["reward"].values,
-                                  library.posterior["reward"].values)
+    # equal draws, to rounding: this process may run programs compiled for other data of the
+    # same shapes (valuewalk.core.compiled), with the data as arguments where a fresh process
+    # embeds them as constants, and XLA then rounds some sums differently (seen: 32 of 36,000
+    # values apart by 1e-14); a different rationality moves them by whole units (below)
+    np.testing.assert_allclose(cli.posterior["reward"].values,
+                               library.posterior["reward"].values, rtol=1e-10, atol=1e-12)
 
     # the negative control: the model at alpha 3 (the old library default) on the same
     # demonstrations gives another posterior, so the equality is not one of any two runs
