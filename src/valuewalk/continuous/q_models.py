@@ -71,8 +71,9 @@ from valuewalk.core.errors import InputError
 
 __all__ = [
     "Q_MODELS", "QModel", "ModelInputs", "Fitter", "QModelType", "MLP", "Features", "LastLayer",
-    "Linearised", "standardiser", "hidden_layers_fn", "mlp_q_model", "fourier_basis",
-    "features_q_model", "last_layer_q_model", "linearised_q_model", "unflatten_layers",
+    "Linearised", "LinearisedFeatures", "standardiser", "hidden_layers_fn", "mlp_q_model",
+    "fourier_basis", "features_q_model", "last_layer_q_model", "linearised_q_model",
+    "sum_q_model", "network_sizes", "unflatten_layers",
 ]
 
 
