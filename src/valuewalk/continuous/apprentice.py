@@ -124,16 +124,19 @@ def box_log_likelihood_fn(target, theta: np.ndarray, max_draws: int = MAX_DRAWS)
         jnp.asarray(observations, dtype=jnp.float64), jnp.asarray(actions, dtype=jnp.float64)))
 
 
-def apprentice_policy(run, statistic: str = "median", quantile: float = 0.1):
+def apprentice_policy(run, statistic: str = "median", quantile: float = 0.1,
+                      posterior_q=None):
     """The apprentice of a continuous ValueWalk run (the ``run`` that
     :func:`valuewalk.continuous.sample` returns beside the posterior): ``observations [B, d] ->
     actions [B]`` (Discrete) or ``[B, k]`` (Box, maximised over a grid of
     ``BOX_APPRENTICE_GRID`` points a dimension), greedy in a statistic of the posterior's Q
     (``median``, the paper's; ``mean``; or the ``quantile``, risk-averse). Evaluate it with
-    :func:`evaluate_policy`."""
+    :func:`evaluate_policy`. Discrete actions: ``posterior_q`` (of :func:`posterior_q_fn`)
+    where the caller has it already, so that it is compiled once."""
     target = run.target
     if target.box is None:
-        posterior_q = posterior_q_fn(target.q_values_fn, target.unravel, run.theta)
+        if posterior_q is None:
+            posterior_q = posterior_q_fn(target.q_values_fn, target.unravel, run.theta)
         return greedy_action_fn(posterior_q, statistic, quantile)
     return box_greedy_action_fn(target, run.theta, target.box.dense_set(BOX_APPRENTICE_GRID),
                                 statistic, quantile)

@@ -108,11 +108,12 @@ def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
         extra_attrs={"env_id": config.env_id, "trajectories": config.trajectories,
                      "split": config.split}, successors=successors)
     save_posterior(os.path.join(config.out_dir, "posterior.nc"), posterior)
-    act = apprentice_policy(run, config.apprentice)
-    if box is None:
+    if box is None:  # one posterior Q for the apprentice and the predictive
         posterior_q = posterior_q_fn(run.target.q_values_fn, run.target.unravel, run.theta)
+        act = apprentice_policy(run, config.apprentice, posterior_q=posterior_q)
         probabilities = predictive_probabilities_fn(posterior_q, model.rationality)
     else:
+        act = apprentice_policy(run, config.apprentice)
         probabilities = box_log_likelihood_fn(run.target, run.theta)  # log densities
     from valuewalk.core.diagnostics import sampler_warnings
 
