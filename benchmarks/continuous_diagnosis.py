@@ -2,8 +2,10 @@
 time against the default, on every split.
 
 Each row is one ``control run`` job (``valuewalk.continuous.jobs.run_job``) with the default of
-``control run`` on the environment (its preset: on LunarLander ``features``, 256 random Fourier
-features an action, N(0, 1) weights, alpha 3) and one factor changed:
+``control run`` on the environment as it was when the diagnosis began (its preset: on
+LunarLander ``features``, 256 random Fourier features an action, N(0, 1) weights, alpha 3;
+``BASE_OPTIONS`` pins the weights' sd 1, since the preset takes sd 3 on the strength of this
+table) and one factor changed:
 
 * ``prior-sd-S``: the sd of the weight prior (``--weight-prior-std S``);
 * ``features-F``: F random Fourier features an action (``--num-features F``);
@@ -59,8 +61,16 @@ RECORDS = os.path.join(HERE, "continuous_diagnosis.json")
 WARMUP, MIN_SAMPLES = 300, 200
 
 
+BASE_OPTIONS = {"weight_prior_std": 1.0}  # the LunarLander preset's until issue 54 chose 3
+
+
 def factor_options(factor: str) -> dict:
-    """The ``JobConfig`` fields a factor's name changes from the default."""
+    """The ``JobConfig`` fields of a factor's row: ``BASE_OPTIONS`` and what the factor's
+    name changes."""
+    return {**BASE_OPTIONS, **_factor_changes(factor)}
+
+
+def _factor_changes(factor: str) -> dict:
     if factor == "default":
         return {}
     if factor.startswith("prior-sd-"):
@@ -185,7 +195,8 @@ def table_text(records: dict, env_id: str) -> str:
     points = sorted({r["convergence_points"] for r in rows})
     return "\n".join([
         f"Issue 54, item 1 (`python benchmarks/continuous_diagnosis.py --env {env_id}`): "
-        "`control run`'s default with one factor changed, per training split; 4 chains of "
+        "`control run`'s default as the diagnosis began (\"default\": weight prior sd 1; the "
+        "preset takes sd 3 since) with one factor changed, per training split; 4 chains of "
         f"NUTS, warmup {WARMUP}, at least {MIN_SAMPLES} draws, then on to R-hat <= 1.01 and "
         "ESS >= 400 within the row's budget (convergence checked on: "
         f"{'; '.join(points)}); return of the posterior-median apprentice over 300 episodes; "

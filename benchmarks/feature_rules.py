@@ -67,7 +67,10 @@ def run_split(env_id: str, count: int, split: int, lengthscales, scales, work: s
     start = time.perf_counter()
     data = load_transitions(demonstrations(env_id, work), env_id)
     train, test = training_and_test(data, count, split, 100)
-    base = dataclasses.replace(preset_for(env_id, train).model, q_model="features")
+    # the weight prior's sd as when these rows were run (the LunarLander preset's was 1 until
+    # issue 54's diagnosis chose 3)
+    base = dataclasses.replace(preset_for(env_id, train).model, q_model="features",
+                               weight_prior_std=1.0)
     num_actions = int(train.actions.max()) + 1 if env_id not in GRID else {
         "CartPole-v1": 2, "Acrobot-v1": 3, "LunarLander-v3": 4}[env_id]
     candidates = {f"l={length:g},k={scale:g}": dataclasses.replace(

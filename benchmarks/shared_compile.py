@@ -1,5 +1,7 @@
-"""Posteriors of the same shapes one after another: programs shared (shared_jit) against each
-run compiling its own (plain jax.jit), in one process, taking turns.
+"""Posteriors of the same shapes one after another: the data as arguments of programs compiled
+once per model and shape (the library) against each run compiling its own (its prior a
+function of its own, so its model equals no other, as for a density that closes over its
+arrays), in one process, taking turns.
 
 Each run is ValueWalk's exact posterior on the SIZE x SIZE gridworld from its own Boltzmann
 demonstrations (PAIRS pairs, a seed per run; 2 chains x (300 + 300)), as the rounds of the
@@ -25,8 +27,8 @@ import jax
 import numpy as np
 
 import valuewalk as vw
-from valuewalk.core.compiled import unshared
 from valuewalk.core.sections import write_section
+from valuewalk.tabular.priors import normal_prior
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CHAINS = vw.ChainConfig(num_chains=2, num_warmup=300, num_samples=300, progress=False)
@@ -44,11 +46,10 @@ def one_run(size: int, pairs: int, seed: int, share: bool) -> tuple[float, float
                                                 seed=seed)
     model = vw.tabular.ModelConfig(rationality=1.0)
     compiled_before, start = _compile_seconds["compile"], time.perf_counter()
-    if share:
-        vw.tabular.sample_posterior(mdp, demos, model, chains=CHAINS)
-    else:
-        with unshared():
-            vw.tabular.sample_posterior(mdp, demos, model, chains=CHAINS)
+    # the baseline: the same prior as a function of its own, so the model is equal to no other
+    # and the run compiles its own programs (as a density closing over its arrays would)
+    log_prior = None if share else normal_prior(model.prior_mean, model.prior_std)
+    vw.tabular.sample_posterior(mdp, demos, model, chains=CHAINS, log_prior=log_prior)
     return time.perf_counter() - start, _compile_seconds["compile"] - compiled_before
 
 
@@ -68,7 +69,11 @@ def main(argv=None) -> int:
              f"{platform.python_version()}. Each run: ValueWalk's exact posterior on the "
              f"gridworld from {args.pairs} Boltzmann pairs of its own seed, 2 chains x (300 + "
              "300); the modes take turns, and the first run of each is left out (it compiles "
-             f"in both); mean of {args.runs - 1} runs per mode.", "",
+             f"in both); mean of {args.runs - 1} runs per mode. Shared: the data are "
+             "arguments of programs compiled once per model and shape "
+             "(`valuewalk.core.model`); own programs: the same normal prior given as a function of "
+             "the run's own (`log_prior=`), so that its model equals no other.",
+             "",
              "| gridworld | mode | s per run | of them compiling | rest | ratio (shared / own) |",
              "|---|---|---|---|---|---|"]
     for size in (int(s) for s in args.sizes.split(",")):
@@ -85,7 +90,8 @@ def main(argv=None) -> int:
         for share in (False, True):
             seconds, compiling = means[share]
             ratio = f"{means[True][0] / means[False][0]:.2f}" if share else "1 (baseline)"
-            lines.append(f"| {size}x{size} | {'shared' if share else 'own programs'} | "
+            mode = "shared (data as arguments)" if share else "own programs"
+            lines.append(f"| {size}x{size} | {mode} | "
                          f"{seconds:.1f} | {compiling:.1f} | {seconds - compiling:.1f} | "
                          f"{ratio} |")
     table = "\n".join(lines) + "\n"

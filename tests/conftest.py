@@ -19,46 +19,19 @@ from valuewalk.tabular.mdp import TabularMDP
 
 vw.enable_x64()
 
-# Many tests compile the same programs: the same sampler on the same 3 x 3 gridworld, in this
-# process, in the other xdist worker, or in a CLI subprocess. JAX's persistent compilation cache
-# lets them compile once. The controller makes one fresh directory per run, before it starts the
-# workers, which inherit it through the environment, as the CLI subprocesses do; so a run's
-# timings never depend on an earlier run. The cache has no size limit: with one, JAX takes a
-# file lock (polled every 50 ms) for every read and write and scans the directory at each
-# write, and two workers waiting on each other made a CLI-heavy third of the suite 16% slower:
-# `pytest -n 2 tests/cli/test_tabular_cli.py tests/tabular/test_posterior.py` took 197 s with
-# JAX_COMPILATION_CACHE_DIR=$(mktemp -d) JAX_COMPILATION_CACHE_MAX_SIZE=2147483648
-# JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0.5 (a cache this file leaves alone) and 166 s
-# with MAX_SIZE=-1 and MIN_COMPILE_TIME_SECS=0.05 (before the atomic write below). Without the
-# lock, the test processes write each entry to a temporary file and rename it (JAX's own write
-# is not atomic), so no process reads a half-written entry;
-# the CLI subprocesses, which write with JAX's own, read the cache and write nothing.
-CACHE_VARIABLES = {"JAX_COMPILATION_CACHE_MAX_SIZE": "-1",
+# Tests of one shape share compiled programs within a process: the data are arguments of the
+# programs (valuewalk.core.model). Across processes (the other xdist worker, the CLI
+# subprocesses) JAX's persistent compilation cache lets them compile once. The controller makes
+# one fresh directory per run, before it starts the workers, which inherit it through the
+# environment, as the CLI subprocesses do; so a run's timings never depend on an earlier run.
+# The cache has a size bound, so JAX takes its file lock for every read and write: no process
+# sees another's half-written entry. The test processes write the entries of programs that took
+# TEST_PROCESS_MIN_COMPILE_SECONDS or more to compile; the CLI subprocesses read and write none.
+CACHE_BYTES = 2 * 1024**3
+CACHE_VARIABLES = {"JAX_COMPILATION_CACHE_MAX_SIZE": str(CACHE_BYTES),
                    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1e9"}  # the subprocesses'
 TEST_PROCESS_MIN_COMPILE_SECONDS = 0.05
 OWN_CACHE = "VALUEWALK_TESTS_OWN_CACHE"
-
-
-def _write_cache_entries_atomically() -> bool:
-    """Replace JAX's cache write by an atomic one; False where this JAX's cache is not the one
-    this was written for (then the caller turns the lock on instead)."""
-    try:
-        from jax._src import lru_cache
-
-        lru_cache.LRUCache.put, lru_cache._CACHE_SUFFIX  # noqa: B018
-    except (ImportError, AttributeError):
-        return False
-
-    def put(self, key: str, value: bytes) -> None:
-        path = self.path / f"{key}{lru_cache._CACHE_SUFFIX}"
-        if path.exists():
-            return
-        temporary = self.path / f".{key}.{os.getpid()}.partial"
-        temporary.write_bytes(value)
-        os.replace(temporary, path)
-
-    lru_cache.LRUCache.put = put
-    return True
 
 
 def pytest_configure(config):
@@ -70,11 +43,9 @@ def pytest_configure(config):
                           **{OWN_CACHE: "1"})
         # this process imported JAX above: tell its config too (without -n it runs the tests)
         jax.config.update("jax_compilation_cache_dir", config.compilation_cache)
-        jax.config.update("jax_compilation_cache_max_size", -1)
     if os.environ.get(OWN_CACHE) == "1":  # not a cache the user chose: the test processes
         # (the workers, the controller) write entries
-        if not _write_cache_entries_atomically():
-            jax.config.update("jax_compilation_cache_max_size", 2 * 1024**3)  # with the lock
+        jax.config.update("jax_compilation_cache_max_size", CACHE_BYTES)
         jax.config.update("jax_persistent_cache_min_compile_time_secs",
                           TEST_PROCESS_MIN_COMPILE_SECONDS)
 

@@ -16,6 +16,12 @@ def test_the_default_q_model_is_the_presets_and_linear():
     assert chosen == {"CartPole-v1": "last-layer", "Acrobot-v1": "last-layer",
                       "LunarLander-v3": "features"}
     assert set(chosen.values()) <= set(Q_MODELS)
+    # issue 54's diagnosis: the features' weight prior sd 3 on LunarLander, where the default
+    # still trails the network (control run prints the preset's shortfall); 1 elsewhere
+    assert {env_id: preset.model.weight_prior_std for env_id, preset in PRESETS.items()} == {
+        "CartPole-v1": 1.0, "Acrobot-v1": 1.0, "LunarLander-v3": 3.0}
+    assert [env_id for env_id, preset in PRESETS.items() if preset.shortfall] == [
+        "LunarLander-v3"]
     observations = np.random.default_rng(0).normal(size=(6, 3))
     data = Transitions(observations=observations, actions=np.zeros(6, dtype=int),
                        next_observations=observations + 0.1, terminated=np.zeros(6, bool),

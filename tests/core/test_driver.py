@@ -349,12 +349,10 @@ def test_chains_in_different_modes_are_reported_as_not_converged():
 
 @pytest.mark.parametrize("name", sorted(KERNELS))
 def test_each_registered_kernel_builds_from_its_config_and_draws(name):
-    """A registry entry names a module and its config class: built from an instance of that
-    class, the kernel carries the entry's name and settings, and the driver runs it."""
-    import importlib
-
-    module_name, config_name = KERNELS[name]
-    settings = getattr(importlib.import_module(module_name), config_name)()
+    """A registry entry is a config class of that name: built from an instance of that class,
+    the kernel carries the entry's name and settings, and the driver runs it."""
+    settings = KERNELS[name]()
+    assert settings.name == name
     kernel = build_kernel(name, gaussian, settings)
     assert kernel.name == name
     assert kernel.settings.items() >= dataclasses.asdict(settings).items()

@@ -7,11 +7,11 @@ import pytest
 
 from valuewalk.core.driver import ChainConfig, run_chains
 from valuewalk.core.errors import InputError
-from valuewalk.core.kernels import build_kernel
+from valuewalk.core.kernels import build_kernel, kernel_for
 from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
-from valuewalk.core.sampling import Target, kernel_for, sample
+from valuewalk.core.sampling import Target, sample
 
 
 def gaussian(x):

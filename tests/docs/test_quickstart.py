@@ -43,10 +43,9 @@ def test_readme_quickstart_and_make_demo_give_one_posterior(tmp_path, capsys):
     assert f"{len(demos)} demonstration pairs" in first and "alpha = 1" in first
     cli = az.from_netcdf(tmp_path / "out" / "gridworld3_posterior.nc")
     assert cli.observed_data.sizes["pair"] == len(demos)
-    # equal draws, to rounding: this process may run programs compiled for other data of the
-    # same shapes (valuewalk.core.compiled), with the data as arguments where a fresh process
-    # embeds them as constants, and XLA then rounds some sums differently (seen: 32 of 36,000
-    # values apart by 1e-14); a different rationality moves them by whole units (below)
+    # equal draws, to rounding (the data are arguments of the programs in both processes, but
+    # this one may run programs compiled for other data of the same shapes, or taken from the
+    # persistent cache); a different rationality moves them by whole units (below)
     np.testing.assert_allclose(cli.posterior["reward"].values,
                                library.posterior["reward"].values, rtol=1e-10, atol=1e-12)
 

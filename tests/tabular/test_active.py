@@ -2,6 +2,7 @@
 trajectory EIG's nested Monte Carlo against exact enumeration (its bias measured), and the
 baselines' invariants."""
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -147,7 +148,8 @@ def test_query_ranks_a_gridworld_posteriors_states(tmp_path, capsys):
 
 @pytest.mark.slow  # three posteriors (the fast CLI test below runs two rounds of the loop)
 def test_the_active_loop_adds_one_answer_a_round_and_scores_its_apprentice():
-    from valuewalk.core.compiled import shared_programs
+    from compilations import compilations
+
     from valuewalk.core.driver import ChainConfig
     from valuewalk.tabular.active_loop import ActiveConfig, apprentice_regret, run_active
     from valuewalk.tabular.gridworld import gridworld
@@ -163,9 +165,16 @@ def test_the_active_loop_adds_one_answer_a_round_and_scores_its_apprentice():
         [apprentice_regret(mdp, reward, worst, s) for s in np.flatnonzero(~mdp.terminal)]))
     config = ActiveConfig(rounds=2, initial_pairs=4, chains=ChainConfig(
         num_chains=2, num_warmup=40, num_samples=30, progress=False))
-    before = shared_programs()["shared"]
-    table = run_active(mdp, reward, config)
-    assert shared_programs()["shared"] > before  # later rounds reuse earlier rounds' programs
+    with compilations() as count:
+        run_active(mdp, reward, dataclasses.replace(config, rounds=1))
+        one_round = count()
+    with compilations() as count:
+        table = run_active(mdp, reward, config)
+        two_rounds = count()
+    # the rounds' posteriors share programs where their shapes agree: the loop again with one
+    # more round compiles less than its first two rounds did (the likelihood's rows grow in
+    # powers of two, so most rounds have a shape seen before)
+    assert two_rounds < one_round
     assert list(table["round"]) == [0, 1, 2] and list(np.diff(table["pairs"])) == [1, 1]
     assert table["queried_state"].iloc[0] == -1
     assert not mdp.terminal[table["queried_state"].iloc[1:]].any()

@@ -29,9 +29,8 @@ from valuewalk.core.atomic import replacing, write_json
 from valuewalk.core.driver import ChainConfig, budget_text
 from valuewalk.core.errors import InputError
 from valuewalk.core.extras import import_optional
-from valuewalk.core.kernels.mams import MAMSConfig
-from valuewalk.core.kernels.mclmc import MCLMCConfig
-from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.core.kernels import KERNELS
+from valuewalk.core.kernels.configs import MAMSConfig, MCLMCConfig, NUTSConfig
 from valuewalk.core.options import option
 from valuewalk.data.transitions import NUM_TEST_TRAJECTORIES
 
@@ -96,8 +95,9 @@ def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
         weight_prior_std=config.weight_prior_std or preset.model.weight_prior_std,
         rationality=config.rationality or preset.model.rationality)
     if config.q_model is None and config.progress:
+        shortfall = f"; {preset.shortfall}" if preset.shortfall else ""
         print(f"Q-model {model.q_model}: the default for {config.env_id} "
-              f"(--q-model mlp is the paper's network)", flush=True)
+              f"(--q-model mlp is the paper's network){shortfall}", flush=True)
     chains = _valuewalk_chains(config)
     successors = successor_set(config.successors, config.env_id, train, num_actions,
                                config.num_successors, config.seed)
@@ -264,7 +264,7 @@ class JobConfig:
                          choices=BUDGETS)
     sampler: str = option("nuts", "ValueWalk's sampler: NUTS, MAMS (adjusted MCLMC), or "
                           "unadjusted MCLMC (biased: see benchmarks/RESULTS.md)",
-                          choices=("nuts", "mams", "mclmc"))
+                          choices=tuple(KERNELS))
     nuts: NUTSConfig = option(NUTSConfig(), "ValueWalk NUTS settings", cli=False)
     mams: MAMSConfig = option(MAMSConfig(), "ValueWalk MAMS settings", cli=False)
     mclmc: MCLMCConfig = option(MCLMCConfig(), "ValueWalk unadjusted MCLMC settings", cli=False)
@@ -311,8 +311,8 @@ class JobConfig:
     @property
     def sampler_config(self) -> NUTSConfig | MAMSConfig | MCLMCConfig:
         """The settings of ``sampler`` (their type picks the kernel,
-        :func:`valuewalk.core.sampling.kernel_for`)."""
-        return {"nuts": self.nuts, "mams": self.mams, "mclmc": self.mclmc}[self.sampler]
+        :func:`valuewalk.core.kernels.kernel_for`)."""
+        return getattr(self, self.sampler)
 
     def __post_init__(self) -> None:
         if self.method not in CONTROL_METHODS:

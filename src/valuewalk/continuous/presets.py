@@ -6,7 +6,12 @@ environment, chosen by issue 40's model table (``benchmarks/RESULTS.md``, "conti
 network, converged at R-hat <= 1.01 / ESS >= 400 in under 3 minutes), ``features`` on
 LunarLander and on environments without a preset (``last-layer``'s frozen features are
 overconfident off the data there). The paper's model is ``mlp``, one flag away
-(``--q-model mlp``).
+(``--q-model mlp``). On LunarLander the features' weight prior has sd 3, not 1: issue 54's
+diagnosis (``benchmarks/RESULTS.md``, "lunarlander diagnosis") measured sd 3 better in
+return on all 5 splits at 3 trajectories (+180 +- 51 on average) and in held-out
+log-likelihood on average (+0.10 +- 0.09), and better in both on the two splits measured at 15.
+Even so the default trails the paper's network and BC there up to 10 trajectories (its
+``shortfall``, printed by ``control run``).
 
 Sources of the rest: the paper's appendix gives GP length-scales 0.2 for CartPole and Acrobot
 and 0.03 for LunarLander, and the chain budgets 2,000 + 5,000 draws (LunarLander 4,000 +
@@ -39,6 +44,7 @@ class EnvironmentPreset:
     num_warmup: int
     num_samples: int
     source: str = ""
+    shortfall: str = ""  # where the default model is known to fit worse than the paper's
 
 
 PRESETS = {
@@ -49,9 +55,12 @@ PRESETS = {
         ContinuousConfig(hidden_sizes=(16,), lengthscale=0.5, q_model="last-layer"), 2000, 5000,
         "length-scale 0.5: the authors' code (the paper's appendix says 0.2)"),
     "LunarLander-v3": EnvironmentPreset(
-        ContinuousConfig(hidden_sizes=(24, 24), lengthscale=0.03, q_model="features"), 4000,
-        10000,
-        "length-scale 0.03: the paper's appendix and the authors' code"),
+        ContinuousConfig(hidden_sizes=(24, 24), lengthscale=0.03, q_model="features",
+                         weight_prior_std=3.0), 4000, 10000,
+        "length-scale 0.03: the paper's appendix and the authors' code; weight prior sd 3: "
+        "issue 54's diagnosis",
+        "it trails the paper's network and BC in return up to 10 trajectories "
+        "(benchmarks/RESULTS.md, \"lunarlander diagnosis\")"),
 }
 
 

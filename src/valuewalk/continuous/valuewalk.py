@@ -99,9 +99,9 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
                       stored_reward_points: int = MONITORED_REWARD_POINTS,
                       ) -> tuple[az.InferenceData, ContinuousRun]:
     """Draws of the Q-model's parameters by NUTS, or MAMS when ``sampler`` is a
-    :class:`~valuewalk.core.kernels.mams.MAMSConfig`, or unadjusted MCLMC (biased, see
+    :class:`~valuewalk.core.kernels.configs.MAMSConfig`, or unadjusted MCLMC (biased, see
     :mod:`valuewalk.core.kernels.mclmc`) when it is a
-    :class:`~valuewalk.core.kernels.mclmc.MCLMCConfig`.
+    :class:`~valuewalk.core.kernels.configs.MCLMCConfig`.
 
     Returns an InferenceData whose ``posterior`` holds ``theta [chain, draw, weight]`` and
     ``reward [chain, draw, point]`` at the evaluation points of :func:`monitored_points` (all

@@ -47,7 +47,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.core.chain_map import chain_keys, map_chains
+from valuewalk.core.chain_map import FixedKernel, chain_keys, over_chains
 from valuewalk.core.checkpoints import digest, held_lock, load_checkpoint
 from valuewalk.core.devices import chain_devices
 from valuewalk.core.errors import InputError
@@ -197,7 +197,7 @@ Monitor = Callable[[dict[str, np.ndarray]], np.ndarray]
 
 
 def run_chains(
-    kernel: Kernel,
+    kernel: Kernel | Callable[[Any], Kernel],
     initial_positions: np.ndarray,
     config: ChainConfig,
     checkpoint_path: str | os.PathLike | None = None,
@@ -205,8 +205,15 @@ def run_chains(
     monitor: Monitor | None = None,
     split_vmapped_chains: bool = False,
     schedule: Schedule = Schedule(),
+    data: Any = (),
 ) -> ChainRun:
     """Run ``config.num_chains`` chains of ``kernel`` from ``initial_positions [C, ...]``.
+
+    ``kernel``: a :class:`~valuewalk.core.kernels.Kernel`, or a kernel builder
+    ``kernel_of(data) -> Kernel`` (hashable, equal exactly when it builds the same kernel;
+    :class:`~valuewalk.core.chain_map.KernelOf`), called inside the compiled programs on
+    ``data`` (a pytree of arrays, the target's data): programs are compiled once per builder
+    and data shapes (:mod:`valuewalk.core.chain_map`).
 
     ``fingerprint`` names the target (data and model): a checkpoint written for another
     fingerprint, kernel setting or driver setting is refused instead of resumed.
@@ -220,12 +227,14 @@ def run_chains(
     (:class:`~valuewalk.core.schedule.Schedule`; it does not change the draws).
     """
     initial_positions = jnp.asarray(initial_positions)
+    kernel_of = kernel if not isinstance(kernel, Kernel) else FixedKernel(kernel)
+    kernel = kernel_of(data)
     if initial_positions.shape[0] != config.num_chains:
         raise InputError(f"expected {config.num_chains} initial positions, got "
                          f"{initial_positions.shape[0]}")
     key = checkpoint_key(kernel, config, initial_positions.shape, fingerprint)
-    run = _Run(kernel, config, checkpoint_path, key, monitor or (lambda draws: draws["position"]),
-               schedule)
+    run = _Run(kernel_of, kernel, data, config, checkpoint_path, key,
+               monitor or (lambda draws: draws["position"]), schedule)
     if checkpoint_path is None:
         return _run(run, initial_positions, split_vmapped_chains)
     with held_lock(checkpoint_path):
@@ -245,9 +254,12 @@ def convergence_of(values: np.ndarray, config: ChainConfig) -> Convergence:
 
 
 class _Run(NamedTuple):
-    """What every phase of one run shares."""
+    """What every phase of one run shares: the kernel's builder, the kernel it builds on the
+    data (read on the host: its name, settings, warmup shape), the data."""
 
+    kernel_of: Callable
     kernel: Kernel
+    data: Any
     config: ChainConfig
     checkpoint_path: str | os.PathLike | None
     key: str  # the checkpoint's
@@ -255,48 +267,56 @@ class _Run(NamedTuple):
     schedule: Schedule
 
 
-def _chain_functions(kernel: Kernel, config: ChainConfig, warmup_key,
+def _init_body(kernel: Kernel, extra, position, key):
+    return kernel.init(position, key)
+
+
+def _chunk_body(kernel: Kernel, extra, state, keys, parameters, active):
+    """``len(keys)`` steps of one chain; steps where ``active`` (shared by the chains, so a
+    real branch under ``vmap``) is False are skipped: they cost nothing and leave the state as
+    it is."""
+
+    def one(state, inputs):
+        step_key, is_active = inputs
+        skipped_info = jax.tree.map(lambda leaf: jnp.zeros(leaf.shape, leaf.dtype),
+                                    jax.eval_shape(kernel.step, step_key, state,
+                                                   parameters)[1])
+        state, info = jax.lax.cond(is_active,
+                                   lambda s: kernel.step(step_key, s, parameters),
+                                   lambda s: (s, skipped_info), state)
+        return state, (kernel.position(state), info)
+
+    return jax.lax.scan(one, state, (keys, active))
+
+
+def _chain_functions(kernel_of, kernel: Kernel, data, config: ChainConfig, warmup_key,
                      split_vmapped_chains: bool) -> ChainFunctions:
     num_chains = config.num_chains
     init_keys = jax.random.split(jax.random.fold_in(warmup_key, 1), num_chains)
     devices = chain_devices(num_chains, kernel.chain_map, split_vmapped_chains)
-    init_chains_with_keys = map_chains(kernel, kernel.init, devices=devices)
+    over = functools.partial(over_chains, kernel_of, chain_map=kernel.chain_map,
+                             devices=devices)
+    init_chains_with_keys = over(_init_body)
 
     def init_chains(positions):
-        return init_chains_with_keys(positions, init_keys)
+        return init_chains_with_keys(positions, init_keys, data)
 
-    def chunk_one(state, keys, parameters, active):
-        """``len(keys)`` steps of one chain; steps where ``active`` (shared by the chains, so
-        a real branch under ``vmap``) is False are skipped: they cost nothing and leave the
-        state as it is."""
-
-        def one(state, inputs):
-            step_key, is_active = inputs
-            skipped_info = jax.tree.map(lambda leaf: jnp.zeros(leaf.shape, leaf.dtype),
-                                        jax.eval_shape(kernel.step, step_key, state,
-                                                       parameters)[1])
-            state, info = jax.lax.cond(is_active,
-                                       lambda s: kernel.step(step_key, s, parameters),
-                                       lambda s: (s, skipped_info), state)
-            return state, (kernel.position(state), info)
-
-        return jax.lax.scan(one, state, (keys, active))
-
-    chunk_chains = map_chains(kernel, chunk_one, shared=1, devices=devices)
+    chunk_chains = over(_chunk_body, shared=1)
     chunk = min(config.chunk_size, config.num_samples)
 
     def run_chunk(states, base_key, first, size, parameters):
         # Keys for a whole chunk keep one compiled shape; steps past ``size`` are skipped.
         keys = chain_keys(base_key, first, chunk, num_chains)
-        return chunk_chains(states, keys, parameters, jnp.arange(chunk) < size)
+        return chunk_chains(states, keys, parameters, jnp.arange(chunk) < size, data)
 
-    return ChainFunctions(init_chains, run_chunk, chunk, devices)
+    return ChainFunctions(init_chains, run_chunk, chunk, devices, over, data)
 
 
 def _run(run: _Run, initial_positions, split_vmapped_chains: bool) -> ChainRun:
     kernel, config = run.kernel, run.config
     warmup_key, sampling_key = jax.random.split(jax.random.key(config.seed))
-    chains = _chain_functions(kernel, config, warmup_key, split_vmapped_chains)
+    chains = _chain_functions(run.kernel_of, kernel, run.data, config, warmup_key,
+                              split_vmapped_chains)
     resumed = load_checkpoint(run.checkpoint_path, run.key, required=("warmup_seconds",))
     resumed_seconds = checkpointed_seconds(resumed)
     # The budget is the run's, over all its invocations: a resumed run has what the earlier

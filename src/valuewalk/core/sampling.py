@@ -1,34 +1,36 @@
-"""The one sampling path: a :class:`Target`, a sampler, chains -> draws and per-draw values.
+"""The one sampling path: a model, its data, a sampler, chains -> draws and per-draw values.
 
-Every MCMC sampler of the library goes through :func:`sample`: tabular ValueWalk in all its
+Every MCMC sampler of the library goes through :func:`infer`: tabular ValueWalk in all its
 modes, the joint posterior with Bayesian dynamics, PolicyWalk, PolicyWalk-HMC and continuous
-ValueWalk. A model builds a :class:`Target` (its density, where chains start, what to compute
-of each draw); :func:`sample` looks the kernel up by the sampler config's type in
-:data:`~valuewalk.core.kernels.KERNELS` (or takes a model's own kernel, PolicyWalk's), runs the
-driver with the convergence rule on the monitored values, and computes the per-draw values
-once. Each layer then writes its posterior file from the result (the dimensions and records
-differ between tabular and continuous models; both use :func:`valuewalk.core.results.
-inference_data`).
+ValueWalk. :func:`infer` takes a :class:`~valuewalk.core.model.Model` and its data (a pytree
+of arrays, an argument of every compiled program, so runs of one model on data of one shape
+compile once), builds the kernel by the sampler config's type from
+:data:`~valuewalk.core.kernels.KERNELS` (or takes a model's own kernel, PolicyWalk's), runs
+the driver with the convergence rule on the monitored values, and computes the per-draw
+values once. Pipelines whose density still closes over its arrays give a :class:`Target` to
+:func:`sample`, which runs it as a model of its own (its programs compiled per call). Each
+layer then writes its posterior file from the result (both tabular and continuous use
+:func:`valuewalk.core.results.inference_data`).
 """
 
 from __future__ import annotations
 
-import importlib
 import os
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.core.compiled import shared_jit
+from valuewalk.core.chain_map import FixedKernel
 from valuewalk.core.driver import ChainConfig, ChainRun, run_chains
-from valuewalk.core.errors import InputError
-from valuewalk.core.kernels import KERNELS, Kernel, build_kernel
+from valuewalk.core.kernels import Kernel, kernel_for
+from valuewalk.core.model import KernelOf, Model, jit_with
 from valuewalk.core.precision import require_x64
 
-__all__ = ["Target", "Sampled", "sample", "kernel_for", "per_draw"]
+__all__ = ["Target", "Sampled", "infer", "sample", "kernel_for", "per_draw", "model_values"]
 
 
 class Target(NamedTuple):
@@ -68,62 +70,111 @@ class Sampled(NamedTuple):
     kernel: Kernel
 
 
-def kernel_for(sampler: Any, logdensity_fn: Callable, **options) -> Kernel:
-    """The kernel of ``sampler``: a model's own :class:`~valuewalk.core.kernels.Kernel` as it
-    is, or the :data:`~valuewalk.core.kernels.KERNELS` entry whose config class ``sampler`` is
-    an instance of, built on ``logdensity_fn``."""
-    if isinstance(sampler, Kernel):
-        return sampler
-    for name, (module, config_name) in KERNELS.items():
-        if type(sampler) is getattr(importlib.import_module(module), config_name):
-            return build_kernel(name, logdensity_fn, sampler, **options)
-    raise InputError(f"no sampler takes a {type(sampler).__name__}; give one of "
-                     + ", ".join(config for _, config in KERNELS.values()))
-
-
 PER_DRAW_BATCH = 256
 
 
+def _over_draws(fn: Callable[[Any], Any], positions) -> np.ndarray | dict:
+    """``fn`` (compiled, over ``[C, B, ...]`` positions) over ``positions [C, N, ...]``, up to
+    ``PER_DRAW_BATCH`` draws at a time (the last batch padded to the same shape), so that a
+    value with large intermediates (a Q-network at thousands of pairs) never holds them for
+    every draw at once."""
+    positions = jnp.asarray(positions)
+    count = positions.shape[1]
+    if count <= PER_DRAW_BATCH:
+        return jax.tree.map(np.asarray, fn(positions))
+    parts = []
+    for first in range(0, count, PER_DRAW_BATCH):
+        batch = positions[:, first:first + PER_DRAW_BATCH]
+        size = batch.shape[1]
+        if size < PER_DRAW_BATCH:
+            batch = jnp.concatenate([batch, jnp.repeat(batch[:, -1:], PER_DRAW_BATCH - size,
+                                                       axis=1)], axis=1)
+        parts.append(jax.tree.map(lambda leaf, size=size: np.asarray(leaf)[:, :size],
+                                  fn(batch)))
+    return jax.tree.map(lambda *leaves: np.concatenate(leaves, axis=1), *parts)
+
+
 def per_draw(fn: Callable) -> Callable[[np.ndarray], np.ndarray]:
-    """``fn`` of one position, over positions ``[C, N, ...]``: one compiled call over the chains
-    and up to ``PER_DRAW_BATCH`` draws at a time (the last batch padded to the same shape), so
-    that a value with large intermediates (a Q-network at thousands of pairs) never holds them
-    for every draw at once."""
-    mapped = shared_jit(jax.vmap(jax.vmap(fn)))
+    """``fn`` of one position, over positions ``[C, N, ...]`` (:func:`_over_draws`), jitted as
+    it is: a closure's arrays are compiled into its program. Models give their values through
+    :func:`model_values` instead, compiled once per model and shape."""
+    mapped = jax.jit(jax.vmap(jax.vmap(fn)))
+    return lambda positions: _over_draws(mapped, positions)
 
-    def over(positions):
-        positions = jnp.asarray(positions)
-        count = positions.shape[1]
-        if count <= PER_DRAW_BATCH:
-            return np.asarray(mapped(positions))
-        parts = []
-        for first in range(0, count, PER_DRAW_BATCH):
-            batch = positions[:, first:first + PER_DRAW_BATCH]
-            size = batch.shape[1]
-            if size < PER_DRAW_BATCH:
-                batch = jnp.concatenate([batch, jnp.repeat(batch[:, -1:], PER_DRAW_BATCH - size,
-                                                           axis=1)], axis=1)
-            parts.append(np.asarray(mapped(batch))[:, :size])
-        return np.concatenate(parts, axis=1)
 
-    return over
+def _model_values(positions, data, *, model, names):
+    def one(position):
+        values = model.values(position, data)
+        return {name: values[name] for name in names}
+
+    return jax.vmap(jax.vmap(one))(positions)
+
+
+def model_values(model: Model, data, positions, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The values ``names`` of ``model`` at ``positions [C, N, ...]``, ``[C, N, ...]`` each:
+    one compiled program per model, names and shapes, the data an argument."""
+    values = jit_with(_model_values, model=model, names=names)
+    return _over_draws(lambda batch: values(batch, data), positions)
+
+
+@dataclass(frozen=True, eq=False)
+class _TargetModel:
+    """A :class:`Target` (functions closing over their arrays) as a :class:`Model` with no
+    data; equal only to itself, so its programs are its own."""
+
+    target: Target
+    monitored: str = "monitored"
+
+    def logdensity(self, position, data):
+        return self.target.logdensity_fn(position)
+
+    def values(self, position, data):
+        values = {name: fn(position) for name, fn in self.target.derived.items()}
+        monitored_fn = self.target.monitored_fn
+        values["monitored"] = position if monitored_fn is None else monitored_fn(position)
+        return values
+
+    def kernel_options(self, data):
+        return dict(self.target.kernel_options)
+
+
+def infer(model: Model, data, initial_positions, sampler: Any, chains: ChainConfig,
+          fingerprint: str, checkpoint_path: str | os.PathLike | None = None,
+          split_vmapped_chains: bool = False, derived: tuple[str, ...] = ()) -> Sampled:
+    """Draw ``chains`` of ``model`` on ``data`` with ``sampler`` (a kernel config, e.g.
+    :class:`~valuewalk.core.kernels.configs.NUTSConfig`, or a model's own kernel) from
+    ``initial_positions [C, D]`` until ``chains``' rule (:class:`~valuewalk.core.driver.
+    ChainConfig`) says stop, resumable from ``checkpoint_path`` (``fingerprint``: a digest of
+    the data and model; a checkpoint of another is refused). The convergence rule is checked
+    on ``model.values(...)[model.monitored]``; ``derived`` names the further values computed
+    of every draw (``Sampled.values``). Every compiled program takes ``data`` as an argument:
+    a second call with an equal model and sampler on data of the same shapes compiles
+    nothing."""
+    require_x64()
+    if isinstance(sampler, Kernel):
+        kernel_of = FixedKernel(sampler)
+        kernel = sampler
+    else:
+        kernel_of = KernelOf(sampler, model)
+        kernel = kernel_of(data)
+    monitored = (model.monitored,)
+
+    def monitor(draws):
+        return model_values(model, data, draws["position"], monitored)[model.monitored]
+
+    run = run_chains(kernel_of, initial_positions, chains, checkpoint_path=checkpoint_path,
+                     fingerprint=fingerprint, monitor=monitor,
+                     split_vmapped_chains=split_vmapped_chains, data=data)
+    values = (model_values(model, data, run.draws["position"], tuple(derived)) if derived
+              else {})
+    return Sampled(run, values, kernel)
 
 
 def sample(target: Target, sampler: Any, chains: ChainConfig,
            checkpoint_path: str | os.PathLike | None = None) -> Sampled:
-    """Draw ``chains`` of ``target`` with ``sampler`` (a kernel config, e.g.
-    :class:`~valuewalk.core.kernels.nuts.NUTSConfig`, or a model's own kernel) until
-    ``chains``' rule (:class:`~valuewalk.core.driver.ChainConfig`) says stop; resumable from
-    ``checkpoint_path``."""
-    require_x64()
-    kernel = kernel_for(sampler, target.logdensity_fn, **target.kernel_options)
-    monitor = None
-    if target.monitored_fn is not None:
-        monitored = per_draw(target.monitored_fn)
-        monitor = lambda draws: monitored(draws["position"])  # noqa: E731
-    run = run_chains(kernel, target.initial_positions, chains, checkpoint_path=checkpoint_path,
-                     fingerprint=target.fingerprint, monitor=monitor,
-                     split_vmapped_chains=target.split_vmapped_chains)
-    positions = run.draws["position"]
-    values = {name: per_draw(fn)(positions) for name, fn in target.derived.items()}
-    return Sampled(run, values, kernel)
+    """Draw ``chains`` of ``target`` (functions closing over their arrays) with ``sampler``:
+    :func:`infer` on the target as a model of its own, whose programs are compiled for this
+    call alone."""
+    model = _TargetModel(target)
+    return infer(model, (), target.initial_positions, sampler, chains, target.fingerprint,
+                 checkpoint_path, target.split_vmapped_chains, tuple(target.derived))

@@ -23,7 +23,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.core.chain_map import map_chains
 from valuewalk.core.errors import ValueWalkWarning
 from valuewalk.core.kernels import Kernel
 from valuewalk.core.progress import advance, tick
@@ -44,12 +43,18 @@ class ChainFunctions(NamedTuple):
         steps; those past ``size`` are skipped).
     chunk : the compiled chunk's length.
     devices : the devices the chains are split over.
+    over : ``(body, shared=0, extra=None) ->`` the compiled ``body`` over the chains, on the
+        run's kernel builder and devices (:func:`valuewalk.core.chain_map.over_chains`); its
+        calls take the data last.
+    data : the target's data (the compiled programs' last argument).
     """
 
     init: Callable
     run_chunk: Callable
     chunk: int
     devices: list
+    over: Callable
+    data: Any
 
 
 class WarmupResult(NamedTuple):
@@ -123,22 +128,34 @@ def run_warmup(kernel: Kernel, initial_positions, config, warmup_key, chains: Ch
     return result._replace(seconds=result.seconds + schedule.clock() - start)
 
 
+def _tuning_init_body(kernel: Kernel, num_steps: int, position):
+    return kernel.tuning(num_steps).init(position)
+
+
+def _tuning_final_body(kernel: Kernel, num_steps: int, tuning_state):
+    return kernel.tuning(num_steps).final(tuning_state)
+
+
+def _one_call_body(kernel: Kernel, extra, rng_key, position):
+    num_steps, one_step = extra
+    return kernel.warmup(rng_key, position, num_steps, one_step)
+
+
 def _tuning_warmup(kernel, initial_positions, config, warmup_key, chains: ChainFunctions,
                    schedule, deadline, bar, resumed, save_tuning) -> WarmupResult:
     """The tuning warmup; its ``seconds`` are those of the invocations before this one."""
-    num_warmup, start = config.num_warmup, schedule.clock()
-    tuning, chunk = kernel.tuning(num_warmup), min(config.chunk_size, num_warmup)
-    tuning_init = map_chains(kernel, tuning.init, devices=chains.devices)
-    tuning_chunk = map_chains(kernel, functools.partial(_tuning_chunk, tuning), shared=2,
-                              devices=chains.devices)
+    num_warmup, start, data = config.num_warmup, schedule.clock(), chains.data
+    chunk = min(config.chunk_size, num_warmup)
+    tuning_init = chains.over(_tuning_init_body, extra=num_warmup)
+    tuning_chunk = chains.over(_tuning_chunk_body, shared=2, extra=num_warmup)
     keys = jax.vmap(lambda k: jax.random.split(k, num_warmup))(
         jax.random.split(warmup_key, config.num_chains))
     previous_seconds, resumed_at = 0.0, 0
     if resumed is None:
-        tuning_states = tuning_init(initial_positions)
+        tuning_states = tuning_init(initial_positions, data)
     else:
-        tuning_states = unflatten(jax.eval_shape(tuning_init, initial_positions), resumed,
-                                  "tuning")
+        tuning_states = unflatten(jax.eval_shape(tuning_init, initial_positions, data),
+                                  resumed, "tuning")
         resumed_at = int(resumed["warmup_done"])
         previous_seconds = float(resumed["warmup_seconds"])
         if bar is not None:
@@ -148,12 +165,12 @@ def _tuning_warmup(kernel, initial_positions, config, warmup_key, chains: ChainF
         # one compiled shape: iterations past step_count are skipped
         indices = jnp.minimum(first + jnp.arange(chunk), num_warmup - 1)
         tuning_states = jax.block_until_ready(tuning_chunk(
-            tuning_states, keys[:, indices], indices, jnp.arange(chunk) < step_count))
+            tuning_states, keys[:, indices], indices, jnp.arange(chunk) < step_count, data))
         if save_tuning is not None:
             save_tuning(tuning_states, first + step_count,
                         previous_seconds + schedule.clock() - start)
-    positions, parameters = map_chains(kernel, tuning.final, devices=chains.devices)(
-        tuning_states)
+    positions, parameters = chains.over(_tuning_final_body, extra=num_warmup)(tuning_states,
+                                                                             data)
     return WarmupResult(chains.init(jnp.asarray(np.asarray(positions))), parameters,
                         previous_seconds, steps.done)
 
@@ -161,11 +178,10 @@ def _tuning_warmup(kernel, initial_positions, config, warmup_key, chains: ChainF
 def _one_call_warmup(kernel, initial_positions, config, warmup_key, chains: ChainFunctions,
                      bar) -> WarmupResult:
     # no host callback in the compiled warmup without a progress bar
-    one_step = None if bar is None else (lambda: tick(bar))
-    warm = map_chains(kernel, lambda rng_key, position: kernel.warmup(
-        rng_key, position, config.num_warmup, one_step), devices=chains.devices)
+    one_step = None if bar is None else functools.partial(tick, bar)
+    warm = chains.over(_one_call_body, extra=(config.num_warmup, one_step))
     positions, parameters = warm(jax.random.split(warmup_key, config.num_chains),
-                                 initial_positions)
+                                 initial_positions, chains.data)
     return WarmupResult(chains.init(jnp.asarray(np.asarray(positions))), parameters, 0.0,
                         config.num_warmup)
 
@@ -180,9 +196,10 @@ def _burn_in(chains: ChainFunctions, initial_positions, warmup_key, steps: _Warm
     return states, parameters
 
 
-def _tuning_chunk(tuning, state, keys, indices, active):
+def _tuning_chunk_body(kernel: Kernel, num_steps: int, state, keys, indices, active):
     """Tuning iterations ``indices`` of one chain (``keys`` [n], ``indices`` [n], ``active``
     [n] shared by the chains: inactive iterations are skipped and leave the state as it is)."""
+    tuning = kernel.tuning(num_steps)
 
     def one(state, inputs):
         step_key, index, is_active = inputs

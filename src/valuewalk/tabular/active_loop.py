@@ -22,8 +22,8 @@ What each round records (:class:`ActiveConfig`, :func:`run_active`):
 Each round's chains (``ACTIVE_CHAINS``: 4 chains, 300 warmup iterations, at least 300 draws)
 draw on until the rewards converge by that rule or ``ROUND_MINUTES`` have passed, so a round
 that stops short of the rule is reported as not converged. The rounds' samplers are compiled
-once per shape, not once per round (:func:`valuewalk.core.compiled.shared_jit`): the
-demonstrations and the whitening enter them as arguments.
+once per shape, not once per round: the demonstrations and the whitening enter them as
+arguments (:class:`valuewalk.tabular.valuewalk.target.ValueWalkModel`).
 """
 
 from __future__ import annotations

@@ -31,7 +31,6 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse.csgraph
 
-from valuewalk.core.compiled import shared_jit
 from valuewalk.tabular.banded import union_pattern
 
 __all__ = [
@@ -80,7 +79,7 @@ def hessian_band(density: Callable[[jax.Array], jax.Array], at: jax.Array, order
     width = 2 * half_bandwidth + 1
     colour = np.arange(num_states) % width  # of each permuted position
     gradient = jax.grad(density)
-    hessian_products = shared_jit(jax.vmap(
+    hessian_products = jax.jit(jax.vmap(
         lambda direction: jax.jvp(gradient, (at,), (direction,))[1]))
     products = np.zeros((width, num_states))  # products[c] in the permuted order
     for begin in range(0, width, HESSIAN_PRODUCT_BATCH):

@@ -31,9 +31,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from valuewalk.core.compiled import shared_jit
 from valuewalk.core.kernels.refraction import CellJump
 from valuewalk.tabular.banded import (
     BlockFactor,
@@ -51,18 +49,23 @@ BANDED_JUMP_RANK = 32  # rows changed before the banded cache is refactored
 
 def greedy_log_det_jump(sparse: SparseMDP, logits_fn, dimension: int | None = None,
                         layout: BlockLayout | None = None,
-                        rank: int = BANDED_JUMP_RANK) -> CellJump:
+                        rank: int = BANDED_JUMP_RANK, gradients=None,
+                        forward: bool | None = None) -> CellJump:
     """The :class:`CellJump` of ``log|det(I - diag(c) P_pi)|`` with ``pi`` the argmax of
     ``logits_fn(position)`` ``[S, A]`` (affine in a flat position ``[dimension]``; with
     ``dimension`` given, the logits' gradients are tabulated once, ``S A dimension`` numbers,
     for the boundaries' normals and the logits' rates). With ``layout`` (the block layout of
     ``sparse``'s union pattern) the cache is banded and refactored every ``rank`` changed rows,
-    else the dense inverse (module docstring)."""
-    gradients, rates_fn = None, None
+    else the dense inverse (module docstring). ``gradients``: the tabulated gradients where
+    the caller has them (``[S, A, dimension]``, e.g. an argument of a compiled program);
+    ``forward``: whether ``logits_fn`` has a forward mode (None: found out by lowering a JVP).
+    Pure JAX on its arrays, so traceable with them as arguments where both are given."""
+    rates_fn = None
     if dimension is not None:
-        # reverse mode: a whitening by sparse solves (a custom VJP) has no forward mode
-        gradients = shared_jit(jax.jacrev(logits_fn))(jnp.zeros(dimension))
-        rates_fn = _forward_rates_fn(logits_fn, dimension)
+        if gradients is None:
+            # reverse mode: a whitening by sparse solves (a custom VJP) has no forward mode
+            gradients = jax.jit(jax.jacrev(logits_fn))(jnp.zeros(dimension))
+        rates_fn = _forward_rates_fn(logits_fn, dimension, forward)
     if layout is not None:
         init_fn, change_fn, room_fn = _banded_cache(sparse, layout, rank)
         return CellJump(logits_fn=logits_fn, init_fn=init_fn, change_fn=change_fn,
@@ -111,9 +114,8 @@ class BandedCache(NamedTuple):
 def _banded_cache(sparse: SparseMDP, layout: BlockLayout, rank: int):
     """``(init_fn, change_fn, room_fn)`` of the banded cache."""
     num_actions = sparse.num_actions
-    rank_of = np.empty(layout.num_states, dtype=np.int64)
-    rank_of[layout.order] = np.arange(layout.num_states)
-    rank_of = jnp.asarray(rank_of)
+    rank_of = jnp.zeros(layout.num_states, jnp.int64).at[jnp.asarray(layout.order)].set(
+        jnp.arange(layout.num_states))
     positions_of = rank_of[sparse.successor_indices]  # [S, A, K], in elimination order
     mass = sparse.continuation[:, None, None] * sparse.successor_probabilities  # [S, A, K]
     padded = layout.num_blocks * layout.block_size
@@ -159,7 +161,7 @@ def _banded_cache(sparse: SparseMDP, layout: BlockLayout, rank: int):
     return init_fn, change_fn, room_fn
 
 
-def _forward_rates_fn(logits_fn, dimension: int):
+def _forward_rates_fn(logits_fn, dimension: int, forward: bool | None = None):
     """The logits' rates along a velocity by a JVP of the affine ``logits_fn`` (a dense whitening
     and the sparse logits: ``D^2 + S A K`` multiply-adds, against ``S A D`` for a product with
     the tabulated gradients), or None where ``logits_fn`` has no forward mode (a whitening by
@@ -169,8 +171,9 @@ def _forward_rates_fn(logits_fn, dimension: int):
     def rates_fn(velocity):
         return jax.jvp(logits_fn, (origin,), (velocity,))[1]
 
-    try:
-        jax.jit(rates_fn).lower(origin)  # where a JVP of a custom VJP fails (tracing does not)
-    except TypeError:
-        return None
-    return rates_fn
+    if forward is None:
+        try:
+            jax.jit(rates_fn).lower(origin)  # where a JVP of a custom VJP fails (tracing
+        except TypeError:  # does not)
+            forward = False
+    return rates_fn if forward is not False else None

@@ -24,6 +24,7 @@ from valuewalk.tabular.priors import RewardLogPrior, make_prior
 
 __all__ = [
     "RewardType", "REWARD_TYPES", "PRIORS", "ModelConfig", "log_prior_of", "demonstration_counts",
+    "likelihood_rows",
     "boltzmann_log_likelihood_fn", "log_posterior_fn", "NUM_PRIOR_PROBES", "prior_probe_values",
     "fingerprint",
 ]
@@ -94,18 +95,26 @@ def demonstration_counts(mdp: TabularMDP, demos: Demonstrations) -> jax.Array:
     return counts
 
 
+def likelihood_rows(counts: np.ndarray) -> np.ndarray:
+    """The rows of ``counts [S, A]`` the likelihood reads: the demonstrated states, padded to a
+    power of two (at most ``S``) by rows of zero counts, so that data with about as many
+    demonstrated states have the same shapes, and share compiled programs."""
+    num_states = counts.shape[0]
+    rows = np.flatnonzero(counts.sum(axis=1) > 0)
+    padded = min(num_states, 1 << (len(rows) - 1).bit_length())
+    return np.r_[rows, np.setdiff1d(np.arange(num_states), rows)[:padded - len(rows)]]
+
+
 def boltzmann_log_likelihood_fn(mdp: TabularMDP, demos: Demonstrations, model: ModelConfig):
     """``q_values [S, A] -> scalar``: ``sum_n log softmax(alpha Q(s_n, .))[a_n]``.
 
     Only the demonstrated states' rows enter (the others have zero counts): at 2,304 states and
     50 pairs, the softmax over all ``S x A`` Q-values cost most of the likelihood's time. Their
     number is padded to a power of two (at most ``S``) by rows of zero counts, so that data with
-    about as many demonstrated states make the same program
-    (:func:`valuewalk.core.compiled.shared_jit`)."""
+    about as many demonstrated states give programs of the same shapes
+    (:func:`likelihood_rows`)."""
     counts = np.asarray(demonstration_counts(mdp, demos))
-    rows = np.flatnonzero(counts.sum(axis=1) > 0)
-    padded = min(mdp.num_states, 1 << (len(rows) - 1).bit_length())
-    rows = np.r_[rows, np.setdiff1d(np.arange(mdp.num_states), rows)[:padded - len(rows)]]
+    rows = likelihood_rows(counts)
     counts = jnp.asarray(counts[rows])
     alpha = model.rationality
 

@@ -19,7 +19,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from valuewalk.tabular.bellman import SparseMDP, expected_next
 from valuewalk.tabular.mdp import TabularMDP
@@ -71,7 +70,7 @@ def q_from_values(model: DenseMDP | SparseMDP, reward_sa: jax.Array,
     return reward_sa + model.continuation[:, None] * (model.transitions @ values)
 
 
-def _fixed_point(contraction, right_hand_side: jax.Array, rate: float) -> jax.Array:
+def _fixed_point(contraction, right_hand_side: jax.Array, rate) -> jax.Array:
     """``x = b + C x`` by iteration, for a linear ``C`` of norm at most ``rate < 1``: stops
     when the error bound ``|dx| rate / (1 - rate)`` is below ``SOLVE_TOLERANCE (1 + |x|)``
     (max norms), or after the iterations that bound needs from ``x = b``. For the transposed
@@ -79,7 +78,7 @@ def _fixed_point(contraction, right_hand_side: jax.Array, rate: float) -> jax.Ar
     ``rate`` in the 1-norm): its spectral radius is the same, so it converges as fast, and
     ``tests/tabular/test_baselines.py`` checks the gradient against a dense solve."""
     limit = SOLVE_TOLERANCE * (1.0 - rate) / rate
-    max_iterations = int(np.ceil(np.log(SOLVE_TOLERANCE * (1.0 - rate)) / np.log(rate))) + 10
+    max_iterations = jnp.ceil(jnp.log(SOLVE_TOLERANCE * (1.0 - rate)) / jnp.log(rate)) + 10
 
     def cond(carry):
         x, change, iteration = carry
@@ -98,11 +97,8 @@ def _sparse_policy_values(model: SparseMDP, reward_pi: jax.Array, policy: jax.Ar
     states = jnp.arange(reward_pi.shape[0])
     indices = model.successor_indices[states, policy]  # [S, K]
     weights = model.continuation[:, None] * model.successor_probabilities[states, policy]
-    try:  # the iteration count is set from the discount: the model must be concrete
-        rate = max(float(np.max(np.asarray(model.continuation))), 1e-12)
-    except jax.errors.TracerArrayConversionError:
-        raise TypeError("build the SparseMDP outside jit: the sparse solve sets its iterations "
-                        "from the discount") from None
+    # the iteration bound follows from the discount (an argument of the program, as the MDP)
+    rate = jnp.maximum(jnp.max(model.continuation), 1e-12)
 
     def discounted_next(values):  # c * P_pi V, linear in V
         return jnp.sum(weights * values[indices], axis=-1)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import time
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import arviz as az
@@ -31,7 +32,7 @@ from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.kernels.refraction import RefractiveLeapfrog
 from valuewalk.core.precision import require_x64
-from valuewalk.core.sampling import Target, sample
+from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import SparseMDP
 from valuewalk.tabular.likelihood import (
@@ -40,7 +41,13 @@ from valuewalk.tabular.likelihood import (
     per_pair_of_q_draws,
 )
 from valuewalk.tabular.mdp import TabularMDP
-from valuewalk.tabular.model import ModelConfig, fingerprint, log_posterior_fn
+from valuewalk.tabular.model import (
+    ModelConfig,
+    demonstration_counts,
+    fingerprint,
+    likelihood_rows,
+    log_prior_of,
+)
 from valuewalk.tabular.planning import (
     policy_iteration,
     policy_values,
@@ -51,7 +58,10 @@ from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import tabular_inference_data
 from valuewalk.tabular.reward_space import starting_reward
 
-__all__ = ["optimal_q_fn", "PolicyCarry", "warm_started_leapfrog", "sample_policywalk_hmc"]
+__all__ = [
+    "optimal_q_fn", "PolicyCarry", "warm_started_leapfrog", "PolicyWalkHMCModel",
+    "sample_policywalk_hmc",
+]
 
 
 def optimal_q_fn(mdp: TabularMDP, warm_start_policy: np.ndarray):
@@ -59,14 +69,19 @@ def optimal_q_fn(mdp: TabularMDP, warm_start_policy: np.ndarray):
     differentiable almost everywhere in the reward (policy held fixed); the MDP as successor
     lists. Policy iteration reaches the same optimum from any start; the start only sets how
     many evaluations it takes."""
-    model = SparseMDP.from_mdp(mdp)
-    default_start = jnp.asarray(warm_start_policy, dtype=jnp.int32)
+    return optimal_q_of(SparseMDP.from_mdp(mdp), jnp.asarray(warm_start_policy, dtype=jnp.int32))
+
+
+def optimal_q_of(sparse: SparseMDP, default_start: jax.Array):
+    """:func:`optimal_q_fn` on the MDP's successor lists and the warm policy ``[S]`` as arrays
+    (pure JAX: traceable with them as arguments)."""
 
     def optimal_q(reward, warm_start=None):
-        reward_sa = reward_per_action(reward, mdp.num_actions)
+        reward_sa = reward_per_action(reward, sparse.num_actions)
         start = default_start if warm_start is None else warm_start
-        _, policy = policy_iteration(model, jax.lax.stop_gradient(reward_sa), start)
-        return q_from_values(model, reward_sa, policy_values(model, reward_sa, policy)), policy
+        _, policy = policy_iteration(sparse, jax.lax.stop_gradient(reward_sa), start)
+        return (q_from_values(sparse, reward_sa, policy_values(sparse, reward_sa, policy)),
+                policy)
 
     return optimal_q
 
@@ -118,6 +133,46 @@ def warm_started_leapfrog(logdensity_and_policy_fn) -> RefractiveLeapfrog:
     return RefractiveLeapfrog(integrator, init)
 
 
+@dataclass(frozen=True)
+class PolicyWalkHMCModel:
+    """PolicyWalk-HMC as a :class:`~valuewalk.core.model.Model`: the settings and the reward's
+    shape (this value) and the functions of the flat reward and the data (``sparse``: the
+    MDP's successor lists, ``rows`` and ``counts``: the demonstrated states' action counts,
+    ``warm_start``: the MAP's greedy policy)."""
+
+    model: ModelConfig
+    shape: tuple[int, ...]
+    log_prior: RewardLogPrior | None = None
+    monitored: str = "reward"
+
+    def _optimal_q(self, data):
+        return optimal_q_of(data["sparse"], data["warm_start"])
+
+    def logdensity_and_policy(self, data):
+        """``(flat reward, warm policy) -> (log density, optimal policy)``."""
+        prior = log_prior_of(self.model, self.log_prior)
+        optimal_q, alpha = self._optimal_q(data), self.model.rationality
+        rows, counts = data["rows"], data["counts"]
+
+        def logdensity_and_policy(flat_reward, warm_start):
+            reward = flat_reward.reshape(self.shape)
+            q_values, policy = optimal_q(reward, warm_start)
+            likelihood = jnp.sum(counts * jax.nn.log_softmax(alpha * q_values[rows], axis=-1))
+            return prior(reward) + likelihood, policy
+
+        return logdensity_and_policy
+
+    def logdensity(self, position, data):
+        return self.logdensity_and_policy(data)(position, None)[0]
+
+    def values(self, position, data) -> dict:
+        return {"reward": position.reshape(self.shape),
+                "q_values": self._optimal_q(data)(position.reshape(self.shape))[0]}
+
+    def kernel_options(self, data) -> dict:
+        return {"integrator": warm_started_leapfrog(self.logdensity_and_policy(data))}
+
+
 def sample_policywalk_hmc(
     mdp: TabularMDP,
     demos: Demonstrations,
@@ -134,28 +189,20 @@ def sample_policywalk_hmc(
     """
     require_x64()
     start = time.perf_counter()
-    log_posterior = log_posterior_fn(mdp, demos, model, log_prior)
     reward0, policy0 = starting_reward(mdp, demos, model, log_prior)
-    optimal_q = optimal_q_fn(mdp, policy0)
+    counts = np.asarray(demonstration_counts(mdp, demos))
+    rows = likelihood_rows(counts)
+    data = {"sparse": SparseMDP.from_mdp(mdp), "rows": jnp.asarray(rows),
+            "counts": jnp.asarray(counts[rows]),
+            "warm_start": jnp.asarray(policy0, dtype=jnp.int32)}
+    hmc_model = PolicyWalkHMCModel(model, tuple(reward0.shape), log_prior)
     shape = reward0.shape
-
-    def logdensity_and_policy_fn(flat_reward, warm_start):
-        reward = flat_reward.reshape(shape)
-        q_values, policy = optimal_q(reward, warm_start)
-        return log_posterior(reward, q_values), policy
-
-    def logdensity_fn(flat_reward):
-        return logdensity_and_policy_fn(flat_reward, None)[0]
-
     rng = np.random.default_rng(chains.seed)
     initial = reward0.ravel()[None] + rng.normal(size=(chains.num_chains, reward0.size))
     setup_seconds = time.perf_counter() - start
-    sampled = sample(
-        Target(logdensity_fn, initial,
-               fingerprint(mdp, demos, model, log_prior, "policywalk-hmc"),
-               derived={"q_values": lambda flat: optimal_q(flat.reshape(shape))[0]},
-               kernel_options={"integrator": warm_started_leapfrog(logdensity_and_policy_fn)}),
-        nuts, chains, checkpoint_path)
+    sampled = infer(hmc_model, data, initial, nuts, chains,
+                    fingerprint(mdp, demos, model, log_prior, "policywalk-hmc"),
+                    checkpoint_path, derived=("q_values",))
     run = sampled.run
     flat = run.draws["position"]
     rewards = flat.reshape(flat.shape[:2] + shape)

@@ -10,9 +10,8 @@ import numpy as np
 
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
-from valuewalk.core.kernels.refraction import refractive_leapfrog
 from valuewalk.core.precision import require_x64
-from valuewalk.core.sampling import Target, sample
+from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import SparseMDP, support_entries
 from valuewalk.tabular.dynamics import (
@@ -24,13 +23,14 @@ from valuewalk.tabular.dynamics import (
 from valuewalk.tabular.likelihood import (
     demonstrated_pairs,
     likelihood_groups,
-    pair_log_likelihood_fn,
+    per_pair_of_q_draws,
 )
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 from valuewalk.tabular.model import ModelConfig, fingerprint
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import dense_transition_array, tabular_inference_data
-from valuewalk.tabular.valuewalk import ValueWalkConfig, build_target
+from valuewalk.tabular.valuewalk import ValueWalkConfig
+from valuewalk.tabular.valuewalk.target import prepare, target_functions
 
 __all__ = ["CHAIN_VARIABLE_NAMES", "sample_posterior"]
 
@@ -81,44 +81,25 @@ def sample_posterior(
                                       log_prior, checkpoint_path)
     start = time.perf_counter()
     mdp, counts = model_for(mdp, demos, dynamics)
-    target = build_target(mdp, demos, model, valuewalk, log_prior=log_prior)
-    shape = target.map_variable.shape
-    dimension = int(np.prod(shape))
-
-    def flat(fn):
-        return lambda position: fn(position.reshape(shape))
-
+    target_model, data = prepare(mdp, demos, model, valuewalk, log_prior=log_prior)
+    dimension = int(np.prod(target_model.shape))
     # Chains start around the MAP, dispersed by about one posterior sd in whitened coordinates.
     rng = np.random.default_rng(chains.seed)
-    center = np.asarray(target.position_fn(target.map_variable)).ravel()
+    center = np.asarray(target_functions(target_model, data).position_fn(
+        data["map_variable"])).ravel()
     initial = center[None] + rng.normal(size=(chains.num_chains, dimension))
-    if target.jump is not None:  # the exact density, its jumps crossed by refraction
-        options = {"integrator": refractive_leapfrog(flat(target.smooth_logdensity_fn),
-                                                     target.jump)}
-    else:
-        draw_correction = valuewalk.correction == "draw" and target.log_correction_fn is not None
-        options = {"guide_logdensity_fn": flat(target.guide_logdensity_fn),
-                   "log_correction_fn": flat(target.log_correction_fn) if draw_correction
-                   else None}
     pairs = demonstrated_pairs(mdp.terminal, demos)
-    pair_log_likelihood = pair_log_likelihood_fn(pairs, model.rationality)
-    derived = {"chain_variable": flat(target.chain_variable_fn),
-               "pair_log_likelihood": flat(lambda z: pair_log_likelihood(
-                   target.q_values_fn(z)))}
-    if counts is not None:  # empirical: how often the greedy policy leans on a filled row
-        derived["q_values"] = flat(target.q_values_fn)
     to_file = _file_layout(mdp, model)
     setup_seconds = time.perf_counter() - start
-    sampled = sample(
-        Target(flat(target.logdensity_fn), initial,
-               fingerprint(mdp, demos, model, log_prior, valuewalk, dynamics),
-               monitored_fn=flat(target.reward_fn), derived=derived, kernel_options=options),
-        nuts, chains, checkpoint_path)
+    sampled = infer(target_model, data, initial, nuts, chains,
+                    fingerprint(mdp, demos, model, log_prior, valuewalk, dynamics),
+                    checkpoint_path, derived=("chain_variable", "q_values"))
+    q_values = sampled.values["q_values"]
+    pair_log_likelihood = per_pair_of_q_draws(pairs, model.rationality, q_values)
     run = sampled.run
     attrs, constant, constant_dims = ({}, None, None) if counts is None else dynamics_record(
         counts, dynamics)
-    if counts is not None:
-        q_values = sampled.values["q_values"]
+    if counts is not None:  # empirical: how often the greedy policy leans on a filled row
         attrs["filled_greedy_share"] = filled_greedy_share(
             q_values.reshape((-1,) + q_values.shape[2:]), counts, demos)
     return tabular_inference_data(
@@ -127,13 +108,15 @@ def sample_posterior(
         method="valuewalk", configs={"model": model, "valuewalk": valuewalk, "chains": chains,
                                      "nuts": nuts, "dynamics": dynamics},
         seed=chains.seed, setup_seconds=setup_seconds,
-        extra_attrs={"reference_policy": target.reference_policy.tolist(),
-                     "determinant_used": target.determinant, "surrogate_used": target.surrogate,
-                     "correction_used": target.correction,
-                     "whitening_used": target.whitening,
+        extra_attrs={"reference_policy": np.asarray(data["reference_policy"]).tolist(),
+                     "determinant_used": (target_model.determinant if valuewalk.jacobian
+                                          else "none"),
+                     "surrogate_used": target_model.surrogate,
+                     "correction_used": target_model.correction,
+                     "whitening_used": target_model.whitening,
                      **attrs},
         constant_data=constant, constant_dims=constant_dims,
-        likelihood=likelihood_groups(pairs, demos, sampled.values["pair_log_likelihood"]))
+        likelihood=likelihood_groups(pairs, demos, pair_log_likelihood))
 
 
 def _file_layout(mdp: TabularMDP, model: ModelConfig):

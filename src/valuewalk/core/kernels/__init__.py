@@ -8,11 +8,13 @@ whole warmup in one compiled call (for tuners, like BlackJAX's MAMS and MCLMC on
 not built from steps). The driver maps them over chains, records ``position(state)`` and every Info
 field by name, and checkpoints the states.
 
-``KERNELS`` names the samplers that take any log density (``logdensity_fn``); the CLI's
-``--sampler`` choices read it. Adding one is a module with a ``build_kernel(logdensity_fn,
-config, ...)`` function and its name here. Model-specific chains (PolicyWalk, whose state
-carries a solved MDP) are kernels too and run through the same driver, but are built by their
-own module, since they take an MDP rather than a density.
+``KERNELS`` maps the name of each sampler that takes any log density to its config class
+(:mod:`valuewalk.core.kernels.configs`), which carries the name and ``build(logdensity_fn,
+**options) -> Kernel``; it is the only table of samplers (the CLI's ``--sampler`` choices, the
+jobs and :func:`kernel_for` read it). Adding one is a config class
+with a ``name`` and a ``build``, entered with :func:`register_kernel`. Model-specific chains
+(PolicyWalk, whose state carries a solved MDP) are kernels too and run through the same
+driver, but are built by their own module, since they take an MDP rather than a density.
 
 This module imports nothing heavy, so the CLI can read the registry before loading JAX.
 """
@@ -22,15 +24,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-__all__ = ["KERNELS", "Tuning", "Kernel", "host_tick", "build_kernel"]
-
-# name -> (module, config class name): each module has build_kernel(logdensity_fn, config, ...).
-KERNELS = {
-    "nuts": ("valuewalk.core.kernels.nuts", "NUTSConfig"),
-    "mams": ("valuewalk.core.kernels.mams", "MAMSConfig"),
-    "mclmc": ("valuewalk.core.kernels.mclmc", "MCLMCConfig"),  # unadjusted: biased (see module)
-}
-
+__all__ = [
+    "KERNELS", "Tuning", "Kernel", "host_tick", "register_kernel", "kernel_for", "build_kernel",
+]
 
 class Tuning(NamedTuple):
     """A tuning warmup of ``num_steps`` iterations as pure functions of one chain.
@@ -97,13 +93,38 @@ def host_tick(tick: Callable[[], None] | None) -> Callable[[], None]:
     return lambda: jax.debug.callback(tick)
 
 
+def register_kernel(config_class: type) -> type:
+    """Enter ``config_class`` (a frozen dataclass with a class attribute ``name`` and a method
+    ``build(logdensity_fn, **options) -> Kernel``) in :data:`KERNELS` under its name; returns
+    it, so it can decorate the class."""
+    KERNELS[config_class.name] = config_class
+    return config_class
+
+
+def kernel_for(sampler: Any, logdensity_fn: Callable, **options) -> Kernel:
+    """The kernel of ``sampler``: a model's own :class:`Kernel` as it is, or the ``build`` of
+    a config class in :data:`KERNELS` on ``logdensity_fn``."""
+    from valuewalk.core.errors import InputError
+
+    if isinstance(sampler, Kernel):
+        return sampler
+    if type(sampler) in KERNELS.values():
+        return sampler.build(logdensity_fn, **options)
+    raise InputError(f"no sampler takes a {type(sampler).__name__}; give one of "
+                     + ", ".join(config.__name__ for config in KERNELS.values()))
+
+
 def build_kernel(name: str, logdensity_fn: Callable, config: Any = None, **options) -> Kernel:
     """Build the registered kernel ``name`` on ``logdensity_fn`` (flat position -> scalar)."""
-    import importlib
-
     from valuewalk.core.errors import InputError
 
     if name not in KERNELS:
         raise InputError(f"unknown sampler {name!r}; choose one of {', '.join(KERNELS)}")
-    module = importlib.import_module(KERNELS[name][0])
-    return module.build_kernel(logdensity_fn, config, **options)
+    return (config or KERNELS[name]()).build(logdensity_fn, **options)
+
+
+from valuewalk.core.kernels.configs import MAMSConfig, MCLMCConfig, NUTSConfig  # noqa: E402
+
+# name -> config class; MCLMC is unadjusted, so biased (see valuewalk.core.kernels.mclmc)
+KERNELS: dict[str, type] = {config.name: config for config in (NUTSConfig, MAMSConfig,
+                                                                MCLMCConfig)}

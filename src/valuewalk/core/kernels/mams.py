@@ -26,7 +26,7 @@ The driver records ``n_steps`` (integration steps, two gradients each), ``accept
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from typing import NamedTuple
 
 import blackjax
@@ -34,42 +34,13 @@ import jax
 import jax.numpy as jnp
 from blackjax.adaptation.mclmc_adaptation import MCLMCAdaptationState
 
-from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import Kernel, host_tick
-from valuewalk.core.options import option
+from valuewalk.core.kernels.configs import MAMSConfig
 
 __all__ = [
     "MAMSConfig", "MAMSState", "MAMSParameters", "MAMSInfo", "UNTUNED_STEP_SIZE",
     "INITIAL_STEP_PER_SQRT_DIMENSION", "tuner_num_steps", "build_kernel",
 ]
-
-
-@dataclass(frozen=True)
-class MAMSConfig:
-    """MAMS settings; see the module docstring.
-
-    Attributes
-    ----------
-    target_acceptance_rate : of the step-size dual averaging.
-    target_num_integration_steps : average integration steps per proposal during tuning.
-    max_integration_steps : cap on the steps of one proposal.
-    """
-
-    target_acceptance_rate: float = option(0.9, "target acceptance rate of the MAMS tuner",
-                                           flag="--mams-acceptance")
-    target_num_integration_steps: float = option(
-        32.0, "average integration steps per MAMS proposal the tuner calibrates at",
-        flag="--mams-steps")
-    max_integration_steps: int = option(1024, "cap on the integration steps of one proposal",
-                                        cli=False)
-
-    def __post_init__(self) -> None:
-        if not 0 < self.target_acceptance_rate < 1:
-            raise InputError("MAMS target acceptance rate must lie in (0, 1)")
-        if not 1.1 < self.target_num_integration_steps <= self.max_integration_steps:
-            raise InputError(f"MAMS integration steps must lie in (1.1, "
-                             f"{self.max_integration_steps}], got "
-                             f"{self.target_num_integration_steps}")
 
 
 class MAMSState(NamedTuple):

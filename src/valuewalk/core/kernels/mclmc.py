@@ -24,7 +24,7 @@ tuner aims at), ``diverging`` (a step that produced NaN and was reverted), ``lp`
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from typing import NamedTuple
 
 import blackjax
@@ -32,43 +32,13 @@ import jax
 import jax.numpy as jnp
 from blackjax.adaptation.mclmc_adaptation import MCLMCAdaptationState
 
-from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import Kernel, host_tick
-from valuewalk.core.options import option
+from valuewalk.core.kernels.configs import MCLMCConfig
 
 __all__ = [
     "MCLMCConfig", "MCLMCState", "MCLMCParameters", "MCLMCInfo", "UNTUNED_STEP_SIZE",
     "INITIAL_STEP_PER_SQRT_DIMENSION", "TUNING_FRACTIONS", "tuner_num_steps", "build_kernel",
 ]
-
-
-@dataclass(frozen=True)
-class MCLMCConfig:
-    """Unadjusted MCLMC settings; see the module docstring.
-
-    Attributes
-    ----------
-    desired_energy_variance : target variance of the energy error per dimension (BlackJAX's
-        ``desired_energy_var``, whose default is 5e-4); smaller is less biased and, per
-        integrator step, slower. The default 1e-4 is where the bias on CartPole's reward
-        marginals was measured negligible (``benchmarks/RESULTS.md``, "mclmc bias").
-    tuning_steps_per_warmup : tuning integrator steps per warmup iteration.
-    max_steps_per_draw : cap on the integrator steps between recorded draws.
-    """
-
-    desired_energy_variance: float = option(
-        1e-4, "energy error variance per dimension the unadjusted MCLMC tuner aims at "
-        "(BlackJAX's default is 5e-4; 1e-4 is where the bias was measured negligible)",
-        flag="--mclmc-energy-variance")
-    tuning_steps_per_warmup: int = option(32, "tuning steps per warmup iteration", cli=False)
-    max_steps_per_draw: int = option(1024, "cap on integrator steps per draw", cli=False)
-
-    def __post_init__(self) -> None:
-        if not 0 < self.desired_energy_variance < 1:
-            raise InputError("MCLMC energy variance must lie in (0, 1), got "
-                             f"{self.desired_energy_variance}")
-        if int(self.tuning_steps_per_warmup) < 1 or int(self.max_steps_per_draw) < 1:
-            raise InputError("MCLMC step counts must be at least 1")
 
 
 class MCLMCState(NamedTuple):

@@ -38,7 +38,7 @@ energy error NUTS sees is the smooth part's alone.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from typing import NamedTuple
 
 import blackjax
@@ -50,37 +50,13 @@ from blackjax.adaptation.window_adaptation import build_schedule
 
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import Kernel, Tuning
+from valuewalk.core.kernels.configs import NUTSConfig
 from valuewalk.core.kernels.refraction import RefractiveLeapfrog
-from valuewalk.core.options import option
 
 __all__ = [
     "NUTSConfig", "NUTSState", "NUTSParameters", "NUTSTuningState", "NUTSInfo",
     "UNADAPTED_STEP_SIZE", "INITIAL_STEP_SIZE", "build_kernel",
 ]
-
-
-@dataclass(frozen=True)
-class NUTSConfig:
-    """NUTS settings.
-
-    Attributes
-    ----------
-    dense_mass : adapt a dense mass matrix (default diagonal).
-    max_tree_depth : maximum number of trajectory doublings (1023 leapfrog steps at 10).
-    target_acceptance_rate : of the step-size adaptation.
-    """
-
-    dense_mass: bool = option(False, "mass matrix adapted in warmup", flag="--mass",
-                              choices={"diagonal": False, "dense": True})
-    max_tree_depth: int = option(10, "NUTS maximum tree depth")
-    target_acceptance_rate: float = option(0.8, "target acceptance rate of the step-size "
-                                           "adaptation", flag="--target-acceptance")
-
-    def __post_init__(self) -> None:
-        if int(self.max_tree_depth) < 1:
-            raise InputError("max tree depth must be at least 1")
-        if not 0 < self.target_acceptance_rate < 1:
-            raise InputError("target acceptance rate must lie in (0, 1)")
 
 
 class NUTSState(NamedTuple):

@@ -53,11 +53,19 @@ from valuewalk.tabular.valuewalk.surrogates import (
     surrogate_logits_fn,
     surrogate_temperatures,
 )
-from valuewalk.tabular.valuewalk.target import ValueWalkTarget, build_target, map_estimate
+from valuewalk.tabular.valuewalk.target import (
+    ValueWalkModel,
+    ValueWalkTarget,
+    build_target,
+    map_estimate,
+    prepare,
+    target_functions,
+)
 from valuewalk.tabular.valuewalk.whitening import bellman_factor_affordable
 
 __all__ = [
-    "ValueWalkConfig", "resolve", "Resolved", "ValueWalkTarget", "build_target",
+    "ValueWalkConfig", "resolve", "Resolved", "ValueWalkTarget", "ValueWalkModel", "prepare",
+    "target_functions", "build_target",
     "map_estimate", "logit_spread", "surrogate_logits_fn", "surrogate_temperatures",
     "bellman_factor_affordable", "BANDED_JUMP_MIN_STATES", "BANDED_MAX_BLOCK_FRACTION",
     "BANDED_MIN_STATES", "CORRECTIONS", "DENSE_DETERMINANT_MAX_STATES",

@@ -8,7 +8,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.core.compiled import shared_jit
 from valuewalk.tabular.banded import BlockLayout
 from valuewalk.tabular.bellman import (
     SparseMDP,
@@ -22,40 +21,41 @@ from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.valuewalk.config import SURROGATE_TEMPERATURES, ValueWalkConfig
 from valuewalk.tabular.valuewalk.whitening import WHITENING_BLOCK
 
-__all__ = ["surrogate_logits_fn", "logit_spread", "surrogate_temperatures", "jacobian_surrogate"]
+__all__ = [
+    "surrogate_logits_fn", "logit_spread", "logit_gap_product", "surrogate_temperatures",
+    "self_loop_mass", "jacobian_surrogate",
+]
 
 
-def surrogate_logits_fn(sparse: SparseMDP, model: ModelConfig):
+def surrogate_logits_fn(sparse: SparseMDP, model: ModelConfig, entries=None):
     """Chain variable -> ``[S, A]`` logits of the surrogate's softmax policy (before its
     inverse temperature): ``c(s) EV(s, a)`` for state values, ``Q(s, a)`` otherwise (for state
-    rewards both give the same policy). Linear in the chain variable."""
+    rewards both give the same policy). Linear in the chain variable. ``entries``: the
+    support entries of state-action-state rewards (default: from ``sparse``, on the host)."""
     if model.reward_type == "state":
         return lambda values: sparse.continuation[:, None] * expected_next(sparse, values)
     if model.reward_type == "state-action":
         return lambda q_values: q_values
-    entries = support_entries(sparse)
+    entries = support_entries(sparse) if entries is None else entries
     return lambda transition_values: reward_from_transition_values(
         sparse, transition_values, entries)[1]
 
 
 def logit_spread(logits_fn, chain_variable_fn, shape: tuple[int, ...],
-                 reference_policy: np.ndarray) -> np.ndarray:
+                 reference_policy: np.ndarray, products=None) -> np.ndarray:
     """``[S]``: the standard deviation, under the chain's whitening (``z`` standard normal, the
     Laplace approximation for ``laplace``), of each state's logit gaps
     ``logit(s, a) - logit(s, pi0(s))`` to the reference action, root mean square over the
     other actions (0 for a state whose gaps are fixed). ``logits_fn`` must be linear, so the
     gaps' gradients in ``z`` are the same everywhere; they are taken ``WHITENING_BLOCK``
-    Jacobian-vector products at a time at ``z = 0`` (``shape``: the position's)."""
-    reference = jnp.asarray(reference_policy)
-
-    def gaps(z):
-        logits = logits_fn(chain_variable_fn(z))
-        return logits - jnp.take_along_axis(logits, reference[:, None], axis=-1)
-
+    Jacobian-vector products at a time at ``z = 0`` (``shape``: the position's), by
+    ``products(directions [B, D]) -> [B, S, A]`` where given (a compiled function of the
+    model's data), else compiled here."""
     zero = jnp.zeros(shape)
     dimension = zero.size
-    products = shared_jit(jax.vmap(lambda direction: jax.jvp(
-        gaps, (zero,), (direction.reshape(shape),))[1]))
+    if products is None:
+        products = jax.jit(jax.vmap(lambda direction: logit_gap_product(
+            logits_fn, chain_variable_fn, jnp.asarray(reference_policy), direction, shape)))
     squares = 0.0
     for begin in range(0, dimension, WHITENING_BLOCK):
         end = min(begin + WHITENING_BLOCK, dimension)
@@ -64,6 +64,17 @@ def logit_spread(logits_fn, chain_variable_fn, shape: tuple[int, ...],
         squares = squares + np.sum(np.asarray(products(jnp.asarray(directions))) ** 2, axis=0)
     num_actions = squares.shape[-1]
     return np.sqrt(np.sum(squares, axis=-1) / max(num_actions - 1, 1))
+
+
+def logit_gap_product(logits_fn, chain_variable_fn, reference_policy, direction, shape):
+    """``[S, A]``: the derivative of the logit gaps to ``reference_policy`` at ``z = 0`` along
+    ``direction [D]`` (a Jacobian-vector product)."""
+
+    def gaps(z):
+        logits = logits_fn(chain_variable_fn(z))
+        return logits - jnp.take_along_axis(logits, reference_policy[:, None], axis=-1)
+
+    return jax.jvp(gaps, (jnp.zeros(shape),), (direction.reshape(shape),))[1]
 
 
 def surrogate_temperatures(config: ValueWalkConfig, name: str, spread_fn) -> jax.Array | float:
@@ -81,8 +92,17 @@ def surrogate_temperatures(config: ValueWalkConfig, name: str, spread_fn) -> jax
     return jnp.asarray(config.surrogate_sharpness / np.maximum(spread, floor))[:, None]
 
 
-def jacobian_surrogate(mdp: TabularMDP, sparse: SparseMDP, name: str, logits_fn, beta,
-                        layout: BlockLayout | None = None):
+def self_loop_mass(mdp: TabularMDP) -> jax.Array:
+    """``[S, A]``: the continuation times the probability of staying (the self-loop
+    surrogate's array)."""
+    indices, probabilities = mdp.successors
+    stays = indices == np.arange(mdp.num_states)[:, None, None]
+    return jnp.asarray(np.sum(np.where(stays, probabilities, 0.0), axis=-1)
+                       * mdp.continuation[:, None])
+
+
+def jacobian_surrogate(sparse: SparseMDP, name: str, logits_fn, beta, self_loop=None,
+                       layout: BlockLayout | None = None):
     """Smooth approximation ``name`` of the log Jacobian under a softmax policy (chain variable
     -> scalar; see ``ValueWalkConfig.surrogate``; ``name`` is the resolved one, ``self-loop``
     or ``soft-determinant``). The policy is ``softmax(beta * logits_fn(variable))``, ``beta``
@@ -90,16 +110,12 @@ def jacobian_surrogate(mdp: TabularMDP, sparse: SparseMDP, name: str, logits_fn,
 
     ``self-loop``: ``sum_s log(1 - c(s) sum_a pi(a|s) P(s|s,a))``, the exact log determinant of
     the diagonal, i.e. of the self-loops ("stay"), which carry most of the variation of the
-    Jacobian on gridworlds; O(S A). (The 2x2 blocks of two-cycles were tried and not kept:
-    little gain for their cost; the figures are in ``benchmarks/RESULTS.md``.)
+    Jacobian on gridworlds; O(S A); ``self_loop`` is :func:`self_loop_mass`. (The 2x2 blocks
+    of two-cycles were tried and not kept: little gain for their cost; the figures are in
+    ``benchmarks/RESULTS.md``.)
     ``soft-determinant``: ``log|det(I - diag(c) P_pi)|`` for the softmax policy, by ``layout``
-    (block-tridiagonal) or a dense LU.
+    (block-tridiagonal) or a dense LU. Pure JAX: traceable with its arrays as arguments.
     """
-    indices, probabilities = mdp.successors
-    stays = indices == np.arange(mdp.num_states)[:, None, None]
-    # [S, A]: continuation times the probability of staying
-    self_loop = jnp.asarray(np.sum(np.where(stays, probabilities, 0.0), axis=-1)
-                            * mdp.continuation[:, None])
 
     def log_det_approximation(weights):
         if name == "soft-determinant":

@@ -5,11 +5,12 @@ diagonal; the module docstring of :mod:`valuewalk.tabular.valuewalk` says why).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.core.compiled import shared_jit
 from valuewalk.tabular.band_whitening import (
     band_laplace_whitening,
     band_whitening_affordable,
@@ -23,24 +24,42 @@ from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.valuewalk.config import ValueWalkConfig
 
 __all__ = [
-    "whitening_maps", "WHITENING_BLOCK", "BELLMAN_FACTOR_MAX_BAND", "bellman_factor_affordable",
+    "Whitening", "whitening_maps", "whitening_functions", "WHITENING_BLOCK",
+    "BELLMAN_FACTOR_MAX_BAND", "bellman_factor_affordable",
 ]
 
 
+class Whitening(NamedTuple):
+    """A whitening as built on the host: its ``name`` (``ValueWalkTarget.whitening``), the
+    arrays of a map written in JAX (``arrays``, a dict, the data of a
+    :class:`~valuewalk.tabular.valuewalk.target.ValueWalkModel`; None for the maps below), or
+    ``maps``, ``(chain_variable_fn, position_fn)`` closing over host objects (a sparse LU, a
+    band factor; None otherwise). :func:`whitening_functions` gives the maps of either."""
+
+    name: str
+    arrays: dict | None = None
+    maps: tuple | None = None
+
+
 def whitening_maps(mdp, sparse, model, config: ValueWalkConfig, reference_policy,
-                   smooth_logdensity, map_variable, custom_prior: bool):
-    """``(name, (chain_variable_fn, position_fn))``: the whitening ``config.preconditioner``
-    asks for, at this size (``ValueWalkTarget.whitening`` names them). Laplace above
+                   smooth_logdensity, map_variable, custom_prior: bool,
+                   hessian_fn=None) -> Whitening:
+    """The whitening ``config.preconditioner`` asks for, at this size. Laplace above
     ``config.dense_whitening_max_dimension`` dimensions, for state values: the Hessian's band
     where it is affordable (and ``config.band_whitening``) and positive definite and the prior
     is a built-in (separable) one, else the MAP policy's Bellman operator where its sparse LU
-    is affordable, else the diagonal."""
+    is affordable, else the diagonal. ``hessian_fn(flat_map) -> [D, D]``: the smooth
+    density's Hessian (default: ``jax.hessian`` of ``smooth_logdensity``, compiled here)."""
     if config.preconditioner == "policy":
-        return "policy", _policy_whitening(mdp, sparse, reference_policy, model.reward_type)
+        evaluation = policy_evaluation_matrix(mdp, reference_policy)
+        return Whitening("policy", {"evaluation": jnp.asarray(evaluation),
+                                    "reference_policy": jnp.asarray(reference_policy)})
     shape, max_dense = map_variable.shape, config.dense_whitening_max_dimension
     if map_variable.size <= max_dense or model.reward_type != "state":
-        name = "dense-laplace" if map_variable.size <= max_dense else "diagonal"
-        return name, _laplace_whitening(smooth_logdensity, map_variable, shape, max_dense)
+        if map_variable.size <= max_dense:
+            return Whitening("dense-laplace", _laplace_arrays(smooth_logdensity, map_variable,
+                                                              shape, hessian_fn))
+        return Whitening("diagonal", _diagonal_arrays(smooth_logdensity, map_variable, shape))
     if not custom_prior and config.band_whitening:
         indices, probabilities = mdp.successors
         order, half_bandwidth = hessian_band_order(indices, probabilities > 0)
@@ -48,30 +67,25 @@ def whitening_maps(mdp, sparse, model, config: ValueWalkConfig, reference_policy
             maps = band_laplace_whitening(smooth_logdensity, map_variable, order,
                                           half_bandwidth)
             if maps is not None:
-                return "band-laplace", maps
+                return Whitening("band-laplace", maps=maps)
     if bellman_factor_affordable(mdp, reference_policy):
-        return "bellman-diagonal", _sparse_bellman_whitening(
-            mdp, sparse, reference_policy, smooth_logdensity, map_variable)
-    return "diagonal", _laplace_whitening(smooth_logdensity, map_variable, shape, max_dense)
+        return Whitening("bellman-diagonal", maps=_sparse_bellman_whitening(
+            mdp, sparse, reference_policy, smooth_logdensity, map_variable))
+    return Whitening("diagonal", _diagonal_arrays(smooth_logdensity, map_variable, shape))
 
 
-def _laplace_whitening(smooth_logdensity, map_variable, shape, max_dense: int):
-    """``variable = map + L^-T u`` with ``L L^T`` the negative Hessian at the MAP.
-
-    Above ``max_dense`` dimensions only the Hessian's diagonal is used
-    (computed by Hessian-vector products, never the dense Hessian): the dense map costs ``D^2``
-    per gradient (5.3M multiply-adds at 2,304 states). (State values there get
-    :func:`_sparse_bellman_whitening` where its sparse LU is affordable.)
-    """
-    flat_map = map_variable.ravel()
-
-    def flat_density(flat):
-        return smooth_logdensity(flat.reshape(shape))
-
-    if flat_map.shape[0] > max_dense:
-        curvature = jnp.asarray(_curvature_diagonal(flat_density, flat_map))
-        curvature = jnp.maximum(curvature, 1e-9 * jnp.max(curvature))
-        scale = 1.0 / jnp.sqrt(curvature)
+def whitening_functions(whitening: str, arrays: dict | None, maps: tuple | None,
+                        sparse, shape: tuple, reward_type: str):
+    """``(chain_variable_fn, position_fn)`` of a :class:`Whitening` (its ``name``, ``arrays``
+    and ``maps``); pure JAX on ``arrays`` and ``sparse``, so traceable with them as
+    arguments."""
+    if maps is not None:
+        return maps
+    if whitening == "policy":
+        return _policy_maps(arrays, sparse, reward_type)
+    flat_map = arrays["flat_map"]
+    if whitening == "diagonal":
+        scale = arrays["scale"]
 
         def chain_variable_fn(u):
             return (flat_map + scale * u.ravel()).reshape(shape)
@@ -80,14 +94,7 @@ def _laplace_whitening(smooth_logdensity, map_variable, shape, max_dense: int):
             return ((variable.ravel() - flat_map) / scale).reshape(shape)
 
         return chain_variable_fn, position_fn
-    hessian = shared_jit(jax.hessian(flat_density))(flat_map)  # jitted: eagerly it runs op by op
-    # (timed in benchmarks/RESULTS.md, "Development measurements")
-    precision = -0.5 * (hessian + hessian.T)
-    eigenvalues, eigenvectors = jnp.linalg.eigh(precision)
-    # A kink of the hard max can leave a direction flat at the MAP: floor its curvature.
-    eigenvalues = jnp.maximum(eigenvalues, 1e-9 * jnp.max(eigenvalues))
-    root = eigenvectors * jnp.sqrt(eigenvalues)  # precision = root root^T
-    inverse_root = (eigenvectors / jnp.sqrt(eigenvalues)).T  # root^-1
+    root, inverse_root = arrays["root"], arrays["inverse_root"]
 
     def chain_variable_fn(u):
         return (flat_map + inverse_root.T @ u.ravel()).reshape(shape)
@@ -96,6 +103,38 @@ def _laplace_whitening(smooth_logdensity, map_variable, shape, max_dense: int):
         return (root.T @ (variable.ravel() - flat_map)).reshape(shape)
 
     return chain_variable_fn, position_fn
+
+
+def _diagonal_arrays(smooth_logdensity, map_variable, shape) -> dict:
+    """``variable = map + u / sqrt(-diag H)``, ``H`` the Hessian at the MAP, computed by
+    Hessian-vector products, never the dense Hessian: the dense map costs ``D^2`` per
+    gradient (5.3M multiply-adds at 2,304 states). (State values there get
+    :func:`_sparse_bellman_whitening` where its sparse LU is affordable.)"""
+    flat_map = map_variable.ravel()
+
+    def flat_density(flat):
+        return smooth_logdensity(flat.reshape(shape))
+
+    curvature = jnp.asarray(_curvature_diagonal(flat_density, flat_map))
+    curvature = jnp.maximum(curvature, 1e-9 * jnp.max(curvature))
+    return {"flat_map": flat_map, "scale": 1.0 / jnp.sqrt(curvature)}
+
+
+def _laplace_arrays(smooth_logdensity, map_variable, shape, hessian_fn=None) -> dict:
+    """``variable = map + L^-T u`` with ``L L^T`` the negative Hessian at the MAP: the MAP,
+    ``L`` (``root``) and ``L^-1`` (``inverse_root``)."""
+    flat_map = map_variable.ravel()
+    if hessian_fn is None:
+        hessian_fn = jax.jit(jax.hessian(lambda flat: smooth_logdensity(flat.reshape(shape))))
+    hessian = hessian_fn(flat_map)  # jitted: eagerly it runs op by op
+    # (timed in benchmarks/RESULTS.md, "Development measurements")
+    precision = -0.5 * (hessian + hessian.T)
+    eigenvalues, eigenvectors = jnp.linalg.eigh(precision)
+    # A kink of the hard max can leave a direction flat at the MAP: floor its curvature.
+    eigenvalues = jnp.maximum(eigenvalues, 1e-9 * jnp.max(eigenvalues))
+    return {"flat_map": flat_map,
+            "root": eigenvectors * jnp.sqrt(eigenvalues),  # precision = root root^T
+            "inverse_root": (eigenvectors / jnp.sqrt(eigenvalues)).T}  # root^-1
 
 
 WHITENING_BLOCK = 256
@@ -111,7 +150,7 @@ def _curvature_diagonal(density, at, directions_of=None) -> np.ndarray:
     """
     dimension = at.shape[0]
     gradient = jax.grad(density)
-    hessian_products = shared_jit(jax.vmap(
+    hessian_products = jax.jit(jax.vmap(
         lambda direction: jax.jvp(gradient, (at,), (direction,))[1]))
     curvature = np.zeros(dimension)
     for begin in range(0, dimension, WHITENING_BLOCK):
@@ -187,11 +226,12 @@ def _sparse_bellman_whitening(mdp, sparse, reference_policy, smooth_logdensity, 
     return chain_variable_fn, position_fn
 
 
-def _policy_whitening(mdp, sparse, reference_policy, reward_type):
-    """``V = (I - diag(c) P_pi0)^-1 z``, or its Woodbury form for Q (see the module docstring)."""
-    evaluation = jnp.asarray(policy_evaluation_matrix(mdp, reference_policy))
-    states = jnp.arange(mdp.num_states)
-    pi0 = jnp.asarray(reference_policy)
+def _policy_maps(arrays: dict, sparse, reward_type: str):
+    """``V = (I - diag(c) P_pi0)^-1 z``, or its Woodbury form for Q (see the module docstring);
+    ``arrays``: the ``evaluation`` matrix ``(I - diag(c) P_pi0)^-1`` and ``reference_policy``
+    pi0."""
+    evaluation, pi0 = arrays["evaluation"], arrays["reference_policy"]
+    states = jnp.arange(evaluation.shape[0])
     if reward_type == "state":
 
         def chain_variable_fn(z):

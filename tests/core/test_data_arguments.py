@@ -1,0 +1,92 @@
+"""The data enter compiled programs as arguments: a second run on data of the same shapes
+compiles nothing, and the results do not depend on how JAX treats captured constants."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from compilations import compilations
+
+import valuewalk as vw
+from valuewalk.core.driver import ChainConfig
+
+CHAINS = ChainConfig(num_chains=2, num_warmup=60, num_samples=60, progress=False)
+
+
+def _halves(num_pairs=60, num_states=10, seed=0):
+    from valuewalk.tabular.random_mdp import random_mdp
+
+    mdp, reward = random_mdp(num_states, 3, seed=seed)
+    demos = vw.tabular.boltzmann_demonstrations(mdp, reward, num_pairs=num_pairs,
+                                                rationality=1.0, seed=seed)
+    half = num_pairs // 2
+    first = vw.tabular.Demonstrations(demos.states[:half], demos.actions[:half])
+    second = vw.tabular.Demonstrations(demos.states[half:], demos.actions[half:])
+    return mdp, first, second
+
+
+@pytest.fixture(scope="module")
+def halves_in_this_process():
+    """The first half's posterior, then the second's, in this process (default constants
+    mode), with the compilations of the second."""
+    mdp, first, second = _halves()
+    model = vw.tabular.ModelConfig(rationality=1.0)
+    before = vw.tabular.sample_posterior(mdp, first, model, chains=CHAINS)
+    with compilations() as count:
+        after = vw.tabular.sample_posterior(mdp, second, model, chains=CHAINS)
+        compiled = count()
+    return before, after, compiled
+
+
+def test_a_second_dataset_of_the_same_shapes_compiles_nothing(halves_in_this_process):
+    _, after, compiled = halves_in_this_process
+    assert compiled == 0
+    assert after.posterior.attrs["correction_used"] == "refraction"
+    # negative control: another model (a different rationality) is another program
+    mdp, _, second = _halves()
+    with compilations() as count:
+        vw.tabular.sample_posterior(mdp, second, vw.tabular.ModelConfig(rationality=2.0),
+                                    chains=CHAINS)
+    assert count() > 0
+
+
+SCRIPT = textwrap.dedent("""
+    import json, sys
+    sys.path.insert(0, {tests!r})
+    import jax
+    jax.config.update("jax_use_simplified_jaxpr_constants", {simplified})
+    import valuewalk as vw
+    vw.enable_x64()
+    from test_data_arguments import CHAINS, _halves
+    mdp, first, second = _halves()
+    model = vw.tabular.ModelConfig(rationality=1.0)
+    rewards = [vw.tabular.sample_posterior(mdp, demos, model, chains=CHAINS)
+               .posterior["reward"].values.ravel().tolist() for demos in (first, second)]
+    print(json.dumps(rewards))
+""")
+
+
+def _rewards_in_a_process(simplified: bool) -> list[np.ndarray]:
+    """The reward draws of the first half's posterior and then the second's, in a fresh
+    process."""
+    tests = os.path.dirname(os.path.abspath(__file__))
+    script = SCRIPT.format(tests=tests, simplified=simplified)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            check=True, env={**os.environ, "PYTHONPATH": os.path.dirname(tests)})
+    return [np.asarray(r) for r in json.loads(result.stdout.strip().splitlines()[-1])]
+
+
+def test_the_draws_are_the_same_in_the_simplified_constants_mode(halves_in_this_process):
+    """The issue-55 reproduction: the second half's posterior after the first half's, in a
+    fresh process in JAX's simplified-constants mode, equals the one of this process (the
+    default mode, after the first half's too)."""
+    before, after, _ = halves_in_this_process
+    first, second = _rewards_in_a_process(simplified=True)
+    np.testing.assert_allclose(first, before.posterior["reward"].values.ravel(), rtol=1e-10)
+    np.testing.assert_allclose(second, after.posterior["reward"].values.ravel(), rtol=1e-10)
+    # negative control: the two halves' posteriors (same shapes, other data) differ
+    assert np.max(np.abs(first - second)) > 0.1
