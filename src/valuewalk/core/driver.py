@@ -211,7 +211,7 @@ def run_chains(
 
     ``kernel``: a :class:`~valuewalk.core.kernels.Kernel`, or a kernel builder
     ``kernel_of(data) -> Kernel`` (hashable, equal exactly when it builds the same kernel;
-    :class:`~valuewalk.core.chain_map.KernelOf`), called inside the compiled programs on
+    :class:`~valuewalk.core.model.KernelOf`), called inside the compiled programs on
     ``data`` (a pytree of arrays, the target's data): programs are compiled once per builder
     and data shapes (:mod:`valuewalk.core.chain_map`).
 
