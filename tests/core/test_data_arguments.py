@@ -90,3 +90,33 @@ def test_the_draws_are_the_same_in_the_simplified_constants_mode(halves_in_this_
     np.testing.assert_allclose(second, after.posterior["reward"].values.ravel(), rtol=1e-10)
     # negative control: the two halves' posteriors (same shapes, other data) differ
     assert np.max(np.abs(first - second)) > 0.1
+
+
+class _UnhashablePrior:
+    """A user's prior as a callable object with value equality and so no hash."""
+
+    def __init__(self, std):
+        self.std = std
+
+    def __eq__(self, other):
+        return isinstance(other, _UnhashablePrior) and other.std == self.std
+
+    def __call__(self, reward):
+        import jax.numpy as jnp
+
+        return -0.5 * jnp.sum((reward / self.std) ** 2)
+
+
+def test_a_prior_that_cannot_be_hashed_is_a_field_of_the_model_by_identity():
+    import jax.numpy as jnp
+
+    mdp, first, _ = _halves()
+    model = vw.tabular.ModelConfig(rationality=1.0)
+    assert _UnhashablePrior.__hash__ is None
+    by_object = vw.tabular.sample_posterior(mdp, first, model, chains=CHAINS,
+                                            log_prior=_UnhashablePrior(3.0))
+    by_function = vw.tabular.sample_posterior(
+        mdp, first, model, chains=CHAINS,
+        log_prior=lambda reward: -0.5 * jnp.sum((reward / 3.0) ** 2))
+    np.testing.assert_allclose(by_object.posterior["reward"].values,
+                               by_function.posterior["reward"].values, rtol=1e-10)

@@ -29,7 +29,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from valuewalk.core.kernels import Kernel, kernel_for
 
-__all__ = ["Model", "KernelOf", "jit_with", "MAX_JITTED_FUNCTIONS"]
+__all__ = ["Model", "KernelOf", "ByIdentity", "jit_with", "MAX_JITTED_FUNCTIONS"]
 
 MAX_JITTED_FUNCTIONS = 64
 
@@ -48,6 +48,17 @@ def jit_with(fn: Callable, **static) -> Callable:
     import jax
 
     return jax.jit(functools.partial(fn, **static))
+
+
+@dataclass(frozen=True, eq=False)
+class ByIdentity:
+    """A user's callable as a model's field: called as it is, equal only to itself (whatever
+    its own ``__eq__`` and ``__hash__``, so an unhashable callable object can be a field)."""
+
+    fn: Callable
+
+    def __call__(self, *args, **kwargs):
+        return self.fn(*args, **kwargs)
 
 
 @runtime_checkable

@@ -31,6 +31,7 @@ from blackjax.mcmc.integrators import IntegratorState
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.kernels.refraction import RefractiveLeapfrog
+from valuewalk.core.model import ByIdentity
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
@@ -195,7 +196,8 @@ def sample_policywalk_hmc(
     data = {"sparse": SparseMDP.from_mdp(mdp), "rows": jnp.asarray(rows),
             "counts": jnp.asarray(counts[rows]),
             "warm_start": jnp.asarray(policy0, dtype=jnp.int32)}
-    hmc_model = PolicyWalkHMCModel(model, tuple(reward0.shape), log_prior)
+    hmc_model = PolicyWalkHMCModel(model, tuple(reward0.shape),
+                                   None if log_prior is None else ByIdentity(log_prior))
     shape = reward0.shape
     rng = np.random.default_rng(chains.seed)
     initial = reward0.ravel()[None] + rng.normal(size=(chains.num_chains, reward0.size))

@@ -23,7 +23,7 @@ import scipy.optimize
 
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.refraction import CellJump, refractive_leapfrog
-from valuewalk.core.model import jit_with
+from valuewalk.core.model import ByIdentity, jit_with
 from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.banded import BlockLayout
 from valuewalk.tabular.bellman import (
@@ -346,7 +346,8 @@ def prepare(
         model, config, tuple(shape), determinant,
         surrogate_name if config.is_exact else "none", correction,
         layout=None if layout is None else (layout.block_size, layout.num_blocks),
-        log_prior=log_prior, host=tuple(host.items()) or None,
+        log_prior=None if log_prior is None else ByIdentity(log_prior),
+        host=tuple(host.items()) or None,
         banded_jump=(correction == "refraction" and layout is not None
                      and mdp.num_states > config.banded_jump_min_states),
         draw_correction=config.correction == "draw" and config.is_exact)
