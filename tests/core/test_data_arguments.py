@@ -46,10 +46,16 @@ def test_a_second_dataset_of_the_same_shapes_compiles_nothing(halves_in_this_pro
     _, after, compiled = halves_in_this_process
     assert compiled == 0
     assert after.posterior.attrs["correction_used"] == "refraction"
-    # negative control: another model (a different rationality) is another program
+    # the rationality is data too: another alpha compiles nothing, and moves the posterior
     mdp, _, second = _halves()
     with compilations() as count:
-        vw.tabular.sample_posterior(mdp, second, vw.tabular.ModelConfig(rationality=2.0),
+        sharper = vw.tabular.sample_posterior(mdp, second, vw.tabular.ModelConfig(
+            rationality=2.0), chains=CHAINS)
+        assert count() == 0
+    assert not np.allclose(sharper.posterior["reward"].values, after.posterior["reward"].values)
+    # negative control: another model (another prior) is another program
+    with compilations() as count:
+        vw.tabular.sample_posterior(mdp, second, vw.tabular.ModelConfig(prior="laplace"),
                                     chains=CHAINS)
     assert count() > 0
 

@@ -87,6 +87,35 @@ def test_negative_control_a_wrong_correction_misses_the_target():
     assert 0.2 < run.draws["correction_accepted"].mean() < 0.95
 
 
+def test_the_warmup_runs_the_sampling_step_and_tunes_as_the_fused_iterations(monkeypatch):
+    """NUTS's tuning comes in two parts, so the warmup runs the draws' own compiled step
+    between ``parameters`` and ``adapt``; its tuned parameters and draws are those of the
+    fused ``Tuning.step`` iterations (the same keys; equal to rounding, as the programs
+    differ). Negative control: the fused path runs where the parts are removed."""
+    from valuewalk.core import warmup
+
+    kernel = nuts()
+    assert kernel.tuning(10).adapt is not None
+    fused_bodies = []
+    fused_body = warmup._tuning_chunk_body
+
+    def counted(*args):
+        fused_bodies.append(1)
+        return fused_body(*args)
+
+    monkeypatch.setattr(warmup, "_tuning_chunk_body", counted)
+    chains = config(num_warmup=30, num_samples=20, chunk_size=20)
+    two_parts = run_chains(kernel, np.zeros((2, 3)), chains)
+    assert not fused_bodies
+    fused = run_chains(kernel._replace(tuning=lambda n: kernel.tuning(n)._replace(
+        parameters=None, adapt=None)), np.zeros((2, 3)), chains)
+    assert fused_bodies  # the negative control took the other path
+    np.testing.assert_allclose(two_parts.parameters.step_size, fused.parameters.step_size,
+                               rtol=1e-9)
+    np.testing.assert_allclose(two_parts.draws["position"], fused.draws["position"],
+                               rtol=1e-6, atol=1e-9)
+
+
 def test_draws_do_not_depend_on_the_chunk_size():
     first = run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=0, num_samples=30,
                                                         chunk_size=7))

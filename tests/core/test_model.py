@@ -15,7 +15,7 @@ from compilations import compilations
 
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels import KERNELS, Kernel, register_kernel
-from valuewalk.core.model import MAX_JITTED_FUNCTIONS, jit_with
+from valuewalk.core.model import MAX_JITTED_FUNCTIONS, bounded_jit, jit_with
 from valuewalk.core.sampling import infer
 
 
@@ -126,26 +126,30 @@ def _scaled(x, *, scale):
 def test_jitted_functions_are_bounded_so_a_long_process_does_not_run_out_of_memory_maps():
     """Every compiled program holds memory maps until it is dropped; ``jit_with`` keeps the
     most recent ``MAX_JITTED_FUNCTIONS`` functions, so a process that compiles for model after
-    model (a test suite, a sweep) stays far from the kernel's limit (65,530 maps). Negative
-    control: the same programs kept alive (as a cache without a bound would) keep their maps."""
+    model (a test suite, a sweep) stays far from the kernel's limit (65,530 maps). Checked on
+    a bound of 8 (``bounded_jit``, which makes ``jit_with``). Negative control: the same
+    programs kept alive (as a cache without a bound would) keep their maps."""
+    bound = 8
+    bounded = bounded_jit(bound)
 
     def maps():
         with open("/proc/self/maps") as lines:
             return sum(1 for _ in lines)
 
     x = jnp.arange(3.0)
-    for scale in range(MAX_JITTED_FUNCTIONS):  # fill the bound
-        jit_with(_scaled, scale=float(scale))(x).block_until_ready()
+    assert jit_with.cache_info().maxsize == MAX_JITTED_FUNCTIONS
+    for scale in range(bound):  # fill the bound
+        bounded(_scaled, scale=float(scale))(x).block_until_ready()
     before = maps()
-    for scale in range(MAX_JITTED_FUNCTIONS, 2 * MAX_JITTED_FUNCTIONS):
-        jit_with(_scaled, scale=float(scale))(x).block_until_ready()
-    bounded = maps() - before
+    for scale in range(bound, 3 * bound):
+        bounded(_scaled, scale=float(scale))(x).block_until_ready()
+    grown_bounded = maps() - before
     kept = []
     before = maps()
-    for scale in range(2 * MAX_JITTED_FUNCTIONS, 3 * MAX_JITTED_FUNCTIONS):
+    for scale in range(3 * bound, 5 * bound):
         function = jax.jit(functools.partial(_scaled, scale=float(scale)))
         function(x).block_until_ready()
         kept.append(function)
-    unbounded = maps() - before
-    assert unbounded >= MAX_JITTED_FUNCTIONS  # the check can fail: each program holds maps
-    assert bounded < unbounded / 4, (bounded, unbounded)
+    grown_unbounded = maps() - before
+    assert grown_unbounded >= 2 * bound  # the check can fail: each program holds maps
+    assert grown_bounded < grown_unbounded / 4, (grown_bounded, grown_unbounded)

@@ -304,12 +304,15 @@ def _chain_functions(kernel_of, kernel: Kernel, data, config: ChainConfig, warmu
     chunk_chains = over(_chunk_body, shared=1)
     chunk = min(config.chunk_size, config.num_samples)
 
+    def steps(states, keys, parameters, active):
+        return chunk_chains(states, keys, parameters, active, data)
+
     def run_chunk(states, base_key, first, size, parameters):
         # Keys for a whole chunk keep one compiled shape; steps past ``size`` are skipped.
         keys = chain_keys(base_key, first, chunk, num_chains)
-        return chunk_chains(states, keys, parameters, jnp.arange(chunk) < size, data)
+        return steps(states, keys, parameters, jnp.arange(chunk) < size)
 
-    return ChainFunctions(init_chains, run_chunk, chunk, devices, over, data)
+    return ChainFunctions(init_chains, run_chunk, steps, chunk, devices, over, data)
 
 
 def _run(run: _Run, initial_positions, split_vmapped_chains: bool) -> ChainRun:

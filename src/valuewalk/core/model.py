@@ -29,25 +29,33 @@ from typing import Any, Protocol, runtime_checkable
 
 from valuewalk.core.kernels import Kernel, kernel_for
 
-__all__ = ["Model", "KernelOf", "ByIdentity", "jit_with", "MAX_JITTED_FUNCTIONS"]
+__all__ = ["Model", "KernelOf", "ByIdentity", "jit_with", "bounded_jit", "MAX_JITTED_FUNCTIONS"]
 
 MAX_JITTED_FUNCTIONS = 64
 
 
-@functools.lru_cache(maxsize=MAX_JITTED_FUNCTIONS)
-def jit_with(fn: Callable, **static) -> Callable:
-    """``jax.jit`` of ``fn(*args, **static)``, one per ``fn`` and ``static`` values (equal
-    static values, equal function, so ``jax.jit``'s cache serves a second call with arguments
-    of the same shapes without compiling).
+def bounded_jit(max_functions: int) -> Callable:
+    """A ``jit_with`` that keeps the most recent ``max_functions`` jitted functions."""
 
-    The most recent ``MAX_JITTED_FUNCTIONS`` are kept; an older one is dropped with its
-    compiled programs. Each program holds its own memory maps (about 800 for a tabular run's
-    programs), so a long process that kept every model's (a test suite, a sweep) would reach
-    the kernel's limit on maps (``vm.max_map_count``, 65,530) and crash within about 80 runs.
-    This keys on the static values, never on a program's text."""
-    import jax
+    @functools.lru_cache(maxsize=max_functions)
+    def jit_with(fn: Callable, **static) -> Callable:
+        """``jax.jit`` of ``fn(*args, **static)``, one per ``fn`` and ``static`` values (equal
+        static values, equal function, so ``jax.jit``'s cache serves a second call with
+        arguments of the same shapes without compiling).
 
-    return jax.jit(functools.partial(fn, **static))
+        The most recent ``max_functions`` are kept; an older one is dropped with its compiled
+        programs. Each program holds its own memory maps (about 800 for a tabular run's
+        programs), so a long process that kept every model's (a test suite, a sweep) would
+        reach the kernel's limit on maps (``vm.max_map_count``, 65,530) and crash within about
+        80 runs. This keys on the static values, never on a program's text."""
+        import jax
+
+        return jax.jit(functools.partial(fn, **static))
+
+    return jit_with
+
+
+jit_with = bounded_jit(MAX_JITTED_FUNCTIONS)
 
 
 @dataclass(frozen=True, eq=False)

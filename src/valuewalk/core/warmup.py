@@ -41,6 +41,8 @@ class ChainFunctions(NamedTuple):
     run_chunk : ``(states, base_key, first, size, parameters) -> (states, (positions, info))``,
         steps ``first .. first + size - 1`` of every chain (one compiled shape of ``chunk``
         steps; those past ``size`` are skipped).
+    steps : ``(states, keys [C, chunk], parameters, active [chunk]) -> (states, (positions,
+        info))``, the program of ``run_chunk`` on given keys: the steps where ``active`` run.
     chunk : the compiled chunk's length.
     devices : the devices the chains are split over.
     over : ``(body, shared=0, extra=None) ->`` the compiled ``body`` over the chains, on the
@@ -51,6 +53,7 @@ class ChainFunctions(NamedTuple):
 
     init: Callable
     run_chunk: Callable
+    steps: Callable
     chunk: int
     devices: list
     over: Callable
@@ -143,13 +146,21 @@ def _one_call_body(kernel: Kernel, extra, rng_key, position):
 
 def _tuning_warmup(kernel, initial_positions, config, warmup_key, chains: ChainFunctions,
                    schedule, deadline, bar, resumed, save_tuning) -> WarmupResult:
-    """The tuning warmup; its ``seconds`` are those of the invocations before this one."""
+    """The tuning warmup; its ``seconds`` are those of the invocations before this one.
+
+    Where the kernel's tuning comes in two parts (``Tuning.parameters`` and ``adapt``), each
+    iteration runs the sampling's own compiled program (``chains.steps``, its first step
+    active) between two small programs, so the kernel's step, the largest program of a run,
+    is compiled once, not once for the warmup and once for the draws; the iterations are
+    those of ``Tuning.step``, one host call each."""
     num_warmup, start, data = config.num_warmup, schedule.clock(), chains.data
     chunk = min(config.chunk_size, num_warmup)
     tuning_init = chains.over(_tuning_init_body, extra=num_warmup)
-    tuning_chunk = chains.over(_tuning_chunk_body, shared=2, extra=num_warmup)
     keys = jax.vmap(lambda k: jax.random.split(k, num_warmup))(
         jax.random.split(warmup_key, config.num_chains))
+    tuning_chunk = (_split_tuning_chunk(chains, num_warmup, keys)
+                    if kernel.tuning(num_warmup).adapt is not None
+                    else chains.over(_tuning_chunk_body, shared=2, extra=num_warmup))
     previous_seconds, resumed_at = 0.0, 0
     if resumed is None:
         tuning_states = tuning_init(initial_positions, data)
@@ -194,6 +205,56 @@ def _burn_in(chains: ChainFunctions, initial_positions, warmup_key, steps: _Warm
         states, _ = jax.block_until_ready(chains.run_chunk(states, warmup_key, first,
                                                            step_count, parameters))
     return states, parameters
+
+
+def _iteration_keys(key_table, index, chunk: int):
+    """``[chunk]`` keys, all iteration ``index``'s (the sampling chunk runs its first step)."""
+    return jnp.repeat(key_table[index][None], chunk, axis=0)
+
+
+def _tuning_parameters_body(kernel: Kernel, extra, tuning_state, key_table, index):
+    """``((chain state, parameters), keys)`` iteration ``index`` steps from and with."""
+    num_steps, chunk = extra
+    return (kernel.tuning(num_steps).parameters(tuning_state),
+            _iteration_keys(key_table, index, chunk))
+
+
+def _tuning_adapt_body(kernel: Kernel, extra, tuning_state, chain_state, infos, key_table,
+                       index):
+    """``(tuning state, (chain state, parameters), keys)`` after iteration ``index``, whose
+    step was the first of a sampling chunk (``infos`` the chunk's, ``[chunk, ...]``), and the
+    keys of iteration ``index + 1``."""
+    num_steps, chunk = extra
+    tuning = kernel.tuning(num_steps)
+    tuning_state = tuning.adapt(tuning_state, chain_state,
+                                jax.tree.map(lambda leaf: leaf[0], infos), index)
+    following = jnp.minimum(index + 1, num_steps - 1)
+    return (tuning_state, tuning.parameters(tuning_state),
+            _iteration_keys(key_table, following, chunk))
+
+
+def _split_tuning_chunk(chains: ChainFunctions, num_warmup: int, key_table) -> Callable:
+    """A tuning chunk's function, ``(tuning states, keys, indices [n], active [n], data) ->
+    tuning states`` (``keys`` unused: iteration ``i`` of chain ``c`` uses ``key_table[c, i]``),
+    as the iterations of a two-part tuning: the kernel's step (the first of ``chains.steps``)
+    then ``adapt``."""
+    extra = (num_warmup, chains.chunk)
+    parameters_of = chains.over(_tuning_parameters_body, shared=1, extra=extra)
+    adapt = chains.over(_tuning_adapt_body, shared=1, extra=extra)
+    first_only = np.arange(chains.chunk) == 0
+
+    def run(tuning_states, keys, indices, active, data):
+        indices, count = np.asarray(indices), int(np.sum(np.asarray(active)))
+        (chain_states, parameters), step_keys = parameters_of(
+            tuning_states, key_table, np.int32(indices[0]), data)
+        for index in indices[:count]:
+            chain_states, (_, infos) = chains.steps(chain_states, step_keys, parameters,
+                                                    first_only)
+            tuning_states, (chain_states, parameters), step_keys = adapt(
+                tuning_states, chain_states, infos, key_table, np.int32(index), data)
+        return tuning_states
+
+    return run
 
 
 def _tuning_chunk_body(kernel: Kernel, num_steps: int, state, keys, indices, active):

@@ -24,8 +24,8 @@ from valuewalk.tabular.priors import RewardLogPrior, make_prior
 
 __all__ = [
     "RewardType", "REWARD_TYPES", "PRIORS", "ModelConfig", "log_prior_of", "demonstration_counts",
-    "likelihood_rows",
-    "boltzmann_log_likelihood_fn", "log_posterior_fn", "NUM_PRIOR_PROBES", "prior_probe_values",
+    "likelihood_rows", "boltzmann_log_likelihood", "boltzmann_log_likelihood_fn",
+    "log_posterior_fn", "NUM_PRIOR_PROBES", "prior_probe_values",
     "fingerprint",
 ]
 
@@ -105,6 +105,16 @@ def likelihood_rows(counts: np.ndarray) -> np.ndarray:
     return np.r_[rows, np.setdiff1d(np.arange(num_states), rows)[:padded - len(rows)]]
 
 
+def boltzmann_log_likelihood(q_values: jax.Array, rows: jax.Array, counts: jax.Array,
+                             rationality: float) -> jax.Array:
+    """``sum_{s in rows, a} counts[s, a] log softmax(rationality Q(s, .))[a]``: the Boltzmann
+    expert's log-likelihood of the demonstrations, a scalar.
+
+    ``q_values [S, A]``; ``rows [K]`` the states read (:func:`likelihood_rows`); ``counts [K, A]``
+    the demonstrations' counts at those rows."""
+    return jnp.sum(counts * jax.nn.log_softmax(rationality * q_values[rows], axis=-1))
+
+
 def boltzmann_log_likelihood_fn(mdp: TabularMDP, demos: Demonstrations, model: ModelConfig):
     """``q_values [S, A] -> scalar``: ``sum_n log softmax(alpha Q(s_n, .))[a_n]``.
 
@@ -119,7 +129,7 @@ def boltzmann_log_likelihood_fn(mdp: TabularMDP, demos: Demonstrations, model: M
     alpha = model.rationality
 
     def log_likelihood(q_values: jax.Array) -> jax.Array:
-        return jnp.sum(counts * jax.nn.log_softmax(alpha * q_values[rows], axis=-1))
+        return boltzmann_log_likelihood(q_values, rows, counts, alpha)
 
     return log_likelihood
 

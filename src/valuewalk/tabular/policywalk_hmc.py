@@ -44,6 +44,7 @@ from valuewalk.tabular.likelihood import (
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import (
     ModelConfig,
+    boltzmann_log_likelihood,
     demonstration_counts,
     fingerprint,
     likelihood_rows,
@@ -158,7 +159,7 @@ class PolicyWalkHMCModel:
         def logdensity_and_policy(flat_reward, warm_start):
             reward = flat_reward.reshape(self.shape)
             q_values, policy = optimal_q(reward, warm_start)
-            likelihood = jnp.sum(counts * jax.nn.log_softmax(alpha * q_values[rows], axis=-1))
+            likelihood = boltzmann_log_likelihood(q_values, rows, counts, alpha)
             return prior(reward) + likelihood, policy
 
         return logdensity_and_policy

@@ -132,8 +132,10 @@ def broil_policy(mdp: TabularMDP, rewards: np.ndarray, start: np.ndarray,
     equality = scipy.sparse.hstack([_flow_matrix(mdp), scipy.sparse.csr_matrix(
         (mdp.num_states, 1 + num_draws))]).tocsr()
     bounds = [(0, None)] * width + [(None, None)] + [(0, None)] * num_draws
+    # HiGHS's interior point, with its crossover to a vertex: the same optimum as its simplex,
+    # several times faster on the navigation task's grid programme
     solved = linprog(objective, A_ub=upper, b_ub=np.zeros(num_draws), A_eq=equality,
-                     b_eq=start, bounds=bounds, method="highs")
+                     b_eq=start, bounds=bounds, method="highs-ipm")
     if not solved.success:  # pragma: no cover - the programme is feasible and bounded
         raise RuntimeError(f"the BROIL linear programme failed: {solved.message}")
     u = solved.x[:width].reshape(mdp.num_states, mdp.num_actions)

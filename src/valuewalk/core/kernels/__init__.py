@@ -39,11 +39,19 @@ class Tuning(NamedTuple):
     final : tuning state -> (position, parameters). Called after the last iteration, or after
         fewer where the time budget ends the warmup (then the parameters are those tuned so
         far).
+    parameters, adapt : optional, both or neither: ``step`` in two parts, so that the warmup
+        runs the kernel's own ``step``, compiled once for warmup and sampling alike.
+        ``parameters``: tuning state -> (chain state, parameters) the iteration steps from;
+        ``adapt``: (tuning state, chain state after the kernel's ``step`` with the
+        iteration's key, that step's info, step_index) -> tuning state. Together they must
+        compute what ``step`` computes.
     """
 
     init: Callable[[Any], Any]
     step: Callable[[Any, Any, Any], Any]
     final: Callable[[Any], tuple[Any, Any]]
+    parameters: Callable[[Any], tuple[Any, Any]] | None = None
+    adapt: Callable[[Any, Any, Any, Any], Any] | None = None
 
 
 class Kernel(NamedTuple):

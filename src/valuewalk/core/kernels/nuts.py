@@ -154,6 +154,78 @@ def _metropolis_correction(rng_key, state: NUTSState, proposal, proposal_weight)
     return hmc, jnp.where(accepted, proposal_weight, state.log_weight), accepted
 
 
+def _window_tuning(config: NUTSConfig, leapfrog: _Leapfrog, adapt_fn: Callable,
+                   correction: Callable, two_parts: bool) -> Callable[[int], Tuning]:
+    """``num_steps -> Tuning`` of :func:`build_kernel`'s kernel; ``two_parts``: the sampling
+    step moves on ``adapt_fn`` uncorrected, so the tuning has ``parameters`` and ``adapt``."""
+    nuts_step, depth = leapfrog.nuts_step, int(config.max_tree_depth)
+
+    def tuning(num_steps: int) -> Tuning:
+        """BlackJAX's window adaptation (Stan's schedule: dual averaging of the step size,
+        Welford estimates of the mass matrix in doubling windows) as init/step/final, so the
+        driver can run it a chunk at a time. The same steps as ``blackjax.window_adaptation``
+        (``metric`` welford_diag or welford_dense, initial step size 1), on
+        ``guide_logdensity_fn`` where one is given."""
+        schedule = jnp.asarray(build_schedule(num_steps), dtype=jnp.int32)
+        metric = lookup_recipe("welford_dense" if config.dense_mass else "welford_diag"
+                               ).build_core()
+        da_init, da_update, da_final = dual_averaging_adaptation(config.target_acceptance_rate)
+
+        def init(position):
+            metric_state = metric.init(position.shape[-1])
+            return NUTSTuningState(leapfrog.init(position, adapt_fn),
+                                   da_init(INITIAL_STEP_SIZE), metric_state,
+                                   jnp.asarray(INITIAL_STEP_SIZE, position.dtype),
+                                   metric_state.inverse_mass_matrix)
+
+        def adapted(state: NUTSTuningState, hmc, acceptance_rate, index):
+            """The tuning state after iteration ``index`` moved the chain to ``hmc``."""
+            stage, window_end = schedule[index, 0], schedule[index, 1].astype(bool)
+            dual = da_update(state.dual_averaging, acceptance_rate)
+            metric_state = jax.lax.cond(stage == 1,  # slow window: the mass matrix learns
+                                        lambda m: metric.update(m, hmc.position,
+                                                                leapfrog.gradient(hmc)),
+                                        lambda m: m, state.metric)
+
+            def end_window(dual, metric_state):
+                metric_state = metric.final(metric_state)
+                return da_init(da_final(dual)), metric_state
+
+            dual, metric_state = jax.lax.cond(window_end, end_window,
+                                              lambda d, m: (d, m), dual, metric_state)
+            return NUTSTuningState(hmc, dual, metric_state,
+                                   jnp.exp(dual.log_step_size).astype(state.step_size.dtype),
+                                   metric_state.inverse_mass_matrix)
+
+        def step(rng_key, state: NUTSTuningState, index):
+            hmc, info = nuts_step(rng_key, leapfrog.restart(state.hmc), adapt_fn,
+                                  state.step_size, state.inverse_mass_matrix, depth)
+            return adapted(state, hmc, info.acceptance_rate, index)
+
+        def parameters(state: NUTSTuningState):
+            return (NUTSState(state.hmc, correction(state.hmc.position)),
+                    NUTSParameters(state.step_size, state.inverse_mass_matrix))
+
+        def adapt(state: NUTSTuningState, chain_state: NUTSState, info: NUTSInfo, index):
+            return adapted(state, chain_state.hmc, info.acceptance_rate, index)
+
+        def final(state: NUTSTuningState):
+            # Stopped right after a slow window (the time budget can end the warmup there),
+            # the dual averaging has restarted and made no update: BlackJAX's restart sets its
+            # average to log 1, so the step it restarted from (the average the window ended
+            # with) stands in. After one update the average is that step, so nothing else moves.
+            dual = state.dual_averaging
+            log_step_size = jnp.where(dual.step > 1, dual.log_step_size_avg, dual.log_step_size)
+            return state.hmc.position, NUTSParameters(jnp.exp(log_step_size),
+                                                      state.inverse_mass_matrix)
+
+        if two_parts:
+            return Tuning(init, step, final, parameters, adapt)
+        return Tuning(init, step, final)
+
+    return tuning
+
+
 def build_kernel(
     logdensity_fn: Callable[[jax.Array], jax.Array],
     config: NUTSConfig | None = None,
@@ -194,7 +266,10 @@ def build_kernel(
         return NUTSState(leapfrog.init(position, sample_fn), correction(position))
 
     def step(rng_key, state: NUTSState, parameters: NUTSParameters):
-        nuts_key, accept_key = jax.random.split(rng_key)
+        # without a correction the whole key is NUTS's, as in the tuning's iterations (which
+        # can then run this step: Tuning.parameters and Tuning.adapt)
+        nuts_key, accept_key = ((rng_key, None) if log_correction_fn is None
+                                else jax.random.split(rng_key))
         proposal, info = nuts_step(nuts_key, leapfrog.restart(state.hmc), sample_fn,
                                    parameters.step_size, parameters.inverse_mass_matrix, depth)
         if log_correction_fn is None:
@@ -216,55 +291,9 @@ def build_kernel(
             boundaries=boundaries,
         )
 
-    def tuning(num_steps: int) -> Tuning:
-        """BlackJAX's window adaptation (Stan's schedule: dual averaging of the step size,
-        Welford estimates of the mass matrix in doubling windows) as init/step/final, so the
-        driver can run it a chunk at a time. The same steps as ``blackjax.window_adaptation``
-        (``metric`` welford_diag or welford_dense, initial step size 1), on
-        ``guide_logdensity_fn`` where one is given."""
-        schedule = jnp.asarray(build_schedule(num_steps), dtype=jnp.int32)
-        metric = lookup_recipe("welford_dense" if config.dense_mass else "welford_diag"
-                               ).build_core()
-        da_init, da_update, da_final = dual_averaging_adaptation(config.target_acceptance_rate)
-
-        def init(position):
-            metric_state = metric.init(position.shape[-1])
-            return NUTSTuningState(leapfrog.init(position, adapt_fn),
-                                   da_init(INITIAL_STEP_SIZE), metric_state,
-                                   jnp.asarray(INITIAL_STEP_SIZE, position.dtype),
-                                   metric_state.inverse_mass_matrix)
-
-        def step(rng_key, state: NUTSTuningState, index):
-            hmc, info = nuts_step(rng_key, leapfrog.restart(state.hmc), adapt_fn,
-                                  state.step_size, state.inverse_mass_matrix, depth)
-            stage, window_end = schedule[index, 0], schedule[index, 1].astype(bool)
-            dual = da_update(state.dual_averaging, info.acceptance_rate)
-            metric_state = jax.lax.cond(stage == 1,  # slow window: the mass matrix learns
-                                        lambda m: metric.update(m, hmc.position,
-                                                                leapfrog.gradient(hmc)),
-                                        lambda m: m, state.metric)
-
-            def end_window(dual, metric_state):
-                metric_state = metric.final(metric_state)
-                return da_init(da_final(dual)), metric_state
-
-            dual, metric_state = jax.lax.cond(window_end, end_window,
-                                              lambda d, m: (d, m), dual, metric_state)
-            return NUTSTuningState(hmc, dual, metric_state,
-                                   jnp.exp(dual.log_step_size).astype(state.step_size.dtype),
-                                   metric_state.inverse_mass_matrix)
-
-        def final(state: NUTSTuningState):
-            # Stopped right after a slow window (the time budget can end the warmup there),
-            # the dual averaging has restarted and made no update: BlackJAX's restart sets its
-            # average to log 1, so the step it restarted from (the average the window ended
-            # with) stands in. After one update the average is that step, so nothing else moves.
-            dual = state.dual_averaging
-            log_step_size = jnp.where(dual.step > 1, dual.log_step_size_avg, dual.log_step_size)
-            return state.hmc.position, NUTSParameters(jnp.exp(log_step_size),
-                                                      state.inverse_mass_matrix)
-
-        return Tuning(init, step, final)
+    # the sampling step is the tuning's where both move on one density, uncorrected
+    tuning = _window_tuning(config, leapfrog, adapt_fn, correction,
+                            two_parts=guide_logdensity_fn is None and log_correction_fn is None)
 
     def default_parameters(position):
         dimension = position.shape[-1]

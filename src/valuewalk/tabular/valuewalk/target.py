@@ -39,6 +39,7 @@ from valuewalk.tabular.jumps import greedy_log_det_jump
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import (
     ModelConfig,
+    boltzmann_log_likelihood,
     demonstration_counts,
     likelihood_rows,
     log_prior_of,
@@ -120,7 +121,9 @@ class ValueWalkModel:
 
     Attributes
     ----------
-    model, config : the model and sampler settings.
+    model, config : the model and sampler settings; ``model.rationality`` is always 1 here: the
+        expert's rationality is data (``data["rationality"]``), so that models of several
+        rationalities (a comparison of candidates) share their compiled programs.
     shape : the chain variable's shape, ``[S]``, ``[S, A]`` or ``[E]``.
     determinant, surrogate, correction, whitening : as resolved (:class:`ValueWalkTarget`).
     layout : ``(block_size, num_blocks)`` of the banded determinant's layout (its arrays are
@@ -194,11 +197,10 @@ def _smooth_density(model: ValueWalkModel, data):
     """Chain variable -> the density without the Jacobian (prior plus likelihood)."""
     prior = log_prior_of(model.model, model.log_prior)
     pieces = target_pieces(model, data)
-    rows, counts, alpha = data["rows"], data["counts"], model.model.rationality
+    rows, counts, alpha = data["rows"], data["counts"], data["rationality"]
 
     def density_of(reward, q_values):
-        return prior(reward) + jnp.sum(counts * jax.nn.log_softmax(alpha * q_values[rows],
-                                                                    axis=-1))
+        return prior(reward) + boltzmann_log_likelihood(q_values, rows, counts, alpha)
 
     def smooth(variable):
         reward, q_values, _ = pieces(variable)
@@ -332,7 +334,8 @@ def prepare(
     rows = likelihood_rows(counts)
     determinant, layout, surrogate_name, correction = resolve(config, mdp)
     shape = model.reward_shape(mdp)
-    data = {"sparse": sparse, "rows": jnp.asarray(rows), "counts": jnp.asarray(counts[rows])}
+    data = {"sparse": sparse, "rows": jnp.asarray(rows), "counts": jnp.asarray(counts[rows]),
+            "rationality": jnp.asarray(model.rationality, dtype=float)}
     if model.reward_type == "state-action-state":
         data["entries"] = tuple(jnp.asarray(index) for index in support_entries(sparse))
     if layout is not None:
@@ -343,7 +346,7 @@ def prepare(
     if config.is_exact and config.jacobian and determinant == "sparse":
         host["policy_log_det"] = policy_log_abs_det_fn(mdp)
     settings = ValueWalkModel(
-        model, config, tuple(shape), determinant,
+        dataclasses.replace(model, rationality=1.0), config, tuple(shape), determinant,
         surrogate_name if config.is_exact else "none", correction,
         layout=None if layout is None else (layout.block_size, layout.num_blocks),
         log_prior=None if log_prior is None else ByIdentity(log_prior),
