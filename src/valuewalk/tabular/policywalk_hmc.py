@@ -16,6 +16,7 @@ second exact sampler that checks the first at sizes no reference reaches.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from dataclasses import dataclass
@@ -140,7 +141,9 @@ class PolicyWalkHMCModel:
     """PolicyWalk-HMC as a :class:`~valuewalk.core.model.Model`: the settings and the reward's
     shape (this value) and the functions of the flat reward and the data (``sparse``: the
     MDP's successor lists, ``rows`` and ``counts``: the demonstrated states' action counts,
-    ``warm_start``: the MAP's greedy policy)."""
+    ``rationality``: the expert's alpha, ``warm_start``: the MAP's greedy policy).
+    ``model.rationality`` is always 1 here: the rationality is data, so that models of
+    several rationalities share their compiled programs."""
 
     model: ModelConfig
     shape: tuple[int, ...]
@@ -153,7 +156,7 @@ class PolicyWalkHMCModel:
     def logdensity_and_policy(self, data):
         """``(flat reward, warm policy) -> (log density, optimal policy)``."""
         prior = log_prior_of(self.model, self.log_prior)
-        optimal_q, alpha = self._optimal_q(data), self.model.rationality
+        optimal_q, alpha = self._optimal_q(data), data["rationality"]
         rows, counts = data["rows"], data["counts"]
 
         def logdensity_and_policy(flat_reward, warm_start):
@@ -196,8 +199,10 @@ def sample_policywalk_hmc(
     rows = likelihood_rows(counts)
     data = {"sparse": SparseMDP.from_mdp(mdp), "rows": jnp.asarray(rows),
             "counts": jnp.asarray(counts[rows]),
+            "rationality": jnp.asarray(model.rationality, dtype=float),
             "warm_start": jnp.asarray(policy0, dtype=jnp.int32)}
-    hmc_model = PolicyWalkHMCModel(model, tuple(reward0.shape),
+    hmc_model = PolicyWalkHMCModel(dataclasses.replace(model, rationality=1.0),
+                                   tuple(reward0.shape),
                                    None if log_prior is None else ByIdentity(log_prior))
     shape = reward0.shape
     rng = np.random.default_rng(chains.seed)
