@@ -1,6 +1,7 @@
 """The data enter compiled programs as arguments: a second run on data of the same shapes
 compiles nothing, and the results do not depend on how JAX treats captured constants."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -58,6 +59,67 @@ def test_a_second_dataset_of_the_same_shapes_compiles_nothing(halves_in_this_pro
         vw.tabular.sample_posterior(mdp, second, vw.tabular.ModelConfig(prior="laplace"),
                                     chains=CHAINS)
     assert count() > 0
+
+
+def test_continuous_valuewalk_on_a_second_dataset_of_the_same_shapes_compiles_nothing():
+    """The MAP fit, the Laplace whitening, the warmup, the draws and the per-draw values of a
+    linear Q-model take the demonstrations, the Q-model's arrays and the GP factor as
+    arguments: a second dataset of the same shapes compiles nothing, and its posterior is its
+    own."""
+    from problems import tiny_transitions
+
+    from valuewalk.continuous.config import ContinuousConfig
+    from valuewalk.continuous.valuewalk import sample_continuous
+    from valuewalk.core.kernels.nuts import NUTSConfig
+
+    first, second = (tiny_transitions(np.random.default_rng(seed)) for seed in (0, 1))
+    config = ContinuousConfig(q_model="features", num_features=16, feature_lengthscale=1.0,
+                              lengthscale=2.0)  # one GP block: the factor's shape is fixed
+    chains = ChainConfig(num_chains=2, num_warmup=30, num_samples=30, progress=False)
+    nuts = NUTSConfig(max_tree_depth=3)
+    before, _ = sample_continuous(first, 3, config, chains, nuts)
+    with compilations() as count:
+        after, _ = sample_continuous(second, 3, config, chains, nuts)
+        assert count() == 0
+    assert not np.allclose(after.posterior["reward"].values, before.posterior["reward"].values)
+    # the rationality and the prior's sd are data too; the number of features is the form's
+    with compilations() as count:
+        sample_continuous(second, 3, dataclasses.replace(config, rationality=1.0,
+                                                         weight_prior_std=3.0), chains, nuts)
+        assert count() == 0
+    # negative control: another Q-model form (twice the features) is another program
+    with compilations() as count:
+        sample_continuous(second, 3, dataclasses.replace(config, num_features=32), chains, nuts)
+        assert count() > 0
+
+
+def test_the_joint_dynamics_model_on_a_second_dataset_of_the_same_shapes_compiles_nothing():
+    """Bayesian dynamics: the values part, the simplex layout and the counts are data, so
+    triples of the same support and distinct pairs compile nothing a second time."""
+    from valuewalk.tabular.dynamics import DynamicsConfig
+
+    structure = vw.tabular.MDPStructure(2, 2, 0.9)
+    states, actions = np.array([0, 0, 0, 0, 1, 1, 1, 0, 1]), np.array([0, 0, 0, 1, 1, 1, 1, 1, 1])
+    following = np.array([0, 0, 1, 1, 1, 1, 0, 1, 1])
+    first = vw.tabular.Demonstrations(states, actions, next_states=following)
+    # one (1, 1) -> 1 triple becomes a (0, 0) -> 0 one: other counts, the same pairs and support
+    second = vw.tabular.Demonstrations(np.r_[states[:-1], 0], np.r_[actions[:-1], 0],
+                                       next_states=np.r_[following[:-1], 0])
+    model = vw.tabular.ModelConfig(rationality=1.0)
+    dynamics = DynamicsConfig(transitions="bayesian")
+    before = vw.tabular.sample_posterior(structure, first, model, chains=CHAINS,
+                                         dynamics=dynamics)
+    with compilations() as count:
+        after = vw.tabular.sample_posterior(structure, second, model, chains=CHAINS,
+                                            dynamics=dynamics)
+        assert count() == 0
+    assert not np.allclose(after.posterior["transitions"].values,
+                           before.posterior["transitions"].values)
+    # negative control: another prior is another program
+    with compilations() as count:
+        vw.tabular.sample_posterior(structure, second, vw.tabular.ModelConfig(prior="laplace"),
+                                    chains=CHAINS, dynamics=dynamics)
+        assert count() > 0
 
 
 SCRIPT = textwrap.dedent("""

@@ -112,3 +112,22 @@ def test_two_processes_writing_sections_of_one_file_keep_both(tmp_path):
     assert [writer.wait(timeout=120) for writer in writers] == [0, 0]
     text = path.read_text()
     assert "first 299" in text and "second 299" in text and text.startswith("# Results")
+
+
+@pytest.mark.parametrize("package, allowed", [
+    ("core", ("valuewalk.core",)), ("data", ("valuewalk.core", "valuewalk.data"))])
+def test_the_lower_layers_import_nothing_above_them(package, allowed):
+    """``core`` imports only itself and ``data`` only ``core`` and itself, at the top of a
+    module or inside a function: no environment, no tabular or continuous code below them."""
+    import ast
+    import pathlib
+
+    root = pathlib.Path(vw.__file__).parent / package
+    found = []
+    for path in root.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([alias.name for alias in node.names] if isinstance(node, ast.Import) else
+                     [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+            found += [(path.name, name) for name in names if name.startswith("valuewalk")
+                      and not name.startswith(allowed)]
+    assert found == []

@@ -59,6 +59,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import jax
@@ -66,12 +67,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from valuewalk.continuous.networks import ACTIVATIONS, init_mlp, mlp
+from valuewalk.continuous.networks import ACTIVATIONS, init_mlp
 from valuewalk.core.errors import InputError
 
 __all__ = [
     "Q_MODELS", "QModel", "ModelInputs", "Fitter", "QModelType", "MLP", "Features", "LastLayer",
-    "Linearised", "LinearisedFeatures", "standardiser", "hidden_layers_fn", "mlp_q_model",
+    "Linearised", "LinearisedFeatures", "NetworkForm", "FeaturesForm", "LastLayerForm",
+    "LinearisedForm", "SumForm", "mlp_q_model",
     "fourier_basis", "features_q_model", "last_layer_q_model", "linearised_q_model",
     "sum_q_model", "network_sizes", "unflatten_layers",
 ]
@@ -91,6 +93,13 @@ class QModel(NamedTuple):
     description : what rebuilds the model (JSON-serialisable), recorded with the posterior.
     frozen : a flat ``[F]`` array the model is built on and the file keeps (``last-layer``: its
         frozen hidden layers; ``linearised``: the linearisation point ``theta*``), else None.
+    form : the model's functions with every array an argument: a hashable value whose
+        ``on_set(arrays, params, states, inputs)`` and ``at_pairs(arrays, ...)`` are pure;
+        equal forms compute the same functions, so a sampler's programs compiled for one serve
+        another on arrays of the same shapes.
+    arrays : the pytree of arrays ``form`` reads (the standardisation, the Fourier basis, the
+        frozen layers, the linearisation point); ``on_set`` and ``at_pairs`` are ``form``'s
+        with these bound.
     """
 
     name: str
@@ -100,56 +109,153 @@ class QModel(NamedTuple):
     linear: bool
     description: dict
     frozen: np.ndarray | None = None
+    form: Any = None
+    arrays: Any = None
 
 
-def standardiser(input_shift: np.ndarray, input_scale: np.ndarray) -> Callable:
-    shift, scale = jnp.asarray(input_shift), jnp.asarray(input_scale)
-    return lambda states: (states - shift) / scale
+def _q_model(name: str, init: Callable, form, arrays, linear: bool, description: dict,
+             frozen: np.ndarray | None = None) -> QModel:
+    """A :class:`QModel` of ``form`` with ``arrays`` bound into ``on_set`` and ``at_pairs``."""
+    arrays = jax.tree.map(jnp.asarray, arrays)
+    return QModel(name, init,
+                  lambda params, states, inputs: form.on_set(arrays, params, states, inputs),
+                  lambda params, states, inputs: form.at_pairs(arrays, params, states, inputs),
+                  linear, description, frozen, form, arrays)
 
 
-def hidden_layers_fn(config, observation_dim: int, input_shift, input_scale) -> Callable:
-    """``(layers, states [..., d], action_inputs [J, e] or [..., e], on_set) -> hidden
-    [..., J, H] or [..., H]``: the MLP's last hidden layer. The first layer is applied as
-    ``state @ W[:d] + action_input @ W[d:]``: on a set the state part is computed once."""
-    activation = ACTIVATIONS[config.activation]
-    standardise = standardiser(input_shift, input_scale)
+def _standardise(arrays, states):
+    return (states - arrays["shift"]) / arrays["scale"]
 
-    def hidden(layers, states, action_inputs, on_set: bool):
+
+@dataclass(frozen=True)
+class NetworkForm:
+    """The paper's network over its params ``[(weights, bias), ...]``; arrays ``{"shift",
+    "scale"}``. The first layer is applied as ``state @ W[:d] + action_input @ W[d:]``, so on
+    a set the state part is computed once."""
+
+    observation_dim: int
+    activation: str
+
+    def hidden(self, arrays, layers, states, action_inputs, on_set: bool):
+        """The last hidden layer of ``layers`` (no output layer): ``[..., J, H]`` on a set,
+        ``[..., H]`` at pairs."""
+        activation = ACTIVATIONS[self.activation]
         weights, bias = layers[0]
-        state_part = standardise(states) @ weights[:observation_dim] + bias
-        action_part = action_inputs @ weights[observation_dim:]
+        state_part = _standardise(arrays, states) @ weights[:self.observation_dim] + bias
         if on_set:
             state_part = state_part[..., None, :]
-        out = activation(state_part + action_part)
+        out = activation(state_part + action_inputs @ weights[self.observation_dim:])
         for weights, bias in layers[1:]:
             out = activation(out @ weights + bias)
         return out
 
-    return hidden
+    def on_set(self, arrays, params, states, inputs):
+        weights, bias = params[-1]
+        return (self.hidden(arrays, params[:-1], states, inputs, True) @ weights + bias)[..., 0]
+
+    def at_pairs(self, arrays, params, states, inputs):
+        weights, bias = params[-1]
+        return (self.hidden(arrays, params[:-1], states, inputs, False) @ weights
+                + bias)[..., 0]
+
+
+@dataclass(frozen=True)
+class FeaturesForm:
+    """Random Fourier features; arrays ``{"shift", "scale", "omega" [i, F], "phase" [F]}``
+    (``omega`` already divided by the length-scale). Discrete: features of the state, params
+    ``(w [F, A], c [A])``; Box: features of ``(state, action input)``, params ``(w [F],
+    c [])``."""
+
+    observation_dim: int
+    discrete: bool
+    amplitude: float
+
+    def _state_angle(self, arrays, states):
+        omega = arrays["omega"][:self.observation_dim]
+        return _standardise(arrays, states) @ omega + arrays["phase"]
+
+    def on_set(self, arrays, params, states, inputs):
+        weights, bias = params
+        if self.discrete:  # inputs: one-hot rows [J, A]
+            features = self.amplitude * jnp.cos(self._state_angle(arrays, states))
+            return (features @ weights + bias) @ inputs.T
+        angle = (self._state_angle(arrays, states)[..., None, :]
+                 + inputs @ arrays["omega"][self.observation_dim:])
+        return self.amplitude * jnp.cos(angle) @ weights + bias
+
+    def at_pairs(self, arrays, params, states, inputs):
+        weights, bias = params
+        if self.discrete:  # inputs [..., A]
+            features = self.amplitude * jnp.cos(self._state_angle(arrays, states))
+            return jnp.sum((features @ weights + bias) * inputs, axis=-1)
+        angle = self._state_angle(arrays, states) + inputs @ arrays["omega"][self.observation_dim:]
+        return self.amplitude * jnp.cos(angle) @ weights + bias
+
+
+@dataclass(frozen=True)
+class LastLayerForm:
+    """The output layer ``(w [H], c [])`` over frozen hidden layers; arrays ``{"shift",
+    "scale", "layers"}``."""
+
+    network: NetworkForm
+
+    def on_set(self, arrays, params, states, inputs):
+        weights, bias = params
+        return self.network.hidden(arrays, arrays["layers"], states, inputs, True) @ weights + bias
+
+    def at_pairs(self, arrays, params, states, inputs):
+        weights, bias = params
+        return (self.network.hidden(arrays, arrays["layers"], states, inputs, False) @ weights
+                + bias)
+
+
+@dataclass(frozen=True)
+class LinearisedForm:
+    """The network linearised at ``arrays["centre"]`` (its layers): ``Q(centre) + J(centre)
+    (params - centre)`` by ``jax.jvp``; arrays ``{"shift", "scale", "centre"}``."""
+
+    network: NetworkForm
+
+    def _linear(self, evaluate, arrays, params, states, inputs):
+        centre = arrays["centre"]
+        delta = jax.tree.map(jnp.subtract, params, centre)
+        value, tangent = jax.jvp(lambda point: evaluate(arrays, point, states, inputs),
+                                 (centre,), (delta,))
+        return value + tangent
+
+    def on_set(self, arrays, params, states, inputs):
+        return self._linear(self.network.on_set, arrays, params, states, inputs)
+
+    def at_pairs(self, arrays, params, states, inputs):
+        return self._linear(self.network.at_pairs, arrays, params, states, inputs)
+
+
+@dataclass(frozen=True)
+class SumForm:
+    """``Q = Q_first + Q_second`` over params ``(first's, second's)``; arrays ``(first's,
+    second's)``."""
+
+    first: Any
+    second: Any
+
+    def on_set(self, arrays, params, states, inputs):
+        return (self.first.on_set(arrays[0], params[0], states, inputs)
+                + self.second.on_set(arrays[1], params[1], states, inputs))
+
+    def at_pairs(self, arrays, params, states, inputs):
+        return (self.first.at_pairs(arrays[0], params[0], states, inputs)
+                + self.second.at_pairs(arrays[1], params[1], states, inputs))
 
 
 def mlp_q_model(config, observation_dim: int, action_dim: int, input_shift,
                 input_scale) -> QModel:
     """The paper's network over all weights (layers ``d + e -> hidden_sizes -> 1``)."""
     sizes = (observation_dim + action_dim, *config.hidden_sizes, 1)
-    activation = ACTIVATIONS[config.activation]
-    standardise = standardiser(input_shift, input_scale)
-
-    def first(params, states, action_inputs, on_set):
-        weights, bias = params[0]
-        state_part = standardise(states) @ weights[:observation_dim] + bias
-        if on_set:
-            state_part = state_part[..., None, :]
-        return activation(state_part + action_inputs @ weights[observation_dim:])
-
-    return QModel(
-        "mlp", lambda key: init_mlp(key, sizes),
-        lambda params, states, inputs: mlp(params[1:], first(params, states, inputs, True),
-                                           config.activation)[..., 0],
-        lambda params, states, inputs: mlp(params[1:], first(params, states, inputs, False),
-                                           config.activation)[..., 0],
-        linear=False, description={"name": "mlp", "hidden_sizes": list(config.hidden_sizes),
-                                   "activation": config.activation})
+    return _q_model("mlp", lambda key: init_mlp(key, sizes),
+                    NetworkForm(observation_dim, config.activation),
+                    {"shift": input_shift, "scale": input_scale}, False,
+                    {"name": "mlp", "hidden_sizes": list(config.hidden_sizes),
+                     "activation": config.activation})
 
 
 def fourier_basis(seed: int, input_dim: int, num_features: int) -> tuple[np.ndarray, np.ndarray]:
@@ -168,76 +274,42 @@ def features_q_model(config, observation_dim: int, action_dim: int, input_shift,
     scale = 1.0 if config.feature_scale is None else config.feature_scale
     input_dim = observation_dim if discrete else observation_dim + action_dim
     frequencies, phases = fourier_basis(config.feature_seed, input_dim, count)
-    omega = jnp.asarray(frequencies / lengthscale)
-    phase = jnp.asarray(phases)
-    amplitude = scale * math.sqrt(2.0 / count)
-    standardise = standardiser(input_shift, input_scale)
     description = {"name": "features", "num_features": count,
                    "feature_lengthscale": lengthscale, "feature_seed": config.feature_seed,
                    "joint_state_action": not discrete}
     if scale != 1.0:
         description["feature_scale"] = scale
 
-    if discrete:
-        def init(key):
+    def init(key):
+        if discrete:
             return (jax.random.normal(key, (count, action_dim)) / math.sqrt(count),
                     jnp.zeros(action_dim))
-
-        def state_features(states):
-            return amplitude * jnp.cos(standardise(states) @ omega + phase)
-
-        def on_set(params, states, inputs):  # inputs: one-hot rows [J, A]
-            weights, bias = params
-            return (state_features(states) @ weights + bias) @ inputs.T
-
-        def at_pairs(params, states, inputs):  # inputs [..., A]
-            weights, bias = params
-            return jnp.sum((state_features(states) @ weights + bias) * inputs, axis=-1)
-
-        return QModel("features", init, on_set, at_pairs, True, description)
-
-    state_omega, action_omega = omega[:observation_dim], omega[observation_dim:]
-
-    def init(key):
         return jax.random.normal(key, (count,)) / math.sqrt(count), jnp.zeros(())
 
-    def on_set(params, states, inputs):  # inputs [J, k]
-        weights, bias = params
-        angle = (standardise(states) @ state_omega + phase)[..., None, :] + inputs @ action_omega
-        return amplitude * jnp.cos(angle) @ weights + bias
-
-    def at_pairs(params, states, inputs):
-        weights, bias = params
-        angle = standardise(states) @ state_omega + inputs @ action_omega + phase
-        return amplitude * jnp.cos(angle) @ weights + bias
-
-    return QModel("features", init, on_set, at_pairs, True, description)
+    arrays = {"shift": input_shift, "scale": input_scale, "omega": frequencies / lengthscale,
+              "phase": phases}
+    return _q_model("features", init,
+                    FeaturesForm(observation_dim, discrete, scale * math.sqrt(2.0 / count)),
+                    arrays, True, description)
 
 
 def last_layer_q_model(config, observation_dim: int, action_dim: int, input_shift, input_scale,
                        frozen_layers) -> QModel:
     """The output layer ``(w [H], c [])`` over the frozen hidden layers ``frozen_layers`` (a
     list of ``(weights, bias)``, the MAP network's without its output layer)."""
-    hidden = hidden_layers_fn(config, observation_dim, input_shift, input_scale)
-    layers = [(jnp.asarray(w), jnp.asarray(b)) for w, b in frozen_layers]
+    layers = [(np.asarray(w), np.asarray(b)) for w, b in frozen_layers]
     width = int(layers[-1][1].shape[0])
-    frozen = np.concatenate([np.concatenate([np.ravel(w), np.ravel(b)])
-                             for w, b in frozen_layers])
+    frozen = np.concatenate([np.concatenate([np.ravel(w), np.ravel(b)]) for w, b in layers])
 
     def init(key):
         return jax.random.normal(key, (width,)) / math.sqrt(width), jnp.zeros(())
 
-    def on_set(params, states, inputs):
-        weights, bias = params
-        return hidden(layers, states, inputs, True) @ weights + bias
-
-    def at_pairs(params, states, inputs):
-        weights, bias = params
-        return hidden(layers, states, inputs, False) @ weights + bias
-
     description = {"name": "last-layer", "hidden_sizes": list(config.hidden_sizes),
                    "activation": config.activation, "frozen_seed": config.feature_seed}
-    return QModel("last-layer", init, on_set, at_pairs, True, description, frozen)
+    return _q_model("last-layer", init,
+                    LastLayerForm(NetworkForm(observation_dim, config.activation)),
+                    {"shift": input_shift, "scale": input_scale, "layers": layers}, True,
+                    description, frozen)
 
 
 def unflatten_layers(flat: np.ndarray, sizes: tuple[int, ...]) -> list:
@@ -264,24 +336,14 @@ def linearised_q_model(config, inputs: ModelInputs, point) -> QModel:
     ``jax.jvp``. Params: the network's own pytree; ``init`` returns ``point`` (the MAP fit
     of the linear model starts there, where it is already stationary up to the network MAP's
     own tolerance)."""
-    network = mlp_q_model(config, inputs.observation_dim, inputs.action_dim, inputs.input_shift,
-                          inputs.input_scale)
     centre = [(jnp.asarray(w), jnp.asarray(b)) for w, b in point]
     flat, _ = ravel_pytree(centre)
-
-    def linear(evaluate):
-        def at(params, states, action_inputs):
-            delta = jax.tree.map(jnp.subtract, params, centre)
-            value, tangent = jax.jvp(lambda p: evaluate(p, states, action_inputs), (centre,),
-                                     (delta,))
-            return value + tangent
-
-        return at
-
     description = {"name": "linearised", "hidden_sizes": list(config.hidden_sizes),
                    "activation": config.activation, "frozen_seed": config.feature_seed}
-    return QModel("linearised", lambda key: centre, linear(network.on_set),
-                  linear(network.at_pairs), True, description, np.asarray(flat))
+    arrays = {"shift": inputs.input_shift, "scale": inputs.input_scale, "centre": centre}
+    return _q_model("linearised", lambda key: centre,
+                    LinearisedForm(NetworkForm(inputs.observation_dim, config.activation)),
+                    arrays, True, description, np.asarray(flat))
 
 
 class ModelInputs(NamedTuple):
@@ -421,13 +483,9 @@ class Linearised(QModelType):
 def sum_q_model(name: str, first: QModel, second: QModel, description: dict) -> QModel:
     """``Q = Q_first + Q_second`` over the params ``(first's, second's)``; linear where both
     are; ``frozen`` is the first's."""
-    return QModel(
-        name, lambda key: (first.init(key), second.init(key)),
-        lambda params, states, inputs: (first.on_set(params[0], states, inputs)
-                                        + second.on_set(params[1], states, inputs)),
-        lambda params, states, inputs: (first.at_pairs(params[0], states, inputs)
-                                        + second.at_pairs(params[1], states, inputs)),
-        first.linear and second.linear, description, first.frozen)
+    return _q_model(name, lambda key: (first.init(key), second.init(key)),
+                    SumForm(first.form, second.form), (first.arrays, second.arrays),
+                    first.linear and second.linear, description, first.frozen)
 
 
 class LinearisedFeatures(QModelType):

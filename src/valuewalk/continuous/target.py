@@ -31,6 +31,9 @@ Likelihood: ``sum_n alpha Q(s_n, a_n) - log Z(s_n)``.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -49,6 +52,7 @@ from valuewalk.continuous.q_models import (
     features_q_model,
 )
 from valuewalk.continuous.successors import SuccessorSet
+from valuewalk.core.model import jit_with
 from valuewalk.data.transitions import Transitions
 
 __all__ = [
@@ -57,7 +61,8 @@ __all__ = [
     "fit_map", "fit_map_lbfgs", "ActionEncoding", "validation_split", "successors_within",
     "held_out_scores", "evidence_scores", "FEATURE_RULES", "choose_feature_lengthscale",
     "choose_feature_scale",
-    "model_inputs", "build_q_model", "ContinuousTarget", "build_target",
+    "model_inputs", "build_q_model", "FlatLayout", "ContinuousModel", "ContinuousTarget",
+    "build_target", "OneArgument",
 ]
 
 # the candidates of the features model's length-scale rule (standardised state units)
@@ -98,52 +103,84 @@ def standardisation(data: Transitions, config: ContinuousConfig) -> tuple[np.nda
     return data.observations.mean(axis=0), np.where(scale > 1e-8, scale, 1.0)
 
 
-def fit_map(logdensity_fn, init_params, num_chains: int, seed: int, steps: int) -> np.ndarray:
-    """``[C, P]`` independent MAP fits by Adam (1e-2, ``steps`` steps) from ``init_params`` of
-    different keys."""
+@dataclass(frozen=True, eq=False)
+class OneArgument:
+    """A log density of the position alone, ``fn(flat)``, as a density of ``(flat, data)``
+    (its data ``()``); equal only to itself."""
+
+    fn: Callable
+
+    def logdensity(self, flat, data):
+        return self.fn(flat)
+
+
+def _density_and_data(logdensity, data):
+    """``(density, data)``: ``logdensity`` an object with ``logdensity(flat, data)`` (a
+    :class:`ContinuousModel`) and its data, or a function of ``flat`` alone (``data`` None)."""
+    if data is None:
+        return OneArgument(logdensity), ()
+    return logdensity, data
+
+
+def _starts(init_params, keys) -> jax.Array:
+    """``[C, P]``: the flat ``init_params(key)`` of each key."""
+    return jnp.stack([ravel_pytree(init_params(key))[0] for key in keys])
+
+
+def _adam_fits(starts, data, *, density, steps):
     optimizer = optax.adam(1e-2)
-    loss = lambda flat: -logdensity_fn(flat)  # noqa: E731
+    loss = lambda flat: -density.logdensity(flat, data)  # noqa: E731
 
-    def fit(key):
-        flat, _ = ravel_pytree(init_params(key))
-
+    def fit(flat):
         def step(carry, _):
             flat, state = carry
-            grad = jax.grad(loss)(flat)
-            updates, state = optimizer.update(grad, state, flat)
+            updates, state = optimizer.update(jax.grad(loss)(flat), state, flat)
             return (optax.apply_updates(flat, updates), state), None
 
         (flat, _), _ = jax.lax.scan(step, (flat, optimizer.init(flat)), None, length=steps)
         return flat
 
-    keys = jax.random.split(jax.random.key(seed + 1), num_chains)
-    return np.asarray(jax.jit(jax.vmap(fit))(keys))
+    return jax.vmap(fit)(starts)
 
 
-def fit_map_lbfgs(logdensity_fn, init_params, seed: int, iterations: int = LBFGS_ITERATIONS
-                  ) -> np.ndarray:
-    """``[1, P]``: one MAP fit by L-BFGS (optax, zoom line search) from ``init_params`` of the
-    first key :func:`fit_map` would use. For the linear Q-models, whose log density is concave
-    inside each greedy cell, a quasi-Newton method needs far fewer steps than Adam's 2,000."""
+def _lbfgs_fit(start, data, *, density, iterations):
     optimizer = optax.lbfgs()
-    loss = lambda flat: -logdensity_fn(flat)  # noqa: E731
+    loss = lambda flat: -density.logdensity(flat, data)  # noqa: E731
     value_and_grad = optax.value_and_grad_from_state(loss)
 
-    def fit(key):
-        flat, _ = ravel_pytree(init_params(key))
+    def step(carry, _):
+        flat, state = carry
+        value, grad = value_and_grad(flat, state=state)
+        updates, state = optimizer.update(grad, state, flat, value=value, grad=grad,
+                                          value_fn=loss)
+        return (optax.apply_updates(flat, updates), state), None
 
-        def step(carry, _):
-            flat, state = carry
-            value, grad = value_and_grad(flat, state=state)
-            updates, state = optimizer.update(grad, state, flat, value=value, grad=grad,
-                                              value_fn=loss)
-            return (optax.apply_updates(flat, updates), state), None
+    (flat, _), _ = jax.lax.scan(step, (start, optimizer.init(start)), None, length=iterations)
+    return flat
 
-        (flat, _), _ = jax.lax.scan(step, (flat, optimizer.init(flat)), None, length=iterations)
-        return flat
 
+def fit_map(logdensity, init_params, num_chains: int, seed: int, steps: int,
+            data=None) -> np.ndarray:
+    """``[C, P]`` independent MAP fits by Adam (1e-2, ``steps`` steps) from ``init_params`` of
+    different keys. ``logdensity``: a function of the flat parameters, or (with ``data``) an
+    object whose ``logdensity(flat, data)`` is the density (a :class:`ContinuousModel`), so
+    that the fit's program takes the data as an argument."""
+    density, data = _density_and_data(logdensity, data)
+    keys = jax.random.split(jax.random.key(seed + 1), num_chains)
+    fits = jit_with(_adam_fits, density=density, steps=steps)
+    return np.asarray(fits(_starts(init_params, keys), data))
+
+
+def fit_map_lbfgs(logdensity, init_params, seed: int, iterations: int = LBFGS_ITERATIONS,
+                  data=None) -> np.ndarray:
+    """``[1, P]``: one MAP fit by L-BFGS (optax, zoom line search) from ``init_params`` of the
+    first key :func:`fit_map` would use (``logdensity`` and ``data`` as there). For the
+    linear Q-models, whose log density is concave inside each greedy cell, a quasi-Newton
+    method needs far fewer steps than Adam's 2,000."""
+    density, data = _density_and_data(logdensity, data)
     key = jax.random.split(jax.random.key(seed + 1), 1)[0]
-    return np.asarray(jax.jit(fit)(key))[None]
+    fit = jit_with(_lbfgs_fit, density=density, iterations=iterations)
+    return np.asarray(fit(_starts(init_params, [key])[0], data))[None]
 
 
 class ActionEncoding:
@@ -269,8 +306,8 @@ def evidence_scores(data: Transitions, action_space, candidates: dict,
                                  inputs.input_shift, inputs.input_scale, inputs.discrete)
         target = ContinuousTarget(data, action_space, candidate, successors, q_model=model)
         mode = target.map_fits(1, candidate.feature_seed)[0]
-        scores[key] = laplace_evidence(target.logdensity_fn, mode,
-                                       candidate.weight_prior_std) / len(data)
+        scores[key] = laplace_evidence(target.model, mode, candidate.weight_prior_std,
+                                       target.model_data) / len(data)
     return scores
 
 
@@ -332,12 +369,128 @@ def build_q_model(data: Transitions, action_space, config: ContinuousConfig,
                                           fitter)
 
 
+@dataclass(frozen=True)
+class FlatLayout:
+    """The flat vector of a parameter pytree and back, as ``jax.flatten_util.ravel_pytree``
+    orders it, as a hashable value (the tree's structure and its leaves' shapes)."""
+
+    treedef: Any
+    shapes: tuple[tuple[int, ...], ...]
+
+    @classmethod
+    def of(cls, params) -> FlatLayout:
+        leaves, treedef = jax.tree.flatten(params)
+        return cls(treedef, tuple(tuple(int(n) for n in jnp.shape(leaf)) for leaf in leaves))
+
+    def unravel(self, flat: jax.Array):
+        leaves, offset = [], 0
+        for shape in self.shapes:
+            size = int(np.prod(shape, dtype=int))
+            leaves.append(flat[offset:offset + size].reshape(shape))
+            offset += size
+        return jax.tree.unflatten(self.treedef, leaves)
+
+
+@dataclass(frozen=True)
+class ContinuousModel:
+    """Continuous ValueWalk as a :class:`~valuewalk.core.model.Model`: the log density over
+    the flat parameters of the Q-model (or over whitened coordinates ``z``, ``theta = mode +
+    factor z``, where ``whitened``), every array in ``data`` (:meth:`ContinuousTarget.data_of`):
+    the Q-model's arrays, the demonstrations, the successors, the GP prior's factors, the
+    rationality, the weight prior's sd and the whitening. Two equal models (same Q-model form,
+    layout, action space and successor kind) on data of the same shapes share every compiled
+    program.
+
+    ``values``: ``reward [M']`` at the monitored evaluation points (``data["points"]``) and
+    ``pair_log_likelihood [N]``.
+    """
+
+    form: Any
+    layout: FlatLayout
+    discrete: bool
+    value_size: int
+    empirical: bool
+    whitened: bool = False
+    monitored: str = "reward"
+
+    def theta(self, position, data):
+        """The Q-model's flat parameters ``[P]`` at ``position``."""
+        if not self.whitened:
+            return position
+        return data["whitening_mode"] + data["whitening_factor"] @ position
+
+    def _q_on_set(self, params, data, states, inputs):
+        return self.form.on_set(data["q"], params, states, inputs)
+
+    def _log_normaliser(self, data, on_set):
+        alpha = data["rationality"]
+        if self.discrete:
+            return jax.scipy.special.logsumexp(alpha * on_set, axis=-1)
+        return log_normaliser(alpha, on_set, data["log_volume"])
+
+    def _taken(self, params, data, on_now, states, point_actions, point_inputs):
+        if self.discrete:  # read from the Q-values on all actions, computed anyway
+            return on_now[states, point_actions]
+        return self.form.at_pairs(data["q"], params, data["observations"][states], point_inputs)
+
+    def _pair_log_likelihood(self, params, data, on_now):
+        size = data["observations"].shape[0]
+        q_taken = self._taken(params, data, on_now, jnp.arange(size), data["actions"],
+                              data["action_inputs"])
+        return (data["rationality"] * q_taken - self._log_normaliser(data, on_now)), q_taken
+
+    def likelihood_and_rewards(self, theta, data):
+        """``(sum of the pairs' log-likelihoods, rewards [M] at the evaluation points)``."""
+        params = self.layout.unravel(theta)
+        size = data["observations"].shape[0]
+        if self.empirical:
+            on_states = self._q_on_set(params, data, data["states"], data["set_inputs"])
+            per_pair, q_taken = self._pair_log_likelihood(params, data, on_states[:size])
+            next_value = on_states[:, :self.value_size].max(axis=-1)[data["next_index"]]
+            return jnp.sum(per_pair), q_taken - data["continuation"] * next_value
+        on_now = self._q_on_set(params, data, data["observations"], data["set_inputs"])
+        per_pair, _ = self._pair_log_likelihood(params, data, on_now)
+        at_points = self._taken(params, data, on_now, data["state_index"],
+                                data["point_actions"], data["point_inputs"])
+        next_value = self._q_on_set(params, data, data["following"],
+                                    data["set_inputs"][:self.value_size]).max(axis=-1)
+        return jnp.sum(per_pair), at_points - jnp.mean(data["discounted"] * next_value, axis=1)
+
+    def log_density_terms(self, theta, data) -> dict:
+        """``{"boltzmann", "gp", "weight_prior"}`` at the flat parameters ``theta [P]``."""
+        total, rewards = self.likelihood_and_rewards(theta, data)
+        return {"boltzmann": total, "gp": gp_log_density(data["prior"], rewards),
+                "weight_prior": -0.5 * jnp.sum((theta / data["weight_prior_std"]) ** 2)}
+
+    def logdensity(self, position, data):
+        terms = self.log_density_terms(self.theta(position, data), data)
+        return terms["boltzmann"] + terms["gp"] + terms["weight_prior"]
+
+    def pair_log_likelihood(self, theta, data):
+        """``[N]``: the Boltzmann log-likelihood of each demonstrated pair."""
+        params = self.layout.unravel(theta)
+        on_now = self._q_on_set(params, data, data["observations"], data["set_inputs"])
+        return self._pair_log_likelihood(params, data, on_now)[0]
+
+    def values(self, position, data):
+        theta = self.theta(position, data)
+        return {"reward": self.likelihood_and_rewards(theta, data)[1][data["points"]],
+                "pair_log_likelihood": self.pair_log_likelihood(theta, data)}
+
+    def kernel_options(self, data):
+        return {}
+
+
 class ContinuousTarget:
-    """Log density over the flat parameters of the Q-model, and the maps a results writer
-    needs (pure functions).
+    """The continuous ValueWalk model (:class:`ContinuousModel`) on these demonstrations and
+    its data, and the maps a results writer needs (pure functions of the flat parameters, the
+    data bound).
 
     Attributes
     ----------
+    model, model_data : the :class:`ContinuousModel` over the flat parameters and its data
+        (every evaluation point monitored; :meth:`data_of` gives another selection or a
+        whitening).
     logdensity_fn : ``flat [P] -> scalar``, the sum of ``log_density_terms``.
     log_density_terms : ``flat [P] -> {"boltzmann", "gp", "weight_prior"}``, the likelihood,
         the GP prior on the rewards and the prior on the parameters.
@@ -366,9 +519,9 @@ class ContinuousTarget:
         self.q_model = q_model or build_q_model(data, action_space, config, successors)
         model = self.q_model
         self.init_params = model.init
-        _, self.unravel = ravel_pytree(model.init(jax.random.key(0)))
+        layout = FlatLayout.of(model.init(jax.random.key(0)))
+        self.unravel = layout.unravel
         set_inputs = jnp.asarray(actions.set_inputs)
-        value_inputs = set_inputs[:actions.value_size]
         self.action_set = actions.action_set
         if actions.box is None:
             self.q_values_fn = lambda params, obs: model.on_set(params, obs, set_inputs)
@@ -383,69 +536,53 @@ class ContinuousTarget:
                                       successors.actions))
         self.prior = gp_prior(self.evaluation_inputs, config.lengthscale, config.gp_variance,
                               config.gp_jitter, config.num_inducing)
-        size, discrete = len(data), actions.box is None
-        alpha, weight_std, gamma = config.rationality, config.weight_prior_std, config.discount
-        observations = jnp.asarray(data.observations)
+        gamma = config.discount
         demo_actions = jnp.asarray(data.actions)
-        demo_inputs = actions.inputs(demo_actions)
-
-        def taken(params, on_now, states, point_actions, point_inputs):
-            if discrete:  # read from the Q-values on all actions, computed anyway
-                return on_now[states, point_actions]
-            return model.at_pairs(params, observations[states], point_inputs)
-
-        def pair_log_likelihood(params, on_now):
-            q_taken = taken(params, on_now, jnp.arange(size), demo_actions, demo_inputs)
-            return alpha * q_taken - actions.log_normaliser(alpha, on_now), q_taken
-
-        def log_likelihood(params, on_now):
-            per_pair, q_taken = pair_log_likelihood(params, on_now)
-            return jnp.sum(per_pair), q_taken
-
+        arrays = {
+            "q": model.arrays, "observations": jnp.asarray(data.observations),
+            "actions": demo_actions, "action_inputs": actions.inputs(demo_actions),
+            "set_inputs": set_inputs,
+            "prior": self.prior._replace(log_det=jnp.asarray(self.prior.log_det)),
+            "rationality": jnp.asarray(float(config.rationality)),
+            "weight_prior_std": jnp.asarray(float(config.weight_prior_std)),
+            "points": jnp.arange(self.num_evaluation_points)}
+        if actions.box is not None:
+            arrays["log_volume"] = jnp.asarray(float(actions.box.log_volume))
         if successors is None:
             states, next_index = distinct_states(data)
-            states, next_index = jnp.asarray(states), jnp.asarray(next_index)
-            continuation = gamma * (1.0 - jnp.asarray(data.terminated, dtype=jnp.float64))
-
-            def likelihood_and_rewards(params):
-                on_states = model.on_set(params, states, set_inputs)  # [K, J]
-                total, q_taken = log_likelihood(params, on_states[:size])
-                next_value = on_states[:, :actions.value_size].max(axis=-1)[next_index]
-                return total, q_taken - continuation * next_value
+            arrays.update(states=jnp.asarray(states), next_index=jnp.asarray(next_index),
+                          continuation=gamma * (1.0 - jnp.asarray(data.terminated,
+                                                                  dtype=jnp.float64)))
         else:
-            state_index = jnp.asarray(successors.state_index)
             point_actions = jnp.asarray(successors.actions)
-            point_inputs = actions.inputs(point_actions)
-            following = jnp.asarray(successors.next_observations)
             weights = (1.0 if successors.weights is None else jnp.asarray(successors.weights))
-            discounted = gamma * weights * jnp.asarray(successors.continues, jnp.float64)
-
-            def likelihood_and_rewards(params):
-                on_now = model.on_set(params, observations, set_inputs)  # [N, J]
-                total, _ = log_likelihood(params, on_now)
-                at_points = taken(params, on_now, state_index, point_actions, point_inputs)
-                next_value = model.on_set(params, following, value_inputs).max(axis=-1)
-                return total, at_points - jnp.mean(discounted * next_value, axis=1)
-
-        def log_density_terms(flat):
-            total, rewards = likelihood_and_rewards(self.unravel(flat))
-            return {"boltzmann": total, "gp": gp_log_density(self.prior, rewards),
-                    "weight_prior": -0.5 * jnp.sum((flat / weight_std) ** 2)}
-
-        def logdensity_fn(flat):
-            terms = log_density_terms(flat)
-            return terms["boltzmann"] + terms["gp"] + terms["weight_prior"]
-
-        self.log_density_terms = log_density_terms
-        self.logdensity_fn = logdensity_fn
-        self.reward_fn = lambda flat: likelihood_and_rewards(self.unravel(flat))[1]
-
-        def pair_log_likelihood_fn(flat):
-            params = self.unravel(flat)
-            return pair_log_likelihood(params, model.on_set(params, observations, set_inputs))[0]
-
-        self.pair_log_likelihood_fn = pair_log_likelihood_fn
+            arrays.update(
+                state_index=jnp.asarray(successors.state_index), point_actions=point_actions,
+                point_inputs=actions.inputs(point_actions),
+                following=jnp.asarray(successors.next_observations),
+                discounted=gamma * weights * jnp.asarray(successors.continues, jnp.float64))
+        self.model = ContinuousModel(model.form, layout, actions.box is None,
+                                     actions.value_size, successors is None)
+        self.model_data = arrays
+        bound = self.model, self.model_data
+        self.log_density_terms = lambda flat: bound[0].log_density_terms(flat, bound[1])
+        self.logdensity_fn = lambda flat: bound[0].logdensity(flat, bound[1])
+        self.reward_fn = lambda flat: bound[0].likelihood_and_rewards(flat, bound[1])[1]
+        self.pair_log_likelihood_fn = lambda flat: bound[0].pair_log_likelihood(flat, bound[1])
         self.action_description = actions.description()
+
+    def data_of(self, points=None, whitening=None) -> tuple[ContinuousModel, dict]:
+        """``(model, data)`` for a run: the rewards monitored at ``points`` (indices of the
+        evaluation points; None: all), over the whitened coordinates of ``whitening`` (a
+        :class:`~valuewalk.continuous.whitening.Whitening`; None: the parameters)."""
+        data = dict(self.model_data)
+        if points is not None:
+            data["points"] = jnp.asarray(points)
+        if whitening is None:
+            return self.model, data
+        data.update(whitening_mode=jnp.asarray(whitening.mode),
+                    whitening_factor=jnp.asarray(whitening.factor))
+        return dataclasses.replace(self.model, whitened=True), data
 
     @property
     def num_evaluation_points(self) -> int:
@@ -456,9 +593,9 @@ class ContinuousTarget:
         (``map_steps``), or for a linear Q-model and one fit by L-BFGS
         (:func:`fit_map_lbfgs`)."""
         if self.q_model.linear and num_chains == 1:
-            return fit_map_lbfgs(self.logdensity_fn, self.init_params, seed)
-        return fit_map(self.logdensity_fn, self.init_params, num_chains, seed,
-                       self.config.map_steps)
+            return fit_map_lbfgs(self.model, self.init_params, seed, data=self.model_data)
+        return fit_map(self.model, self.init_params, num_chains, seed, self.config.map_steps,
+                       data=self.model_data)
 
     def log_normaliser_at(self, flat_draws: np.ndarray, observations: np.ndarray,
                           action_set: np.ndarray) -> np.ndarray:

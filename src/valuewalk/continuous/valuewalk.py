@@ -1,10 +1,12 @@
 """Continuous-state ValueWalk (paper Algorithm 2): MCMC over the parameters of a Q-model.
 
-The target (log density, rewards at the evaluation points) is
-:class:`valuewalk.continuous.target.ContinuousTarget`, built from the Q-model
-(:mod:`valuewalk.continuous.q_models`), the action space, the successors and the GP prior. The
-sampler runs through the one sampling path (:func:`valuewalk.core.sampling.sample`: the kernel
-of the sampler's config, chains, warmup, checkpoints, resume).
+The model is :class:`valuewalk.continuous.target.ContinuousModel` (log density, rewards at the
+evaluation points), built with its data by :class:`~valuewalk.continuous.target.
+ContinuousTarget` from the Q-model (:mod:`valuewalk.continuous.q_models`), the action space, the
+successors and the GP prior. The sampler runs through the one sampling path
+(:func:`valuewalk.core.sampling.infer`: the kernel of the sampler's config, chains, warmup,
+checkpoints, resume), the data an argument of every compiled program, so a second run of an
+equal model on data of the same shapes compiles nothing.
 
 * ``mlp`` (the paper's network): chains start at independent MAP fits (Adam from different
   initialisations), so that they explore different modes of the weight posterior rather
@@ -29,11 +31,7 @@ import numpy as np
 from valuewalk.continuous.config import ContinuousConfig
 from valuewalk.continuous.successors import SuccessorSet
 from valuewalk.continuous.target import ContinuousTarget, build_target
-from valuewalk.continuous.whitening import (
-    Whitening,
-    laplace_whitening,
-    whitened_logdensity,
-)
+from valuewalk.continuous.whitening import Whitening, laplace_whitening
 from valuewalk.core.checkpoints import digest
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.mams import MAMSConfig
@@ -41,7 +39,7 @@ from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
 from valuewalk.core.results import inference_data, run_attrs, sample_stats_of
-from valuewalk.core.sampling import Target, sample
+from valuewalk.core.sampling import infer
 from valuewalk.data.transitions import Transitions
 
 # the rewards the convergence rule is checked on (and the file stores): all evaluation points
@@ -75,8 +73,8 @@ def starting_positions(target: ContinuousTarget, num_chains: int, seed: int
     if not target.q_model.linear:
         return target.map_fits(num_chains, seed), None
     mode = target.map_fits(1, seed)[0]
-    whitening = laplace_whitening(target.logdensity_fn, mode,
-                                  target.config.weight_prior_std ** -2)
+    whitening = laplace_whitening(target.model, mode, target.config.weight_prior_std ** -2,
+                                  target.model_data)
     starts = np.random.default_rng(seed + 7).normal(size=(num_chains, mode.size))
     return starts, whitening
 
@@ -121,25 +119,18 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
     start = time.perf_counter()
     target = build_target(data, action_space, config, successors)
     initial, whitening = starting_positions(target, chains.num_chains, chains.seed)
-    if whitening is None:
-        logdensity_fn, to_theta = target.logdensity_fn, lambda position: position
-    else:
-        logdensity_fn = whitened_logdensity(target.logdensity_fn, whitening)
-        to_theta = whitening.position
     setup_seconds = time.perf_counter() - start
     fingerprint = digest(data.observations, data.actions, data.next_observations,
                          data.terminated, config, action_space,
                          *(() if successors is None else tuple(successors)))
     points, points_rule = monitored_points(target.num_evaluation_points, stored_reward_points)
-    sampled = sample(
-        Target(logdensity_fn, initial, fingerprint,
-               monitored_fn=lambda flat: target.reward_fn(to_theta(flat))[points],
-               derived={"pair_log_likelihood": lambda flat: target.pair_log_likelihood_fn(
-                   to_theta(flat))},
-               split_vmapped_chains=True),  # 1.18-2.02x on 2 cores (RESULTS.md)
-        sampler, chains, checkpoint_path)
+    model, model_data = target.data_of(points, whitening)
+    sampled = infer(model, model_data, initial, sampler, chains, fingerprint, checkpoint_path,
+                    split_vmapped_chains=True,  # 1.18-2.02x on 2 cores (RESULTS.md)
+                    derived=("pair_log_likelihood",))
     run, kernel_name = sampled.run, sampled.kernel.name
-    theta = np.asarray(to_theta(run.draws["position"]))
+    theta = (np.asarray(run.draws["position"]) if whitening is None
+             else np.asarray(whitening.position(run.draws["position"])))
     constant_data = {"reward_inputs": target.evaluation_inputs[points]}
     constant_dims = {"reward_inputs": ["point", "input"]}
     if target.q_model.frozen is not None:

@@ -15,15 +15,15 @@ matters where the MAP fit stopped short of the mode.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Whitening", "hessian_of", "laplace_whitening", "laplace_evidence",
-           "whitened_logdensity"]
+from valuewalk.core.model import jit_with
+
+__all__ = ["Whitening", "hessian_of", "laplace_whitening", "laplace_evidence"]
 
 
 class Whitening(NamedTuple):
@@ -39,30 +39,47 @@ class Whitening(NamedTuple):
         return self.mode + z @ self.factor.T
 
 
-def hessian_of(logdensity_fn: Callable, point: np.ndarray, block: int = 64) -> np.ndarray:
+def _hessian_block(vectors, point, data, *, density):
+    gradient = jax.grad(lambda flat: density.logdensity(flat, data))
+    return jax.vmap(lambda v: jax.jvp(gradient, (point,), (v,))[1])(vectors)
+
+
+def hessian_of(logdensity_fn, point: np.ndarray, block: int = 64, data=None) -> np.ndarray:
     """``[P, P]``: the Hessian at ``point [P]``, ``block`` Hessian-vector products at a time
-    (``jax.hessian`` at once would hold ``P`` copies of every intermediate)."""
+    (``jax.hessian`` at once would hold ``P`` copies of every intermediate).
+    ``logdensity_fn``: a function of the flat parameters, or (with ``data``) an object whose
+    ``logdensity(flat, data)`` is the density, the data an argument of the program."""
+    from valuewalk.continuous.target import OneArgument
+
+    density, data = (OneArgument(logdensity_fn), ()) if data is None else (logdensity_fn, data)
     point = jnp.asarray(point)
     size = point.size
-    gradient = jax.grad(logdensity_fn)
-    products = jax.jit(jax.vmap(lambda v: jax.jvp(gradient, (point,), (v,))[1]))
+    products = jit_with(_hessian_block, density=density)
     basis = np.eye(size)
-    return np.concatenate([np.asarray(products(jnp.asarray(basis[i:i + block])))
-                           for i in range(0, size, block)])
+    blocks = []
+    for first in range(0, size, block):
+        vectors = basis[first:first + block]
+        count = len(vectors)
+        if count < block and size > block:  # the last block padded to the others' shape
+            vectors = np.concatenate([vectors, np.zeros((block - count, size))])
+        blocks.append(np.asarray(products(jnp.asarray(vectors), point, data))[:count])
+    return np.concatenate(blocks)
 
 
-def laplace_whitening(logdensity_fn: Callable, mode: np.ndarray,
-                      min_precision: float) -> Whitening:
-    """The Laplace whitening of ``logdensity_fn`` at ``mode [P]``; precision eigenvalues below
-    ``min_precision`` are raised to it (see the module docstring)."""
-    hessian = hessian_of(logdensity_fn, mode)
+def laplace_whitening(logdensity_fn, mode: np.ndarray, min_precision: float,
+                      data=None) -> Whitening:
+    """The Laplace whitening of ``logdensity_fn`` (and ``data``, as in :func:`hessian_of`)
+    at ``mode [P]``; precision eigenvalues below ``min_precision`` are raised to it (see the
+    module docstring)."""
+    hessian = hessian_of(logdensity_fn, mode, data=data)
     precision = -(hessian + hessian.T) / 2
     eigenvalues, vectors = np.linalg.eigh(precision)
     eigenvalues = np.maximum(eigenvalues, min_precision)
     return Whitening(np.asarray(mode), vectors / np.sqrt(eigenvalues), eigenvalues)
 
 
-def laplace_evidence(logdensity_fn: Callable, mode: np.ndarray, weight_prior_std: float) -> float:
+def laplace_evidence(logdensity_fn, mode: np.ndarray, weight_prior_std: float,
+                     data=None) -> float:
     """The Laplace approximation of the log marginal likelihood at ``mode [P]``,
     ``log p(D, theta*) + (P / 2) log 2 pi - (1 / 2) log det H``, for ``logdensity_fn`` the
     unnormalised ValueWalk density whose weight prior ``N(0, weight_prior_std^2 I)`` lacks its
@@ -70,15 +87,11 @@ def laplace_evidence(logdensity_fn: Callable, mode: np.ndarray, weight_prior_std
     of different prior scales compare). The other unnormalised terms (the GP factor's
     determinant) depend on the evaluation points only, so evidences of models on the same data
     compare as they are. Precision eigenvalues are clipped at ``1 / weight_prior_std^2``, as in
-    :func:`laplace_whitening`."""
+    :func:`laplace_whitening`. ``data``: as in :func:`hessian_of`."""
     mode = np.asarray(mode)
-    whitening = laplace_whitening(logdensity_fn, mode, weight_prior_std ** -2)
+    whitening = laplace_whitening(logdensity_fn, mode, weight_prior_std ** -2, data)
     size = mode.size
-    return float(logdensity_fn(jnp.asarray(mode)) - size * np.log(weight_prior_std)
+    value = (logdensity_fn(jnp.asarray(mode)) if data is None
+             else logdensity_fn.logdensity(jnp.asarray(mode), data))
+    return float(value - size * np.log(weight_prior_std)
                  - 0.5 * np.sum(np.log(whitening.eigenvalues)))
-
-
-def whitened_logdensity(logdensity_fn: Callable, whitening: Whitening) -> Callable:
-    """``z [P] -> logdensity_fn(mode + factor z)``."""
-    mode, factor = jnp.asarray(whitening.mode), jnp.asarray(whitening.factor)
-    return lambda z: logdensity_fn(mode + factor @ z)

@@ -66,6 +66,9 @@ def write_minari(out_dir: str | os.PathLike, episodes, env_id: str, dataset_id: 
 
     ``episodes``: :class:`~valuewalk.data.transitions.Transitions` with their per-step
     ``rewards`` (as :func:`valuewalk.continuous.experts.generate_demonstrations` gives them).
+    ``env_id`` is registered with gymnasium (valuewalk's own environments are once
+    :mod:`valuewalk.continuous.environments` is imported, as generating their demonstrations
+    does); the dataset stores its observations and actions in the dtypes of its spaces.
     The dataset is built in a temporary directory beside ``out_dir`` and moved there when
     complete, so an interrupted or concurrent run never leaves a half-written dataset under that
     name.
@@ -85,12 +88,15 @@ def write_minari(out_dir: str | os.PathLike, episodes, env_id: str, dataset_id: 
     parent = os.path.dirname(out_dir)
     if not os.path.isdir(parent):
         raise InputError(f"output directory {parent} does not exist")
-    from valuewalk.continuous.environments import make_env
-
     if episodes.rewards is None:
         raise InputError("a Minari dataset needs the per-step rewards, and these transitions "
                          "have none")
-    env = make_env(env_id)
+    gym = import_optional("gymnasium")
+    try:
+        env = gym.make(env_id)
+    except Exception as error:  # gymnasium raises several types for unknown ids
+        message = (str(error).splitlines() or [""])[0].strip() or type(error).__name__
+        raise InputError(f"cannot make environment {env_id!r}: {message}") from None
     dtypes = env.observation_space.dtype, env.action_space.dtype  # stored as the spaces say
     env.close()
     buffers = []

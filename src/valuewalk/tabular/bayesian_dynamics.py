@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
@@ -31,8 +31,9 @@ from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
-from valuewalk.core.sampling import Target, sample
+from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
+from valuewalk.tabular.banded import BlockLayout
 from valuewalk.tabular.bellman import (
     SparseMDP,
     log_abs_det_jacobian,
@@ -50,46 +51,112 @@ from valuewalk.tabular.dynamics import (
     transition_log_density,
     transition_log_probabilities,
 )
-from valuewalk.tabular.likelihood import (
-    demonstrated_pairs,
-    likelihood_groups,
-    pair_log_likelihood_fn,
-)
+from valuewalk.tabular.likelihood import demonstrated_pairs, likelihood_groups
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
-from valuewalk.tabular.model import (
-    ModelConfig,
-    boltzmann_log_likelihood_fn,
-    fingerprint,
-    log_prior_of,
-)
+from valuewalk.tabular.model import ModelConfig, fingerprint
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import tabular_inference_data
-from valuewalk.tabular.valuewalk import ValueWalkConfig, build_target
+from valuewalk.tabular.valuewalk import ValueWalkConfig
+from valuewalk.tabular.valuewalk.target import (
+    ValueWalkModel,
+    prepare,
+    smooth_density,
+    target_functions,
+)
 
-__all__ = ["JointTarget", "build_joint_target", "sample_joint_posterior", "dense_transitions"]
+__all__ = ["JointModel", "JointProblem", "prepare_joint", "sample_joint_posterior",
+           "dense_transitions"]
 
 
-class JointTarget(NamedTuple):
-    """Pure functions of the flat joint position ``z [D + F]``.
+@dataclass(frozen=True)
+class JointModel:
+    """The joint posterior of values and transition probabilities as a
+    :class:`~valuewalk.core.model.Model` over ``z = (u [D], theta [F])`` (module docstring):
+    the values part is the :class:`~valuewalk.tabular.valuewalk.target.ValueWalkModel` of the
+    Dirichlet-posterior-mean MDP (its whitening of ``u``, its prior and likelihood), and every
+    array is data (:func:`prepare_joint`: the values model's data, the simplex layout, the
+    continuation, the MAP's greedy policy, the distinct demonstrated pairs). Equal models on
+    data of the same shapes share every compiled program.
 
-    Attributes
-    ----------
-    logdensity_fn, guide_logdensity_fn : z -> scalar (module docstring).
-    log_correction_fn : z -> ``logdensity - guide`` (for the per-draw correction).
-    reward_fn : z -> reward [S] or [S, A]; chain_variable_fn : z -> V [S] or Q [S, A].
-    transitions_fn : z -> P [S, A, K] on ``layout.successor_indices``.
-    q_values_fn : z -> Q [S, A], the Q-values the likelihood reads.
-    initial_center : float [D + F], the position of the MAP values and the Dirichlet mean.
-    layout : the simplex layout; mean_mdp : the Dirichlet posterior-mean MDP.
+    ``values``: ``reward``, ``chain_variable`` (V or Q), ``transitions [S, A, K]`` and
+    ``pair_log_likelihood [M]`` of the distinct demonstrated pairs.
     """
 
-    logdensity_fn: Callable
-    guide_logdensity_fn: Callable
-    log_correction_fn: Callable
-    reward_fn: Callable
-    chain_variable_fn: Callable
-    transitions_fn: Callable
-    q_values_fn: Callable
+    values_model: ValueWalkModel
+    config: ValueWalkConfig
+    reward_type: str
+    size: int
+    block_layout: tuple[int, int] | None = None
+    draw_correction: bool = False
+    monitored: str = "reward"
+
+    def _determinant_layout(self, data) -> BlockLayout | None:
+        if self.block_layout is None:
+            return None
+        arrays = data["block_layout"]
+        return BlockLayout(arrays["slot_positions"], arrays["diagonal_positions"],
+                           arrays["order"], *self.block_layout)
+
+    def pieces(self, z, data):
+        """``(variable, log_p, sparse, reward, weights, smooth, q_values)`` at ``z``."""
+        values = target_functions(self.values_model, data["values"])
+        shape = self.values_model.shape
+        layout = data["simplex"]
+        variable = values.chain_variable_fn(z[:self.size].reshape(shape))
+        log_p = transition_log_probabilities(layout, z[self.size:])
+        sparse = SparseMDP(layout.successor_indices, jnp.exp(log_p), data["continuation"])
+        temperature = self.config.temperature
+        if self.reward_type == "state":
+            reward, q_values, weights = reward_from_state_values(sparse, variable, temperature)
+        else:
+            reward, weights = reward_from_q_values(sparse, variable, temperature)
+            q_values = variable
+        density_of, _ = smooth_density(self.values_model, data["values"])
+        smooth = density_of(reward, q_values) + transition_log_density(layout, log_p)
+        return variable, log_p, sparse, reward, weights, smooth, q_values
+
+    def _density(self, z, data, guide: bool):
+        _, _, sparse, _, weights, smooth, _ = self.pieces(z, data)
+        if not self.config.jacobian:
+            return smooth
+        if guide and self.config.temperature is None:
+            weights = data["reference_weights"]
+        return smooth + log_abs_det_jacobian(sparse, weights, self._determinant_layout(data))
+
+    def logdensity(self, position, data):
+        return self._density(position, data, guide=False)
+
+    def guide_logdensity(self, position, data):
+        return self._density(position, data, guide=True)
+
+    def values(self, position, data) -> dict:
+        variable, log_p, _, reward, _, _, q_values = self.pieces(position, data)
+        states, actions = data["pair_states"], data["pair_actions"]
+        pair_log_likelihood = jax.nn.log_softmax(
+            data["values"]["rationality"] * q_values[states], axis=-1)[
+                jnp.arange(states.shape[0]), actions]
+        return {"reward": reward, "chain_variable": variable, "transitions": jnp.exp(log_p),
+                "pair_log_likelihood": pair_log_likelihood}
+
+    def kernel_options(self, data) -> dict:
+        def guide(z):
+            return self.guide_logdensity(z, data)
+
+        correction = None
+        if self.draw_correction:
+            def correction(z):
+                return self.logdensity(z, data) - guide(z)
+
+        return {"guide_logdensity_fn": guide, "log_correction_fn": correction}
+
+
+class JointProblem(NamedTuple):
+    """What :func:`prepare_joint` gives: the model and its data, where the chains centre
+    (``initial_center [D + F]``: the MAP values and the Dirichlet mean), and the host record
+    (the layout, the mean MDP, the MAP's greedy policy, the transition counts ``[S, A, S]``)."""
+
+    model: JointModel
+    data: dict
     initial_center: np.ndarray
     layout: SimplexLayout
     mean_mdp: TabularMDP
@@ -97,70 +164,41 @@ class JointTarget(NamedTuple):
     counts: np.ndarray
 
 
-def build_joint_target(mdp: TabularMDP | MDPStructure, demos: Demonstrations,
-                       model: ModelConfig, config: ValueWalkConfig, dynamics: DynamicsConfig,
-                       log_prior: RewardLogPrior | None = None) -> JointTarget:
+def prepare_joint(mdp: TabularMDP | MDPStructure, demos: Demonstrations, model: ModelConfig,
+                  config: ValueWalkConfig, dynamics: DynamicsConfig,
+                  log_prior: RewardLogPrior | None = None) -> JointProblem:
+    """The joint model for ``mdp`` (its structure) and ``demos`` (with ``next_states``), and its
+    data: the values part prepared on the Dirichlet-posterior-mean MDP
+    (:func:`valuewalk.tabular.valuewalk.target.prepare`)."""
     if model.reward_type == "state-action-state":
         raise InputError("reward_type state-action-state needs transitions known or empirical",
                          field=("reward_type", "transitions"))
     structure = as_structure(mdp)
     counts, support = observed_transitions(structure, demos, dynamics)
-    concentration = dynamics.dirichlet_concentration
-    layout = simplex_layout(structure, counts, support, concentration)
-    mean_mdp = dirichlet_mean_mdp(structure, counts, support, concentration)
-    values = build_target(mean_mdp, demos, model, config, log_prior)  # whitening of V or Q
-    prior = log_prior_of(model, log_prior)
-    log_likelihood = boltzmann_log_likelihood_fn(mean_mdp, demos, model)
-    continuation = jnp.asarray(structure.continuation)
-    successor_indices = jnp.asarray(layout.successor_indices)
-    temperature = config.temperature
-    shape = values.map_variable.shape
-    size = int(np.prod(shape))
-    reference_weights = jax.nn.one_hot(jnp.asarray(values.reference_policy),
-                                       structure.num_actions)
-    _, determinant_layout = config.determinant_layout(layout.successor_indices, layout.valid)
-
-    def pieces(z):
-        variable = values.chain_variable_fn(z[:size].reshape(shape))
-        log_p = transition_log_probabilities(layout, z[size:])
-        sparse = SparseMDP(successor_indices, jnp.exp(log_p), continuation)
-        if model.reward_type == "state":
-            reward, q_values, weights = reward_from_state_values(sparse, variable, temperature)
-        else:
-            reward, weights = reward_from_q_values(sparse, variable, temperature)
-            q_values = variable
-        smooth = prior(reward) + log_likelihood(q_values) + transition_log_density(layout, log_p)
-        return variable, log_p, sparse, reward, weights, smooth, q_values
-
-    def logdensity_fn(z):
-        _, _, sparse, _, weights, smooth, _ = pieces(z)
-        if not config.jacobian:
-            return smooth
-        return smooth + log_abs_det_jacobian(sparse, weights, determinant_layout)
-
-    def guide_logdensity_fn(z):
-        _, _, sparse, _, weights, smooth, _ = pieces(z)
-        if not config.jacobian:
-            return smooth
-        fixed = reference_weights if temperature is None else weights
-        return smooth + log_abs_det_jacobian(sparse, fixed, determinant_layout)
-
-    center = np.concatenate([np.asarray(values.position_fn(values.map_variable)).ravel(),
-                             np.zeros(layout.num_free)])
-    return JointTarget(
-        logdensity_fn=logdensity_fn,
-        guide_logdensity_fn=guide_logdensity_fn,
-        log_correction_fn=lambda z: logdensity_fn(z) - guide_logdensity_fn(z),
-        reward_fn=lambda z: pieces(z)[3],
-        chain_variable_fn=lambda z: pieces(z)[0],
-        transitions_fn=lambda z: jnp.exp(pieces(z)[1]),
-        q_values_fn=lambda z: pieces(z)[6],
-        initial_center=center,
-        layout=layout,
-        mean_mdp=mean_mdp,
-        reference_policy=values.reference_policy,
-        counts=counts,
-    )
+    layout = simplex_layout(structure, counts, support, dynamics.dirichlet_concentration)
+    mean_mdp = dirichlet_mean_mdp(structure, counts, support, dynamics.dirichlet_concentration)
+    values_model, values_data = prepare(mean_mdp, demos, model, config, log_prior)
+    reference_policy = np.asarray(values_data["reference_policy"])
+    _, block = config.determinant_layout(layout.successor_indices, layout.valid)
+    pairs = demonstrated_pairs(structure.terminal, demos)
+    data = {"values": values_data,
+            "simplex": SimplexLayout(*(jax.tree.map(jnp.asarray, field) for field in layout)),
+            "continuation": jnp.asarray(structure.continuation),
+            "reference_weights": jax.nn.one_hot(jnp.asarray(reference_policy),
+                                                structure.num_actions),
+            "pair_states": jnp.asarray(pairs.states), "pair_actions": jnp.asarray(pairs.actions)}
+    if block is not None:
+        data["block_layout"] = {"slot_positions": jnp.asarray(block.slot_positions),
+                                "diagonal_positions": jnp.asarray(block.diagonal_positions),
+                                "order": jnp.asarray(block.order)}
+    shape = values_model.shape
+    joint = JointModel(values_model, config, model.reward_type, int(np.prod(shape)),
+                       None if block is None else (block.block_size, block.num_blocks),
+                       draw_correction=config.correction == "draw" and config.is_exact)
+    position = target_functions(values_model, values_data).position_fn(
+        values_data["map_variable"])
+    center = np.concatenate([np.asarray(position).ravel(), np.zeros(layout.num_free)])
+    return JointProblem(joint, data, center, layout, mean_mdp, reference_policy, counts)
 
 
 def sample_joint_posterior(
@@ -181,43 +219,34 @@ def sample_joint_posterior(
     successor]`` (float32): ``P(successor_state[s, a, k] | s, a)``, with ``successor_state``
     in ``constant_data`` (the support; for ``support="all"`` simply ``k``). Convergence is
     judged on the rewards. :func:`dense_transitions` expands the draws to ``[.., S, A, S]``.
+    The model's programs take the data as arguments (:class:`JointModel`).
     """
     require_x64()
     if valuewalk.correction == "refraction":
         raise InputError("correction refraction needs transitions known or empirical; "
                          "bayesian dynamics use the guide", field=("correction", "transitions"))
     start = time.perf_counter()
-    target = build_joint_target(mdp, demos, model, valuewalk, dynamics, log_prior)
-    dimension = target.initial_center.shape[0]
+    problem = prepare_joint(mdp, demos, model, valuewalk, dynamics, log_prior)
+    dimension = problem.initial_center.shape[0]
     rng = np.random.default_rng(chains.seed)
-    initial = target.initial_center[None] + rng.normal(size=(chains.num_chains, dimension))
-    draw_correction = valuewalk.correction == "draw" and valuewalk.is_exact
+    initial = problem.initial_center[None] + rng.normal(size=(chains.num_chains, dimension))
     pairs = demonstrated_pairs(as_structure(mdp).terminal, demos)
-    pair_log_likelihood = pair_log_likelihood_fn(pairs, model.rationality)
     setup_seconds = time.perf_counter() - start
-    sampled = sample(
-        Target(target.logdensity_fn, initial,
-               fingerprint(target.mean_mdp, demos, model, log_prior, valuewalk, dynamics,
-                           target.counts),
-               monitored_fn=target.reward_fn,
-               derived={"chain_variable": target.chain_variable_fn,
-                        "transitions": target.transitions_fn,
-                        "pair_log_likelihood": lambda z: pair_log_likelihood(
-                            target.q_values_fn(z))},
-               kernel_options={"guide_logdensity_fn": target.guide_logdensity_fn,
-                               "log_correction_fn": target.log_correction_fn
-                               if draw_correction else None}),
-        nuts, chains, checkpoint_path)
+    sampled = infer(problem.model, problem.data, initial, nuts, chains,
+                    fingerprint(problem.mean_mdp, demos, model, log_prior, valuewalk, dynamics,
+                                problem.counts),
+                    checkpoint_path,
+                    derived=("chain_variable", "transitions", "pair_log_likelihood"))
     run = sampled.run
-    attrs, constant, constant_dims = dynamics_record(target.counts, dynamics)
+    attrs, constant, constant_dims = dynamics_record(problem.counts, dynamics)
     data = tabular_inference_data(
         run, run.monitored, sampled.values["chain_variable"],
         "value" if model.reward_type == "state" else "q",
         method="valuewalk", configs={"model": model, "valuewalk": valuewalk, "chains": chains,
                                      "nuts": nuts, "dynamics": dynamics},
         seed=chains.seed, setup_seconds=setup_seconds,
-        extra_attrs={"reference_policy": target.reference_policy.tolist(), **attrs},
-        constant_data={**constant, "successor_state": target.layout.successor_indices.astype(
+        extra_attrs={"reference_policy": problem.reference_policy.tolist(), **attrs},
+        constant_data={**constant, "successor_state": problem.layout.successor_indices.astype(
             np.int64)},
         constant_dims={**constant_dims, "successor_state": ["state", "action", "successor"]},
         likelihood=likelihood_groups(pairs, demos, sampled.values["pair_log_likelihood"]))

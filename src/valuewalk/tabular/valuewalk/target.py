@@ -58,6 +58,7 @@ from valuewalk.tabular.valuewalk.whitening import whitening_functions, whitening
 
 __all__ = [
     "ValueWalkTarget", "ValueWalkModel", "prepare", "target_functions", "target_pieces",
+    "smooth_density",
     "build_target", "map_estimate",
 ]
 
@@ -193,8 +194,9 @@ def target_pieces(model: ValueWalkModel, data):
     return _pieces_fn(data["sparse"], model.model, model.config, data.get("entries"))
 
 
-def _smooth_density(model: ValueWalkModel, data):
-    """Chain variable -> the density without the Jacobian (prior plus likelihood)."""
+def smooth_density(model: ValueWalkModel, data):
+    """``(density_of, smooth)``: the density without the Jacobian (prior plus likelihood), as
+    ``density_of(reward, q_values)`` and as ``smooth(chain variable)``."""
     prior = log_prior_of(model.model, model.log_prior)
     pieces = target_pieces(model, data)
     rows, counts, alpha = data["rows"], data["counts"], data["rationality"]
@@ -216,7 +218,7 @@ def target_functions(model: ValueWalkModel, data) -> ValueWalkTarget:
     settings = model.config
     layout = _layout(model, data)
     pieces = target_pieces(model, data)
-    density_of, smooth_logdensity_of = _smooth_density(model, data)
+    density_of, smooth_logdensity_of = smooth_density(model, data)
     chain_variable_fn, position_fn = whitening_functions(
         model.whitening, data.get("whitening"), _host(model, "whitening_maps"), sparse, shape,
         config.reward_type)
@@ -276,12 +278,12 @@ def target_functions(model: ValueWalkModel, data) -> ValueWalkTarget:
 # Compiled once per model and shape, the data an argument (the host steps of prepare; through
 # valuewalk.core.model.jit_with).
 def _negative_smooth_value_and_grad(flat, data, model):
-    smooth = _smooth_density(model, data)[1]
+    smooth = smooth_density(model, data)[1]
     return jax.value_and_grad(lambda x: -smooth(x.reshape(model.shape)))(flat)
 
 
 def _smooth_hessian(flat, data, model):
-    smooth = _smooth_density(model, data)[1]
+    smooth = smooth_density(model, data)[1]
     return jax.hessian(lambda x: smooth(x.reshape(model.shape)))(flat)
 
 
@@ -362,7 +364,7 @@ def prepare(
     reference_policy = np.asarray(reference_policy, dtype=np.int64)
     data["map_variable"] = map_variable
     data["reference_policy"] = jnp.asarray(reference_policy)
-    smooth = _smooth_density(settings, data)[1]
+    smooth = smooth_density(settings, data)[1]
     whitening = whitening_maps(mdp, sparse, model, config, reference_policy, smooth,
                                map_variable, custom_prior=log_prior is not None,
                                hessian_fn=lambda flat: jit_with(_smooth_hessian, model=settings)(
