@@ -10,8 +10,7 @@ The curated public API, ``import valuewalk as vw``::
     print(vw.diagnose(posterior).summary)
 
 ``vw.tabular`` and ``vw.continuous`` hold each kind of problem's names, with matching
-``sample`` functions; the earlier flat names (``vw.sample_posterior``, ...) still resolve,
-with a DeprecationWarning, for one release.
+``sample`` functions.
 
 Importing valuewalk has no side effects: it loads nothing heavy (the names below are imported
 on first use) and changes no JAX or thread setting. :func:`enable_x64` switches JAX to 64-bit
@@ -37,31 +36,6 @@ _API = {
 }
 _SUBPACKAGES = ("tabular", "continuous", "data")
 
-# the earlier flat names, deprecated for one release: old name -> (module, where it lives now)
-_DEPRECATED = {
-    **{name: ("valuewalk.tabular", f"vw.tabular.{name}") for name in (
-        "TabularMDP", "MDPStructure", "DynamicsConfig", "load_mdp_structure",
-        "dense_transitions", "Demonstrations", "load_mdp", "save_mdp", "load_demonstrations",
-        "save_demonstrations", "gridworld", "random_mdp", "boltzmann_demonstrations",
-        "ModelConfig", "ValueWalkConfig", "PolicyWalkConfig", "AvrilConfig", "MethodConfigs",
-        "METHODS", "run_method", "sample_to_file", "sample_posterior", "sample_policywalk",
-        "sample_policywalk_hmc", "sample_avril")},
-    **{name: ("valuewalk.continuous", f"vw.continuous.{name}") for name in (
-        "Transitions", "load_transitions", "save_transitions", "generate_demonstrations",
-        "ContinuousConfig", "sample_continuous", "JobConfig", "run_job", "ActionBox",
-        "make_env", "successor_set", "fit_reward_gp", "reward_gp_from_posterior",
-        "NavigationConfig", "run_navigation")},
-    "run_chains": ("valuewalk.core.driver", "valuewalk.core.driver.run_chains"),
-    "set_host_device_count": ("valuewalk.core.devices",
-                              "valuewalk.core.devices.set_host_device_count"),
-    "chain_devices": ("valuewalk.core.devices", "valuewalk.core.devices.chain_devices"),
-    "KERNELS": ("valuewalk.core.kernels", "valuewalk.core.kernels.KERNELS"),
-    "build_kernel": ("valuewalk.core.kernels", "valuewalk.core.kernels.build_kernel"),
-    **{name: ("valuewalk.core.diagnostics", "vw.diagnose") for name in (
-        "reward_summary", "sampler_warnings", "max_rhat", "min_bulk_ess")},
-}
-
 __all__ = ["__version__", *_API, *_SUBPACKAGES]
 
-__getattr__, __dir__ = lazy_names(__name__, _API, __all__, submodules=_SUBPACKAGES,
-                                  deprecated=_DEPRECATED)
+__getattr__, __dir__ = lazy_names(__name__, _API, __all__, submodules=_SUBPACKAGES)

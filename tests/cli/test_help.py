@@ -51,6 +51,15 @@ def test_every_stated_default_is_the_applied_one(path, parser):
             assert stated.group(1) == _shown(action.default), (path, action.option_strings)
 
 
+@pytest.mark.parametrize("path, parser", COMMANDS, ids=[" ".join(p) or "valuewalk"
+                                                        for p, _ in COMMANDS])
+def test_every_help_renders(path, parser):
+    """``--help`` of every command formats (a ``%`` in a config's help text once broke
+    ``control run --help`` with a traceback)."""
+    text = parser.format_help()
+    assert "usage:" in text and "%%" not in text
+
+
 def test_the_navigation_help_states_the_navigation_defaults(capsys):
     """The defaults navigation overrides (target ESS, budget) are the ones its help shows."""
     from valuewalk.continuous.navigation_experiment import NAVIGATION_CHAINS

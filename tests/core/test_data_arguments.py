@@ -122,6 +122,24 @@ def test_the_joint_dynamics_model_on_a_second_dataset_of_the_same_shapes_compile
         assert count() > 0
 
 
+def test_policywalk_on_a_second_dataset_of_the_same_shapes_compiles_nothing():
+    """PolicyWalk is a kernel over a reward-space model whose MDP and counts are data."""
+    from valuewalk.tabular.policywalk import PolicyWalkConfig, sample_policywalk
+
+    mdp, first, second = _halves()
+    model = vw.tabular.ModelConfig(rationality=1.0)
+    config = PolicyWalkConfig(num_steps=400, thin=20, burn_in=100)
+    before = sample_policywalk(mdp, first, model, config, CHAINS)
+    with compilations() as count:
+        after = sample_policywalk(mdp, second, model, config, CHAINS)
+        assert count() == 0
+    assert not np.allclose(after.posterior["reward"].values, before.posterior["reward"].values)
+    with compilations() as count:  # negative control: another thinning is another program
+        sample_policywalk(mdp, second, model, PolicyWalkConfig(num_steps=400, thin=10,
+                                                               burn_in=100), CHAINS)
+        assert count() > 0
+
+
 SCRIPT = textwrap.dedent("""
     import json, sys
     sys.path.insert(0, {tests!r})

@@ -65,18 +65,19 @@ def test_functions_named_like_their_modules_stay_functions():
     assert vw.tabular.gridworld.__module__ == "valuewalk.tabular.gridworld"
 
 
-def test_the_earlier_flat_names_warn_and_give_the_same_objects():
-    with pytest.warns(DeprecationWarning, match="use vw.tabular.sample_posterior"):
-        old = vw.sample_posterior
-    assert old is vw.tabular.sample_posterior
-    with pytest.warns(DeprecationWarning, match="valuewalk.continuous.data moved to "
-                      "valuewalk.data.transitions"):
-        from valuewalk.continuous.data import Transitions
-    assert Transitions is vw.data.Transitions
-    with pytest.warns(DeprecationWarning, match="use vw.continuous.Transitions"):
-        assert vw.Transitions is vw.continuous.Transitions
-    with pytest.warns(DeprecationWarning, match="use vw.diagnose"):
-        assert callable(vw.reward_summary)
+def test_the_earlier_flat_names_and_module_paths_are_gone():
+    """There was no release: the flat names (``vw.sample_posterior``) and the moved module
+    paths were removed, not kept with a warning."""
+    import importlib
+
+    for name in ("sample_posterior", "Transitions", "reward_summary", "run_chains"):
+        with pytest.raises(AttributeError):
+            getattr(vw, name)
+    for path in ("valuewalk.continuous.data", "valuewalk.tabular.demos",
+                 "valuewalk.continuous.minari_format"):
+        with pytest.raises(ModuleNotFoundError):
+            importlib.import_module(path)
+    assert vw.tabular.sample_posterior.__module__ == "valuewalk.tabular.sampling"
 
 
 def test_sections_rewrite_only_their_own_text(tmp_path):

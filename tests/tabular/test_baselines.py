@@ -31,11 +31,12 @@ from valuewalk.tabular.avril import (
 from valuewalk.tabular.bellman import SparseMDP
 from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
 from valuewalk.tabular.mdp import optimal_q_values
-from valuewalk.tabular.model import ModelConfig, log_posterior_fn
+from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.planning import DenseMDP, policy_iteration, policy_values, q_from_values
 from valuewalk.tabular.policywalk import (
     PolicyWalkConfig,
     build_chain,
+    prepare_policywalk,
     sample_policywalk,
 )
 from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
@@ -120,7 +121,7 @@ def test_incremental_state_equals_a_fresh_solve(rng, reward_type):
     model = ModelConfig(reward_type=reward_type, rationality=1.0, prior_std=PRIOR_STD)
     shape = (8,) if reward_type == "state" else (8, 3)
     config = PolicyWalkConfig(num_steps=2000, thin=2000, step=2.0)
-    refresh, run_block = build_chain(mdp, log_posterior_fn(mdp, demos, model, None), shape,
+    refresh, run_block = build_chain(*prepare_policywalk(mdp, demos, model, np.zeros(8, int)),
                                      config)
     state = jax.jit(refresh)(jnp.zeros(shape), jnp.zeros(8, jnp.int32))
     state, (acceptance, switches) = jax.jit(run_block)(

@@ -147,7 +147,7 @@ def add_commands(commands) -> None:
         description="Fit the reward GP to a continuous ValueWalk posterior file, draw the "
                     "posterior mean and sd of the reward over two state dimensions (the others "
                     "at the evaluation points' mean, the action fixed) and print the coverage "
-                    "of its 50%% and 90%% intervals at held-out evaluation points.")
+                    "of its 50% and 90% intervals at held-out evaluation points.")
     slice_.add_argument("--posterior", required=True, help="posterior file (posterior.nc)")
     slice_.add_argument("--dims", default="0,1",
                         help="the two state dimensions, comma-separated (default: 0,1)")

@@ -71,6 +71,7 @@ def add_options(parser, cls, title: str | None = None, *, defaults: dict | None 
         help_text = (help_overrides or {}).get(field.name, meta["help"])
         if default is not field.default:  # this command's own default replaces the field's
             help_text = re.sub(r" \(default: [^)]*\)$", "", help_text)
+        help_text = help_text.replace("%", "%%")  # argparse formats help with %
         dest = _dest(cls, field.name)
         choices = meta["choices"]
         if isinstance(default, bool) and not isinstance(choices, dict):

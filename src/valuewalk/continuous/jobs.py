@@ -269,7 +269,7 @@ class JobConfig:
     mams: MAMSConfig = option(MAMSConfig(), "ValueWalk MAMS settings", cli=False)
     mclmc: MCLMCConfig = option(MCLMCConfig(), "ValueWalk unadjusted MCLMC settings", cli=False)
     apprentice: str = option(
-        "median", "greedy in the posterior median of Q (the paper's), the mean, or the 10%% "
+        "median", "greedy in the posterior median of Q (the paper's), the mean, or the 10% "
         "quantile (risk-averse)", choices=APPRENTICE_STATISTICS)
     successors: str = option(
         "empirical", "the one recorded successor of each pair (the strictly batch setting), "

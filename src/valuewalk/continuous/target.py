@@ -56,7 +56,8 @@ from valuewalk.core.model import jit_with
 from valuewalk.data.transitions import Transitions
 
 __all__ = [
-    "FEATURE_LENGTHSCALES", "FEATURE_SCALES", "LBFGS_ITERATIONS", "distinct_states", "gp_inputs",
+    "FEATURE_LENGTHSCALES", "FEATURE_SCALES", "LBFGS_ITERATIONS", "LBFGS_TOLERANCE",
+    "distinct_states", "gp_inputs",
     "standardisation",
     "fit_map", "fit_map_lbfgs", "ActionEncoding", "validation_split", "successors_within",
     "held_out_scores", "evidence_scores", "FEATURE_RULES", "choose_feature_lengthscale",
@@ -69,8 +70,10 @@ __all__ = [
 FEATURE_LENGTHSCALES = (0.5, 1.0, 2.0, 4.0)
 # the candidates of its output-scale rule
 FEATURE_SCALES = (1.0, 3.0, 10.0)
-# L-BFGS iterations of a linear Q-model's MAP fit
+# L-BFGS iterations of a linear Q-model's MAP fit, at most, and the gradient norm it stops at
+# (a few dozen iterations on small data sets; 1,500 CartPole pairs still move at 200)
 LBFGS_ITERATIONS = 200
+LBFGS_TOLERANCE = 1e-9
 
 
 def distinct_states(data: Transitions) -> tuple[np.ndarray, np.ndarray]:
@@ -143,19 +146,26 @@ def _adam_fits(starts, data, *, density, steps):
     return jax.vmap(fit)(starts)
 
 
-def _lbfgs_fit(start, data, *, density, iterations):
+def _lbfgs_fit(start, data, *, density, iterations, tolerance):
     optimizer = optax.lbfgs()
     loss = lambda flat: -density.logdensity(flat, data)  # noqa: E731
     value_and_grad = optax.value_and_grad_from_state(loss)
 
-    def step(carry, _):
+    def continuing(carry):
+        _, state = carry
+        count = optax.tree_utils.tree_get(state, "count")
+        gradient = optax.tree_utils.tree_get(state, "grad")
+        return (count == 0) | ((count < iterations)
+                               & (optax.tree_utils.tree_l2_norm(gradient) >= tolerance))
+
+    def step(carry):
         flat, state = carry
         value, grad = value_and_grad(flat, state=state)
         updates, state = optimizer.update(grad, state, flat, value=value, grad=grad,
                                           value_fn=loss)
-        return (optax.apply_updates(flat, updates), state), None
+        return optax.apply_updates(flat, updates), state
 
-    (flat, _), _ = jax.lax.scan(step, (start, optimizer.init(start)), None, length=iterations)
+    flat, _ = jax.lax.while_loop(continuing, step, (start, optimizer.init(start)))
     return flat
 
 
@@ -172,14 +182,15 @@ def fit_map(logdensity, init_params, num_chains: int, seed: int, steps: int,
 
 
 def fit_map_lbfgs(logdensity, init_params, seed: int, iterations: int = LBFGS_ITERATIONS,
-                  data=None) -> np.ndarray:
+                  data=None, tolerance: float = LBFGS_TOLERANCE) -> np.ndarray:
     """``[1, P]``: one MAP fit by L-BFGS (optax, zoom line search) from ``init_params`` of the
-    first key :func:`fit_map` would use (``logdensity`` and ``data`` as there). For the
+    first key :func:`fit_map` would use (``logdensity`` and ``data`` as there), for at most
+    ``iterations`` steps, stopping once the gradient's norm is below ``tolerance``. For the
     linear Q-models, whose log density is concave inside each greedy cell, a quasi-Newton
     method needs far fewer steps than Adam's 2,000."""
     density, data = _density_and_data(logdensity, data)
     key = jax.random.split(jax.random.key(seed + 1), 1)[0]
-    fit = jit_with(_lbfgs_fit, density=density, iterations=iterations)
+    fit = jit_with(_lbfgs_fit, density=density, iterations=iterations, tolerance=tolerance)
     return np.asarray(fit(_starts(init_params, [key])[0], data))[None]
 
 

@@ -90,14 +90,19 @@ class Model(Protocol):
 class KernelOf:
     """The kernel builder of a sampler config on a model: ``KernelOf(sampler, model)(data)``
     is the registered kernel of ``sampler`` (:data:`valuewalk.core.kernels.KERNELS`) on
-    ``model.logdensity(., data)`` and ``model.kernel_options(data)``. Hashable and equal by
-    value, so equal models and configs share compiled programs."""
+    ``model.logdensity(., data)`` and ``model.kernel_options(data)``, or, for a model's own
+    sampler (a config with ``kernel_on(model, data) -> Kernel``, such as PolicyWalk's, whose
+    chain carries a solved MDP), that kernel. Hashable and equal by value, so equal models and
+    configs share compiled programs."""
 
     sampler: Any
     model: Model
 
     def __call__(self, data) -> Kernel:
         model = self.model
+        kernel_on = getattr(self.sampler, "kernel_on", None)
+        if kernel_on is not None:
+            return kernel_on(model, data)
 
         def logdensity(position):
             return model.logdensity(position, data)

@@ -25,7 +25,7 @@ from valuewalk.tabular.priors import RewardLogPrior, make_prior
 __all__ = [
     "RewardType", "REWARD_TYPES", "PRIORS", "ModelConfig", "log_prior_of", "demonstration_counts",
     "likelihood_rows", "boltzmann_log_likelihood", "boltzmann_log_likelihood_fn",
-    "log_posterior_fn", "NUM_PRIOR_PROBES", "prior_probe_values",
+    "NUM_PRIOR_PROBES", "prior_probe_values",
     "fingerprint",
 ]
 
@@ -132,17 +132,6 @@ def boltzmann_log_likelihood_fn(mdp: TabularMDP, demos: Demonstrations, model: M
         return boltzmann_log_likelihood(q_values, rows, counts, alpha)
 
     return log_likelihood
-
-
-def log_posterior_fn(mdp, demos, model: ModelConfig, log_prior: RewardLogPrior | None = None):
-    """``(reward, q_values [S, A]) -> scalar``: prior of the reward plus Boltzmann likelihood."""
-    prior = log_prior_of(model, log_prior)
-    log_likelihood = boltzmann_log_likelihood_fn(mdp, demos, model)
-
-    def log_posterior(reward, q_values):
-        return prior(reward) + log_likelihood(q_values)
-
-    return log_posterior
 
 
 NUM_PRIOR_PROBES = 8

@@ -18,9 +18,11 @@ Written to be fair to the baseline (as fast as we could make it):
 * ``M``, the values and Q are recomputed from scratch (policy iteration with dense solves) at
   every kept draw, so round-off cannot accumulate over more than ``thin`` steps, and a resumed
   run repeats the uninterrupted one bit for bit.
-* The chain is a kernel of the one driver (:mod:`valuewalk.core.driver`): one kept draw is a
-  fresh solve and ``thin`` Metropolis steps; chains are ``vmap``-ed on small MDPs and run one
-  after the other on larger ones (see ``SEQUENTIAL_CHAINS_FROM_STATES``).
+* The chain is a kernel of the one driver (:mod:`valuewalk.core.driver`) over a reward-space
+  model (:class:`PolicyWalkModel`, the MDP and the demonstrations its data, arguments of the
+  compiled programs): one kept draw is a fresh solve and ``thin`` Metropolis steps; chains are
+  ``vmap``-ed on small MDPs and run one after the other on larger ones (see
+  ``SEQUENTIAL_CHAINS_FROM_STATES``).
 """
 
 from __future__ import annotations
@@ -39,9 +41,10 @@ import numpy as np
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import Kernel
+from valuewalk.core.model import ByIdentity
 from valuewalk.core.options import option
 from valuewalk.core.precision import require_x64
-from valuewalk.core.sampling import Target, sample
+from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.bellman import SparseMDP, expected_next
 from valuewalk.tabular.likelihood import (
@@ -50,7 +53,14 @@ from valuewalk.tabular.likelihood import (
     per_pair_of_q_draws,
 )
 from valuewalk.tabular.mdp import TabularMDP
-from valuewalk.tabular.model import ModelConfig, fingerprint, log_posterior_fn
+from valuewalk.tabular.model import (
+    ModelConfig,
+    boltzmann_log_likelihood,
+    demonstration_counts,
+    fingerprint,
+    likelihood_rows,
+    log_prior_of,
+)
 from valuewalk.tabular.planning import (
     DenseMDP,
     improvable,
@@ -64,7 +74,8 @@ from valuewalk.tabular.reward_space import starting_reward
 
 __all__ = [
     "SEQUENTIAL_CHAINS_FROM_STATES", "PROPOSALS", "PolicyWalkConfig", "ChainState",
-    "PolicyWalkInfo", "build_chain", "build_kernel", "sample_policywalk",
+    "PolicyWalkInfo", "PolicyWalkModel", "prepare_policywalk", "build_chain", "build_kernel",
+    "sample_policywalk",
 ]
 
 # Measured on the 2-core benchmark machine: vmap is faster on small MDPs, one chain after the
@@ -115,6 +126,12 @@ class PolicyWalkConfig:
     def num_draws(self) -> int:
         return self.num_steps // self.thin
 
+    def kernel_on(self, model: PolicyWalkModel, data) -> Kernel:
+        """PolicyWalk's kernel on a reward-space model and its data (:func:`build_kernel`):
+        a model's own sampler, built by :class:`~valuewalk.core.model.KernelOf` inside the
+        compiled programs as a registered one is."""
+        return build_kernel(model, data, self)
+
     @property
     def num_burn_in_draws(self) -> int:
         return -(-self.burn_in // self.thin)
@@ -144,19 +161,71 @@ class PolicyWalkInfo(NamedTuple):
     q_values: jax.Array
 
 
-def build_chain(mdp: TabularMDP, log_posterior, reward_shape, config: PolicyWalkConfig):
-    """``(refresh, run_block)``: pure functions of one chain.
+@dataclass(frozen=True)
+class PolicyWalkModel:
+    """The exact reward posterior in reward space, as a :class:`~valuewalk.core.model.Model`:
+    the position is the reward ``[S]`` or ``[S, A]``, its density the prior plus the Boltzmann
+    likelihood at ``Q*_R`` (policy iteration from ``data["start_policy"]``). Every array is
+    data (:func:`prepare_policywalk`: the MDP's dense transitions and successor lists, the
+    demonstrations' counts, the rationality, the starting policy); ``model.rationality`` is 1
+    here. PolicyWalk's kernel (:meth:`PolicyWalkConfig.kernel_on`) moves on it with the
+    incremental solves of the module docstring, a kernel built inside the compiled programs
+    from the model and the data like any registered sampler's."""
+
+    model: ModelConfig
+    shape: tuple[int, ...]
+    log_prior: ByIdentity | None = None
+    monitored: str = "reward"
+
+    def log_posterior(self, reward, q_values, data):
+        """``log p(R) + sum_n log softmax(alpha Q(s_n, .))[a_n]`` at ``q_values = Q*_R``."""
+        prior = log_prior_of(self.model, self.log_prior)
+        return prior(reward) + boltzmann_log_likelihood(q_values, data["rows"], data["counts"],
+                                                        data["rationality"])
+
+    def logdensity(self, position, data):
+        reward_sa = reward_per_action(position, data["dense"].transitions.shape[1])
+        q_values, _ = policy_iteration(data["dense"], reward_sa, data["start_policy"])
+        return self.log_posterior(position, q_values, data)
+
+    def values(self, position, data):
+        return {"reward": position}
+
+    def kernel_options(self, data):
+        return {}
+
+
+def prepare_policywalk(mdp: TabularMDP, demos: Demonstrations, model: ModelConfig,
+                       start_policy: np.ndarray, log_prior: RewardLogPrior | None = None
+                       ) -> tuple[PolicyWalkModel, dict]:
+    """The reward-space model for ``mdp`` and ``demos`` and its data."""
+    counts = np.asarray(demonstration_counts(mdp, demos))
+    rows = likelihood_rows(counts)
+    data = {"dense": DenseMDP.from_mdp(mdp), "sparse": SparseMDP.from_mdp(mdp),
+            "rows": jnp.asarray(rows), "counts": jnp.asarray(counts[rows]),
+            "rationality": jnp.asarray(model.rationality, dtype=float),
+            "start_policy": jnp.asarray(start_policy)}
+    return PolicyWalkModel(dataclasses.replace(model, rationality=1.0),
+                           tuple(model.reward_shape(mdp)),
+                           None if log_prior is None else ByIdentity(log_prior)), data
+
+
+def build_chain(model: PolicyWalkModel, data, config: PolicyWalkConfig):
+    """``(refresh, run_block)``: pure functions of one chain on ``model`` and its ``data``.
 
     ``refresh(reward, policy) -> ChainState`` solves the MDP from scratch (warm-started at
     ``policy``); ``run_block(state, keys [thin]) -> (state, (acceptance rate, switches))`` runs
     ``thin`` Metropolis steps.
     """
-    dense = DenseMDP.from_mdp(mdp)
-    sparse = SparseMDP.from_mdp(mdp)
-    num_states, num_actions = mdp.num_states, mdp.num_actions
+    dense, sparse = data["dense"], data["sparse"]
+    num_states, num_actions = dense.transitions.shape[:2]
     states = jnp.arange(num_states)
+    reward_shape = model.shape
     dimension = int(np.prod(reward_shape))
     state_reward = len(reward_shape) == 1
+
+    def log_posterior(reward, q_values):
+        return model.log_posterior(reward, q_values, data)
 
     def refresh(reward, policy):
         reward_sa = reward_per_action(reward, num_actions)
@@ -223,13 +292,12 @@ def build_chain(mdp: TabularMDP, log_posterior, reward_shape, config: PolicyWalk
     return refresh, run_block
 
 
-def build_kernel(mdp: TabularMDP, log_posterior, reward_shape, config: PolicyWalkConfig,
-                 start_policy: np.ndarray) -> Kernel:
-    """PolicyWalk as a driver kernel: a position is a reward; one step is one kept draw (a
-    fresh solve, then ``thin`` Metropolis steps). No warmup: the driver discards burn-in draws.
-    """
-    refresh, run_block = build_chain(mdp, log_posterior, reward_shape, config)
-    policy0 = jnp.asarray(start_policy)
+def build_kernel(model: PolicyWalkModel, data, config: PolicyWalkConfig) -> Kernel:
+    """PolicyWalk as a driver kernel on ``model`` and its ``data``: a position is a reward; one
+    step is one kept draw (a fresh solve, then ``thin`` Metropolis steps). No warmup: the
+    driver discards burn-in draws. The starting policy is data (a function of the MDP and the
+    demonstrations, which the run's fingerprint holds)."""
+    refresh, run_block = build_chain(model, data, config)
 
     def step(rng_key, state: ChainState, parameters):
         state = refresh(state.reward, state.policy)
@@ -237,17 +305,17 @@ def build_kernel(mdp: TabularMDP, log_posterior, reward_shape, config: PolicyWal
                                                        jax.random.split(rng_key, config.thin))
         return state, PolicyWalkInfo(acceptance_rate, switches, state.q_values)
 
+    num_states = data["dense"].transitions.shape[0]
     return Kernel(
         name="policywalk",
         # num_steps and burn_in reach the driver as draw counts; these change the draws:
-        settings={"thin": config.thin, "step": config.step, "proposal": config.proposal,
-                  "start_policy": np.asarray(start_policy).tolist()},
-        init=lambda reward, rng_key=None: refresh(reward, policy0),
+        settings={"thin": config.thin, "step": config.step, "proposal": config.proposal},
+        init=lambda reward, rng_key=None: refresh(reward, data["start_policy"]),
         step=step,
         position=lambda state: state.reward,
         warmup=None,
         default_parameters=lambda position: jnp.zeros(()),
-        chain_map="sequential" if mdp.num_states >= SEQUENTIAL_CHAINS_FROM_STATES else "vmap",
+        chain_map="sequential" if num_states >= SEQUENTIAL_CHAINS_FROM_STATES else "vmap",
     )
 
 
@@ -270,9 +338,8 @@ def sample_policywalk(
     """
     require_x64()
     start = time.perf_counter()
-    log_posterior = log_posterior_fn(mdp, demos, model, log_prior)
     reward0, policy0 = starting_reward(mdp, demos, model, log_prior)
-    kernel = build_kernel(mdp, log_posterior, reward0.shape, config, policy0)
+    policywalk, data = prepare_policywalk(mdp, demos, model, policy0, log_prior)
     rng = np.random.default_rng(chains.seed)
     # Chains start on lattices around the MAP, dispersed by a few grid steps.
     spread = rng.normal(size=(chains.num_chains,) + reward0.shape)
@@ -280,8 +347,8 @@ def sample_policywalk(
     driven = dataclasses.replace(chains, num_warmup=config.num_burn_in_draws,
                                  num_samples=config.num_draws)
     setup_seconds = time.perf_counter() - start
-    run = sample(Target(None, rewards, fingerprint(mdp, demos, model, log_prior, "policywalk")),
-                 kernel, driven, checkpoint_path).run
+    run = infer(policywalk, data, rewards, config, driven,
+                fingerprint(mdp, demos, model, log_prior, "policywalk"), checkpoint_path).run
     q_values = run.draws.pop("q_values")  # a posterior variable, not a sampler statistic
     pairs = demonstrated_pairs(mdp.terminal, demos)
     return tabular_inference_data(

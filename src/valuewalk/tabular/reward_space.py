@@ -1,6 +1,7 @@
 """What the reward-space samplers (PolicyWalk, PolicyWalk-HMC) share: a starting point.
 
-Their log posterior is :func:`valuewalk.tabular.model.log_posterior_fn`.
+Their log posterior is the prior plus :func:`valuewalk.tabular.model.boltzmann_log_likelihood`
+at ``Q*_R``.
 """
 
 from __future__ import annotations
