@@ -1,6 +1,6 @@
 """Acquisition functions side by side: the regret of the apprentice after 5, 10 and 20 queries.
 
-Each (set-up, acquisition, seed) runs ``valuewalk.tabular.active_loop.run_active`` and is kept
+Each (set-up, acquisition, seed) runs ``valuewalk.experiments.active.run_active`` and is kept
 as one row of ``benchmarks/active.json`` (resumable: rows already there are not run again; stop
 the script and run it again to go on). A set-up is a gridworld size with
 
@@ -40,8 +40,8 @@ from records import load_records, record_row
 
 import valuewalk as vw
 from valuewalk.core.sections import write_section
+from valuewalk.experiments.active import ACTIVE_CHAINS, ActiveConfig, run_active
 from valuewalk.tabular.active import ACQUISITIONS
-from valuewalk.tabular.active_loop import ACTIVE_CHAINS, ActiveConfig, run_active
 from valuewalk.tabular.plots import active_figure
 
 HERE = os.path.dirname(os.path.abspath(__file__))

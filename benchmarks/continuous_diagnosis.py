@@ -1,7 +1,7 @@
 """Why the default Q-model trails the network on LunarLander (issue 54, item 1): one factor at a
 time against the default, on every split.
 
-Each row is one ``control run`` job (``valuewalk.continuous.jobs.run_job``) with the default of
+Each row is one ``control run`` job (``valuewalk.experiments.control.run_job``) with the default of
 ``control run`` on the environment as it was when the diagnosis began (its preset: on
 LunarLander ``features``, 256 random Fourier features an action, N(0, 1) weights, alpha 3;
 ``BASE_OPTIONS`` pins the weights' sd 1, since the preset takes sd 3 on the strength of this
@@ -95,7 +95,7 @@ def _factor_changes(factor: str) -> dict:
 
 def run_row(env_id: str, factor: str, count: int, split: int, work: str,
             max_minutes: float) -> dict:
-    from valuewalk.continuous.jobs import JobConfig, run_job
+    from valuewalk.experiments.control import JobConfig, run_job
 
     chains = ChainConfig(num_chains=4, num_warmup=WARMUP, num_samples=MIN_SAMPLES, seed=0,
                          progress=False, target_ess=400.0, max_rhat=1.01,

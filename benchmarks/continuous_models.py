@@ -1,6 +1,6 @@
 """The Q-models of continuous ValueWalk side by side (issue 40): one table per environment.
 
-Each row is one ``control run`` job (``valuewalk.continuous.jobs.run_job``): ValueWalk with the
+Each row is one ``control run`` job (``valuewalk.experiments.control.run_job``): ValueWalk with the
 row's Q-model on the first N trajectories of split 0 of the grid's demonstrations
 (``demos generate --trajectories 1000 --seed 0``, the last 100 held out), 4 chains of NUTS
 drawn until max rank-normalised split R-hat <= 1.01 and min bulk ESS >= 400 on the rewards at
@@ -63,7 +63,7 @@ def demonstrations(env_id: str, work: str) -> str:
 
 def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float,
             gp_lengthscale: float | None = None, sampler: str = "nuts") -> dict:
-    from valuewalk.continuous.jobs import JobConfig, run_job
+    from valuewalk.experiments.control import JobConfig, run_job
 
     chains = ChainConfig(num_chains=4, num_warmup=WARMUP, num_samples=MIN_SAMPLES, seed=0,
                          progress=False, target_ess=400.0, max_rhat=1.01,

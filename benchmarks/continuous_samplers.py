@@ -40,13 +40,13 @@ import valuewalk as vw  # noqa: E402
 from valuewalk.continuous.box_actions import ActionBox  # noqa: E402
 from valuewalk.continuous.config import ContinuousConfig  # noqa: E402
 from valuewalk.continuous.experts import generate_demonstrations  # noqa: E402
-from valuewalk.continuous.navigation_experiment import NavigationConfig  # noqa: E402
 from valuewalk.continuous.presets import PRESETS, preset_for  # noqa: E402
 from valuewalk.continuous.valuewalk import sample_continuous  # noqa: E402
 from valuewalk.core.diagnostics import max_rhat, min_bulk_ess  # noqa: E402
 from valuewalk.core.kernels.mams import MAMSConfig  # noqa: E402
 from valuewalk.core.sections import write_section  # noqa: E402
 from valuewalk.data.transitions import training_and_test  # noqa: E402
+from valuewalk.experiments.navigation import NavigationConfig  # noqa: E402
 
 CHAINS = 2
 

@@ -226,7 +226,7 @@ def section() -> str:
 def draw_figures(results: pd.DataFrame, directory: str) -> None:
     """Figures 2 and 3 of one environment from every method's rows (the random policy's
     return as the sweep draws it)."""
-    from valuewalk.continuous.jobs import random_policy_return
+    from valuewalk.experiments.control import random_policy_return
 
     random_returns = {env_id: random_policy_return(env_id)
                       for env_id in results["env_id"].unique()}

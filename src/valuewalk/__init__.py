@@ -34,7 +34,7 @@ _API = {
     "save_posterior": "valuewalk.core.results",
     "diagnose": "valuewalk.core.diagnostics",
 }
-_SUBPACKAGES = ("tabular", "continuous", "data")
+_SUBPACKAGES = ("tabular", "continuous", "data", "experiments")
 
 __all__ = ["__version__", *_API, *_SUBPACKAGES]
 

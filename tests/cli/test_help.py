@@ -62,7 +62,7 @@ def test_every_help_renders(path, parser):
 
 def test_the_navigation_help_states_the_navigation_defaults(capsys):
     """The defaults navigation overrides (target ESS, budget) are the ones its help shows."""
-    from valuewalk.continuous.navigation_experiment import NAVIGATION_CHAINS
+    from valuewalk.experiments.navigation import NAVIGATION_CHAINS
 
     with pytest.raises(SystemExit):
         main(["navigation", "--help"])

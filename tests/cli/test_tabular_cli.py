@@ -134,7 +134,7 @@ def test_bad_options(files, capsys, option, message):
 def test_errors_name_the_flags_of_the_fields_they_are_about(tmp_path, capsys):
     """The library names config fields (`size`, `num_pairs`); the command line shows their
     flags (`--size`, and `--pairs`, a flag named unlike its field)."""
-    from valuewalk.tabular.experiment import GridworldConfig
+    from valuewalk.experiments.gridworld import GridworldConfig
 
     with pytest.raises(vw.InputError, match="^num_pairs must be at least 1"):
         GridworldConfig(size=3, num_pairs=0)

@@ -185,7 +185,7 @@ def test_the_grid_as_an_mdp_has_the_planners_values_and_its_start_distribution()
     model; ``grid_start`` is the clipped N(0, I) start on the cells, and the stochastic
     policy's actions follow its probabilities."""
     from valuewalk.continuous import navigation
-    from valuewalk.continuous.navigation_experiment import (
+    from valuewalk.experiments.navigation import (
         GRID_ACTIONS,
         Grid,
         grid_apprentice,

@@ -82,7 +82,7 @@ def test_predict_reward_validates_its_inputs():
 def test_grid_apprentice_with_the_true_reward_reaches_the_goal_safely():
     from valuewalk.continuous import navigation
     from valuewalk.continuous.apprentice import rollouts
-    from valuewalk.continuous.navigation_experiment import GRID_ACTIONS, Grid, grid_apprentice
+    from valuewalk.experiments.navigation import GRID_ACTIONS, Grid, grid_apprentice
 
     grid = Grid.over(navigation.BOUND, 0.5)
     cells, actions = len(grid.centres), len(GRID_ACTIONS)

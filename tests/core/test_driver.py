@@ -126,7 +126,9 @@ def test_draws_do_not_depend_on_the_chunk_size():
 
 def _interrupt_after_two_warmup_checkpoints(monkeypatch, checkpoint, chain_config):
     """Run NUTS on the Gaussian into ``checkpoint`` and raise KeyboardInterrupt right after its
-    second warmup checkpoint; returns ``warmup_done`` of each checkpoint written."""
+    second warmup checkpoint; returns ``warmup_done`` of each checkpoint written. The chunks
+    are the configured ones whatever the machine's speed (a slow first chunk would otherwise
+    cut the second to its ``chunk_seconds`` of work)."""
     saves = []
     save = resume.save_checkpoint
 
@@ -138,7 +140,8 @@ def _interrupt_after_two_warmup_checkpoints(monkeypatch, checkpoint, chain_confi
 
     monkeypatch.setattr(resume, "save_checkpoint", save_then_stop)
     with pytest.raises(KeyboardInterrupt):
-        run_chains(nuts(), np.zeros((2, 3)), chain_config, checkpoint_path=checkpoint)
+        run_chains(nuts(), np.zeros((2, 3)), chain_config, checkpoint_path=checkpoint,
+                   schedule=Schedule(chunk_seconds=1e9))
     monkeypatch.setattr(resume, "save_checkpoint", save)
     return saves
 

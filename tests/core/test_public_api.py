@@ -40,7 +40,7 @@ def test_import_has_no_side_effects_and_sampling_asks_for_x64():
 
 
 @pytest.mark.parametrize("namespace", ["valuewalk", "valuewalk.tabular", "valuewalk.continuous",
-                                       "valuewalk.data"])
+                                       "valuewalk.data", "valuewalk.experiments"])
 def test_every_public_name_is_the_object_its_module_defines(namespace):
     """Each name a namespace lists resolves, to the object of that name in the module its map
     names (a wrong module raises here), and an unknown name is refused."""
@@ -115,11 +115,16 @@ def test_two_processes_writing_sections_of_one_file_keep_both(tmp_path):
     assert "first 299" in text and "second 299" in text and text.startswith("# Results")
 
 
+LIBRARY = ("valuewalk.core", "valuewalk.data", "valuewalk.tabular", "valuewalk.continuous")
+
+
 @pytest.mark.parametrize("package, allowed", [
-    ("core", ("valuewalk.core",)), ("data", ("valuewalk.core", "valuewalk.data"))])
+    ("core", ("valuewalk.core",)), ("data", ("valuewalk.core", "valuewalk.data")),
+    ("tabular", LIBRARY), ("continuous", LIBRARY)])
 def test_the_lower_layers_import_nothing_above_them(package, allowed):
     """``core`` imports only itself and ``data`` only ``core`` and itself, at the top of a
-    module or inside a function: no environment, no tabular or continuous code below them."""
+    module or inside a function: no environment, no tabular or continuous code below them; the
+    library (``tabular``, ``continuous``) imports neither the experiments nor the CLI."""
     import ast
     import pathlib
 

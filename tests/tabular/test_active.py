@@ -151,7 +151,7 @@ def test_the_active_loop_adds_one_answer_a_round_and_scores_its_apprentice():
     from compilations import compilations
 
     from valuewalk.core.driver import ChainConfig
-    from valuewalk.tabular.active_loop import ActiveConfig, apprentice_regret, run_active
+    from valuewalk.experiments.active import ActiveConfig, apprentice_regret, run_active
     from valuewalk.tabular.gridworld import gridworld
     from valuewalk.tabular.mdp import optimal_q_values
 

@@ -40,7 +40,7 @@ def add_commands(commands) -> None:
 
     from valuewalk.cli.options import add_options
     from valuewalk.core.driver import ChainConfig
-    from valuewalk.tabular.active_loop import ACTIVE_CHAINS, ActiveConfig
+    from valuewalk.experiments.active import ACTIVE_CHAINS, ActiveConfig
 
     loop = commands.add_parser(
         "active", help="a simulated active-learning loop on a gridworld or an MDP file",
@@ -133,7 +133,7 @@ def command_active(args) -> None:
     from valuewalk.cli.options import config_from_args
     from valuewalk.core.atomic import replacing
     from valuewalk.core.driver import ChainConfig
-    from valuewalk.tabular.active_loop import ActiveConfig, run_active
+    from valuewalk.experiments.active import ActiveConfig, run_active
     from valuewalk.tabular.gridworld import gridworld
     from valuewalk.tabular.plots import active_figure
 

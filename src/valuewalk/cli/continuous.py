@@ -9,12 +9,12 @@ import json
 import os
 
 from valuewalk.cli.options import add_options, config_from_args, name_flags, option_value
-from valuewalk.continuous.jobs import CONTROL_METHODS, JobConfig
 from valuewalk.continuous.presets import CONVERGE_RULE
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.experiments.control import CONTROL_METHODS, JobConfig
 
 __all__ = [
     "JOB_REQUIRED", "CONTROL_CHAIN_DEFAULTS", "CONTROL_CHAIN_HELP", "PER_JOB", "add_commands",
@@ -103,7 +103,7 @@ def add_commands(commands) -> None:
     name_flags(sweep, splits="--splits", trajectories="--trajectories",
                ray_address="--ray-address", out_dir="--out")
 
-    from valuewalk.continuous.navigation_experiment import NAVIGATION_CHAINS, NavigationConfig
+    from valuewalk.experiments.navigation import NAVIGATION_CHAINS, NavigationConfig
 
     navigation = commands.add_parser(
         "navigation", help="the safe-navigation task: continuous actions, end to end",
@@ -234,7 +234,7 @@ def command_demos(args) -> None:
 
 
 def command_control_run(args) -> None:
-    from valuewalk.continuous.jobs import job_summary, run_job
+    from valuewalk.experiments.control import job_summary, run_job
 
     config = _job_config(args)
     metrics = run_job(config, report=functools.partial(print, flush=True))
@@ -242,8 +242,8 @@ def command_control_run(args) -> None:
 
 
 def command_control_sweep(args) -> None:
-    from valuewalk.continuous.jobs import sweep
     from valuewalk.core.errors import InputError
+    from valuewalk.experiments.control import sweep
 
     try:
         counts = [int(n) for n in args.trajectories.split(",")]
@@ -261,7 +261,7 @@ def command_control_sweep(args) -> None:
 
 
 def command_navigation(args) -> None:
-    from valuewalk.continuous.navigation_experiment import NavigationConfig, run_navigation
+    from valuewalk.experiments.navigation import NavigationConfig, run_navigation
 
     chains = config_from_args(ChainConfig, args, seed=option_value(NavigationConfig, args, "seed"),
                               progress=option_value(NavigationConfig, args, "progress"))

@@ -8,9 +8,9 @@ import sys
 from valuewalk.cli.options import add_options, config_from_args
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.experiments.gridworld import GridworldConfig
 from valuewalk.tabular.avril import AvrilConfig
 from valuewalk.tabular.dynamics import DynamicsConfig
-from valuewalk.tabular.experiment import GridworldConfig
 from valuewalk.tabular.methods import AUTO, METHODS, MethodConfigs, choose_method
 from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.policywalk import PolicyWalkConfig
@@ -179,7 +179,7 @@ def model_line(model, num_pairs: int | None = None) -> str:
 
 
 def command_gridworld(args) -> None:
-    from valuewalk.tabular.experiment import gridworld_experiment
+    from valuewalk.experiments.gridworld import gridworld_experiment
     from valuewalk.tabular.gridworld import gridworld
 
     config = config_from_args(GridworldConfig, args)

@@ -1,5 +1,6 @@
 """Continuous-state IRL: gymnasium environments, their demonstrations, ValueWalk over the
-parameters of a Q-model, the baselines and the control experiments.
+parameters of a Q-model and the baselines (the control experiments are
+:mod:`valuewalk.experiments`).
 
 ``vw.continuous.sample(data, action_space, config)`` runs continuous ValueWalk and returns
 ``(posterior, run)``; ``vw.continuous.apprentice_policy(run)`` is its apprentice and
@@ -26,13 +27,8 @@ _API = {
     "successor_set": "valuewalk.continuous.successors",
     "BASELINES": "valuewalk.continuous.imitation",
     "fit_baseline": "valuewalk.continuous.imitation",
-    "JobConfig": "valuewalk.continuous.jobs",
-    "CONTROL_METHODS": "valuewalk.continuous.jobs",
-    "run_job": "valuewalk.continuous.jobs",
     "fit_reward_gp": "valuewalk.continuous.reward_gp",
     "reward_gp_from_posterior": "valuewalk.continuous.reward_gp",
-    "NavigationConfig": "valuewalk.continuous.navigation_experiment",
-    "run_navigation": "valuewalk.continuous.navigation_experiment",
 }
 
 __all__ = ["sample", *_API]

@@ -156,7 +156,7 @@ def _lbfgs_fit(start, data, *, density, iterations, tolerance):
         count = optax.tree_utils.tree_get(state, "count")
         gradient = optax.tree_utils.tree_get(state, "grad")
         return (count == 0) | ((count < iterations)
-                               & (optax.tree_utils.tree_l2_norm(gradient) >= tolerance))
+                               & (jnp.linalg.norm(gradient) >= tolerance))
 
     def step(carry):
         flat, state = carry

@@ -276,7 +276,7 @@ def acquisition_figure(table, size: int, path: str, acquisition: str) -> str:
 def active_figure(runs: dict, path: str) -> str:
     """Regret of the mean-reward apprentice and the posterior's summed reward variance against
     the number of queries; ``runs``: acquisition -> list of per-seed tables of
-    :func:`valuewalk.tabular.active_loop.run_active` (mean +- standard error over seeds)."""
+    :func:`valuewalk.experiments.active.run_active` (mean +- standard error over seeds)."""
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     for acquisition, tables in runs.items():
         for ax, column in zip(axes, ("regret_mean_reward", "reward_variance")):
