@@ -210,7 +210,8 @@ def test_console_script_help():
 PW_TINY = ["--pw-steps", "400", "--pw-thin", "20", "--pw-burn-in", "20", "--avril-steps", "50"]
 
 
-@pytest.mark.parametrize("method", ["policywalk", "policywalk-hmc", "avril", "mb-avril"])
+@pytest.mark.parametrize("method", ["policywalk", "policywalk-hmc", "elliptical-slice", "avril",
+                                    "mb-avril"])
 @pytest.mark.parametrize("reward_type", ["state", "state-action"])
 def test_every_method_writes_the_same_layout(files, capsys, method, reward_type):
     tmp_path, _ = files

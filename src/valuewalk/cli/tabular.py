@@ -134,6 +134,8 @@ def run_line(posterior) -> str:
             line += f"; whitening {attrs['whitening_used']}"
     elif attrs["method"] == "policywalk":
         line += f"; acceptance rate {float(stats['acceptance_rate'].mean()):.3f}"
+    elif attrs["method"] == "elliptical-slice":
+        line += f"; likelihood evaluations per draw {float(stats['evaluations'].mean()):.1f}"
     else:
         line += f"; final loss {attrs.get('final_loss', float('nan')):.4g}"
     return line

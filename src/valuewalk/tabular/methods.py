@@ -2,7 +2,8 @@
 
 ``METHODS`` is the registry that :func:`run_method` calls through and the CLI's ``--method``
 choices and help read: name -> :class:`Method`. ``valuewalk`` (this package's sampler),
-``policywalk``, ``policywalk-hmc`` (reward-space samplers of the exact posterior), ``avril``
+``policywalk``, ``policywalk-hmc``, ``elliptical-slice`` (reward-space samplers of the exact
+posterior), ``avril``
 and ``mb-avril`` (variational baselines; their files hold draws from the Gaussian variational
 posterior, so every downstream tool reads them alike). With empirical dynamics every method
 plans in the estimated MDP; bayesian dynamics and state-action-state rewards are ValueWalk's
@@ -26,6 +27,7 @@ from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.tabular.avril import AvrilConfig, sample_avril
 from valuewalk.tabular.dynamics import DynamicsConfig, model_for
+from valuewalk.tabular.elliptical import sample_elliptical_slice
 from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.policywalk import PolicyWalkConfig, sample_policywalk
 from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
@@ -86,6 +88,14 @@ def _policywalk_hmc(mdp, demos, c: MethodConfigs, log_prior, checkpoint_path):
                                  checkpoint_path)
 
 
+def _elliptical_slice(mdp, demos, c: MethodConfigs, log_prior, checkpoint_path):
+    if log_prior is not None:
+        raise InputError("elliptical slice sampling takes the configured normal prior, not a "
+                         "custom log prior")
+    return sample_elliptical_slice(mdp, demos, c.model, c.chains,
+                                   checkpoint_path=checkpoint_path)
+
+
 def _avril_fn(model_based: bool):
     def avril(mdp, demos, c: MethodConfigs, log_prior, checkpoint_path):
         del checkpoint_path  # a fit of seconds: nothing to resume
@@ -101,6 +111,8 @@ METHODS = {
     "valuewalk": Method(_valuewalk, "NUTS in value space (default)", needs_transitions=False),
     "policywalk": Method(_policywalk, "Metropolis on a reward grid, re-solving the MDP"),
     "policywalk-hmc": Method(_policywalk_hmc, "NUTS in reward space, re-solving the MDP"),
+    "elliptical-slice": Method(_elliptical_slice, "elliptical slice sampling in reward space "
+                               "(exact; measured not to converge at 144 states)"),
     "avril": Method(_avril_fn(False), "variational: draws from the fitted Gaussian"),
     "mb-avril": Method(_avril_fn(True), "model-based AVRIL, variational"),
 }
