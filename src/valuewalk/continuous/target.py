@@ -31,7 +31,6 @@ Likelihood: ``sum_n alpha Q(s_n, a_n) - log Z(s_n)``.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,6 +51,7 @@ from valuewalk.continuous.q_models import (
     features_q_model,
 )
 from valuewalk.continuous.successors import SuccessorSet
+from valuewalk.continuous.whitening import density_and_data, laplace_evidence
 from valuewalk.core.model import jit_with
 from valuewalk.data.transitions import Transitions
 
@@ -63,7 +63,7 @@ __all__ = [
     "held_out_scores", "evidence_scores", "FEATURE_RULES", "choose_feature_lengthscale",
     "choose_feature_scale",
     "model_inputs", "build_q_model", "FlatLayout", "ContinuousModel", "ContinuousTarget",
-    "build_target", "OneArgument",
+    "build_target",
 ]
 
 # the candidates of the features model's length-scale rule (standardised state units)
@@ -104,25 +104,6 @@ def standardisation(data: Transitions, config: ContinuousConfig) -> tuple[np.nda
         return np.zeros(data.observation_dim), np.ones(data.observation_dim)
     scale = data.observations.std(axis=0)
     return data.observations.mean(axis=0), np.where(scale > 1e-8, scale, 1.0)
-
-
-@dataclass(frozen=True, eq=False)
-class OneArgument:
-    """A log density of the position alone, ``fn(flat)``, as a density of ``(flat, data)``
-    (its data ``()``); equal only to itself."""
-
-    fn: Callable
-
-    def logdensity(self, flat, data):
-        return self.fn(flat)
-
-
-def _density_and_data(logdensity, data):
-    """``(density, data)``: ``logdensity`` an object with ``logdensity(flat, data)`` (a
-    :class:`ContinuousModel`) and its data, or a function of ``flat`` alone (``data`` None)."""
-    if data is None:
-        return OneArgument(logdensity), ()
-    return logdensity, data
 
 
 def _starts(init_params, keys) -> jax.Array:
@@ -175,7 +156,7 @@ def fit_map(logdensity, init_params, num_chains: int, seed: int, steps: int,
     different keys. ``logdensity``: a function of the flat parameters, or (with ``data``) an
     object whose ``logdensity(flat, data)`` is the density (a :class:`ContinuousModel`), so
     that the fit's program takes the data as an argument."""
-    density, data = _density_and_data(logdensity, data)
+    density, data = density_and_data(logdensity, data)
     keys = jax.random.split(jax.random.key(seed + 1), num_chains)
     fits = jit_with(_adam_fits, density=density, steps=steps)
     return np.asarray(fits(_starts(init_params, keys), data))
@@ -188,7 +169,7 @@ def fit_map_lbfgs(logdensity, init_params, seed: int, iterations: int = LBFGS_IT
     ``iterations`` steps, stopping once the gradient's norm is below ``tolerance``. For the
     linear Q-models, whose log density is concave inside each greedy cell, a quasi-Newton
     method needs far fewer steps than Adam's 2,000."""
-    density, data = _density_and_data(logdensity, data)
+    density, data = density_and_data(logdensity, data)
     key = jax.random.split(jax.random.key(seed + 1), 1)[0]
     fit = jit_with(_lbfgs_fit, density=density, iterations=iterations, tolerance=tolerance)
     return np.asarray(fit(_starts(init_params, [key])[0], data))[None]
@@ -308,7 +289,6 @@ def evidence_scores(data: Transitions, action_space, candidates: dict,
     ``features`` model): each candidate's MAP on all of ``data`` and the Laplace approximation
     of its log marginal likelihood there
     (:func:`valuewalk.continuous.whitening.laplace_evidence`), per pair."""
-    from valuewalk.continuous.whitening import laplace_evidence
 
     inputs = model_inputs(data, action_space, next(iter(candidates.values())))
     scores = {}

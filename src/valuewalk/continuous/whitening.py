@@ -15,6 +15,8 @@ matters where the MAP fit stopped short of the mode.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
@@ -23,7 +25,8 @@ import numpy as np
 
 from valuewalk.core.model import jit_with
 
-__all__ = ["Whitening", "hessian_of", "laplace_whitening", "laplace_evidence"]
+__all__ = ["Whitening", "OneArgument", "density_and_data", "hessian_of", "laplace_whitening",
+           "laplace_evidence"]
 
 
 class Whitening(NamedTuple):
@@ -39,6 +42,26 @@ class Whitening(NamedTuple):
         return self.mode + z @ self.factor.T
 
 
+@dataclass(frozen=True, eq=False)
+class OneArgument:
+    """A log density of the position alone, ``fn(flat)``, as a density of ``(flat, data)``
+    (its data ``()``); equal only to itself."""
+
+    fn: Callable
+
+    def logdensity(self, flat, data):
+        return self.fn(flat)
+
+
+def density_and_data(logdensity, data):
+    """``(density, data)``: ``logdensity`` an object with ``logdensity(flat, data)`` (a
+    :class:`~valuewalk.continuous.target.ContinuousModel`) and its data, or a function of
+    ``flat`` alone (``data`` None)."""
+    if data is None:
+        return OneArgument(logdensity), ()
+    return logdensity, data
+
+
 def _hessian_block(vectors, point, data, *, density):
     gradient = jax.grad(lambda flat: density.logdensity(flat, data))
     return jax.vmap(lambda v: jax.jvp(gradient, (point,), (v,))[1])(vectors)
@@ -49,9 +72,7 @@ def hessian_of(logdensity_fn, point: np.ndarray, block: int = 64, data=None) -> 
     (``jax.hessian`` at once would hold ``P`` copies of every intermediate).
     ``logdensity_fn``: a function of the flat parameters, or (with ``data``) an object whose
     ``logdensity(flat, data)`` is the density, the data an argument of the program."""
-    from valuewalk.continuous.target import OneArgument
-
-    density, data = (OneArgument(logdensity_fn), ()) if data is None else (logdensity_fn, data)
+    density, data = density_and_data(logdensity_fn, data)
     point = jnp.asarray(point)
     size = point.size
     products = jit_with(_hessian_block, density=density)
