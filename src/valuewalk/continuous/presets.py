@@ -10,8 +10,10 @@ overconfident off the data there). The paper's model is ``mlp``, one flag away
 diagnosis (``benchmarks/RESULTS.md``, "lunarlander diagnosis") measured sd 3 better in
 return on all 5 splits at 3 trajectories (+180 +- 51 on average) and in held-out
 log-likelihood on average (+0.10 +- 0.09), and better in both on the two splits measured at 15.
-Even so the default trails the paper's network and BC there up to 10 trajectories (its
-``shortfall``, printed by ``control run``).
+The grid rerun at sd 3 (``experiments/grid/README.md``, 5 splits, every job converged) still
+has it trailing BC in return up to 7 trajectories and the paper's network in held-out
+log-likelihood at every count (by 1.2-1.7 SE of the difference) (its ``shortfall``, printed by
+``control run``).
 
 Sources of the rest: the paper's appendix gives GP length-scales 0.2 for CartPole and Acrobot
 and 0.03 for LunarLander, and the chain budgets 2,000 + 5,000 draws (LunarLander 4,000 +
@@ -59,8 +61,8 @@ PRESETS = {
                          weight_prior_std=3.0), 4000, 10000,
         "length-scale 0.03: the paper's appendix and the authors' code; weight prior sd 3: "
         "issue 54's diagnosis",
-        "it trails the paper's network and BC in return up to 10 trajectories "
-        "(benchmarks/RESULTS.md, \"lunarlander diagnosis\")"),
+        "it trails BC in return up to 7 trajectories and the paper's network in held-out "
+        "log-likelihood at every count (experiments/grid/README.md)"),
 }
 
 
