@@ -1,6 +1,8 @@
 """The one sampling path: the kernel comes from the sampler config's type, the per-draw values
 are those of each draw, and the monitored values are what the convergence rule reads."""
 
+from dataclasses import dataclass
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -11,7 +13,7 @@ from valuewalk.core.kernels import build_kernel, kernel_for
 from valuewalk.core.kernels.mams import MAMSConfig
 from valuewalk.core.kernels.mclmc import MCLMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
-from valuewalk.core.sampling import Target, sample
+from valuewalk.core.sampling import infer
 
 
 def gaussian(x):
@@ -36,14 +38,29 @@ def test_a_model_kernel_passes_through_and_other_objects_are_refused():
         kernel_for({"step_size": 0.1}, gaussian)
 
 
-def test_sample_draws_as_the_driver_does_and_computes_each_draws_values():
+@dataclass(frozen=True)
+class GaussianModel:
+    """The test's Gaussian as a model: its values the first coordinate squared (monitored) and
+    the sum."""
+
+    monitored: str = "first_squared"
+
+    def logdensity(self, position, data):
+        return gaussian(position)
+
+    def values(self, position, data):
+        return {"first_squared": position[:1] ** 2, "total": jnp.sum(position)}
+
+    def kernel_options(self, data):
+        return {}
+
+
+def test_infer_draws_as_the_driver_does_and_computes_each_draws_values():
     """The same draws as the driver run by hand on the same kernel; the monitored and derived
     values are the functions of each draw."""
     initial = np.array([[0.5, -0.5], [-1.0, 1.0]])
-    sampled = sample(Target(gaussian, initial, "gaussian",
-                            monitored_fn=lambda x: x[:1] ** 2,
-                            derived={"total": lambda x: jnp.sum(x)}),
-                     NUTSConfig(), CHAINS)
+    sampled = infer(GaussianModel(), (), initial, NUTSConfig(), CHAINS, "gaussian",
+                    derived=("total",))
     by_hand = run_chains(build_kernel("nuts", gaussian, NUTSConfig()), initial, CHAINS,
                          fingerprint="gaussian")
     positions = sampled.run.draws["position"]

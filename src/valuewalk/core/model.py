@@ -71,7 +71,7 @@ class ByIdentity:
 
 @runtime_checkable
 class Model(Protocol):
-    """What :func:`valuewalk.core.sampling.sample` needs of a model (module docstring)."""
+    """What :func:`valuewalk.core.sampling.infer` needs of a model (module docstring)."""
 
     monitored: str
 

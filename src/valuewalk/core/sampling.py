@@ -5,19 +5,16 @@ modes, the joint posterior with Bayesian dynamics, PolicyWalk, PolicyWalk-HMC an
 ValueWalk. :func:`infer` takes a :class:`~valuewalk.core.model.Model` and its data (a pytree
 of arrays, an argument of every compiled program, so runs of one model on data of one shape
 compile once), builds the kernel by the sampler config's type from
-:data:`~valuewalk.core.kernels.KERNELS` (or takes a model's own kernel, PolicyWalk's), runs
-the driver with the convergence rule on the monitored values, and computes the per-draw
-values once. Pipelines whose density still closes over its arrays give a :class:`Target` to
-:func:`sample`, which runs it as a model of its own (its programs compiled per call). Each
-layer then writes its posterior file from the result (both tabular and continuous use
-:func:`valuewalk.core.results.inference_data`).
+:data:`~valuewalk.core.kernels.KERNELS` (or a model's own sampler's ``kernel_on``:
+PolicyWalk's, elliptical slice's), runs the driver with the convergence rule on the monitored
+values, and computes the per-draw values once. Each layer then writes its posterior file from
+the result (both tabular and continuous use :func:`valuewalk.core.results.inference_data`).
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import jax
@@ -30,39 +27,11 @@ from valuewalk.core.kernels import Kernel, kernel_for
 from valuewalk.core.model import KernelOf, Model, jit_with
 from valuewalk.core.precision import require_x64
 
-__all__ = ["Target", "Sampled", "infer", "sample", "kernel_for", "per_draw", "model_values"]
-
-
-class Target(NamedTuple):
-    """A sampling problem as the core sees it.
-
-    Attributes
-    ----------
-    logdensity_fn : position ``[D]`` -> scalar log density (None where the sampler is a
-        model's own kernel, which holds its density).
-    initial_positions : ``[C, D]`` (a model's own kernel: ``[C, ...]``), where the chains
-        start.
-    fingerprint : digest of the data and model (checkpoints of another are refused).
-    monitored_fn : position -> the values whose convergence counts (the rewards), or None for
-        the positions themselves.
-    derived : name -> (position -> array): further values to compute of every draw.
-    kernel_options : keyword arguments of the kernel builder beyond the density (NUTS: a guide
-        density, a per-draw correction, a refractive integrator).
-    split_vmapped_chains : split vmapped chains over the local devices
-        (:func:`valuewalk.core.devices.chain_devices`).
-    """
-
-    logdensity_fn: Callable | None
-    initial_positions: np.ndarray
-    fingerprint: str
-    monitored_fn: Callable | None = None
-    derived: dict = {}
-    kernel_options: dict = {}
-    split_vmapped_chains: bool = False
+__all__ = ["Sampled", "infer", "kernel_for", "per_draw", "model_values"]
 
 
 class Sampled(NamedTuple):
-    """What :func:`sample` gives: the driver's run (``run.monitored``: the monitored values
+    """What :func:`infer` gives: the driver's run (``run.monitored``: the monitored values
     ``[C, N, ...]``), the derived values by name ``[C, N, ...]``, and the kernel."""
 
     run: ChainRun
@@ -117,27 +86,6 @@ def model_values(model: Model, data, positions, names: tuple[str, ...]) -> dict[
     return _over_draws(lambda batch: values(batch, data), positions)
 
 
-@dataclass(frozen=True, eq=False)
-class _TargetModel:
-    """A :class:`Target` (functions closing over their arrays) as a :class:`Model` with no
-    data; equal only to itself, so its programs are its own."""
-
-    target: Target
-    monitored: str = "monitored"
-
-    def logdensity(self, position, data):
-        return self.target.logdensity_fn(position)
-
-    def values(self, position, data):
-        values = {name: fn(position) for name, fn in self.target.derived.items()}
-        monitored_fn = self.target.monitored_fn
-        values["monitored"] = position if monitored_fn is None else monitored_fn(position)
-        return values
-
-    def kernel_options(self, data):
-        return dict(self.target.kernel_options)
-
-
 def infer(model: Model, data, initial_positions, sampler: Any, chains: ChainConfig,
           fingerprint: str, checkpoint_path: str | os.PathLike | None = None,
           split_vmapped_chains: bool = False, derived: tuple[str, ...] = ()) -> Sampled:
@@ -168,13 +116,3 @@ def infer(model: Model, data, initial_positions, sampler: Any, chains: ChainConf
     values = (model_values(model, data, run.draws["position"], tuple(derived)) if derived
               else {})
     return Sampled(run, values, kernel)
-
-
-def sample(target: Target, sampler: Any, chains: ChainConfig,
-           checkpoint_path: str | os.PathLike | None = None) -> Sampled:
-    """Draw ``chains`` of ``target`` (functions closing over their arrays) with ``sampler``:
-    :func:`infer` on the target as a model of its own, whose programs are compiled for this
-    call alone."""
-    model = _TargetModel(target)
-    return infer(model, (), target.initial_positions, sampler, chains, target.fingerprint,
-                 checkpoint_path, target.split_vmapped_chains, tuple(target.derived))
