@@ -27,7 +27,6 @@ one ``--method auto`` picks.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import time
 from dataclasses import dataclass
@@ -44,18 +43,15 @@ from valuewalk.core.kernels import Kernel
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
-from valuewalk.tabular.bellman import SparseMDP
-from valuewalk.tabular.likelihood import demonstrated_pairs, likelihood_groups, per_pair_of_q_draws
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import (
     ModelConfig,
-    demonstration_counts,
     fingerprint,
-    likelihood_rows,
 )
-from valuewalk.tabular.policywalk_hmc import PolicyWalkHMCModel
-from valuewalk.tabular.results import tabular_inference_data
-from valuewalk.tabular.reward_space import starting_reward
+from valuewalk.tabular.policywalk_hmc import (
+    prepare_reward_space,
+    reward_space_inference_data,
+)
 
 __all__ = ["SEQUENTIAL_CHAINS_FROM_STATES", "REFERENCES", "EllipticalSliceConfig",
            "EllipticalSliceInfo", "laplace_reference", "sample_elliptical_slice"]
@@ -159,15 +155,7 @@ def sample_elliptical_slice(
         raise InputError(f"elliptical slice sampling takes the normal prior as its reference; "
                          f"got prior {model.prior!r}", field="prior")
     start = time.perf_counter()
-    reward0, policy0 = starting_reward(mdp, demos, model)
-    counts = np.asarray(demonstration_counts(mdp, demos))
-    rows = likelihood_rows(counts)
-    data = {"sparse": SparseMDP.from_mdp(mdp), "rows": jnp.asarray(rows),
-            "counts": jnp.asarray(counts[rows]),
-            "rationality": jnp.asarray(model.rationality, dtype=float),
-            "warm_start": jnp.asarray(policy0, dtype=jnp.int32)}
-    reward_model = PolicyWalkHMCModel(dataclasses.replace(model, rationality=1.0),
-                                      tuple(reward0.shape))
+    reward0, reward_model, data = prepare_reward_space(mdp, demos, model)
     size = reward0.size
     if config.reference == "prior":
         mean, factor = np.full(size, model.prior_mean), model.prior_std * np.eye(size)
@@ -176,7 +164,6 @@ def sample_elliptical_slice(
                                          reward0.ravel(), model.prior_std ** -2,
                                          config.inflation)
     data["reference_mean"], data["reference_factor"] = jnp.asarray(mean), jnp.asarray(factor)
-    shape = reward0.shape
     rng = np.random.default_rng(chains.seed)
     # the chains start at draws of the reference Gaussian
     initial = np.asarray(data["reference_mean"])[None] + rng.normal(
@@ -185,14 +172,6 @@ def sample_elliptical_slice(
     sampled = infer(reward_model, data, initial, config, chains,
                     fingerprint(mdp, demos, model, None, config.name),
                     checkpoint_path, derived=("q_values",))
-    run = sampled.run
-    flat = run.draws["position"]
-    rewards = flat.reshape(flat.shape[:2] + shape)
-    q_values = sampled.values["q_values"]
-    pairs = demonstrated_pairs(mdp.terminal, demos)
-    return tabular_inference_data(
-        run, rewards, q_values, "q", method=config.name,
-        configs={"model": model, "chains": chains}, seed=chains.seed,
-        setup_seconds=setup_seconds,
-        likelihood=likelihood_groups(pairs, demos, per_pair_of_q_draws(
-            pairs, model.rationality, q_values)))
+    return reward_space_inference_data(sampled, mdp, demos, model, reward0.shape, config.name,
+                                       {"model": model, "chains": chains}, chains.seed,
+                                       setup_seconds)

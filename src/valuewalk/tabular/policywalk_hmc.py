@@ -63,7 +63,7 @@ from valuewalk.tabular.reward_space import starting_reward
 
 __all__ = [
     "optimal_q_fn", "PolicyCarry", "warm_started_leapfrog", "PolicyWalkHMCModel",
-    "sample_policywalk_hmc",
+    "prepare_reward_space", "reward_space_inference_data", "sample_policywalk_hmc",
 ]
 
 
@@ -178,6 +178,42 @@ class PolicyWalkHMCModel:
         return {"integrator": warm_started_leapfrog(self.logdensity_and_policy(data))}
 
 
+def prepare_reward_space(mdp: TabularMDP, demos: Demonstrations, model: ModelConfig,
+                         log_prior: RewardLogPrior | None = None
+                         ) -> tuple[np.ndarray, PolicyWalkHMCModel, dict]:
+    """``(reward0, model, data)`` of the reward-space samplers that solve on successor lists
+    (PolicyWalk-HMC, elliptical slice): the MAP's reward (:func:`~valuewalk.tabular.
+    reward_space.starting_reward`), the model and its data (the successor lists, the
+    demonstrated rows' counts, the rationality, the MAP's greedy policy as the warm start)."""
+    reward0, policy0 = starting_reward(mdp, demos, model, log_prior)
+    counts = np.asarray(demonstration_counts(mdp, demos))
+    rows = likelihood_rows(counts)
+    data = {"sparse": SparseMDP.from_mdp(mdp), "rows": jnp.asarray(rows),
+            "counts": jnp.asarray(counts[rows]),
+            "rationality": jnp.asarray(model.rationality, dtype=float),
+            "warm_start": jnp.asarray(policy0, dtype=jnp.int32)}
+    reward_model = PolicyWalkHMCModel(dataclasses.replace(model, rationality=1.0),
+                                      tuple(reward0.shape),
+                                      None if log_prior is None else ByIdentity(log_prior))
+    return reward0, reward_model, data
+
+
+def reward_space_inference_data(sampled, mdp: TabularMDP, demos: Demonstrations,
+                                model: ModelConfig, shape: tuple[int, ...], method: str,
+                                configs: dict, seed: int, setup_seconds: float):
+    """The posterior file of a reward-space run over the flat reward (``sampled``, with the
+    derived ``q_values``): ``reward`` of ``shape``, ``q`` = Q*_R, the per-pair likelihood."""
+    run = sampled.run
+    flat = run.draws["position"]
+    q_values = sampled.values["q_values"]
+    pairs = demonstrated_pairs(mdp.terminal, demos)
+    return tabular_inference_data(
+        run, flat.reshape(flat.shape[:2] + tuple(shape)), q_values, "q", method=method,
+        configs=configs, seed=seed, setup_seconds=setup_seconds,
+        likelihood=likelihood_groups(pairs, demos, per_pair_of_q_draws(
+            pairs, model.rationality, q_values)))
+
+
 def sample_policywalk_hmc(
     mdp: TabularMDP,
     demos: Demonstrations,
@@ -194,31 +230,13 @@ def sample_policywalk_hmc(
     """
     require_x64()
     start = time.perf_counter()
-    reward0, policy0 = starting_reward(mdp, demos, model, log_prior)
-    counts = np.asarray(demonstration_counts(mdp, demos))
-    rows = likelihood_rows(counts)
-    data = {"sparse": SparseMDP.from_mdp(mdp), "rows": jnp.asarray(rows),
-            "counts": jnp.asarray(counts[rows]),
-            "rationality": jnp.asarray(model.rationality, dtype=float),
-            "warm_start": jnp.asarray(policy0, dtype=jnp.int32)}
-    hmc_model = PolicyWalkHMCModel(dataclasses.replace(model, rationality=1.0),
-                                   tuple(reward0.shape),
-                                   None if log_prior is None else ByIdentity(log_prior))
-    shape = reward0.shape
+    reward0, hmc_model, data = prepare_reward_space(mdp, demos, model, log_prior)
     rng = np.random.default_rng(chains.seed)
     initial = reward0.ravel()[None] + rng.normal(size=(chains.num_chains, reward0.size))
     setup_seconds = time.perf_counter() - start
     sampled = infer(hmc_model, data, initial, nuts, chains,
                     fingerprint(mdp, demos, model, log_prior, "policywalk-hmc"),
                     checkpoint_path, derived=("q_values",))
-    run = sampled.run
-    flat = run.draws["position"]
-    rewards = flat.reshape(flat.shape[:2] + shape)
-    q_values = sampled.values["q_values"]
-    pairs = demonstrated_pairs(mdp.terminal, demos)
-    return tabular_inference_data(
-        run, rewards, q_values, "q", method="policywalk-hmc",
-        configs={"model": model, "chains": chains, "nuts": nuts}, seed=chains.seed,
-        setup_seconds=setup_seconds,
-        likelihood=likelihood_groups(pairs, demos, per_pair_of_q_draws(
-            pairs, model.rationality, q_values)))
+    return reward_space_inference_data(
+        sampled, mdp, demos, model, reward0.shape, "policywalk-hmc",
+        {"model": model, "chains": chains, "nuts": nuts}, chains.seed, setup_seconds)
