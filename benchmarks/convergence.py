@@ -39,6 +39,7 @@ from speed import machine
 import valuewalk as vw
 from valuewalk.core.diagnostics import rhat_and_ess
 from valuewalk.core.sections import write_section
+from valuewalk.tabular.sampling import sample_posterior
 
 vw.enable_x64()
 
@@ -77,7 +78,7 @@ def run_row(size: int, seed: int, args) -> dict:
                             target_ess=TARGET_ESS if args.until_converged else None,
                             max_minutes=args.max_minutes if args.until_converged else None)
     start = time.perf_counter()
-    data = vw.tabular.sample_posterior(mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
+    data = sample_posterior(mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
                                        vw.tabular.ValueWalkConfig(surrogate=args.surrogate,
                                                           surrogate_sharpness=args.sharpness,
                                                           correction=args.correction),

@@ -46,6 +46,7 @@ from valuewalk.core.sections import write_section
 from valuewalk.tabular import determinant
 from valuewalk.tabular.banded import block_layout
 from valuewalk.tabular.bellman import SparseMDP, log_abs_det_jacobian
+from valuewalk.tabular.sampling import sample_posterior
 from valuewalk.tabular.valuewalk import target as valuewalk_module
 
 vw.enable_x64()
@@ -59,7 +60,7 @@ def recorded_policies(mdp, demos, warmup: int, samples: int, seed: int,
     original = valuewalk_module.policy_log_abs_det_fn
     valuewalk_module.policy_log_abs_det_fn = lambda m: original(m, statistics=statistics)
     try:
-        vw.tabular.sample_posterior(
+        sample_posterior(
             mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
             valuewalk=vw.tabular.ValueWalkConfig(determinant="sparse", correction="trajectory"),
             chains=vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples,

@@ -67,6 +67,7 @@ def child(job: str, warmup: int, samples: int) -> dict:
 
     import valuewalk as vw
     from valuewalk.core.diagnostics import rhat_and_ess
+    from valuewalk.tabular.sampling import sample_posterior
 
     vw.enable_x64()
     if job in CONTROL_JOBS:
@@ -89,7 +90,7 @@ def child(job: str, warmup: int, samples: int) -> dict:
         demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 142, 1.0, seed=0)
         options = ({} if job == "exact-144" else
                    dict(policy="soft", policy_temperature=10.0, jacobian=False))
-        data = vw.tabular.sample_posterior(
+        data = sample_posterior(
             mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
             vw.tabular.ValueWalkConfig(**options),
             chains=vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=0,

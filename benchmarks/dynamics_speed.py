@@ -32,6 +32,7 @@ from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
 from valuewalk.core.sections import write_section
 from valuewalk.tabular.dynamics import DynamicsConfig
 from valuewalk.tabular.mdp import MDPStructure
+from valuewalk.tabular.sampling import sample_posterior
 
 vw.enable_x64()
 
@@ -52,7 +53,7 @@ def run_one(size: int, mode: str, pairs: int, warmup: int, samples: int, seed: i
     chains = vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
                             progress=False, max_minutes=max_minutes)
     start = time.perf_counter()
-    data = vw.tabular.sample_posterior(model_input, demos, vw.tabular.ModelConfig(rationality=1.0),
+    data = sample_posterior(model_input, demos, vw.tabular.ModelConfig(rationality=1.0),
                                        chains=chains, dynamics=dynamics)
     wall = time.perf_counter() - start
     ess = min_bulk_ess(data)

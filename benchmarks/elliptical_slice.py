@@ -27,6 +27,7 @@ from speed import machine  # noqa: E402
 import valuewalk as vw  # noqa: E402
 from valuewalk.core.diagnostics import rhat_and_ess  # noqa: E402
 from valuewalk.tabular.elliptical import EllipticalSliceConfig, sample_elliptical_slice  # noqa: E402
+from valuewalk.tabular.sampling import sample_posterior
 
 vw.enable_x64()
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -41,7 +42,7 @@ def one_row(size: int, method: str, warmup: int, draws: int) -> dict:
                             progress=False)
     start = time.perf_counter()
     if method == "valuewalk":
-        data = vw.tabular.sample_posterior(mdp, demos, model, chains=chains)
+        data = sample_posterior(mdp, demos, model, chains=chains)
         per_draw = float(data.sample_stats["n_steps"].mean())
     else:
         data = sample_elliptical_slice(mdp, demos, model, chains,

@@ -54,6 +54,7 @@ from valuewalk.core.diagnostics import rhat_and_ess
 from valuewalk.core.sections import write_section
 from valuewalk.tabular.policywalk import PolicyWalkConfig
 from valuewalk.tabular.random_mdp import random_mdp
+from valuewalk.tabular.sampling import sample_posterior
 
 vw.enable_x64()
 
@@ -160,7 +161,7 @@ def run_row(name: str, args) -> dict:
             if checkpoint and os.path.exists(checkpoint):
                 row["resumed"] = True
             nuts = vw.NUTSConfig(dense_mass=method.endswith("-dense"))
-            data = vw.tabular.sample_posterior(
+            data = sample_posterior(
                 mdp, demos, model, vw.tabular.ValueWalkConfig(**VARIANTS[method]), chains, nuts,
                 checkpoint_path=checkpoint)
     wall = time.perf_counter() - start

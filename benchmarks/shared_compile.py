@@ -29,6 +29,7 @@ import numpy as np
 import valuewalk as vw
 from valuewalk.core.sections import write_section
 from valuewalk.tabular.priors import normal_prior
+from valuewalk.tabular.sampling import sample_posterior
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CHAINS = vw.ChainConfig(num_chains=2, num_warmup=300, num_samples=300, progress=False)
@@ -49,7 +50,7 @@ def one_run(size: int, pairs: int, seed: int, share: bool) -> tuple[float, float
     # the baseline: the same prior as a function of its own, so the model is equal to no other
     # and the run compiles its own programs (as a density closing over its arrays would)
     log_prior = None if share else normal_prior(model.prior_mean, model.prior_std)
-    vw.tabular.sample_posterior(mdp, demos, model, chains=CHAINS, log_prior=log_prior)
+    sample_posterior(mdp, demos, model, chains=CHAINS, log_prior=log_prior)
     return time.perf_counter() - start, _compile_seconds["compile"] - compiled_before
 
 

@@ -31,6 +31,7 @@ import numpy as np
 import valuewalk as vw
 from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
 from valuewalk.core.sections import write_section
+from valuewalk.tabular.sampling import sample_posterior
 from valuewalk.tabular.valuewalk import build_target
 
 vw.enable_x64()
@@ -92,7 +93,7 @@ def run_one(size: int, variant: str, warmup: int, samples: int, seed: int) -> di
     chains = vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
                             progress=False)
     start = time.perf_counter()
-    posterior = vw.tabular.sample_posterior(mdp, demos, model, config, chains)
+    posterior = sample_posterior(mdp, demos, model, config, chains)
     wall = time.perf_counter() - start
     ess = min_bulk_ess(posterior)
     stats = posterior.sample_stats

@@ -31,6 +31,8 @@ import speed  # noqa: E402  (ValueWalk rows and the machine line)
 import valuewalk as vw  # noqa: E402
 from valuewalk.core.diagnostics import max_rhat, min_bulk_ess  # noqa: E402
 from valuewalk.core.sections import write_section  # noqa: E402
+from valuewalk.tabular.policywalk import sample_policywalk
+from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
 
 PAPER = {  # seconds per effective sample in the paper's Table 1
     "policywalk": {9: 0.86, 36: 9.00, 144: 246.43},
@@ -48,7 +50,7 @@ def run_baseline(method: str, size: int, args) -> dict:
     if method == "policywalk":
         config = vw.tabular.PolicyWalkConfig(num_steps=args.pw_steps, thin=100, burn_in=10_000)
         chains = vw.ChainConfig(num_chains=4, seed=args.seed, progress=False)
-        posterior = vw.tabular.sample_policywalk(mdp, demos, model, config, chains)
+        posterior = sample_policywalk(mdp, demos, model, config, chains)
         stats = posterior.sample_stats
         switches = float(stats["policy_switches"].sum()) / (4 * args.pw_steps)
         detail = (f"acceptance {float(stats['acceptance_rate'].mean()):.2f}, "
@@ -56,7 +58,7 @@ def run_baseline(method: str, size: int, args) -> dict:
     else:
         chains = vw.ChainConfig(num_chains=4, num_warmup=args.warmup, num_samples=args.samples,
                                 seed=args.seed, progress=False)
-        posterior = vw.tabular.sample_policywalk_hmc(mdp, demos, model, chains)
+        posterior = sample_policywalk_hmc(mdp, demos, model, chains)
         stats = posterior.sample_stats
         detail = (f"leapfrog / draw {float(stats['n_steps'].mean()):.1f}, "
                   f"divergences {int(stats['diverging'].sum())}")

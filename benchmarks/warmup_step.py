@@ -34,6 +34,7 @@ jax.monitoring.register_event_duration_secs_listener(
     lambda event, duration, **_: compiling.update(
         {{"s": duration}} if event.endswith("backend_compile_duration") else {{}}))
 import valuewalk as vw
+from valuewalk.tabular.sampling import sample_posterior
 from valuewalk.core.kernels import nuts
 
 vw.enable_x64()
@@ -46,7 +47,7 @@ demos = vw.tabular.boltzmann_demonstrations(mdp, reward, num_pairs={pairs}, rati
 chains = vw.ChainConfig(num_chains=2, num_warmup={warmup}, num_samples={draws},
                         progress=False)
 start = time.perf_counter()
-posterior = vw.tabular.sample_posterior(mdp, demos, vw.tabular.ModelConfig(), chains=chains)
+posterior = sample_posterior(mdp, demos, vw.tabular.ModelConfig(), chains=chains)
 print(json.dumps(dict(seconds=time.perf_counter() - start, compiling=compiling["s"],
                       warmup=posterior.posterior.attrs["warmup_time"],
                       draws=posterior.posterior.attrs["sampling_time"]

@@ -19,7 +19,7 @@ chains = vw.ChainConfig(num_chains=2, num_warmup=pick(1000, 150), num_samples=pi
                         progress=False)
 posteriors = {
     f"alpha={alpha}": vw.tabular.sample(mdp, demos, vw.tabular.MethodConfigs(
-        model=vw.tabular.ModelConfig(rationality=alpha), chains=chains))
+        model=vw.tabular.ModelConfig(rationality=alpha), chains=chains)).inference_data
     for alpha in pick((0.05, 1.0, 5.0), (0.05, 1.0))
 }
 table = az.compare(posteriors)

@@ -1,8 +1,8 @@
 """From a continuous posterior to an apprentice and its return, in Python.
 
-``vw.continuous.sample`` gives the posterior (an ArviZ InferenceData) and the run; the run's
-``apprentice_policy`` acts greedily in the posterior median of Q, and ``evaluate_policy`` plays
-it in the environment.
+``vw.continuous.sample`` gives the posterior (a ``vw.Posterior``: its InferenceData and the
+run's Q-model); ``apprentice_policy`` acts greedily in the posterior median of Q, and
+``evaluate_policy`` plays it in the environment.
 """
 
 from _size import pick
@@ -17,9 +17,9 @@ config = vw.continuous.ContinuousConfig(q_model="last-layer", hidden_sizes=(8,),
                                         map_steps=pick(2000, 200))  # CartPole's preset
 chains = vw.ChainConfig(num_chains=4, num_warmup=pick(300, 20), num_samples=pick(300, 20),
                         progress=False)
-posterior, run = vw.continuous.sample(data, 2, config, chains)  # 2 Discrete actions
+posterior = vw.continuous.sample(data, 2, config, chains)  # 2 Discrete actions
 diagnosis = vw.diagnose(posterior)
-policy = vw.continuous.apprentice_policy(run)  # observations [B, 4] -> actions [B]
+policy = vw.continuous.apprentice_policy(posterior)  # observations [B, 4] -> actions [B]
 returns = vw.continuous.evaluate_policy("CartPole-v1", policy, episodes=pick(20, 2), seed=0,
                                         progress=False)
 print(f"posterior {'converged' if diagnosis.converged else 'NOT CONVERGED'} "

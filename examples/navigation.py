@@ -19,7 +19,7 @@ out = tempfile.mkdtemp(prefix="valuewalk-navigation-")
 config = vw.experiments.NavigationConfig(
     out_dir=out, trajectories=pick(5, 2), episodes=pick(100, 3),
     normaliser_size=pick(256, 32), value_size=pick(64, 16), grid_spacing=pick(0.5, 2.0),
-    nuts=vw.NUTSConfig(max_tree_depth=pick(10, 4)),
+    sampler_settings=vw.NUTSConfig(max_tree_depth=pick(10, 4)),
     chains=vw.ChainConfig(num_chains=pick(4, 2), num_warmup=pick(300, 10),
                           num_samples=pick(300, 10), target_ess=pick(400.0, None),
                           max_minutes=pick(30.0, 0.5), progress=False),

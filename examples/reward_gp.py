@@ -17,7 +17,7 @@ data = vw.continuous.generate_demonstrations("CartPole-v1", num_trajectories=1, 
 model = vw.continuous.ContinuousConfig(hidden_sizes=(16,), map_steps=pick(2000, 200))
 chains = vw.ChainConfig(num_chains=2, num_warmup=pick(300, 20), num_samples=pick(300, 20),
                         progress=False)
-posterior, _ = vw.continuous.sample(data, 2, model, chains)
+posterior = vw.continuous.sample(data, 2, model, chains)
 
 gp = vw.continuous.reward_gp_from_posterior(posterior)
 states = np.tile(data.observations.mean(axis=0), (7, 1))

@@ -25,7 +25,7 @@ for transitions in ("empirical", "bayesian"):
         model=vw.tabular.ModelConfig(rationality=1.0), chains=chains,
         dynamics=vw.tabular.DynamicsConfig(transitions=transitions))
     posterior = vw.tabular.sample(structure, demos, configs, method="valuewalk")
-    mean = posterior.posterior["reward"].mean(("chain", "draw")).values
+    mean = posterior.draws("reward").mean(axis=(0, 1))
     diagnosis = vw.diagnose(posterior)
     print(f"{transitions:9s} posterior mean reward: {mean.round(2)}  "
           f"(max R-hat {diagnosis.max_rhat:.3f}, min ESS {diagnosis.min_ess:.0f})")

@@ -30,6 +30,7 @@ _API = {
     "ValueWalkWarning": "valuewalk.core.errors",
     "ChainConfig": "valuewalk.core.driver",
     "NUTSConfig": "valuewalk.core.kernels.nuts",
+    "Posterior": "valuewalk.core.posterior",
     "load_posterior": "valuewalk.core.results",
     "save_posterior": "valuewalk.core.results",
     "diagnose": "valuewalk.core.diagnostics",

@@ -14,6 +14,7 @@ from compilations import compilations
 
 import valuewalk as vw
 from valuewalk.core.driver import ChainConfig
+from valuewalk.tabular.sampling import sample_posterior
 
 CHAINS = ChainConfig(num_chains=2, num_warmup=60, num_samples=60, progress=False)
 
@@ -36,9 +37,9 @@ def halves_in_this_process():
     mode), with the compilations of the second."""
     mdp, first, second = _halves()
     model = vw.tabular.ModelConfig(rationality=1.0)
-    before = vw.tabular.sample_posterior(mdp, first, model, chains=CHAINS)
+    before = sample_posterior(mdp, first, model, chains=CHAINS)
     with compilations() as count:
-        after = vw.tabular.sample_posterior(mdp, second, model, chains=CHAINS)
+        after = sample_posterior(mdp, second, model, chains=CHAINS)
         compiled = count()
     return before, after, compiled
 
@@ -50,13 +51,13 @@ def test_a_second_dataset_of_the_same_shapes_compiles_nothing(halves_in_this_pro
     # the rationality is data too: another alpha compiles nothing, and moves the posterior
     mdp, _, second = _halves()
     with compilations() as count:
-        sharper = vw.tabular.sample_posterior(mdp, second, vw.tabular.ModelConfig(
+        sharper = sample_posterior(mdp, second, vw.tabular.ModelConfig(
             rationality=2.0), chains=CHAINS)
         assert count() == 0
     assert not np.allclose(sharper.posterior["reward"].values, after.posterior["reward"].values)
     # negative control: another model (another prior) is another program
     with compilations() as count:
-        vw.tabular.sample_posterior(mdp, second, vw.tabular.ModelConfig(prior="laplace"),
+        sample_posterior(mdp, second, vw.tabular.ModelConfig(prior="laplace"),
                                     chains=CHAINS)
     assert count() > 0
 
@@ -107,17 +108,17 @@ def test_the_joint_dynamics_model_on_a_second_dataset_of_the_same_shapes_compile
                                        next_states=np.r_[following[:-1], 0])
     model = vw.tabular.ModelConfig(rationality=1.0)
     dynamics = DynamicsConfig(transitions="bayesian")
-    before = vw.tabular.sample_posterior(structure, first, model, chains=CHAINS,
+    before = sample_posterior(structure, first, model, chains=CHAINS,
                                          dynamics=dynamics)
     with compilations() as count:
-        after = vw.tabular.sample_posterior(structure, second, model, chains=CHAINS,
+        after = sample_posterior(structure, second, model, chains=CHAINS,
                                             dynamics=dynamics)
         assert count() == 0
     assert not np.allclose(after.posterior["transitions"].values,
                            before.posterior["transitions"].values)
     # negative control: another prior is another program
     with compilations() as count:
-        vw.tabular.sample_posterior(structure, second, vw.tabular.ModelConfig(prior="laplace"),
+        sample_posterior(structure, second, vw.tabular.ModelConfig(prior="laplace"),
                                     chains=CHAINS, dynamics=dynamics)
         assert count() > 0
 
@@ -150,7 +151,7 @@ SCRIPT = textwrap.dedent("""
     from test_data_arguments import CHAINS, _halves
     mdp, first, second = _halves()
     model = vw.tabular.ModelConfig(rationality=1.0)
-    rewards = [vw.tabular.sample_posterior(mdp, demos, model, chains=CHAINS)
+    rewards = [sample_posterior(mdp, demos, model, chains=CHAINS)
                .posterior["reward"].values.ravel().tolist() for demos in (first, second)]
     print(json.dumps(rewards))
 """)
@@ -199,9 +200,9 @@ def test_a_prior_that_cannot_be_hashed_is_a_field_of_the_model_by_identity():
     mdp, first, _ = _halves()
     model = vw.tabular.ModelConfig(rationality=1.0)
     assert _UnhashablePrior.__hash__ is None
-    by_object = vw.tabular.sample_posterior(mdp, first, model, chains=CHAINS,
+    by_object = sample_posterior(mdp, first, model, chains=CHAINS,
                                             log_prior=_UnhashablePrior(3.0))
-    by_function = vw.tabular.sample_posterior(
+    by_function = sample_posterior(
         mdp, first, model, chains=CHAINS,
         log_prior=lambda reward: -0.5 * jnp.sum((reward / 3.0) ** 2))
     np.testing.assert_allclose(by_object.posterior["reward"].values,

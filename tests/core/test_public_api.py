@@ -23,7 +23,7 @@ assert not jax.config.jax_enable_x64, "import switched on float64"
 mdp, reward = vw.tabular.gridworld(2)
 demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 5, 1.0)
 try:
-    vw.tabular.sample_posterior(mdp, demos)
+    vw.tabular.sample(mdp, demos)
 except vw.InputError as error:
     print(error)
 else:
@@ -77,7 +77,13 @@ def test_the_earlier_flat_names_and_module_paths_are_gone():
                  "valuewalk.continuous.minari_format"):
         with pytest.raises(ModuleNotFoundError):
             importlib.import_module(path)
-    assert vw.tabular.sample_posterior.__module__ == "valuewalk.tabular.sampling"
+    for namespace, names in ((vw.tabular, ("sample_posterior", "sample_policywalk",
+                                           "sample_policywalk_hmc", "sample_avril",
+                                           "run_method", "sample_to_file")),
+                             (vw.continuous, ("sample_continuous",))):
+        for name in names:  # one sample a domain; the variants are the modules' own
+            with pytest.raises(AttributeError):
+                getattr(namespace, name)
 
 
 def test_sections_rewrite_only_their_own_text(tmp_path):

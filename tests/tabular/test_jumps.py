@@ -12,6 +12,7 @@ import valuewalk as vw
 from valuewalk.core.errors import InputError
 from valuewalk.tabular.bellman import SparseMDP
 from valuewalk.tabular.jumps import greedy_log_det_jump
+from valuewalk.tabular.sampling import sample_posterior
 from valuewalk.tabular.valuewalk import ValueWalkConfig, build_target
 
 
@@ -121,7 +122,7 @@ def test_the_sampler_with_the_banded_cache_draws_what_it_draws_with_the_dense_in
     config = ValueWalkConfig(correction="refraction", determinant="banded")
 
     def draws():
-        posterior = vw.tabular.sample_posterior(mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
+        posterior = sample_posterior(mdp, demos, vw.tabular.ModelConfig(rationality=1.0),
                                                 valuewalk=config, chains=chains)
         return posterior.posterior["reward"].values
 

@@ -8,12 +8,16 @@ import functools
 import json
 import os
 
-from valuewalk.cli.options import add_options, config_from_args, name_flags, option_value
+from valuewalk.cli.options import (
+    add_options,
+    add_sampler_options,
+    config_from_args,
+    name_flags,
+    option_value,
+    sampler_settings_from_args,
+)
 from valuewalk.continuous.presets import CONVERGE_RULE
 from valuewalk.core.driver import ChainConfig
-from valuewalk.core.kernels.mams import MAMSConfig
-from valuewalk.core.kernels.mclmc import MCLMCConfig
-from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.experiments.control import CONTROL_METHODS, JobConfig
 
 __all__ = [
@@ -120,8 +124,7 @@ def add_commands(commands) -> None:
                 defaults={name: getattr(NAVIGATION_CHAINS, name) for name in (
                     "num_chains", "num_warmup", "num_samples", "target_ess", "max_rhat",
                     "max_minutes")})
-    add_options(navigation, NUTSConfig, "NUTS")
-    add_options(navigation, MAMSConfig, "MAMS (--sampler mams)")
+    add_sampler_options(navigation, "sampler")
     navigation.set_defaults(handler=command_navigation)
 
     reward = commands.add_parser(
@@ -170,9 +173,7 @@ def _add_sampler_options(parser) -> None:
                                      "minimum; then on to convergence)",
                 exclude=("seed", "progress"), defaults=CONTROL_CHAIN_DEFAULTS,
                 help_overrides=CONTROL_CHAIN_HELP)
-    add_options(parser, NUTSConfig, "ValueWalk NUTS")
-    add_options(parser, MAMSConfig, "ValueWalk MAMS (--sampler mams)")
-    add_options(parser, MCLMCConfig, "ValueWalk unadjusted MCLMC (--sampler mclmc)")
+    add_sampler_options(parser, "ValueWalk sampler")
 
 
 def _job_config(args, **per_job) -> JobConfig:
@@ -189,9 +190,9 @@ def _job_config(args, **per_job) -> JobConfig:
             for name in ("target_ess", "max_rhat", "max_minutes")}
     chains = dataclasses.replace(chains, **rule,
                                  **{k: v for k, v in budget.items() if v is not None})
-    return config_from_args(JobConfig, args, chains=chains, nuts=config_from_args(NUTSConfig, args),
-                            mams=config_from_args(MAMSConfig, args),
-                            mclmc=config_from_args(MCLMCConfig, args), **per_job)
+    sampler = option_value(JobConfig, args, "sampler")
+    return config_from_args(JobConfig, args, chains=chains,
+                            sampler_settings=sampler_settings_from_args(args, sampler), **per_job)
 
 
 def command_demos(args) -> None:
@@ -266,8 +267,8 @@ def command_navigation(args) -> None:
     chains = config_from_args(ChainConfig, args, seed=option_value(NavigationConfig, args, "seed"),
                               progress=option_value(NavigationConfig, args, "progress"))
     config = config_from_args(NavigationConfig, args, chains=chains,
-                              nuts=config_from_args(NUTSConfig, args),
-                              mams=config_from_args(MAMSConfig, args))
+                              sampler_settings=sampler_settings_from_args(
+                                  args, option_value(NavigationConfig, args, "sampler")))
     report = run_navigation(config, report=functools.partial(print, flush=True))
     status = "converged" if report["converged"] else (
         f"NOT CONVERGED (max R-hat {report['max_rhat_reward']:.3f}, min ESS "

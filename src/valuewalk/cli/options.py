@@ -13,7 +13,8 @@ import dataclasses
 import re
 from typing import Any
 
-__all__ = ["add_options", "config_from_args", "option_value", "name_flags", "for_command_line"]
+__all__ = ["add_options", "config_from_args", "option_value", "name_flags", "for_command_line",
+           "add_sampler_options", "sampler_settings_from_args"]
 
 
 def _dest(cls, name: str) -> str:
@@ -74,6 +75,8 @@ def add_options(parser, cls, title: str | None = None, *, defaults: dict | None 
         help_text = help_text.replace("%", "%%")  # argparse formats help with %
         dest = _dest(cls, field.name)
         choices = meta["choices"]
+        if callable(choices):  # a registry's names, read when the parser is built
+            choices = tuple(choices())
         if isinstance(default, bool) and not isinstance(choices, dict):
             action = "store_false" if default else "store_true"
             group.add_argument(flag, dest=dest, action=action, default=default, help=help_text)
@@ -112,6 +115,25 @@ def config_from_args(cls, args: argparse.Namespace, **fixed):
             value = choices[value]
         values[field.name] = value
     return cls(**values, **fixed)
+
+
+def add_sampler_options(parser, title: str) -> None:
+    """The options of every sampler in :data:`valuewalk.core.kernels.KERNELS` (each in a group
+    ``"{title} {name} (--sampler {name})"``): the table the command line reads, so a sampler
+    registered before the parser is built has its options here with no other edit."""
+    from valuewalk.core.kernels import KERNELS
+
+    for name, config_class in KERNELS.items():
+        add_options(parser, config_class, f"{title} {name} (--sampler {name})")
+
+
+def sampler_settings_from_args(args: argparse.Namespace, name: str):
+    """The settings of the registered sampler ``name`` from the options
+    :func:`add_sampler_options` added."""
+    from valuewalk.core.kernels import KERNELS, sampler_config
+
+    sampler_config(name)  # refuses an unknown name with the list of known ones
+    return config_from_args(KERNELS[name], args)
 
 
 def option_value(cls, args: argparse.Namespace, name: str):

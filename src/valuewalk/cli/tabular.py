@@ -111,7 +111,9 @@ def report(method: str, posterior, path) -> None:
 
 
 def run_line(posterior) -> str:
-    """One line of timing and sampler statistics, by the method the file names."""
+    """One line of timing and sampler statistics: the time and dynamics of every run, then the
+    figures of the method the file names (its :class:`~valuewalk.tabular.methods.Method`'s
+    ``run_line``)."""
     attrs = posterior.posterior.attrs
     line = f"sampling time {attrs['sampling_time']:.1f} s"
     if attrs.get("chain_devices", 1) > 1:
@@ -120,24 +122,9 @@ def run_line(posterior) -> str:
     if "transitions" in attrs:
         line += (f"; {attrs['transitions']} dynamics from {attrs['observed_transitions']} "
                  f"observed transitions")
-    if attrs["method"] in ("valuewalk", "policywalk-hmc"):
-        line += (f"; leapfrog steps per draw {float(stats['n_steps'].mean()):.1f}; "
-                 f"step size {float(stats['step_size'].mean()):.3g}; "
-                 f"divergences {int(stats['diverging'].sum())}")
-        if attrs.get("correction_used") == "refraction":
-            line += (f"; log determinant {attrs['determinant_used']}, its jumps crossed by "
-                     "refraction")
-        elif attrs.get("surrogate_used", "none") != "none":
-            line += (f"; log determinant {attrs['determinant_used']}, guide surrogate "
-                     f"{attrs['surrogate_used']}")
-        if "whitening_used" in attrs:
-            line += f"; whitening {attrs['whitening_used']}"
-    elif attrs["method"] == "policywalk":
-        line += f"; acceptance rate {float(stats['acceptance_rate'].mean()):.3f}"
-    elif attrs["method"] == "elliptical-slice":
-        line += f"; likelihood evaluations per draw {float(stats['evaluations'].mean()):.1f}"
-    else:
-        line += f"; final loss {attrs.get('final_loss', float('nan')):.4g}"
+    entry = METHODS.get(attrs["method"])
+    if entry is not None and entry.run_line is not None:  # the method's own figures
+        line += "; " + entry.run_line(attrs, stats)
     return line
 
 

@@ -2,8 +2,9 @@
 parameters of a Q-model and the baselines (the control experiments are
 :mod:`valuewalk.experiments`).
 
-``vw.continuous.sample(data, action_space, config)`` runs continuous ValueWalk and returns
-``(posterior, run)``; ``vw.continuous.apprentice_policy(run)`` is its apprentice and
+``vw.continuous.sample(data, action_space, config)`` runs continuous ValueWalk and returns a
+:class:`~valuewalk.core.posterior.Posterior`; ``vw.continuous.apprentice_policy(posterior)`` is
+its apprentice and
 ``vw.continuous.evaluate_policy(env_id, policy, episodes, seed)`` its returns. Names load on
 first use (the package imports nothing heavy).
 """
@@ -19,7 +20,6 @@ _API = {
     "save_transitions": "valuewalk.data.transitions",
     "generate_demonstrations": "valuewalk.continuous.experts",
     "ContinuousConfig": "valuewalk.continuous.config",
-    "sample_continuous": "valuewalk.continuous.valuewalk",
     "apprentice_policy": "valuewalk.continuous.apprentice",
     "evaluate_policy": "valuewalk.continuous.apprentice",
     "ActionBox": "valuewalk.continuous.box_actions",
@@ -36,18 +36,21 @@ __all__ = ["sample", *_API]
 
 def sample(data, action_space, config, chains=None, sampler=None, checkpoint_path=None,
            successors=None):
-    """Continuous ValueWalk: ``(posterior, run)`` of the Q-model ``config`` on ``data``
-    (:class:`Transitions`), ``action_space`` the number of Discrete actions or an
-    :class:`ActionBox`; ``chains`` and ``sampler`` (a kernel config: NUTS, MAMS or MCLMC)
-    default to :func:`sample_continuous`'s. See :func:`valuewalk.continuous.valuewalk.
-    sample_continuous`."""
+    """Continuous ValueWalk: the :class:`~valuewalk.core.posterior.Posterior` of the Q-model
+    ``config`` on ``data`` (:class:`Transitions`), its ``run`` the Q-model and parameters the
+    apprentice acts with; ``action_space`` the number of Discrete actions or an
+    :class:`ActionBox`; ``chains`` (None: ``ChainConfig()``) and ``sampler`` (a kernel config:
+    NUTS, the default, MAMS or MCLMC). The InferenceData's contents are those of
+    :func:`valuewalk.continuous.valuewalk.sample_continuous`."""
     from valuewalk.continuous.valuewalk import sample_continuous
     from valuewalk.core.driver import ChainConfig
     from valuewalk.core.kernels.nuts import NUTSConfig
+    from valuewalk.core.posterior import Posterior
 
-    return sample_continuous(data, action_space, config, chains or ChainConfig(),
-                             sampler or NUTSConfig(), checkpoint_path=checkpoint_path,
-                             successors=successors)
+    inference_data, run = sample_continuous(
+        data, action_space, config, chains or ChainConfig(), sampler or NUTSConfig(),
+        checkpoint_path=checkpoint_path, successors=successors)
+    return Posterior(inference_data, run)
 
 
 __getattr__, __dir__ = lazy_names(__name__, _API, __all__)

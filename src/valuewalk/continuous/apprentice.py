@@ -126,13 +126,21 @@ def box_log_likelihood_fn(target, theta: np.ndarray, max_draws: int = MAX_DRAWS)
 
 def apprentice_policy(run, statistic: str = "median", quantile: float = 0.1,
                       posterior_q=None):
-    """The apprentice of a continuous ValueWalk run (the ``run`` that
-    :func:`valuewalk.continuous.sample` returns beside the posterior): ``observations [B, d] ->
+    """The apprentice of a continuous ValueWalk run (the
+    :class:`~valuewalk.core.posterior.Posterior` of :func:`valuewalk.continuous.sample`, or
+    its ``run``): ``observations [B, d] ->
     actions [B]`` (Discrete) or ``[B, k]`` (Box, maximised over a grid of
     ``BOX_APPRENTICE_GRID`` points a dimension), greedy in a statistic of the posterior's Q
     (``median``, the paper's; ``mean``; or the ``quantile``, risk-averse). Evaluate it with
     :func:`evaluate_policy`. Discrete actions: ``posterior_q`` (of :func:`posterior_q_fn`)
     where the caller has it already, so that it is compiled once."""
+    from valuewalk.core.posterior import Posterior
+
+    if isinstance(run, Posterior):
+        if run.run is None:
+            raise InputError("this posterior holds no continuous ValueWalk run (a tabular "
+                             "posterior, or one read back from a file)")
+        run = run.run
     target = run.target
     if target.box is None:
         if posterior_q is None:

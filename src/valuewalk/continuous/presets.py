@@ -8,12 +8,10 @@ LunarLander and on environments without a preset (``last-layer``'s frozen featur
 overconfident off the data there). The paper's model is ``mlp``, one flag away
 (``--q-model mlp``). On LunarLander the features' weight prior has sd 3, not 1: issue 54's
 diagnosis (``benchmarks/RESULTS.md``, "lunarlander diagnosis") measured sd 3 better in
-return on all 5 splits at 3 trajectories (+180 +- 51 on average) and in held-out
-log-likelihood on average (+0.10 +- 0.09), and better in both on the two splits measured at 15.
-The grid rerun at sd 3 (``experiments/grid/README.md``, 5 splits, every job converged) still
-has it trailing BC in return up to 7 trajectories and the paper's network in held-out
-log-likelihood at every count (by 1.2-1.7 SE of the difference) (its ``shortfall``, printed by
-``control run``).
+return and held-out log-likelihood than sd 1. The grid rerun at sd 3
+(``experiments/grid/README.md``) still has it trailing BC in return at small trajectory counts
+and the paper's network in held-out log-likelihood (its ``shortfall``, printed by
+``control run``, states where).
 
 Sources of the rest: the paper's appendix gives GP length-scales 0.2 for CartPole and Acrobot
 and 0.03 for LunarLander, and the chain budgets 2,000 + 5,000 draws (LunarLander 4,000 +

@@ -290,11 +290,15 @@ class StoredRewards(NamedTuple):
 
 
 def stored_rewards(posterior, max_draws: int = 200) -> StoredRewards:
-    """The reward draws of a continuous ValueWalk posterior (an InferenceData from
-    :func:`valuewalk.continuous.valuewalk.sample_continuous`, or read back from its file) at
-    its stored points, chains pooled and thinned evenly to ``max_draws``."""
+    """The reward draws of a continuous ValueWalk posterior (the
+    :class:`~valuewalk.core.posterior.Posterior` of :func:`valuewalk.continuous.sample`, or
+    its file's InferenceData) at its stored points, chains pooled and thinned evenly to
+    ``max_draws``."""
     import json
 
+    from valuewalk.core.posterior import inference_data_of
+
+    posterior = inference_data_of(posterior)
     attrs = posterior.posterior.attrs
     if "constant_data" not in posterior.groups() or "reward_inputs" not in \
             posterior.constant_data or "action_space" not in attrs:

@@ -126,7 +126,7 @@ def sample_continuous(data: Transitions, action_space, config: ContinuousConfig,
     points, points_rule = monitored_points(target.num_evaluation_points, stored_reward_points)
     model, model_data = target.data_of(points, whitening)
     sampled = infer(model, model_data, initial, sampler, chains, fingerprint, checkpoint_path,
-                    split_vmapped_chains=True,  # 1.18-2.02x on 2 cores (RESULTS.md)
+                    split_vmapped_chains=True,  # faster on 2 cores (RESULTS.md, "devices")
                     derived=("pair_log_likelihood",))
     run, kernel_name = sampled.run, sampled.kernel.name
     theta = (np.asarray(run.draws["position"]) if whitening is None

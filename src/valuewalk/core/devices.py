@@ -12,11 +12,10 @@ the library never does.
 devices as divide the number of chains evenly (4 chains on 2 devices: 2 each; 3 chains on 2: one
 device), for kernels that map their chains one after another (``Kernel.chain_map =
 "sequential"``, the refraction kernel), and for vmapped chains where the caller asks
-(``split_vmapped``: continuous ValueWalk, whose network targets measured 1.18x on CartPole with
-1 trajectory, 1.58x with 3 and 2.02x on LunarLander with 1, in sampler seconds). Other vmapped
-chains (the tabular samplers') stay on the first device, where XLA already spreads a batched
-program's larger operations over the cores: split, the tabular paper variant ran at 0.76x
-in sampler seconds (``benchmarks/RESULTS.md``, sections "devices" and "devices-larger").
+(``split_vmapped``: continuous ValueWalk, whose network targets ran faster split). Other
+vmapped chains (the tabular samplers') stay on the first device, where XLA already spreads a
+batched program's larger operations over the cores, and split ran slower (both measured in
+``benchmarks/RESULTS.md``, sections "devices" and "devices-larger").
 ``VALUEWALK_SPLIT_VMAPPED_CHAINS=1`` splits every run's vmapped chains (the benchmark sets it),
 ``=0`` none.
 

@@ -20,6 +20,8 @@ import numpy as np
 import scipy.fft
 import scipy.special
 
+from valuewalk.core.posterior import inference_data_of
+
 __all__ = [
     "BLOM_OFFSET", "RHAT_LIMIT", "ESS_PER_CHAIN_LIMIT", "reward_summary",
     "split_rhat_and_bulk_ess", "rhat_and_ess", "min_bulk_ess", "max_rhat", "max_rhat_and_min_ess",
@@ -235,10 +237,11 @@ class Diagnosis(NamedTuple):
     summary: Any
 
 
-def diagnose(data: az.InferenceData, max_rhat: float = RHAT_LIMIT,
-             target_ess: float = 400.0) -> Diagnosis:
-    """The diagnostics of a posterior file's rewards in one call (R-hat, ESS, the verdict of
-    the rule, the warnings and the summary table)."""
+def diagnose(data, max_rhat: float = RHAT_LIMIT, target_ess: float = 400.0) -> Diagnosis:
+    """The diagnostics of a posterior's rewards in one call (R-hat, ESS, the verdict of the
+    rule, the warnings and the summary table); ``data`` a
+    :class:`~valuewalk.core.posterior.Posterior` or a posterior file's InferenceData."""
+    data = inference_data_of(data)
     rhat, ess = rhat_and_ess(data)
     single_chain = data.posterior.sizes["chain"] == 1
     converged = bool(np.isfinite(ess) and ess >= target_ess

@@ -8,13 +8,15 @@ cannot differ between the library and the command line.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 __all__ = ["option"]
 
 
 def option(default: Any, help: str, *, flag: str | None = None,
-           choices: tuple | dict | None = None, cli: bool = True) -> Any:
+           choices: tuple | dict | Callable[[], tuple] | None = None,
+           cli: bool = True) -> Any:
     """A dataclass field with command-line metadata.
 
     Parameters
@@ -23,7 +25,9 @@ def option(default: Any, help: str, *, flag: str | None = None,
     help : the help text (the CLI appends the default).
     flag : the option's name (default ``--field-name``); for a boolean that defaults to True,
         a ``--no-...`` flag switches it off.
-    choices : allowed values, or a dict from the CLI's word to the field's value.
+    choices : allowed values, a dict from the CLI's word to the field's value, or a function
+        giving the allowed values when the CLI is built (a registry's names, which code may
+        add to after this module is imported).
     cli : False for fields the command line does not offer.
     """
     return dataclasses.field(default=default, metadata={

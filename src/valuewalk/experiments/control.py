@@ -16,7 +16,7 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -29,8 +29,7 @@ from valuewalk.core.atomic import replacing, write_json
 from valuewalk.core.driver import ChainConfig, budget_text
 from valuewalk.core.errors import InputError
 from valuewalk.core.extras import import_optional
-from valuewalk.core.kernels import KERNELS
-from valuewalk.core.kernels.configs import MAMSConfig, MCLMCConfig, NUTSConfig
+from valuewalk.core.kernels import KERNELS, sampler_config
 from valuewalk.core.options import option
 from valuewalk.data.transitions import NUM_TEST_TRAJECTORIES
 
@@ -142,28 +141,32 @@ def _valuewalk_metrics(config: JobConfig, posterior, chains, model, box, train,
                        successors) -> dict:
     stats = posterior.sample_stats
     attrs = posterior.posterior.attrs
+    # integration steps and divergences where the sampler records them (every registered
+    # one does; a sampler of a user's may not)
+    steps = stats["n_steps"] if "n_steps" in stats else None
+    diverging = stats["diverging"] if "diverging" in stats else None
     return {"converged": bool(attrs["converged"]),
             "max_rhat_reward": float(attrs["max_rhat"]),
             "convergence_points": attrs["reward_points_rule"],
             "min_ess_reward": float(attrs["min_ess"]),
             "num_draws": int(posterior.posterior.sizes["draw"]),
-            "gradient_evaluations_sampling": int(stats["n_steps"].sum()) * (
-                1 if config.sampler == "nuts" else 2),  # MCLMC integrators: 2 per step
+            "gradient_evaluations_sampling": None if steps is None else int(steps.sum())
+            * config.sampler_config.gradients_per_step,
             "sampler": config.sampler,
             **({} if box is None else {"test_log_likelihood_note": (
                 f"density over the action box, Boltzmann normaliser on the run's fixed "
                 f"{box.normaliser_size}-action set")}),
             "target_ess": chains.target_ess, "max_rhat": chains.max_rhat,
             "max_minutes": chains.max_minutes,
-            "leapfrog_per_draw": float(stats["n_steps"].mean()),
-            "divergences": int(stats["diverging"].sum()),
+            "leapfrog_per_draw": None if steps is None else float(steps.mean()),
+            "divergences": None if diverging is None else int(diverging.sum()),
             "resumed_time_s": float(attrs.get("resumed_time", 0.0)),
             "num_warmup": chains.num_warmup,
             "warmup_done": int(attrs.get("warmup_done", chains.num_warmup)),
             "num_samples": chains.num_samples,
             "num_chains": chains.num_chains,
             "chain_devices": int(attrs.get("chain_devices", 1)),
-            "max_tree_depth": config.nuts.max_tree_depth,
+            "max_tree_depth": getattr(config.sampler_config, "max_tree_depth", None),
             "successors": config.successors,
             # the points the Bellman map is evaluated at: the pairs themselves for the
             # empirical set, the set's own points otherwise
@@ -215,10 +218,13 @@ class JobConfig:
         (:func:`valuewalk.continuous.presets.preset_chains`) with ``seed``.
     budget : ``converge`` (a warmup, a small minimum, then on until R-hat <= 1.01 and ESS >=
         400) or ``paper`` (the paper's draws), when ``chains`` is None.
-    sampler : ValueWalk's sampler, ``nuts``, ``mams`` (BlackJAX's adjusted MCLMC) or ``mclmc``
-        (unadjusted MCLMC: biased; its bias is measured in ``benchmarks/RESULTS.md``, section
-        "mclmc bias", on CartPole with 1 trajectory only).
-    nuts, mams, mclmc : their settings.
+    sampler : ValueWalk's sampler, a name of :data:`valuewalk.core.kernels.KERNELS`: ``nuts``,
+        ``mams`` (BlackJAX's adjusted MCLMC) or ``mclmc`` (unadjusted MCLMC: biased; its bias
+        is measured in ``benchmarks/RESULTS.md``, section "mclmc bias", on CartPole with 1
+        trajectory only), or one registered with
+        :func:`valuewalk.core.kernels.register_kernel`.
+    sampler_settings : its settings, an instance of ``KERNELS[sampler]`` (None: the class's
+        defaults).
     apprentice : ``median`` (the paper's), ``mean`` or ``quantile`` (risk-averse).
     successors : ValueWalk's successor set, ``empirical`` (the strictly batch setting),
         ``simulator`` (every demonstrated state with every action, stepped in the simulator) or
@@ -264,10 +270,9 @@ class JobConfig:
                          choices=BUDGETS)
     sampler: str = option("nuts", "ValueWalk's sampler: NUTS, MAMS (adjusted MCLMC), or "
                           "unadjusted MCLMC (biased: see benchmarks/RESULTS.md)",
-                          choices=tuple(KERNELS))
-    nuts: NUTSConfig = option(NUTSConfig(), "ValueWalk NUTS settings", cli=False)
-    mams: MAMSConfig = option(MAMSConfig(), "ValueWalk MAMS settings", cli=False)
-    mclmc: MCLMCConfig = option(MCLMCConfig(), "ValueWalk unadjusted MCLMC settings", cli=False)
+                          choices=lambda: tuple(KERNELS))
+    sampler_settings: Any = option(None, "the sampler's settings (None: its defaults)",
+                                   cli=False)
     apprentice: str = option(
         "median", "greedy in the posterior median of Q (the paper's), the mean, or the 10% "
         "quantile (risk-averse)", choices=APPRENTICE_STATISTICS)
@@ -309,12 +314,13 @@ class JobConfig:
     progress: bool = option(True, "hide progress bars", flag="--no-progress")
 
     @property
-    def sampler_config(self) -> NUTSConfig | MAMSConfig | MCLMCConfig:
+    def sampler_config(self) -> Any:
         """The settings of ``sampler`` (their type picks the kernel,
         :func:`valuewalk.core.kernels.kernel_for`)."""
-        return getattr(self, self.sampler)
+        return sampler_config(self.sampler, self.sampler_settings)
 
     def __post_init__(self) -> None:
+        self.sampler_config  # noqa: B018 (refuses an unknown sampler or mismatched settings)
         if self.method not in CONTROL_METHODS:
             raise InputError(f"unknown method {self.method!r}; choose one of "
                              f"{', '.join(CONTROL_METHODS)}")

@@ -34,6 +34,7 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -42,8 +43,7 @@ from valuewalk.continuous.successors import SUCCESSOR_SETS
 from valuewalk.core.atomic import write_json
 from valuewalk.core.driver import ChainConfig, budget_text
 from valuewalk.core.errors import InputError
-from valuewalk.core.kernels.mams import MAMSConfig
-from valuewalk.core.kernels.nuts import NUTSConfig
+from valuewalk.core.kernels import KERNELS, sampler_config
 from valuewalk.core.options import option
 from valuewalk.data.transitions import NUM_TEST_TRAJECTORIES
 
@@ -79,7 +79,9 @@ class NavigationConfig:
         (:mod:`valuewalk.tabular.robust`).
     grid_spacing : the discretised apprentice's cell side.
     warp : the reward GP's warp (``auto``, ``yeo-johnson``, ``none``).
-    sampler : ``nuts`` or ``mams``; chains, nuts, mams : their settings.
+    chains : the chains and their budget.
+    sampler, sampler_settings : a name of :data:`valuewalk.core.kernels.KERNELS` and its
+        settings (None: the defaults), as in :class:`valuewalk.experiments.control.JobConfig`.
     """
 
     out_dir: str = option(None, "output directory", flag="--out")
@@ -106,13 +108,18 @@ class NavigationConfig:
     grid_spacing: float = option(0.5, "cell side of the discretised apprentice")
     warp: str = option("auto", "warp of the reward GP", choices=("auto", "yeo-johnson", "none"))
     chains: ChainConfig = option(NAVIGATION_CHAINS, "chains", cli=False)
-    sampler: str = option("nuts", "sampler: NUTS, or MAMS (adjusted MCLMC)",
-                          choices=("nuts", "mams"))
-    nuts: NUTSConfig = option(NUTSConfig(), "NUTS", cli=False)
-    mams: MAMSConfig = option(MAMSConfig(), "MAMS", cli=False)
+    sampler: str = option("nuts", "sampler: NUTS, MAMS (adjusted MCLMC), or unadjusted MCLMC "
+                          "(biased: see benchmarks/RESULTS.md)", choices=lambda: tuple(KERNELS))
+    sampler_settings: Any = option(None, "the sampler's settings (None: its defaults)",
+                                   cli=False)
     progress: bool = option(True, "hide progress bars", flag="--no-progress")
 
+    @property
+    def sampler_config(self) -> Any:
+        return sampler_config(self.sampler, self.sampler_settings)
+
     def __post_init__(self) -> None:
+        self.sampler_config  # noqa: B018 (refuses an unknown sampler or mismatched settings)
         if self.trajectories < 1:
             raise InputError(f"trajectories must be at least 1, got {self.trajectories}",
                              "trajectories")
@@ -289,7 +296,7 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
                f"{config.sampler.upper()}, {budget_text(chains)}; each apprentice evaluated "
                f"over {config.episodes} episodes")
     posterior, run = sample_continuous(
-        train, box, model, chains, config.mams if config.sampler == "mams" else config.nuts,
+        train, box, model, chains, config.sampler_config,
         checkpoint_path=os.path.join(config.out_dir, "posterior.ckpt.npz"),
         extra_attrs={"env_id": env_id, "trajectories": config.trajectories},
         successors=successors)
@@ -361,7 +368,8 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
         "converged": bool(attrs.get("converged", 0)), "max_rhat_reward": attrs.get("max_rhat"),
         "min_ess_reward": attrs.get("min_ess"),
         "draws_per_chain": int(posterior.posterior.sizes["draw"]),
-        "leapfrog_per_draw": float(posterior.sample_stats["n_steps"].mean()),
+        "leapfrog_per_draw": (float(posterior.sample_stats["n_steps"].mean())
+                              if "n_steps" in posterior.sample_stats else None),
         "successors": config.successors, "sampler": config.sampler,
         **({"importance_weight_ess_mean": float(weight_effective_size(
             successors.weights).mean())} if successors is not None and

@@ -1,7 +1,8 @@
 """Tabular IRL: MDPs with a finite state space, their demonstrations, and every tabular method.
 
 ``vw.tabular.sample(mdp, demos, configs)`` runs a method of :data:`METHODS` (``auto``, the
-default, the exact sampler chosen by size) and returns its posterior as an InferenceData.
+default, the exact sampler chosen by size) and returns a
+:class:`~valuewalk.core.posterior.Posterior`.
 Names load on first use (the package imports nothing heavy).
 """
 
@@ -30,12 +31,6 @@ _API = {
     "Method": "valuewalk.tabular.methods",
     "METHODS": "valuewalk.tabular.methods",
     "choose_method": "valuewalk.tabular.methods",
-    "run_method": "valuewalk.tabular.methods",
-    "sample_to_file": "valuewalk.tabular.methods",
-    "sample_posterior": "valuewalk.tabular.sampling",
-    "sample_policywalk": "valuewalk.tabular.policywalk",
-    "sample_policywalk_hmc": "valuewalk.tabular.policywalk_hmc",
-    "sample_avril": "valuewalk.tabular.avril",
 }
 
 # gridworld and random_mdp share their modules' names: imported here, so that the import
@@ -48,13 +43,14 @@ __all__ = ["sample", "gridworld", "random_mdp", "active", *_API]
 
 def sample(mdp, demos, configs=None, method: str = "auto", log_prior=None,
            checkpoint_path=None):
-    """Posterior draws of ``method`` (a name of :data:`METHODS`, or ``auto``) for ``mdp`` and
-    ``demos``, as an InferenceData (:mod:`valuewalk.tabular.results`); ``configs``: a
-    :class:`MethodConfigs` (None: the defaults). See
-    :func:`valuewalk.tabular.methods.run_method`."""
+    """The :class:`~valuewalk.core.posterior.Posterior` of ``method`` (a name of
+    :data:`METHODS`, or ``auto``) for ``mdp`` and ``demos``; ``configs``: a
+    :class:`MethodConfigs` (None: the defaults). Its InferenceData's contents are those of
+    :func:`valuewalk.tabular.methods.run_method` (see :mod:`valuewalk.tabular.results`)."""
+    from valuewalk.core.posterior import Posterior
     from valuewalk.tabular.methods import run_method
 
-    return run_method(method, mdp, demos, configs, log_prior, checkpoint_path)
+    return Posterior(run_method(method, mdp, demos, configs, log_prior, checkpoint_path))
 
 
 __getattr__, __dir__ = lazy_names(__name__, _API, __all__, submodules=("active",))

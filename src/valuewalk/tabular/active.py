@@ -58,6 +58,7 @@ import numpy as np
 from scipy.special import logsumexp, softmax
 
 from valuewalk.core.errors import InputError
+from valuewalk.core.posterior import inference_data_of
 from valuewalk.tabular.mdp import TabularMDP
 
 __all__ = [
@@ -82,7 +83,7 @@ def posterior_q_draws(mdp: TabularMDP, posterior, max_draws: int = 1000) -> np.n
     evenly over its chains and draws (the model's expert acts on ``Q*_R``)."""
     from valuewalk.tabular.likelihood import q_star_draws
 
-    rewards = np.asarray(posterior.posterior["reward"].values)
+    rewards = np.asarray(inference_data_of(posterior).posterior["reward"].values)
     if rewards.shape[2] != mdp.num_states:
         raise InputError(f"the posterior has rewards for {rewards.shape[2]} states, the MDP "
                          f"{mdp.num_states}")
@@ -237,7 +238,8 @@ def posterior_rationality(posterior) -> float:
     """The rationality alpha the posterior was sampled with (its recorded configuration)."""
     import json
 
-    configuration = json.loads(posterior.posterior.attrs.get("configuration", "{}"))
+    attrs = inference_data_of(posterior).posterior.attrs
+    configuration = json.loads(attrs.get("configuration", "{}"))
     alpha = configuration.get("model", {}).get("rationality")
     if alpha is None:
         raise InputError("the posterior file records no model rationality; pass it")
@@ -261,6 +263,7 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
     if acquisition not in ACQUISITIONS:
         raise InputError(f"acquisition must be one of {', '.join(ACQUISITIONS)}, got "
                          f"{acquisition!r}", field="acquisition")
+    posterior = inference_data_of(posterior)
     alpha = posterior_rationality(posterior) if rationality is None else rationality
     q_draws = posterior_q_draws(mdp, posterior, max_draws)
     policies = boltzmann_policies(q_draws, alpha)

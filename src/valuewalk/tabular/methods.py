@@ -8,8 +8,10 @@ and ``mb-avril`` (variational baselines; their files hold draws from the Gaussia
 posterior, so every downstream tool reads them alike). With empirical dynamics every method
 plans in the estimated MDP; bayesian dynamics and state-action-state rewards are ValueWalk's
 alone.
-Adding a method is a module with a ``sample_...`` function and one entry here (and, for a new
-MCMC sampler, a kernel run through :func:`valuewalk.core.driver.run_chains`).
+Adding a method is a function ``(mdp, demos, configs, log_prior, checkpoint_path) ->
+InferenceData`` entered here as a :class:`Method` (``METHODS[name] = Method(...)``, from any
+module, before the CLI's parser is built): ``valuewalk sample --method NAME`` then runs it, and
+``--help`` lists it.
 """
 
 from __future__ import annotations
@@ -66,11 +68,14 @@ class Method(NamedTuple):
     needs_transitions : whether it reads transition probabilities (the baselines: then no
         bayesian dynamics, and with empirical ones it runs on the estimated MDP) and takes
         state and state-action rewards only.
+    run_line : ``(posterior attrs, sample_stats) -> str``, the method's figures on the line
+        ``valuewalk sample`` prints after the run (None: none).
     """
 
     sample: Callable
     help: str
     needs_transitions: bool = True
+    run_line: Callable[[dict, object], str] | None = None
 
 
 def _valuewalk(mdp, demos, c: MethodConfigs, log_prior, checkpoint_path):
@@ -107,14 +112,45 @@ def _avril_fn(model_based: bool):
     return avril
 
 
+def _nuts_line(attrs, stats) -> str:
+    line = (f"leapfrog steps per draw {float(stats['n_steps'].mean()):.1f}; "
+            f"step size {float(stats['step_size'].mean()):.3g}; "
+            f"divergences {int(stats['diverging'].sum())}")
+    if attrs.get("correction_used") == "refraction":
+        line += f"; log determinant {attrs['determinant_used']}, its jumps crossed by refraction"
+    elif attrs.get("surrogate_used", "none") != "none":
+        line += (f"; log determinant {attrs['determinant_used']}, guide surrogate "
+                 f"{attrs['surrogate_used']}")
+    if "whitening_used" in attrs:
+        line += f"; whitening {attrs['whitening_used']}"
+    return line
+
+
+def _policywalk_line(attrs, stats) -> str:
+    return f"acceptance rate {float(stats['acceptance_rate'].mean()):.3f}"
+
+
+def _elliptical_line(attrs, stats) -> str:
+    return f"likelihood evaluations per draw {float(stats['evaluations'].mean()):.1f}"
+
+
+def _fit_line(attrs, stats) -> str:
+    return f"final loss {attrs.get('final_loss', float('nan')):.4g}"
+
+
 METHODS = {
-    "valuewalk": Method(_valuewalk, "NUTS in value space (default)", needs_transitions=False),
-    "policywalk": Method(_policywalk, "Metropolis on a reward grid, re-solving the MDP"),
-    "policywalk-hmc": Method(_policywalk_hmc, "NUTS in reward space, re-solving the MDP"),
+    "valuewalk": Method(_valuewalk, "NUTS in value space (default)", needs_transitions=False,
+                        run_line=_nuts_line),
+    "policywalk": Method(_policywalk, "Metropolis on a reward grid, re-solving the MDP",
+                         run_line=_policywalk_line),
+    "policywalk-hmc": Method(_policywalk_hmc, "NUTS in reward space, re-solving the MDP",
+                             run_line=_nuts_line),
     "elliptical-slice": Method(_elliptical_slice, "elliptical slice sampling in reward space "
-                               "(exact; measured not to converge at 144 states)"),
-    "avril": Method(_avril_fn(False), "variational: draws from the fitted Gaussian"),
-    "mb-avril": Method(_avril_fn(True), "model-based AVRIL, variational"),
+                               "(exact; measured not to converge at 144 states)",
+                               run_line=_elliptical_line),
+    "avril": Method(_avril_fn(False), "variational: draws from the fitted Gaussian",
+                    run_line=_fit_line),
+    "mb-avril": Method(_avril_fn(True), "model-based AVRIL, variational", run_line=_fit_line),
 }
 
 def choose_method(mdp, configs: MethodConfigs | None = None) -> tuple[str, str]:
@@ -126,7 +162,7 @@ def choose_method(mdp, configs: MethodConfigs | None = None) -> tuple[str, str]:
     Jacobian, unknown dynamics, state-action-state rewards: then the configs ask for
     ValueWalk, approximate or not, and get it). ``policywalk-hmc`` otherwise: there
     ValueWalk's exact target needs a sparse LU of ``I - gamma P_pi`` at every leapfrog point
-    (20.6 s at 10,000 random states; ``benchmarks/RESULTS.md``, section "scaling"), where
+    (its cost at 10,000 random states: ``benchmarks/RESULTS.md``, section "scaling"), where
     PolicyWalk-HMC needs a policy iteration on successor lists a gradient. Never an
     approximate variant that was not asked for.
     """

@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from valuewalk.core.atomic import replacing
+from valuewalk.core.posterior import inference_data_of
 
 __all__ = [
     "MAX_PAIRWISE_STATES", "true_reward_figure", "reward_histograms", "pairwise_histograms",
@@ -20,8 +21,9 @@ MAX_PAIRWISE_STATES = 36
 
 
 def _draws(posterior) -> np.ndarray:
-    """``[draws, S]`` posterior reward draws, chains stacked."""
-    reward = posterior.posterior["reward"].values
+    """``[draws, S]`` posterior reward draws, chains stacked (``posterior``: a
+    :class:`~valuewalk.core.posterior.Posterior` or an InferenceData)."""
+    reward = inference_data_of(posterior).posterior["reward"].values
     return reward.reshape(-1, *reward.shape[2:])
 
 
@@ -161,7 +163,7 @@ def comparison_figure(posterior, others: dict, size: int, path: str,
                     histtype="step", color="black", lw=0.8, label="PolicyWalk")
         for method, (color, style) in styles.items():
             if method in others:
-                attrs = others[method].posterior.attrs
+                attrs = inference_data_of(others[method]).posterior.attrs
                 mean = np.ravel(json.loads(attrs["variational_mean"]))[state]
                 std = np.ravel(json.loads(attrs["variational_std"]))[state]
                 ax.plot(grid, norm.pdf(grid, mean, std), color=color, ls=style, lw=1.1,

@@ -70,7 +70,7 @@ def sample_posterior(
     >>> mdp, reward = vw.tabular.gridworld(3)
     >>> demos = vw.tabular.boltzmann_demonstrations(mdp, reward, num_pairs=50, rationality=1.0)
     >>> model = vw.tabular.ModelConfig(rationality=1.0)
-    >>> posterior = vw.tabular.sample_posterior(mdp, demos, model)  # doctest: +SKIP
+    >>> posterior = sample_posterior(mdp, demos, model)  # doctest: +SKIP
     >>> posterior.posterior["reward"].mean(("chain", "draw"))  # doctest: +SKIP
     """
     require_x64()

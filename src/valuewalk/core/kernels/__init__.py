@@ -25,7 +25,8 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 __all__ = [
-    "KERNELS", "Tuning", "Kernel", "host_tick", "register_kernel", "kernel_for", "build_kernel",
+    "KERNELS", "Tuning", "Kernel", "host_tick", "register_kernel", "sampler_config",
+    "kernel_for", "build_kernel",
 ]
 
 class Tuning(NamedTuple):
@@ -107,6 +108,23 @@ def register_kernel(config_class: type) -> type:
     it, so it can decorate the class."""
     KERNELS[config_class.name] = config_class
     return config_class
+
+
+def sampler_config(name: str, settings: Any = None) -> Any:
+    """The settings of the registered sampler ``name``: ``settings`` (an instance of its
+    config class) or, where None, the class's defaults. What the experiment configs and the
+    CLI call with their ``sampler`` name."""
+    from valuewalk.core.errors import InputError
+
+    if name not in KERNELS:
+        raise InputError(f"unknown sampler {name!r}; choose one of {', '.join(KERNELS)}",
+                         field="sampler")
+    if settings is None:
+        return KERNELS[name]()
+    if type(settings) is not KERNELS[name]:
+        raise InputError(f"sampler {name} takes a {KERNELS[name].__name__}, got a "
+                         f"{type(settings).__name__}", field="sampler")
+    return settings
 
 
 def kernel_for(sampler: Any, logdensity_fn: Callable, **options) -> Kernel:

@@ -27,6 +27,9 @@ class RegisteredSampler:
     elsewhere overrides ``build``."""
 
     name: ClassVar[str]
+    # gradient evaluations of the log density per recorded integration step (``n_steps``):
+    # leapfrog reuses its last gradient, the MCLMC integrators take two
+    gradients_per_step: ClassVar[int] = 1
 
     def build(self, logdensity_fn: Callable, **options) -> Kernel:
         """The kernel on ``logdensity_fn`` (flat position -> scalar); ``options``: the
@@ -75,6 +78,7 @@ class MAMSConfig(RegisteredSampler):
     """
 
     name: ClassVar[str] = "mams"
+    gradients_per_step: ClassVar[int] = 2
 
     target_acceptance_rate: float = option(0.9, "target acceptance rate of the MAMS tuner",
                                            flag="--mams-acceptance")
@@ -108,6 +112,7 @@ class MCLMCConfig(RegisteredSampler):
     """
 
     name: ClassVar[str] = "mclmc"
+    gradients_per_step: ClassVar[int] = 2
 
     desired_energy_variance: float = option(
         1e-4, "energy error variance per dimension the unadjusted MCLMC tuner aims at "

@@ -16,8 +16,7 @@ step adapts, so a large start means long trajectories there (the CartPole warmup
 
 ``target_num_integration_steps``: the tuner calibrates the step size at this average trajectory
 length. BlackJAX's default, 2, is close to a random walk on the continuous ValueWalk targets
-(measured in ``../shared/notes/continuous-sampler-probe.md``: min ESS 4 of 4,000 draws on
-CartPole against 278 at 32 steps), so the default here is 32.
+(measured in ``../shared/notes/continuous-sampler-probe.md``), so the default here is 32.
 
 The driver records ``n_steps`` (integration steps, two gradients each), ``acceptance_rate``,
 ``diverging``, ``energy`` (the energy change of the proposal), ``lp`` and ``step_size``.

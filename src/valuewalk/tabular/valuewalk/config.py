@@ -35,7 +35,7 @@ SOFT_DETERMINANT_MIN_STATES = 100  # auto's threshold (RESULTS.md, "convergence"
 CORRECTIONS = ("auto", "trajectory", "draw", "refraction")
 REFRACTION_MAX_STATES = 1000  # its cache is a dense S x S inverse per chain
 # above it refraction keeps the banded cache where the determinant is banded (RESULTS.md,
-# "boundary cost": a boundary costs 0.5-0.8x the dense inverse's at 576 states, 1.4-2.9x at 144)
+# "boundary cost": there a boundary costs less than with the dense inverse)
 BANDED_JUMP_MIN_STATES = DENSE_DETERMINANT_MAX_STATES
 REFRACTION_AUTO_MAX_STATES = DENSE_DETERMINANT_MAX_STATES  # RESULTS.md: "convergence", "scaling"
 DENSE_WHITENING_MAX_DIMENSION = 1024
