@@ -13,8 +13,51 @@ import dataclasses
 import re
 from typing import Any
 
-__all__ = ["add_options", "config_from_args", "option_value", "name_flags", "for_command_line",
-           "add_sampler_options", "sampler_settings_from_args"]
+__all__ = ["FLAGS", "flag_of", "add_options", "config_from_args", "option_value", "name_flags",
+           "for_command_line", "add_sampler_options", "sampler_settings_from_args"]
+
+
+# The command line's names for the configuration fields whose flag is not ``--field-name``
+# (``ClassName.field`` -> flag; a boolean that defaults to True is switched off by its flag).
+# Command-line metadata, kept here rather than in the library's configs.
+FLAGS = {
+    "ChainConfig.num_chains": "--chains",
+    "ChainConfig.num_warmup": "--warmup",
+    "ChainConfig.num_samples": "--samples",
+    "ChainConfig.progress": "--no-progress",
+    "NUTSConfig.dense_mass": "--mass",
+    "NUTSConfig.target_acceptance_rate": "--target-acceptance",
+    "MAMSConfig.target_acceptance_rate": "--mams-acceptance",
+    "MAMSConfig.target_num_integration_steps": "--mams-steps",
+    "MCLMCConfig.desired_energy_variance": "--mclmc-energy-variance",
+    "ModelConfig.reward_type": "--reward",
+    "ModelConfig.rationality": "--alpha",
+    "ValueWalkConfig.jacobian": "--no-jacobian",
+    "PolicyWalkConfig.num_steps": "--pw-steps",
+    "PolicyWalkConfig.thin": "--pw-thin",
+    "PolicyWalkConfig.burn_in": "--pw-burn-in",
+    "PolicyWalkConfig.step": "--pw-step",
+    "PolicyWalkConfig.proposal": "--pw-proposal",
+    "AvrilConfig.num_steps": "--avril-steps",
+    "AvrilConfig.learning_rate": "--avril-learning-rate",
+    "AvrilConfig.td_weight": "--avril-td-weight",
+    "GridworldConfig.out_dir": "--out",
+    "GridworldConfig.num_pairs": "--pairs",
+    "ActiveConfig.rationality": "--alpha",
+    "JobConfig.env_id": "--env",
+    "JobConfig.demos_path": "--demos",
+    "JobConfig.out_dir": "--out",
+    "JobConfig.rationality": "--alpha",
+    "JobConfig.progress": "--no-progress",
+    "NavigationConfig.out_dir": "--out",
+    "NavigationConfig.rationality": "--alpha",
+    "NavigationConfig.progress": "--no-progress",
+}
+
+
+def flag_of(cls, name: str) -> str:
+    """The command-line flag of field ``name`` of the config class ``cls``."""
+    return FLAGS.get(f"{cls.__name__}.{name}", "--" + name.replace("_", "-"))
 
 
 def _dest(cls, name: str) -> str:
@@ -67,7 +110,7 @@ def add_options(parser, cls, title: str | None = None, *, defaults: dict | None 
         if "help" not in meta or not meta["cli"] or field.name in exclude:
             continue
         default = (defaults or {}).get(field.name, field.default)
-        flag = meta["flag"] or "--" + field.name.replace("_", "-")
+        flag = flag_of(cls, field.name)
         name_flags(parser, **{field.name: flag})
         help_text = (help_overrides or {}).get(field.name, meta["help"])
         if default is not field.default:  # this command's own default replaces the field's

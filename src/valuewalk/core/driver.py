@@ -105,12 +105,12 @@ class ChainConfig:
         one-call warmup (MAMS, MCLMC) is not cut.
     """
 
-    num_chains: int = option(4, "number of chains", flag="--chains")
-    num_warmup: int = option(1000, "warmup iterations per chain", flag="--warmup")
-    num_samples: int = option(1000, "kept draws per chain", flag="--samples")
+    num_chains: int = option(4, "number of chains")
+    num_warmup: int = option(1000, "warmup iterations per chain")
+    num_samples: int = option(1000, "kept draws per chain")
     seed: int = option(0, "random seed")
     chunk_size: int = option(100, "draws per compiled call", cli=False)
-    progress: bool = option(True, "hide progress bars", flag="--no-progress")
+    progress: bool = option(True, "hide progress bars")
     target_ess: float | None = option(
         None, "keep drawing past --samples until the min bulk ESS of the rewards reaches this "
         "and their max R-hat is at most --max-rhat (default: a fixed number of draws)")

@@ -69,8 +69,7 @@ class ActiveConfig:
 
     acquisition: str = option("reward-eig", "acquisition function", choices=ACQUISITIONS)
     rounds: int = option(10, "queries to ask")
-    rationality: float = option(1.0, "alpha of the simulated expert and of the model",
-                                flag="--alpha")
+    rationality: float = option(1.0, "alpha of the simulated expert and of the model")
     initial_pairs: int = option(5, "demonstration pairs before the first query")
     trajectory_length: int | None = option(
         None, "ask for an H-step demonstration from the chosen start instead of one action")

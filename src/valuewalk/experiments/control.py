@@ -250,17 +250,16 @@ class JobConfig:
     progress : show progress bars.
     """
 
-    env_id: str = option(None, "gymnasium environment id (Box observations, Discrete actions)",
-                         flag="--env")
+    env_id: str = option(None, "gymnasium environment id (Box observations, Discrete actions)")
     method: str = option(None, "method to fit", choices=tuple(CONTROL_METHODS))
     demos_path: str = option(
         None, "demonstrations: an .npz file (demos generate), a Minari dataset directory, or "
-        "minari:DATASET_ID (the local Minari database)", flag="--demos")
+        "minari:DATASET_ID (the local Minari database)")
     trajectories: int = option(None, "number of training trajectories")
     split: int = option(0, "training split 0..4")
     held_out: int = option(NUM_TEST_TRAJECTORIES, "trajectories held out for testing: the last "
                            "N of the demonstrations")
-    out_dir: str = option(None, "output directory", flag="--out")
+    out_dir: str = option(None, "output directory")
     episodes: int = option(300, "evaluation episodes of the apprentice")
     seed: int = option(0, "random seed")
     chains: ChainConfig | None = option(None, "ValueWalk chains", cli=False)
@@ -308,10 +307,10 @@ class JobConfig:
         "the preset's, 1); for a linear Q-model it bounds how far Q spreads across states")
     rationality: float | None = option(
         None, "the Boltzmann rationality alpha the model assumes (default: the preset's, 3, "
-        "the paper's)", flag="--alpha")
+        "the paper's)")
     training_steps: int | None = option(None, "Adam steps of BC / AVRIL / EDM (default: each "
                                                   "method's own, 10,000 for all three)")
-    progress: bool = option(True, "hide progress bars", flag="--no-progress")
+    progress: bool = option(True, "hide progress bars")
 
     @property
     def sampler_config(self) -> Any:

@@ -32,8 +32,8 @@ class GridworldConfig:
     """
 
     size: int = option(None, "grid width = height (3, 6, 12, ...)")
-    out_dir: str = option("out", "output directory", flag="--out")
-    num_pairs: int = option(50, "number of demonstration pairs", flag="--pairs")
+    out_dir: str = option("out", "output directory")
+    num_pairs: int = option(50, "number of demonstration pairs")
     demo_seed: int = option(0, "seed of the demonstrations")
     compare: bool = option(
         False, "also run PolicyWalk, AVRIL and MB-AVRIL: Figure 1 complete (ValueWalk "

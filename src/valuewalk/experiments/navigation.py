@@ -84,10 +84,10 @@ class NavigationConfig:
         settings (None: the defaults), as in :class:`valuewalk.experiments.control.JobConfig`.
     """
 
-    out_dir: str = option(None, "output directory", flag="--out")
+    out_dir: str = option(None, "output directory")
     trajectories: int = option(5, "expert trajectories to learn from")
     seed: int = option(0, "random seed")
-    rationality: float = option(5.0, "alpha of the Boltzmann expert", flag="--alpha")
+    rationality: float = option(5.0, "alpha of the Boltzmann expert")
     hidden_sizes: tuple[int, ...] = option((16,), "hidden layers of the Q-network", cli=False)
     lengthscale: float = option(1.0, "length-scale of the GP prior over state + action")
     normaliser_size: int = option(256, "actions in the fixed set of the Boltzmann normaliser")
@@ -112,7 +112,7 @@ class NavigationConfig:
                           "(biased: see benchmarks/RESULTS.md)", choices=lambda: tuple(KERNELS))
     sampler_settings: Any = option(None, "the sampler's settings (None: its defaults)",
                                    cli=False)
-    progress: bool = option(True, "hide progress bars", flag="--no-progress")
+    progress: bool = option(True, "hide progress bars")
 
     @property
     def sampler_config(self) -> Any:

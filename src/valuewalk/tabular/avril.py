@@ -76,9 +76,9 @@ class AvrilConfig:
     """
 
     model_based: bool = option(False, "MB-AVRIL", cli=False)
-    num_steps: int = option(20_000, "full-batch Adam steps", flag="--avril-steps")
-    learning_rate: float = option(1e-2, "Adam learning rate", flag="--avril-learning-rate")
-    td_weight: float = option(1.0, "weight of the TD term", flag="--avril-td-weight")
+    num_steps: int = option(20_000, "full-batch Adam steps")
+    learning_rate: float = option(1e-2, "Adam learning rate")
+    td_weight: float = option(1.0, "weight of the TD term")
 
     def __post_init__(self) -> None:
         if int(self.num_steps) < 1:

@@ -54,11 +54,10 @@ class ModelConfig:
     reward_type: RewardType = option(
         "state", "state-only rewards R[S] (ValueWalk's chain over V[S]), R[S,A] (chain over "
         "Q[S,A]) or R[S,A,S'] (chain over U = R + gamma V(s') on the transitions' support)",
-        flag="--reward", choices=REWARD_TYPES)
+        choices=REWARD_TYPES)
     rationality: float = option(
         1.0, "expert rationality alpha in P[a|s] ∝ exp(alpha Q*(s,a)); the same default as "
-        "the demonstration generators and the gridworld; state it for your own data",
-        flag="--alpha")
+        "the demonstration generators and the gridworld; state it for your own data")
     prior: str = option("normal", "independent prior on every reward entry", choices=PRIORS)
     prior_mean: float = option(0.0, "prior mean")
     prior_std: float = option(10.0, "prior standard deviation")

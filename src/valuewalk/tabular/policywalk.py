@@ -100,15 +100,13 @@ class PolicyWalkConfig:
         continuous draws, such as Kolmogorov-Smirnov).
     """
 
-    num_steps: int = option(1_000_000, "Metropolis steps per chain after burn-in",
-                            flag="--pw-steps")
-    thin: int = option(100, "keep every N-th step", flag="--pw-thin")
-    burn_in: int = option(10_000, "steps per chain discarded first", flag="--pw-burn-in")
-    step: float = option(1.0, "grid step delta: one reward entry moves by +-delta",
-                         flag="--pw-step")
+    num_steps: int = option(1_000_000, "Metropolis steps per chain after burn-in")
+    thin: int = option(100, "keep every N-th step")
+    burn_in: int = option(10_000, "steps per chain discarded first")
+    step: float = option(1.0, "grid step delta: one reward entry moves by +-delta")
     proposal: str = option(
         "grid", "grid: +-delta (the original); uniform: delta * U(-1, 1), the same posterior "
-        "without the lattice", flag="--pw-proposal", choices=PROPOSALS)
+        "without the lattice", choices=PROPOSALS)
 
     def __post_init__(self) -> None:
         if int(self.thin) < 1:

@@ -53,11 +53,11 @@ class NUTSConfig(RegisteredSampler):
 
     name: ClassVar[str] = "nuts"
 
-    dense_mass: bool = option(False, "mass matrix adapted in warmup", flag="--mass",
+    dense_mass: bool = option(False, "mass matrix adapted in warmup",
                               choices={"diagonal": False, "dense": True})
     max_tree_depth: int = option(10, "NUTS maximum tree depth")
     target_acceptance_rate: float = option(0.8, "target acceptance rate of the step-size "
-                                           "adaptation", flag="--target-acceptance")
+                                           "adaptation")
 
     def __post_init__(self) -> None:
         if int(self.max_tree_depth) < 1:
@@ -80,11 +80,9 @@ class MAMSConfig(RegisteredSampler):
     name: ClassVar[str] = "mams"
     gradients_per_step: ClassVar[int] = 2
 
-    target_acceptance_rate: float = option(0.9, "target acceptance rate of the MAMS tuner",
-                                           flag="--mams-acceptance")
+    target_acceptance_rate: float = option(0.9, "target acceptance rate of the MAMS tuner")
     target_num_integration_steps: float = option(
-        32.0, "average integration steps per MAMS proposal the tuner calibrates at",
-        flag="--mams-steps")
+        32.0, "average integration steps per MAMS proposal the tuner calibrates at")
     max_integration_steps: int = option(1024, "cap on the integration steps of one proposal",
                                         cli=False)
 
@@ -116,8 +114,7 @@ class MCLMCConfig(RegisteredSampler):
 
     desired_energy_variance: float = option(
         1e-4, "energy error variance per dimension the unadjusted MCLMC tuner aims at "
-        "(BlackJAX's default is 5e-4; 1e-4 is where the bias was measured negligible)",
-        flag="--mclmc-energy-variance")
+        "(BlackJAX's default is 5e-4; 1e-4 is where the bias was measured negligible)")
     tuning_steps_per_warmup: int = option(32, "tuning steps per warmup iteration", cli=False)
     max_steps_per_draw: int = option(1024, "cap on integrator steps per draw", cli=False)
 

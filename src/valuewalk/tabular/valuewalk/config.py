@@ -131,8 +131,7 @@ class ValueWalkConfig:
         "cheaper variant)", choices=POLICIES)
     policy_temperature: float = option(10.0, "inverse temperature beta of the soft policy")
     jacobian: bool = option(
-        True, "drop log|det(I - gamma P_pi)| (approximate; the exact posterior needs it)",
-        flag="--no-jacobian")
+        True, "drop log|det(I - gamma P_pi)| (approximate; the exact posterior needs it)")
     surrogate: str = option(
         "auto", "smooth Jacobian surrogate of the exact target's guide: the self-loop "
         "terms (cheap), the soft policy's log determinant (costlier per step, mixes better per "
