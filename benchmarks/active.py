@@ -41,7 +41,7 @@ from records import load_records, record_row
 import valuewalk as vw
 from valuewalk.core.sections import write_section
 from valuewalk.experiments.active import ACTIVE_CHAINS, ActiveConfig, run_active
-from valuewalk.tabular.active import ACQUISITIONS
+from valuewalk.tabular.decisions.active import ACQUISITIONS
 from valuewalk.tabular.plots import active_figure
 
 HERE = os.path.dirname(os.path.abspath(__file__))

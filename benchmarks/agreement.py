@@ -6,7 +6,8 @@ the default run (ValueWalk, 4 chains x (``--warmup`` + ``--samples``), sampler s
 a second run with sampler seed 1, ``--second``:
 
 * ``long``: the same sampler with 4x the draws;
-* ``policywalk-hmc``: PolicyWalk-HMC (:mod:`valuewalk.tabular.policywalk_hmc`), NUTS in reward
+* ``policywalk-hmc``: PolicyWalk-HMC (:mod:`valuewalk.tabular.inference.policywalk_hmc`), NUTS in
+reward
   space through a policy iteration a gradient: it shares no move with ValueWalk (no value
   space, no refraction, no guide), only the posterior's definition. It draws at least
   ``--samples`` a chain and on until max R-hat <= 1.01 and min bulk ESS >= 400, within

@@ -3,7 +3,8 @@
 
 At each boundary the exact target's refraction needs the jump of ``log|det(I - gamma P_pi)|``
 when one state's action changes and, when the chain enters the new cell, the cache of that
-cell (both from one ``change_fn``; :mod:`valuewalk.tabular.jumps`). Per gridworld size, 4
+cell (both from one ``change_fn``; :mod:`valuewalk.tabular.inference.valuewalk.jumps`). Per
+gridworld size, 4
 chains (vmapped, as the sampler runs them) each make the same number of random one-state
 changes from a random policy, through
 
@@ -42,9 +43,9 @@ from speed import machine
 
 import valuewalk as vw
 from valuewalk.core.sections import write_section
-from valuewalk.tabular.banded import block_layout
-from valuewalk.tabular.bellman import SparseMDP
-from valuewalk.tabular.jumps import greedy_log_det_jump
+from valuewalk.tabular.inference.valuewalk.jumps import greedy_log_det_jump
+from valuewalk.tabular.mdp.banded import block_layout
+from valuewalk.tabular.mdp.bellman import SparseMDP
 
 vw.enable_x64()
 CHAINS = 4
@@ -125,12 +126,12 @@ def sampler_rows(size: int, steps: int, step_size: float, repeats: int) -> list[
     from blackjax.mcmc.integrators import IntegratorState
 
     from valuewalk.core.kernels.refraction import refractive_leapfrog
-    from valuewalk.tabular.jumps import BANDED_JUMP_RANK
-    from valuewalk.tabular.valuewalk import (
+    from valuewalk.tabular.inference.valuewalk import (
         BANDED_JUMP_MIN_STATES,
         REFRACTION_MAX_STATES,
         build_target,
     )
+    from valuewalk.tabular.inference.valuewalk.jumps import BANDED_JUMP_RANK
 
     mdp, reward = vw.tabular.gridworld(size)
     demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)

@@ -27,8 +27,8 @@ from records import load_records, record_row
 
 import valuewalk as vw
 from valuewalk.core.sections import write_section
+from valuewalk.tabular.decisions.robust import broil_policy, evaluate, returns_of
 from valuewalk.tabular.mdp import optimal_q_values
-from valuewalk.tabular.robust import broil_policy, evaluate, returns_of
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CVAR_ALPHA = 0.95

@@ -39,7 +39,7 @@ from speed import machine
 import valuewalk as vw
 from valuewalk.core.diagnostics import rhat_and_ess
 from valuewalk.core.sections import write_section
-from valuewalk.tabular.sampling import sample_posterior
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
 
 vw.enable_x64()
 

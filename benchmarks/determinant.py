@@ -9,13 +9,13 @@ asked for them (one batch of 4 chains per
 leapfrog point). That sequence is then replayed through
 
 * ``dense``: ``slogdet`` of the dense ``S x S`` matrix in JAX (compiled, the 4 chains vmapped);
-* ``banded``: block-tridiagonal elimination in JAX (:mod:`valuewalk.tabular.banded`, compiled
+* ``banded``: block-tridiagonal elimination in JAX (:mod:`valuewalk.tabular.mdp.banded`, compiled
   and vmapped), what ``--determinant auto`` takes on gridworlds from 100 states on;
 * ``sparse LU``: a SuperLU factorisation at every point (``--determinant sparse``).
 
 (Until 2026-12-20 a fourth variant kept sparse factors per chain and updated them by the matrix
 determinant lemma; the sampler never used it, and it was removed with the host-side updates of
-:mod:`valuewalk.tabular.determinant`. Refraction's banded cache is measured by
+:mod:`valuewalk.tabular.mdp.determinant`. Refraction's banded cache is measured by
 ``benchmarks/boundary_cost.py``.)
 
 The table gives microseconds per leapfrog point (4 chains), the ratio to dense, and the
@@ -43,11 +43,11 @@ from speed import machine
 
 import valuewalk as vw
 from valuewalk.core.sections import write_section
-from valuewalk.tabular import determinant
-from valuewalk.tabular.banded import block_layout
-from valuewalk.tabular.bellman import SparseMDP, log_abs_det_jacobian
-from valuewalk.tabular.sampling import sample_posterior
-from valuewalk.tabular.valuewalk import target as valuewalk_module
+from valuewalk.tabular.inference.valuewalk import target as valuewalk_module
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
+from valuewalk.tabular.mdp import determinant
+from valuewalk.tabular.mdp.banded import block_layout
+from valuewalk.tabular.mdp.bellman import SparseMDP, log_abs_det_jacobian
 
 vw.enable_x64()
 

@@ -67,7 +67,7 @@ def child(job: str, warmup: int, samples: int) -> dict:
 
     import valuewalk as vw
     from valuewalk.core.diagnostics import rhat_and_ess
-    from valuewalk.tabular.sampling import sample_posterior
+    from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
 
     vw.enable_x64()
     if job in CONTROL_JOBS:

@@ -30,9 +30,9 @@ from speed import machine
 import valuewalk as vw
 from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
 from valuewalk.core.sections import write_section
-from valuewalk.tabular.dynamics import DynamicsConfig
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
 from valuewalk.tabular.mdp import MDPStructure
-from valuewalk.tabular.sampling import sample_posterior
+from valuewalk.tabular.mdp.dynamics import DynamicsConfig
 
 vw.enable_x64()
 

@@ -1,4 +1,5 @@
-"""Elliptical slice sampling of the exact reward posterior (``valuewalk.tabular.elliptical``)
+"""Elliptical slice sampling of the exact reward posterior
+(``valuewalk.tabular.inference.elliptical``)
 against the exact value-space sampler (ValueWalk, hard policy with the Jacobian, the default),
 on the paper's gridworlds, taking turns in one process (issue 56's first move measured).
 
@@ -26,8 +27,8 @@ from speed import machine  # noqa: E402
 
 import valuewalk as vw  # noqa: E402
 from valuewalk.core.diagnostics import rhat_and_ess  # noqa: E402
-from valuewalk.tabular.elliptical import EllipticalSliceConfig, sample_elliptical_slice  # noqa: E402
-from valuewalk.tabular.sampling import sample_posterior
+from valuewalk.tabular.inference.elliptical import EllipticalSliceConfig, sample_elliptical_slice  # noqa: E402
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
 
 vw.enable_x64()
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -7,7 +7,8 @@ every direction, and the rest of the guide's curvature is what the surrogate add
 gridworld and guide this prints the largest and the most negative eigenvalue of the whitened
 negative Hessian of the guide at the MAP (by Lanczos on Hessian-vector products; 1 and 1 would
 be the smooth part alone) and the spread of the surrogate's logit gaps that sets them
-(:func:`valuewalk.tabular.valuewalk.logit_spread`: the Laplace sd of each state's action-value
+(:func:`valuewalk.tabular.inference.valuewalk.logit_spread`: the Laplace sd of each state's
+action-value
 gaps, median and 90th percentile over states). It also counts the greedy-action changes
 along a leapfrog trajectory, each a jump of the exact log determinant.
 
@@ -31,8 +32,8 @@ from speed import machine
 
 import valuewalk as vw
 from valuewalk.core.sections import write_section
-from valuewalk.tabular.bellman import SparseMDP
-from valuewalk.tabular.valuewalk import build_target, logit_spread, surrogate_logits_fn
+from valuewalk.tabular.inference.valuewalk import build_target, logit_spread, surrogate_logits_fn
+from valuewalk.tabular.mdp.bellman import SparseMDP
 
 vw.enable_x64()
 

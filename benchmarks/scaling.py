@@ -11,7 +11,7 @@ run, so the table is built in pieces; the section "scaling" of RESULTS.md is rew
 every row.
 
 Rows: ``grid24``, ``grid48`` (the paper's gridworld, 50 Boltzmann pairs, alpha 1) and
-``random10000`` (:func:`valuewalk.tabular.random_mdp.random_mdp`, 5 actions, 5 successors, 100
+``random10000`` (:func:`valuewalk.tabular.mdp.random_mdp.random_mdp`, 5 actions, 5 successors, 100
 pairs of one Boltzmann trajectory, alpha 1), each with ``exact`` (the default guide surrogate,
 ``auto``), ``exact-self-loop`` (the self-loop surrogate), ``exact-self-loop-sharp`` (the
 same with the per-state temperature ``--surrogate-sharpness SHARPNESS``), ``exact-refraction``
@@ -52,9 +52,9 @@ from speed import machine
 import valuewalk as vw
 from valuewalk.core.diagnostics import rhat_and_ess
 from valuewalk.core.sections import write_section
-from valuewalk.tabular.policywalk import PolicyWalkConfig
-from valuewalk.tabular.random_mdp import random_mdp
-from valuewalk.tabular.sampling import sample_posterior
+from valuewalk.tabular.inference.policywalk import PolicyWalkConfig
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
+from valuewalk.tabular.mdp.random_mdp import random_mdp
 
 vw.enable_x64()
 
@@ -92,8 +92,8 @@ def determinant_seconds(mdp, demos) -> tuple[str, float]:
     import jax
     import jax.numpy as jnp
 
-    from valuewalk.tabular.bellman import SparseMDP, log_abs_det_jacobian
-    from valuewalk.tabular.determinant import PolicyRows, sparse_factor
+    from valuewalk.tabular.mdp.bellman import SparseMDP, log_abs_det_jacobian
+    from valuewalk.tabular.mdp.determinant import PolicyRows, sparse_factor
 
     counts = demos.counts(mdp.num_states, mdp.num_actions, mdp.terminal)
     policy = np.argmax(counts + 1e-3 * np.random.default_rng(0).random(counts.shape), axis=1)
@@ -145,14 +145,14 @@ def run_row(name: str, args) -> dict:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", vw.ValueWalkWarning)
         if method == "policywalk":
-            from valuewalk.tabular.policywalk import sample_policywalk
+            from valuewalk.tabular.inference.policywalk import sample_policywalk
 
             steps = args.samples * args.pw_thin
             config = PolicyWalkConfig(num_steps=steps, thin=args.pw_thin,
                                       burn_in=args.warmup * args.pw_thin)
             data = sample_policywalk(mdp, demos, model, config, chains)
         elif method == "policywalk-hmc":
-            from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
+            from valuewalk.tabular.inference.policywalk_hmc import sample_policywalk_hmc
 
             data = sample_policywalk_hmc(mdp, demos, model, chains)
         else:

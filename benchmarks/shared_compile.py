@@ -28,8 +28,8 @@ import numpy as np
 
 import valuewalk as vw
 from valuewalk.core.sections import write_section
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
 from valuewalk.tabular.priors import normal_prior
-from valuewalk.tabular.sampling import sample_posterior
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CHAINS = vw.ChainConfig(num_chains=2, num_warmup=300, num_samples=300, progress=False)

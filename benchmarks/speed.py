@@ -31,8 +31,8 @@ import numpy as np
 import valuewalk as vw
 from valuewalk.core.diagnostics import max_rhat, min_bulk_ess
 from valuewalk.core.sections import write_section
-from valuewalk.tabular.sampling import sample_posterior
-from valuewalk.tabular.valuewalk import build_target
+from valuewalk.tabular.inference.valuewalk import build_target
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
 
 vw.enable_x64()
 

@@ -31,8 +31,8 @@ import speed  # noqa: E402  (ValueWalk rows and the machine line)
 import valuewalk as vw  # noqa: E402
 from valuewalk.core.diagnostics import max_rhat, min_bulk_ess  # noqa: E402
 from valuewalk.core.sections import write_section  # noqa: E402
-from valuewalk.tabular.policywalk import sample_policywalk
-from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
+from valuewalk.tabular.inference.policywalk import sample_policywalk
+from valuewalk.tabular.inference.policywalk_hmc import sample_policywalk_hmc
 
 PAPER = {  # seconds per effective sample in the paper's Table 1
     "policywalk": {9: 0.86, 36: 9.00, 144: 246.43},

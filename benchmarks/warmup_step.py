@@ -34,7 +34,7 @@ jax.monitoring.register_event_duration_secs_listener(
     lambda event, duration, **_: compiling.update(
         {{"s": duration}} if event.endswith("backend_compile_duration") else {{}}))
 import valuewalk as vw
-from valuewalk.tabular.sampling import sample_posterior
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
 from valuewalk.core.kernels import nuts
 
 vw.enable_x64()

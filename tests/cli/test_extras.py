@@ -5,7 +5,7 @@ to install."""
 import subprocess
 import sys
 
-from valuewalk.tabular.io import load_mdp
+from valuewalk.tabular.mdp.io import load_mdp
 
 WITHOUT_CONTROL = """
 import sys

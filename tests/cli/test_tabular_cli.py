@@ -12,8 +12,8 @@ import valuewalk as vw
 from valuewalk.cli import main
 from valuewalk.core.results import load_posterior
 from valuewalk.data.demonstrations import save_demonstrations
-from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
-from valuewalk.tabular.io import save_mdp
+from valuewalk.tabular.mdp.gridworld import boltzmann_demonstrations, gridworld
+from valuewalk.tabular.mdp.io import save_mdp
 
 # shallow trees: these tests check files, layouts and messages, not the draws' quality
 TINY = ["--chains", "2", "--warmup", "30", "--samples", "20", "--max-tree-depth", "5",
@@ -246,7 +246,7 @@ def test_a_method_is_one_registry_entry(files, monkeypatch, capsys):
     `valuewalk sample --method NAME` runs (with the configs the flags give), through the same
     file writing as every method."""
     from valuewalk.tabular import methods
-    from valuewalk.tabular.sampling import sample_posterior
+    from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
 
     tmp_path, _ = files
     calls = []

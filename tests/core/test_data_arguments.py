@@ -14,13 +14,13 @@ from compilations import compilations
 
 import valuewalk as vw
 from valuewalk.core.driver import ChainConfig
-from valuewalk.tabular.sampling import sample_posterior
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
 
 CHAINS = ChainConfig(num_chains=2, num_warmup=60, num_samples=60, progress=False)
 
 
 def _halves(num_pairs=60, num_states=10, seed=0):
-    from valuewalk.tabular.random_mdp import random_mdp
+    from valuewalk.tabular.mdp.random_mdp import random_mdp
 
     mdp, reward = random_mdp(num_states, 3, seed=seed)
     demos = vw.tabular.boltzmann_demonstrations(mdp, reward, num_pairs=num_pairs,
@@ -97,7 +97,7 @@ def test_continuous_valuewalk_on_a_second_dataset_of_the_same_shapes_compiles_no
 def test_the_joint_dynamics_model_on_a_second_dataset_of_the_same_shapes_compiles_nothing():
     """Bayesian dynamics: the values part, the simplex layout and the counts are data, so
     triples of the same support and distinct pairs compile nothing a second time."""
-    from valuewalk.tabular.dynamics import DynamicsConfig
+    from valuewalk.tabular.mdp.dynamics import DynamicsConfig
 
     structure = vw.tabular.MDPStructure(2, 2, 0.9)
     states, actions = np.array([0, 0, 0, 0, 1, 1, 1, 0, 1]), np.array([0, 0, 0, 1, 1, 1, 1, 1, 1])
@@ -125,7 +125,7 @@ def test_the_joint_dynamics_model_on_a_second_dataset_of_the_same_shapes_compile
 
 def test_policywalk_on_a_second_dataset_of_the_same_shapes_compiles_nothing():
     """PolicyWalk is a kernel over a reward-space model whose MDP and counts are data."""
-    from valuewalk.tabular.policywalk import PolicyWalkConfig, sample_policywalk
+    from valuewalk.tabular.inference.policywalk import PolicyWalkConfig, sample_policywalk
 
     mdp, first, second = _halves()
     model = vw.tabular.ModelConfig(rationality=1.0)

@@ -59,10 +59,10 @@ def test_functions_named_like_their_modules_stay_functions():
     not turn the namespace's name into the module."""
     import importlib
 
-    importlib.import_module("valuewalk.tabular.gridworld")
-    importlib.import_module("valuewalk.tabular.random_mdp")
+    importlib.import_module("valuewalk.tabular.mdp.gridworld")
+    importlib.import_module("valuewalk.tabular.mdp.random_mdp")
     assert callable(vw.tabular.gridworld) and callable(vw.tabular.random_mdp)
-    assert vw.tabular.gridworld.__module__ == "valuewalk.tabular.gridworld"
+    assert vw.tabular.gridworld.__module__ == "valuewalk.tabular.mdp.gridworld"
 
 
 def test_the_earlier_flat_names_and_module_paths_are_gone():

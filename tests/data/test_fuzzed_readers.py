@@ -17,7 +17,7 @@ from valuewalk.core.results import load_posterior
 from valuewalk.data.demonstrations import load_demonstrations
 from valuewalk.data.transitions import KEYS as TRANSITION_KEYS
 from valuewalk.data.transitions import load_transitions
-from valuewalk.tabular.io import load_mdp, load_mdp_structure
+from valuewalk.tabular.mdp.io import load_mdp, load_mdp_structure
 
 FUZZ = settings(max_examples=60, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow])
@@ -131,7 +131,7 @@ def valid_files(tmp_path_factory):
     import valuewalk as vw
     from valuewalk.core.results import inference_data, save_posterior
     from valuewalk.data.demonstrations import save_demonstrations
-    from valuewalk.tabular.io import save_mdp
+    from valuewalk.tabular.mdp.io import save_mdp
 
     folder = tmp_path_factory.mktemp("valid")
     mdp, reward = vw.tabular.gridworld(2)

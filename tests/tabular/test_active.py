@@ -10,7 +10,7 @@ import pytest
 from scipy.spatial.distance import jensenshannon
 
 from valuewalk.core.errors import InputError
-from valuewalk.tabular import active
+from valuewalk.tabular.decisions import active
 from valuewalk.tabular.mdp import TabularMDP
 
 
@@ -135,8 +135,8 @@ def test_query_ranks_a_gridworld_posteriors_states(tmp_path, capsys):
     # terminal state 2 in the paper's gridworld) it visits fewer states than from the far
     # corner (state 6), so the two weightings rank differently or at least score differently
     from valuewalk.core.results import load_posterior
-    from valuewalk.tabular import active
-    from valuewalk.tabular.io import load_mdp
+    from valuewalk.tabular.decisions import active
+    from valuewalk.tabular.mdp.io import load_mdp
 
     mdp, posterior = load_mdp(out / "gridworld3_mdp.npz"), load_posterior(
         out / "gridworld3_posterior.nc")
@@ -152,8 +152,8 @@ def test_the_active_loop_adds_one_answer_a_round_and_scores_its_apprentice():
 
     from valuewalk.core.driver import ChainConfig
     from valuewalk.experiments.active import ActiveConfig, apprentice_regret, run_active
-    from valuewalk.tabular.gridworld import gridworld
     from valuewalk.tabular.mdp import optimal_q_values
+    from valuewalk.tabular.mdp.gridworld import gridworld
 
     mdp, reward = gridworld(3)
     best = optimal_q_values(mdp, reward)[1]
@@ -190,8 +190,8 @@ def test_the_active_command_runs_on_an_mdp_file_with_a_true_reward(tmp_path, cap
     import pandas as pd
 
     from valuewalk.cli import main
-    from valuewalk.tabular.gridworld import gridworld
-    from valuewalk.tabular.io import save_mdp
+    from valuewalk.tabular.mdp.gridworld import gridworld
+    from valuewalk.tabular.mdp.io import save_mdp
 
     mdp, reward = gridworld(3)
     save_mdp(tmp_path / "with.npz", mdp, reward)

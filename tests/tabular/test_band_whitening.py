@@ -5,16 +5,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from valuewalk.tabular.band_whitening import (
+from valuewalk.tabular.inference.valuewalk import map_estimate
+from valuewalk.tabular.inference.valuewalk.band_whitening import (
     band_laplace_whitening,
     hessian_band,
     hessian_band_order,
 )
-from valuewalk.tabular.bellman import SparseMDP, reward_from_state_values
-from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
+from valuewalk.tabular.mdp.bellman import SparseMDP, reward_from_state_values
+from valuewalk.tabular.mdp.gridworld import boltzmann_demonstrations, gridworld
+from valuewalk.tabular.mdp.random_mdp import random_mdp
 from valuewalk.tabular.model import ModelConfig, boltzmann_log_likelihood_fn, log_prior_of
-from valuewalk.tabular.random_mdp import random_mdp
-from valuewalk.tabular.valuewalk import map_estimate
 
 
 def _smooth_density(mdp, demos, temperature):

@@ -7,7 +7,14 @@ import pytest
 from conftest import random_mdp
 
 import valuewalk as vw
-from valuewalk.tabular.banded import (
+from valuewalk.tabular.inference.valuewalk import (
+    BANDED_MIN_STATES,
+    DENSE_DETERMINANT_MAX_STATES,
+    ValueWalkConfig,
+    build_target,
+)
+from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.banded import (
     block_factor,
     block_layout,
     block_log_abs_det,
@@ -15,14 +22,7 @@ from valuewalk.tabular.banded import (
     block_solve,
     block_tridiagonal_log_abs_det,
 )
-from valuewalk.tabular.bellman import SparseMDP, log_abs_det_jacobian
-from valuewalk.tabular.mdp import TabularMDP
-from valuewalk.tabular.valuewalk import (
-    BANDED_MIN_STATES,
-    DENSE_DETERMINANT_MAX_STATES,
-    ValueWalkConfig,
-    build_target,
-)
+from valuewalk.tabular.mdp.bellman import SparseMDP, log_abs_det_jacobian
 
 
 def layout_of(mdp, block_size=None):

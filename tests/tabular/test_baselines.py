@@ -22,24 +22,24 @@ from scipy import integrate, stats
 from valuewalk.core.diagnostics import ks_table
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
-from valuewalk.tabular.avril import (
+from valuewalk.tabular.inference.avril import (
     AvrilConfig,
     fit_tabular_avril,
     gaussian_kl_to_prior,
     sample_avril,
 )
-from valuewalk.tabular.bellman import SparseMDP
-from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
-from valuewalk.tabular.mdp import optimal_q_values
-from valuewalk.tabular.model import ModelConfig
-from valuewalk.tabular.planning import DenseMDP, policy_iteration, policy_values, q_from_values
-from valuewalk.tabular.policywalk import (
+from valuewalk.tabular.inference.policywalk import (
     PolicyWalkConfig,
     build_chain,
     prepare_policywalk,
     sample_policywalk,
 )
-from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
+from valuewalk.tabular.inference.policywalk_hmc import sample_policywalk_hmc
+from valuewalk.tabular.mdp import optimal_q_values
+from valuewalk.tabular.mdp.bellman import SparseMDP
+from valuewalk.tabular.mdp.gridworld import boltzmann_demonstrations, gridworld
+from valuewalk.tabular.mdp.planning import DenseMDP, policy_iteration, policy_values, q_from_values
+from valuewalk.tabular.model import ModelConfig
 
 # Its module fixtures are computed once: all its tests run in one xdist worker (--dist
 # loadgroup in the Makefile).
@@ -279,8 +279,8 @@ def test_method_auto_chooses_an_exact_sampler_by_the_determinant():
     import dataclasses
 
     import valuewalk as vw
+    from valuewalk.tabular.mdp.random_mdp import random_mdp
     from valuewalk.tabular.methods import MethodConfigs, choose_method
-    from valuewalk.tabular.random_mdp import random_mdp
 
     configs = MethodConfigs()
     assert choose_method(vw.tabular.gridworld(3)[0], configs)[0] == "valuewalk"

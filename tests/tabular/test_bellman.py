@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from conftest import random_mdp
 
-from valuewalk.tabular.bellman import (
+from valuewalk.tabular.mdp import optimal_q_values, sparse_successors
+from valuewalk.tabular.mdp.bellman import (
     SLOTWISE_MIN_STATES,
     SparseMDP,
     expected_next,
@@ -14,7 +15,6 @@ from valuewalk.tabular.bellman import (
     reward_from_q_values,
     reward_from_state_values,
 )
-from valuewalk.tabular.mdp import optimal_q_values, sparse_successors
 
 
 def loop_reward_from_values(mdp, values):

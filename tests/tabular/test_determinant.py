@@ -8,8 +8,8 @@ from conftest import random_mdp
 
 import valuewalk as vw
 from valuewalk.core.errors import InputError
-from valuewalk.tabular import determinant
-from valuewalk.tabular.valuewalk import ValueWalkConfig, build_target
+from valuewalk.tabular.inference.valuewalk import ValueWalkConfig, build_target
+from valuewalk.tabular.mdp import determinant
 
 
 def dense_log_abs_det(mdp, policy):
@@ -64,7 +64,7 @@ def test_an_unknown_determinant_is_refused():
 
 
 def test_policy_solve_and_its_gradient_match_dense_solves(rng):
-    from valuewalk.tabular.policy_solve import policy_solve_fn
+    from valuewalk.tabular.mdp.policy_solve import policy_solve_fn
 
     mdp = random_mdp(rng, 20, 3, num_terminal=1, sparsity=0.7)
     policy = rng.integers(0, 3, 20)
@@ -82,7 +82,7 @@ def test_policy_solve_and_its_gradient_match_dense_solves(rng):
 
 
 def test_auto_determinant_is_dense_small_and_sparse_large():
-    from valuewalk.tabular.valuewalk import DENSE_DETERMINANT_MAX_STATES
+    from valuewalk.tabular.inference.valuewalk import DENSE_DETERMINANT_MAX_STATES
 
     config = ValueWalkConfig()
     assert config.determinant == "auto"
@@ -94,7 +94,7 @@ def test_auto_determinant_is_dense_small_and_sparse_large():
 def test_the_bellman_whitening_is_attempted_on_grids_not_on_expanders():
     """The LU fill bound: a gridworld's Bellman operator has a narrow band after reverse
     Cuthill-McKee; uniform random successors do not (and their LU fills in)."""
-    from valuewalk.tabular.valuewalk import bellman_factor_affordable
+    from valuewalk.tabular.inference.valuewalk import bellman_factor_affordable
 
     grid, _ = vw.tabular.gridworld(64)
     assert bellman_factor_affordable(grid, np.zeros(grid.num_states, dtype=int))

@@ -18,9 +18,11 @@ from valuewalk.core.diagnostics import sampler_warnings
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.data.demonstrations import Demonstrations
-from valuewalk.tabular import ModelConfig, sample_posterior
-from valuewalk.tabular.bayesian_dynamics import dense_transitions
-from valuewalk.tabular.dynamics import (
+from valuewalk.tabular import ModelConfig
+from valuewalk.tabular.inference.bayesian_dynamics import dense_transitions
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
+from valuewalk.tabular.mdp import MDPStructure, TabularMDP
+from valuewalk.tabular.mdp.dynamics import (
     DynamicsConfig,
     dirichlet_mean_mdp,
     empirical_mdp,
@@ -30,8 +32,7 @@ from valuewalk.tabular.dynamics import (
     transition_log_density,
     transition_log_probabilities,
 )
-from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
-from valuewalk.tabular.mdp import MDPStructure, TabularMDP
+from valuewalk.tabular.mdp.gridworld import boltzmann_demonstrations, gridworld
 
 # Its module fixtures are computed once: all its tests run in one xdist worker (--dist
 # loadgroup in the Makefile).

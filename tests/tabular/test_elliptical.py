@@ -1,4 +1,5 @@
-"""Elliptical slice sampling in reward space (valuewalk.tabular.elliptical): the move leaves a
+"""Elliptical slice sampling in reward space (valuewalk.tabular.inference.elliptical): the move
+leaves a
 density with a kink invariant (against quadrature, another density as the negative control),
 and its posterior matches the independent random-walk Metropolis reference on five states,
 where a wrong alpha fails."""
@@ -14,7 +15,7 @@ from problems import PRIOR_STD, five_state_problem, moments_gap, rwm_reference
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.sampling import infer
-from valuewalk.tabular.elliptical import EllipticalSliceConfig, sample_elliptical_slice
+from valuewalk.tabular.inference.elliptical import EllipticalSliceConfig, sample_elliptical_slice
 from valuewalk.tabular.model import ModelConfig
 
 # Its module fixtures are computed once: all its tests run in one xdist worker (--dist

@@ -1,4 +1,5 @@
-"""The exact target's log Jacobian as a cell jump (valuewalk.tabular.jumps) against dense LUs,
+"""The exact target's log Jacobian as a cell jump (valuewalk.tabular.inference.valuewalk.jumps)
+against dense LUs,
 and the ValueWalk target's refraction pieces against its exact density."""
 
 import dataclasses
@@ -10,10 +11,10 @@ import pytest
 
 import valuewalk as vw
 from valuewalk.core.errors import InputError
-from valuewalk.tabular.bellman import SparseMDP
-from valuewalk.tabular.jumps import greedy_log_det_jump
-from valuewalk.tabular.sampling import sample_posterior
-from valuewalk.tabular.valuewalk import ValueWalkConfig, build_target
+from valuewalk.tabular.inference.valuewalk import ValueWalkConfig, build_target
+from valuewalk.tabular.inference.valuewalk.jumps import greedy_log_det_jump
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
+from valuewalk.tabular.mdp.bellman import SparseMDP
 
 
 def _dense_log_det(mdp, policy):
@@ -45,7 +46,7 @@ def test_a_chain_of_greedy_changes_tracks_the_dense_determinant_and_inverse():
 
 @pytest.mark.parametrize("rank", [3, 32])
 def test_the_banded_cache_tracks_the_dense_determinant_through_its_rebuilds(rank):
-    from valuewalk.tabular.banded import block_layout
+    from valuewalk.tabular.mdp.banded import block_layout
 
     mdp, _ = vw.tabular.gridworld(6)
     indices, probabilities = mdp.successors
@@ -85,7 +86,7 @@ def test_refraction_with_the_banded_cache_drifts_as_with_the_dense_inverse():
     # exact target on a 6x6 gridworld: the same drifts (vmapped, so that the rebuild loop runs
     # for some chains and not others) with the dense inverse and with a banded cache of rank 2,
     # rebuilt many times a drift
-    from valuewalk.tabular.banded import block_layout
+    from valuewalk.tabular.mdp.banded import block_layout
 
     mdp, reward = vw.tabular.gridworld(6)
     demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 60, 1.0, seed=0)
@@ -189,7 +190,7 @@ def test_refraction_refuses_mdps_beyond_its_dense_inverse():
 
 
 def test_auto_correction_is_refraction_up_to_its_limit_unless_a_guide_is_asked_for():
-    from valuewalk.tabular.valuewalk import REFRACTION_AUTO_MAX_STATES
+    from valuewalk.tabular.inference.valuewalk import REFRACTION_AUTO_MAX_STATES
 
     config = ValueWalkConfig()
     assert config.correction == "auto"

@@ -7,11 +7,11 @@ from conftest import random_mdp
 
 import valuewalk as vw
 from valuewalk.core.errors import InputError
-from valuewalk.tabular import mdp as mdp_module
-from valuewalk.tabular.io import load_mdp, save_mdp
 from valuewalk.tabular.mdp import TabularMDP, optimal_q_values, policy_q_values
+from valuewalk.tabular.mdp import core as mdp_module
+from valuewalk.tabular.mdp.io import load_mdp, save_mdp
+from valuewalk.tabular.mdp.random_mdp import random_mdp as sparse_random_mdp
 from valuewalk.tabular.model import ModelConfig, fingerprint
-from valuewalk.tabular.random_mdp import random_mdp as sparse_random_mdp
 
 
 def _shuffled_successors(rng, mdp):
@@ -139,7 +139,7 @@ def test_next_state_draws_follow_the_transitions():
 def test_gridworld_from_successor_lists_is_the_dense_construction_bit_for_bit(width):
     """The gridworld as the authors' code builds it: a dense array, 0.9 to the intended cell and
     0.02 to every action's cell, summed in that order."""
-    from valuewalk.tabular.gridworld import _MOVES, _target
+    from valuewalk.tabular.mdp.gridworld import _MOVES, _target
 
     dense = np.zeros((width * width, len(_MOVES), width * width))
     for row in range(width):

@@ -19,7 +19,8 @@ from reference import quadrature_moments, random_walk_metropolis
 
 from valuewalk.core.driver import ChainConfig
 from valuewalk.data.demonstrations import Demonstrations
-from valuewalk.tabular import ModelConfig, ValueWalkConfig, sample_posterior
+from valuewalk.tabular import ModelConfig, ValueWalkConfig
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
 from valuewalk.tabular.mdp import TabularMDP
 
 # Its module fixtures are computed once: all its tests run in one xdist worker (--dist
@@ -135,7 +136,7 @@ def _state_action_gap(state_action_reference, **options):
 def test_diagonal_whitening_above_the_dense_limit_is_diagonal():
     """The whitening that large state-action chains get (the Hessian's diagonal), forced at
     3 x 2 Q-values: each chain coordinate moves one Q-value, upwards."""
-    from valuewalk.tabular.valuewalk import build_target
+    from valuewalk.tabular.inference.valuewalk import build_target
 
     mdp, demos, _ = three_state_action_problem()
     model = ModelConfig(reward_type="state-action", rationality=1.0, prior_std=PRIOR_STD)
@@ -163,7 +164,7 @@ def _large_state_whitening(whitening) -> dict:
 @pytest.mark.parametrize("whitening", ["band-laplace", "bellman-diagonal"])
 def test_large_state_whitening_is_invertible(whitening):
     """Forced at 5 states: the position map inverts the chain-variable map."""
-    from valuewalk.tabular.valuewalk import build_target
+    from valuewalk.tabular.inference.valuewalk import build_target
 
     mdp, demos, _ = five_state_problem()
     target = build_target(mdp, demos, ModelConfig(rationality=1.0, prior_std=PRIOR_STD),
@@ -231,7 +232,7 @@ def three_by_three_reference():
     """The demo problem itself: 9 states, 5 actions, by random-walk Metropolis in reward space
     (5^9 policies enumerated per step, tests/reference.py): ``(mdp, demos, (mean, sd, mcse of
     the mean, mcse of the sd))``."""
-    from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
+    from valuewalk.tabular.mdp.gridworld import boltzmann_demonstrations, gridworld
 
     mdp, reward = gridworld(3)
     demos = boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
@@ -255,7 +256,7 @@ def test_policywalk_hmc_on_3x3_gridworld_matches_independent_metropolis(
         three_by_three_reference):
     """The second exact sampler (reward space, successor lists, no move shared with ValueWalk)
     against the same reference; with the wrong rationality (3 for 1) it must not match."""
-    from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
+    from valuewalk.tabular.inference.policywalk_hmc import sample_policywalk_hmc
 
     mdp, demos, reference = three_by_three_reference
     chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=2, progress=False)
@@ -273,7 +274,7 @@ def six_by_six_reference():
     policy iteration (tests/reference.py): 32 chains x 2,000 kept draws."""
     from reference import adaptive_metropolis_state_rewards
 
-    from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
+    from valuewalk.tabular.mdp.gridworld import boltzmann_demonstrations, gridworld
 
     mdp, reward = gridworld(6)
     demos = boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
@@ -306,7 +307,7 @@ def test_exact_target_on_6x6_gridworld_matches_independent_metropolis(six_by_six
 def test_policywalk_hmc_on_6x6_gridworld_matches_independent_metropolis(six_by_six_reference):
     """36 states: the reward-space sampler against the same reference, and its wrong-rationality
     negative control."""
-    from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
+    from valuewalk.tabular.inference.policywalk_hmc import sample_policywalk_hmc
 
     mdp, demos, draws, data = six_by_six_reference
     reference = reference_moments(draws, data)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from valuewalk.core.errors import InputError
-from valuewalk.tabular import robust
+from valuewalk.tabular.decisions import robust
 from valuewalk.tabular.mdp import TabularMDP, optimal_q_values
 
 

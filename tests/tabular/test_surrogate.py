@@ -7,13 +7,13 @@ import pytest
 import scipy.sparse.linalg
 
 import valuewalk as vw
-from valuewalk.tabular.bellman import SparseMDP
-from valuewalk.tabular.valuewalk import (
+from valuewalk.tabular.inference.valuewalk import (
     ValueWalkConfig,
     build_target,
     logit_spread,
     surrogate_logits_fn,
 )
+from valuewalk.tabular.mdp.bellman import SparseMDP
 
 
 def test_logit_spread_is_the_laplace_sd_of_the_action_value_gaps():

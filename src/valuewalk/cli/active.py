@@ -11,7 +11,7 @@ __all__ = ["add_commands", "command_query", "command_active", "command_apprentic
 
 def add_commands(commands) -> None:
     from valuewalk.cli.options import name_flags
-    from valuewalk.tabular.active import ACQUISITIONS
+    from valuewalk.tabular.decisions.active import ACQUISITIONS
 
     query = commands.add_parser(
         "query", help="rank states by what an expert's answer there would teach",
@@ -98,8 +98,8 @@ def command_query(args) -> None:
     from valuewalk.core.atomic import replacing
     from valuewalk.core.errors import InputError
     from valuewalk.core.results import load_posterior
-    from valuewalk.tabular.active import rank
-    from valuewalk.tabular.io import load_mdp
+    from valuewalk.tabular.decisions.active import rank
+    from valuewalk.tabular.mdp.io import load_mdp
 
     if not args.out.endswith(".csv"):
         raise InputError(f"--out must name a .csv file, got {args.out}")
@@ -134,13 +134,13 @@ def command_active(args) -> None:
     from valuewalk.core.atomic import replacing
     from valuewalk.core.driver import ChainConfig
     from valuewalk.experiments.active import ActiveConfig, run_active
-    from valuewalk.tabular.gridworld import gridworld
+    from valuewalk.tabular.mdp.gridworld import gridworld
     from valuewalk.tabular.plots import active_figure
 
     if args.mdp is not None:
         from valuewalk.core.errors import InputError
         from valuewalk.core.npz import read_npz
-        from valuewalk.tabular.io import load_mdp
+        from valuewalk.tabular.mdp.io import load_mdp
 
         mdp, true_reward = load_mdp(args.mdp), read_npz(args.mdp, "MDP").get("true_reward")
         if true_reward is None:
@@ -173,9 +173,9 @@ def command_apprentice(args) -> None:
     from valuewalk.core.errors import InputError
     from valuewalk.core.npz import read_npz
     from valuewalk.core.results import load_posterior
-    from valuewalk.tabular.io import load_mdp
+    from valuewalk.tabular.decisions.robust import broil_policy, evaluate, returns_of
     from valuewalk.tabular.mdp import optimal_q_values
-    from valuewalk.tabular.robust import broil_policy, evaluate, returns_of
+    from valuewalk.tabular.mdp.io import load_mdp
 
     mdp = load_mdp(args.mdp)
     if not 0 <= args.start_state < mdp.num_states:

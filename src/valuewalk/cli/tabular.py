@@ -9,12 +9,12 @@ from valuewalk.cli.options import add_options, config_from_args
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.experiments.gridworld import GridworldConfig
-from valuewalk.tabular.avril import AvrilConfig
-from valuewalk.tabular.dynamics import DynamicsConfig
+from valuewalk.tabular.inference.avril import AvrilConfig
+from valuewalk.tabular.inference.policywalk import PolicyWalkConfig
+from valuewalk.tabular.inference.valuewalk import ValueWalkConfig
+from valuewalk.tabular.mdp.dynamics import DynamicsConfig
 from valuewalk.tabular.methods import AUTO, METHODS, MethodConfigs, choose_method
 from valuewalk.tabular.model import ModelConfig
-from valuewalk.tabular.policywalk import PolicyWalkConfig
-from valuewalk.tabular.valuewalk import ValueWalkConfig
 
 __all__ = [
     "add_commands", "method_configs", "report", "run_line", "command_sample", "command_gridworld",
@@ -131,7 +131,7 @@ def run_line(posterior) -> str:
 def command_sample(args) -> None:
     from valuewalk.core.errors import InputError
     from valuewalk.data.demonstrations import load_demonstrations
-    from valuewalk.tabular.io import load_mdp, load_mdp_structure
+    from valuewalk.tabular.mdp.io import load_mdp, load_mdp_structure
     from valuewalk.tabular.methods import sample_to_file
 
     # validates options before reading files (auto: the ValueWalk options choose ValueWalk)
@@ -169,7 +169,7 @@ def model_line(model, num_pairs: int | None = None) -> str:
 
 def command_gridworld(args) -> None:
     from valuewalk.experiments.gridworld import gridworld_experiment
-    from valuewalk.tabular.gridworld import gridworld
+    from valuewalk.tabular.mdp.gridworld import gridworld
 
     config = config_from_args(GridworldConfig, args)
     configs = method_configs(args, "valuewalk")

@@ -1,5 +1,5 @@
 """``.npz`` archives: read with one-line errors, written atomically. The data files of both
-kinds of problem (:mod:`valuewalk.tabular.io`, :mod:`valuewalk.data`) go through these."""
+kinds of problem (:mod:`valuewalk.tabular.mdp.io`, :mod:`valuewalk.data`) go through these."""
 
 from __future__ import annotations
 

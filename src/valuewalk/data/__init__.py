@@ -8,7 +8,7 @@
 
 The layer sits on :mod:`valuewalk.core` (its npz helpers, :mod:`valuewalk.core.npz`) and below
 ``tabular`` and ``continuous``: it knows no MDP and no environment (a tabular MDP's own file is
-the model's, :mod:`valuewalk.tabular.io`). Names load on first use.
+the model's, :mod:`valuewalk.tabular.mdp.io`). Names load on first use.
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """A simulated active-learning loop on a tabular MDP with a known true reward.
 
-Each round: rank the states by an acquisition (:func:`valuewalk.tabular.active.rank`), ask the
+Each round: rank the states by an acquisition (:func:`valuewalk.tabular.decisions.active.rank`),
+ask the
 simulated expert at the best one (an action from ``softmax(alpha Q*_true(s, .))``, and its next
 state from the dynamics; with ``trajectory_length`` H, an H-step demonstration from that start),
 add the answer to the demonstrations, and sample the posterior afresh (a new run each round:
@@ -23,7 +24,7 @@ Each round's chains (``ACTIVE_CHAINS``: 4 chains, 300 warmup iterations, at leas
 draw on until the rewards converge by that rule or ``ROUND_MINUTES`` have passed, so a round
 that stops short of the rule is reported as not converged. The rounds' samplers are compiled
 once per shape, not once per round: the demonstrations and the whitening enter them as
-arguments (:class:`valuewalk.tabular.valuewalk.target.ValueWalkModel`).
+arguments (:class:`valuewalk.tabular.inference.valuewalk.target.ValueWalkModel`).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.options import option
 from valuewalk.data.demonstrations import Demonstrations
-from valuewalk.tabular.active import ACQUISITIONS, rank
+from valuewalk.tabular.decisions.active import ACQUISITIONS, rank
 from valuewalk.tabular.mdp import TabularMDP, boltzmann_policy, optimal_q_values, policy_q_values
 
 __all__ = ["ActiveConfig", "ACTIVE_CHAINS", "ROUND_ESS", "answer", "apprentice_regret",
@@ -57,7 +58,7 @@ class ActiveConfig:
 
     Attributes
     ----------
-    acquisition : one of :data:`~valuewalk.tabular.active.ACQUISITIONS`.
+    acquisition : one of :data:`~valuewalk.tabular.decisions.active.ACQUISITIONS`.
     rounds : queries asked.
     rationality : alpha of the simulated expert and of the model.
     initial_pairs : demonstration pairs before the first query (from the start state).

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 from valuewalk.core.errors import InputError
 from valuewalk.core.options import option
-from valuewalk.tabular.dynamics import TRANSITION_MODES, DynamicsConfig
 from valuewalk.tabular.mdp import MDPStructure
+from valuewalk.tabular.mdp.dynamics import TRANSITION_MODES, DynamicsConfig
 from valuewalk.tabular.methods import MethodConfigs, sample_to_file
 
 __all__ = ["COMPARED_METHODS", "GridworldConfig", "gridworld_experiment"]
@@ -68,8 +68,8 @@ def gridworld_experiment(config: GridworldConfig, configs: MethodConfigs = Metho
     """
     from valuewalk.data.demonstrations import save_demonstrations
     from valuewalk.tabular import plots
-    from valuewalk.tabular.gridworld import boltzmann_demonstrations, gridworld
-    from valuewalk.tabular.io import save_mdp
+    from valuewalk.tabular.mdp.gridworld import boltzmann_demonstrations, gridworld
+    from valuewalk.tabular.mdp.io import save_mdp
 
     if configs.model.reward_type == "state-action-state":
         raise InputError("the gridworld figures are drawn per state; sample state-action-state "

@@ -12,7 +12,8 @@ From one command (:func:`run_navigation`):
 4. the reward posterior beyond the evaluation points (:mod:`valuewalk.continuous.reward_gp`),
    its held-out calibration, and two apprentices by value iteration on a grid over the state
    space with that reward: the posterior mean (risk-neutral) and a low quantile
-   (risk-averse, ``risk_quantile``); the BROIL policy (:mod:`valuewalk.tabular.robust`) over
+   (risk-averse, ``risk_quantile``); the BROIL policy (:mod:`valuewalk.tabular.decisions.robust`)
+   over
    the predicted reward draws, from the environment's start distribution on the grid; and, for
    reference, the same planner with the true expected reward (what the discretisation itself
    can reach); each grid apprentice's expected return and CVaR under the posterior's draws;
@@ -76,7 +77,7 @@ class NavigationConfig:
     episodes : evaluation episodes of each apprentice.
     risk_quantile : the risk-averse apprentice's quantile of the reward.
     risk_weight, cvar_alpha : the BROIL apprentice's lambda and CVaR level
-        (:mod:`valuewalk.tabular.robust`).
+        (:mod:`valuewalk.tabular.decisions.robust`).
     grid_spacing : the discretised apprentice's cell side.
     warp : the reward GP's warp (``auto``, ``yeo-johnson``, ``none``).
     chains : the chains and their budget.
@@ -270,7 +271,7 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
     from valuewalk.core.errors import ValueWalkWarning
     from valuewalk.core.results import save_posterior
     from valuewalk.data.transitions import save_transitions
-    from valuewalk.tabular.robust import broil_policy, evaluate
+    from valuewalk.tabular.decisions.robust import broil_policy, evaluate
 
     if config.out_dir is None:
         raise InputError("out_dir is required")

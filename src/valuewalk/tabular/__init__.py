@@ -15,30 +15,31 @@ _API = {
     "TabularMDP": "valuewalk.tabular.mdp",
     "MDPStructure": "valuewalk.tabular.mdp",
     "Demonstrations": "valuewalk.data.demonstrations",
-    "boltzmann_demonstrations": "valuewalk.tabular.gridworld",
-    "load_mdp": "valuewalk.tabular.io",
-    "save_mdp": "valuewalk.tabular.io",
-    "load_mdp_structure": "valuewalk.tabular.io",
+    "boltzmann_demonstrations": "valuewalk.tabular.mdp.gridworld",
+    "load_mdp": "valuewalk.tabular.mdp.io",
+    "save_mdp": "valuewalk.tabular.mdp.io",
+    "load_mdp_structure": "valuewalk.tabular.mdp.io",
     "load_demonstrations": "valuewalk.data.demonstrations",
     "save_demonstrations": "valuewalk.data.demonstrations",
     "ModelConfig": "valuewalk.tabular.model",
-    "ValueWalkConfig": "valuewalk.tabular.valuewalk",
-    "PolicyWalkConfig": "valuewalk.tabular.policywalk",
-    "AvrilConfig": "valuewalk.tabular.avril",
-    "DynamicsConfig": "valuewalk.tabular.dynamics",
-    "dense_transitions": "valuewalk.tabular.bayesian_dynamics",
+    "ValueWalkConfig": "valuewalk.tabular.inference.valuewalk",
+    "PolicyWalkConfig": "valuewalk.tabular.inference.policywalk",
+    "AvrilConfig": "valuewalk.tabular.inference.avril",
+    "DynamicsConfig": "valuewalk.tabular.mdp.dynamics",
+    "dense_transitions": "valuewalk.tabular.inference.bayesian_dynamics",
     "MethodConfigs": "valuewalk.tabular.methods",
     "Method": "valuewalk.tabular.methods",
     "METHODS": "valuewalk.tabular.methods",
     "choose_method": "valuewalk.tabular.methods",
+    "gridworld": "valuewalk.tabular.mdp.gridworld",
+    "random_mdp": "valuewalk.tabular.mdp.random_mdp",
 }
+# the decision modules, as namespaces of their own (vw.tabular.active.rank, ...)
+_SUBMODULES = {"active": "valuewalk.tabular.decisions.active",
+               "robust": "valuewalk.tabular.decisions.robust",
+               "plots": "valuewalk.tabular.plots"}
 
-# gridworld and random_mdp share their modules' names: imported here, so that the import
-# system's binding of a submodule to its package name comes first and the function wins
-from valuewalk.tabular.gridworld import gridworld  # noqa: E402
-from valuewalk.tabular.random_mdp import random_mdp  # noqa: E402
-
-__all__ = ["sample", "gridworld", "random_mdp", "active", *_API]
+__all__ = ["sample", *_SUBMODULES, *_API]
 
 
 def sample(mdp, demos, configs=None, method: str = "auto", log_prior=None,
@@ -53,4 +54,4 @@ def sample(mdp, demos, configs=None, method: str = "auto", log_prior=None,
     return Posterior(run_method(method, mdp, demos, configs, log_prior, checkpoint_path))
 
 
-__getattr__, __dir__ = lazy_names(__name__, _API, __all__, submodules=("active",))
+__getattr__, __dir__ = lazy_names(__name__, _API, __all__, submodules=_SUBMODULES)

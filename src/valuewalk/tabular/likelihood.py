@@ -66,11 +66,11 @@ def per_pair_of_q_draws(pairs: DemonstratedPairs, rationality: float,
 
 def q_star_draws(mdp: TabularMDP, rewards: np.ndarray) -> np.ndarray:
     """``[C, N, S, A]`` optimal Q-values of reward draws ``[C, N, S(, A)]``: JAX policy
-    iteration on the successor lists (:func:`valuewalk.tabular.planning.policy_iteration`),
+    iteration on the successor lists (:func:`valuewalk.tabular.mdp.planning.policy_iteration`),
     compiled once over the draws."""
     from valuewalk.core.sampling import per_draw
-    from valuewalk.tabular.bellman import SparseMDP
-    from valuewalk.tabular.planning import policy_iteration, reward_per_action
+    from valuewalk.tabular.mdp.bellman import SparseMDP
+    from valuewalk.tabular.mdp.planning import policy_iteration, reward_per_action
 
     model = SparseMDP.from_mdp(mdp)
     start = jnp.zeros(mdp.num_states, dtype=jnp.int32)

@@ -27,14 +27,14 @@ from typing import NamedTuple
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.nuts import NUTSConfig
-from valuewalk.tabular.avril import AvrilConfig, sample_avril
-from valuewalk.tabular.dynamics import DynamicsConfig, model_for
-from valuewalk.tabular.elliptical import sample_elliptical_slice
+from valuewalk.tabular.inference.avril import AvrilConfig, sample_avril
+from valuewalk.tabular.inference.elliptical import sample_elliptical_slice
+from valuewalk.tabular.inference.policywalk import PolicyWalkConfig, sample_policywalk
+from valuewalk.tabular.inference.policywalk_hmc import sample_policywalk_hmc
+from valuewalk.tabular.inference.valuewalk import ValueWalkConfig
+from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
+from valuewalk.tabular.mdp.dynamics import DynamicsConfig, model_for
 from valuewalk.tabular.model import ModelConfig
-from valuewalk.tabular.policywalk import PolicyWalkConfig, sample_policywalk
-from valuewalk.tabular.policywalk_hmc import sample_policywalk_hmc
-from valuewalk.tabular.sampling import sample_posterior
-from valuewalk.tabular.valuewalk import ValueWalkConfig
 
 __all__ = [
     "AUTO", "MethodConfigs", "Method", "METHODS", "choose_method", "run_method", "sample_to_file",

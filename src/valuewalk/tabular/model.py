@@ -43,7 +43,7 @@ class ModelConfig:
     reward_type : ``"state"`` (rewards R [S]), ``"state-action"`` (R [S, A]) or
         ``"state-action-state"`` (R [S, A, S'] on the transitions' support; ValueWalk only).
     rationality : alpha > 0 of the Boltzmann expert, ``P[a|s] ∝ exp(alpha Q*(s, a))``. Default
-        1, the same as :func:`~valuewalk.tabular.gridworld.boltzmann_demonstrations`, the
+        1, the same as :func:`~valuewalk.tabular.mdp.gridworld.boltzmann_demonstrations`, the
         ``gridworld`` command and the active loop; the posterior file records it
         (``posterior.attrs["rationality"]``). With demonstrations of your own, state it: nothing
         can infer it from the pairs alone (compare candidates with ``az.compare``, see the
@@ -73,7 +73,7 @@ class ModelConfig:
     def reward_shape(self, mdp: TabularMDP) -> tuple[int, ...]:
         """Shape of the reward the methods work with: ``(S,)``, ``(S, A)``, or for
         state-action-state rewards ``(E,)``, one entry per (s, a, s') with ``P(s'|s,a) > 0`` (in
-        the order of :func:`valuewalk.tabular.bellman.support_entries`)."""
+        the order of :func:`valuewalk.tabular.mdp.bellman.support_entries`)."""
         if self.reward_type == "state":
             return (mdp.num_states,)
         if self.reward_type == "state-action":

@@ -222,7 +222,7 @@ def transition_posterior_figure(bayesian, true_transitions: np.ndarray, path: st
                                 max_pairs: int = 12) -> str:
     """For the most demonstrated (s, a) pairs: the true ``P(.|s,a)`` beside the bayesian
     posterior mean with +-1 sd, over the states that either puts mass on."""
-    from valuewalk.tabular.bayesian_dynamics import dense_transitions
+    from valuewalk.tabular.inference.bayesian_dynamics import dense_transitions
 
     transitions = dense_transitions(bayesian)
     draws = transitions.reshape(-1, *transitions.shape[2:])  # [N, S, A, S]
@@ -255,7 +255,7 @@ def transition_posterior_figure(bayesian, true_transitions: np.ndarray, path: st
 
 def acquisition_figure(table, size: int, path: str, acquisition: str) -> str:
     """A gridworld heat map of an acquisition's value per state (``table``: the DataFrame of
-    :func:`valuewalk.tabular.active.rank`; terminal states blank), the best marked."""
+    :func:`valuewalk.tabular.decisions.active.rank`; terminal states blank), the best marked."""
     grid = np.full(size * size, np.nan)
     grid[table["state"].to_numpy()] = table["value"].to_numpy()
     fig, ax = plt.subplots(figsize=(1.0 * size + 2, 1.0 * size + 1))

@@ -24,7 +24,8 @@ Cells here are those of a greedy policy: ``cell(z) = argmax_a logits(z)[s, a]`` 
 ``s``, with ``logits`` *affine* in ``z``. Boundaries are then hyperplanes and the first one on a
 drift is found exactly by a minimum over ``S x A`` linear equations; a :class:`CellJump` gives
 the jump's value at a cell and its change when one row's argmax changes (for ValueWalk the
-log determinant and its rank-one update, :func:`valuewalk.tabular.jumps.greedy_log_det_jump`).
+log determinant and its rank-one update,
+:func:`valuewalk.tabular.inference.valuewalk.jumps.greedy_log_det_jump`).
 
 The smooth part must be continuous across the boundaries (the ValueWalk density without its
 Jacobian is: the greedy max is continuous); its gradient may jump (a kick is volume-preserving

@@ -1,7 +1,8 @@
 """``log|det(I - diag(c) P_pi)|`` for a deterministic policy, by a sparse LU on the host.
 
 The exact ValueWalk target needs this log determinant at every leapfrog point (see
-:mod:`valuewalk.tabular.valuewalk`). For the hard greedy policy it is piecewise constant in the
+:mod:`valuewalk.tabular.inference.valuewalk`). For the hard greedy policy it is piecewise constant
+in the
 chain variable, so only its *value* is needed, never its gradient, and the value depends on the
 greedy policy ``pi [S]`` alone. ``I - diag(c) P_pi`` has as many non-zeros per row as
 ``(s, pi(s))`` has successors (5 on the gridworlds), so SuperLU (SciPy) factorises it at a
@@ -11,11 +12,12 @@ fraction of the dense cost once the state space is a few hundred states (figures
 a few hundred states a dense LU in JAX is cheaper than SuperLU's fixed overhead.
 
 The sampler uses it above 300 states where the MDP's band is too wide for the block-tridiagonal
-elimination of :mod:`valuewalk.tabular.banded` (``determinant="auto"``, the default). Factors
+elimination of :mod:`valuewalk.tabular.mdp.banded` (``determinant="auto"``, the default). Factors
 are not kept between calls: kept inside a sampling run they grew the process's memory by about
 1 MB a factorisation (576 and 2,304 states; issue 11), a cause not found. Where a low-rank
 update pays, on banded MDPs, refraction keeps its factor in JAX instead
-(:mod:`valuewalk.tabular.jumps`, the banded cache), and the host-side updates that were here,
+(:mod:`valuewalk.tabular.inference.valuewalk.jumps`, the banded cache), and the host-side updates
+that were here,
 measured but never used by the sampler, were removed (issue 41).
 """
 

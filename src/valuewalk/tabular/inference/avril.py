@@ -45,7 +45,6 @@ from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.options import option
 from valuewalk.data.demonstrations import Demonstrations
-from valuewalk.tabular.bellman import SparseMDP, expected_next
 from valuewalk.tabular.likelihood import (
     demonstrated_pairs,
     likelihood_groups,
@@ -53,6 +52,7 @@ from valuewalk.tabular.likelihood import (
     q_star_draws,
 )
 from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.bellman import SparseMDP, expected_next
 from valuewalk.tabular.model import ModelConfig
 from valuewalk.tabular.results import tabular_inference_data
 

@@ -6,7 +6,7 @@ Two kinds of model, one set of functions:
 
 * :class:`DenseMDP`, transitions ``[S, A, S]``: one dense solve per policy evaluation
   (PolicyWalk, up to a few hundred states);
-* :class:`~valuewalk.tabular.bellman.SparseMDP`, successor lists ``[S, A, K]``: the policy's
+* :class:`~valuewalk.tabular.mdp.bellman.SparseMDP`, successor lists ``[S, A, K]``: the policy's
   values by the fixed point ``V = R_pi + c * P_pi V`` (a contraction by the discount), inside
   ``jax.lax.custom_linear_solve``, so the gradient is the adjoint solve
   ``(I - diag(c) P_pi)^T lambda = g`` by the same fixed point on the transposed map; memory and
@@ -20,8 +20,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from valuewalk.tabular.bellman import SparseMDP, expected_next
 from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.bellman import SparseMDP, expected_next
 
 __all__ = [
     "IMPROVEMENT_TOLERANCE", "SOLVE_TOLERANCE", "DenseMDP", "policy_matrix", "policy_values",

@@ -25,7 +25,8 @@ Conventions (the paper's Appendix A, with the choices it leaves open made here):
   some demonstrated state; where it is above zero the run warns and points to ``bayesian``,
   which treats those rows as unknown and samples them.
 * **Bayesian**: ``P(.|s,a) ~ Dirichlet(C)`` on the support, independently per pair, and the
-  chain moves over the values and ``P`` jointly (:mod:`valuewalk.tabular.bayesian_dynamics`).
+  chain moves over the values and ``P`` jointly
+  (:mod:`valuewalk.tabular.inference.bayesian_dynamics`).
   ``P`` enters through a softmax with one pinned logit per pair (the additive log-ratio
   bijection), whose log Jacobian is ``sum_k log p_k``; with the Dirichlet density and the
   likelihood of the observed triples the ``P`` part of the log density is
@@ -255,7 +256,7 @@ def model_for(mdp: TabularMDP | MDPStructure, demos: Demonstrations,
         return mdp, None
     if config.transitions == "bayesian":
         raise InputError("bayesian dynamics are sampled jointly by ValueWalk only "
-                         "(valuewalk.tabular.bayesian_dynamics)")
+                         "(valuewalk.tabular.inference.bayesian_dynamics)")
     structure = as_structure(mdp)
     counts, support = observed_transitions(structure, demos, config)
     return empirical_mdp(structure, counts, support), counts

@@ -12,9 +12,9 @@ import numpy as np
 
 from valuewalk.core.errors import InputError
 from valuewalk.core.options import option
-from valuewalk.tabular.banded import BlockLayout, block_layout
-from valuewalk.tabular.determinant import DETERMINANTS
 from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.banded import BlockLayout, block_layout
+from valuewalk.tabular.mdp.determinant import DETERMINANTS
 
 __all__ = [
     "POLICIES", "DENSE_DETERMINANT_MAX_STATES", "BANDED_MIN_STATES", "BANDED_MAX_BLOCK_FRACTION",
@@ -98,7 +98,8 @@ class ValueWalkConfig:
         ``laplace`` whitens by the Cholesky factor of the negative Hessian of the smooth density
         at its MAP (likelihood and prior curvature; above ``DENSE_WHITENING_MAX_DIMENSION``
         dimensions, for state values, the same Hessian's banded Cholesky factor where its band
-        is affordable (:mod:`valuewalk.tabular.band_whitening`; built-in priors), else the MAP
+        is affordable (:mod:`valuewalk.tabular.inference.valuewalk.band_whitening`; built-in
+        priors), else the MAP
         policy's Bellman operator by a sparse LU and the Laplace diagonal where that LU is
         affordable (:func:`bellman_factor_affordable`), else the Hessian's diagonal; see
         :func:`_whitening`); ``policy`` by the Bellman
@@ -114,14 +115,14 @@ class ValueWalkConfig:
         (:mod:`valuewalk.core.kernels.refraction`; no surrogate, a rank-one determinant
         update a boundary: of a dense inverse, up to ``REFRACTION_MAX_STATES`` states, or with
         the ``banded`` determinant of a block factor and the rows changed since,
-        :mod:`valuewalk.tabular.jumps`); ``auto`` (the default,
+        :mod:`valuewalk.tabular.inference.valuewalk.jumps`); ``auto`` (the default,
         :meth:`correction_for`): ``refraction`` up to ``REFRACTION_AUTO_MAX_STATES`` states
         unless a guide option is given, else ``trajectory``. Figures in
         ``benchmarks/RESULTS.md``, section "convergence".
     determinant : how ``log|det(I - diag(c) P_pi)|`` is computed: ``dense`` (``slogdet`` in
         JAX), ``banded`` (block-tridiagonal elimination in JAX after a bandwidth-reducing
-        ordering, :mod:`valuewalk.tabular.banded`), ``sparse`` (SuperLU on the host,
-        :mod:`valuewalk.tabular.determinant`; hard policy only), or ``auto`` (the default,
+        ordering, :mod:`valuewalk.tabular.mdp.banded`), ``sparse`` (SuperLU on the host,
+        :mod:`valuewalk.tabular.mdp.determinant`; hard policy only), or ``auto`` (the default,
         :meth:`determinant_for`). The value is the same either way (to rounding). The soft
         policy's differentiated term uses ``banded`` where chosen, else ``dense``.
     """
@@ -219,7 +220,7 @@ class ValueWalkConfig:
 
     def determinant_for(self, num_states: int, block_size: int | None = None) -> str:
         """``dense``, ``banded`` or ``sparse``: the determinant used at ``num_states`` states
-        whose union pattern has ``block_size`` (:class:`~valuewalk.tabular.banded.BlockLayout`;
+        whose union pattern has ``block_size`` (:class:`~valuewalk.tabular.mdp.banded.BlockLayout`;
         None: not known). ``auto`` takes ``banded`` from ``BANDED_MIN_STATES`` states on where
         the block size is at most ``BANDED_MAX_BLOCK_FRACTION`` of the states, else ``dense``
         up to ``DENSE_DETERMINANT_MAX_STATES`` states and ``sparse`` above (the crossovers
@@ -296,7 +297,7 @@ class Resolved(NamedTuple):
     Attributes
     ----------
     determinant : ``dense``, ``banded`` or ``sparse``.
-    layout : the block layout of ``banded`` (:class:`~valuewalk.tabular.banded.BlockLayout`),
+    layout : the block layout of ``banded`` (:class:`~valuewalk.tabular.mdp.banded.BlockLayout`),
         else None.
     surrogate : the guide's surrogate (``none`` for refraction and the approximate variants'
         targets that need none).

@@ -2,7 +2,8 @@
 
 For the hard greedy policy ``log|det(I - diag(c) P_pi)|`` depends on the position only through
 ``pi``, the argmax of the surrogate's logits
-(:func:`valuewalk.tabular.valuewalk.surrogate_logits_fn`, affine in the position). When one
+(:func:`valuewalk.tabular.inference.valuewalk.surrogate_logits_fn`, affine in the position). When
+one
 state's greedy action changes, one row of ``M = I - diag(c) P_pi`` changes,
 ``M' = M - e_s d^T`` with ``d = c(s) (P(.|s,a') - P(.|s,a))``, and by the matrix determinant
 lemma ``det M' = det M (1 - d^T M^-1 e_s)``: a boundary needs one column of ``M^-1``. Two caches:
@@ -10,7 +11,7 @@ lemma ``det M' = det M (1 - d^T M^-1 e_s)``: a boundary needs one column of ``M^
 * **dense** (:func:`greedy_log_det_jump` without a layout): the inverse ``M^-1``, kept by the
   Sherman-Morrison update, ``O(S^2)`` work and ``S^2`` numbers a boundary (a few hundred
   states).
-* **banded** (with a :class:`~valuewalk.tabular.banded.BlockLayout`, for MDPs whose union
+* **banded** (with a :class:`~valuewalk.tabular.mdp.banded.BlockLayout`, for MDPs whose union
   pattern has a narrow band, e.g. gridworlds): the block LU of a reference ``M_0`` and the
   ``k <= rank`` rows changed since, ``M = M_0 - E D^T`` (``E`` the changed rows' unit columns,
   ``D`` their sparse changes). By the Woodbury identity
@@ -33,14 +34,14 @@ import jax
 import jax.numpy as jnp
 
 from valuewalk.core.kernels.refraction import CellJump
-from valuewalk.tabular.banded import (
+from valuewalk.tabular.mdp.banded import (
     BlockFactor,
     BlockLayout,
     block_factor,
     block_matrix,
     block_solve,
 )
-from valuewalk.tabular.bellman import SparseMDP, policy_transition_matrix
+from valuewalk.tabular.mdp.bellman import SparseMDP, policy_transition_matrix
 
 __all__ = ["BANDED_JUMP_RANK", "greedy_log_det_jump", "BandedCache"]
 

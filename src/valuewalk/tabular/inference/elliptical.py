@@ -9,14 +9,15 @@ under the current likelihood, and shrinks a bracket of angles until a point on t
 above the level. No step size and no gradient: the greedy-policy boundaries that hold NUTS's
 step size in value space only shrink the bracket. A draw costs one ``Q*_R`` solve per angle
 tried (``sample_stats["evaluations"]``), each by policy iteration on the MDP's successor lists
-from the MAP's greedy policy (:func:`valuewalk.tabular.policywalk_hmc.optimal_q_of`).
+from the MAP's greedy policy (:func:`valuewalk.tabular.inference.policywalk_hmc.optimal_q_of`).
 
 The ellipses are drawn from a Gaussian reference, by default the Laplace fit at the MAP's
 reward (:class:`EllipticalSliceConfig`), and the move's likelihood is the posterior over that
 reference, so the draws follow the posterior whatever the reference; only the ``normal`` prior
 (``ModelConfig(prior="normal")``, no custom log prior) is taken, for the ``prior`` reference
 and to keep the Laplace fit's tails no lighter than the prior's. The model is
-:class:`~valuewalk.tabular.policywalk_hmc.PolicyWalkHMCModel` (the reward-space posterior, its
+:class:`~valuewalk.tabular.inference.policywalk_hmc.PolicyWalkHMCModel` (the reward-space
+posterior, its
 MDP and counts data of the compiled programs); the move is BlackJAX's
 (``blackjax.elliptical_slice``).
 
@@ -43,14 +44,14 @@ from valuewalk.core.kernels import Kernel
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
+from valuewalk.tabular.inference.policywalk_hmc import (
+    prepare_reward_space,
+    reward_space_inference_data,
+)
 from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import (
     ModelConfig,
     fingerprint,
-)
-from valuewalk.tabular.policywalk_hmc import (
-    prepare_reward_space,
-    reward_space_inference_data,
 )
 
 __all__ = ["SEQUENTIAL_CHAINS_FROM_STATES", "REFERENCES", "EllipticalSliceConfig",
@@ -140,7 +141,8 @@ def sample_elliptical_slice(
     checkpoint_path: str | os.PathLike | None = None,
 ) -> az.InferenceData:
     """Elliptical slice draws of the exact reward posterior, as an InferenceData: the layout of
-    :func:`valuewalk.tabular.policywalk_hmc.sample_policywalk_hmc` (``reward``, ``q`` = Q*_R),
+    :func:`valuewalk.tabular.inference.policywalk_hmc.sample_policywalk_hmc` (``reward``, ``q`` =
+    Q*_R),
     with ``sample_stats["evaluations"]``, the likelihood evaluations of each draw. The chains
     start at the MAP's reward plus one prior sd of noise; ``chains.num_warmup`` draws are
     discarded."""

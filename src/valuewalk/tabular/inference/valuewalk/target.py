@@ -25,8 +25,20 @@ from valuewalk.core.errors import InputError
 from valuewalk.core.kernels.refraction import CellJump, refractive_leapfrog
 from valuewalk.core.model import ByIdentity, jit_with
 from valuewalk.data.demonstrations import Demonstrations
-from valuewalk.tabular.banded import BlockLayout
-from valuewalk.tabular.bellman import (
+from valuewalk.tabular.inference.valuewalk.config import ValueWalkConfig, resolve
+from valuewalk.tabular.inference.valuewalk.jumps import greedy_log_det_jump
+from valuewalk.tabular.inference.valuewalk.surrogates import (
+    jacobian_surrogate,
+    logit_gap_product,
+    logit_spread,
+    self_loop_mass,
+    surrogate_logits_fn,
+    surrogate_temperatures,
+)
+from valuewalk.tabular.inference.valuewalk.whitening import whitening_functions, whitening_maps
+from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.banded import BlockLayout
+from valuewalk.tabular.mdp.bellman import (
     SparseMDP,
     log_abs_det_jacobian,
     reward_from_q_values,
@@ -34,9 +46,7 @@ from valuewalk.tabular.bellman import (
     reward_from_transition_values,
     support_entries,
 )
-from valuewalk.tabular.determinant import policy_log_abs_det_fn
-from valuewalk.tabular.jumps import greedy_log_det_jump
-from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.determinant import policy_log_abs_det_fn
 from valuewalk.tabular.model import (
     ModelConfig,
     boltzmann_log_likelihood,
@@ -45,16 +55,6 @@ from valuewalk.tabular.model import (
     log_prior_of,
 )
 from valuewalk.tabular.priors import RewardLogPrior
-from valuewalk.tabular.valuewalk.config import ValueWalkConfig, resolve
-from valuewalk.tabular.valuewalk.surrogates import (
-    jacobian_surrogate,
-    logit_gap_product,
-    logit_spread,
-    self_loop_mass,
-    surrogate_logits_fn,
-    surrogate_temperatures,
-)
-from valuewalk.tabular.valuewalk.whitening import whitening_functions, whitening_maps
 
 __all__ = [
     "ValueWalkTarget", "ValueWalkModel", "prepare", "target_functions", "target_pieces",
@@ -82,7 +82,7 @@ class ValueWalkTarget(NamedTuple):
         ``sparse``; ``none`` without the Jacobian) and the exact target's guide surrogate
         (``none`` for the other targets), as resolved from ``auto``.
     whitening : the map from ``z`` to the chain variable: ``dense-laplace``, ``band-laplace``
-        (:mod:`valuewalk.tabular.band_whitening`), ``bellman-diagonal``
+        (:mod:`valuewalk.tabular.inference.valuewalk.band_whitening`), ``bellman-diagonal``
         (:func:`_sparse_bellman_whitening`), ``diagonal`` (the Hessian's diagonal) or ``policy``.
     correction : the exact target's correction as resolved from ``auto``
         (:meth:`ValueWalkConfig.correction_for`; ``none`` for the other targets).

@@ -1,6 +1,7 @@
 """Differentiable solves with ``I - diag(c) P_pi`` for one fixed policy, by a sparse LU.
 
-The whitening of large tabular chains (:mod:`valuewalk.tabular.valuewalk`) maps the chain's
+The whitening of large tabular chains (:mod:`valuewalk.tabular.inference.valuewalk`) maps the
+chain's
 position through ``V = (I - diag(c) P_pi0)^-1 z``. Above a thousand states a dense inverse costs
 ``S^2`` per gradient and ``S^2`` memory; the matrix has as many non-zeros per row as a
 state-action pair has successors, so SuperLU factorises it once and each solve costs the
@@ -17,8 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.tabular.determinant import PolicyRows, sparse_factor
 from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.determinant import PolicyRows, sparse_factor
 
 __all__ = ["policy_solve_fn"]
 

@@ -16,8 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.tabular.banded import BlockLayout, block_log_abs_det
 from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.banded import BlockLayout, block_log_abs_det
 
 __all__ = [
     "SparseMDP", "SLOTWISE_MIN_STATES", "expected_next", "policy_weights",
@@ -171,7 +171,7 @@ def log_abs_det_jacobian(model: SparseMDP, weights: jax.Array,
 
     For the state-action chain the ``SA x SA`` Jacobian ``I - diag(c) P E_pi`` has the same
     determinant by Sylvester's identity ``det(I - U W) = det(I - W U)``, so one ``S x S``
-    determinant serves both reward types. With a ``layout`` (:mod:`valuewalk.tabular.banded`)
+    determinant serves both reward types. With a ``layout`` (:mod:`valuewalk.tabular.mdp.banded`)
     it is computed by block-tridiagonal elimination, else by a dense LU; the value is the same.
     """
     if layout is not None:

@@ -8,18 +8,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.tabular.banded import BlockLayout
-from valuewalk.tabular.bellman import (
+from valuewalk.tabular.inference.valuewalk.config import SURROGATE_TEMPERATURES, ValueWalkConfig
+from valuewalk.tabular.inference.valuewalk.whitening import WHITENING_BLOCK
+from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.banded import BlockLayout
+from valuewalk.tabular.mdp.bellman import (
     SparseMDP,
     expected_next,
     log_abs_det_jacobian,
     reward_from_transition_values,
     support_entries,
 )
-from valuewalk.tabular.mdp import TabularMDP
 from valuewalk.tabular.model import ModelConfig
-from valuewalk.tabular.valuewalk.config import SURROGATE_TEMPERATURES, ValueWalkConfig
-from valuewalk.tabular.valuewalk.whitening import WHITENING_BLOCK
 
 __all__ = [
     "surrogate_logits_fn", "logit_spread", "logit_gap_product", "surrogate_temperatures",

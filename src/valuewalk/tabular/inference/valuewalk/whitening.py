@@ -1,6 +1,6 @@
 """The whitenings of the tabular chain: a fixed linear map from the position NUTS moves over to
 the chain variable (dense Laplace, the Hessian's band, the MAP policy's Bellman operator, the
-diagonal; the module docstring of :mod:`valuewalk.tabular.valuewalk` says why).
+diagonal; the module docstring of :mod:`valuewalk.tabular.inference.valuewalk` says why).
 """
 
 from __future__ import annotations
@@ -11,17 +11,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.tabular.band_whitening import (
+from valuewalk.tabular.inference.valuewalk.band_whitening import (
     band_laplace_whitening,
     band_whitening_affordable,
     hessian_band_order,
 )
-from valuewalk.tabular.bellman import (
+from valuewalk.tabular.inference.valuewalk.config import ValueWalkConfig
+from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.bellman import (
     expected_next,
     policy_evaluation_matrix,
 )
-from valuewalk.tabular.mdp import TabularMDP
-from valuewalk.tabular.valuewalk.config import ValueWalkConfig
 
 __all__ = [
     "Whitening", "whitening_maps", "whitening_functions", "WHITENING_BLOCK",
@@ -32,7 +32,8 @@ __all__ = [
 class Whitening(NamedTuple):
     """A whitening as built on the host: its ``name`` (``ValueWalkTarget.whitening``), the
     arrays of a map written in JAX (``arrays``, a dict, the data of a
-    :class:`~valuewalk.tabular.valuewalk.target.ValueWalkModel`; None for the maps below), or
+    :class:`~valuewalk.tabular.inference.valuewalk.target.ValueWalkModel`; None for the maps
+    below), or
     ``maps``, ``(chain_variable_fn, position_fn)`` closing over host objects (a sparse LU, a
     band factor; None otherwise). :func:`whitening_functions` gives the maps of either."""
 
@@ -188,7 +189,7 @@ def bellman_factor_affordable(mdp: TabularMDP, policy: np.ndarray) -> bool:
 def _sparse_bellman_whitening(mdp, sparse, reference_policy, smooth_logdensity, map_variable):
     """State values above ``dense_whitening_max_dimension`` states:
     ``V = M0^-1 (z_map + d * u)`` with ``M0 = I - diag(c) P_pi0`` (pi0 the MAP's greedy policy)
-    applied by a sparse LU (:mod:`valuewalk.tabular.policy_solve`), ``z_map = M0 V_map``, and
+    applied by a sparse LU (:mod:`valuewalk.tabular.mdp.policy_solve`), ``z_map = M0 V_map``, and
     ``d = 1 / sqrt(diag(-J^T H J))`` the Laplace scales in ``z`` (``J = M0^-1``, ``H`` the
     Hessian of the smooth density at the MAP in ``V``).
 
@@ -197,7 +198,7 @@ def _sparse_bellman_whitening(mdp, sparse, reference_policy, smooth_logdensity, 
     gradient, and the diagonal scales the likelihood's curvature. ``diag(J^T H J)`` is computed
     from ``WHITENING_BLOCK`` columns of ``J`` at a time, by Hessian-vector products in ``V``.
     """
-    from valuewalk.tabular.policy_solve import policy_solve_fn
+    from valuewalk.tabular.mdp.policy_solve import policy_solve_fn
 
     solve, host_solve = policy_solve_fn(mdp, reference_policy)
     num_states = mdp.num_states

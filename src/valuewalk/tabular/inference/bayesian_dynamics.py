@@ -1,8 +1,9 @@
 """ValueWalk over values and transition probabilities jointly (``--transitions bayesian``).
 
 The position is ``z = (u, theta)``: ``u`` the whitened chain variable (``V [S]`` or ``Q [S, A]``,
-whitened as in :mod:`valuewalk.tabular.valuewalk` around the MAP of the Dirichlet-posterior-mean
-MDP) and ``theta [F]`` the whitened free logits of ``P`` (:class:`~valuewalk.tabular.dynamics.
+whitened as in :mod:`valuewalk.tabular.inference.valuewalk` around the MAP of the
+Dirichlet-posterior-mean
+MDP) and ``theta [F]`` the whitened free logits of ``P`` (:class:`~valuewalk.tabular.mdp.dynamics.
 SimplexLayout`). The map ``(V, P) -> (R, P)`` is block triangular, so its log Jacobian is
 ``log|det(I - diag(c) P_pi)|`` with the sampled ``P``, and the joint log density is
 
@@ -33,14 +34,23 @@ from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
-from valuewalk.tabular.banded import BlockLayout
-from valuewalk.tabular.bellman import (
+from valuewalk.tabular.inference.valuewalk import ValueWalkConfig
+from valuewalk.tabular.inference.valuewalk.target import (
+    ValueWalkModel,
+    prepare,
+    smooth_density,
+    target_functions,
+)
+from valuewalk.tabular.likelihood import demonstrated_pairs, likelihood_groups
+from valuewalk.tabular.mdp import MDPStructure, TabularMDP
+from valuewalk.tabular.mdp.banded import BlockLayout
+from valuewalk.tabular.mdp.bellman import (
     SparseMDP,
     log_abs_det_jacobian,
     reward_from_q_values,
     reward_from_state_values,
 )
-from valuewalk.tabular.dynamics import (
+from valuewalk.tabular.mdp.dynamics import (
     DynamicsConfig,
     SimplexLayout,
     as_structure,
@@ -51,18 +61,9 @@ from valuewalk.tabular.dynamics import (
     transition_log_density,
     transition_log_probabilities,
 )
-from valuewalk.tabular.likelihood import demonstrated_pairs, likelihood_groups
-from valuewalk.tabular.mdp import MDPStructure, TabularMDP
 from valuewalk.tabular.model import ModelConfig, fingerprint
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import tabular_inference_data
-from valuewalk.tabular.valuewalk import ValueWalkConfig
-from valuewalk.tabular.valuewalk.target import (
-    ValueWalkModel,
-    prepare,
-    smooth_density,
-    target_functions,
-)
 
 __all__ = ["JointModel", "JointProblem", "prepare_joint", "sample_joint_posterior",
            "dense_transitions"]
@@ -72,7 +73,8 @@ __all__ = ["JointModel", "JointProblem", "prepare_joint", "sample_joint_posterio
 class JointModel:
     """The joint posterior of values and transition probabilities as a
     :class:`~valuewalk.core.model.Model` over ``z = (u [D], theta [F])`` (module docstring):
-    the values part is the :class:`~valuewalk.tabular.valuewalk.target.ValueWalkModel` of the
+    the values part is the :class:`~valuewalk.tabular.inference.valuewalk.target.ValueWalkModel` of
+    the
     Dirichlet-posterior-mean MDP (its whitening of ``u``, its prior and likelihood), and every
     array is data (:func:`prepare_joint`: the values model's data, the simplex layout, the
     continuation, the MAP's greedy policy, the distinct demonstrated pairs). Equal models on
@@ -169,7 +171,7 @@ def prepare_joint(mdp: TabularMDP | MDPStructure, demos: Demonstrations, model: 
                   log_prior: RewardLogPrior | None = None) -> JointProblem:
     """The joint model for ``mdp`` (its structure) and ``demos`` (with ``next_states``), and its
     data: the values part prepared on the Dirichlet-posterior-mean MDP
-    (:func:`valuewalk.tabular.valuewalk.target.prepare`)."""
+    (:func:`valuewalk.tabular.inference.valuewalk.target.prepare`)."""
     if model.reward_type == "state-action-state":
         raise InputError("reward_type state-action-state needs transitions known or empirical",
                          field=("reward_type", "transitions"))

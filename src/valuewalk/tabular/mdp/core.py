@@ -20,7 +20,7 @@ or without the Jacobian, demonstrations, policy iteration).
 The forward maps here are plain NumPy and SciPy (policy iteration, exact to round-off below
 ``DENSE_SOLVE_MAX_STATES`` states and to ``ITERATIVE_TOLERANCE`` above); they are used to make
 demonstrations and as references in tests. The inverse maps that the sampler differentiates live
-in :mod:`valuewalk.tabular.bellman`.
+in :mod:`valuewalk.tabular.mdp.bellman`.
 """
 
 from __future__ import annotations

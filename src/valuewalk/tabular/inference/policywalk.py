@@ -46,13 +46,21 @@ from valuewalk.core.options import option
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
-from valuewalk.tabular.bellman import SparseMDP, expected_next
+from valuewalk.tabular.inference.reward_space import starting_reward
 from valuewalk.tabular.likelihood import (
     demonstrated_pairs,
     likelihood_groups,
     per_pair_of_q_draws,
 )
 from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.bellman import SparseMDP, expected_next
+from valuewalk.tabular.mdp.planning import (
+    DenseMDP,
+    improvable,
+    policy_iteration,
+    policy_matrix,
+    reward_per_action,
+)
 from valuewalk.tabular.model import (
     ModelConfig,
     boltzmann_log_likelihood,
@@ -61,16 +69,8 @@ from valuewalk.tabular.model import (
     likelihood_rows,
     log_prior_of,
 )
-from valuewalk.tabular.planning import (
-    DenseMDP,
-    improvable,
-    policy_iteration,
-    policy_matrix,
-    reward_per_action,
-)
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import tabular_inference_data
-from valuewalk.tabular.reward_space import starting_reward
 
 __all__ = [
     "SEQUENTIAL_CHAINS_FROM_STATES", "PROPOSALS", "PolicyWalkConfig", "ChainState",

@@ -7,9 +7,9 @@ is piecewise constant in R, so its derivative is zero almost everywhere, and Q*_
 across the boundaries, so the density is continuous and NUTS applies without a correction.
 No Jacobian term: the chain variable is the reward itself.
 
-The MDP is held as successor lists (:class:`~valuewalk.tabular.bellman.SparseMDP`, no
+The MDP is held as successor lists (:class:`~valuewalk.tabular.mdp.bellman.SparseMDP`, no
 ``[S, A, S]`` array): each policy evaluation is a fixed-point solve of ``O(S K)`` an
-iteration, and the gradient its adjoint solve (:mod:`valuewalk.tabular.planning`). It shares
+iteration, and the gradient its adjoint solve (:mod:`valuewalk.tabular.mdp.planning`). It shares
 no move with ValueWalk (another space, another density, no refraction), which makes it the
 second exact sampler that checks the first at sizes no reference reaches.
 """
@@ -36,13 +36,20 @@ from valuewalk.core.model import ByIdentity
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
-from valuewalk.tabular.bellman import SparseMDP
+from valuewalk.tabular.inference.reward_space import starting_reward
 from valuewalk.tabular.likelihood import (
     demonstrated_pairs,
     likelihood_groups,
     per_pair_of_q_draws,
 )
 from valuewalk.tabular.mdp import TabularMDP
+from valuewalk.tabular.mdp.bellman import SparseMDP
+from valuewalk.tabular.mdp.planning import (
+    policy_iteration,
+    policy_values,
+    q_from_values,
+    reward_per_action,
+)
 from valuewalk.tabular.model import (
     ModelConfig,
     boltzmann_log_likelihood,
@@ -51,15 +58,8 @@ from valuewalk.tabular.model import (
     likelihood_rows,
     log_prior_of,
 )
-from valuewalk.tabular.planning import (
-    policy_iteration,
-    policy_values,
-    q_from_values,
-    reward_per_action,
-)
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import tabular_inference_data
-from valuewalk.tabular.reward_space import starting_reward
 
 __all__ = [
     "optimal_q_fn", "PolicyCarry", "warm_started_leapfrog", "PolicyWalkHMCModel",
@@ -225,7 +225,8 @@ def sample_policywalk_hmc(
 ) -> az.InferenceData:
     """PolicyWalk-HMC draws of the exact reward posterior, as an InferenceData.
 
-    Same layout as :func:`valuewalk.tabular.sampling.sample_posterior`, with ``q`` (Q*_R) as
+    Same layout as :func:`valuewalk.tabular.inference.valuewalk.sampling.sample_posterior`, with
+    ``q`` (Q*_R) as
     the derived variable.
     """
     require_x64()

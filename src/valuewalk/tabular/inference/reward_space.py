@@ -9,13 +9,13 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from valuewalk.tabular.model import ModelConfig
-from valuewalk.tabular.priors import RewardLogPrior
-from valuewalk.tabular.valuewalk import (
+from valuewalk.tabular.inference.valuewalk import (
     DENSE_DETERMINANT_MAX_STATES,
     ValueWalkConfig,
     build_target,
 )
+from valuewalk.tabular.model import ModelConfig
+from valuewalk.tabular.priors import RewardLogPrior
 
 __all__ = ["starting_reward"]
 

@@ -2,7 +2,8 @@
 
 The chain variable is the state values ``V [S]`` (state rewards), Q-values ``Q [S, A]``
 (state-action rewards) or transition values ``U [E]`` on the support entries (state-action-state
-rewards, see :func:`valuewalk.tabular.bellman.reward_from_transition_values`); the reward follows
+rewards, see :func:`valuewalk.tabular.mdp.bellman.reward_from_transition_values`); the reward
+follows
 from the inverse Bellman map. NUTS moves over a
 whitened position ``u`` of the same shape, related to the chain variable by a fixed linear map
 (a fixed linear change of variables has a constant Jacobian, so the target is unchanged):
@@ -30,7 +31,7 @@ Targets (see :class:`ValueWalkConfig`):
 
 from __future__ import annotations
 
-from valuewalk.tabular.valuewalk.config import (
+from valuewalk.tabular.inference.valuewalk.config import (
     BANDED_JUMP_MIN_STATES,
     BANDED_MAX_BLOCK_FRACTION,
     BANDED_MIN_STATES,
@@ -48,12 +49,12 @@ from valuewalk.tabular.valuewalk.config import (
     ValueWalkConfig,
     resolve,
 )
-from valuewalk.tabular.valuewalk.surrogates import (
+from valuewalk.tabular.inference.valuewalk.surrogates import (
     logit_spread,
     surrogate_logits_fn,
     surrogate_temperatures,
 )
-from valuewalk.tabular.valuewalk.target import (
+from valuewalk.tabular.inference.valuewalk.target import (
     ValueWalkModel,
     ValueWalkTarget,
     build_target,
@@ -61,7 +62,7 @@ from valuewalk.tabular.valuewalk.target import (
     prepare,
     target_functions,
 )
-from valuewalk.tabular.valuewalk.whitening import bellman_factor_affordable
+from valuewalk.tabular.inference.valuewalk.whitening import bellman_factor_affordable
 
 __all__ = [
     "ValueWalkConfig", "resolve", "Resolved", "ValueWalkTarget", "ValueWalkModel", "prepare",

@@ -2,7 +2,8 @@
 
 Below ``DENSE_WHITENING_MAX_DIMENSION`` dimensions the chain is whitened by the dense Cholesky
 factor of the negative Hessian of the smooth density at its MAP
-(:mod:`valuewalk.tabular.valuewalk`); above, a dense factor costs ``D^2`` per gradient. For
+(:mod:`valuewalk.tabular.inference.valuewalk`); above, a dense factor costs ``D^2`` per gradient.
+For
 state values the Hessian is sparse: the reward of ``s`` and the Q-values of ``s`` depend on
 ``V`` only at ``N(s) = {s} + successors(s)``, so with a separable prior the Hessian is zero
 outside ``union_s N(s) x N(s)``, the pattern of ``A^T A`` for ``A`` the successor pattern with
@@ -31,7 +32,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse.csgraph
 
-from valuewalk.tabular.banded import union_pattern
+from valuewalk.tabular.mdp.banded import union_pattern
 
 __all__ = [
     "HESSIAN_PRODUCT_BATCH", "MAX_BAND_ENTRIES", "hessian_band_order", "band_whitening_affordable",

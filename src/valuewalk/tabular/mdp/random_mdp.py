@@ -3,7 +3,7 @@
 Every state-action pair gets ``num_successors`` successor states drawn uniformly (with
 replacement; repeats merge) and probabilities from a flat Dirichlet; the true state reward is
 standard normal. There are no terminal states, so demonstrations are one long Boltzmann
-trajectory from state 0 (see :func:`valuewalk.tabular.gridworld.boltzmann_demonstrations`).
+trajectory from state 0 (see :func:`valuewalk.tabular.mdp.gridworld.boltzmann_demonstrations`).
 
 Uniform successors make the graph an expander: a sparse LU of ``I - gamma P_pi`` fills in almost
 completely (its cost at 10,000 states is in ``benchmarks/RESULTS.md``, section "scaling"), so the

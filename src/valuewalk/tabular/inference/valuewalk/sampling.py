@@ -13,24 +13,24 @@ from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
-from valuewalk.tabular.bellman import SparseMDP, support_entries
-from valuewalk.tabular.dynamics import (
-    DynamicsConfig,
-    dynamics_record,
-    filled_greedy_share,
-    model_for,
-)
+from valuewalk.tabular.inference.valuewalk import ValueWalkConfig
+from valuewalk.tabular.inference.valuewalk.target import prepare, target_functions
 from valuewalk.tabular.likelihood import (
     demonstrated_pairs,
     likelihood_groups,
     per_pair_of_q_draws,
 )
 from valuewalk.tabular.mdp import MDPStructure, TabularMDP
+from valuewalk.tabular.mdp.bellman import SparseMDP, support_entries
+from valuewalk.tabular.mdp.dynamics import (
+    DynamicsConfig,
+    dynamics_record,
+    filled_greedy_share,
+    model_for,
+)
 from valuewalk.tabular.model import ModelConfig, fingerprint
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import dense_transition_array, tabular_inference_data
-from valuewalk.tabular.valuewalk import ValueWalkConfig
-from valuewalk.tabular.valuewalk.target import prepare, target_functions
 
 __all__ = ["CHAIN_VARIABLE_NAMES", "sample_posterior"]
 
@@ -58,10 +58,11 @@ def sample_posterior(
     and compilation included.
 
     ``dynamics`` says where the transition probabilities come from
-    (:mod:`valuewalk.tabular.dynamics`): ``mdp`` may then be an
+    (:mod:`valuewalk.tabular.mdp.dynamics`): ``mdp`` may then be an
     :class:`~valuewalk.tabular.mdp.MDPStructure` (sizes, discount, terminal states) and the
     demonstrations must carry ``next_states``. With ``bayesian`` dynamics the file also holds
-    ``transitions`` draws (see :func:`valuewalk.tabular.bayesian_dynamics.sample_joint_posterior`).
+    ``transitions`` draws (see
+    :func:`valuewalk.tabular.inference.bayesian_dynamics.sample_joint_posterior`).
 
     Example
     -------
@@ -75,7 +76,7 @@ def sample_posterior(
     """
     require_x64()
     if dynamics.transitions == "bayesian":
-        from valuewalk.tabular.bayesian_dynamics import sample_joint_posterior
+        from valuewalk.tabular.inference.bayesian_dynamics import sample_joint_posterior
 
         return sample_joint_posterior(mdp, demos, model, valuewalk, chains, nuts, dynamics,
                                       log_prior, checkpoint_path)
