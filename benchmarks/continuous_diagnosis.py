@@ -10,7 +10,7 @@ table) and one factor changed:
 * ``prior-sd-S``: the sd of the weight prior (``--weight-prior-std S``);
 * ``features-F``: F random Fourier features an action (``--num-features F``);
 * ``feature-scale-rule``: the features' output scale chosen by the held-out rule among 1, 3
-  and 10 (``JobConfig(feature_scale=None)``);
+  and 10 (``ModelChoice(feature_scale=None)``);
 * ``evidence-rule``: the length-scale chosen by the Laplace evidence at the MAP instead of
   the held-out rule (``--feature-rule evidence``); ``evidence-rule-scale`` the scale too;
 * ``alpha-A``: the rationality the model assumes (``--alpha A``; the expert's was 100);
@@ -50,6 +50,7 @@ from records import load_records, record_row
 from speed import machine
 
 import valuewalk as vw
+from valuewalk.continuous.presets import ModelChoice
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.sections import write_section
 
@@ -65,7 +66,7 @@ BASE_OPTIONS = {"weight_prior_std": 1.0}  # the LunarLander preset's until issue
 
 
 def factor_options(factor: str) -> dict:
-    """The ``JobConfig`` fields of a factor's row: ``BASE_OPTIONS`` and what the factor's
+    """The ``ModelChoice`` fields of a factor's row: ``BASE_OPTIONS`` and what the factor's
     name changes."""
     return {**BASE_OPTIONS, **_factor_changes(factor)}
 
@@ -105,7 +106,7 @@ def run_row(env_id: str, factor: str, count: int, split: int, work: str,
     metrics = run_job(JobConfig(env_id=env_id, method="valuewalk",
                                 demos_path=demonstrations(env_id, work), trajectories=count,
                                 split=split, out_dir=out, episodes=300, seed=0, chains=chains,
-                                progress=False, **factor_options(factor)))
+                                progress=False, model=ModelChoice(**factor_options(factor))))
     return {"name": f"{env_id}:{factor}:{count}:{split}", "env_id": env_id, "factor": factor,
             "trajectories": count, "split": split, "converged": metrics["converged"],
             "max_rhat": metrics["max_rhat_reward"], "min_ess": metrics["min_ess_reward"],

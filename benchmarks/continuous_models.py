@@ -36,7 +36,7 @@ from records import load_records, record_row
 from speed import machine
 
 import valuewalk as vw
-from valuewalk.continuous.presets import CONVERGE_MIN_SAMPLES, CONVERGE_WARMUP
+from valuewalk.continuous.presets import CONVERGE_MIN_SAMPLES, CONVERGE_WARMUP, ModelChoice
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.sections import write_section
 
@@ -74,7 +74,8 @@ def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float,
     metrics = run_job(JobConfig(env_id=env_id, method="valuewalk",
                                 demos_path=demonstrations(env_id, work), trajectories=count,
                                 split=0, out_dir=out, episodes=300, seed=0, chains=chains,
-                                q_model=model, gp_lengthscale=gp_lengthscale,
+                                model=ModelChoice(q_model=model,
+                                                  gp_lengthscale=gp_lengthscale),
                                 sampler=sampler, progress=False))
     import json
 

@@ -16,7 +16,7 @@ from valuewalk.cli.options import (
     option_value,
     sampler_settings_from_args,
 )
-from valuewalk.continuous.presets import CONVERGE_RULE
+from valuewalk.continuous.presets import CONVERGE_RULE, ModelChoice
 from valuewalk.core.driver import ChainConfig
 from valuewalk.experiments.control import CONTROL_METHODS, JobConfig
 
@@ -124,6 +124,16 @@ def add_commands(commands) -> None:
                 defaults={name: getattr(NAVIGATION_CHAINS, name) for name in (
                     "num_chains", "num_warmup", "num_samples", "target_ess", "max_rhat",
                     "max_minutes")})
+    add_options(navigation, ModelChoice, "model (default: the navigation model's, "
+                                         "valuewalk.experiments.navigation.NAVIGATION_MODEL)",
+                help_overrides={
+                    "q_model": "Q-model (default: mlp, the paper's network)",
+                    "gp_lengthscale": "length-scale of the GP prior over state + action "
+                                      "(default: the navigation model's, 1)",
+                    "weight_prior_std": "sd of the Gaussian prior on every sampled parameter "
+                                        "of the Q-model (default: the navigation model's, 1)",
+                    "rationality": "the Boltzmann rationality alpha the model assumes "
+                                   "(default: the navigation model's, 5)"})
     add_sampler_options(navigation, "sampler")
     navigation.set_defaults(handler=command_navigation)
 
@@ -167,6 +177,7 @@ def add_commands(commands) -> None:
 
 
 def _add_sampler_options(parser) -> None:
+    add_options(parser, ModelChoice, "ValueWalk model (default: the environment's preset)")
     add_options(parser, ChainConfig, "ValueWalk chains (default: those of --budget: "
                                      "converge, warmup 300 and at least 200 draws; paper, the "
                                      "paper's 2000 + 5000, LunarLander 4000 + 10000, as a "
@@ -192,6 +203,7 @@ def _job_config(args, **per_job) -> JobConfig:
                                  **{k: v for k, v in budget.items() if v is not None})
     sampler = option_value(JobConfig, args, "sampler")
     return config_from_args(JobConfig, args, chains=chains,
+                            model=config_from_args(ModelChoice, args),
                             sampler_settings=sampler_settings_from_args(args, sampler), **per_job)
 
 
@@ -267,6 +279,7 @@ def command_navigation(args) -> None:
     chains = config_from_args(ChainConfig, args, seed=option_value(NavigationConfig, args, "seed"),
                               progress=option_value(NavigationConfig, args, "progress"))
     config = config_from_args(NavigationConfig, args, chains=chains,
+                              model=config_from_args(ModelChoice, args),
                               sampler_settings=sampler_settings_from_args(
                                   args, option_value(NavigationConfig, args, "sampler")))
     report = run_navigation(config, report=functools.partial(print, flush=True))

@@ -44,13 +44,12 @@ FLAGS = {
     "GridworldConfig.out_dir": "--out",
     "GridworldConfig.num_pairs": "--pairs",
     "ActiveConfig.rationality": "--alpha",
+    "ModelChoice.rationality": "--alpha",
     "JobConfig.env_id": "--env",
     "JobConfig.demos_path": "--demos",
     "JobConfig.out_dir": "--out",
-    "JobConfig.rationality": "--alpha",
     "JobConfig.progress": "--no-progress",
     "NavigationConfig.out_dir": "--out",
-    "NavigationConfig.rationality": "--alpha",
     "NavigationConfig.progress": "--no-progress",
 }
 

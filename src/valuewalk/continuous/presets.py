@@ -21,18 +21,21 @@ and so does the Acrobot preset here. The network sizes are the authors' code's.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from valuewalk.continuous.config import ContinuousConfig
+from valuewalk.continuous.config import ContinuousConfig, require_q_model
+from valuewalk.continuous.q_models import Q_MODELS
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
+from valuewalk.core.options import option
 from valuewalk.data.transitions import Transitions
 
 __all__ = [
-    "EnvironmentPreset", "PRESETS", "default_lengthscale", "preset_for", "BUDGETS",
-    "CONVERGE_RULE", "preset_chains",
+    "EnvironmentPreset", "PRESETS", "default_lengthscale", "preset_for", "ModelChoice",
+    "BUDGETS", "CONVERGE_RULE", "preset_chains",
 ]
 
 
@@ -83,6 +86,76 @@ def preset_for(env_id: str, data: Transitions | None = None) -> EnvironmentPrese
     return EnvironmentPreset(ContinuousConfig(hidden_sizes=(16,), lengthscale=lengthscale,
                                               q_model="features"),
                              2000, 5000, "no preset: median one-step change of the state")
+
+
+@dataclass(frozen=True)
+class ModelChoice:
+    """What an experiment sets of the continuous model (:class:`ContinuousConfig`) on top of a
+    base, the environment's preset: the experiment configs (control jobs, navigation) nest it
+    rather than copy its fields. :meth:`resolve` gives the model.
+
+    Attributes
+    ----------
+    q_model : the Q-model (:data:`~valuewalk.continuous.q_models.Q_MODELS`; None: the base's).
+    num_features : random Fourier features of ``features``.
+    feature_lengthscale, feature_scale : the features' length-scale and output scale (None:
+        chosen by ``feature_rule``, :func:`valuewalk.continuous.target.choose_feature_lengthscale`
+        and :func:`~valuewalk.continuous.target.choose_feature_scale`).
+    feature_rule : how those are chosen, ``held-out`` or ``evidence``.
+    gp_lengthscale, weight_prior_std, rationality, hidden_sizes : the GP prior's length-scale,
+        the sd of the prior on the Q-model's parameters, the rationality the model assumes and
+        the Q-network's hidden layers (None: the base's).
+    """
+
+    q_model: str | None = option(
+        None, "ValueWalk's Q-model: " + "; ".join(
+            f"{name}: {model.summary}" for name, model in Q_MODELS.items())
+        + " (default: the environment's preset, see valuewalk.continuous.presets)",
+        choices=tuple(Q_MODELS))
+    num_features: int = option(256, "random Fourier features of --q-model features")
+    feature_lengthscale: float | None = option(
+        None, "length-scale of the random Fourier features, in standardised state units "
+        "(default: the best held-out likelihood of a few candidates)")
+    feature_scale: float | None = option(
+        1.0, "output scale of --q-model features (None: chosen by --feature-rule among 1, 3 "
+        "and 10)", cli=False)
+    feature_rule: str = option(
+        "held-out", "how --q-model features chooses its length-scale (and scale) where not "
+        "given: the held-out likelihood of a MAP on each episode's first 80%, or the Laplace "
+        "evidence at the MAP on all pairs", choices=("held-out", "evidence"))
+    gp_lengthscale: float | None = option(
+        None, "length-scale of the GP prior on the rewards (default: the environment's preset)")
+    weight_prior_std: float | None = option(
+        None, "sd of the Gaussian prior on every sampled parameter of the Q-model (default: "
+        "the preset's, 1); for a linear Q-model it bounds how far Q spreads across states")
+    rationality: float | None = option(
+        None, "the Boltzmann rationality alpha the model assumes (default: the preset's, 3, "
+        "the paper's)")
+    hidden_sizes: tuple[int, ...] | None = option(
+        None, "hidden layers of the Q-network (default: the preset's)", cli=False)
+
+    def __post_init__(self) -> None:
+        for name in ("gp_lengthscale", "weight_prior_std", "rationality",
+                     "feature_lengthscale", "feature_scale"):
+            value = getattr(self, name)
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise InputError(f"{name} must be positive, got {value}", name)
+        if self.q_model is not None:
+            require_q_model(self.q_model)
+        if (isinstance(self.num_features, bool) or not isinstance(self.num_features, int)
+                or self.num_features < 1):
+            raise InputError(f"num_features must be a positive integer, got "
+                             f"{self.num_features!r}", "num_features")
+
+    def resolve(self, base: ContinuousConfig) -> ContinuousConfig:
+        """``base`` with what this choice sets."""
+        given = {"q_model": self.q_model, "lengthscale": self.gp_lengthscale,
+                 "weight_prior_std": self.weight_prior_std, "rationality": self.rationality,
+                 "hidden_sizes": self.hidden_sizes}
+        return dataclasses.replace(
+            base, num_features=self.num_features, feature_lengthscale=self.feature_lengthscale,
+            feature_scale=self.feature_scale, feature_rule=self.feature_rule,
+            **{name: value for name, value in given.items() if value is not None})
 
 
 BUDGETS = ("converge", "paper")

@@ -21,9 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from valuewalk.continuous.apprentice import APPRENTICE_STATISTICS
-from valuewalk.continuous.config import require_q_model
-from valuewalk.continuous.presets import BUDGETS
-from valuewalk.continuous.q_models import Q_MODELS
+from valuewalk.continuous.presets import BUDGETS, ModelChoice
 from valuewalk.continuous.successors import SUCCESSOR_SETS
 from valuewalk.core.atomic import replacing, write_json
 from valuewalk.core.driver import ChainConfig, budget_text
@@ -86,14 +84,8 @@ def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
     from valuewalk.core.results import save_posterior
 
     preset = preset_for(config.env_id, train)
-    model = dataclasses.replace(
-        preset.model, q_model=config.q_model or preset.model.q_model,
-        num_features=config.num_features, feature_lengthscale=config.feature_lengthscale,
-        feature_scale=config.feature_scale, feature_rule=config.feature_rule,
-        lengthscale=config.gp_lengthscale or preset.model.lengthscale,
-        weight_prior_std=config.weight_prior_std or preset.model.weight_prior_std,
-        rationality=config.rationality or preset.model.rationality)
-    if config.q_model is None and config.progress:
+    model = config.model.resolve(preset.model)
+    if config.model.q_model is None and config.progress:
         shortfall = f"; {preset.shortfall}" if preset.shortfall else ""
         print(f"Q-model {model.q_model}: the default for {config.env_id} "
               f"(--q-model mlp is the paper's network){shortfall}", flush=True)
@@ -176,7 +168,7 @@ def _valuewalk_metrics(config: JobConfig, posterior, chains, model, box, train,
             "q_model": model.q_model,
             "gp_lengthscale": model.lengthscale,
             "weight_prior_std": model.weight_prior_std, "rationality": model.rationality,
-            **({"num_features": config.num_features} if model.q_model == "features"
+            **({"num_features": model.num_features} if model.q_model == "features"
                else {})}
 
 
@@ -232,18 +224,9 @@ class JobConfig:
         the environment's transition density); see :mod:`valuewalk.continuous.successors`.
     num_successors : successors per point of the simulator and importance sets (None: 1 for
         the simulator, 16 for importance sampling).
-    q_model, num_features : ValueWalk's Q-model (:mod:`valuewalk.continuous.q_models`; None:
-        the environment's preset, see :mod:`valuewalk.continuous.presets`) and the number of
-        random Fourier features of ``features``.
-    feature_lengthscale : the features' length-scale (None: chosen by
-        :func:`valuewalk.continuous.target.choose_feature_lengthscale`).
-    feature_scale : their output scale (None: chosen by
-        :func:`valuewalk.continuous.target.choose_feature_scale`; not a flag yet).
-    feature_rule : the rule of both choices (``held-out`` or ``evidence``).
-    gp_lengthscale, weight_prior_std, rationality : the GP prior's length-scale, the sd of the
-        prior on the Q-model's parameters and the rationality the model assumes (None: the
-        environment's preset, see :mod:`valuewalk.continuous.presets`); the rest of the model
-        is the preset's.
+    model : what the job sets of ValueWalk's model on top of the environment's preset
+        (:class:`valuewalk.continuous.presets.ModelChoice`; the rest is the preset's, see
+        :mod:`valuewalk.continuous.presets`).
     training_steps : Adam steps of BC / AVRIL / EDM (None: their defaults).
     held_out : trajectories held out for the test metrics, the last ``held_out`` of the
         demonstrations (the paper's 100); the others are dealt into the five training splits.
@@ -284,30 +267,8 @@ class JobConfig:
     num_successors: int | None = option(
         None, "successors per point of the simulator and importance sets (default: 1 for the "
         "simulator, 16 for importance sampling)")
-    q_model: str | None = option(
-        None, "ValueWalk's Q-model: " + "; ".join(
-            f"{name}: {model.summary}" for name, model in Q_MODELS.items())
-        + " (default: the environment's preset, see valuewalk.continuous.presets)",
-        choices=tuple(Q_MODELS))
-    num_features: int = option(256, "random Fourier features of --q-model features")
-    feature_lengthscale: float | None = option(
-        None, "length-scale of the random Fourier features, in standardised state units "
-        "(default: the best held-out likelihood of a few candidates)")
-    gp_lengthscale: float | None = option(
-        None, "length-scale of the GP prior on the rewards (default: the environment's preset)")
-    feature_scale: float | None = option(
-        1.0, "output scale of --q-model features (None: chosen by --feature-rule among 1, 3 "
-        "and 10)", cli=False)
-    feature_rule: str = option(
-        "held-out", "how --q-model features chooses its length-scale (and scale) where not "
-        "given: the held-out likelihood of a MAP on each episode's first 80%, or the Laplace "
-        "evidence at the MAP on all pairs", choices=("held-out", "evidence"))
-    weight_prior_std: float | None = option(
-        None, "sd of the Gaussian prior on every sampled parameter of the Q-model (default: "
-        "the preset's, 1); for a linear Q-model it bounds how far Q spreads across states")
-    rationality: float | None = option(
-        None, "the Boltzmann rationality alpha the model assumes (default: the preset's, 3, "
-        "the paper's)")
+    model: ModelChoice = option(ModelChoice(), "ValueWalk's model on top of the preset",
+                                cli=False)
     training_steps: int | None = option(None, "Adam steps of BC / AVRIL / EDM (default: each "
                                                   "method's own, 10,000 for all three)")
     progress: bool = option(True, "hide progress bars")
@@ -335,20 +296,6 @@ class JobConfig:
             raise InputError(f"episodes must be at least 1, got {self.episodes}", "episodes")
         if self.num_successors is not None and self.num_successors < 1:
             raise InputError(f"num_successors must be at least 1, got {self.num_successors}")
-        for name in ("gp_lengthscale", "weight_prior_std", "rationality"):
-            value = getattr(self, name)
-            if value is not None and not (np.isfinite(value) and value > 0):
-                raise InputError(f"{name} must be positive, got {value}", name)
-        if self.feature_lengthscale is not None and not (
-                np.isfinite(self.feature_lengthscale) and self.feature_lengthscale > 0):
-            raise InputError(f"feature_lengthscale must be positive, got "
-                             f"{self.feature_lengthscale}")
-        if self.q_model is not None:
-            require_q_model(self.q_model)
-        if (isinstance(self.num_features, bool) or not isinstance(self.num_features, int)
-                or self.num_features < 1):
-            raise InputError(f"num_features must be a positive integer, got "
-                             f"{self.num_features!r}")
 
 
 def _job_problem(config: JobConfig):

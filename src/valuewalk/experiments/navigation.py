@@ -39,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from valuewalk.continuous.q_models import Q_MODELS
+from valuewalk.continuous.config import ContinuousConfig
+from valuewalk.continuous.presets import ModelChoice
 from valuewalk.continuous.successors import SUCCESSOR_SETS
 from valuewalk.core.atomic import write_json
 from valuewalk.core.driver import ChainConfig, budget_text
@@ -55,6 +56,9 @@ __all__ = [
 
 GRID_ACTIONS = np.stack(np.meshgrid(*[np.linspace(-1, 1, 5)] * 2, indexing="ij"), -1).reshape(
     -1, 2)
+# the navigation task's model, on which NavigationConfig.model's choices are made
+NAVIGATION_MODEL = ContinuousConfig(hidden_sizes=(16,), rationality=5.0, lengthscale=1.0,
+                                    q_model="mlp")
 NAVIGATION_CHAINS = ChainConfig(num_chains=4, num_warmup=300, num_samples=300,
                                 target_ess=400.0, max_rhat=1.01, max_minutes=30.0)
 
@@ -68,9 +72,9 @@ class NavigationConfig:
     out_dir : where demonstrations, posterior, figures and ``report.json`` go.
     trajectories : expert trajectories to learn from.
     seed : demonstrations, sampler and evaluation.
-    rationality, hidden_sizes, lengthscale : the model (alpha, the Q-network, the GP prior's
-        length-scale over state ⊕ action).
-    q_model, num_features : the Q-model (:mod:`valuewalk.continuous.q_models`).
+    model : what the experiment sets of the model on top of :data:`NAVIGATION_MODEL` (alpha 5,
+        the paper's network with 16 hidden units, the GP prior's length-scale 1 over state ⊕
+        action): a :class:`~valuewalk.continuous.presets.ModelChoice`.
     normaliser_size, value_size : the fixed action sets (:class:`ActionBox`).
     successors, num_successors : the successor set (``empirical``, ``simulator``,
         ``importance``) and its size per evaluation point.
@@ -88,15 +92,10 @@ class NavigationConfig:
     out_dir: str = option(None, "output directory")
     trajectories: int = option(5, "expert trajectories to learn from")
     seed: int = option(0, "random seed")
-    rationality: float = option(5.0, "alpha of the Boltzmann expert")
-    hidden_sizes: tuple[int, ...] = option((16,), "hidden layers of the Q-network", cli=False)
-    lengthscale: float = option(1.0, "length-scale of the GP prior over state + action")
     normaliser_size: int = option(256, "actions in the fixed set of the Boltzmann normaliser")
     value_size: int = option(64, "first actions of that set over which V = max Q is taken")
-    q_model: str = option("mlp", "Q-model: " + "; ".join(
-        f"{name}: {model.summary}" for name, model in Q_MODELS.items()),
-        choices=tuple(Q_MODELS))
-    num_features: int = option(256, "random Fourier features of --q-model features")
+    model: ModelChoice = option(ModelChoice(), "the model on top of NAVIGATION_MODEL",
+                                cli=False)
     successors: str = option("empirical", "successor set", choices=SUCCESSOR_SETS)
     num_successors: int | None = option(
         None, "successors per evaluation point (default: 1 for the simulator, 16 for "
@@ -139,15 +138,11 @@ class NavigationConfig:
         from valuewalk.continuous.box_actions import ActionBox
 
         ActionBox((-1.0, -1.0), (1.0, 1.0), self.normaliser_size, self.value_size)  # validates
-        self.model()  # validates
+        self.continuous_model()  # validates
 
-    def model(self):
+    def continuous_model(self) -> ContinuousConfig:
         """The :class:`~valuewalk.continuous.config.ContinuousConfig` of this experiment."""
-        from valuewalk.continuous.config import ContinuousConfig
-
-        return ContinuousConfig(hidden_sizes=self.hidden_sizes, rationality=self.rationality,
-                                lengthscale=self.lengthscale, q_model=self.q_model,
-                                num_features=self.num_features)
+        return self.model.resolve(NAVIGATION_MODEL)
 
 
 @dataclass(frozen=True)
@@ -286,14 +281,14 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
     test = demos.select_episodes(np.arange(config.trajectories, demos.num_episodes))
     box = ActionBox((-1.0, -1.0), (1.0, 1.0), config.normaliser_size, config.value_size,
                     seed=config.seed)
-    model = config.model()
+    model = config.continuous_model()
     successors = successor_set(config.successors, env_id, train, None, config.num_successors,
                                config.seed)
     chains = dataclasses.replace(config.chains, seed=config.seed, progress=config.progress)
     if report is not None:
         report(f"navigation on {env_id}: {config.trajectories} training trajectories "
                f"({len(train)} pairs), {test.num_episodes} held out ({len(test)} pairs); "
-               f"Q-model {config.q_model}, successors {config.successors}; "
+               f"Q-model {model.q_model}, successors {config.successors}; "
                f"{config.sampler.upper()}, {budget_text(chains)}; each apprentice evaluated "
                f"over {config.episodes} episodes")
     posterior, run = sample_continuous(
@@ -309,9 +304,9 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
 
     draws = thinned_draws(run.theta, 200)
     rewards = np.stack([np.asarray(target.reward_fn(jnp.asarray(flat))) for flat in draws])
-    gp = fit_reward_gp(target.evaluation_inputs, rewards, config.lengthscale, config.warp,
+    gp = fit_reward_gp(target.evaluation_inputs, rewards, model.lengthscale, config.warp,
                        seed=config.seed)
-    calibration = held_out_calibration(target.evaluation_inputs, rewards, config.lengthscale,
+    calibration = held_out_calibration(target.evaluation_inputs, rewards, model.lengthscale,
                                        config.warp, seed=config.seed)
 
     grid = Grid.over(navigation.BOUND, config.grid_spacing)
