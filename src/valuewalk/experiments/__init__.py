@@ -15,6 +15,7 @@ from valuewalk.core.lazy import lazy_names
 # public name -> module that defines it
 _API = {
     "JobConfig": "valuewalk.experiments.control",
+    "ModelChoice": "valuewalk.continuous.presets",
     "CONTROL_METHODS": "valuewalk.experiments.control",
     "run_job": "valuewalk.experiments.control",
     "sweep": "valuewalk.experiments.control",
