@@ -43,6 +43,10 @@ def pytest_configure(config):
                           **{OWN_CACHE: "1"})
         # this process imported JAX above: tell its config too (without -n it runs the tests)
         jax.config.update("jax_compilation_cache_dir", config.compilation_cache)
+    if not hasattr(config, "workerinput") and "VALUEWALK_TESTS_REFERENCE_CACHE" not in os.environ:
+        # the independent references, computed once a run (tests/problems.py)
+        config.reference_cache = tempfile.mkdtemp(prefix="valuewalk-tests-references-")
+        os.environ["VALUEWALK_TESTS_REFERENCE_CACHE"] = config.reference_cache
     if os.environ.get(OWN_CACHE) == "1":  # not a cache the user chose: the test processes
         # (the workers, the controller) write entries
         jax.config.update("jax_compilation_cache_max_size", CACHE_BYTES)
@@ -50,9 +54,31 @@ def pytest_configure(config):
                           TEST_PROCESS_MIN_COMPILE_SECONDS)
 
 
+# The suite's budget a test (issue 55): a test that takes longer is made smaller, or moves to
+# `make test-slow` where a fast test covers the same code. The summary names those over it
+# (setup included: a module fixture's sampling counts against its first test).
+TEST_BUDGET_SECONDS = 20.0
+
+
+def pytest_terminal_summary(terminalreporter):
+    seconds = {}
+    for reports in terminalreporter.stats.values():
+        for report in reports:
+            if getattr(report, "when", None) in ("setup", "call") and hasattr(report, "nodeid"):
+                seconds[report.nodeid] = seconds.get(report.nodeid, 0.0) + report.duration
+    over = sorted(((time, name) for name, time in seconds.items()
+                   if time > TEST_BUDGET_SECONDS), reverse=True)
+    if over:
+        terminalreporter.write_sep("-", f"{len(over)} test(s) over the {TEST_BUDGET_SECONDS:g} "
+                                        "s budget (setup + call)")
+        for time, name in over:
+            terminalreporter.write_line(f"{time:6.1f} s  {name}")
+
+
 def pytest_unconfigure(config):
-    if getattr(config, "compilation_cache", None):
-        shutil.rmtree(config.compilation_cache, ignore_errors=True)
+    for folder in ("compilation_cache", "reference_cache"):
+        if getattr(config, folder, None):
+            shutil.rmtree(getattr(config, folder), ignore_errors=True)
 
 
 def random_mdp(rng, num_states, num_actions, discount=0.9, num_terminal=0, sparsity=0.0):

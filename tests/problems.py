@@ -1,5 +1,8 @@
 """Small problems shared by the posterior tests, and the moment comparison they use."""
 
+import hashlib
+import os
+
 import arviz as az
 import numpy as np
 from reference import random_walk_metropolis
@@ -32,7 +35,32 @@ def gaussian_gap(draws, scales):
     return float(max(mean_gap.max(), sd_gap.max()))
 
 
+# a folder the test run's controller makes (tests/conftest.py): a reference computed by one
+# worker is read by the others, as three modules check samplers against the same ones
+REFERENCE_CACHE = "VALUEWALK_TESTS_REFERENCE_CACHE"
+
+
 def rwm_reference(mdp, counts, reward_shape, seed):
+    """``(mean, sd, mcse_mean, mcse_sd)`` of the independent Metropolis reference, computed
+    once a test run (a file in ``$VALUEWALK_TESTS_REFERENCE_CACHE``, under a lock, keyed on
+    every input)."""
+    folder = os.environ.get(REFERENCE_CACHE)
+    if folder is None:
+        return _rwm_reference(mdp, counts, reward_shape, seed)
+    from filelock import FileLock
+
+    digest = hashlib.sha256()
+    for value in (mdp.transitions, mdp.discount, mdp.terminal, counts, reward_shape, seed):
+        digest.update(np.ascontiguousarray(value, dtype=np.float64).tobytes())
+    path = os.path.join(folder, f"rwm-{digest.hexdigest()[:20]}.npz")
+    with FileLock(path + ".lock"):
+        if not os.path.exists(path):
+            np.savez(path, *_rwm_reference(mdp, counts, reward_shape, seed))
+        with np.load(path) as stored:
+            return tuple(stored[f"arr_{index}"] for index in range(4))
+
+
+def _rwm_reference(mdp, counts, reward_shape, seed):
     draws = random_walk_metropolis(mdp.transitions, mdp.discount, mdp.terminal, counts, 1.0,
                                    PRIOR_STD, reward_shape, seed=seed)
     data = az.convert_to_dataset({"reward": draws})

@@ -144,7 +144,7 @@ def numpy_log_density(theta, data, config, rationality):
     return log_likelihood + gp - 0.5 * (theta**2).sum(1) / config.weight_prior_std**2, rewards
 
 
-def reference_rewards(data, config, rationality, seed=0, chains=16, steps=30_000, scale=0.25):
+def reference_rewards(data, config, rationality, seed=0, chains=64, steps=7_500, scale=0.25):
     """Random-walk Metropolis in NumPy, ``chains`` vectorised chains from prior draws; returns
     rewards ``[chains, kept draws, 8]`` (first 20% dropped, every 10th kept)."""
     rng = np.random.default_rng(seed)

@@ -3,11 +3,11 @@ posterior: the same rationality, the same demonstrations, the same draws for the
 
 import pathlib
 import re
-import subprocess
-import sys
 
 import arviz as az
 import numpy as np
+
+from valuewalk.cli import main
 
 ROOT = pathlib.Path(__file__).parents[2]
 
@@ -31,21 +31,21 @@ def test_readme_quickstart_and_make_demo_give_one_posterior(tmp_path, capsys):
     exec(compile(quickstart_code(), "README quickstart", "exec"), namespace)
     printed = capsys.readouterr().out
     assert "converged auto: valuewalk" in printed  # says it converged and which sampler ran
-    library = namespace["posterior"]
+    assert isinstance(namespace["posterior"], namespace["vw"].Posterior)
+    library = namespace["posterior"].inference_data
     assert library.posterior.attrs["rationality"] == 1.0
 
+    # the demo's command, through the CLI's entry in this process (sharing its programs)
     command = [arg if arg != "out" else str(tmp_path / "out") for arg in demo_command()]
-    done = subprocess.run([sys.executable, "-m", "valuewalk", *command, "--no-progress"],
-                          capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-2000:]
-    first = done.stdout.splitlines()[0]
+    assert main([*command, "--no-progress"]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
     demos = namespace["demos"]
     assert f"{len(demos)} demonstration pairs" in first and "alpha = 1" in first
     cli = az.from_netcdf(tmp_path / "out" / "gridworld3_posterior.nc")
     assert cli.observed_data.sizes["pair"] == len(demos)
-    # equal draws, to rounding (the data are arguments of the programs in both processes, but
-    # this one may run programs compiled for other data of the same shapes, or taken from the
-    # persistent cache); a different rationality moves them by whole units (below)
+    # equal draws, to rounding (the data are arguments of the programs, which may have been
+    # compiled for other data of the same shapes, or taken from the persistent cache); a
+    # different rationality moves them by whole units (below)
     np.testing.assert_allclose(cli.posterior["reward"].values,
                                library.posterior["reward"].values, rtol=1e-10, atol=1e-12)
 
@@ -56,6 +56,7 @@ def test_readme_quickstart_and_make_demo_give_one_posterior(tmp_path, capsys):
     assert wrong != quickstart_code()
     exec(compile(wrong, "README quickstart, alpha 3", "exec"), namespace)
     right_mean = library.posterior["reward"].mean(("chain", "draw")).values
-    wrong_mean = namespace["posterior"].posterior["reward"].mean(("chain", "draw")).values
-    mcse = np.hypot(az.mcse(library).reward.values, az.mcse(namespace["posterior"]).reward.values)
+    wrong = namespace["posterior"].inference_data
+    wrong_mean = wrong.posterior["reward"].mean(("chain", "draw")).values
+    mcse = np.hypot(az.mcse(library).reward.values, az.mcse(wrong).reward.values)
     assert np.max(np.abs(right_mean - wrong_mean) / mcse) > 10
