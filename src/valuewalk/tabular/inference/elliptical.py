@@ -41,6 +41,7 @@ import numpy as np
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
 from valuewalk.core.kernels import Kernel
+from valuewalk.core.model import jit_with
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import infer
 from valuewalk.data.demonstrations import Demonstrations
@@ -120,12 +121,17 @@ class EllipticalSliceConfig:
             chain_map="sequential" if mean.shape[0] >= SEQUENTIAL_CHAINS_FROM_STATES else "vmap")
 
 
-def laplace_reference(logdensity, mode: np.ndarray, min_precision: float,
+def _logdensity_hessian(position, data, *, model):
+    return jax.hessian(lambda flat: model.logdensity(flat, data))(position)
+
+
+def laplace_reference(model, data, mode: np.ndarray, min_precision: float,
                       inflation: float) -> tuple[np.ndarray, np.ndarray]:
     """``(mean [D], factor [D, D])``: the Gaussian at ``mode`` whose precision is
-    ``-hess logdensity`` there (eigenvalues raised to ``min_precision``), its sd times
-    ``inflation``."""
-    hessian = np.asarray(jax.hessian(logdensity)(jnp.asarray(mode)))
+    ``-hess model.logdensity(., data)`` there (eigenvalues raised to ``min_precision``), its sd
+    times ``inflation``. The Hessian is one compiled program per model and shape, the data an
+    argument."""
+    hessian = np.asarray(jit_with(_logdensity_hessian, model=model)(jnp.asarray(mode), data))
     eigenvalues, vectors = np.linalg.eigh(-(hessian + hessian.T) / 2)
     eigenvalues = np.maximum(eigenvalues, min_precision)
     covariance = (vectors / eigenvalues) @ vectors.T * inflation ** 2
@@ -162,9 +168,8 @@ def sample_elliptical_slice(
     if config.reference == "prior":
         mean, factor = np.full(size, model.prior_mean), model.prior_std * np.eye(size)
     else:
-        mean, factor = laplace_reference(lambda flat: reward_model.logdensity(flat, data),
-                                         reward0.ravel(), model.prior_std ** -2,
-                                         config.inflation)
+        mean, factor = laplace_reference(reward_model, data, reward0.ravel(),
+                                         model.prior_std ** -2, config.inflation)
     data["reference_mean"], data["reference_factor"] = jnp.asarray(mean), jnp.asarray(factor)
     rng = np.random.default_rng(chains.seed)
     # the chains start at draws of the reference Gaussian
