@@ -104,7 +104,7 @@ def test_reward_predict_from_the_navigation_posterior(navigation_run, tmp_path, 
     (["--normaliser-size", "ten"], "invalid int value"),
     (["--value-size", "600"], "at most the normaliser size"),
     (["--risk-quantile", "1.5"], "risk-quantile"),
-    (["--alpha", "-1"], "rationality must be positive")])
+    (["--alpha", "-1"], "--alpha must be positive")])  # the flag the user typed
 def test_navigation_refuses_bad_settings(tmp_path, capsys, arguments, message):
     try:
         code = main(["navigation", "--out", str(tmp_path / "x"), *arguments])

@@ -148,7 +148,7 @@ SCRIPT = textwrap.dedent("""
     jax.config.update("jax_use_simplified_jaxpr_constants", {simplified})
     import valuewalk as vw
     vw.enable_x64()
-    from test_data_arguments import CHAINS, _halves
+    from test_data_arguments import CHAINS, _halves, sample_posterior
     mdp, first, second = _halves()
     model = vw.tabular.ModelConfig(rationality=1.0)
     rewards = [sample_posterior(mdp, demos, model, chains=CHAINS)
