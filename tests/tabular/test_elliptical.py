@@ -1,7 +1,6 @@
 """Elliptical slice sampling in reward space (valuewalk.tabular.inference.elliptical): the move
-leaves a
-density with a kink invariant (against quadrature, another density as the negative control),
-and its posterior matches the independent random-walk Metropolis reference on five states,
+leaves a density with a kink invariant (against quadrature, another density as the negative
+control), and its posterior matches the independent random-walk Metropolis reference on five states,
 where a wrong alpha fails."""
 
 from dataclasses import dataclass

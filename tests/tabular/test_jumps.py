@@ -1,6 +1,5 @@
 """The exact target's log Jacobian as a cell jump (valuewalk.tabular.inference.valuewalk.jumps)
-against dense LUs,
-and the ValueWalk target's refraction pieces against its exact density."""
+against dense LUs, and the ValueWalk target's refraction pieces against its exact density."""
 
 import dataclasses
 
