@@ -8,8 +8,12 @@ import tempfile
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 # One CPU device, here and in the CLI subprocesses (whose entry would make one per core, as two
-# xdist workers already use both): tests/core/test_devices.py runs chains over two.
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+# xdist workers already use both): tests/core/test_devices.py runs chains over two. The tests
+# compile with XLA's earlier CPU fusion emitters: most of the suite's time is compilation of
+# small programs, which these compile in about half the time (the draws' bits may differ;
+# no test compares bits across settings). Users' runs keep XLA's defaults.
+TEST_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
+os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count=1 {TEST_XLA_FLAGS}")
 
 import numpy as np
 import pytest
@@ -27,10 +31,15 @@ vw.enable_x64()
 # The cache has a size bound, so JAX takes its file lock for every read and write: no process
 # sees another's half-written entry. The test processes write the entries of programs that took
 # TEST_PROCESS_MIN_COMPILE_SECONDS or more to compile; the CLI subprocesses read and write none.
+# The bound has a price: each write lists and reads every entry under the lock (JAX's
+# LRUCache._evict_if_needed), so a write costs time in proportion to the entries already there
+# and the suite's cost grows with the square of their number. Only the programs worth sharing
+# (the samplers' chunks, the fits) are written: the many small ones recompile faster than a
+# write that scans thousands of entries.
 CACHE_BYTES = 2 * 1024**3
 CACHE_VARIABLES = {"JAX_COMPILATION_CACHE_MAX_SIZE": str(CACHE_BYTES),
                    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1e9"}  # the subprocesses'
-TEST_PROCESS_MIN_COMPILE_SECONDS = 0.05
+TEST_PROCESS_MIN_COMPILE_SECONDS = 0.5
 OWN_CACHE = "VALUEWALK_TESTS_OWN_CACHE"
 
 

@@ -60,9 +60,17 @@ def rwm_reference(mdp, counts, reward_shape, seed):
             return tuple(stored[f"arr_{index}"] for index in range(4))
 
 
+# 256 chains x 5,000 kept steps. At 64 chains the five-state reference's sd of reward[4] was
+# 3.5 of its MCSEs above the same reference at seeds 4 and 5 (and at 256 chains): every sampler
+# checked against it read low there, and PolicyWalk-HMC's draws with other last bits went past
+# K = 4. 256 chains take about the same time (the chains are vectorised) and halve the MCSEs.
+REFERENCE_CHAINS = 256
+
+
 def _rwm_reference(mdp, counts, reward_shape, seed):
     draws = random_walk_metropolis(mdp.transitions, mdp.discount, mdp.terminal, counts, 1.0,
-                                   PRIOR_STD, reward_shape, seed=seed)
+                                   PRIOR_STD, reward_shape, seed=seed,
+                                   num_chains=REFERENCE_CHAINS)
     data = az.convert_to_dataset({"reward": draws})
     mean = draws.mean(axis=(0, 1))
     sd = draws.std(axis=(0, 1))

@@ -114,6 +114,8 @@ def test_navigation_refuses_bad_settings(tmp_path, capsys, arguments, message):
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
 
 
+# make test-slow; fast: test_box_actions.py (the model) and navigation's CLI runs above
+@pytest.mark.slow
 def test_control_run_with_box_actions(tmp_path, capsys):
     demos = tmp_path / "navigation.npz"
     assert main(["demos", "generate", "--env", "valuewalk/SafeNavigation-v0", "--trajectories",

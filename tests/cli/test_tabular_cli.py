@@ -210,9 +210,18 @@ def test_console_script_help():
 PW_TINY = ["--pw-steps", "400", "--pw-thin", "20", "--pw-burn-in", "20", "--avril-steps", "50"]
 
 
-@pytest.mark.parametrize("method", ["policywalk", "policywalk-hmc", "elliptical-slice", "avril",
-                                    "mb-avril"])
-@pytest.mark.parametrize("reward_type", ["state", "state-action"])
+# make test-slow: PolicyWalk-HMC's runs (make test runs it against Metropolis in
+# test_baselines.py) and elliptical slice's state-action run (its state run stays); the other
+# methods' runs of both reward types stay in make test
+SLOW_LAYOUTS = {("policywalk-hmc", "state"), ("policywalk-hmc", "state-action"),
+                ("elliptical-slice", "state-action")}
+
+
+@pytest.mark.parametrize("method, reward_type", [
+    pytest.param(method, reward_type,
+                 marks=[pytest.mark.slow] if (method, reward_type) in SLOW_LAYOUTS else [])
+    for method in ("policywalk", "policywalk-hmc", "elliptical-slice", "avril", "mb-avril")
+    for reward_type in ("state", "state-action")])
 def test_every_method_writes_the_same_layout(files, capsys, method, reward_type):
     tmp_path, _ = files
     code, captured, out = _run_sample(
@@ -348,6 +357,8 @@ def test_second_run_on_the_same_output_is_refused(files, capsys):
     assert code == 0 and out.exists() and not os.path.exists(f"{out}.lock")
 
 
+# make test-slow; fast: each compared method's run (test_every_method_writes_the_same_layout)
+@pytest.mark.slow
 def test_gridworld_compare_writes_figure_and_ks_table(tmp_path):
     code = main(["gridworld", "--size", "2", "--out", str(tmp_path), "--compare", *TINY,
                  *PW_TINY])
@@ -428,6 +439,9 @@ def test_known_dynamics_need_transitions_in_the_file(files, capsys):
     assert code == 2 and "lacks key(s) transitions" in captured.err
 
 
+# make test-slow; fast: test_unknown_dynamics_from_a_file_without_transitions,
+# examples/unknown_dynamics.py
+@pytest.mark.slow
 def test_gridworld_without_a_model_draws_the_three_modes(tmp_path):
     code = main(["gridworld", "--size", "2", "--out", str(tmp_path), "--transitions",
                  "bayesian", "--support", "mdp", *TINY])

@@ -5,6 +5,7 @@ import dataclasses
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from scipy.stats import spearmanr
 
 from valuewalk.continuous import imitation
@@ -36,6 +37,8 @@ def _fit(data, occupancy_weight, seed):
     return imitation.fit_edm(data, 2, config)
 
 
+# make test-slow (a quality check); fast: EDM's control run in test_continuous_cli.py
+@pytest.mark.slow
 def test_edm_learns_the_policy_and_the_state_occupancy():
     data = _two_blobs()
     grid = np.random.default_rng(1).uniform(-3, 3, size=(2000, 2))

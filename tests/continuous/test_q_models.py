@@ -338,6 +338,9 @@ def test_linearised_density_equals_one_written_in_numpy(linearised_target):
             numpy_log_density(q_now, q_next, theta, data, config), rel=1e-7)
 
 
+# make test-slow; fast: the linearised density (tests above), the file's rebuild
+# (test_q_model_rebuilt_from_the_posterior_file_is_the_runs)
+@pytest.mark.slow
 def test_linearised_posterior_file_rebuilds_the_runs_q(tmp_path):
     from valuewalk.core.results import load_posterior, save_posterior
 

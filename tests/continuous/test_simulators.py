@@ -44,12 +44,15 @@ CONTROL_TINY = ["--env", "CartPole-v1", "--episodes", "2", "--chains", "2", "--w
                 "--max-minutes", "0.05", "--no-progress"]
 
 
-def test_simulator_successors_refuse_environments_that_cannot_be_set(tmp_path, capsys,
-                                                                      cartpole_file):
+def test_simulator_successors_refuse_environments_that_cannot_be_set():
     from valuewalk.continuous.simulators import simulator_successors
 
     with pytest.raises(InputError, match="state can be set"):
         simulator_successors("LunarLander-v3", np.zeros((1, 8)), 4)
+
+
+@pytest.mark.slow  # make test-slow; fast: the set itself (the first test), the CLI's control runs
+def test_control_run_samples_with_the_simulator_set(tmp_path, capsys, cartpole_file):
     out = tmp_path / "simulator"
     code = main(["control", "run", "--method", "valuewalk", "--successors", "simulator",
                  "--demos", str(cartpole_file), "--trajectories", "1", "--split", "2",

@@ -94,6 +94,7 @@ def test_continuous_valuewalk_on_a_second_dataset_of_the_same_shapes_compiles_no
         assert count() > 0
 
 
+@pytest.mark.slow  # make test-slow; fast: the driver's data arguments by the ValueWalk tests above
 def test_the_joint_dynamics_model_on_a_second_dataset_of_the_same_shapes_compiles_nothing():
     """Bayesian dynamics: the values part, the simplex layout and the counts are data, so
     triples of the same support and distinct pairs compile nothing a second time."""
@@ -123,6 +124,7 @@ def test_the_joint_dynamics_model_on_a_second_dataset_of_the_same_shapes_compile
         assert count() > 0
 
 
+@pytest.mark.slow  # make test-slow; fast: the driver's data arguments by the ValueWalk tests above
 def test_policywalk_on_a_second_dataset_of_the_same_shapes_compiles_nothing():
     """PolicyWalk is a kernel over a reward-space model whose MDP and counts are data."""
     from valuewalk.tabular.inference.policywalk import PolicyWalkConfig, sample_policywalk

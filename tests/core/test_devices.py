@@ -14,6 +14,7 @@ from valuewalk.core import devices
 # Run in a fresh process: the device count is fixed when JAX's backend starts.
 SCRIPT = textwrap.dedent("""
     import json
+    import sys
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -31,20 +32,18 @@ SCRIPT = textwrap.dedent("""
     initial = np.random.default_rng(0).normal(size=(4, 3))
     config = vw.ChainConfig(num_chains=4, num_warmup=30, num_samples=30, seed=3,
                             progress=False)
-    found = {}
-    for chain_map in ("sequential", "vmap"):
-        kernel = build_kernel("nuts", logdensity)._replace(chain_map=chain_map)
-        split = run_chains(kernel, initial, config)
-        driver.chain_devices = lambda *args: jax.local_devices()[:1]
-        single = run_chains(kernel, initial, config)
-        driver.chain_devices = devices.chain_devices
-        found[chain_map] = dict(
-            devices=[split.num_devices, single.num_devices],
-            gap=float(np.max(np.abs(split.draws["position"] - single.draws["position"]))),
-            moved=float(np.std(split.draws["position"])))
+    chain_map = sys.argv[1]
+    kernel = build_kernel("nuts", logdensity)._replace(chain_map=chain_map)
+    split = run_chains(kernel, initial, config)
+    driver.chain_devices = lambda *args: jax.local_devices()[:1]
+    single = run_chains(kernel, initial, config)
+    driver.chain_devices = devices.chain_devices
+    found = {chain_map: dict(
+        devices=[split.num_devices, single.num_devices],
+        gap=float(np.max(np.abs(split.draws["position"] - single.draws["position"]))),
+        moved=float(np.std(split.draws["position"])))}
     # a checkpointed run extended on two devices resumes where it stopped
     import dataclasses, os, tempfile
-    kernel = build_kernel("nuts", logdensity)._replace(chain_map="sequential")
     with tempfile.TemporaryDirectory() as folder:
         path = os.path.join(folder, "run.ckpt.npz")
         short = run_chains(kernel, initial, dataclasses.replace(config, num_samples=15),
@@ -60,10 +59,16 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def test_chains_split_over_two_devices_give_the_draws_of_one():
-    environment = {**os.environ, "XLA_FLAGS": f"{devices.DEVICE_COUNT_FLAG}=2",
+# make test-slow: the sequential chain map (the vmapped one, the default, stays in make test)
+@pytest.mark.parametrize("chain_map", ["vmap", pytest.param("sequential", marks=pytest.mark.slow)])
+def test_chains_split_over_two_devices_give_the_draws_of_one(chain_map):
+    others = [flag for flag in os.environ.get("XLA_FLAGS", "").split()
+              if not flag.startswith(devices.DEVICE_COUNT_FLAG)]  # the suite's (conftest)
+    environment = {**os.environ, "XLA_FLAGS": " ".join([f"{devices.DEVICE_COUNT_FLAG}=2",
+                                                         *others]),
                    "JAX_PLATFORMS": "cpu", devices.SPLIT_VMAPPED_VARIABLE: "1"}
-    done = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
+    done = subprocess.run([sys.executable, "-c", SCRIPT, chain_map], capture_output=True,
+                          text=True,
                           env=environment, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     found = json.loads(done.stdout.strip().splitlines()[-1])

@@ -258,8 +258,7 @@ def test_an_unreadable_checkpoint_is_set_aside_and_the_run_starts_afresh(tmp_pat
     chains = config(num_warmup=50, num_samples=40)
     fresh = run_chains(nuts(), np.zeros((2, 3)), chains)
     checkpoint = tmp_path / "ckpt.npz"
-    run_chains(nuts(), np.zeros((2, 3)), config(num_warmup=50, num_samples=20),
-               checkpoint_path=checkpoint)
+    run_chains(nuts(), np.zeros((2, 3)), chains, checkpoint_path=checkpoint)
     written = checkpoint.read_bytes()
     for damage in ("truncated", "not an npz", "no key"):
         if damage == "truncated":

@@ -31,10 +31,11 @@ def test_warmup_ticks_per_step_and_compiles_no_callback_without_a_tick(name):
     kernel = build_kernel(name, _standard_normal)
     key, start = jax.random.key(0), jnp.full(3, 0.5)
     ticks = []
-    jax.block_until_ready(kernel.warmup(key, start, WARMUP_STEPS, lambda: ticks.append(1)))
+    # compiled, as the driver runs it (one program, not the warmup's operations one by one)
+    with_tick = jax.jit(lambda k, x: kernel.warmup(k, x, WARMUP_STEPS, lambda: ticks.append(1)))
+    jax.block_until_ready(with_tick(key, start))
     # the progress bar's total is the warmup's step count: the ticks must fill it, not overrun
     assert WARMUP_STEPS - 2 <= len(ticks) <= WARMUP_STEPS
-    with_tick = jax.jit(lambda k, x: kernel.warmup(k, x, WARMUP_STEPS, lambda: None))
     without = jax.jit(lambda k, x: kernel.warmup(k, x, WARMUP_STEPS, None))
     assert "callback" in with_tick.lower(key, start).as_text()  # the check can fail
     assert "callback" not in without.lower(key, start).as_text()

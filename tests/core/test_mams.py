@@ -47,6 +47,7 @@ def test_mams_records_its_statistics_and_resumes_bit_identically(tmp_path):
     np.testing.assert_array_equal(straight.draws["position"], resumed.draws["position"])
 
 
+@pytest.mark.slow  # make test-slow; fast: MAMS's own tests here, continuous ValueWalk on NUTS
 def test_continuous_valuewalk_runs_on_mams():
     import dataclasses
 

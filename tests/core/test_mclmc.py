@@ -73,6 +73,8 @@ def test_mclmc_refuses_bad_settings(settings):
         MCLMCConfig(**settings)
 
 
+# make test-slow; fast: test_control_run_on_unadjusted_mclmc (the same run through the CLI)
+@pytest.mark.slow
 def test_continuous_valuewalk_runs_on_mclmc():
     import dataclasses
 

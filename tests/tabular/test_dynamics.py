@@ -139,6 +139,8 @@ def test_negative_control_wrong_concentration_fails(joint_reference):
     assert _transition_gap(wrong, joint_reference[1]) > K
 
 
+# make test-slow; fast: the known-MDP sampler against quadrature (test_posterior.py)
+@pytest.mark.slow
 def test_empirical_dynamics_matches_quadrature_on_the_estimated_mdp():
     """The reference builds P_hat itself (counts / total, uniform where unobserved)."""
     estimated = np.array([[[2 / 3, 1 / 3], [0.0, 1.0]], [[0.5, 0.5], [1 / 4, 3 / 4]]])
@@ -172,6 +174,7 @@ def test_filled_greedy_share_counts_draws_on_unobserved_pairs():
     assert filled_greedy_share(q_values, counts, demos) == 0.5
 
 
+@pytest.mark.slow  # make test-slow; fast: the joint sampler against its reference above
 def test_state_action_state_rewards_match_reference():
     mdp = TabularMDP(np.array([[[0.7, 0.3], [0.2, 0.8]], [[1.0, 0.0], [0.4, 0.6]]]), 0.9)
     demos = Demonstrations(np.array([0, 0, 0, 1, 1, 1, 0]), np.array([0, 0, 1, 1, 1, 0, 0]))

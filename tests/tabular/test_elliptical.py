@@ -80,8 +80,10 @@ def _gap(problem, data):
     return moments_gap(data, mean, sd, mcse_mean.ravel(), mcse_sd.ravel())
 
 
-@pytest.mark.parametrize("reference", [  # the prior reference's check: make test-slow
-    "laplace", pytest.param("prior", marks=pytest.mark.slow)])
+# make test-slow, both references and the negative control below: make test keeps the move's
+# invariance (test_the_move_leaves_a_kinked_density_invariant) and its CLI run
+@pytest.mark.slow
+@pytest.mark.parametrize("reference", ["laplace", "prior"])
 def test_elliptical_slice_matches_independent_metropolis_state(five_state, reference):
     mdp, demos, _ = five_state
     data = sample_elliptical_slice(mdp, demos, MODEL, CHAINS, EllipticalSliceConfig(reference))
@@ -90,6 +92,7 @@ def test_elliptical_slice_matches_independent_metropolis_state(five_state, refer
     assert data.sample_stats["evaluations"].min() >= 1
 
 
+@pytest.mark.slow  # the negative control of the test above
 def test_elliptical_slice_with_wrong_alpha_fails(five_state):
     mdp, demos, _ = five_state
     wrong = ModelConfig(rationality=3.0, prior_std=PRIOR_STD)

@@ -187,6 +187,8 @@ def test_sparse_determinant_matches_independent_metropolis(five_state_reference)
     assert _five_state_gap(five_state_reference, determinant="sparse") < K
 
 
+# make test-slow (a variant); fast: the exact target against Metropolis and quadrature
+@pytest.mark.slow
 def test_soft_determinant_surrogate_matches_independent_metropolis(five_state_reference):
     assert _five_state_gap(five_state_reference, surrogate="soft-determinant") < K
 
@@ -201,6 +203,9 @@ def test_soft_policy_with_small_beta_differs(five_state_reference):
     assert _five_state_gap(five_state_reference, policy="soft", policy_temperature=0.5) > K
 
 
+# make test-slow; fast: the state-reward test above, the state-action target's density
+# (test_surrogate.py) and the CLI's state-action runs (test_tabular_cli.py)
+@pytest.mark.slow
 def test_exact_target_matches_independent_metropolis_state_action(state_action_reference):
     assert _state_action_gap(state_action_reference) < K
 
