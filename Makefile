@@ -25,10 +25,11 @@ demo: install
 
 # --dist loadgroup: tests go to whichever worker is free, but a module with module fixtures (the
 # reference posteriors) marks itself as one xdist_group, so they are computed once, in one worker
-# the docs build with warnings as errors; the examples they show run in the test suite
+# the docs build with warnings as errors; the examples they show run in the test suite.
+# --durations=20: the slowest tests of every run (the suite's budget: tests/conftest.py)
 test: install-test
 	$(BIN)/ruff check src tests benchmarks experiments examples
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=20
 	$(BIN)/sphinx-build -q -W --keep-going -b html docs docs/_build/html
 
 docs: install-docs

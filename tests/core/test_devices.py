@@ -42,24 +42,27 @@ SCRIPT = textwrap.dedent("""
         devices=[split.num_devices, single.num_devices],
         gap=float(np.max(np.abs(split.draws["position"] - single.draws["position"]))),
         moved=float(np.std(split.draws["position"])))}
-    # a checkpointed run extended on two devices resumes where it stopped
-    import dataclasses, os, tempfile
-    with tempfile.TemporaryDirectory() as folder:
-        path = os.path.join(folder, "run.ckpt.npz")
-        short = run_chains(kernel, initial, dataclasses.replace(config, num_samples=15),
-                           checkpoint_path=path)
-        longer = run_chains(kernel, initial, config, checkpoint_path=path)
-    found["resumed"] = dict(
-        devices=[short.num_devices, longer.num_devices],
-        gap=float(np.max(np.abs(longer.draws["position"][:, :15]
-                                - short.draws["position"]))),
-        moved=float(np.std(longer.draws["position"])),
-        draws=int(longer.draws["position"].shape[1]))
+    # a checkpointed run extended on two devices resumes where it stopped (the sequential
+    # chain map's run only: make test-slow)
+    if chain_map == "sequential":
+        import dataclasses, os, tempfile
+        with tempfile.TemporaryDirectory() as folder:
+            path = os.path.join(folder, "run.ckpt.npz")
+            short = run_chains(kernel, initial, dataclasses.replace(config, num_samples=15),
+                               checkpoint_path=path)
+            longer = run_chains(kernel, initial, config, checkpoint_path=path)
+        found["resumed"] = dict(
+            devices=[short.num_devices, longer.num_devices],
+            gap=float(np.max(np.abs(longer.draws["position"][:, :15]
+                                    - short.draws["position"]))),
+            moved=float(np.std(longer.draws["position"])),
+            draws=int(longer.draws["position"].shape[1]))
     print(json.dumps(found))
 """)
 
 
-# make test-slow: the sequential chain map (the vmapped one, the default, stays in make test)
+# make test-slow: the sequential chain map and the resumed run on two devices (the vmapped chain
+# map, the default, stays in make test; the resume on one device: test_driver.py)
 @pytest.mark.parametrize("chain_map", ["vmap", pytest.param("sequential", marks=pytest.mark.slow)])
 def test_chains_split_over_two_devices_give_the_draws_of_one(chain_map):
     others = [flag for flag in os.environ.get("XLA_FLAGS", "").split()
@@ -72,9 +75,10 @@ def test_chains_split_over_two_devices_give_the_draws_of_one(chain_map):
                           env=environment, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     found = json.loads(done.stdout.strip().splitlines()[-1])
-    resumed = found.pop("resumed")
-    assert resumed["devices"] == [2, 2] and resumed["draws"] == 30
-    assert resumed["gap"] == 0.0  # the first 15 draws come from the checkpoint
+    if chain_map == "sequential":
+        resumed = found.pop("resumed")
+        assert resumed["devices"] == [2, 2] and resumed["draws"] == 30
+        assert resumed["gap"] == 0.0  # the first 15 draws come from the checkpoint
     for chain_map, result in found.items():
         assert result["devices"] == [2, 1], chain_map
         assert result["moved"] > 0.3, chain_map  # the chains did move

@@ -52,6 +52,9 @@ def test_a_step_far_too_large_is_biased():
     assert gaussian_gap(draws[:, 100:], SCALES) > 8
 
 
+# make test-slow; fast: the driver's resume of NUTS (test_driver.py) and of MAMS, whose
+# checkpoint holds the same MCLMC-family state and tuning (test_mams.py)
+@pytest.mark.slow
 def test_mclmc_resumes_bit_identically(tmp_path):
     kernel = build_kernel("mclmc", logdensity, MCLMCConfig(tuning_steps_per_warmup=4))
     path = tmp_path / "mclmc.ckpt.npz"
