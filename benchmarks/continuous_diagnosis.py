@@ -16,7 +16,16 @@ table) and one factor changed:
 * ``alpha-A``: the rationality the model assumes (``--alpha A``; the expert's was 100);
 * ``linearised``: the paper's (24, 24) network linearised at its MAP (``--q-model linearised``);
   ``linearised-sd-S`` the same with the weight prior's sd S; ``linearised-features``: the
-  linearised network plus the features term (``--q-model linearised-features``).
+  linearised network plus the features term (``--q-model linearised-features``);
+* reference rows: ``bc``, behavioural cloning on the same split (``--method bc``, Discrete
+  actions only); ``random``, uniformly random actions (Box actions: over the box; its held-out
+  log-likelihood is the uniform density's, ``-log vol(box)``) over the same 300 evaluation
+  episodes; ``expert``, the demonstrator's return on the 100 held-out trajectories.
+
+``--env Pendulum-v1`` runs the table on the Box-action environment without a model preset
+(issue 54 item 5; its expert is ``valuewalk.continuous.experts.pendulum_controller``): there the
+default is what ``control run`` takes for an environment it has no preset for (``features`` on
+state ⊕ action, the weights' sd 1, alpha 3).
 
 The data are the grid's (``demos generate --trajectories 1000 --seed 0``, the last 100 held
 out, the rest dealt into 5 splits); the chains are ``control run``'s (4 chains of NUTS, warmup
@@ -94,6 +103,10 @@ def _factor_changes(factor: str) -> dict:
     raise SystemExit(f"unknown factor {factor!r}")
 
 
+ENVIRONMENTS = (*GRID, "Pendulum-v1")  # Pendulum: no model preset, Box actions
+REFERENCE_ROWS = ("bc", "random", "expert")  # not ValueWalk: no convergence to report
+
+
 def run_row(env_id: str, factor: str, count: int, split: int, work: str,
             max_minutes: float) -> dict:
     from valuewalk.experiments.control import JobConfig, run_job
@@ -103,24 +116,66 @@ def run_row(env_id: str, factor: str, count: int, split: int, work: str,
                          max_minutes=max_minutes)
     out = os.path.join(work, f"{env_id}_{factor}_n{count}_split{split}")
     start = time.perf_counter()
-    metrics = run_job(JobConfig(env_id=env_id, method="valuewalk",
+    if factor in ("random", "expert"):
+        return reference_row(env_id, factor, count, split, work)
+    bc = factor == "bc"
+    metrics = run_job(JobConfig(env_id=env_id, method="bc" if bc else "valuewalk",
                                 demos_path=demonstrations(env_id, work), trajectories=count,
                                 split=split, out_dir=out, episodes=300, seed=0, chains=chains,
-                                progress=False, model=ModelChoice(**factor_options(factor))))
+                                progress=False,
+                                model=ModelChoice(**({} if bc else factor_options(factor)))))
     return {"name": f"{env_id}:{factor}:{count}:{split}", "env_id": env_id, "factor": factor,
-            "trajectories": count, "split": split, "converged": metrics["converged"],
-            "max_rhat": metrics["max_rhat_reward"], "min_ess": metrics["min_ess_reward"],
-            "convergence_points": metrics["convergence_points"],
+            "trajectories": count, "split": split, "converged": metrics.get("converged"),
+            "max_rhat": metrics.get("max_rhat_reward"),
+            "min_ess": metrics.get("min_ess_reward"),
+            "convergence_points": metrics.get("convergence_points"),
             "fit_s": metrics["fit_time_s"], "wall_s": time.perf_counter() - start,
-            "leapfrog_per_draw": metrics["leapfrog_per_draw"],
+            "leapfrog_per_draw": metrics.get("leapfrog_per_draw"),
             "test_log_likelihood": metrics["test_log_likelihood"],
             "mean_return": metrics["mean_return"], "std_return": metrics["std_return"],
-            "q_model": metrics["q_model"], "weight_prior_std": metrics["weight_prior_std"],
-            "rationality": metrics["rationality"], "machine": machine()}
+            "q_model": metrics.get("q_model", "bc"),
+            "weight_prior_std": metrics.get("weight_prior_std"),
+            "rationality": metrics.get("rationality"), "machine": machine()}
+
+
+def reference_row(env_id: str, factor: str, count: int, split: int, work: str) -> dict:
+    """The ``random`` or ``expert`` row (see the module docstring)."""
+    from valuewalk.continuous.apprentice import rollouts
+    from valuewalk.continuous.environments import make_env
+    from valuewalk.data.transitions import NUM_TEST_TRAJECTORIES, load_transitions
+
+    start = time.perf_counter()
+    if factor == "expert":
+        returns = load_transitions(demonstrations(env_id, work), env_id).returns[
+            -NUM_TEST_TRAJECTORIES:]
+        held_out = float("nan")
+    else:
+        env = make_env(env_id)
+        space = env.action_space
+        env.close()
+        rng = np.random.default_rng(0)
+        if hasattr(space, "n"):
+            def act(observations):
+                return rng.integers(space.n, size=len(observations))
+            held_out = -float(np.log(space.n))
+        else:
+            def act(observations):
+                return rng.uniform(space.low, space.high, (len(observations), *space.shape))
+            held_out = -float(np.sum(np.log(space.high - space.low)))
+        returns = rollouts(env_id, act, 300, seed=0, progress=False).returns
+    return {"name": f"{env_id}:{factor}:{count}:{split}", "env_id": env_id, "factor": factor,
+            "trajectories": count, "split": split, "converged": None, "max_rhat": None,
+            "min_ess": None, "convergence_points": None, "fit_s": 0.0,
+            "wall_s": time.perf_counter() - start, "leapfrog_per_draw": None,
+            "test_log_likelihood": held_out, "mean_return": float(np.mean(returns)),
+            "std_return": float(np.std(returns)), "q_model": factor, "weight_prior_std": None,
+            "rationality": None, "machine": machine()}
 
 
 def grid_means(env_id: str) -> list[dict]:
     """The grid's per-count means over splits of the network, BC and the default then."""
+    if env_id not in GRID:
+        return []
     folder = os.path.join(ROOT, "experiments", "grid", GRID[env_id])
     rows = []
     for label, path, method in (
@@ -144,6 +199,8 @@ def grid_means(env_id: str) -> list[dict]:
 
 def mean_se(values) -> str:
     values = np.asarray(values, float)
+    if np.all(np.isnan(values)):
+        return ""
     if values.size == 1:
         return f"{values[0]:.3f}" if abs(values[0]) < 10 else f"{values[0]:.1f}"
     se = values.std(ddof=1) / np.sqrt(values.size)
@@ -170,17 +227,19 @@ def table_text(records: dict, env_id: str) -> str:
                           - by_key[("default", count, s)]["test_log_likelihood"] for s in paired]
             delta_return = [by_key[(factor, count, s)]["mean_return"]
                             - by_key[("default", count, s)]["mean_return"] for s in paired]
-            converged = sum(r["converged"] for r in group)
-            status = f"{converged}/{len(group)}" + ("" if converged == len(group)
-                                                     else " (**NOT CONVERGED** ones included)")
+            compared = factor not in ("default", *REFERENCE_ROWS) and paired
+            converged = sum(bool(r["converged"]) for r in group)
+            status = ("" if factor in REFERENCE_ROWS else f"{converged}/{len(group)}" + (
+                "" if converged == len(group) else " (**NOT CONVERGED** ones included)"))
+            steps = [r["leapfrog_per_draw"] for r in group if r["leapfrog_per_draw"] is not None]
             lines.append(
                 f"| {count} | {factor} | {','.join(map(str, done))} | {status} | "
                 f"{mean_se([r['test_log_likelihood'] for r in group])} | "
-                f"{mean_se(delta_held) if factor != 'default' and paired else ''} | "
+                f"{mean_se(delta_held) if compared else ''} | "
                 f"{mean_se([r['mean_return'] for r in group])} | "
-                f"{mean_se(delta_return) if factor != 'default' and paired else ''} | "
+                f"{mean_se(delta_return) if compared else ''} | "
                 f"{np.mean([r['fit_s'] for r in group]):,.0f} | "
-                f"{np.mean([r['leapfrog_per_draw'] for r in group]):.1f} |")
+                f"{f'{np.mean(steps):.1f}' if steps else ''} |")
     counts = sorted({r["trajectories"] for r in rows})
     reference = [r for r in grid_means(env_id) if r["trajectories"] in counts]
     lines += ["", "The grid's rows at these counts (all 5 splits; read from "
@@ -193,11 +252,15 @@ def table_text(records: dict, env_id: str) -> str:
         lines.append(f"| {r['trajectories']} | {r['label']} | {r['splits']} | {converged} | "
                      f"{mean_se(r['held_out'])} | {mean_se(r['returns'])} |")
     machines = sorted({r["machine"] for r in rows})
-    points = sorted({r["convergence_points"] for r in rows})
+    points = sorted({r["convergence_points"] for r in rows if r["convergence_points"]})
+    default = ("`control run`'s default as the diagnosis began (\"default\": weight prior sd 1; "
+               "the preset takes sd 3 since)" if env_id in GRID else
+               "`control run`'s default for an environment without a preset (\"default\": "
+               "`features` on state ⊕ action, weight prior sd 1, alpha 3)")
     return "\n".join([
-        f"Issue 54, item 1 (`python benchmarks/continuous_diagnosis.py --env {env_id}`): "
-        "`control run`'s default as the diagnosis began (\"default\": weight prior sd 1; the "
-        "preset takes sd 3 since) with one factor changed, per training split; 4 chains of "
+        f"Issue 54 (`python benchmarks/continuous_diagnosis.py --env {env_id}`): {default} "
+        "with one factor changed, per training split (`bc`: behavioural cloning on the same "
+        "split); 4 chains of "
         f"NUTS, warmup {WARMUP}, at least {MIN_SAMPLES} draws, then on to R-hat <= 1.01 and "
         "ESS >= 400 within the row's budget (convergence checked on: "
         f"{'; '.join(points)}); return of the posterior-median apprentice over 300 episodes; "
@@ -210,7 +273,7 @@ def table_text(records: dict, env_id: str) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", default="LunarLander-v3", choices=tuple(GRID))
+    parser.add_argument("--env", default="LunarLander-v3", choices=ENVIRONMENTS)
     parser.add_argument("--factors", default="default,prior-sd-3")
     parser.add_argument("--counts", default="3,15")
     parser.add_argument("--splits", default="0,1,2,3,4")

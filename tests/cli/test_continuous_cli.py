@@ -18,8 +18,8 @@ def test_demos_generate_command(tmp_path, capsys):
     assert "expert return" in capsys.readouterr().out
     data = load_transitions(out)
     assert data.num_episodes == 2 and data.observation_dim == 4
-    code = main(["demos", "generate", "--env", "Pendulum-v1", "--trajectories", "2", "--out",
-                 str(tmp_path / "x.npz"), "--no-progress"])
+    code = main(["demos", "generate", "--env", "MountainCarContinuous-v0", "--trajectories",
+                 "2", "--out", str(tmp_path / "x.npz"), "--no-progress"])
     captured = capsys.readouterr()
     assert code == 2 and "no scripted expert" in captured.err
     assert len(captured.err.strip().splitlines()) == 1
@@ -115,7 +115,12 @@ def test_control_run_refuses_bad_mams_settings(tmp_path, capsys, cartpole_file):
     assert code == 2 and "integration steps" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_control_run_on_unadjusted_mclmc(tmp_path, capsys, cartpole_file):
+    """Slow (27 s, MCLMC's tuning compiles for 15 s); the fast cover: a sampler of KERNELS
+    through ``control run``, its first line and the not-converged warning
+    (``tests/cli/test_registries.py``), MCLMC itself (``tests/core/test_mclmc.py``) and its
+    bad setting (below)."""
     import json
 
     out = tmp_path / "mclmc"
@@ -126,17 +131,18 @@ def test_control_run_on_unadjusted_mclmc(tmp_path, capsys, cartpole_file):
     assert code == 0, captured.err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["sampler"] == "mclmc"
-    # the first line says what is fitted; a run cut short says so as `sample` does
-    assert captured.out.startswith("valuewalk on CartPole-v1: 1 training trajectory of "
-                                   "split 0 (")
     assert "MCLMC, 2 chains" in captured.out.splitlines()[0]
     assert not metrics["converged"]
     assert "valuewalk: warning: NOT CONVERGED: stopped after" in captured.err
+
+
+def test_control_run_refuses_a_bad_mclmc_setting_in_one_line(tmp_path, capsys, cartpole_file):
     code = main(["control", "run", "--method", "valuewalk", "--sampler", "mclmc",
                  "--mclmc-energy-variance", "0", "--demos", str(cartpole_file),
                  "--trajectories", "1", "--out", str(tmp_path / "bad"), *CONTROL_TINY])
     err = capsys.readouterr().err
     assert code == 2 and "energy variance" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "bad" / "metrics.json").exists()
 
 
 @pytest.mark.parametrize("q_model", ["features", "last-layer"])

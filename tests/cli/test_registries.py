@@ -100,12 +100,17 @@ def test_a_registered_sampler_runs_a_control_job_through_the_cli(registered, tmp
                  "--toy-walk-scale", "0.02", "--q-model", "features", "--num-features", "16",
                  "--feature-lengthscale", "1", "--demos", str(cartpole_file), "--trajectories",
                  "1", "--out", str(out), "--env", "CartPole-v1", "--episodes", "2", "--chains",
-                 "2", "--warmup", "5", "--samples", "20", "--max-minutes", "0.5",
+                 "2", "--warmup", "5", "--samples", "20", "--max-minutes", "0.05",
                  "--no-progress"])
     printed = capsys.readouterr()
     assert code == 0, printed.err
+    # the first line says what is fitted and by which sampler; a run cut short says so
+    assert printed.out.startswith("valuewalk on CartPole-v1: 1 training trajectory of split 0 (")
+    assert "TOY-WALK, 2 chains" in printed.out.splitlines()[0]
+    assert "valuewalk: warning: NOT CONVERGED: stopped after" in printed.err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["sampler"] == "toy-walk" and metrics["leapfrog_per_draw"] is None
+    assert not metrics["converged"]
     posterior = vw.load_posterior(out / "posterior.nc")
     assert posterior.posterior.attrs["sampler"] == "toy-walk"
     accepted = posterior.sample_stats["accepted"].values

@@ -75,3 +75,23 @@ def test_experts_reach_the_papers_level_over_1000_episodes(env_id, target):
     randomness, on the 1,000 episodes ``demos generate --seed 0`` writes."""
     returns = generate_demonstrations(env_id, 1000, seed=0, progress=False).returns
     assert returns.mean() >= target
+
+
+def test_pendulum_expert_swings_up_and_acts_inside_the_box():
+    """The Box-action expert without a model preset: its torques lie in [-2, 2] and its mean
+    return over 10 episodes is far above random play's (about -1,200 on these seeds; the 50-
+    episode figures are in benchmarks/RESULTS.md). Negative control: random torques from the
+    same resets fall below -700."""
+    from valuewalk.continuous.environments import make_env
+    from valuewalk.continuous.experts import rollout
+
+    data = generate_demonstrations("Pendulum-v1", 10, seed=0, progress=False)
+    assert data.actions.shape == (2000, 1)
+    assert np.all(np.abs(data.actions) <= 2.0)
+    assert data.returns.mean() > -400
+    env = make_env("Pendulum-v1")
+    rng = np.random.default_rng(0)
+    random_returns = [rollout(env, lambda _: rng.uniform(-2, 2, size=1), index)["return"]
+                      for index in range(10)]
+    env.close()
+    assert np.mean(random_returns) < -700

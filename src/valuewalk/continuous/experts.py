@@ -19,6 +19,10 @@ preferences are close, as the model ValueWalk fits assumes.
 * ``valuewalk/SafeNavigation-v0`` (continuous actions): full speed to the goal around the
   hazard, with Gaussian noise on every action
   (:func:`valuewalk.continuous.navigation.navigation_expert`).
+* ``Pendulum-v1`` (continuous torque in ``[-2, 2]``): energy-based swing-up, a PD balance
+  near the top, Gaussian noise of sd ``PENDULUM_NOISE`` on every torque
+  (:func:`pendulum_controller`). It has no model preset: it is the Box-action environment the
+  tests and ``benchmarks/RESULTS.md`` use for "an environment without a preset".
 
 ``epsilon`` (default 0) mixes in uniformly random actions as well. The returns over 1,000
 episodes are in ``experiments/grid/README.md`` (``valuewalk demos generate`` prints them);
@@ -37,7 +41,8 @@ from valuewalk.core.errors import InputError
 __all__ = [
     "CARTPOLE_GAINS", "ACROBOT_WEIGHTS", "LUNAR_LANDER_GAINS", "cartpole_preferences",
     "acrobot_features", "acrobot_preferences", "lunar_lander_preferences",
-    "safe_navigation_expert", "ExpertPreset", "EXPERTS", "boltzmann_action", "expert_for",
+    "safe_navigation_expert", "PENDULUM_GAINS", "PENDULUM_NOISE", "pendulum_controller",
+    "ExpertPreset", "EXPERTS", "boltzmann_action", "expert_for",
     "rollout", "generate_demonstrations",
 ]
 
@@ -47,6 +52,10 @@ ACROBOT_WEIGHTS = np.array([-0.77, 1.05, 0.62, 0.31, -0.38, 0.05, -1.46, -0.81, 
 # gymnasium's heuristic has 0.5, 1.0, 0.4, 0.55, 0.5, 1.0, 0.5, 0.5, 0.05, 0.5
 # (cross-entropy method at rationality 100: 15 rounds of 24 candidates x 24 episodes)
 LUNAR_LANDER_GAINS = np.array([0.45, 0.75, 0.40, 0.48, 0.72, 0.77, 0.34, 0.45, 0.06, 0.83])
+# Pendulum: swing-up gain, balance gains on the angle and the angular velocity, and the cosine
+# of the angle from the top inside which the balance takes over
+PENDULUM_GAINS = np.array([2.0, 10.0, 2.5, 0.9])
+PENDULUM_NOISE = 0.3
 
 
 def cartpole_preferences(observation: np.ndarray, env) -> np.ndarray:
@@ -88,6 +97,23 @@ def safe_navigation_expert(observation: np.ndarray, env, rng) -> np.ndarray:
     return navigation_expert(observation, rng)
 
 
+def pendulum_controller(observation: np.ndarray, env, rng) -> np.ndarray:
+    """``Pendulum-v1``'s expert: with ``observation = (cos theta, sin theta, omega)`` and the
+    energy ``e = omega^2 / 30 + cos theta`` (1 at rest at the top), swing up with torque
+    ``g0 sign(omega (1 - e))`` and, within ``cos theta > g3`` of the top, balance with
+    ``-(g1 theta + g2 omega)``; then add ``N(0, PENDULUM_NOISE^2)`` and clip to ``[-2, 2]``."""
+    g = PENDULUM_GAINS
+    cos_theta, sin_theta, omega = (float(value) for value in observation)
+    theta = np.arctan2(sin_theta, cos_theta)
+    if cos_theta > g[3]:
+        torque = -(g[1] * theta + g[2] * omega)
+    else:
+        energy = omega ** 2 / 30.0 + cos_theta
+        torque = g[0] * np.sign(omega * (1.0 - energy)) if omega != 0.0 else g[0]
+    torque += PENDULUM_NOISE * rng.standard_normal()
+    return np.clip(np.array([torque]), env.action_space.low, env.action_space.high)
+
+
 @dataclass(frozen=True)
 class ExpertPreset:
     """A Boltzmann-rational expert, ``preferences(observation, env) -> u [A]`` drawn by
@@ -105,6 +131,7 @@ EXPERTS = {
     "Acrobot-v1": ExpertPreset(acrobot_preferences, rationality=2.0),
     "LunarLander-v3": ExpertPreset(lunar_lander_preferences, rationality=100.0),
     "valuewalk/SafeNavigation-v0": ExpertPreset(controller=safe_navigation_expert),
+    "Pendulum-v1": ExpertPreset(controller=pendulum_controller),
 }
 
 

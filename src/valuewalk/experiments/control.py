@@ -233,7 +233,8 @@ class JobConfig:
     progress : show progress bars.
     """
 
-    env_id: str = option(None, "gymnasium environment id (Box observations, Discrete actions)")
+    env_id: str = option(None, "gymnasium environment id (Box observations; Discrete or "
+                         "one-dimensional Box actions)")
     method: str = option(None, "method to fit", choices=tuple(CONTROL_METHODS))
     demos_path: str = option(
         None, "demonstrations: an .npz file (demos generate), a Minari dataset directory, or "
