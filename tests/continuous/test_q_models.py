@@ -104,6 +104,16 @@ def test_box_features_density_uses_joint_state_action_features():
                                               jnp.asarray(box_data.observations),
                                               jnp.asarray(box_data.actions)), expected,
                                rtol=1e-10)
+    # on an action set (the normaliser's, V's): Q [B, J] at every state and set action, which
+    # the model computes by the angle-sum identity rather than as these cosines
+    actions = np.linspace(-2.0, 2.0, 7)[:, None]
+    grid = np.c_[np.repeat(inputs[:, :2], len(actions), axis=0),
+                 np.tile(actions / 2.0, (len(inputs), 1))]
+    on_set = (np.sqrt(2 / 5) * np.cos(grid @ frequencies + phases) @ theta[:5]
+              + theta[5]).reshape(len(inputs), len(actions))
+    np.testing.assert_allclose(target.q_on_set(target.unravel(jnp.asarray(theta)),
+                                               jnp.asarray(box_data.observations),
+                                               jnp.asarray(actions)), on_set, rtol=1e-10)
 
 
 def closed_form_posterior(data, config, weight_prior_std):

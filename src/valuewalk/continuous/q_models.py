@@ -179,9 +179,13 @@ class FeaturesForm:
         if self.discrete:  # inputs: one-hot rows [J, A]
             features = self.amplitude * jnp.cos(self._state_angle(arrays, states))
             return (features @ weights + bias) @ inputs.T
-        angle = (self._state_angle(arrays, states)[..., None, :]
-                 + inputs @ arrays["omega"][self.observation_dim:])
-        return self.amplitude * jnp.cos(angle) @ weights + bias
+        # cos(u + v) = cos u cos v - sin u sin v: two [.., F] x [F, J] products instead of
+        # the cosine of a [.., J, F] angle (RESULTS.md, "box-action features")
+        state_angle = self._state_angle(arrays, states)
+        action_angle = inputs @ arrays["omega"][self.observation_dim:]  # [J, F]
+        return self.amplitude * ((jnp.cos(state_angle) * weights) @ jnp.cos(action_angle).T
+                                 - (jnp.sin(state_angle) * weights) @ jnp.sin(action_angle).T
+                                 ) + bias
 
     def at_pairs(self, arrays, params, states, inputs):
         weights, bias = params
