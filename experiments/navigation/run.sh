@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The safe-navigation experiment of issue 13 (see README.md), and the CartPole reward slice.
+# The safe-navigation experiment of issue 13 (see README.md), its Q-models, and the CartPole
+# reward slice.
 # Both write into this directory; rerunning resumes an interrupted posterior from its
 # checkpoint (the other steps are cheap and run again).
 set -euo pipefail
@@ -7,6 +8,10 @@ cd "$(dirname "$0")"
 VW=${VW:-../../.venv/bin/valuewalk}
 export OPENBLAS_NUM_THREADS=1
 [ -f run/report.json ] || $VW navigation --out run --no-progress
+# the other Q-models of README.md's table (the default above is last-layer)
+for model in mlp features; do
+  [ -f "$model/report.json" ] || $VW navigation --q-model "$model" --out "$model" --no-progress
+done
 [ -f ../CartPole-v1.npz ] || $VW demos generate --env CartPole-v1 --trajectories 1000 \
     --seed 0 --out ../CartPole-v1.npz --no-progress
 [ -f cartpole_n1/metrics.json ] || $VW control run --env CartPole-v1 \

@@ -55,6 +55,8 @@ def test_navigation_writes_its_report_figure_and_posterior(navigation_run, capsy
     report = json.loads((navigation_run / "report.json").read_text())
     assert (navigation_run / "navigation.png").stat().st_size > 10_000
     assert (navigation_run / "posterior.nc").exists()
+    # the default model (NAVIGATION_MODEL), recorded in the report
+    assert (report["q_model"], report["rationality"]) == ("last-layer", 5.0)
     assert set(report["apprentices"]) == {"q_median", "rl_mean_reward", "rl_risk_averse",
                                           "rl_broil", "rl_true_reward", "expert"}
     for row in report["apprentices"].values():

@@ -127,7 +127,8 @@ def add_commands(commands) -> None:
     add_options(navigation, ModelChoice, "model (default: the navigation model's, "
                                          "valuewalk.experiments.navigation.NAVIGATION_MODEL)",
                 help_overrides={
-                    "q_model": "Q-model (default: mlp, the paper's network)",
+                    "q_model": "Q-model (default: last-layer over a 16-unit network; mlp is "
+                                "the paper's network)",
                     "gp_lengthscale": "length-scale of the GP prior over state + action "
                                       "(default: the navigation model's, 1)",
                     "weight_prior_std": "sd of the Gaussian prior on every sampled parameter "

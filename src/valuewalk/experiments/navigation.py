@@ -56,9 +56,12 @@ __all__ = [
 
 GRID_ACTIONS = np.stack(np.meshgrid(*[np.linspace(-1, 1, 5)] * 2, indexing="ij"), -1).reshape(
     -1, 2)
-# the navigation task's model, on which NavigationConfig.model's choices are made
+# the navigation task's model, on which NavigationConfig.model's choices are made: the last
+# layer of a 16-unit network (MAP hidden layer frozen), by experiments/navigation/README.md's
+# table of Q-models (as good as the paper's network in held-out fit and return, converged in
+# a fraction of its time)
 NAVIGATION_MODEL = ContinuousConfig(hidden_sizes=(16,), rationality=5.0, lengthscale=1.0,
-                                    q_model="mlp")
+                                    q_model="last-layer")
 NAVIGATION_CHAINS = ChainConfig(num_chains=4, num_warmup=300, num_samples=300,
                                 target_ess=400.0, max_rhat=1.01, max_minutes=30.0)
 
@@ -73,8 +76,8 @@ class NavigationConfig:
     trajectories : expert trajectories to learn from.
     seed : demonstrations, sampler and evaluation.
     model : what the experiment sets of the model on top of :data:`NAVIGATION_MODEL` (alpha 5,
-        the paper's network with 16 hidden units, the GP prior's length-scale 1 over state ⊕
-        action): a :class:`~valuewalk.continuous.presets.ModelChoice`.
+        ``last-layer`` over a network with 16 hidden units, the GP prior's length-scale 1 over
+        state ⊕ action): a :class:`~valuewalk.continuous.presets.ModelChoice`.
     normaliser_size, value_size : the fixed action sets (:class:`ActionBox`).
     successors, num_successors : the successor set (``empirical``, ``simulator``,
         ``importance``) and its size per evaluation point.
@@ -367,6 +370,8 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
         "leapfrog_per_draw": (float(posterior.sample_stats["n_steps"].mean())
                               if "n_steps" in posterior.sample_stats else None),
         "successors": config.successors, "sampler": config.sampler,
+        "q_model": model.q_model, "weight_prior_std": model.weight_prior_std,
+        "rationality": model.rationality,
         **({"importance_weight_ess_mean": float(weight_effective_size(
             successors.weights).mean())} if successors is not None and
            successors.weights is not None else {}),
