@@ -17,6 +17,8 @@ table) and one factor changed:
 * ``linearised``: the paper's (24, 24) network linearised at its MAP (``--q-model linearised``);
   ``linearised-sd-S`` the same with the weight prior's sd S; ``linearised-features``: the
   linearised network plus the features term (``--q-model linearised-features``);
+  ``last-layer`` and ``mlp``: those Q-models (``--q-model``), the network the preset's (on an
+  environment without one, a 16-unit layer);
 * reference rows: ``bc``, behavioural cloning on the same split (``--method bc``, Discrete
   actions only); ``random``, uniformly random actions (Box actions: over the box; its held-out
   log-likelihood is the uniform density's, ``-log vol(box)``) over the same 300 evaluation
@@ -24,8 +26,9 @@ table) and one factor changed:
 
 ``--env Pendulum-v1`` runs the table on the Box-action environment without a model preset
 (issue 54 item 5; its expert is ``valuewalk.continuous.experts.pendulum_controller``): there the
-default is what ``control run`` takes for an environment it has no preset for (``features`` on
-state ⊕ action, the weights' sd 1, alpha 3).
+default row is what ``control run`` took for an environment it has no preset for when the
+table began (``features`` on state ⊕ action, the weights' sd 1, alpha 3; ``BASE_OPTIONS_OF``
+pins it, since the default for Box actions is ``last-layer`` on the strength of this table).
 
 The data are the grid's (``demos generate --trajectories 1000 --seed 0``, the last 100 held
 out, the rest dealt into 5 splits); the chains are ``control run``'s (4 chains of NUTS, warmup
@@ -72,12 +75,15 @@ WARMUP, MIN_SAMPLES = 300, 200
 
 
 BASE_OPTIONS = {"weight_prior_std": 1.0}  # the LunarLander preset's until issue 54 chose 3
+# Pendulum's default row is the default for Box actions without a preset as the table began
+# (features); the default is last-layer since, on the strength of this table
+BASE_OPTIONS_OF = {"Pendulum-v1": {**BASE_OPTIONS, "q_model": "features"}}
 
 
-def factor_options(factor: str) -> dict:
-    """The ``ModelChoice`` fields of a factor's row: ``BASE_OPTIONS`` and what the factor's
-    name changes."""
-    return {**BASE_OPTIONS, **_factor_changes(factor)}
+def factor_options(factor: str, env_id: str = "LunarLander-v3") -> dict:
+    """The ``ModelChoice`` fields of a factor's row: the environment's base options and what
+    the factor's name changes."""
+    return {**BASE_OPTIONS_OF.get(env_id, BASE_OPTIONS), **_factor_changes(factor)}
 
 
 def _factor_changes(factor: str) -> dict:
@@ -95,7 +101,7 @@ def _factor_changes(factor: str) -> dict:
         return {"feature_rule": "evidence", "feature_scale": None}
     if factor.startswith("alpha-"):
         return {"rationality": float(factor.removeprefix("alpha-"))}
-    if factor in ("linearised", "linearised-features"):
+    if factor in ("linearised", "linearised-features", "last-layer", "mlp"):
         return {"q_model": factor}
     if factor.startswith("linearised-sd-"):
         return {"q_model": "linearised",
@@ -119,11 +125,11 @@ def run_row(env_id: str, factor: str, count: int, split: int, work: str,
     if factor in ("random", "expert"):
         return reference_row(env_id, factor, count, split, work)
     bc = factor == "bc"
+    model = ModelChoice(**({} if bc else factor_options(factor, env_id)))
     metrics = run_job(JobConfig(env_id=env_id, method="bc" if bc else "valuewalk",
                                 demos_path=demonstrations(env_id, work), trajectories=count,
                                 split=split, out_dir=out, episodes=300, seed=0, chains=chains,
-                                progress=False,
-                                model=ModelChoice(**({} if bc else factor_options(factor)))))
+                                progress=False, model=model))
     return {"name": f"{env_id}:{factor}:{count}:{split}", "env_id": env_id, "factor": factor,
             "trajectories": count, "split": split, "converged": metrics.get("converged"),
             "max_rhat": metrics.get("max_rhat_reward"),
@@ -228,6 +234,8 @@ def table_text(records: dict, env_id: str) -> str:
             delta_return = [by_key[(factor, count, s)]["mean_return"]
                             - by_key[("default", count, s)]["mean_return"] for s in paired]
             compared = factor not in ("default", *REFERENCE_ROWS) and paired
+            fit = ("" if factor in REFERENCE_ROWS
+                   else f"{np.mean([r['fit_s'] for r in group]):,.0f}")
             converged = sum(bool(r["converged"]) for r in group)
             status = ("" if factor in REFERENCE_ROWS else f"{converged}/{len(group)}" + (
                 "" if converged == len(group) else " (**NOT CONVERGED** ones included)"))
@@ -238,15 +246,16 @@ def table_text(records: dict, env_id: str) -> str:
                 f"{mean_se(delta_held) if compared else ''} | "
                 f"{mean_se([r['mean_return'] for r in group])} | "
                 f"{mean_se(delta_return) if compared else ''} | "
-                f"{np.mean([r['fit_s'] for r in group]):,.0f} | "
+                f"{fit} | "
                 f"{f'{np.mean(steps):.1f}' if steps else ''} |")
     counts = sorted({r["trajectories"] for r in rows})
     reference = [r for r in grid_means(env_id) if r["trajectories"] in counts]
-    lines += ["", "The grid's rows at these counts (all 5 splits; read from "
-              "`experiments/grid`, not rerun):", "",
-              "| n | row | splits | converged | held-out log-lik (mean ± SE) | "
-              "return (mean ± SE) |",
-              "|---|---|---|---|---|---|"]
+    if reference:
+        lines += ["", "The grid's rows at these counts (all 5 splits; read from "
+                  "`experiments/grid`, not rerun):", "",
+                  "| n | row | splits | converged | held-out log-lik (mean ± SE) | "
+                  "return (mean ± SE) |",
+                  "|---|---|---|---|---|---|"]
     for r in sorted(reference, key=lambda r: (r["trajectories"], r["label"])):
         converged = "" if r["converged"] is None else f"{r['converged']}/{r['splits']}"
         lines.append(f"| {r['trajectories']} | {r['label']} | {r['splits']} | {converged} | "
@@ -255,12 +264,13 @@ def table_text(records: dict, env_id: str) -> str:
     points = sorted({r["convergence_points"] for r in rows if r["convergence_points"]})
     default = ("`control run`'s default as the diagnosis began (\"default\": weight prior sd 1; "
                "the preset takes sd 3 since)" if env_id in GRID else
-               "`control run`'s default for an environment without a preset (\"default\": "
-               "`features` on state ⊕ action, weight prior sd 1, alpha 3)")
+               "`control run`'s default for an environment without a preset as the table "
+               "began (\"default\": `features` on state ⊕ action, weight prior sd 1, alpha 3; "
+               "the default for Box actions is `last-layer` since, by this table)")
     return "\n".join([
         f"Issue 54 (`python benchmarks/continuous_diagnosis.py --env {env_id}`): {default} "
-        "with one factor changed, per training split (`bc`: behavioural cloning on the same "
-        "split); 4 chains of "
+        "with one factor changed, per training split (`bc`, `random`, `expert`: reference rows, "
+        "see the script's docstring); 4 chains of "
         f"NUTS, warmup {WARMUP}, at least {MIN_SAMPLES} draws, then on to R-hat <= 1.01 and "
         "ESS >= 400 within the row's budget (convergence checked on: "
         f"{'; '.join(points)}); return of the posterior-median apprentice over 300 episodes; "

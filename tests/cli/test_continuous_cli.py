@@ -58,6 +58,9 @@ def test_control_run_writes_metrics(tmp_path, capsys, cartpole_file, method):
     if method == "valuewalk":  # 5 + 5 draws cannot reach ESS 400: stopped at the budget
         assert metrics["converged"] is False and metrics["target_ess"] == 400
         assert metrics["q_model"] == "last-layer"  # no --q-model: CartPole's preset
+        # which the run says, with or without progress bars
+        assert printed.out.splitlines()[1].startswith(
+            "Q-model last-layer: the default for CartPole-v1")
         assert metrics["num_draws"] >= 5 and metrics["gradient_evaluations_sampling"] > 0
         assert metrics["max_rhat_reward"] > 1 and metrics["min_ess_reward"] < 100
         # a 3-second budget may end the warmup after its first chunk; nothing was resumed

@@ -11,7 +11,8 @@ from valuewalk.data.transitions import Transitions
 
 def test_the_default_q_model_is_the_presets_and_linear():
     """The model table's choice (RESULTS.md, "continuous models"): last-layer on CartPole and
-    Acrobot, features on LunarLander and on environments without a preset."""
+    Acrobot, features on LunarLander and on environments without a preset with Discrete
+    actions, last-layer on those with Box actions ("pendulum diagnosis")."""
     chosen = {env_id: preset.model.q_model for env_id, preset in PRESETS.items()}
     assert chosen == {"CartPole-v1": "last-layer", "Acrobot-v1": "last-layer",
                       "LunarLander-v3": "features"}
@@ -30,6 +31,16 @@ def test_the_default_q_model_is_the_presets_and_linear():
     other = preset_for("MountainCar-v0", data)
     assert other.model.q_model == "features"
     assert other.model.lengthscale == pytest.approx(0.1 * np.sqrt(3))
+    # Box actions without a preset: last-layer (the Pendulum and navigation measurements)
+    box = Transitions(observations=observations, actions=np.zeros((6, 1)),
+                      next_observations=observations + 0.1, terminated=np.zeros(6, bool),
+                      truncated=np.zeros(6, bool), episode=np.zeros(6, dtype=int),
+                      returns=np.zeros(1))
+    assert preset_for("Pendulum-v1", box).model.q_model == "last-layer"
+    assert "last-layer for Box actions" in preset_for("Pendulum-v1", box).source
+    # the measured shortfall against the (unconverged) network, which control run prints
+    assert "trails the paper's network" in preset_for("Pendulum-v1", box).shortfall
+    assert preset_for("MountainCar-v0", data).shortfall == ""
 
 
 def test_budgets():

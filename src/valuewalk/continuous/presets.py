@@ -4,11 +4,12 @@ Q-model: each preset's ``q_model`` is the default of ``control run`` / ``sweep``
 environment, chosen by issue 40's model table (``benchmarks/RESULTS.md``, "continuous models"):
 ``last-layer`` on CartPole and Acrobot (held-out log-likelihood and return level with the paper's
 network, converged at R-hat <= 1.01 / ESS >= 400 in under 3 minutes), ``features`` on
-LunarLander and on environments without a preset (``last-layer``'s frozen features are
-overconfident off the data there). The paper's model is ``mlp``, one flag away
-(``--q-model mlp``). On LunarLander the features' weight prior has sd 3, not 1: issue 54's
-diagnosis (``benchmarks/RESULTS.md``, "lunarlander diagnosis") measured sd 3 better in
-return and held-out log-likelihood than sd 1. The grid rerun at sd 3
+LunarLander and on environments without a preset that have Discrete actions (``last-layer``'s
+frozen features are overconfident off the data on LunarLander), ``last-layer`` on environments
+without a preset that have Box actions (:func:`preset_for` says why). The paper's model is
+``mlp``, one flag away (``--q-model mlp``). On LunarLander the features' weight prior has
+sd 3, not 1: issue 54's diagnosis (``benchmarks/RESULTS.md``, "lunarlander diagnosis")
+measured sd 3 better in return and held-out log-likelihood than sd 1. The grid rerun at sd 3
 (``experiments/grid/README.md``) still has it trailing BC in return at small trajectory counts
 and the paper's network in held-out log-likelihood (its ``shortfall``, printed by
 ``control run``, states where).
@@ -34,7 +35,8 @@ from valuewalk.core.options import option
 from valuewalk.data.transitions import Transitions
 
 __all__ = [
-    "EnvironmentPreset", "PRESETS", "default_lengthscale", "preset_for", "ModelChoice",
+    "EnvironmentPreset", "PRESETS", "BOX_SHORTFALL", "default_lengthscale", "preset_for",
+    "ModelChoice",
     "BUDGETS", "CONVERGE_RULE", "preset_chains",
 ]
 
@@ -78,14 +80,34 @@ def default_lengthscale(data: Transitions) -> float:
 
 
 def preset_for(env_id: str, data: Transitions | None = None) -> EnvironmentPreset:
-    """The preset of ``env_id``; for another environment the ``features`` Q-model (its ``mlp``
-    a 16-unit network) and the length-scale of :func:`default_lengthscale` on ``data``."""
+    """The preset of ``env_id``. For another environment: the length-scale of
+    :func:`default_lengthscale` on ``data``, a 16-unit network where the Q-model has one, and
+    the Q-model by the action space of ``data`` (``data.action_dim``): ``last-layer`` for Box
+    actions, ``features`` for Discrete ones (and where ``data`` is None).
+
+    The rule is the measurements': for Box actions ``last-layer`` fitted Pendulum-v1 (the
+    Box environment without a preset; ``benchmarks/RESULTS.md``, "pendulum diagnosis") and
+    the navigation task (``experiments/navigation/README.md``) better than ``features``; for
+    Discrete actions LunarLander's frozen MAP features were overconfident off the data
+    (issue 40's model table), so ``features`` stays. On Pendulum the paper's network, not
+    converged within 20 minutes, fitted better still: :data:`BOX_SHORTFALL`, which
+    ``control run`` prints."""
     if env_id in PRESETS:
         return PRESETS[env_id]
     lengthscale = default_lengthscale(data) if data is not None else 1.0
+    box = data is not None and data.action_dim is not None
     return EnvironmentPreset(ContinuousConfig(hidden_sizes=(16,), lengthscale=lengthscale,
-                                              q_model="features"),
-                             2000, 5000, "no preset: median one-step change of the state")
+                                              q_model="last-layer" if box else "features"),
+                             2000, 5000,
+                             "no preset: median one-step change of the state; "
+                             + ("last-layer for Box actions" if box else
+                                "features for Discrete actions"),
+                             BOX_SHORTFALL if box else "")
+
+
+BOX_SHORTFALL = ("on Pendulum it trails the paper's network in held-out log-likelihood and "
+                 "return, though the network did not converge there in 20 minutes "
+                 "(benchmarks/RESULTS.md, \"pendulum diagnosis\")")
 
 
 @dataclass(frozen=True)

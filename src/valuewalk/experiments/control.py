@@ -85,7 +85,7 @@ def _fit_valuewalk(config: JobConfig, train, num_actions, box) -> Fitted:
 
     preset = preset_for(config.env_id, train)
     model = config.model.resolve(preset.model)
-    if config.model.q_model is None and config.progress:
+    if config.model.q_model is None:  # said whether or not progress is shown
         shortfall = f"; {preset.shortfall}" if preset.shortfall else ""
         print(f"Q-model {model.q_model}: the default for {config.env_id} "
               f"(--q-model mlp is the paper's network){shortfall}", flush=True)
