@@ -107,7 +107,7 @@ def test_box_features_density_uses_joint_state_action_features():
     # on an action set (the normaliser's, V's): Q [B, J] at every state and set action, which
     # the model computes by the angle-sum identity rather than as these cosines
     actions = np.linspace(-2.0, 2.0, 7)[:, None]
-    grid = np.c_[np.repeat(inputs[:, :2], len(actions), axis=0),
+    grid = np.c_[np.repeat(inputs[:, :-1], len(actions), axis=0),  # the state part
                  np.tile(actions / 2.0, (len(inputs), 1))]
     on_set = (np.sqrt(2 / 5) * np.cos(grid @ frequencies + phases) @ theta[:5]
               + theta[5]).reshape(len(inputs), len(actions))

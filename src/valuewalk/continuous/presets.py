@@ -79,6 +79,12 @@ def default_lengthscale(data: Transitions) -> float:
     return float(np.median(steps[steps > 0])) if np.any(steps > 0) else 1.0
 
 
+# what control run says of the default for Box actions without a preset (preset_for)
+BOX_SHORTFALL = ("on Pendulum it trails the paper's network in held-out log-likelihood and "
+                 "return, though the network did not converge there in 20 minutes "
+                 "(benchmarks/RESULTS.md, \"pendulum diagnosis\")")
+
+
 def preset_for(env_id: str, data: Transitions | None = None) -> EnvironmentPreset:
     """The preset of ``env_id``. For another environment: the length-scale of
     :func:`default_lengthscale` on ``data``, a 16-unit network where the Q-model has one, and
@@ -104,10 +110,6 @@ def preset_for(env_id: str, data: Transitions | None = None) -> EnvironmentPrese
                                 "features for Discrete actions"),
                              BOX_SHORTFALL if box else "")
 
-
-BOX_SHORTFALL = ("on Pendulum it trails the paper's network in held-out log-likelihood and "
-                 "return, though the network did not converge there in 20 minutes "
-                 "(benchmarks/RESULTS.md, \"pendulum diagnosis\")")
 
 
 @dataclass(frozen=True)
