@@ -6,6 +6,9 @@ the default run (ValueWalk, 4 chains x (``--warmup`` + ``--samples``), sampler s
 a second run with sampler seed 1, ``--second``:
 
 * ``long``: the same sampler with 4x the draws;
+* ``valuewalk-dhmc``: the same value-space target by discontinuous HMC
+  (:mod:`valuewalk.core.kernels.dhmc`: Laplace momentum, coordinate-wise moves that cross the
+  jumps by their value; no gradient, no refraction, no guide), drawn on to the rule as below;
 * ``policywalk-hmc``: PolicyWalk-HMC (:mod:`valuewalk.tabular.inference.policywalk_hmc`), NUTS in
 reward
   space through a policy iteration a gradient: it shares no move with ValueWalk (no value
@@ -55,12 +58,15 @@ vw.enable_x64()
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 MAX_GAP = 4.0
+# the exact samplers that share no move with ValueWalk's NUTS: name -> the table's label
+SECOND_SAMPLERS = {"policywalk-hmc": "PolicyWalk-HMC",
+                   "valuewalk-dhmc": "ValueWalk, discontinuous HMC"}
 
 
 def run(mdp, demos, warmup: int, samples: int, seed: int, max_minutes: float,
         method: str = "valuewalk", checkpoint: str | None = None):
     """``(posterior, wall seconds)`` of ``method``; PolicyWalk-HMC draws on to the rule."""
-    until = dict(target_ess=400.0, max_rhat=1.01) if method == "policywalk-hmc" else {}
+    until = dict(target_ess=400.0, max_rhat=1.01) if method in SECOND_SAMPLERS else {}
     chains = vw.ChainConfig(num_chains=4, num_warmup=warmup, num_samples=samples, seed=seed,
                             progress=False, max_minutes=max_minutes, **until)
     start = time.perf_counter()
@@ -132,7 +138,7 @@ def markdown(rows: list[dict], header: str) -> str:
             first = name == "default"
             second = row.get("second", "long")
             sampler = (f"ValueWalk, {guide_of(row)}" if first or second == "long"
-                       else "PolicyWalk-HMC")
+                       else SECOND_SAMPLERS[second])
             label = "default" if first else ("long" if second == "long" else "to the rule")
             agree = ("yes" if row["agree"] else "**no**") if row.get(
                 "both_converged", True) else "no verdict: a run did not converge"
@@ -152,8 +158,9 @@ def main(argv=None) -> int:
     parser.add_argument("--size", type=int, default=12)
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--samples", type=int, default=1000)
-    parser.add_argument("--second", default="long", choices=("long", "policywalk-hmc"),
-                        help="the second run: ValueWalk with 4x the draws, or PolicyWalk-HMC")
+    parser.add_argument("--second", default="long", choices=("long", *SECOND_SAMPLERS),
+                        help="the second run: ValueWalk with 4x the draws, PolicyWalk-HMC or "
+                             "discontinuous HMC in value space")
     parser.add_argument("--default-samples", type=int, default=None,
                         help="draws a chain of the default ValueWalk run (default: --samples)")
     parser.add_argument("--second-warmup", type=int, default=None,
@@ -173,10 +180,12 @@ def main(argv=None) -> int:
         "## Independent runs of the exact target agree (`python benchmarks/agreement.py`)\n\n"
         f"Machine: {machine()}. Rows kept in `benchmarks/agreement.json` (each with its date), "
         f"made by `python benchmarks/agreement.py --size W --warmup {args.warmup} --samples "
-        f"{args.samples} [--second policywalk-hmc]`. Gridworld, 50 Boltzmann pairs, alpha 1, "
+        f"{args.samples} [--second policywalk-hmc|valuewalk-dhmc]`. Gridworld, 50 Boltzmann "
+        "pairs, alpha 1, "
         "state rewards, the exact target. The default ValueWalk run (seed 0) against an "
-        "independent run (seed 1): ValueWalk with 4x the draws, or PolicyWalk-HMC drawn on "
-        "until max R-hat <= 1.01 and min bulk ESS >= 400 (it shares no move with ValueWalk). "
+        "independent run (seed 1): ValueWalk with 4x the draws, or PolicyWalk-HMC or "
+        "discontinuous HMC (value space, coordinate-wise moves) drawn on until max R-hat <= "
+        "1.01 and min bulk ESS >= 400 (neither shares a move with ValueWalk's NUTS). "
         "Gap: |difference of a reward's posterior mean (or sd)| over the two runs' combined "
         "Monte Carlo standard error, the largest over all states; compared only where both "
         "runs converged (R-hat <= 1.01, ESS >= 400).")

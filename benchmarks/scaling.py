@@ -20,13 +20,15 @@ default up to 300 states), ``exact-refraction-dense`` (the same with a dense mas
 adapted in warmup, ``--mass dense``: the chains' own covariance on top of the Laplace
 whitening), ``paper`` (soft beta = 10, no Jacobian), ``policywalk`` or ``policywalk-hmc``
 (NUTS in reward space, a policy iteration a gradient: the second exact sampler, which shares
-no move with ValueWalk). Besides the convergence figures a row records, for NUTS, the
-boundaries a draw (refraction: greedy-policy cells crossed along the trajectory), the
-seconds a chain's leapfrog step (the draws' seconds over all chains' steps) and the process's peak
+no move with ValueWalk), ``exact-dhmc`` (the exact target by discontinuous HMC,
+:mod:`valuewalk.core.kernels.dhmc`: coordinate-wise moves in the whitened coordinates, one
+exact density evaluation a coordinate, no guide). Besides the convergence figures a row
+records, for NUTS, the boundaries a draw (refraction: greedy-policy cells crossed along the
+trajectory), the seconds a chain's leapfrog step (the draws' seconds over all chains' steps);
+for DHMC, the density evaluations a draw and the seconds of one; and the process's peak
 resident memory at the row's end (one row a process: ``--rows`` with one row). Before an
-exact row the script times one
-evaluation of the log determinant the sampler will use (``--determinant auto``:
-block-tridiagonal on the gridworlds, a sparse LU on the random MDP); above
+exact row the script times one evaluation of the log determinant the sampler will use
+(``--determinant auto``: block-tridiagonal on the gridworlds, a sparse LU on the random MDP); above
 ``--max-factorization-seconds`` the row is recorded as not run, with that time.
 
 Usage: python benchmarks/scaling.py [--rows grid24:paper,grid24:exact,...] [--max-minutes 30]
@@ -51,6 +53,7 @@ from speed import machine
 
 import valuewalk as vw
 from valuewalk.core.diagnostics import rhat_and_ess
+from valuewalk.core.kernels.configs import DHMCConfig
 from valuewalk.core.sections import write_section
 from valuewalk.tabular.inference.policywalk import PolicyWalkConfig
 from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
@@ -69,6 +72,9 @@ VARIANTS = {"exact": dict(policy="hard", jacobian=True),  # --surrogate auto
             "exact-refraction": dict(policy="hard", jacobian=True, correction="refraction"),
             "exact-refraction-dense": dict(policy="hard", jacobian=True,
                                            correction="refraction"),
+            # discontinuous HMC reads the exact value alone: no guide, no refraction tables
+            "exact-dhmc": dict(policy="hard", jacobian=True, correction="trajectory",
+                               surrogate="none"),
             "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False)}
 TARGET_ESS, MAX_RHAT = 400.0, 1.01
 MAX_TREE_DEPTH = vw.NUTSConfig().max_tree_depth
@@ -156,14 +162,7 @@ def run_row(name: str, args) -> dict:
 
             data = sample_policywalk_hmc(mdp, demos, model, chains)
         else:
-            checkpoint = (os.path.join(args.checkpoint_dir, name.replace(":", "-") + ".ckpt.npz")
-                          if args.checkpoint_dir else None)
-            if checkpoint and os.path.exists(checkpoint):
-                row["resumed"] = True
-            nuts = vw.NUTSConfig(dense_mass=method.endswith("-dense"))
-            data = sample_posterior(
-                mdp, demos, model, vw.tabular.ValueWalkConfig(**VARIANTS[method]), chains, nuts,
-                checkpoint_path=checkpoint)
+            data = sample_valuewalk(name, mdp, demos, model, chains, args, row)
     wall = time.perf_counter() - start
     if row.get("resumed"):  # the pieces' warmup and sampling, and this piece's set-up
         wall = float(data.posterior.attrs["sampling_time"])
@@ -177,12 +176,28 @@ def run_row(name: str, args) -> dict:
                s_per_ess=wall / ess, converged=bool(ess >= TARGET_ESS and rhat <= MAX_RHAT),
                leapfrog=float(stats["n_steps"].mean()) if "n_steps" in stats else None,
                max_minutes=args.max_minutes)
-    if "step_size" in stats:  # NUTS: what limits the leapfrog steps a draw
+    if "tree_depth" in stats:  # NUTS: what limits the leapfrog steps a draw
         row.update(nuts_figures(data))
+    if "density_evaluations" in stats:  # DHMC: a step is a sweep over the coordinates
+        row.update(dhmc_figures(data))
     if method.startswith("exact"):
         row["surrogate"] = data.posterior.attrs["surrogate_used"]
     row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: KiB
     return row
+
+
+def sample_valuewalk(name: str, mdp, demos, model, chains, args, row: dict):
+    """A ValueWalk row's posterior (resumed from ``--checkpoint-dir`` where a checkpoint is
+    there, which ``row`` then records)."""
+    method = name.split(":")[1]
+    checkpoint = (os.path.join(args.checkpoint_dir, name.replace(":", "-") + ".ckpt.npz")
+                  if args.checkpoint_dir else None)
+    if checkpoint and os.path.exists(checkpoint):
+        row["resumed"] = True
+    sampler = (DHMCConfig() if method == "exact-dhmc"
+               else vw.NUTSConfig(dense_mass=method.endswith("-dense")))
+    return sample_posterior(mdp, demos, model, vw.tabular.ValueWalkConfig(**VARIANTS[method]),
+                            chains, sampler, checkpoint_path=checkpoint)
 
 
 def nuts_figures(data) -> dict:
@@ -198,6 +213,19 @@ def nuts_figures(data) -> dict:
     if "boundaries" in stats:
         figures["boundaries"] = float(stats["boundaries"].mean())
     return figures
+
+
+def dhmc_figures(data) -> dict:
+    """A DHMC row's density evaluations a draw, step size and share of coordinate moves taken,
+    and the seconds of one density evaluation of one chain (the draws' seconds over all
+    chains' evaluations)."""
+    stats = data.sample_stats
+    evaluations = float(stats["density_evaluations"].sum())
+    return {"density_evaluations": float(stats["density_evaluations"].mean()),
+            "dhmc_step_size": float(stats["step_size"].mean()),
+            "coordinate_acceptance": float(stats["coordinate_acceptance"].mean()),
+            "s_per_evaluation": float(data.posterior.attrs.get("draw_time", np.nan))
+            / evaluations}
 
 
 def _figure(row: dict, key: str, scale: float, spec: str) -> str:
@@ -236,6 +264,11 @@ def markdown(rows: list[dict], header: str) -> str:
             notes.append(f"step size {row['step_size']:.3g}, NUTS acceptance "
                          f"{row['acceptance']:.2f}, {row['max_depth_fraction']:.0%} of draws at "
                          "the maximum tree depth")
+        if "density_evaluations" in row:
+            notes.append(f"DHMC: {row['density_evaluations']:,.0f} density evaluations a draw "
+                         f"({row['s_per_evaluation'] * 1e3:.3f} ms each, a chain), step size "
+                         f"{row['dhmc_step_size']:.3g}, {row['coordinate_acceptance']:.0%} of "
+                         "coordinate moves taken; leapfrog / draw: its sweeps")
         if "budget_note" in row:
             notes.append(row["budget_note"])
         if row.get("resumed"):

@@ -220,7 +220,8 @@ SLOW_LAYOUTS = {("policywalk-hmc", "state"), ("policywalk-hmc", "state-action"),
 @pytest.mark.parametrize("method, reward_type", [
     pytest.param(method, reward_type,
                  marks=[pytest.mark.slow] if (method, reward_type) in SLOW_LAYOUTS else [])
-    for method in ("policywalk", "policywalk-hmc", "elliptical-slice", "avril", "mb-avril")
+    for method in ("valuewalk-dhmc", "policywalk", "policywalk-hmc", "elliptical-slice",
+                   "avril", "mb-avril")
     for reward_type in ("state", "state-action")])
 def test_every_method_writes_the_same_layout(files, capsys, method, reward_type):
     tmp_path, _ = files
@@ -241,6 +242,9 @@ def test_every_method_writes_the_same_layout(files, capsys, method, reward_type)
     (["--method", "policywalk-hmc", "--policy", "soft"], "ValueWalk options"),
     (["--method", "avril", "--no-jacobian"], "ValueWalk options"),
     (["--method", "avril", "--avril-learning-rate", "-1"], "learning rate must be positive"),
+    (["--method", "valuewalk-dhmc", "--dhmc-path-length", "0"], "path length must be positive"),
+    (["--method", "valuewalk-dhmc", "--dhmc-acceptance", "1.5"],
+     "acceptance rate must lie in (0, 1)"),
 ])
 def test_method_options_are_checked(files, capsys, extra, message):
     tmp_path, _ = files

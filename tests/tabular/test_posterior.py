@@ -109,6 +109,26 @@ def test_exact_target_matches_independent_metropolis_state(five_state_reference)
     assert _five_state_gap(five_state_reference) < K
 
 
+def _dhmc_gap(mdp, demos, reference, rationality, chains, **model):
+    """``(moments gap, max R-hat)`` of discontinuous HMC on the exact target."""
+    from valuewalk.core.kernels.configs import DHMCConfig
+
+    posterior = sample_posterior(mdp, demos, ModelConfig(rationality=rationality, **model),
+                                 chains=chains, nuts=DHMCConfig())
+    return moments_gap(posterior, *reference), float(az.rhat(posterior)["reward"].max())
+
+
+def test_dhmc_on_the_exact_target_matches_independent_metropolis(five_state_reference):
+    """Discontinuous HMC (coordinate-wise moves, no gradient, no refraction: no move shared
+    with the NUTS sampler) on the same exact target; with the wrong rationality (3 for 1) it
+    must not match."""
+    mdp, demos, reference = five_state_reference
+    chains = ChainConfig(num_chains=4, num_warmup=500, num_samples=2000, seed=1, progress=False)
+    gap, rhat = _dhmc_gap(mdp, demos, reference, 1.0, chains, prior_std=PRIOR_STD)
+    assert rhat < 1.01 and gap < K
+    assert _dhmc_gap(mdp, demos, reference, 3.0, chains, prior_std=PRIOR_STD)[0] > K
+
+
 @pytest.mark.slow  # a variant of the exact sampler (make test-slow)
 def test_per_draw_correction_matches_independent_metropolis(five_state_reference):
     assert _five_state_gap(five_state_reference, correction="draw") < K
@@ -257,6 +277,16 @@ def test_exact_target_on_3x3_gridworld_matches_independent_metropolis(three_by_t
 
 
 @pytest.mark.slow
+def test_dhmc_on_3x3_gridworld_matches_independent_metropolis(three_by_three_reference):
+    """9 states by discontinuous HMC, and its wrong-rationality negative control."""
+    mdp, demos, reference = three_by_three_reference
+    chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=2, progress=False)
+    gap, rhat = _dhmc_gap(mdp, demos, reference, 1.0, chains)
+    assert rhat < 1.01 and gap < K
+    assert _dhmc_gap(mdp, demos, reference, 3.0, chains)[0] > K
+
+
+@pytest.mark.slow
 def test_policywalk_hmc_on_3x3_gridworld_matches_independent_metropolis(
         three_by_three_reference):
     """The second exact sampler (reward space, successor lists, no move shared with ValueWalk)
@@ -306,6 +336,17 @@ def test_exact_target_on_6x6_gridworld_matches_independent_metropolis(six_by_six
     paper = sample_posterior(mdp, demos, ModelConfig(rationality=1.0),
                              ValueWalkConfig(policy="soft", jacobian=False), chains=chains)
     assert moments_gap(paper, *reference) > 2 * K
+
+
+@pytest.mark.slow
+def test_dhmc_on_6x6_gridworld_matches_independent_metropolis(six_by_six_reference):
+    """36 states by discontinuous HMC, and its wrong-rationality negative control."""
+    mdp, demos, draws, data = six_by_six_reference
+    reference = reference_moments(draws, data)
+    chains = ChainConfig(num_chains=4, num_warmup=1000, num_samples=2000, seed=3, progress=False)
+    gap, rhat = _dhmc_gap(mdp, demos, reference, 1.0, chains)
+    assert rhat < 1.01 and gap < K
+    assert _dhmc_gap(mdp, demos, reference, 3.0, chains)[0] > K
 
 
 @pytest.mark.slow

@@ -30,6 +30,8 @@ FLAGS = {
     "MAMSConfig.target_acceptance_rate": "--mams-acceptance",
     "MAMSConfig.target_num_integration_steps": "--mams-steps",
     "MCLMCConfig.desired_energy_variance": "--mclmc-energy-variance",
+    "DHMCConfig.path_length": "--dhmc-path-length",
+    "DHMCConfig.target_acceptance_rate": "--dhmc-acceptance",
     "ModelConfig.reward_type": "--reward",
     "ModelConfig.rationality": "--alpha",
     "ValueWalkConfig.jacobian": "--no-jacobian",

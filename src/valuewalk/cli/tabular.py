@@ -7,6 +7,7 @@ import sys
 
 from valuewalk.cli.options import add_options, config_from_args
 from valuewalk.core.driver import ChainConfig
+from valuewalk.core.kernels.configs import DHMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.experiments.gridworld import GridworldConfig
 from valuewalk.tabular.inference.avril import AvrilConfig
@@ -65,10 +66,11 @@ def _add_method_options(parser) -> None:
     add_options(parser, ModelConfig, "model")
     add_options(parser, DynamicsConfig, "dynamics (known, or estimated from the demonstrations' "
                                         "next states)")
-    add_options(parser, ValueWalkConfig, "ValueWalk (--method valuewalk)")
+    add_options(parser, ValueWalkConfig, "ValueWalk (--method valuewalk, valuewalk-dhmc)")
     add_options(parser, ChainConfig, "chains (every method; AVRIL writes --chains x --samples "
                                      "draws; PolicyWalk counts its own steps)")
     add_options(parser, NUTSConfig, "NUTS (valuewalk, policywalk-hmc)")
+    add_options(parser, DHMCConfig, "discontinuous HMC (--method valuewalk-dhmc)")
     add_options(parser, PolicyWalkConfig, "PolicyWalk (--method policywalk)")
     add_options(parser, AvrilConfig, "AVRIL (--method avril|mb-avril)")
 
@@ -79,7 +81,7 @@ def method_configs(args, method: str) -> MethodConfigs:
     from valuewalk.core.errors import InputError
 
     valuewalk = config_from_args(ValueWalkConfig, args)
-    if method != "valuewalk" and valuewalk != ValueWalkConfig():
+    if not method.startswith("valuewalk") and valuewalk != ValueWalkConfig():
         raise InputError(f"{method} samples the exact posterior: --policy, --no-jacobian, "
                          "--preconditioner and --correction are ValueWalk options")
     return MethodConfigs(
@@ -87,6 +89,7 @@ def method_configs(args, method: str) -> MethodConfigs:
         chains=config_from_args(ChainConfig, args),
         valuewalk=valuewalk,
         nuts=config_from_args(NUTSConfig, args),
+        dhmc=config_from_args(DHMCConfig, args),
         policywalk=config_from_args(PolicyWalkConfig, args),
         avril=config_from_args(AvrilConfig, args),
         dynamics=config_from_args(DynamicsConfig, args),

@@ -251,8 +251,9 @@ class JobConfig:
                          "draws, then on until the convergence rule holds; or the paper's "
                          "2000 + 5000 draws (LunarLander 4000 + 10000) as the minimum",
                          choices=BUDGETS)
-    sampler: str = option("nuts", "ValueWalk's sampler: NUTS, MAMS (adjusted MCLMC), or "
-                          "unadjusted MCLMC (biased: see benchmarks/RESULTS.md)",
+    sampler: str = option("nuts", "ValueWalk's sampler: NUTS, MAMS (adjusted MCLMC), "
+                          "unadjusted MCLMC (biased: see benchmarks/RESULTS.md), or DHMC "
+                          "(discontinuous HMC: density values only, one per coordinate a step)",
                           choices=lambda: tuple(KERNELS))
     sampler_settings: Any = option(None, "the sampler's settings (None: its defaults)",
                                    cli=False)

@@ -111,8 +111,9 @@ class NavigationConfig:
     grid_spacing: float = option(0.5, "cell side of the discretised apprentice")
     warp: str = option("auto", "warp of the reward GP", choices=("auto", "yeo-johnson", "none"))
     chains: ChainConfig = option(NAVIGATION_CHAINS, "chains", cli=False)
-    sampler: str = option("nuts", "sampler: NUTS, MAMS (adjusted MCLMC), or unadjusted MCLMC "
-                          "(biased: see benchmarks/RESULTS.md)", choices=lambda: tuple(KERNELS))
+    sampler: str = option("nuts", "sampler: NUTS, MAMS (adjusted MCLMC), unadjusted MCLMC "
+                          "(biased: see benchmarks/RESULTS.md), or DHMC (discontinuous HMC: "
+                          "density values only)", choices=lambda: tuple(KERNELS))
     sampler_settings: Any = option(None, "the sampler's settings (None: its defaults)",
                                    cli=False)
     progress: bool = option(True, "hide progress bars")

@@ -2,9 +2,9 @@
 
 ``METHODS`` is the registry that :func:`run_method` calls through and the CLI's ``--method``
 choices and help read: name -> :class:`Method`. ``valuewalk`` (this package's sampler),
-``policywalk``, ``policywalk-hmc``, ``elliptical-slice`` (reward-space samplers of the exact
-posterior), ``avril``
-and ``mb-avril`` (variational baselines; their files hold draws from the Gaussian variational
+``valuewalk-dhmc`` (the same target by discontinuous HMC), ``policywalk``, ``policywalk-hmc``,
+``elliptical-slice`` (reward-space samplers of the exact posterior), ``avril`` and
+``mb-avril`` (variational baselines; their files hold draws from the Gaussian variational
 posterior, so every downstream tool reads them alike). With empirical dynamics every method
 plans in the estimated MDP; bayesian dynamics and state-action-state rewards are ValueWalk's
 alone.
@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 from valuewalk.core.driver import ChainConfig
 from valuewalk.core.errors import InputError
+from valuewalk.core.kernels.configs import DHMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.tabular.inference.avril import AvrilConfig, sample_avril
 from valuewalk.tabular.inference.elliptical import sample_elliptical_slice
@@ -52,6 +53,7 @@ class MethodConfigs:
     chains: ChainConfig = field(default_factory=ChainConfig)
     valuewalk: ValueWalkConfig = field(default_factory=ValueWalkConfig)
     nuts: NUTSConfig = field(default_factory=NUTSConfig)
+    dhmc: DHMCConfig = field(default_factory=DHMCConfig)
     policywalk: PolicyWalkConfig = field(default_factory=PolicyWalkConfig)
     avril: AvrilConfig = field(default_factory=AvrilConfig)
     dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
@@ -81,6 +83,23 @@ class Method(NamedTuple):
 def _valuewalk(mdp, demos, c: MethodConfigs, log_prior, checkpoint_path):
     return sample_posterior(mdp, demos, c.model, c.valuewalk, c.chains, c.nuts, log_prior,
                             checkpoint_path, c.dynamics)
+
+
+def _valuewalk_dhmc(mdp, demos, c: MethodConfigs, log_prior, checkpoint_path):
+    if c.dynamics.transitions == "bayesian":
+        raise InputError("valuewalk-dhmc samples known or empirical dynamics; bayesian "
+                         "dynamics are sampled by valuewalk", field="transitions")
+    return sample_posterior(mdp, demos, c.model, dhmc_target(c.valuewalk), c.chains, c.dhmc,
+                            log_prior, checkpoint_path, c.dynamics)
+
+
+def dhmc_target(valuewalk: ValueWalkConfig) -> ValueWalkConfig:
+    """The target settings discontinuous HMC runs on: its moves read the exact value alone, so
+    ``auto`` correction and surrogate become ``trajectory`` and ``none`` (no guide to
+    compute, no refraction tables); settings given explicitly are kept."""
+    if valuewalk.correction == "auto" and not valuewalk.has_guide_options:
+        return dataclasses.replace(valuewalk, correction="trajectory", surrogate="none")
+    return valuewalk
 
 
 def _policywalk(mdp, demos, c: MethodConfigs, log_prior, checkpoint_path):
@@ -126,6 +145,14 @@ def _nuts_line(attrs, stats) -> str:
     return line
 
 
+def _dhmc_line(attrs, stats) -> str:
+    return (f"integration steps per draw {float(stats['n_steps'].mean()):.1f} "
+            f"({float(stats['density_evaluations'].mean()):,.0f} density evaluations); "
+            f"step size {float(stats['step_size'].mean()):.3g}; coordinate moves taken "
+            f"{float(stats['coordinate_acceptance'].mean()):.2f}; whitening "
+            f"{attrs.get('whitening_used', '?')}")
+
+
 def _policywalk_line(attrs, stats) -> str:
     return f"acceptance rate {float(stats['acceptance_rate'].mean()):.3f}"
 
@@ -141,6 +168,9 @@ def _fit_line(attrs, stats) -> str:
 METHODS = {
     "valuewalk": Method(_valuewalk, "NUTS in value space (default)", needs_transitions=False,
                         run_line=_nuts_line),
+    "valuewalk-dhmc": Method(_valuewalk_dhmc, "discontinuous HMC in value space: the exact "
+                             "target by coordinate-wise moves across its jumps",
+                             needs_transitions=False, run_line=_dhmc_line),
     "policywalk": Method(_policywalk, "Metropolis on a reward grid, re-solving the MDP",
                          run_line=_policywalk_line),
     "policywalk-hmc": Method(_policywalk_hmc, "NUTS in reward space, re-solving the MDP",

@@ -149,8 +149,13 @@ def build_kernel(name: str, logdensity_fn: Callable, config: Any = None, **optio
     return (config or KERNELS[name]()).build(logdensity_fn, **options)
 
 
-from valuewalk.core.kernels.configs import MAMSConfig, MCLMCConfig, NUTSConfig  # noqa: E402
+from valuewalk.core.kernels.configs import (  # noqa: E402
+    DHMCConfig,
+    MAMSConfig,
+    MCLMCConfig,
+    NUTSConfig,
+)
 
 # name -> config class; MCLMC is unadjusted, so biased (see valuewalk.core.kernels.mclmc)
 KERNELS: dict[str, type] = {config.name: config for config in (NUTSConfig, MAMSConfig,
-                                                                MCLMCConfig)}
+                                                                MCLMCConfig, DHMCConfig)}

@@ -17,7 +17,7 @@ from valuewalk.core.options import option
 if TYPE_CHECKING:
     from valuewalk.core.kernels import Kernel
 
-__all__ = ["RegisteredSampler", "NUTSConfig", "MAMSConfig", "MCLMCConfig"]
+__all__ = ["RegisteredSampler", "NUTSConfig", "MAMSConfig", "MCLMCConfig", "DHMCConfig"]
 
 
 class RegisteredSampler:
@@ -124,3 +124,34 @@ class MCLMCConfig(RegisteredSampler):
                              f"{self.desired_energy_variance}")
         if int(self.tuning_steps_per_warmup) < 1 or int(self.max_steps_per_draw) < 1:
             raise InputError("MCLMC step counts must be at least 1")
+
+
+@dataclass(frozen=True)
+class DHMCConfig(RegisteredSampler):
+    """Discontinuous HMC settings; see :mod:`valuewalk.core.kernels.dhmc`.
+
+    Attributes
+    ----------
+    path_length : how far a trajectory moves each coordinate, in units of its scale (the
+        number of integration steps is about ``path_length / step_size``).
+    target_acceptance_rate : the share of coordinate moves taken (not flipped) the step-size
+        adaptation aims at.
+    max_steps : cap on the integration steps of one draw (each costs D density evaluations).
+    """
+
+    name: ClassVar[str] = "dhmc"
+    gradients_per_step: ClassVar[int] = 0  # values only: a step is D density evaluations
+
+    path_length: float = option(2.0, "DHMC: how far a trajectory moves each coordinate, in "
+                                "units of its adapted scale")
+    target_acceptance_rate: float = option(0.7, "DHMC: share of coordinate moves taken that "
+                                           "the step-size adaptation aims at")
+    max_steps: int = option(256, "DHMC: cap on the integration steps of one draw", cli=False)
+
+    def __post_init__(self) -> None:
+        if not self.path_length > 0:
+            raise InputError(f"DHMC path length must be positive, got {self.path_length}")
+        if not 0 < self.target_acceptance_rate < 1:
+            raise InputError("DHMC target acceptance rate must lie in (0, 1)")
+        if int(self.max_steps) < 1:
+            raise InputError("DHMC max steps must be at least 1")

@@ -9,6 +9,7 @@ import arviz as az
 import numpy as np
 
 from valuewalk.core.driver import ChainConfig
+from valuewalk.core.kernels.configs import DHMCConfig
 from valuewalk.core.kernels.nuts import NUTSConfig
 from valuewalk.core.precision import require_x64
 from valuewalk.core.sampling import infer
@@ -44,7 +45,7 @@ def sample_posterior(
     model: ModelConfig = ModelConfig(),
     valuewalk: ValueWalkConfig = ValueWalkConfig(),
     chains: ChainConfig = ChainConfig(),
-    nuts: NUTSConfig = NUTSConfig(),
+    nuts: NUTSConfig | DHMCConfig = NUTSConfig(),
     log_prior: RewardLogPrior | None = None,
     checkpoint_path: str | os.PathLike | None = None,
     dynamics: DynamicsConfig = DynamicsConfig(),
@@ -53,8 +54,10 @@ def sample_posterior(
 
     Returns an InferenceData whose ``posterior`` holds ``reward`` ``[chain, draw, state]`` (or
     ``[..., state, action]``, or ``[..., state, action, next_state]``) and the chain variable
-    ``value`` (or ``q``, or ``transition_value``) of the same dims; ``sample_stats`` holds the
-    NUTS statistics and ``posterior.attrs["sampling_time"]`` the seconds of the whole run, set-up
+    ``value`` (or ``q``, or ``transition_value``) of the same dims; ``nuts`` is the sampler
+    (NUTS, or a :class:`~valuewalk.core.kernels.configs.DHMCConfig` for discontinuous HMC,
+    which reads the target's value alone); ``sample_stats`` holds the sampler's
+    statistics and ``posterior.attrs["sampling_time"]`` the seconds of the whole run, set-up
     and compilation included.
 
     ``dynamics`` says where the transition probabilities come from
@@ -106,8 +109,9 @@ def sample_posterior(
     return tabular_inference_data(
         run, to_file(run.monitored), to_file(sampled.values["chain_variable"]),
         CHAIN_VARIABLE_NAMES[model.reward_type],
-        method="valuewalk", configs={"model": model, "valuewalk": valuewalk, "chains": chains,
-                                     "nuts": nuts, "dynamics": dynamics},
+        method="valuewalk" if nuts.name == "nuts" else f"valuewalk-{nuts.name}",
+        configs={"model": model, "valuewalk": valuewalk, "chains": chains,
+                 nuts.name: nuts, "dynamics": dynamics},
         seed=chains.seed, setup_seconds=setup_seconds,
         extra_attrs={"reference_policy": np.asarray(data["reference_policy"]).tolist(),
                      "determinant_used": (target_model.determinant if valuewalk.jacobian
