@@ -207,3 +207,72 @@ def test_the_active_command_runs_on_an_mdp_file_with_a_true_reward(tmp_path, cap
     table = pd.read_csv(tmp_path / "out" / "active_action-entropy_seed0.csv")
     assert list(table["round"]) == [0, 1] and list(table["pairs"]) == [5, 6]
     assert (tmp_path / "out" / "active_action-entropy_seed0.png").exists()
+
+
+def _moment_gaps(first, second):
+    """Per reward, ``|difference of posterior means (sds)|`` over the combined MCSE."""
+    import arviz as az
+
+    gaps = []
+    for statistic, reduce in (("mean", "mean"), ("sd", "std")):
+        values = [getattr(data.posterior["reward"], reduce)(("chain", "draw")).values
+                  for data in (first, second)]
+        errors = [az.mcse(data, var_names=["reward"], method=statistic)["reward"].values
+                  for data in (first, second)]
+        gaps.append(np.abs(values[0] - values[1]) / np.hypot(*errors))
+    return float(np.max(gaps))
+
+
+def test_a_warm_started_round_gives_the_fresh_posterior():
+    """Two rounds of a loop on a fixed data set: the second starts from the first's chains and
+    tuned parameters (50 discarded steps, no tuning) on data with one more pair, and its
+    posterior agrees with a fresh run's on the same data within 4 combined MCSEs on every
+    reward's mean and sd; the same comparison against the first round's posterior (one pair
+    fewer, a different posterior) is the negative control that must fail."""
+    from valuewalk.core.driver import ChainConfig
+    from valuewalk.data.demonstrations import Demonstrations
+    from valuewalk.tabular.inference.valuewalk.sampling import sample_warm
+    from valuewalk.tabular.mdp.gridworld import boltzmann_demonstrations, gridworld
+    from valuewalk.tabular.model import ModelConfig
+
+    mdp, reward = gridworld(3)
+    demos = boltzmann_demonstrations(mdp, reward, 12, 1.0, seed=3)
+    fewer = Demonstrations(demos.states[:-1], demos.actions[:-1])
+    model = ModelConfig(rationality=1.0, prior_std=3.0)
+    chains = ChainConfig(num_chains=4, num_warmup=300, num_samples=2000, seed=0,
+                         progress=False)
+    first, ended = sample_warm(mdp, fewer, model, chains=chains)
+    warm, _ = sample_warm(mdp, demos, model, chains=dataclasses.replace(
+        chains, num_warmup=50, seed=1), warm_start=ended)
+    fresh, _ = sample_warm(mdp, demos, model, chains=dataclasses.replace(chains, seed=2))
+    assert "discarded steps" in warm.posterior.attrs["warm_start"]
+    assert fresh.posterior.attrs["warm_start"] == "none"
+    # the warm run's step size is the first run's (not tuned again)
+    assert np.allclose(warm.sample_stats["step_size"].values[:, 0],
+                       np.asarray(ended.parameters.step_size))
+    assert _moment_gaps(warm, fresh) < 4.0
+    assert _moment_gaps(first, fresh) > 4.0
+
+
+def test_a_warm_loop_compiles_nothing_after_its_first_round():
+    """With warm starts and the likelihood's rows padded to what the loop's last round needs,
+    every round after the first runs the programs the first compiled: a 5-round loop compiles
+    what one round compiles (counted per round through the loop's report; the counter's
+    control: round 0 compiles)."""
+    from compilations import compilations
+
+    from valuewalk.core.driver import ChainConfig
+    from valuewalk.experiments.active import ActiveConfig, run_active
+    from valuewalk.tabular.mdp.gridworld import gridworld
+
+    mdp, reward = gridworld(3)
+    config = ActiveConfig(acquisition="action-entropy", rounds=5, initial_pairs=3,
+                          chains=ChainConfig(num_chains=2, num_warmup=30, num_samples=30,
+                                             progress=False), seed=4)
+    after_round = []
+    with compilations() as count:
+        table = run_active(mdp, reward, config, report=lambda line: after_round.append(count()))
+    assert list(table["pairs"]) == [3, 4, 5, 6, 7, 8]
+    per_round = np.diff([0, *after_round])
+    assert per_round[0] > 0  # round 0 compiled (a different seed: no earlier test did)
+    assert list(per_round[1:]) == [0] * 5, per_round

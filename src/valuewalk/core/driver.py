@@ -206,6 +206,7 @@ def run_chains(
     split_vmapped_chains: bool = False,
     schedule: Schedule = Schedule(),
     data: Any = (),
+    initial_parameters: Any = None,
 ) -> ChainRun:
     """Run ``config.num_chains`` chains of ``kernel`` from ``initial_positions [C, ...]``.
 
@@ -225,6 +226,10 @@ def run_chains(
     :func:`valuewalk.core.devices.chain_devices`; chains mapped one after another always are).
     ``schedule``: how chunks are sized, and the clock of the budget and the recorded seconds
     (:class:`~valuewalk.core.schedule.Schedule`; it does not change the draws).
+    ``initial_parameters``: the kernel's parameters per chain (a pytree of ``[C, ...]``
+    arrays, as :attr:`ChainRun.parameters`: a warm start from an earlier run's tuning); the
+    warmup is then ``config.num_warmup`` discarded steps at these parameters, with no tuning,
+    so the draws are a fixed kernel's as after a tuning warmup.
     """
     initial_positions = jnp.asarray(initial_positions)
     kernel_of = kernel if not isinstance(kernel, Kernel) else FixedKernel(kernel)
@@ -233,8 +238,11 @@ def run_chains(
         raise InputError(f"expected {config.num_chains} initial positions, got "
                          f"{initial_positions.shape[0]}")
     key = checkpoint_key(kernel, config, initial_positions.shape, fingerprint)
+    if initial_parameters is not None:  # they change the draws: a checkpoint must match them
+        initial_parameters = jax.device_put(initial_parameters)
+        key = digest(key, *(np.asarray(leaf) for leaf in jax.tree.leaves(initial_parameters)))
     run = _Run(kernel_of, kernel, data, config, checkpoint_path, key,
-               monitor or (lambda draws: draws["position"]), schedule)
+               monitor or (lambda draws: draws["position"]), schedule, initial_parameters)
     if checkpoint_path is None:
         return _run(run, initial_positions, split_vmapped_chains)
     with held_lock(checkpoint_path):
@@ -265,6 +273,7 @@ class _Run(NamedTuple):
     key: str  # the checkpoint's
     monitor: Monitor
     schedule: Schedule
+    initial_parameters: Any = None  # a warm start's (run_chains)
 
 
 def _init_body(kernel: Kernel, extra, position, key):
@@ -356,7 +365,7 @@ def _start_sampling(run: _Run, initial_positions, chains: ChainFunctions, warmup
                    else functools.partial(save_warmup, run.checkpoint_path, run.key))
     bar = progress_bar(config.num_warmup, "warmup", config.progress)
     warm = run_warmup(kernel, initial_positions, config, warmup_key, chains, run.schedule,
-                      deadline, bar, resumed, save_tuning)
+                      deadline, bar, resumed, save_tuning, run.initial_parameters)
     return Sampling(warm.states, warm.parameters, 0, [], warm.seconds, 0.0,
                     warm.iterations_done)
 

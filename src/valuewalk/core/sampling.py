@@ -27,7 +27,7 @@ from valuewalk.core.kernels import Kernel, kernel_for
 from valuewalk.core.model import KernelOf, Model, jit_with
 from valuewalk.core.precision import require_x64
 
-__all__ = ["Sampled", "infer", "kernel_for", "per_draw", "model_values"]
+__all__ = ["Sampled", "infer", "kernel_for", "over_draws", "per_draw", "model_values"]
 
 
 class Sampled(NamedTuple):
@@ -42,7 +42,7 @@ class Sampled(NamedTuple):
 PER_DRAW_BATCH = 256
 
 
-def _over_draws(fn: Callable[[Any], Any], positions) -> np.ndarray | dict:
+def over_draws(fn: Callable[[Any], Any], positions) -> np.ndarray | dict:
     """``fn`` (compiled, over ``[C, B, ...]`` positions) over ``positions [C, N, ...]``, up to
     ``PER_DRAW_BATCH`` draws at a time (the last batch padded to the same shape), so that a
     value with large intermediates (a Q-network at thousands of pairs) never holds them for
@@ -64,11 +64,11 @@ def _over_draws(fn: Callable[[Any], Any], positions) -> np.ndarray | dict:
 
 
 def per_draw(fn: Callable) -> Callable[[np.ndarray], np.ndarray]:
-    """``fn`` of one position, over positions ``[C, N, ...]`` (:func:`_over_draws`), jitted as
+    """``fn`` of one position, over positions ``[C, N, ...]`` (:func:`over_draws`), jitted as
     it is: a closure's arrays are compiled into its program. Models give their values through
     :func:`model_values` instead, compiled once per model and shape."""
     mapped = jax.jit(jax.vmap(jax.vmap(fn)))
-    return lambda positions: _over_draws(mapped, positions)
+    return lambda positions: over_draws(mapped, positions)
 
 
 def _model_values(positions, data, *, model, names):
@@ -83,12 +83,13 @@ def model_values(model: Model, data, positions, names: tuple[str, ...]) -> dict[
     """The values ``names`` of ``model`` at ``positions [C, N, ...]``, ``[C, N, ...]`` each:
     one compiled program per model, names and shapes, the data an argument."""
     values = jit_with(_model_values, model=model, names=names)
-    return _over_draws(lambda batch: values(batch, data), positions)
+    return over_draws(lambda batch: values(batch, data), positions)
 
 
 def infer(model: Model, data, initial_positions, sampler: Any, chains: ChainConfig,
           fingerprint: str, checkpoint_path: str | os.PathLike | None = None,
-          split_vmapped_chains: bool = False, derived: tuple[str, ...] = ()) -> Sampled:
+          split_vmapped_chains: bool = False, derived: tuple[str, ...] = (),
+          initial_parameters: Any = None) -> Sampled:
     """Draw ``chains`` of ``model`` on ``data`` with ``sampler`` (a kernel config, e.g.
     :class:`~valuewalk.core.kernels.configs.NUTSConfig`, or a model's own kernel) from
     ``initial_positions [C, D]`` until ``chains``' rule (:class:`~valuewalk.core.driver.
@@ -97,7 +98,8 @@ def infer(model: Model, data, initial_positions, sampler: Any, chains: ChainConf
     on ``model.values(...)[model.monitored]``; ``derived`` names the further values computed
     of every draw (``Sampled.values``). Every compiled program takes ``data`` as an argument:
     a second call with an equal model and sampler on data of the same shapes compiles
-    nothing."""
+    nothing. ``initial_parameters``: a warm start's sampler parameters per chain
+    (:func:`~valuewalk.core.driver.run_chains`)."""
     require_x64()
     if isinstance(sampler, Kernel):
         kernel_of = FixedKernel(sampler)
@@ -112,7 +114,8 @@ def infer(model: Model, data, initial_positions, sampler: Any, chains: ChainConf
 
     run = run_chains(kernel_of, initial_positions, chains, checkpoint_path=checkpoint_path,
                      fingerprint=fingerprint, monitor=monitor,
-                     split_vmapped_chains=split_vmapped_chains, data=data)
+                     split_vmapped_chains=split_vmapped_chains, data=data,
+                     initial_parameters=initial_parameters)
     values = (model_values(model, data, run.draws["position"], tuple(derived)) if derived
               else {})
     return Sampled(run, values, kernel)

@@ -106,17 +106,24 @@ def default_parameters(kernel: Kernel, initial_positions):
 
 def run_warmup(kernel: Kernel, initial_positions, config, warmup_key, chains: ChainFunctions,
                schedule: Schedule, deadline: float, bar=None, resumed: dict | None = None,
-               save_tuning: Callable | None = None) -> WarmupResult:
+               save_tuning: Callable | None = None, parameters=None) -> WarmupResult:
     """``config.num_warmup`` iterations per chain (``config``: the driver's
     :class:`~valuewalk.core.driver.ChainConfig`), in the kernel's shape (module docstring), or
     fewer where ``deadline`` (of ``schedule.clock``) ends the warmup. ``bar``: a progress bar
     or None. A tuning warmup calls ``save_tuning(tuning_states, iterations_done, seconds)``
-    after each chunk and continues ``resumed``, a checkpoint in its warmup phase."""
+    after each chunk and continues ``resumed``, a checkpoint in its warmup phase. Given
+    ``parameters`` (per chain: a warm start), the warmup is discarded steps at them, whatever
+    the kernel's own warmup (a warm start is not resumed mid-warmup: it starts it again)."""
     start = schedule.clock()
     if config.num_warmup == 0:
         return WarmupResult(chains.init(initial_positions),
-                            default_parameters(kernel, initial_positions), 0.0, 0)
-    if kernel.tuning is not None:
+                            default_parameters(kernel, initial_positions)
+                            if parameters is None else parameters, 0.0, 0)
+    if parameters is not None:
+        steps = _WarmupChunks(config.num_warmup, chains.chunk, schedule, deadline, bar)
+        states, parameters = _burn_in(chains, initial_positions, warmup_key, steps, parameters)
+        result = WarmupResult(states, parameters, 0.0, steps.done)
+    elif kernel.tuning is not None:
         result = _tuning_warmup(kernel, initial_positions, config, warmup_key, chains,
                                 schedule, deadline, bar, resumed, save_tuning)
     elif kernel.warmup is not None:

@@ -4,9 +4,13 @@ Each round: rank the states by an acquisition (:func:`valuewalk.tabular.decision
 ask the
 simulated expert at the best one (an action from ``softmax(alpha Q*_true(s, .))``, and its next
 state from the dynamics; with ``trajectory_length`` H, an H-step demonstration from that start),
-add the answer to the demonstrations, and sample the posterior afresh (a new run each round:
-warm starts from the previous round's chains are not used, since the posterior moves with every
-answer and a run's warmup would have to be redone anyway).
+add the answer to the demonstrations, and sample the new posterior. Round 0 runs its tuning
+warmup; with ``warm_start`` (the default) every later round starts from the previous round's
+chains (their last values) and tuned step size and mass matrix, and its warmup is
+``WARM_BURN_IN`` discarded steps at them, with no tuning
+(:func:`valuewalk.tabular.inference.valuewalk.sampling.sample_warm`): each round is still a
+fresh exact run on its own data, drawn on to the convergence rule. ``Q*`` of the draws is
+computed once a round, for the regret and the ranking alike.
 
 What each round records (:class:`ActiveConfig`, :func:`run_active`):
 
@@ -43,11 +47,12 @@ from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.decisions.active import ACQUISITIONS, rank
 from valuewalk.tabular.mdp import TabularMDP, boltzmann_policy, optimal_q_values, policy_q_values
 
-__all__ = ["ActiveConfig", "ACTIVE_CHAINS", "ROUND_ESS", "answer", "apprentice_regret",
-           "run_active"]
+__all__ = ["ActiveConfig", "ACTIVE_CHAINS", "ROUND_ESS", "WARM_BURN_IN", "answer",
+           "apprentice_regret", "run_active"]
 
 ROUND_ESS = 200.0
 ROUND_MINUTES = 5.0
+WARM_BURN_IN = 50  # a warm round's discarded steps at the previous round's parameters
 ACTIVE_CHAINS = ChainConfig(num_chains=4, num_warmup=300, num_samples=300, progress=False,
                             target_ess=ROUND_ESS, max_minutes=ROUND_MINUTES)
 
@@ -64,7 +69,10 @@ class ActiveConfig:
     initial_pairs : demonstration pairs before the first query (from the start state).
     trajectory_length : None (one action per query) or H (an H-step demonstration).
     start_state : where the apprentice's return (and the initial demonstrations) start.
-    chains : the chains of each round's posterior.
+    chains : the chains of each round's posterior (round 0's warmup; warm rounds take
+        ``WARM_BURN_IN`` discarded steps instead).
+    warm_start : rounds after the first start from the previous round's chains and tuned
+        parameters (module docstring); False: every round a fresh run with its own warmup.
     seed : of the answers, the initial demonstrations and the chains.
     """
 
@@ -76,6 +84,8 @@ class ActiveConfig:
         None, "ask for an H-step demonstration from the chosen start instead of one action")
     start_state: int = option(0, "start state of the apprentice's return")
     chains: ChainConfig = field(default=ACTIVE_CHAINS)
+    warm_start: bool = option(True, "start each round after the first from the previous "
+                              "round's chains and tuned parameters")
     seed: int = option(0, "random seed")
 
     def __post_init__(self) -> None:
@@ -130,8 +140,9 @@ def run_active(mdp: TabularMDP, true_reward: np.ndarray, config: ActiveConfig,
     import pandas as pd
 
     from valuewalk.core.diagnostics import diagnose
-    from valuewalk.tabular.likelihood import q_star_draws
-    from valuewalk.tabular.methods import MethodConfigs, run_method
+    from valuewalk.tabular.decisions.active import posterior_q_draws
+    from valuewalk.tabular.inference.valuewalk import ValueWalkConfig
+    from valuewalk.tabular.inference.valuewalk.sampling import sample_warm
     from valuewalk.tabular.model import ModelConfig
 
     rng = np.random.default_rng(config.seed)
@@ -139,17 +150,24 @@ def run_active(mdp: TabularMDP, true_reward: np.ndarray, config: ActiveConfig,
     demos = answer(mdp, true_q, config.rationality, config.start_state, config.initial_pairs,
                    rng)
     chains = dataclasses.replace(config.chains, seed=config.seed)
-    configs = MethodConfigs(model=ModelConfig(rationality=config.rationality), chains=chains)
-    rows, queried = [], None
+    warm_chains = dataclasses.replace(chains, num_warmup=WARM_BURN_IN)
+    model = ModelConfig(rationality=config.rationality)
+    # every round's likelihood reads as many rows as the last round's can need: one shape
+    most_pairs = config.initial_pairs + config.rounds * (config.trajectory_length or 1)
+    valuewalk = ValueWalkConfig(likelihood_rows=min(most_pairs, mdp.num_states))
+    rows, queried, warm = [], None, None
     for round_index in range(config.rounds + 1):
         start = time.perf_counter()
         if queried is not None:
             demos = _joined(demos, answer(mdp, true_q, config.rationality, queried,
                                           config.trajectory_length or 1, rng))
-        posterior = run_method("valuewalk", mdp, demos, configs)
+        posterior, ended = sample_warm(mdp, demos, model, valuewalk,
+                                       chains if warm is None else warm_chains, warm_start=warm)
+        warm = ended if config.warm_start else None
         rewards = posterior.posterior["reward"].values.reshape((-1, mdp.num_states))
         mean_policy = optimal_q_values(mdp, rewards.mean(axis=0))[1]
-        mean_q = q_star_draws(mdp, rewards[None, ::max(1, len(rewards) // 200)])[0].mean(0)
+        q_draws = posterior_q_draws(mdp, posterior)  # once a round: the regret and the rank
+        mean_q = q_draws.mean(0)
         diagnosis = diagnose(posterior, target_ess=ROUND_ESS)
         row = {"round": round_index, "pairs": len(demos),
                "queried_state": -1 if queried is None else queried,
@@ -164,7 +182,7 @@ def run_active(mdp: TabularMDP, true_reward: np.ndarray, config: ActiveConfig,
         if round_index < config.rounds:
             table = rank(mdp, posterior, config.acquisition, config.trajectory_length,
                          config.rationality, seed=config.seed + round_index,
-                         start_state=config.start_state)
+                         start_state=config.start_state, q_draws=q_draws)
             queried = int(table["state"].iloc[0])
         row["seconds"] = time.perf_counter() - start
         rows.append(row)

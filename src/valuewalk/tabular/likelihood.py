@@ -64,21 +64,29 @@ def per_pair_of_q_draws(pairs: DemonstratedPairs, rationality: float,
     return rows[:, :, np.arange(len(pairs.states)), pairs.actions]
 
 
+def _q_star_batch(rewards, model, *, num_actions):
+    from valuewalk.tabular.mdp.planning import policy_iteration, reward_per_action
+
+    start = jnp.zeros(rewards.shape[2], dtype=jnp.int32)
+
+    def q_star(reward):
+        return policy_iteration(model, reward_per_action(reward, num_actions), start)[0]
+
+    return jax.vmap(jax.vmap(q_star))(rewards)
+
+
 def q_star_draws(mdp: TabularMDP, rewards: np.ndarray) -> np.ndarray:
     """``[C, N, S, A]`` optimal Q-values of reward draws ``[C, N, S(, A)]``: JAX policy
     iteration on the successor lists (:func:`valuewalk.tabular.mdp.planning.policy_iteration`),
-    compiled once over the draws."""
-    from valuewalk.core.sampling import per_draw
+    compiled once per shape, the MDP an argument (an active loop's rounds share the
+    program)."""
+    from valuewalk.core.model import jit_with
+    from valuewalk.core.sampling import over_draws
     from valuewalk.tabular.mdp.bellman import SparseMDP
-    from valuewalk.tabular.mdp.planning import policy_iteration, reward_per_action
 
     model = SparseMDP.from_mdp(mdp)
-    start = jnp.zeros(mdp.num_states, dtype=jnp.int32)
-
-    def q_star(reward):
-        return policy_iteration(model, reward_per_action(reward, mdp.num_actions), start)[0]
-
-    return per_draw(q_star)(np.asarray(rewards))
+    batch = jit_with(_q_star_batch, num_actions=mdp.num_actions)
+    return over_draws(lambda draws: batch(draws, model), np.asarray(rewards))
 
 
 def likelihood_groups(pairs: DemonstratedPairs, demos: Demonstrations,

@@ -94,13 +94,14 @@ def demonstration_counts(mdp: TabularMDP, demos: Demonstrations) -> jax.Array:
     return counts
 
 
-def likelihood_rows(counts: np.ndarray) -> np.ndarray:
+def likelihood_rows(counts: np.ndarray, at_least: int = 1) -> np.ndarray:
     """The rows of ``counts [S, A]`` the likelihood reads: the demonstrated states, padded to a
-    power of two (at most ``S``) by rows of zero counts, so that data with about as many
-    demonstrated states have the same shapes, and share compiled programs."""
+    power of two (at most ``S``, at least ``at_least``) by rows of zero counts, so that data
+    with about as many demonstrated states have the same shapes, and share compiled programs
+    (``at_least``: runs on growing data, an active loop's rounds, keep one shape)."""
     num_states = counts.shape[0]
     rows = np.flatnonzero(counts.sum(axis=1) > 0)
-    padded = min(num_states, 1 << (len(rows) - 1).bit_length())
+    padded = min(num_states, 1 << (max(len(rows), at_least) - 1).bit_length())
     return np.r_[rows, np.setdiff1d(np.arange(num_states), rows)[:padded - len(rows)]]
 
 

@@ -248,7 +248,8 @@ def posterior_rationality(posterior) -> float:
 
 def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
          trajectory_length: int | None = None, rationality: float | None = None,
-         seed: int = 0, max_draws: int = 1000, start_state: int | None = None):
+         seed: int = 0, max_draws: int = 1000, start_state: int | None = None,
+         q_draws: np.ndarray | None = None):
     """Every state as a query, ranked by ``acquisition`` (one of :data:`ACQUISITIONS`; with
     ``trajectory_length`` H, each state as the start of an H-step demonstration, scored by its
     trajectory EIG, ``reward-eig``, or at random, ``random``):
@@ -257,7 +258,9 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
     ``rationality`` defaults to the posterior's own. ``optimal-action-eig`` weights the target
     states by the discounted visits of the mean-reward apprentice (the policy optimal for the
     posterior-mean reward, whose regret the active loop reports) from ``start_state``, or from
-    a uniform start over the states where it is None."""
+    a uniform start over the states where it is None. ``q_draws``: ``Q*_R`` of the draws
+    where the caller has them (:func:`posterior_q_draws` of the same posterior and
+    ``max_draws``); computed here otherwise."""
     import pandas as pd
 
     if acquisition not in ACQUISITIONS:
@@ -265,7 +268,8 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
                          f"{acquisition!r}", field="acquisition")
     posterior = inference_data_of(posterior)
     alpha = posterior_rationality(posterior) if rationality is None else rationality
-    q_draws = posterior_q_draws(mdp, posterior, max_draws)
+    if q_draws is None:
+        q_draws = posterior_q_draws(mdp, posterior, max_draws)
     policies = boltzmann_policies(q_draws, alpha)
     states = np.arange(mdp.num_states)
     if trajectory_length is not None and acquisition not in ("reward-eig", "random"):

@@ -195,6 +195,10 @@ class ValueWalkConfig:
     band_whitening: bool = option(
         True, "above dense_whitening_max_dimension, whiten by the Hessian's band where it is "
         "affordable (False: the Bellman operator or the diagonal)", cli=False)
+    likelihood_rows: int = option(
+        1, "the likelihood reads at least this many states' rows (a power of two, padded by "
+        "zero counts): runs on growing data, an active loop's rounds, then share one "
+        "compiled shape", cli=False)
 
     def __post_init__(self) -> None:
         for field, choices in (("policy", POLICIES), ("preconditioner", PRECONDITIONERS),
@@ -204,6 +208,9 @@ class ValueWalkConfig:
         for field in ("policy_temperature", "surrogate_temperature", "surrogate_sharpness",
                       "guide_temperature"):
             require_positive(field, getattr(self, field))
+        if int(self.likelihood_rows) < 1:
+            raise InputError(f"likelihood_rows must be at least 1, got {self.likelihood_rows}",
+                             "likelihood_rows")
         if self.surrogate_sharpness is not None and self.surrogate_temperature is not None:
             raise InputError("give surrogate_temperature or surrogate_sharpness, not both")
         if self.correction != "refraction":

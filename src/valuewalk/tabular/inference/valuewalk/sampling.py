@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import os
 import time
+from typing import Any, NamedTuple
 
 import arviz as az
+import jax.numpy as jnp
 import numpy as np
 
 from valuewalk.core.driver import ChainConfig
@@ -33,10 +35,43 @@ from valuewalk.tabular.model import ModelConfig, fingerprint
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import dense_transition_array, tabular_inference_data
 
-__all__ = ["CHAIN_VARIABLE_NAMES", "sample_posterior"]
+__all__ = ["CHAIN_VARIABLE_NAMES", "WarmStart", "sample_posterior", "sample_warm"]
 
 CHAIN_VARIABLE_NAMES = {"state": "value", "state-action": "q",
                         "state-action-state": "transition_value"}
+
+
+class WarmStart(NamedTuple):
+    """Where a run's chains ended: the last draw of each chain's chain variable
+    ``[C, *shape]`` (V or Q, not the whitened position, so that a run on other data, whose
+    whitening differs, can start there) and the sampler's tuned parameters per chain
+    (:attr:`~valuewalk.core.driver.ChainRun.parameters`: NUTS's step size and inverse mass
+    matrix in the whitened coordinates, which each run rebuilds at its own MAP and Laplace
+    factor, so that they carry over to a posterior that moved a little)."""
+
+    chain_variable: np.ndarray
+    parameters: Any
+
+
+def sample_warm(
+    mdp: TabularMDP,
+    demos: Demonstrations,
+    model: ModelConfig = ModelConfig(),
+    valuewalk: ValueWalkConfig = ValueWalkConfig(),
+    chains: ChainConfig = ChainConfig(),
+    nuts: NUTSConfig | DHMCConfig = NUTSConfig(),
+    warm_start: WarmStart | None = None,
+) -> tuple[az.InferenceData, WarmStart]:
+    """:func:`sample_posterior` that starts from ``warm_start`` (None: as
+    :func:`sample_posterior`, with its tuning warmup) and returns, besides the posterior, the
+    warm start of the next run. From a warm start the chains start at its chain variables
+    (mapped to this run's whitened coordinates) and the warmup is ``chains.num_warmup``
+    discarded steps at its parameters, with no tuning (:func:`valuewalk.core.driver.
+    run_chains`): the draws are a fixed kernel's, so the run is as exact as a fresh one. Known
+    dynamics only. ``posterior.attrs["warm_start"]`` says which it was."""
+    require_x64()
+    return _sample(mdp, demos, model, valuewalk, chains, nuts, None, None, DynamicsConfig(),
+                   warm_start)
 
 
 def sample_posterior(
@@ -83,21 +118,35 @@ def sample_posterior(
 
         return sample_joint_posterior(mdp, demos, model, valuewalk, chains, nuts, dynamics,
                                       log_prior, checkpoint_path)
+    return _sample(mdp, demos, model, valuewalk, chains, nuts, log_prior, checkpoint_path,
+                   dynamics)[0]
+
+
+def _sample(mdp, demos, model, valuewalk, chains, nuts, log_prior, checkpoint_path, dynamics,
+            warm_start: WarmStart | None = None) -> tuple[az.InferenceData, WarmStart]:
+    """:func:`sample_posterior` (known or empirical dynamics), from ``warm_start`` where given,
+    and the warm start its chains end at."""
     start = time.perf_counter()
     mdp, counts = model_for(mdp, demos, dynamics)
     target_model, data = prepare(mdp, demos, model, valuewalk, log_prior=log_prior)
     dimension = int(np.prod(target_model.shape))
-    # Chains start around the MAP, dispersed by about one posterior sd in whitened coordinates.
-    rng = np.random.default_rng(chains.seed)
-    center = np.asarray(target_functions(target_model, data).position_fn(
-        data["map_variable"])).ravel()
-    initial = center[None] + rng.normal(size=(chains.num_chains, dimension))
+    position_fn = target_functions(target_model, data).position_fn
+    if warm_start is None:
+        # Chains start around the MAP, dispersed by about one posterior sd in whitened
+        # coordinates.
+        rng = np.random.default_rng(chains.seed)
+        center = np.asarray(position_fn(data["map_variable"])).ravel()
+        initial = center[None] + rng.normal(size=(chains.num_chains, dimension))
+    else:
+        initial = np.stack([np.asarray(position_fn(jnp.asarray(variable))).ravel()
+                            for variable in warm_start.chain_variable])
     pairs = demonstrated_pairs(mdp.terminal, demos)
     to_file = _file_layout(mdp, model)
     setup_seconds = time.perf_counter() - start
     sampled = infer(target_model, data, initial, nuts, chains,
                     fingerprint(mdp, demos, model, log_prior, valuewalk, dynamics),
-                    checkpoint_path, derived=("chain_variable", "q_values"))
+                    checkpoint_path, derived=("chain_variable", "q_values"),
+                    initial_parameters=None if warm_start is None else warm_start.parameters)
     q_values = sampled.values["q_values"]
     pair_log_likelihood = per_pair_of_q_draws(pairs, model.rationality, q_values)
     run = sampled.run
@@ -106,6 +155,7 @@ def sample_posterior(
     if counts is not None:  # empirical: how often the greedy policy leans on a filled row
         attrs["filled_greedy_share"] = filled_greedy_share(
             q_values.reshape((-1,) + q_values.shape[2:]), counts, demos)
+    ended = WarmStart(np.asarray(sampled.values["chain_variable"])[:, -1], run.parameters)
     return tabular_inference_data(
         run, to_file(run.monitored), to_file(sampled.values["chain_variable"]),
         CHAIN_VARIABLE_NAMES[model.reward_type],
@@ -119,9 +169,12 @@ def sample_posterior(
                      "surrogate_used": target_model.surrogate,
                      "correction_used": target_model.correction,
                      "whitening_used": target_model.whitening,
+                     "warm_start": ("none" if warm_start is None else
+                                    f"the previous run's chains and parameters, "
+                                    f"{chains.num_warmup} discarded steps"),
                      **attrs},
         constant_data=constant, constant_dims=constant_dims,
-        likelihood=likelihood_groups(pairs, demos, pair_log_likelihood))
+        likelihood=likelihood_groups(pairs, demos, pair_log_likelihood)), ended
 
 
 def _file_layout(mdp: TabularMDP, model: ModelConfig):

@@ -333,7 +333,7 @@ def prepare(
     """
     sparse = SparseMDP.from_mdp(mdp)
     counts = np.asarray(demonstration_counts(mdp, demos))
-    rows = likelihood_rows(counts)
+    rows = likelihood_rows(counts, config.likelihood_rows)
     determinant, layout, surrogate_name, correction = resolve(config, mdp)
     shape = model.reward_shape(mdp)
     data = {"sparse": sparse, "rows": jnp.asarray(rows), "counts": jnp.asarray(counts[rows]),

@@ -1,0 +1,86 @@
+"""Seconds a round of the active loop, warm-started against fresh (issue 58, item 1).
+
+One loop per mode on the paper's gridworld of ``--size`` x ``--size`` states
+(``valuewalk.experiments.active.run_active``: reward-EIG queries, 5 initial pairs, the loop's
+chains: 4 chains, at least 300 draws, on to R-hat <= 1.01 and ESS >= 200 within 5 minutes a
+round), in one process, fresh first (its round 0 compiles what both modes share, so the warm
+loop's round 0 compiles less; rounds after the first compile nothing in either mode). Fresh:
+every round a new run with its 300-iteration tuning warmup. Warm (the default): every round
+after the first starts from the previous round's chains and tuned parameters, 50 discarded
+steps, no tuning. The table: per mode, the mean seconds of the rounds after round 0, their
+range, how many converged, and the ratio to fresh; the regret after the last round (the two
+loops see the same answers only while they query the same states).
+
+    python benchmarks/active_rounds.py --size 12 --rounds 5
+
+Section "active rounds" of RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+from speed import machine
+
+import valuewalk as vw
+from valuewalk.core.sections import write_section
+from valuewalk.experiments.active import ActiveConfig, run_active
+
+vw.enable_x64()
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", type=int, default=12)
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--acquisition", default="reward-eig")
+    parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
+    args = parser.parse_args(argv)
+    mdp, reward = vw.tabular.gridworld(args.size)
+    tables = {}
+    for mode in ("fresh", "warm"):
+        config = ActiveConfig(acquisition=args.acquisition, rounds=args.rounds,
+                              warm_start=mode == "warm")
+        start = time.perf_counter()
+        tables[mode] = run_active(mdp, reward, config, report=lambda line, m=mode: print(
+            f"{m}: {line}", flush=True))
+        print(f"{mode}: {time.perf_counter() - start:.0f} s", flush=True)
+    fresh_mean = float(tables["fresh"]["seconds"].iloc[1:].mean())
+    lines = [f"Machine: {machine()}. Date: {time.strftime('%Y-%m-%d')}. Command: `python "
+             f"benchmarks/active_rounds.py {' '.join(sys.argv[1:])}`. The {args.size}x"
+             f"{args.size} gridworld ({mdp.num_states} states), {args.acquisition} queries, "
+             f"{args.rounds} rounds after round 0; each round converged when R-hat <= 1.01 "
+             "and ESS >= 200 on the rewards. Round 0 includes compiling (the fresh loop's "
+             "first).", "",
+             "| mode | round 0 s | seconds a round after it (mean) | min / max | rounds "
+             "converged | ratio to fresh | regret after the last round |",
+             "|---|---|---|---|---|---|---|"]
+    for mode, table in tables.items():
+        later = table["seconds"].iloc[1:]
+        lines.append(
+            f"| {mode} | {table['seconds'].iloc[0]:.1f} | {later.mean():.1f} | "
+            f"{later.min():.1f} / {later.max():.1f} | "
+            f"{int(table['converged'].sum())} of {len(table)} | "
+            f"{'1 (baseline)' if mode == 'fresh' else format(later.mean() / fresh_mean, '.2f')}"
+            f" | {table['regret_mean_reward'].iloc[-1]:.3f} |")
+    text = "\n".join(lines) + "\n"
+    for mode, table in tables.items():
+        print(mode, table[["round", "pairs", "seconds", "max_rhat", "min_ess",
+                           "converged"]].to_string(), sep="\n")
+    print(text)
+    if np.isfinite(fresh_mean) and args.out:
+        write_section(args.out, "active rounds", "## A round of the active loop, warm against "
+                      "fresh (`python benchmarks/active_rounds.py`)\n\n" + text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
