@@ -283,9 +283,14 @@ def test_method_auto_chooses_an_exact_sampler_by_the_determinant():
     from valuewalk.tabular.methods import MethodConfigs, choose_method
 
     configs = MethodConfigs()
-    assert choose_method(vw.tabular.gridworld(3)[0], configs)[0] == "valuewalk"
+    method, reason = choose_method(vw.tabular.gridworld(3)[0], configs)
+    assert method == "valuewalk" and "converged" not in reason
+    assert "converged" not in choose_method(vw.tabular.gridworld(12)[0], configs)[1]
     method, reason = choose_method(vw.tabular.gridworld(24)[0], configs)
     assert method == "valuewalk" and "banded" in reason
+    # above the largest size where an exact sampler converged in the scaling table, it says so
+    assert "no exact sampler has converged above 144 states" in reason
+    assert len(reason.splitlines()) == 1
     expander = random_mdp(400, seed=0)[0]  # uniform random successors: no narrow band
     method, reason = choose_method(expander, configs)
     assert method == "policywalk-hmc" and "400 states" in reason

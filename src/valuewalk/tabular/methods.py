@@ -42,6 +42,10 @@ __all__ = [
 ]
 
 AUTO = "auto"  # --method auto: the exact sampler chosen by size (choose_method)
+# the largest MDP on which an exact sampler converged in the scaling table (benchmarks/
+# RESULTS.md, "scaling": NUTS with refraction and discontinuous HMC at 144 states; every exact
+# row at 576 and above NOT CONVERGED); auto says so above it
+EXACT_CONVERGED_MAX_STATES = 144
 LOGGER = logging.getLogger("valuewalk")
 
 
@@ -194,11 +198,24 @@ def choose_method(mdp, configs: MethodConfigs | None = None) -> tuple[str, str]:
     ValueWalk's exact target needs a sparse LU of ``I - gamma P_pi`` at every leapfrog point
     (its cost at 10,000 random states: ``benchmarks/RESULTS.md``, section "scaling"), where
     PolicyWalk-HMC needs a policy iteration on successor lists a gradient. Never an
-    approximate variant that was not asked for.
+    approximate variant that was not asked for. Above ``EXACT_CONVERGED_MAX_STATES`` states
+    the reason also says that no exact sampler has converged at that size in the benchmarks
+    (one line, which ``valuewalk sample`` prints before sampling).
     """
     c = configs or MethodConfigs()
     if not c.valuewalk.is_exact:
         return "valuewalk", "the ValueWalk options ask for its approximate variant"
+    method, reason = _exact_method(mdp, c)
+    if mdp.num_states > EXACT_CONVERGED_MAX_STATES:
+        reason += (f"; no exact sampler has converged above {EXACT_CONVERGED_MAX_STATES} "
+                   "states in benchmarks/RESULTS.md (\"scaling\"): expect NOT CONVERGED, or "
+                   "take the paper's variant, --policy soft --no-jacobian (converged at "
+                   "10,000)")
+    return method, reason
+
+
+def _exact_method(mdp, c: MethodConfigs) -> tuple[str, str]:
+    """:func:`choose_method` for an exact configuration, before its size note."""
     if not c.dynamics.is_known or c.model.reward_type == "state-action-state":
         return "valuewalk", ("unknown dynamics" if not c.dynamics.is_known
                              else "state-action-state rewards") + " are ValueWalk's alone"
