@@ -5,7 +5,7 @@ One loop per mode on the paper's gridworld of ``--size`` x ``--size`` states
 chains: 4 chains, at least 300 draws, on to R-hat <= 1.01 and ESS >= 200 within 5 minutes a
 round), in one process, fresh first (its round 0 compiles what both modes share, so the warm
 loop's round 0 compiles less; rounds after the first compile nothing in either mode). Fresh:
-every round a new run with its 300-iteration tuning warmup. Warm (the default): every round
+every round a new run with its 300-iteration tuning warmup (the default). Warm: every round
 after the first starts from the previous round's chains and tuned parameters, 50 discarded
 steps, no tuning. The table: per mode, the mean seconds of the rounds after round 0, their
 range, how many converged, and the ratio to fresh; the regret after the last round (the two

@@ -258,7 +258,7 @@ def test_a_warm_loop_compiles_nothing_after_its_first_round():
     """With warm starts and the likelihood's rows padded to what the loop's last round needs,
     every round after the first runs the programs the first compiled: a 5-round loop compiles
     what one round compiles (counted per round through the loop's report; the counter's
-    control: round 0 compiles)."""
+    control: round 0 compiles). (Fresh rounds run the first round's programs too.)"""
     from compilations import compilations
 
     from valuewalk.core.driver import ChainConfig
@@ -268,7 +268,7 @@ def test_a_warm_loop_compiles_nothing_after_its_first_round():
     mdp, reward = gridworld(3)
     config = ActiveConfig(acquisition="action-entropy", rounds=5, initial_pairs=3,
                           chains=ChainConfig(num_chains=2, num_warmup=30, num_samples=30,
-                                             progress=False), seed=4)
+                                             progress=False), seed=4, warm_start=True)
     after_round = []
     with compilations() as count:
         table = run_active(mdp, reward, config, report=lambda line: after_round.append(count()))

@@ -4,13 +4,17 @@ Each round: rank the states by an acquisition (:func:`valuewalk.tabular.decision
 ask the
 simulated expert at the best one (an action from ``softmax(alpha Q*_true(s, .))``, and its next
 state from the dynamics; with ``trajectory_length`` H, an H-step demonstration from that start),
-add the answer to the demonstrations, and sample the new posterior. Round 0 runs its tuning
-warmup; with ``warm_start`` (the default) every later round starts from the previous round's
-chains (their last values) and tuned step size and mass matrix, and its warmup is
-``WARM_BURN_IN`` discarded steps at them, with no tuning
-(:func:`valuewalk.tabular.inference.valuewalk.sampling.sample_warm`): each round is still a
-fresh exact run on its own data, drawn on to the convergence rule. ``Q*`` of the draws is
-computed once a round, for the regret and the ranking alike.
+add the answer to the demonstrations, and sample the new posterior. Every round runs its own
+tuning warmup; with ``warm_start`` every round after the first starts instead from the
+previous round's chains (their last values) and tuned step size and mass matrix, and its
+warmup is ``WARM_BURN_IN`` discarded steps at them, with no tuning
+(:func:`valuewalk.tabular.inference.valuewalk.sampling.sample_warm`): each round is still an
+exact run on its own data, drawn on to the convergence rule. It is not the default: on the
+12x12 gridworld its rounds took 175 s against 144 s for fresh ones (5 rounds each, within
+their spread; ``benchmarks/RESULTS.md``, "active rounds"), since a round's cost is its draws,
+not its warmup. ``Q*`` of the draws is computed once a round, for the regret and the ranking
+alike, and every round's programs are the first round's (the likelihood's rows padded to
+what the last round needs).
 
 What each round records (:class:`ActiveConfig`, :func:`run_active`):
 
@@ -84,8 +88,9 @@ class ActiveConfig:
         None, "ask for an H-step demonstration from the chosen start instead of one action")
     start_state: int = option(0, "start state of the apprentice's return")
     chains: ChainConfig = field(default=ACTIVE_CHAINS)
-    warm_start: bool = option(True, "start each round after the first from the previous "
-                              "round's chains and tuned parameters")
+    warm_start: bool = option(False, "start each round after the first from the previous "
+                              "round's chains and tuned parameters (measured no faster on "
+                              "12x12: benchmarks/RESULTS.md, \"active rounds\")")
     seed: int = option(0, "random seed")
 
     def __post_init__(self) -> None:
