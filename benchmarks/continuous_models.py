@@ -19,7 +19,10 @@ after every row. Job directories go to ``--work`` (not committed).
 
 Usage: python benchmarks/continuous_models.py [--envs CartPole-v1,Acrobot-v1,LunarLander-v3]
        [--models features,last-layer] [--counts 1,3,7,15] [--max-minutes 20] [--rerun]
-       [--sampler nuts|mams]
+       [--sampler nuts|mams] [--weight-prior-std SD] [--splits 0,1,2,3,4]
+
+``--splits`` runs the rows on other training splits too (split 0 is the table's; the grid,
+``experiments/grid``, has the default's, the network's and the baselines' rows on all 5).
 """
 
 from __future__ import annotations
@@ -62,20 +65,23 @@ def demonstrations(env_id: str, work: str) -> str:
 
 
 def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float,
-            gp_lengthscale: float | None = None, sampler: str = "nuts") -> dict:
+            gp_lengthscale: float | None = None, sampler: str = "nuts",
+            weight_prior_std: float | None = None, split: int = 0) -> dict:
     from valuewalk.experiments.control import JobConfig, run_job
 
     chains = ChainConfig(num_chains=4, num_warmup=WARMUP, num_samples=MIN_SAMPLES, seed=0,
                          progress=False, target_ess=400.0, max_rhat=1.01,
                          max_minutes=max_minutes)
-    suffix = row_suffix(gp_lengthscale, sampler)
-    out = os.path.join(work, f"{env_id}_{model}_n{count}_split0{suffix}")
+    suffix = row_suffix(gp_lengthscale, sampler, weight_prior_std)
+    out = os.path.join(work, f"{env_id}_{model}_n{count}_split{split}{suffix}")
     start = time.perf_counter()
     metrics = run_job(JobConfig(env_id=env_id, method="valuewalk",
                                 demos_path=demonstrations(env_id, work), trajectories=count,
-                                split=0, out_dir=out, episodes=300, seed=0, chains=chains,
+                                split=split, out_dir=out, episodes=300, seed=0,
+                                chains=chains,
                                 model=ModelChoice(q_model=model,
-                                                  gp_lengthscale=gp_lengthscale),
+                                                  gp_lengthscale=gp_lengthscale,
+                                                  weight_prior_std=weight_prior_std),
                                 sampler=sampler, progress=False))
     import json
 
@@ -85,11 +91,16 @@ def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float,
                              .posterior.attrs["q_model"])
     label = model if model != "features" else (
         f"features ({description['num_features']}, l = {description['feature_lengthscale']:g})")
+    if metrics.get("weight_prior_std", 1.0) != 1.0:
+        label += f", weight prior sd {metrics['weight_prior_std']:g}"
     if gp_lengthscale is not None:
         label += f", GP length-scale {gp_lengthscale:g}"
     if sampler != "nuts":
         label += f" ({sampler.upper()})"
-    return {"name": f"{env_id}:{model}:{count}{suffix}", "env_id": env_id, "q_model": label,
+    if split:
+        label += f" (split {split})"
+    return {"name": row_name(env_id, model, count, suffix, split), "env_id": env_id,
+            "q_model": label, "split": split,
             "gp_lengthscale": metrics["gp_lengthscale"],
             "description": description,
             "trajectories": count, "converged": metrics["converged"],
@@ -103,15 +114,23 @@ def run_row(env_id: str, model: str, count: int, work: str, max_minutes: float,
             "mean_return": metrics["mean_return"], "std_return": metrics["std_return"],
             "sampler": sampler,
             "rule": "R-hat <= 1.01, ESS >= 400", "budget_minutes": max_minutes,
-            "against_mlp": None if model == "mlp" or gp_lengthscale or sampler != "nuts"
+            "against_mlp": None if (model == "mlp" or gp_lengthscale or sampler != "nuts"
+                                    or weight_prior_std is not None or split)
             else against_mlp(env_id, model, count, work),
             "machine": machine()}
 
 
-def row_suffix(gp_lengthscale: float | None, sampler: str) -> str:
+def row_name(env_id: str, model: str, count: int, suffix: str, split: int) -> str:
+    """A row's name in the records: ``ENV:MODEL:N{suffix}``, and ``:splitK`` for K > 0."""
+    return f"{env_id}:{model}:{count}{suffix}" + (f":split{split}" if split else "")
+
+
+def row_suffix(gp_lengthscale: float | None, sampler: str,
+               weight_prior_std: float | None = None) -> str:
     """The part of a row's name (and job directory) after ``ENV:MODEL:N`` (``_split0``)."""
     return ("" if gp_lengthscale is None else f"_gp{gp_lengthscale:g}") + (
-        "" if sampler == "nuts" else f"_{sampler}")
+        "" if sampler == "nuts" else f"_{sampler}") + (
+        "" if weight_prior_std is None else f"_sd{weight_prior_std:g}")
 
 
 def against_mlp(env_id: str, model: str, count: int, work: str) -> dict | None:
@@ -218,7 +237,12 @@ def table_text(records: dict, envs: list[str], counts: list[int]) -> str:
         "posteriors are not kept, so the posterior comparison of issue 40's item 4 uses the "
         "`mlp` rows run here at the strict rule (`--models mlp`; `mlp (MAMS)`: the same "
         "target drawn by MAMS, `--sampler mams`, where NUTS did not converge in its budget). "
-        "The comparison tables list each linear row whose `mlp` job converged.", "", *lines,
+        "The comparison tables list each linear row whose `mlp` job converged. A row whose "
+        "Q-model names no weight prior ran at sd 1: on LunarLander that was the preset's "
+        "prior before issue 54's diagnosis; the preset takes sd 3 since (its `features` rows, "
+        "the default's, on all 5 splits are the grid's, `experiments/grid`), and "
+        "`--weight-prior-std` sets it for a row. `linearised`: the paper's network linearised "
+        "at its MAP, every weight sampled.", "", *lines,
         f"Machine: {'; '.join(machines) or 'none recorded'}."])
 
 
@@ -237,28 +261,35 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sampler", default="nuts", choices=("nuts", "mams"),
                         help="the rows' sampler (MAMS rows are named ..._mams; the grid ran "
                              "the paper's network with MAMS on CartPole and Acrobot)")
+    parser.add_argument("--weight-prior-std", type=float, default=None,
+                        help="the Q-model's weight prior sd of these rows (default: the "
+                             "preset's; rows named ..._sdX)")
+    parser.add_argument("--splits", default="0",
+                        help="training splits of the grid's demonstrations (rows of split K > 0 "
+                             "are named ...:splitK and labelled so)")
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
     args = parser.parse_args(argv)
     envs, models = args.envs.split(","), args.models.split(",")
     counts = [int(c) for c in args.counts.split(",")]
     os.makedirs(args.work, exist_ok=True)
     records = load_records(RECORDS, "name")
-    for env_id in envs:
-        for count in counts:
-            for model in models:
-                suffix = row_suffix(args.gp_lengthscale, args.sampler)
-                name = f"{env_id}:{model}:{count}{suffix}"
-                if name in records and not args.rerun:
-                    continue
-                print(f"running {name}", flush=True)
-                row = run_row(env_id, model, count, args.work, args.max_minutes,
-                              args.gp_lengthscale, args.sampler)
-                print({k: v for k, v in row.items() if k != "machine"}, flush=True)
-                records = record_row(RECORDS, "name", row)
-                write_section(args.out, "continuous models",
-                              table_text(records, list(GRID), [1, 3, 7, 10, 15]))
+    jobs = [(env_id, count, model, int(split)) for env_id in envs for count in counts
+            for model in models for split in args.splits.split(",")]
+    for env_id, count, model, split in jobs:
+        suffix = row_suffix(args.gp_lengthscale, args.sampler, args.weight_prior_std)
+        name = row_name(env_id, model, count, suffix, split)
+        if name in records and not args.rerun:
+            continue
+        print(f"running {name}", flush=True)
+        row = run_row(env_id, model, count, args.work, args.max_minutes,
+                      args.gp_lengthscale, args.sampler, args.weight_prior_std, split)
+        print({k: v for k, v in row.items() if k != "machine"}, flush=True)
+        records = record_row(RECORDS, "name", row)
+        write_section(args.out, "continuous models",
+                      table_text(records, list(GRID), [1, 3, 7, 10, 15]))
     for row in list(records.values()):  # comparisons whose mlp posterior came later
         if (not row["q_model"].startswith("mlp") and "_gp" not in row["name"]
+                and "_sd" not in row["name"] and not row.get("split")
                 and not row.get("against_mlp")
                 and os.path.isdir(args.work)):
             model = row["name"].split(":")[1]
