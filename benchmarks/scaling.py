@@ -58,6 +58,7 @@ from valuewalk.core.sections import write_section
 from valuewalk.tabular.inference.policywalk import PolicyWalkConfig
 from valuewalk.tabular.inference.valuewalk.sampling import sample_posterior
 from valuewalk.tabular.mdp.random_mdp import random_mdp
+from valuewalk.tabular.methods import dhmc_target
 
 vw.enable_x64()
 
@@ -72,9 +73,7 @@ VARIANTS = {"exact": dict(policy="hard", jacobian=True),  # --surrogate auto
             "exact-refraction": dict(policy="hard", jacobian=True, correction="refraction"),
             "exact-refraction-dense": dict(policy="hard", jacobian=True,
                                            correction="refraction"),
-            # discontinuous HMC reads the exact value alone: no guide, no refraction tables
-            "exact-dhmc": dict(policy="hard", jacobian=True, correction="trajectory",
-                               surrogate="none"),
+            "exact-dhmc": dict(policy="hard", jacobian=True),  # dhmc_target below
             "paper": dict(policy="soft", policy_temperature=10.0, jacobian=False)}
 TARGET_ESS, MAX_RHAT = 400.0, 1.01
 MAX_TREE_DEPTH = vw.NUTSConfig().max_tree_depth
@@ -196,8 +195,11 @@ def sample_valuewalk(name: str, mdp, demos, model, chains, args, row: dict):
         row["resumed"] = True
     sampler = (DHMCConfig() if method == "exact-dhmc"
                else vw.NUTSConfig(dense_mass=method.endswith("-dense")))
-    return sample_posterior(mdp, demos, model, vw.tabular.ValueWalkConfig(**VARIANTS[method]),
-                            chains, sampler, checkpoint_path=checkpoint)
+    target = vw.tabular.ValueWalkConfig(**VARIANTS[method])
+    if method == "exact-dhmc":  # the target settings valuewalk-dhmc runs on
+        target = dhmc_target(target)
+    return sample_posterior(mdp, demos, model, target, chains, sampler,
+                            checkpoint_path=checkpoint)
 
 
 def nuts_figures(data) -> dict:

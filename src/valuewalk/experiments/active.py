@@ -11,8 +11,8 @@ warmup is ``WARM_BURN_IN`` discarded steps at them, with no tuning
 (:func:`valuewalk.tabular.inference.valuewalk.sampling.sample_warm`): each round is still an
 exact run on its own data, drawn on to the convergence rule. It is not the default: on the
 12x12 gridworld its rounds took 175 s against 144 s for fresh ones (5 rounds each, within
-their spread; ``benchmarks/RESULTS.md``, "active rounds"), since a round's cost is its draws,
-not its warmup. ``Q*`` of the draws is computed once a round, for the regret and the ranking
+their spread; ``benchmarks/RESULTS.md``, "active rounds", which says what is not known
+about why). ``Q*`` of the draws is computed once a round, for the regret and the ranking
 alike, and every round's programs are the first round's (the likelihood's rows padded to
 what the last round needs).
 
