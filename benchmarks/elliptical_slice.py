@@ -11,6 +11,11 @@ bound where not converged), likelihood evaluations a draw (elliptical slice) or 
 a draw (NUTS), and the s / ESS ratio to ValueWalk's row of the same size. Writes the section
 "elliptical slice" of RESULTS.md.
 
+``elliptical:fitted`` is the best case for the move: its reference Gaussian has the mean and
+covariance of the converged valuewalk row's reward draws (that row runs first), so what it
+measures is how far the exact posterior is from any Gaussian the ellipses could be drawn from,
+not how good a reference a fit could find (issue 56, the second move).
+
     python benchmarks/elliptical_slice.py --sizes 3,12 --warmup 200 --draws 1000
 """
 
@@ -23,6 +28,7 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import numpy as np  # noqa: E402
 from speed import machine  # noqa: E402
 
 import valuewalk as vw  # noqa: E402
@@ -35,7 +41,17 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 TARGET_ESS, MAX_RHAT = 400.0, 1.01
 
 
-def one_row(size: int, method: str, warmup: int, draws: int) -> dict:
+def fitted_reference(data, inflation: float = 1.0):
+    """``(mean, factor)``: the Gaussian of the reward draws in ``data`` (pooled over chains),
+    its sd times ``inflation``."""
+    rewards = np.asarray(data.posterior["reward"])
+    rewards = rewards.reshape(-1, int(np.prod(rewards.shape[2:])))
+    covariance = np.cov(rewards.T) * inflation ** 2
+    return rewards.mean(axis=0), np.linalg.cholesky(
+        covariance + 1e-9 * np.trace(covariance) / len(covariance) * np.eye(len(covariance)))
+
+
+def one_row(size: int, method: str, warmup: int, draws: int, exact_draws=None) -> dict:
     mdp, reward = vw.tabular.gridworld(size)
     demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 50, 1.0, seed=0)
     model = vw.tabular.ModelConfig(rationality=1.0)
@@ -46,13 +62,18 @@ def one_row(size: int, method: str, warmup: int, draws: int) -> dict:
         data = sample_posterior(mdp, demos, model, chains=chains)
         per_draw = float(data.sample_stats["n_steps"].mean())
     else:
-        data = sample_elliptical_slice(mdp, demos, model, chains,
-                                       EllipticalSliceConfig(reference=method.split(":")[1]))
+        reference = method.split(":")[1]
+        if reference == "fitted" and exact_draws is None:
+            raise SystemExit("elliptical:fitted needs the valuewalk row of its size first")
+        data = sample_elliptical_slice(
+            mdp, demos, model, chains,
+            EllipticalSliceConfig(reference="prior" if reference == "fitted" else reference),
+            reference_gaussian=fitted_reference(exact_draws) if reference == "fitted" else None)
         per_draw = float(data.sample_stats["evaluations"].mean())
     seconds = time.perf_counter() - start
     rhat, ess = rhat_and_ess(data)
     return {"states": mdp.num_states, "method": method, "seconds": seconds, "rhat": rhat,
-            "ess": ess, "per_draw": per_draw,
+            "ess": ess, "per_draw": per_draw, "data": data,
             "converged": bool(rhat <= MAX_RHAT and ess >= TARGET_ESS)}
 
 
@@ -61,7 +82,8 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", default="3,12")
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--draws", type=int, default=1000)
-    parser.add_argument("--methods", default="valuewalk,elliptical:laplace,elliptical:prior")
+    parser.add_argument("--methods",
+                        default="valuewalk,elliptical:laplace,elliptical:prior,elliptical:fitted")
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
     args = parser.parse_args(argv)
     lines = [f"Machine: {machine()}. `python benchmarks/elliptical_slice.py --sizes {args.sizes} "
@@ -71,15 +93,19 @@ def main(argv=None) -> int:
              ">= 400 on the rewards (where not, s / ESS is a bound). Per draw: leapfrog steps "
              "(ValueWalk, NUTS) or likelihood evaluations (elliptical slice, one Q* solve "
              "each). elliptical:laplace draws its ellipses from the Laplace fit at the MAP's "
-             "reward (sd x 1.5), elliptical:prior from the prior.",
+             "reward (sd x 1.5), elliptical:prior from the prior, elliptical:fitted from the "
+             "Gaussian of the valuewalk row's converged reward draws (their mean and "
+             "covariance: the best Gaussian reference one can have; its seconds leave out "
+             "that row's).",
              "",
              "| states | method | s | max R-hat | min ESS | converged | s / ESS | per draw "
              "| s / ESS ratio to ValueWalk |", "|---|---|---|---|---|---|---|---|---|"]
     for size in (int(s) for s in args.sizes.split(",")):
         rows = []
         for method in args.methods.split(","):
-            row = one_row(size, method, args.warmup, args.draws)
-            print(row, flush=True)
+            exact = next((r["data"] for r in rows if r["method"] == "valuewalk"), None)
+            row = one_row(size, method, args.warmup, args.draws, exact)
+            print({k: v for k, v in row.items() if k != "data"}, flush=True)
             rows.append(row)
         base = next((r for r in rows if r["method"] == "valuewalk"), None)
         for row in rows:

@@ -108,3 +108,13 @@ def test_bad_settings_are_one_clear_error(five_state, model, config, message):
     mdp, demos, _ = five_state
     with pytest.raises(InputError, match=message):
         sample_elliptical_slice(mdp, demos, model, CHAINS, config)
+
+
+@pytest.mark.parametrize("mean, factor, message", [
+    (np.zeros(4), np.eye(5), "must be a mean \\[5\\] and a factor"),
+    (np.full(5, np.nan), np.eye(5), "NaN or infinite"),
+])
+def test_a_bad_reference_gaussian_is_one_clear_error(five_state, mean, factor, message):
+    mdp, demos, _ = five_state
+    with pytest.raises(InputError, match=message):
+        sample_elliptical_slice(mdp, demos, MODEL, CHAINS, reference_gaussian=(mean, factor))

@@ -22,8 +22,9 @@ MDP and counts data of the compiled programs); the move is BlackJAX's
 (``blackjax.elliptical_slice``).
 
 Measured (``benchmarks/elliptical_slice.py``, RESULTS.md section "elliptical slice"): it does
-not converge where the exact value-space sampler does; it is a sampler to compare against, not
-one ``--method auto`` picks.
+not converge where the exact value-space sampler does, at 144 states not even with the mean
+and covariance of converged exact draws as its reference (the posterior is far from Gaussian
+in reward space); it is a sampler to compare against, not one ``--method auto`` picks.
 """
 
 from __future__ import annotations
@@ -145,13 +146,17 @@ def sample_elliptical_slice(
     chains: ChainConfig = ChainConfig(),
     config: EllipticalSliceConfig = EllipticalSliceConfig(),
     checkpoint_path: str | os.PathLike | None = None,
+    reference_gaussian: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> az.InferenceData:
     """Elliptical slice draws of the exact reward posterior, as an InferenceData: the layout of
     :func:`valuewalk.tabular.inference.policywalk_hmc.sample_policywalk_hmc` (``reward``, ``q`` =
     Q*_R),
     with ``sample_stats["evaluations"]``, the likelihood evaluations of each draw. The chains
-    start at the MAP's reward plus one prior sd of noise; ``chains.num_warmup`` draws are
-    discarded."""
+    start at draws of the reference Gaussian; ``chains.num_warmup`` draws are discarded.
+    ``reference_gaussian`` = ``(mean [D], factor [D, D])`` (``factor`` lower-triangular, ``D``
+    the flat reward's size) replaces ``config.reference``'s Gaussian: a reference fitted
+    elsewhere, such as the moments of converged draws (``benchmarks/elliptical_slice.py``'s
+    ``elliptical:fitted`` row)."""
     require_x64()
     if config.reference not in REFERENCES:
         raise InputError(f"reference must be one of {', '.join(REFERENCES)}, got "
@@ -165,7 +170,14 @@ def sample_elliptical_slice(
     start = time.perf_counter()
     reward0, reward_model, data = prepare_reward_space(mdp, demos, model)
     size = reward0.size
-    if config.reference == "prior":
+    if reference_gaussian is not None:
+        mean, factor = (np.asarray(a, np.float64) for a in reference_gaussian)
+        if mean.shape != (size,) or factor.shape != (size, size):
+            raise InputError(f"the reference Gaussian must be a mean [{size}] and a factor "
+                             f"[{size}, {size}], got {mean.shape} and {factor.shape}")
+        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(factor))):
+            raise InputError("the reference Gaussian holds NaN or infinite values")
+    elif config.reference == "prior":
         mean, factor = np.full(size, model.prior_mean), model.prior_std * np.eye(size)
     else:
         mean, factor = laplace_reference(reward_model, data, reward0.ravel(),
@@ -177,7 +189,8 @@ def sample_elliptical_slice(
         size=(chains.num_chains, reward0.size)) @ np.asarray(data["reference_factor"]).T
     setup_seconds = time.perf_counter() - start
     sampled = infer(reward_model, data, initial, config, chains,
-                    fingerprint(mdp, demos, model, None, config.name),
+                    fingerprint(mdp, demos, model, None, config.name, config.reference,
+                                config.inflation, mean, factor),
                     checkpoint_path, derived=("q_values",))
     return reward_space_inference_data(sampled, mdp, demos, model, reward0.shape, config.name,
                                        {"model": model, "chains": chains}, chains.seed,
