@@ -15,7 +15,9 @@ pytestmark = pytest.mark.xdist_group("test_navigation_cli")
 TINY = ["--trajectories", "2", "--chains", "2", "--warmup", "20", "--samples", "20",
         "--max-tree-depth", "4", "--episodes", "3", "--grid-spacing", "2.0",
         "--normaliser-size", "32", "--value-size", "16", "--max-minutes", "0.05",
-        "--no-progress"]
+        "--no-progress", "--broil-coverage", "0"]  # BROIL's start is the environment's:
+# the optimality check below holds for the programme's own start distribution (with
+# coverage: tests/continuous/test_navigation.py)
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +73,8 @@ def test_navigation_writes_its_report_figure_and_posterior(navigation_run, capsy
     assert objective["rl_broil"] >= max(objective.values()) - 1e-6 * abs(objective["rl_broil"])
     assert report["converged"] is False  # 20 + 20 draws: reported as not converged
     assert 0 <= report["reward_gp"]["coverage_50"] <= report["reward_gp"]["coverage_90"] <= 1
+    assert report["reward_gp"]["far_prior"] == "pessimistic"  # the default since issue 58
+    assert report["broil"]["coverage"] == 0.0
     assert report["normaliser_error"]["normaliser_size"] == 32
     assert "normaliser" in report["test_log_likelihood_note"]
 

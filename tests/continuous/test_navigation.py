@@ -212,3 +212,37 @@ def test_the_grid_as_an_mdp_has_the_planners_values_and_its_start_distribution()
     share = np.mean(np.all(actions == GRID_ACTIONS[7], axis=1))
     assert abs(share - 0.75) < 0.03 and np.all(np.all(actions == GRID_ACTIONS[3], axis=1)
                                                | np.all(actions == GRID_ACTIONS[7], axis=1))
+
+
+def test_broil_with_coverage_sets_a_policy_in_every_cell_and_is_optimal_for_its_start():
+    """Issue 58: BROIL's start distribution with ``broil_coverage`` spread over every cell
+    reaches every cell, so no cell keeps the uniform fallback that walked into the hazard;
+    BROIL's objective under that start is at least every other grid apprentice's. Without
+    coverage (the negative control) cells away from the start keep the uniform policy."""
+    from valuewalk.continuous.reward_gp import fit_reward_gp
+    from valuewalk.experiments.navigation import NavigationConfig, plan_grid_apprentices
+    from valuewalk.tabular.decisions.robust import evaluate
+
+    rng = np.random.default_rng(4)
+    points = np.concatenate([rng.uniform(-1, 9, size=(60, 2)), rng.uniform(-1, 1, (60, 2))], 1)
+    draws = rng.normal(-1.0, 0.3, size=(40, 60))
+    gp = fit_reward_gp(points, draws, 1.0, "none", seed=0, far_reward=-3.0)
+
+    def plan(coverage):
+        config = NavigationConfig(out_dir="unused", grid_spacing=2.0, broil_coverage=coverage)
+        return config, plan_grid_apprentices(gp, config, 0.95, risk_weights=(0.0,))
+
+    config, covered = plan(0.1)
+    assert set(covered.policies) == {"rl_mean_reward", "rl_risk_averse", "rl_broil",
+                                     "rl_broil_lambda0", "rl_true_reward"}
+    uniform = 1.0 / covered.policies["rl_broil"][1].shape[1]
+    live = ~covered.mdp.terminal
+    assert not np.any(np.all(np.isclose(covered.policies["rl_broil"][1][live], uniform), axis=1))
+    start = 0.9 * covered.start + 0.1 / len(covered.start)
+    objective = {}
+    for name, (_, policy) in covered.policies.items():
+        scored = evaluate(covered.mdp, policy, covered.reward_draws, start, config.cvar_alpha)
+        objective[name] = 0.5 * scored.expected_return + 0.5 * scored.cvar
+    assert objective["rl_broil"] >= max(objective.values()) - 1e-6 * abs(objective["rl_broil"])
+    _, bare = plan(0.0)
+    assert np.any(np.all(np.isclose(bare.policies["rl_broil"][1][live], uniform), axis=1))

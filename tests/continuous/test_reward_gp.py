@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 
-from valuewalk.continuous.reward_gp import fit_reward_gp, fit_warp, held_out_calibration
+from valuewalk.continuous.reward_gp import (
+    far_reward_of,
+    fit_reward_gp,
+    fit_warp,
+    held_out_calibration,
+    pessimistic_far_reward,
+)
 from valuewalk.core.errors import InputError
 
 
@@ -38,6 +44,36 @@ def test_prediction_interpolates_and_falls_back_to_the_prior_far_away():
     assert np.max(np.abs(near.mean - draws[:, :20].mean(0))) < 0.1
     far = gp.predict_at_inputs(np.full((5, 1), 40.0))
     assert np.all(far.sd > 0.8 * draws.std()) and np.all(np.abs(far.mean - draws.mean()) < 0.5)
+
+
+@pytest.mark.parametrize("warp", ["none", "yeo-johnson"])
+def test_the_pessimistic_prior_puts_losses_in_the_draws_away_from_the_data(warp):
+    """Issue 58: away from the points the draws revert to the far reward, below every
+    demonstrated one; near the points they are the data's. The old prior (the pooled mean)
+    is the negative control: it puts no draw far away below the data's lowest mean."""
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-2, 2, size=(120, 2))
+    draws = 0.3 + _field_draws(rng, points, 1.0, 200, spread=0.2)
+    far_reward = pessimistic_far_reward(draws)
+    lowest = draws.mean(0).min()
+    assert far_reward == pytest.approx(lowest - 3 * draws.std())
+    assert far_reward_of(draws, "mean") is None and far_reward_of(draws, "pessimistic") == \
+        far_reward
+    far_inputs, near_inputs = np.full((50, 2), 30.0), points[:20]
+    old = fit_reward_gp(points, draws, 1.0, warp, seed=0)
+    new = fit_reward_gp(points, draws, 1.0, warp, seed=0, far_reward=far_reward)
+    new_far = new.predict_at_inputs(far_inputs)
+    assert np.all(np.abs(new_far.mean - far_reward) < 0.15 * draws.std() + 0.02)
+    assert np.mean(new_far.draws < lowest) > 0.9  # the losses are in the draws
+    assert np.mean(old.predict_at_inputs(far_inputs).draws < far_reward) < 0.05
+    # at the data the two priors agree
+    np.testing.assert_allclose(new.predict_at_inputs(near_inputs).mean,
+                               old.predict_at_inputs(near_inputs).mean,
+                               atol=0.1 * draws.std())
+    with pytest.raises(InputError, match="far prior must be one of"):
+        far_reward_of(draws, "optimistic")
+    with pytest.raises(InputError, match="margin must be non-negative"):
+        pessimistic_far_reward(draws, -1.0)
 
 
 def test_warp_is_chosen_for_skewed_draws_and_fits_their_tails():

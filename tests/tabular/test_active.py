@@ -276,3 +276,61 @@ def test_a_warm_loop_compiles_nothing_after_its_first_round():
     per_round = np.diff([0, *after_round])
     assert per_round[0] > 0  # round 0 compiled (a different seed: no earlier test did)
     assert list(per_round[1:]) == [0] * 5, per_round
+
+
+def _optimal_action_eig_by_loops(policies, q_draws, weights):
+    """The optimal-action EIG of the module docstring, one target and one action at a time
+    (the estimator before it was vectorised), over all the draws."""
+    greedy = q_draws.argmax(axis=-1)
+    marginal = active._entropy(policies.mean(axis=0))
+    total = np.zeros(policies.shape[1])
+    for target in np.flatnonzero(weights > 0):
+        conditional = np.zeros(policies.shape[1])
+        for action in range(policies.shape[2]):
+            group = greedy[:, target] == action
+            if group.any():
+                conditional += group.mean() * active._entropy(policies[group].mean(axis=0))
+        total += weights[target] * (marginal - conditional)
+    return total
+
+
+def test_optimal_action_eig_equals_its_loops_and_truncates_to_the_most_visited(rng):
+    free = draws_of_q(rng, 120)
+    policies = active.boltzmann_policies(free, 2.0)
+    weights = rng.dirichlet(np.ones(4))
+    weights[1] = 0.0
+    scores = active.optimal_action_eig(policies, free, weights, num_batches=1)
+    np.testing.assert_allclose(scores.value, _optimal_action_eig_by_loops(policies, free, weights),
+                               rtol=1e-10, atol=1e-14)
+    top = active.target_states(weights, max_targets=2)
+    assert len(top) == 2 and set(top) == set(np.argsort(-weights)[:2])
+    truncated = active.optimal_action_eig(policies, free, weights, num_batches=1, max_targets=2)
+    kept = np.where(np.isin(np.arange(4), top), weights, 0.0)
+    np.testing.assert_allclose(truncated.value,
+                               _optimal_action_eig_by_loops(policies, free, kept), rtol=1e-10)
+    assert not np.allclose(truncated.value, scores.value)  # the truncation is a real change
+
+
+def test_q_star_draws_do_not_depend_on_where_policy_iteration_starts():
+    """The greedy starts from a posterior's sampled values save iterations only: Q*_R of the
+    draws is the same from action 0 everywhere, from random policies and from the values'
+    greedy policies (posterior_q_draws with and without the ``value`` variable)."""
+    import arviz as az
+
+    from valuewalk.tabular.likelihood import q_star_draws
+    from valuewalk.tabular.mdp import optimal_q_values
+    from valuewalk.tabular.mdp.random_mdp import random_mdp
+
+    mdp, _ = random_mdp(30, 3, seed=2)
+    rng = np.random.default_rng(5)
+    rewards = rng.normal(size=(1, 6, mdp.num_states))
+    plain = q_star_draws(mdp, rewards)
+    started = q_star_draws(mdp, rewards, rng.integers(3, size=(1, 6, mdp.num_states)))
+    np.testing.assert_allclose(started, plain, atol=1e-8)
+    exact = np.stack([optimal_q_values(mdp, r)[0] for r in rewards[0]])
+    np.testing.assert_allclose(plain[0], exact, atol=1e-6)
+    values = exact.max(axis=-1) + 0.3 * rng.normal(size=(6, mdp.num_states))  # near V*
+    with_values = az.from_dict(posterior={"reward": rewards, "value": values[None]})
+    without = az.from_dict(posterior={"reward": rewards})
+    np.testing.assert_allclose(active.posterior_q_draws(mdp, with_values),
+                               active.posterior_q_draws(mdp, without), atol=1e-8)

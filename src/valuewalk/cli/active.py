@@ -110,7 +110,8 @@ def command_query(args) -> None:
     table = rank(mdp, posterior, args.acquisition, args.trajectory_length, args.alpha, args.seed)
     what = (f"{args.trajectory_length}-step demonstration from the state"
             if args.trajectory_length else "answer at the state")
-    print(f"{args.acquisition} of an expert's {what} (nats; +- Monte Carlo error):")
+    print(f"{args.acquisition} of an expert's {what} (nats; +- Monte Carlo error)"
+          + (f"; {table.attrs['note']}" if "note" in table.attrs else "") + ":")
     for row in table.head(args.top).itertuples():
         print(f"  state {row.state:>5d}  {row.value:.4f} +- {row.error:.4f}")
 

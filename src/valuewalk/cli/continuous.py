@@ -153,6 +153,7 @@ def add_commands(commands) -> None:
     predict.add_argument("--inputs", required=True, help=".npz with states and actions")
     predict.add_argument("--warp", default="auto", choices=("auto", "yeo-johnson", "none"),
                          help="warp of the GP (default: auto)")
+    _add_far_prior_options(predict)
     predict.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     predict.add_argument("--out", required=True, help="predictions file to write (.npz)")
     predict.set_defaults(handler=command_reward_predict)
@@ -172,9 +173,28 @@ def add_commands(commands) -> None:
                         help="grid points per axis (default: 60)")
     slice_.add_argument("--warp", default="auto", choices=("auto", "yeo-johnson", "none"),
                         help="warp of the GP (default: auto)")
+    _add_far_prior_options(slice_)
     slice_.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     slice_.add_argument("--out", required=True, help="figure to write (.png)")
     slice_.set_defaults(handler=command_reward_slice)
+
+
+def _add_far_prior_options(parser) -> None:
+    from valuewalk.continuous.reward_gp import FAR_MARGIN, FAR_PRIORS
+
+    parser.add_argument("--far-prior", default="mean", choices=FAR_PRIORS,
+                        help="the GP's prior mean away from the evaluation points: mean (the "
+                             "draws' pooled mean; default) or pessimistic (below every "
+                             "demonstrated reward by --far-margin pooled sds: unvisited "
+                             "inputs taken to be worse; valuewalk navigation's default)")
+    parser.add_argument("--far-margin", type=float, default=FAR_MARGIN,
+                        help=f"pooled sds of the pessimistic far prior (default: {FAR_MARGIN:g})")
+
+
+def _far_reward(args, draws):
+    from valuewalk.continuous.reward_gp import far_reward_of
+
+    return far_reward_of(draws, args.far_prior, args.far_margin)
 
 
 def _add_sampler_options(parser) -> None:
@@ -299,7 +319,11 @@ def command_navigation(args) -> None:
         print(line)
     gp = report["reward_gp"]
     print(f"reward GP: coverage of the 50% / 90% intervals at held-out points "
-          f"{gp['coverage_50']:.2f} / {gp['coverage_90']:.2f}")
+          f"{gp['coverage_50']:.2f} / {gp['coverage_90']:.2f}"
+          + (f"; far prior pessimistic (reward {gp['far_reward']:.2f} away from the "
+             "demonstrations): it pulls held-out points towards that reward, so its coverage "
+             "there is below the mean prior's (experiments/navigation/README.md)"
+             if gp.get("far_prior") == "pessimistic" else ""))
     print(f"held-out log-likelihood {report['test_log_likelihood']:.4f} a pair "
           f"({report['test_log_likelihood_note']})")
     print(f"posterior fit {report['sampling_seconds']:.0f} s, in all "
@@ -323,7 +347,8 @@ def command_reward_predict(args) -> None:
     require_keys(inputs, ("states", "actions"), "inputs", args.inputs)
     posterior = load_posterior(args.posterior)
     _warn_unless_converged(posterior, args.posterior)
-    gp = reward_gp_from_posterior(posterior, args.warp, seed=args.seed)
+    gp = reward_gp_from_posterior(posterior, args.warp, seed=args.seed,
+                                  far_prior=args.far_prior, far_margin=args.far_margin)
     prediction = gp.predict_reward(inputs["states"], inputs["actions"], seed=args.seed)
     write_npz(args.out, mean=prediction.mean, sd=prediction.sd, draws=prediction.draws,
               quantiles=prediction.quantiles, quantile_levels=np.asarray(QUANTILES),
@@ -378,8 +403,9 @@ def command_reward_slice(args) -> None:
     if len(dims) != 2 or dims[0] == dims[1] or not all(0 <= d < state_dim for d in dims):
         raise InputError(f"--dims must name two different state dimensions in "
                          f"[0, {state_dim}), got {args.dims}")
+    far_reward = _far_reward(args, stored.draws)
     gp = fit_reward_gp(stored.points, stored.draws, stored.lengthscale, args.warp,
-                       stored.num_actions, seed=args.seed)
+                       stored.num_actions, seed=args.seed, far_reward=far_reward)
     states = stored.points[:, :state_dim]
     axes = [np.linspace(states[:, d].min(), states[:, d].max(), args.resolution) for d in dims]
     grid = np.tile(states.mean(axis=0), (args.resolution**2, 1))
@@ -395,7 +421,7 @@ def command_reward_slice(args) -> None:
     prediction = gp.predict_reward(grid, actions, seed=args.seed)
     shape = (args.resolution, args.resolution)
     calibration = held_out_calibration(stored.points, stored.draws, stored.lengthscale,
-                                       args.warp, seed=args.seed)
+                                       args.warp, seed=args.seed, far_reward=far_reward)
     title = (f"{args.posterior}: action {args.action}, other dimensions at the points' mean; "
              f"held-out coverage 50%: {calibration['coverage_50']:.2f}, 90%: "
              f"{calibration['coverage_90']:.2f}" + ("" if converged else "; NOT CONVERGED"))

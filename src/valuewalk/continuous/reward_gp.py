@@ -15,10 +15,15 @@ and :meth:`RewardGP.predict_reward` predicts the reward posterior at new states 
    the draws (each draw a realisation of the field) over a grid around the model's own
    length-scale; ``v + n`` is the pooled variance of ``z``.
 3. **Prediction**: for every draw ``d``, the GP's conditional at the new inputs given that
-   draw's values at the points, ``N(k_x K^-1 z_d, k_xx - k_x K^-1 k_x^T)``, one sample each,
-   mapped back by ``g^-1``. The predictive is the mixture over draws, so the spread of the
-   reward posterior at the points carries over, and far from every point the prediction falls
-   back to the prior's spread.
+   draw's values at the points, ``N(m + k_x K^-1 (z_d - m), k_xx - k_x K^-1 k_x^T)``, one
+   sample each, mapped back by ``g^-1``. The predictive is the mixture over draws, so the
+   spread of the reward posterior at the points carries over, and far from every point the
+   prediction falls back to the prior: mean ``m``, the prior mean, and the prior's spread.
+   ``m`` is 0 (the draws' pooled mean) unless a ``far_reward`` is given: the ``pessimistic``
+   rule (:func:`pessimistic_far_reward`) puts it below every demonstrated reward, so that
+   the draws away from the demonstrations hold losses (the navigation task's default, issue
+   58: with the pooled mean the draws there held none, and no risk measure could price the
+   hazard the expert avoids).
 
 Calibration (:func:`held_out_calibration`): refit without a random fifth of the points and
 count how often those points' own posterior draws fall inside the predicted central 50% and
@@ -40,6 +45,7 @@ __all__ = [
     "WARPS", "SKEW_THRESHOLD", "LENGTHSCALE_FACTORS", "NUGGET_SHARES", "LAMBDAS", "MAX_POINTS",
     "Warp", "fit_warp", "RewardPrediction", "QUANTILES", "RewardGP", "fit_reward_gp",
     "held_out_calibration", "StoredRewards", "stored_rewards", "reward_gp_from_posterior",
+    "FAR_PRIORS", "FAR_MARGIN", "pessimistic_far_reward", "far_reward_of",
 ]
 
 WARPS = ("auto", "yeo-johnson", "none")
@@ -143,6 +149,9 @@ class RewardGP:
     lengthscale, signal_variance, nugget : the fitted kernel (in warped units).
     warp : the marginal map.
     num_actions : Discrete actions (one-hot encoded), or None for Box actions.
+    far_mean : the GP's prior mean (in warped units), which the prediction reverts to away
+        from the points: 0 (the draws' pooled mean) unless :func:`fit_reward_gp` was given a
+        ``far_reward``.
     """
 
     points: np.ndarray = field(repr=False)
@@ -153,6 +162,7 @@ class RewardGP:
     nugget: float
     warp: Warp
     num_actions: int | None
+    far_mean: float = 0.0
 
     def inputs(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """``[B, p]``: ``states [B, d]`` ⊕ ``actions`` (``[B]`` integers, one-hot encoded, or
@@ -196,7 +206,7 @@ class RewardGP:
         for start in range(0, len(inputs), batch):
             cross = self.signal_variance * _rbf(inputs[start:start + batch], self.points,
                                                 self.lengthscale)  # [b, M]
-            means.append(cross @ self.weights)  # [b, D]
+            means.append(self.far_mean + cross @ self.weights)  # [b, D]
             solved = solve_triangular(self.factor[0], cross.T, lower=self.factor[1])
             variances.append(np.maximum(self.signal_variance + self.nugget
                                         - np.sum(solved**2, axis=0), 1e-12))
@@ -216,13 +226,46 @@ def _factor(points, lengthscale, signal, nugget):
     return cho_factor(covariance, lower=True)
 
 
+FAR_PRIORS = ("mean", "pessimistic")
+FAR_MARGIN = 3.0
+
+
+def pessimistic_far_reward(draws: np.ndarray, margin: float = FAR_MARGIN) -> float:
+    """The reward assumed away from the evaluation points by the ``pessimistic`` rule: the
+    lowest posterior-mean reward of any point, less ``margin`` times the draws' pooled sd
+    (``draws [D, M]``). What it encodes: an expert's demonstrations avoid what they do not
+    visit, so an unvisited state-action is taken to be worse than every demonstrated one; it
+    is an assumption of the prior, not something the demonstrations show."""
+    draws = np.asarray(draws, dtype=np.float64)
+    if not (np.isfinite(margin) and margin >= 0):
+        raise InputError(f"the far-reward margin must be non-negative, got {margin}",
+                         field="far_margin")
+    return float(draws.mean(axis=0).min() - margin * draws.std())
+
+
+def far_reward_of(draws: np.ndarray, far_prior: str, margin: float = FAR_MARGIN
+                  ) -> float | None:
+    """``far_reward`` for :func:`fit_reward_gp` by the rule ``far_prior``: ``mean`` (None: the
+    draws' pooled mean, as a zero-mean GP on the standardised draws) or ``pessimistic``
+    (:func:`pessimistic_far_reward`)."""
+    if far_prior not in FAR_PRIORS:
+        raise InputError(f"far prior must be one of {', '.join(FAR_PRIORS)}, got "
+                         f"{far_prior!r}", field="far_prior")
+    return None if far_prior == "mean" else pessimistic_far_reward(draws, margin)
+
+
 def fit_reward_gp(points: np.ndarray, draws: np.ndarray, lengthscale: float,
                   warp: str = "auto", num_actions: int | None = None,
-                  max_points: int = MAX_POINTS, seed: int = 0) -> RewardGP:
+                  max_points: int = MAX_POINTS, seed: int = 0,
+                  far_reward: float | None = None) -> RewardGP:
     """Fit to ``draws [D, M]`` of the rewards at ``points [M, p]``.
 
     ``lengthscale`` is the centre of the search (the model's GP length-scale). Above
-    ``max_points`` points a random subset of that size is used.
+    ``max_points`` points a random subset of that size is used. ``far_reward`` (None: the
+    draws' pooled mean) is the GP's prior mean, in reward units: the prediction reverts to it
+    away from the points (the kernel is chosen as without it, on the draws about their pooled
+    mean; the conditional is taken about ``far_reward``). :func:`pessimistic_far_reward` is
+    a rule for it.
     """
     points = np.asarray(points, dtype=np.float64)
     draws = np.asarray(draws, dtype=np.float64)
@@ -236,6 +279,12 @@ def fit_reward_gp(points: np.ndarray, draws: np.ndarray, lengthscale: float,
         points, draws = points[keep], draws[:, keep]
     warp_map = fit_warp(draws, warp)
     z = warp_map.forward(draws)  # [D, M]
+    if far_reward is None:
+        far_mean = 0.0
+    else:
+        if not np.isfinite(far_reward):
+            raise InputError(f"far_reward must be finite, got {far_reward}", field="far_reward")
+        far_mean = float(warp_map.forward(np.array([[float(far_reward)]]))[0, 0])
     total = float(z.var()) or 1.0
     best = None
     for factor in LENGTHSCALE_FACTORS:
@@ -252,12 +301,15 @@ def fit_reward_gp(points: np.ndarray, draws: np.ndarray, lengthscale: float,
             if best is None or score > best[0]:
                 best = (score, candidate, signal, nugget, chol, solved)
     _, fitted, signal, nugget, chol, solved = best
+    if far_mean:
+        solved = cho_solve(chol, z.T - far_mean)
     return RewardGP(points, solved, chol, float(fitted), float(signal), float(nugget), warp_map,
-                    num_actions)
+                    num_actions, far_mean)
 
 
 def held_out_calibration(points: np.ndarray, draws: np.ndarray, lengthscale: float,
-                         warp: str = "auto", held_out: float = 0.2, seed: int = 0) -> dict:
+                         warp: str = "auto", held_out: float = 0.2, seed: int = 0,
+                         far_reward: float | None = None) -> dict:
     """Coverage of the predicted central 50% and 90% intervals at held-out points.
 
     A random ``held_out`` share of the points is left out of the fit; at each, the interval
@@ -268,7 +320,8 @@ def held_out_calibration(points: np.ndarray, draws: np.ndarray, lengthscale: flo
     size = points.shape[0]
     test = np.zeros(size, bool)
     test[rng.choice(size, max(1, int(round(held_out * size))), replace=False)] = True
-    gp = fit_reward_gp(points[~test], draws[:, ~test], lengthscale, warp, seed=seed)
+    gp = fit_reward_gp(points[~test], draws[:, ~test], lengthscale, warp, seed=seed,
+                       far_reward=far_reward)
     prediction = gp.predict_at_inputs(points[test], seed=seed).draws
     truth = draws[:, test]
     result = {"held_out_points": int(test.sum()), "warped": gp.warp.lam is not None,
@@ -314,9 +367,12 @@ def stored_rewards(posterior, max_draws: int = 200) -> StoredRewards:
 
 
 def reward_gp_from_posterior(posterior, warp: str = "auto", max_draws: int = 200,
-                             seed: int = 0) -> RewardGP:
+                             seed: int = 0, far_prior: str = "mean",
+                             far_margin: float = FAR_MARGIN) -> RewardGP:
     """:func:`fit_reward_gp` on the stored reward draws of a posterior (see
-    :func:`stored_rewards`), centred on the model's own length-scale."""
+    :func:`stored_rewards`), centred on the model's own length-scale, with the far reward of
+    the rule ``far_prior`` (:func:`far_reward_of`)."""
     stored = stored_rewards(posterior, max_draws)
     return fit_reward_gp(stored.points, stored.draws, stored.lengthscale, warp,
-                         stored.num_actions, seed=seed)
+                         stored.num_actions, seed=seed,
+                         far_reward=far_reward_of(stored.draws, far_prior, far_margin))

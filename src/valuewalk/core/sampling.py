@@ -43,23 +43,27 @@ PER_DRAW_BATCH = 256
 
 
 def over_draws(fn: Callable[[Any], Any], positions) -> np.ndarray | dict:
-    """``fn`` (compiled, over ``[C, B, ...]`` positions) over ``positions [C, N, ...]``, up to
-    ``PER_DRAW_BATCH`` draws at a time (the last batch padded to the same shape), so that a
-    value with large intermediates (a Q-network at thousands of pairs) never holds them for
-    every draw at once."""
-    positions = jnp.asarray(positions)
-    count = positions.shape[1]
+    """``fn`` (compiled, over ``[C, B, ...]`` positions) over ``positions [C, N, ...]`` (an
+    array, or a pytree of arrays that share ``[C, N]``), up to ``PER_DRAW_BATCH`` draws at a
+    time (the last batch padded to the same shape), so that a value with large intermediates
+    (a Q-network at thousands of pairs) never holds them for every draw at once."""
+    positions = jax.tree.map(jnp.asarray, positions)
+    count = jax.tree.leaves(positions)[0].shape[1]
     if count <= PER_DRAW_BATCH:
         return jax.tree.map(np.asarray, fn(positions))
     parts = []
     for first in range(0, count, PER_DRAW_BATCH):
-        batch = positions[:, first:first + PER_DRAW_BATCH]
-        size = batch.shape[1]
-        if size < PER_DRAW_BATCH:
-            batch = jnp.concatenate([batch, jnp.repeat(batch[:, -1:], PER_DRAW_BATCH - size,
-                                                       axis=1)], axis=1)
+        size = min(PER_DRAW_BATCH, count - first)
+
+        def window(leaf, first=first, size=size):
+            part = leaf[:, first:first + size]
+            if size == PER_DRAW_BATCH:
+                return part
+            return jnp.concatenate([part, jnp.repeat(part[:, -1:], PER_DRAW_BATCH - size,
+                                                     axis=1)], axis=1)
+
         parts.append(jax.tree.map(lambda leaf, size=size: np.asarray(leaf)[:, :size],
-                                  fn(batch)))
+                                  fn(jax.tree.map(window, positions))))
     return jax.tree.map(lambda *leaves: np.concatenate(leaves, axis=1), *parts)
 
 

@@ -35,12 +35,13 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from valuewalk.continuous.config import ContinuousConfig
 from valuewalk.continuous.presets import ModelChoice
+from valuewalk.continuous.reward_gp import FAR_MARGIN, FAR_PRIORS
 from valuewalk.continuous.successors import SUCCESSOR_SETS
 from valuewalk.core.atomic import write_json
 from valuewalk.core.driver import ChainConfig, budget_text
@@ -51,6 +52,7 @@ from valuewalk.data.transitions import NUM_TEST_TRAJECTORIES
 
 __all__ = [
     "GRID_ACTIONS", "NAVIGATION_CHAINS", "NavigationConfig", "Grid", "grid_apprentice",
+    "GridPlan", "plan_grid_apprentices", "roll_out", "score_grid_apprentices", "expert_summary",
     "run_navigation",
 ]
 
@@ -87,6 +89,12 @@ class NavigationConfig:
         (:mod:`valuewalk.tabular.decisions.robust`).
     grid_spacing : the discretised apprentice's cell side.
     warp : the reward GP's warp (``auto``, ``yeo-johnson``, ``none``).
+    far_prior, far_margin : the reward GP's prior mean away from the demonstrations
+        (:func:`valuewalk.continuous.reward_gp.far_reward_of`).
+    broil_coverage : the share of BROIL's start distribution that is uniform over the cells.
+        The grid's moves ignore the noise, so an episode reaches cells that the planned paths
+        from the start distribution never visit, where an occupancy programme sets no policy
+        (uniform actions there walked into the hazard); with this share every cell has one.
     chains : the chains and their budget.
     sampler, sampler_settings : a name of :data:`valuewalk.core.kernels.KERNELS` and its
         settings (None: the defaults), as in :class:`valuewalk.experiments.control.JobConfig`.
@@ -110,6 +118,15 @@ class NavigationConfig:
     cvar_alpha: float = option(0.95, "CVaR level of the BROIL apprentice")
     grid_spacing: float = option(0.5, "cell side of the discretised apprentice")
     warp: str = option("auto", "warp of the reward GP", choices=("auto", "yeo-johnson", "none"))
+    far_prior: str = option("pessimistic", "the reward GP's prior mean away from the "
+                            "demonstrations: pessimistic (below every demonstrated reward by "
+                            "--far-margin pooled sds) or mean (the draws' pooled mean, as "
+                            "before issue 58)", choices=FAR_PRIORS)
+    far_margin: float = option(FAR_MARGIN, "pooled sds below the lowest demonstrated reward "
+                               "that the pessimistic far prior takes")
+    broil_coverage: float = option(0.05, "share of BROIL's start distribution spread "
+                                   "uniformly over the grid's cells, so that its programme "
+                                   "sets a policy in every cell an episode can reach")
     chains: ChainConfig = option(NAVIGATION_CHAINS, "chains", cli=False)
     sampler: str = option("nuts", "sampler: NUTS, MAMS (adjusted MCLMC), unadjusted MCLMC "
                           "(biased: see benchmarks/RESULTS.md), or DHMC (discontinuous HMC: "
@@ -135,6 +152,10 @@ class NavigationConfig:
             raise InputError(f"risk_weight must lie in [0, 1], got {self.risk_weight}")
         if not 0 <= self.cvar_alpha < 1:
             raise InputError(f"cvar_alpha must lie in [0, 1), got {self.cvar_alpha}")
+        if not (np.isfinite(self.far_margin) and self.far_margin >= 0):
+            raise InputError(f"far_margin must be non-negative, got {self.far_margin}")
+        if not 0 <= self.broil_coverage < 1:
+            raise InputError(f"broil_coverage must lie in [0, 1), got {self.broil_coverage}")
         if not 0 < self.grid_spacing <= 5:
             raise InputError(f"grid_spacing must lie in (0, 5], got {self.grid_spacing}")
         if self.num_successors is not None and self.num_successors < 1:
@@ -236,6 +257,110 @@ def grid_apprentice(reward: np.ndarray, grid: Grid, actions: np.ndarray, discoun
     return act, q_values
 
 
+class GridPlan(NamedTuple):
+    """The grid apprentices of one reward GP (:func:`plan_grid_apprentices`).
+
+    Attributes
+    ----------
+    grid, mdp, start : the grid, its deterministic MDP (goal cells terminal) and the
+        environment's start distribution on its cells ``[C]``.
+    reward_draws : ``[D, C, A]`` the reward GP's draws on the grid (0 in terminal cells).
+    mean_reward, reward_sd : ``[C, A]`` their predictive mean and sd.
+    policies : name -> ``(act(observations [B, 2]) -> [B, 2], policy [C, A])``:
+        ``rl_mean_reward``, ``rl_risk_averse`` (the ``risk_quantile`` reward), ``rl_broil``
+        (lambda ``risk_weight``), ``rl_broil_lambdaW`` for every further ``W`` asked for, and
+        ``rl_true_reward`` (the planner with the true expected reward, for reference).
+    """
+
+    grid: Grid
+    mdp: Any
+    start: np.ndarray
+    reward_draws: np.ndarray
+    mean_reward: np.ndarray
+    reward_sd: np.ndarray
+    policies: dict
+
+
+def plan_grid_apprentices(gp, config: NavigationConfig, discount: float,
+                          risk_weights: tuple[float, ...] = ()) -> GridPlan:
+    """The grid apprentices of the module docstring on the predictions of ``gp`` (a
+    :class:`~valuewalk.continuous.reward_gp.RewardGP`), BROIL at ``config.risk_weight`` and at
+    each of ``risk_weights``; BROIL's start distribution is the environment's with
+    ``config.broil_coverage`` of it spread uniformly over the cells."""
+    from valuewalk.continuous import navigation
+    from valuewalk.tabular.decisions.robust import broil_policy
+
+    grid = Grid.over(navigation.BOUND, config.grid_spacing)
+    cells, actions = len(grid.centres), len(GRID_ACTIONS)
+    inputs = (np.repeat(grid.centres, actions, axis=0), np.tile(GRID_ACTIONS, (cells, 1)))
+    prediction = gp.predict_reward(*inputs, seed=config.seed)
+    mean_reward = prediction.mean.reshape(cells, actions)
+    low_reward = np.quantile(prediction.draws, config.risk_quantile, axis=0).reshape(
+        cells, actions)
+    terminal = navigation.in_goal(grid.centres)
+    true_reward = navigation.expected_reward(*inputs, 64, config.seed).reshape(cells, actions)
+    mdp = grid_mdp(grid, GRID_ACTIONS, discount, terminal)
+    start = grid_start(grid, config.seed)
+    reward_draws = np.where(terminal[None, :, None], 0.0, prediction.draws.reshape(
+        -1, cells, actions))
+
+    def greedy(reward):
+        act, q_values = grid_apprentice(reward, grid, GRID_ACTIONS, discount, terminal)
+        return act, np.eye(actions)[np.argmax(q_values, axis=1)]
+
+    def broil(weight):
+        policy = broil_policy(mdp, reward_draws, (1 - config.broil_coverage) * start
+                              + config.broil_coverage / cells, weight, config.cvar_alpha).policy
+        return grid_policy_act(policy, grid, GRID_ACTIONS, config.seed), policy
+
+    policies = {"rl_mean_reward": greedy(mean_reward), "rl_risk_averse": greedy(low_reward),
+                "rl_broil": broil(config.risk_weight)}
+    for weight in risk_weights:
+        if weight != config.risk_weight:
+            policies[f"rl_broil_lambda{weight:g}"] = broil(weight)
+    policies["rl_true_reward"] = greedy(true_reward)
+    return GridPlan(grid, mdp, start, reward_draws, mean_reward,
+                    prediction.sd.reshape(cells, actions), policies)
+
+
+def roll_out(acts: dict, env_id: str, config: NavigationConfig) -> tuple[dict, dict]:
+    """``(summaries, paths)`` of ``config.episodes`` episodes of each ``acts[name]``."""
+    from valuewalk.continuous.apprentice import rollouts
+
+    summaries, paths = {}, {}
+    for name, act in acts.items():
+        result = rollouts(env_id, act, config.episodes, config.seed, config.progress)
+        summaries[name], paths[name] = _summary(result), result.paths
+    return summaries, paths
+
+
+def score_grid_apprentices(plan: GridPlan, env_id: str, config: NavigationConfig
+                           ) -> tuple[dict, dict]:
+    """``(summaries, paths)``: each grid apprentice's episodes (:func:`roll_out`), with its
+    expected return and CVaR at ``config.cvar_alpha`` under the reward draws on the grid."""
+    from valuewalk.tabular.decisions.robust import evaluate
+
+    summaries, paths = roll_out({name: act for name, (act, _) in plan.policies.items()},
+                                env_id, config)
+    for name, (_, policy) in plan.policies.items():
+        scored = evaluate(plan.mdp, policy, plan.reward_draws, plan.start, config.cvar_alpha)
+        summaries[name]["posterior_expected_return"] = scored.expected_return
+        summaries[name][f"posterior_cvar_{config.cvar_alpha:g}"] = scored.cvar
+    return summaries, paths
+
+
+def expert_summary(env_id: str, config: NavigationConfig) -> dict:
+    """The navigation expert's episodes on the apprentices' seeds."""
+    from valuewalk.continuous import navigation
+    from valuewalk.continuous.apprentice import rollouts
+
+    noise = [np.random.default_rng((config.seed, 7, i)) for i in range(config.episodes)]
+    expert = rollouts(env_id, lambda obs: np.stack([
+        navigation.navigation_expert(o, rng) for o, rng in zip(obs, noise, strict=True)]),
+        config.episodes, config.seed, False)
+    return _summary(expert)
+
+
 def _summary(rollouts) -> dict:
     return {"mean_return": float(rollouts.returns.mean()),
             "std_return": float(rollouts.returns.std()),
@@ -257,20 +382,18 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
     from valuewalk.continuous.apprentice import (
         box_greedy_action_fn,
         box_log_likelihood_fn,
-        rollouts,
         thinned_draws,
     )
     from valuewalk.continuous.box_actions import ActionBox, normaliser_error
     from valuewalk.continuous.experts import generate_demonstrations
     from valuewalk.continuous.plots import navigation_figure
-    from valuewalk.continuous.reward_gp import fit_reward_gp, held_out_calibration
+    from valuewalk.continuous.reward_gp import far_reward_of, fit_reward_gp, held_out_calibration
     from valuewalk.continuous.successors import successor_set, weight_effective_size
     from valuewalk.continuous.valuewalk import sample_continuous
     from valuewalk.core.diagnostics import sampler_warnings
     from valuewalk.core.errors import ValueWalkWarning
     from valuewalk.core.results import save_posterior
     from valuewalk.data.transitions import save_transitions
-    from valuewalk.tabular.decisions.robust import broil_policy, evaluate
 
     if config.out_dir is None:
         raise InputError("out_dir is required")
@@ -308,54 +431,19 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
 
     draws = thinned_draws(run.theta, 200)
     rewards = np.stack([np.asarray(target.reward_fn(jnp.asarray(flat))) for flat in draws])
+    far_reward = far_reward_of(rewards, config.far_prior, config.far_margin)
     gp = fit_reward_gp(target.evaluation_inputs, rewards, model.lengthscale, config.warp,
-                       seed=config.seed)
+                       seed=config.seed, far_reward=far_reward)
     calibration = held_out_calibration(target.evaluation_inputs, rewards, model.lengthscale,
-                                       config.warp, seed=config.seed)
+                                       config.warp, seed=config.seed, far_reward=far_reward)
 
-    grid = Grid.over(navigation.BOUND, config.grid_spacing)
-    cells, actions = len(grid.centres), len(GRID_ACTIONS)
-    prediction = gp.predict_reward(np.repeat(grid.centres, actions, axis=0),
-                                   np.tile(GRID_ACTIONS, (cells, 1)), seed=config.seed)
-    mean_reward = prediction.mean.reshape(cells, actions)
-    low_reward = np.quantile(prediction.draws, config.risk_quantile, axis=0).reshape(
-        cells, actions)
-    terminal = navigation.in_goal(grid.centres)
-    true_reward = navigation.expected_reward(np.repeat(grid.centres, actions, axis=0),
-                                             np.tile(GRID_ACTIONS, (cells, 1)), 64,
-                                             config.seed).reshape(cells, actions)
-
-    # BROIL over the predicted reward draws on the grid (terminal cells hold no reward)
-    mdp = grid_mdp(grid, GRID_ACTIONS, model.discount, terminal)
-    start_cells = grid_start(grid, config.seed)
-    reward_draws = np.where(terminal[None, :, None], 0.0, prediction.draws.reshape(
-        -1, cells, actions))
-    broil = broil_policy(mdp, reward_draws, start_cells, config.risk_weight, config.cvar_alpha)
-
-    def greedy(reward):
-        act, q_values = grid_apprentice(reward, grid, GRID_ACTIONS, model.discount, terminal)
-        return act, np.eye(actions)[np.argmax(q_values, axis=1)]
-
-    apprentices = {}
-    paths = {}
-    grid_policies = {"rl_mean_reward": greedy(mean_reward), "rl_risk_averse": greedy(low_reward),
-                     "rl_broil": (grid_policy_act(broil.policy, grid, GRID_ACTIONS, config.seed),
-                                  broil.policy),
-                     "rl_true_reward": greedy(true_reward)}
+    plan = plan_grid_apprentices(gp, config, model.discount)
     median_act = box_greedy_action_fn(target, run.theta, box.dense_set(21))
-    for name, act in (("q_median", median_act),
-                      *((name, act) for name, (act, _) in grid_policies.items())):
-        result = rollouts(env_id, act, config.episodes, config.seed, config.progress)
-        apprentices[name], paths[name] = _summary(result), result.paths
-    for name, (_, policy) in grid_policies.items():  # each one's return under the posterior
-        scored = evaluate(mdp, policy, reward_draws, start_cells, config.cvar_alpha)
-        apprentices[name]["posterior_expected_return"] = scored.expected_return
-        apprentices[name][f"posterior_cvar_{config.cvar_alpha:g}"] = scored.cvar
-    expert_noise = [np.random.default_rng((config.seed, 7, i)) for i in range(config.episodes)]
-    expert = rollouts(env_id, lambda obs: np.stack([
-        navigation.navigation_expert(o, rng) for o, rng in zip(obs, expert_noise, strict=True)]),
-        config.episodes, config.seed, False)
-    apprentices["expert"] = _summary(expert)
+    apprentices, paths = roll_out({"q_median": median_act}, env_id, config)
+    scored, scored_paths = score_grid_apprentices(plan, env_id, config)
+    apprentices.update(scored)
+    paths.update(scored_paths)
+    apprentices["expert"] = expert_summary(env_id, config)
 
     log_likelihood_fn = box_log_likelihood_fn(target, run.theta)
     log_likelihood = np.concatenate([
@@ -383,14 +471,17 @@ def run_navigation(config: NavigationConfig, report: Callable[[str], None] | Non
             f"{config.normaliser_size}-action set"),
         "normaliser_error": error,
         "reward_gp": {"warped": gp.warp.lam is not None, "warp_lambda": gp.warp.lam,
-                      "lengthscale": gp.lengthscale, **calibration},
+                      "lengthscale": gp.lengthscale, "far_prior": config.far_prior,
+                      "far_reward": far_reward, **calibration},
+        "broil": {"risk_weight": config.risk_weight, "cvar_alpha": config.cvar_alpha,
+                  "coverage": config.broil_coverage},
         # the posterior's own time (MAP fits, warmup, draws; carried over a resume)
         "sampling_seconds": float(attrs["sampling_time"]),
         "wall_seconds": float(time.perf_counter() - start),
     }
-    state_mean = mean_reward.mean(axis=1).reshape(grid.per_axis, grid.per_axis)
-    state_sd = prediction.sd.reshape(cells, actions).mean(axis=1).reshape(grid.per_axis,
-                                                                          grid.per_axis)
+    grid = plan.grid
+    state_mean = plan.mean_reward.mean(axis=1).reshape(grid.per_axis, grid.per_axis)
+    state_sd = plan.reward_sd.mean(axis=1).reshape(grid.per_axis, grid.per_axis)
     navigation_figure(state_mean, state_sd, grid, paths, train,
                       os.path.join(config.out_dir, "navigation.png"), report["converged"])
     write_json(os.path.join(config.out_dir, "report.json"), report)

@@ -64,29 +64,44 @@ def per_pair_of_q_draws(pairs: DemonstratedPairs, rationality: float,
     return rows[:, :, np.arange(len(pairs.states)), pairs.actions]
 
 
-def _q_star_batch(rewards, model, *, num_actions):
+def _q_star_batch(draws, model, *, num_actions):
     from valuewalk.tabular.mdp.planning import policy_iteration, reward_per_action
 
-    start = jnp.zeros(rewards.shape[2], dtype=jnp.int32)
+    rewards, starts, values = draws
 
-    def q_star(reward):
-        return policy_iteration(model, reward_per_action(reward, num_actions), start)[0]
+    def q_star(reward, start, value=None):
+        return policy_iteration(model, reward_per_action(reward, num_actions), start,
+                                initial_values=value)[0]
 
-    return jax.vmap(jax.vmap(q_star))(rewards)
+    if values is None:
+        return jax.vmap(jax.vmap(q_star))(rewards, starts)
+    return jax.vmap(jax.vmap(q_star))(rewards, starts, values)
 
 
-def q_star_draws(mdp: TabularMDP, rewards: np.ndarray) -> np.ndarray:
+def q_star_draws(mdp: TabularMDP, rewards: np.ndarray,
+                 initial_policies: np.ndarray | None = None,
+                 initial_values: np.ndarray | None = None) -> np.ndarray:
     """``[C, N, S, A]`` optimal Q-values of reward draws ``[C, N, S(, A)]``: JAX policy
     iteration on the successor lists (:func:`valuewalk.tabular.mdp.planning.policy_iteration`),
     compiled once per shape, the MDP an argument (an active loop's rounds share the
-    program)."""
+    program). ``initial_policies [C, N, S]`` (None: action 0 everywhere) is where each draw's
+    iteration starts, and ``initial_values [C, N, S]`` (None: the policy's rewards) where its
+    first evaluation starts: the result is the same from any start, and one near the optimum
+    (a sampled value and its greedy policy) saves most of the iterations."""
     from valuewalk.core.model import jit_with
     from valuewalk.core.sampling import over_draws
     from valuewalk.tabular.mdp.bellman import SparseMDP
 
+    rewards = np.asarray(rewards)
+    if initial_policies is None:
+        initial_policies = np.zeros(rewards.shape[:3], np.int32)
+    if initial_values is not None:
+        initial_values = np.asarray(initial_values, np.float64)
     model = SparseMDP.from_mdp(mdp)
     batch = jit_with(_q_star_batch, num_actions=mdp.num_actions)
-    return over_draws(lambda draws: batch(draws, model), np.asarray(rewards))
+    # None (no initial values) is an empty leaf of the batched pytree
+    return over_draws(lambda draws: batch(draws, model),
+                      (rewards, np.asarray(initial_policies, np.int32), initial_values))
 
 
 def likelihood_groups(pairs: DemonstratedPairs, demos: Demonstrations,

@@ -25,7 +25,9 @@ Single-state queries (the expert answers with one action at ``s``):
   H[p(a_s \mid a^*_t = k)]` and :math:`p(a_s \mid a^*_t = k)` the mean of
   :math:`\pi_d(\cdot \mid s)` over the draws whose greedy action at :math:`t` is :math:`k`.
   Regret arises where the apprentice's action is wrong at
-  states it visits, so this spends queries on what changes its policy there. (An estimator, not
+  states it visits, so this spends queries on what changes its policy there. Above
+  :data:`MAX_TARGETS` visited states the sum runs over the most visited ones (a truncated sum,
+  its share of the visits said by ``valuewalk query``). (An estimator, not
   the paper's PAC-EIG: the grouping by ``a*_t`` is exact for the posterior's draws, and its
   bias, like Reward-EIG's, shrinks as ``1 / D``.)
 * Baselines: **action entropy** (:func:`action_entropy`, uncertainty sampling,
@@ -64,7 +66,8 @@ from valuewalk.tabular.mdp import TabularMDP
 __all__ = [
     "ACQUISITIONS", "Scores", "posterior_q_draws", "boltzmann_policies", "reward_eig",
     "optimal_action_eig", "action_entropy", "reward_variance", "random_scores",
-    "trajectory_eig", "visitation", "posterior_rationality", "rank",
+    "trajectory_eig", "visitation", "posterior_rationality", "rank", "MAX_TARGETS",
+    "target_states",
 ]
 
 
@@ -91,7 +94,33 @@ def posterior_q_draws(mdp: TabularMDP, posterior, max_draws: int = 1000) -> np.n
         raise InputError("acquisition on state-action-state rewards is not supported")
     flat = rewards.reshape((-1,) + rewards.shape[2:])
     keep = np.unique(np.linspace(0, len(flat) - 1, min(max_draws, len(flat))).astype(int))
-    return q_star_draws(mdp, flat[keep][None])[0]
+    starts = _greedy_starts(mdp, inference_data_of(posterior), flat[keep], keep)
+    return q_star_draws(mdp, flat[keep][None], *(starts or (None, None)))[0]
+
+
+def _greedy_starts(mdp: TabularMDP, posterior, rewards: np.ndarray, keep: np.ndarray,
+                   batch: int = 64) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(policies, values)``, ``[1, D, S]`` each: each kept draw's sampled state values (a
+    ValueWalk posterior's ``value``) and their greedy policy, where policy iteration for
+    ``Q*_R`` starts; None (action 0 everywhere) where the posterior holds no values. The
+    start saves iterations and does not change ``Q*_R``."""
+    if "value" not in posterior.posterior or posterior.posterior["value"].ndim != 3:
+        return None
+    values = np.asarray(posterior.posterior["value"].values)
+    values = values.reshape(-1, values.shape[-1])
+    if values.shape[1] != mdp.num_states:
+        return None
+    indices, probabilities = mdp.successors
+    starts = np.empty((len(keep), mdp.num_states), np.int32)
+    for first in range(0, len(keep), batch):
+        chosen = values[keep[first:first + batch]]  # [b, S]
+        expected = np.einsum("sak,bsak->bsa", probabilities, chosen[:, indices])
+        reward = rewards[first:first + batch]
+        if reward.ndim == 2:  # state rewards: the same for every action
+            reward = reward[:, :, None]
+        starts[first:first + batch] = np.argmax(
+            reward + mdp.continuation[None, :, None] * expected, axis=-1)
+    return starts[None], values[keep][None]
 
 
 def boltzmann_policies(q_draws: np.ndarray, rationality: float) -> np.ndarray:
@@ -147,36 +176,65 @@ def random_scores(num_states: int, seed: int = 0) -> Scores:
 
 def visitation(mdp: TabularMDP, policy: np.ndarray, start: np.ndarray) -> np.ndarray:
     """``[S]`` discounted state occupancy of the deterministic ``policy [S]`` from the start
-    distribution ``start [S]``, normalised to sum to one."""
-    states = np.arange(mdp.num_states)
-    p_pi = mdp.transitions[states, policy] * mdp.continuation[:, None]
-    occupancy = np.linalg.solve(np.eye(mdp.num_states) - p_pi.T, start)
-    return occupancy / occupancy.sum()
+    distribution ``start [S]``, normalised to sum to one (a sparse solve on the successor
+    lists, so it runs at any size)."""
+    from valuewalk.tabular.decisions.robust import occupancy
+
+    visits = occupancy(mdp, np.eye(mdp.num_actions)[np.asarray(policy)],
+                       np.asarray(start, np.float64)).sum(axis=1)
+    return visits / visits.sum()
+
+
+MAX_TARGETS = 256  # optimal-action EIG: the most visited target states it sums over
 
 
 def optimal_action_eig(policies: np.ndarray, q_draws: np.ndarray, weights: np.ndarray,
-                       num_batches: int = 10) -> Scores:
+                       num_batches: int = 10, max_targets: int | None = MAX_TARGETS
+                       ) -> Scores:
     """The optimal-action EIG of each queried state (module docstring): ``policies`` and
     ``q_draws`` ``[D, S, A]``, ``weights [S]`` over the target states (e.g.
-    :func:`visitation` of the posterior-mean apprentice)."""
+    :func:`visitation` of the posterior-mean apprentice). The sum runs over the states of
+    positive weight, or over the ``max_targets`` of largest weight where there are more (None:
+    all): a truncated sum, whose share of the weight :func:`target_states` gives. A target
+    costs one ``[A, D] x [D, S * A]`` product."""
     greedy = np.asarray(q_draws).argmax(axis=-1)  # [D, S]
-    num_actions = policies.shape[-1]
-    targets = np.flatnonzero(np.asarray(weights) > 0)
+    num_states, num_actions = policies.shape[1:]
+    targets = target_states(weights, max_targets)
+    weights = np.asarray(weights, np.float64)
+    chunk = max(1, 2**22 // max(1, num_actions * num_states * num_actions))  # ~32 MB a block
 
     def estimate(index):
         p, best = policies[index], greedy[index]  # [d, S, A], [d, S]
+        count = len(p)
+        flat = p.reshape(count, -1)
         marginal = _entropy(p.mean(axis=0))  # [S]
-        total = np.zeros(p.shape[1])
-        for target in targets:
-            conditional = np.zeros(p.shape[1])
-            for action in range(num_actions):
-                group = best[:, target] == action
-                if group.any():
-                    conditional += group.mean() * _entropy(p[group].mean(axis=0))
-            total += weights[target] * (marginal - conditional)
+        total = np.zeros(num_states)
+        for start in range(0, len(targets), chunk):
+            block = targets[start:start + chunk]
+            # [d, T * K]: draw i's greedy action at target t is k
+            members = (best[:, block, None] == np.arange(num_actions)).reshape(count, -1)
+            sizes = members.sum(axis=0)  # [T * K]
+            means = (members.T.astype(np.float64) @ flat) / np.maximum(sizes, 1)[:, None]
+            entropies = _entropy(means.reshape(-1, num_states, num_actions))  # [T * K, S]
+            conditional = ((sizes / count)[:, None] * entropies).reshape(
+                len(block), num_actions, num_states).sum(axis=1)  # [T, S]
+            total += weights[block] @ (marginal[None] - conditional)
         return total
 
     return _batched(estimate, len(policies), num_batches)
+
+
+def target_states(weights: np.ndarray, max_targets: int | None = MAX_TARGETS) -> np.ndarray:
+    """The target states :func:`optimal_action_eig` sums over: those of positive weight, the
+    ``max_targets`` largest where there are more (ascending state order)."""
+    weights = np.asarray(weights, np.float64)
+    targets = np.flatnonzero(weights > 0)
+    if max_targets is not None and len(targets) > max_targets:
+        if max_targets < 1:
+            raise InputError(f"max_targets must be at least 1, got {max_targets}",
+                             field="max_targets")
+        targets = np.sort(targets[np.argsort(-weights[targets], kind="stable")[:max_targets]])
+    return targets
 
 
 def _simulate(mdp: TabularMDP, policy: np.ndarray, start: int, length: int,
@@ -272,6 +330,7 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
         q_draws = posterior_q_draws(mdp, posterior, max_draws)
     policies = boltzmann_policies(q_draws, alpha)
     states = np.arange(mdp.num_states)
+    target_note = None
     if trajectory_length is not None and acquisition not in ("reward-eig", "random"):
         raise InputError("trajectory_length scores trajectories by their reward EIG or at "
                          "random; give acquisition reward-eig or random",
@@ -288,7 +347,12 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
         apprentice = optimal_q_values(mdp, mean_reward)[1]
         start = (np.full(mdp.num_states, 1.0 / mdp.num_states) if start_state is None
                  else np.eye(mdp.num_states)[start_state])
-        scores = optimal_action_eig(policies, q_draws, visitation(mdp, apprentice, start))
+        weights = visitation(mdp, apprentice, start)
+        scores = optimal_action_eig(policies, q_draws, weights)
+        targets = target_states(weights)
+        target_note = (f"targets: the {len(targets)} states the mean-reward apprentice visits "
+                       f"most, {weights[targets].sum():.1%} of its visits"
+                       if len(targets) < np.count_nonzero(weights > 0) else None)
     elif acquisition == "action-entropy":
         scores = action_entropy(policies)
     elif acquisition == "reward-variance":
@@ -299,4 +363,7 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
     table = pd.DataFrame({"state": states, "value": scores.value, "error": scores.error,
                           **({} if scores.lower is None else {"lower": scores.lower})})
     table = table[~mdp.terminal]  # the expert's answer in a terminal state carries nothing
-    return table.sort_values("value", ascending=False, kind="stable").reset_index(drop=True)
+    table = table.sort_values("value", ascending=False, kind="stable").reset_index(drop=True)
+    if acquisition == "optimal-action-eig" and target_note is not None:
+        table.attrs["note"] = target_note  # the truncated sum, said by valuewalk query
+    return table

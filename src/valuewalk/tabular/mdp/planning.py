@@ -70,7 +70,8 @@ def q_from_values(model: DenseMDP | SparseMDP, reward_sa: jax.Array,
     return reward_sa + model.continuation[:, None] * (model.transitions @ values)
 
 
-def _fixed_point(contraction, right_hand_side: jax.Array, rate) -> jax.Array:
+def _fixed_point(contraction, right_hand_side: jax.Array, rate,
+                 start: jax.Array | None = None) -> jax.Array:
     """``x = b + C x`` by iteration, for a linear ``C`` of norm at most ``rate < 1``: stops
     when the error bound ``|dx| rate / (1 - rate)`` is below ``SOLVE_TOLERANCE (1 + |x|)``
     (max norms), or after the iterations that bound needs from ``x = b``. For the transposed
@@ -89,19 +90,26 @@ def _fixed_point(contraction, right_hand_side: jax.Array, rate) -> jax.Array:
         new = right_hand_side + contraction(x)
         return new, jnp.max(jnp.abs(new - x)), iteration + 1
 
-    start = (right_hand_side, jnp.asarray(jnp.inf, right_hand_side.dtype), 0)
-    return jax.lax.while_loop(cond, body, start)[0]
+    first = right_hand_side if start is None else start
+    return jax.lax.while_loop(
+        cond, body, (first, jnp.asarray(jnp.inf, right_hand_side.dtype), 0))[0]
+
+
+def _discounted_next_fn(model: SparseMDP, policy: jax.Array):
+    """``(V -> c * P_pi V, rate)``: the policy's discounted expectation, linear in ``V``, and
+    its bound (the largest continuation; an argument of the program, as the MDP)."""
+    states = jnp.arange(policy.shape[0])
+    indices = model.successor_indices[states, policy]  # [S, K]
+    weights = model.continuation[:, None] * model.successor_probabilities[states, policy]
+
+    def discounted_next(values):
+        return jnp.sum(weights * values[indices], axis=-1)
+
+    return discounted_next, jnp.maximum(jnp.max(model.continuation), 1e-12)
 
 
 def _sparse_policy_values(model: SparseMDP, reward_pi: jax.Array, policy: jax.Array):
-    states = jnp.arange(reward_pi.shape[0])
-    indices = model.successor_indices[states, policy]  # [S, K]
-    weights = model.continuation[:, None] * model.successor_probabilities[states, policy]
-    # the iteration bound follows from the discount (an argument of the program, as the MDP)
-    rate = jnp.maximum(jnp.max(model.continuation), 1e-12)
-
-    def discounted_next(values):  # c * P_pi V, linear in V
-        return jnp.sum(weights * values[indices], axis=-1)
+    discounted_next, rate = _discounted_next_fn(model, policy)
 
     def matvec(values):  # (I - diag(c) P_pi) V
         return values - discounted_next(values)
@@ -120,29 +128,43 @@ def improvable(q_values: jax.Array, policy: jax.Array) -> jax.Array:
 
 
 def policy_iteration(
-    model: DenseMDP, reward_sa: jax.Array, initial_policy: jax.Array, max_iterations: int = 1000
+    model: DenseMDP, reward_sa: jax.Array, initial_policy: jax.Array, max_iterations: int = 1000,
+    initial_values: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """``(Q* [S, A], optimal policy [S])`` by policy iteration from ``initial_policy``.
 
     Only states that improve beyond round-off switch, so ties cannot cycle. Not differentiable
     (a ``while_loop``); differentiate :func:`policy_values` at the returned policy instead.
+    ``initial_values [S]`` (a :class:`SparseMDP` only; None: the policy's rewards) is where the
+    first evaluation's fixed point starts, such as a sampled value near ``V*``: any start
+    gives the same values, a near one in fewer iterations.
     """
 
-    def evaluate(policy):
-        return q_from_values(model, reward_sa, policy_values(model, reward_sa, policy))
+    states = jnp.arange(reward_sa.shape[0])
+
+    def evaluate(policy, previous=None):
+        # a sparse evaluation starts its fixed point from the previous policy's values: they
+        # differ only where the policy changed, so it stops after a fraction of the iterations
+        if isinstance(model, SparseMDP):
+            discounted_next, rate = _discounted_next_fn(model, policy)
+            values = _fixed_point(discounted_next, reward_sa[states, policy], rate, previous)
+        else:
+            values = policy_values(model, reward_sa, policy)
+        return q_from_values(model, reward_sa, values), values
 
     def cond(carry):
-        _, q_values, iteration = carry
-        return jnp.any(improvable(q_values, carry[0])) & (iteration < max_iterations)
+        policy, q_values, _, iteration = carry
+        return jnp.any(improvable(q_values, policy)) & (iteration < max_iterations)
 
     def body(carry):
-        policy, q_values, iteration = carry
+        policy, q_values, values, iteration = carry
         greedy = q_values.argmax(axis=-1).astype(policy.dtype)
         policy = jnp.where(improvable(q_values, policy), greedy, policy)
-        return policy, evaluate(policy), iteration + 1
+        return (policy, *evaluate(policy, values), iteration + 1)
 
     policy = jnp.asarray(initial_policy, dtype=jnp.int32)
-    policy, q_values, _ = jax.lax.while_loop(cond, body, (policy, evaluate(policy), 0))
+    policy, q_values, _, _ = jax.lax.while_loop(
+        cond, body, (policy, *evaluate(policy, initial_values), 0))
     return q_values, policy
 
 

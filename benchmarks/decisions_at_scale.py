@@ -1,0 +1,145 @@
+"""``valuewalk query`` and ``valuewalk apprentice`` on a 10,000-state MDP (issue 58, item 5).
+
+The MDP is ``benchmarks/scaling.py``'s ``random10000``
+(:func:`valuewalk.tabular.mdp.random_mdp` with seed 0: successor lists, 5 actions, 5
+successors each) with 100 Boltzmann pairs (alpha 1, seed 0); the posterior is the paper's
+variant (``--policy soft --policy-temperature 10 --no-jacobian``, the sampler that converged
+at this size in the scaling table), 4 chains x (WARMUP + SAMPLES at least, then on to R-hat
+<= 1.01 and ESS >= 400 within the budget), written by ``valuewalk sample`` into the work
+directory and resumed from its checkpoint when a run is cut short
+(``--max-minutes`` a call). Each command below then runs as its own process, on the CLI a
+user would call, and the table gives its wall seconds (imports and loading included) and its
+peak resident memory. The posterior's convergence (R-hat, ESS on the rewards) heads the
+table; the timings do not depend on it, the rankings do.
+
+The work files (MDP, demonstrations, posterior, CSVs) stay in ``--work`` (not committed);
+RESULTS.md's section "decisions at scale" is rewritten.
+
+    python benchmarks/decisions_at_scale.py --max-minutes 60
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from speed import machine  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+VALUEWALK = [sys.executable, "-m", "valuewalk"]
+ACQUISITIONS = ("reward-eig", "optimal-action-eig", "action-entropy", "reward-variance",
+                "random")
+APPRENTICES = ("mean", "quantile", "broil")
+
+
+def timed(command: list[str]) -> dict:
+    """``{seconds, peak_mib, rc, tail}`` of one child process (its own peak memory, by
+    ``wait4``)."""
+    start = time.perf_counter()
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             text=True)
+    output = child.stdout.read()
+    _, status, usage = os.wait4(child.pid, 0)
+    child.returncode = os.waitstatus_to_exitcode(status)
+    return {"seconds": time.perf_counter() - start, "peak_mib": usage.ru_maxrss / 1024,
+            "rc": child.returncode, "tail": output.strip().splitlines()[-12:]}
+
+
+def prepare(work: str, states: int) -> tuple[str, str]:
+    """The MDP and demonstrations files of the problem (written once)."""
+    import valuewalk as vw
+    from valuewalk.tabular.mdp.io import save_mdp
+    from valuewalk.tabular.mdp.random_mdp import random_mdp
+
+    mdp_path, demos_path = os.path.join(work, "mdp.npz"), os.path.join(work, "demos.npz")
+    if not (os.path.exists(mdp_path) and os.path.exists(demos_path)):
+        vw.enable_x64()
+        mdp, reward = random_mdp(states, seed=0)
+        demos = vw.tabular.boltzmann_demonstrations(mdp, reward, 100, 1.0, seed=0)
+        save_mdp(mdp_path, mdp, true_reward=reward)
+        from valuewalk.core.npz import write_npz
+
+        write_npz(demos_path, states=demos.states, actions=demos.actions)
+    return mdp_path, demos_path
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--states", type=int, default=10_000)
+    parser.add_argument("--warmup", type=int, default=300)
+    parser.add_argument("--samples", type=int, default=400)
+    parser.add_argument("--max-minutes", type=float, default=60.0,
+                        help="the sampling budget of this call (resumed by the next)")
+    parser.add_argument("--max-draws", type=int, default=200,
+                        help="posterior draws the apprentice's programme takes")
+    parser.add_argument("--work", default=os.path.join(HERE, "_runs", "decisions_at_scale"))
+    parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
+    args = parser.parse_args(argv)
+    os.makedirs(args.work, exist_ok=True)
+    mdp_path, demos_path = prepare(args.work, args.states)
+    posterior_path = os.path.join(args.work, "posterior.nc")
+    if not os.path.exists(posterior_path):
+        sampled = timed([*VALUEWALK, "sample", "--mdp", mdp_path, "--demos", demos_path,
+                         "--out", posterior_path, "--method", "valuewalk", "--policy", "soft",
+                         "--policy-temperature", "10", "--no-jacobian", "--chains", "4",
+                         "--warmup", str(args.warmup), "--samples", str(args.samples),
+                         "--target-ess", "400", "--max-rhat", "1.01",
+                         "--max-minutes", str(args.max_minutes), "--no-progress"])
+        print("\n".join(sampled["tail"]), flush=True)
+        if not os.path.exists(posterior_path):
+            print("the posterior is not finished: run the same command again to resume it")
+            return 1
+    import arviz as az
+
+    from valuewalk.core.diagnostics import rhat_and_ess
+
+    posterior = az.from_netcdf(posterior_path)
+    rhat, ess = rhat_and_ess(posterior)
+    converged = bool(rhat <= 1.01 and ess >= 400)
+    draws = posterior.posterior.sizes["chain"] * posterior.posterior.sizes["draw"]
+    rows = []
+    for acquisition in ACQUISITIONS:
+        result = timed([*VALUEWALK, "query", "--mdp", mdp_path, "--posterior", posterior_path,
+                        "--acquisition", acquisition, "--out",
+                        os.path.join(args.work, f"query_{acquisition}.csv")])
+        rows.append((f"query --acquisition {acquisition}", result))
+        print(rows[-1][0], json.dumps(result), flush=True)
+    for apprentice in APPRENTICES:
+        result = timed([*VALUEWALK, "apprentice", "--mdp", mdp_path, "--posterior",
+                        posterior_path, "--apprentice", apprentice, "--max-draws",
+                        str(args.max_draws)])
+        rows.append((f"apprentice --apprentice {apprentice} --max-draws {args.max_draws}",
+                     result))
+        print(rows[-1][0], json.dumps(result), flush=True)
+    lines = [
+        f"Machine: {machine()}. `python benchmarks/decisions_at_scale.py` (issue 58, item 5): "
+        f"`random_mdp({args.states}, seed=0)` (successor lists, 5 actions), 100 Boltzmann "
+        "pairs (alpha 1); the posterior of the paper's variant (soft policy, temperature 10, "
+        f"no Jacobian), 4 chains, {draws} draws in all: max R-hat {rhat:.4f}, min bulk ESS "
+        f"{ess:.0f}, " + ("converged" if converged else "**NOT CONVERGED**") +
+        " (R-hat <= 1.01, ESS >= 400). Each command is its own process on one core: wall "
+        "seconds with imports and loading, and its peak resident memory.",
+        "",
+        "| command | s | peak MiB | ok |", "|---|---|---|---|"]
+    for name, result in rows:
+        lines.append(f"| `valuewalk {name}` | {result['seconds']:.1f} | "
+                     f"{result['peak_mib']:,.0f} | {'yes' if result['rc'] == 0 else 'FAILED'} |")
+    table = "\n".join(lines) + "\n"
+    print(table)
+    if args.out:
+        from valuewalk.core.sections import write_section
+
+        write_section(args.out, "decisions at scale", table)
+    return 0 if all(result["rc"] == 0 for _, result in rows) else 1
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    sys.exit(main())
