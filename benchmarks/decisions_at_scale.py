@@ -9,8 +9,8 @@ at this size in the scaling table), 4 chains x (WARMUP + SAMPLES at least, then 
 directory and resumed from its checkpoint when a run is cut short
 (``--max-minutes`` a call). Each command below then runs as its own process, on the CLI a
 user would call, and the table gives its wall seconds (imports and loading included) and its
-peak resident memory. The posterior's convergence (R-hat, ESS on the rewards) heads the
-table; the timings do not depend on it, the rankings do.
+peak resident memory (``VmHWM``, read every 0.1 s). The posterior's convergence (R-hat,
+ESS on the rewards) heads the table; the timings do not depend on it, the rankings do.
 
 The work files (MDP, demonstrations, posterior, CSVs) stay in ``--work`` (not committed);
 RESULTS.md's section "decisions at scale" is rewritten.
@@ -39,17 +39,71 @@ ACQUISITIONS = ("reward-eig", "optimal-action-eig", "action-entropy", "reward-va
 APPRENTICES = ("mean", "quantile", "broil")
 
 
-def timed(command: list[str]) -> dict:
-    """``{seconds, peak_mib, rc, tail}`` of one child process (its own peak memory, by
-    ``wait4``)."""
+def _high_water_mib(pid: int) -> float:
+    """The process's peak resident memory so far (``VmHWM``, reset at ``exec``: ``wait4``'s
+    ``ru_maxrss`` keeps the parent's at the fork), 0 where it cannot be read."""
+    try:
+        with open(f"/proc/{pid}/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+def timed(command: list[str], limit: float = 1800.0) -> dict:
+    """``{seconds, peak_mib, rc, tail}`` of one child process: its wall seconds and its own
+    peak resident memory (read every 0.1 s while it runs); killed after ``limit`` seconds
+    (rc -9)."""
+    import tempfile
+
     start = time.perf_counter()
-    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                             text=True)
-    output = child.stdout.read()
-    _, status, usage = os.wait4(child.pid, 0)
-    child.returncode = os.waitstatus_to_exitcode(status)
-    return {"seconds": time.perf_counter() - start, "peak_mib": usage.ru_maxrss / 1024,
-            "rc": child.returncode, "tail": output.strip().splitlines()[-12:]}
+    peak = 0.0
+    with tempfile.TemporaryFile("w+") as output:
+        child = subprocess.Popen(command, stdout=output, stderr=subprocess.STDOUT, text=True)
+        while child.poll() is None:
+            peak = max(peak, _high_water_mib(child.pid))
+            if time.perf_counter() - start > limit:
+                child.kill()
+            time.sleep(0.1)
+        seconds = time.perf_counter() - start
+        output.seek(0)
+        tail = output.read().strip().splitlines()[-12:]
+    return {"seconds": seconds, "peak_mib": peak, "rc": child.returncode, "tail": tail}
+
+
+def evaluation_seconds(mdp_path: str, repeats: int = 10) -> dict:
+    """Seconds of one sparse policy evaluation (a random policy, rewards N(0, 10^2)) by the
+    fixed point alone and by BiCGSTAB then the fixed point (what policy iteration does), and
+    the largest Bellman residual of each."""
+    import jax
+    import jax.numpy as jnp
+
+    import valuewalk as vw
+    from valuewalk.tabular.mdp import planning
+    from valuewalk.tabular.mdp.bellman import SparseMDP
+    from valuewalk.tabular.mdp.io import load_mdp
+
+    vw.enable_x64()
+    mdp = load_mdp(mdp_path)
+    model = SparseMDP.from_mdp(mdp)
+    rng = np.random.default_rng(0)
+    policy = jnp.asarray(rng.integers(mdp.num_actions, size=mdp.num_states), jnp.int32)
+    reward = jnp.asarray(10.0 * rng.normal(size=mdp.num_states))
+    step, rate = planning._discounted_next_fn(model, policy)
+    solvers = {"fixed point": jax.jit(lambda b: planning._fixed_point(step, b, rate)),
+               "BiCGSTAB + fixed point": jax.jit(
+                   lambda b: planning._krylov_policy_values(model, b, policy))}
+    timings = {}
+    for name, solve in solvers.items():
+        solve(reward).block_until_ready()  # compiled
+        start = time.perf_counter()
+        for _ in range(repeats):
+            values = solve(reward).block_until_ready()
+        timings[name] = ((time.perf_counter() - start) / repeats,
+                         float(jnp.max(jnp.abs(values - step(values) - reward))))
+    return timings
 
 
 def prepare(work: str, states: int) -> tuple[str, str]:
@@ -79,6 +133,8 @@ def main(argv=None) -> int:
                         help="the sampling budget of this call (resumed by the next)")
     parser.add_argument("--max-draws", type=int, default=200,
                         help="posterior draws the apprentice's programme takes")
+    parser.add_argument("--limit", type=float, default=600.0,
+                        help="seconds each command may run before it is killed (and said so)")
     parser.add_argument("--work", default=os.path.join(HERE, "_runs", "decisions_at_scale"))
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
     args = parser.parse_args(argv)
@@ -104,17 +160,23 @@ def main(argv=None) -> int:
     rhat, ess = rhat_and_ess(posterior)
     converged = bool(rhat <= 1.01 and ess >= 400)
     draws = posterior.posterior.sizes["chain"] * posterior.posterior.sizes["draw"]
+    timings = evaluation_seconds(mdp_path)
     rows = []
     for acquisition in ACQUISITIONS:
         result = timed([*VALUEWALK, "query", "--mdp", mdp_path, "--posterior", posterior_path,
                         "--acquisition", acquisition, "--out",
-                        os.path.join(args.work, f"query_{acquisition}.csv")])
+                        os.path.join(args.work, f"query_{acquisition}.csv")], args.limit)
         rows.append((f"query --acquisition {acquisition}", result))
         print(rows[-1][0], json.dumps(result), flush=True)
+    result = timed([*VALUEWALK, "query", "--mdp", mdp_path, "--posterior", posterior_path,
+                    "--acquisition", "reward-eig", "--max-draws", "200", "--out",
+                    os.path.join(args.work, "query_reward-eig_200.csv")], args.limit)
+    rows.append(("query --acquisition reward-eig --max-draws 200", result))
+    print(rows[-1][0], json.dumps(result), flush=True)
     for apprentice in APPRENTICES:
         result = timed([*VALUEWALK, "apprentice", "--mdp", mdp_path, "--posterior",
                         posterior_path, "--apprentice", apprentice, "--max-draws",
-                        str(args.max_draws)])
+                        str(args.max_draws)], args.limit)
         rows.append((f"apprentice --apprentice {apprentice} --max-draws {args.max_draws}",
                      result))
         print(rows[-1][0], json.dumps(result), flush=True)
@@ -125,12 +187,23 @@ def main(argv=None) -> int:
         f"no Jacobian), 4 chains, {draws} draws in all: max R-hat {rhat:.4f}, min bulk ESS "
         f"{ess:.0f}, " + ("converged" if converged else "**NOT CONVERGED**") +
         " (R-hat <= 1.01, ESS >= 400). Each command is its own process on one core: wall "
-        "seconds with imports and loading, and its peak resident memory.",
+        "seconds with imports and loading, and its peak resident memory (VmHWM).",
         "",
         "| command | s | peak MiB | ok |", "|---|---|---|---|"]
     for name, result in rows:
+        state = ("yes" if result["rc"] == 0 else "KILLED at the time limit" if result["rc"] == -9
+                 else "FAILED")
         lines.append(f"| `valuewalk {name}` | {result['seconds']:.1f} | "
-                     f"{result['peak_mib']:,.0f} | {'yes' if result['rc'] == 0 else 'FAILED'} |")
+                     f"{result['peak_mib']:,.0f} | {state} |")
+    baseline = timings["fixed point"][0]
+    lines += ["", "One policy evaluation inside policy iteration (a random policy, rewards "
+              "N(0, 10^2), compiled, mean of 10):", "",
+              "| solver | ms | ratio to the fixed point | max Bellman residual |",
+              "|---|---|---|---|"]
+    for name, (seconds, residual) in timings.items():
+        lines.append(f"| {name} | {1e3 * seconds:.1f} | "
+                     + ("1 (baseline)" if name == "fixed point" else f"{seconds / baseline:.2f}")
+                     + f" | {residual:.1e} |")
     table = "\n".join(lines) + "\n"
     print(table)
     if args.out:

@@ -130,6 +130,12 @@ def test_query_ranks_a_gridworld_posteriors_states(tmp_path, capsys):
     assert main([*arguments, "--trajectory-length", "3", "--out",
                  str(tmp_path / "trajectory.csv")]) == 0
     assert "lower" in pd.read_csv(tmp_path / "trajectory.csv")  # its lower bound beside it
+    assert main([*arguments, "--max-draws", "1", "--out", str(tmp_path / "few.csv")]) == 2
+    assert "--max-draws must be at least 2" in capsys.readouterr().err
+    assert main([*arguments, "--max-draws", "10", "--out", str(tmp_path / "few.csv")]) == 0
+    few = pd.read_csv(tmp_path / "few.csv")  # fewer draws: a noisier estimate of the same
+    assert len(few) == 8 and not np.allclose(few.sort_values("state")["value"],
+                                             table.sort_values("state")["value"])
     # optimal-action EIG weighs the states the mean-reward apprentice (the loop's regret
     # policy) visits from the given start: from the goal's neighbour (state 1, next to the
     # terminal state 2 in the paper's gridworld) it visits fewer states than from the far

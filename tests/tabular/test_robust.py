@@ -48,6 +48,27 @@ def test_lambda_zero_beats_every_deterministic_policy_on_cvar(rng):
         robust.broil_policy(mdp, rewards, start, risk_weight=1.5)
 
 
+def test_the_iterative_occupancy_solve_equals_the_direct_one(rng, monkeypatch):
+    """Above ITERATIVE_FROM_STATES the occupancy is solved by GMRES (lowered here to run
+    it on a small MDP): the same visits as the direct sparse solve, and a dense solve."""
+    from valuewalk.tabular.mdp.random_mdp import random_mdp
+
+    mdp, _ = random_mdp(60, 3, seed=1)
+    policy = rng.dirichlet(np.ones(3), size=60)
+    start = rng.dirichlet(np.ones(60))
+    direct = robust.occupancy(mdp, policy, start)
+    monkeypatch.setattr(robust, "ITERATIVE_FROM_STATES", 10)
+    iterative = robust.occupancy(mdp, policy, start)
+    np.testing.assert_allclose(iterative, direct, rtol=1e-9, atol=1e-12)
+    p_pi = np.einsum("sa,sat->st", policy, mdp.transitions) * mdp.continuation[:, None]
+    dense = np.linalg.solve(np.eye(60) - p_pi.T, start)
+    np.testing.assert_allclose(iterative.sum(axis=1), dense, rtol=1e-9)
+    corner = np.eye(60)[0]  # a one-hot start, on which BiCGSTAB broke down at 10,000 states
+    np.testing.assert_allclose(robust.occupancy(mdp, policy, corner).sum(axis=1),
+                               np.linalg.solve(np.eye(60) - p_pi.T, corner), rtol=1e-9,
+                               atol=1e-12)
+
+
 def test_the_apprentice_command_scores_both_policies(tmp_path, capsys):
     """On a gridworld posterior: BROIL's CVaR at least the mean-reward policy's, the true
     returns printed from the MDP file's true reward, and one-line errors."""

@@ -31,6 +31,10 @@ def add_commands(commands) -> None:
                             "(nested Monte Carlo reward EIG, or random starts with "
                             "--acquisition random)")
     query.add_argument("--top", type=int, default=5, help="states to print (default: 5)")
+    query.add_argument("--max-draws", type=int, default=1000,
+                       help="posterior draws to score with, evenly spread: each costs a Q* "
+                            "solve, and the Monte Carlo errors grow as fewer are taken "
+                            "(default: 1000)")
     query.add_argument("--alpha", type=float, default=None,
                        help="the expert's rationality (default: the posterior's)")
     query.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
@@ -105,9 +109,12 @@ def command_query(args) -> None:
         raise InputError(f"--out must name a .csv file, got {args.out}")
     if args.top < 1:
         raise InputError(f"--top must be at least 1, got {args.top}")
+    if args.max_draws < 2:
+        raise InputError(f"--max-draws must be at least 2, got {args.max_draws}")
     mdp = load_mdp(args.mdp)
     posterior = load_posterior(args.posterior)
-    table = rank(mdp, posterior, args.acquisition, args.trajectory_length, args.alpha, args.seed)
+    table = rank(mdp, posterior, args.acquisition, args.trajectory_length, args.alpha, args.seed,
+                 max_draws=args.max_draws)
     what = (f"{args.trajectory_length}-step demonstration from the state"
             if args.trajectory_length else "answer at the state")
     print(f"{args.acquisition} of an expert's {what} (nats; +- Monte Carlo error)"

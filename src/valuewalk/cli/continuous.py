@@ -183,10 +183,10 @@ def _add_far_prior_options(parser) -> None:
     from valuewalk.continuous.reward_gp import FAR_MARGIN, FAR_PRIORS
 
     parser.add_argument("--far-prior", default="mean", choices=FAR_PRIORS,
-                        help="the GP's prior mean away from the evaluation points: mean (the "
-                             "draws' pooled mean; default) or pessimistic (below every "
-                             "demonstrated reward by --far-margin pooled sds: unvisited "
-                             "inputs taken to be worse; valuewalk navigation's default)")
+                        help="the GP's prior mean away from the evaluation points: the "
+                             "draws' pooled mean, or pessimistic (below every demonstrated "
+                             "reward by --far-margin pooled sds: unvisited inputs taken to be "
+                             "worse; valuewalk navigation's default) (default: mean)")
     parser.add_argument("--far-margin", type=float, default=FAR_MARGIN,
                         help=f"pooled sds of the pessimistic far prior (default: {FAR_MARGIN:g})")
 

@@ -253,20 +253,27 @@ def transition_posterior_figure(bayesian, true_transitions: np.ndarray, path: st
     return path
 
 
+# the acquisition heat map's side: at an inch a cell a 100 x 100 grid drew 11,000 pixels a side
+# and took 4 GB
+ACQUISITION_FIGURE_MAX_INCHES = 12.0
+
+
 def acquisition_figure(table, size: int, path: str, acquisition: str) -> str:
     """A gridworld heat map of an acquisition's value per state (``table``: the DataFrame of
     :func:`valuewalk.tabular.decisions.active.rank`; terminal states blank), the best marked."""
     grid = np.full(size * size, np.nan)
     grid[table["state"].to_numpy()] = table["value"].to_numpy()
-    fig, ax = plt.subplots(figsize=(1.0 * size + 2, 1.0 * size + 1))
+    side = min(1.0 * size, ACQUISITION_FIGURE_MAX_INCHES)  # an inch a cell, up to a cap
+    fig, ax = plt.subplots(figsize=(side + 2, side + 1))
     image = ax.imshow(grid.reshape(size, size), cmap="magma")
     fig.colorbar(image, ax=ax, shrink=0.8, label=f"{acquisition} (nats)")
     best = int(table["state"].iloc[0])
     ax.scatter([best % size], [best // size], marker="*", s=120, c="cyan", edgecolors="black",
                label=f"best query: state {best}")
     ax.legend(loc="lower right", fontsize=7)
-    ax.set_xticks(range(size))
-    ax.set_yticks(range(size))
+    if size <= ACQUISITION_FIGURE_MAX_INCHES:  # a tick a cell where the cells are an inch
+        ax.set_xticks(range(size))
+        ax.set_yticks(range(size))
     ax.set_title(f"where to ask next: {acquisition}")
     fig.tight_layout()
     with replacing(path, ".png") as temporary:

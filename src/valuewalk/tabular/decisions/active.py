@@ -326,10 +326,13 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
                          f"{acquisition!r}", field="acquisition")
     posterior = inference_data_of(posterior)
     alpha = posterior_rationality(posterior) if rationality is None else rationality
-    if q_draws is None:
-        q_draws = posterior_q_draws(mdp, posterior, max_draws)
-    policies = boltzmann_policies(q_draws, alpha)
     states = np.arange(mdp.num_states)
+    if acquisition in ("reward-variance", "random"):  # no Q* of the draws needed
+        policies = None
+    else:
+        if q_draws is None:
+            q_draws = posterior_q_draws(mdp, posterior, max_draws)
+        policies = boltzmann_policies(q_draws, alpha)
     target_note = None
     if trajectory_length is not None and acquisition not in ("reward-eig", "random"):
         raise InputError("trajectory_length scores trajectories by their reward EIG or at "

@@ -40,7 +40,8 @@ import scipy.sparse.linalg
 from valuewalk.core.errors import InputError
 from valuewalk.tabular.mdp import TabularMDP, state_action_reward
 
-__all__ = ["RobustPolicy", "occupancy", "returns_of", "cvar", "evaluate", "broil_policy"]
+__all__ = ["RobustPolicy", "occupancy", "solve_flow", "ITERATIVE_FROM_STATES", "returns_of",
+           "cvar", "evaluate", "broil_policy"]
 
 
 class RobustPolicy(NamedTuple):
@@ -75,8 +76,31 @@ def occupancy(mdp: TabularMDP, policy: np.ndarray, start: np.ndarray) -> np.ndar
     flow = _flow_matrix(mdp)
     per_state = flow.multiply(np.asarray(policy).ravel()[None]) @ scipy.sparse.kron(
         scipy.sparse.identity(mdp.num_states), np.ones((mdp.num_actions, 1)))
-    visits = scipy.sparse.linalg.spsolve(per_state.tocsc(), np.asarray(start, np.float64))
+    visits = solve_flow(per_state, np.asarray(start, np.float64))
     return np.asarray(visits)[:, None] * policy
+
+
+# from this many states the occupancy is solved by GMRES: a sparse LU of a random MDP's
+# flow matrix fills in (24M non-zeros at 10,000 states), an iteration costs its S K entries
+ITERATIVE_FROM_STATES = 5000
+
+
+def solve_flow(matrix, right_hand_side: np.ndarray) -> np.ndarray:
+    """``x`` with ``matrix x = right_hand_side`` for a sparse ``[S, S]`` flow matrix ``I - (c
+    P_pi)^T``: a direct sparse solve below :data:`ITERATIVE_FROM_STATES` states; above, GMRES
+    to a relative residual of 1e-12, taken where its residual is within 1e-9 of the right-hand
+    side's norm, the direct solve otherwise."""
+    if matrix.shape[0] < ITERATIVE_FROM_STATES:
+        return scipy.sparse.linalg.spsolve(matrix.tocsc(), right_hand_side)
+    matrix = matrix.tocsr()
+    # GMRES: BiCGSTAB broke down on a one-hot start at 10,000 states
+    solution, info = scipy.sparse.linalg.gmres(matrix, right_hand_side, rtol=1e-12, atol=0.0,
+                                               restart=100, maxiter=100)
+    scale = max(float(np.linalg.norm(right_hand_side)), 1e-300)
+    if info == 0 and np.all(np.isfinite(solution)) and \
+            np.linalg.norm(matrix @ solution - right_hand_side) <= 1e-9 * scale:
+        return solution
+    return scipy.sparse.linalg.spsolve(matrix.tocsc(), right_hand_side)
 
 
 def returns_of(mdp: TabularMDP, policy: np.ndarray, rewards: np.ndarray,

@@ -10,7 +10,9 @@ Two kinds of model, one set of functions:
   values by the fixed point ``V = R_pi + c * P_pi V`` (a contraction by the discount), inside
   ``jax.lax.custom_linear_solve``, so the gradient is the adjoint solve
   ``(I - diag(c) P_pi)^T lambda = g`` by the same fixed point on the transposed map; memory and
-  each iteration are ``O(S K)`` (PolicyWalk-HMC at any size).
+  each iteration are ``O(S K)`` (PolicyWalk-HMC at any size). :func:`policy_iteration`, which
+  is not differentiated, evaluates each policy by BiCGSTAB and certifies the answer by the
+  same fixed point.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ IMPROVEMENT_TOLERANCE = 1e-10
 # the sparse evaluation's fixed point stops when its bound on the error, |dV| c / (1 - c),
 # falls below this relative to 1 + max |V|
 SOLVE_TOLERANCE = 1e-12
+KRYLOV_MAX_ITERATIONS = 200  # policy iteration's BiCGSTAB, before the fixed point takes over
 
 
 class DenseMDP(NamedTuple):
@@ -120,6 +123,22 @@ def _sparse_policy_values(model: SparseMDP, reward_pi: jax.Array, policy: jax.Ar
     return jax.lax.custom_linear_solve(matvec, reward_pi, solve, transpose_solve=solve)
 
 
+def _krylov_policy_values(model: SparseMDP, reward_pi: jax.Array, policy: jax.Array,
+                          start: jax.Array | None = None) -> jax.Array:
+    """``V^policy`` by BiCGSTAB on ``(I - diag(c) P_pi) V = R_pi`` from ``start``, then the
+    fixed point of :func:`_fixed_point` from its answer, which certifies the same error bound
+    as the fixed point alone (one product where BiCGSTAB converged; the iterations it still
+    needs where it did not). Not differentiable. The fixed point alone shrinks the error by
+    the discount an iteration in every direction; the Krylov method removes the slow ones in
+    a few steps (``benchmarks/decisions_at_scale.py`` measures the two)."""
+    discounted_next, rate = _discounted_next_fn(model, policy)
+    guess, _ = jax.scipy.sparse.linalg.bicgstab(
+        lambda values: values - discounted_next(values), reward_pi, x0=start,
+        tol=0.1 * SOLVE_TOLERANCE, atol=0.0, maxiter=KRYLOV_MAX_ITERATIONS)
+    guess = jnp.where(jnp.all(jnp.isfinite(guess)), guess, reward_pi)  # a breakdown
+    return _fixed_point(discounted_next, reward_pi, rate, guess)
+
+
 def improvable(q_values: jax.Array, policy: jax.Array) -> jax.Array:
     """``[S]`` bool: states where another action beats ``policy`` by more than round-off."""
     current = q_values[jnp.arange(q_values.shape[0]), policy]
@@ -143,11 +162,8 @@ def policy_iteration(
     states = jnp.arange(reward_sa.shape[0])
 
     def evaluate(policy, previous=None):
-        # a sparse evaluation starts its fixed point from the previous policy's values: they
-        # differ only where the policy changed, so it stops after a fraction of the iterations
         if isinstance(model, SparseMDP):
-            discounted_next, rate = _discounted_next_fn(model, policy)
-            values = _fixed_point(discounted_next, reward_sa[states, policy], rate, previous)
+            values = _krylov_policy_values(model, reward_sa[states, policy], policy, previous)
         else:
             values = policy_values(model, reward_sa, policy)
         return q_from_values(model, reward_sa, values), values
