@@ -154,9 +154,9 @@ def policy_iteration(
 
     Only states that improve beyond round-off switch, so ties cannot cycle. Not differentiable
     (a ``while_loop``); differentiate :func:`policy_values` at the returned policy instead.
-    ``initial_values [S]`` (a :class:`SparseMDP` only; None: the policy's rewards) is where the
-    first evaluation's fixed point starts, such as a sampled value near ``V*``: any start
-    gives the same values, a near one in fewer iterations.
+    ``initial_values [S]`` (a :class:`SparseMDP` only; None: BiCGSTAB's own start) is the
+    first evaluation's first guess, such as a sampled value near ``V*``; each later
+    evaluation starts from the previous one's values. Any start gives the same values.
     """
 
     states = jnp.arange(reward_sa.shape[0])
