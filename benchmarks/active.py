@@ -5,12 +5,21 @@ as one row of ``benchmarks/active.json`` (resumable: rows already there are not 
 the script and run it again to go on). A set-up is a gridworld size with
 
 * ``--reward paper`` (default): the paper's gridworld and its true reward, one-action queries;
+* ``--reward cells``: the gridworld of cell types, terminal goal and jail modelled on the PAC
+  active-IRL paper's (Bajgar et al. 2025, arXiv 2508.03693;
+  :func:`valuewalk.tabular.mdp.cell_gridworld.cell_gridworld`, whose docstring says what is
+  assumed where the paper is silent), one layout per seed, one-action queries;
 * ``--reward prior --trajectory-length H``: the set-up of Bajgar et al.'s trajectory queries
   (arXiv 2501.00381), modelled on its query type (its own environments were not available
   offline, so this is not a copy of them): the same dynamics, a true reward drawn per
   seed from the model's prior (so that the posterior is the Bayesian one for the true reward),
   and each query an H-step demonstration from the start state the acquisition picks (the
   trajectory reward EIG against random starts).
+
+An acquisition ``optimal-action-eig:uniform`` is the optimal-action EIG with its target
+states weighted by the apprentice's visits from a uniform start (``ActiveConfig.eig_start``),
+the start distribution of the regret ``regret_uniform_start``; plain ``optimal-action-eig``
+weights them from the loop's start state.
 
 The section "active-<set-up>" of RESULTS.md reports per acquisition the mean +- standard error
 over the seeds of the mean-reward apprentice's regret after 5, 10 and 20 queries, how many of
@@ -23,6 +32,9 @@ number of queries.
     python benchmarks/active.py --size 6 --reward prior --trajectory-length 5 --rounds 20 \
         --seeds 10 --acquisitions reward-eig,random
     python benchmarks/active.py --size 12 --rounds 20 --seeds 10 --variant paper
+    python benchmarks/active.py --size 6 --reward cells --rounds 20 --seeds 10 \
+        --acquisitions reward-eig,optimal-action-eig,optimal-action-eig:uniform,action-entropy,\
+reward-variance,random
 """
 
 from __future__ import annotations
@@ -65,8 +77,11 @@ def setup_name(size: int, reward: str, trajectory_length: int | None,
 
 
 def problem(size: int, reward: str, seed: int):
-    """The gridworld and its true reward: the paper's, or a draw of the model's prior (one per
-    seed, from a generator of its own)."""
+    """The gridworld and its true reward: the paper's, a draw of the model's prior (one per
+    seed, from a generator of its own), or the cell gridworld of the seed's layout."""
+    if reward == "cells":
+        mdp, true_reward, _ = vw.tabular.cell_gridworld(size, seed)
+        return mdp, true_reward
     mdp, true_reward = vw.tabular.gridworld(size)
     if reward == "prior":
         model = vw.tabular.ModelConfig()
@@ -79,9 +94,10 @@ def run_row(size: int, reward: str, trajectory_length: int | None, acquisition: 
             seed: int, rounds: int, chains, variant: str = "exact") -> dict:
     mdp, true_reward = problem(size, reward, seed)
     setup = setup_name(size, reward, trajectory_length, variant)
+    name, _, eig_start = acquisition.partition(":")
     table = run_active(mdp, true_reward, ActiveConfig(
-        acquisition=acquisition, rounds=rounds, seed=seed, chains=chains,
-        trajectory_length=trajectory_length, variant=variant),
+        acquisition=name, rounds=rounds, seed=seed, chains=chains,
+        trajectory_length=trajectory_length, variant=variant, eig_start=eig_start or "state"),
         report=lambda line: print(f"  {setup} {acquisition} seed {seed}: {line}", flush=True))
     return {"name": f"{setup}/{acquisition}/{seed}", "setup": setup, "size": size,
             "reward": reward, "trajectory_length": trajectory_length,
@@ -175,7 +191,7 @@ def draw_figure(rows: list[dict], setup: str) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=3)
-    parser.add_argument("--reward", choices=("paper", "prior"), default="paper")
+    parser.add_argument("--reward", choices=("paper", "prior", "cells"), default="paper")
     parser.add_argument("--trajectory-length", type=int, default=None)
     parser.add_argument("--rounds", type=int, default=20)
     parser.add_argument("--seeds", type=int, default=10)

@@ -14,6 +14,14 @@ loops see the same answers only while they query the same states).
     python benchmarks/active_rounds.py --size 12 --rounds 5
     python benchmarks/active_rounds.py --size 12 --rounds 5 --variant paper --modes fresh
 
+``--shorter W/N,...`` adds fresh loops whose rounds warm up for W iterations and draw at least N
+draws a chain (the default, ``ACTIVE_CHAINS``, is 300/300; each still draws on to the rule),
+against the fresh loop at the default. The table splits a round's seconds
+(``run_active``'s ``warmup_seconds``, ``draw_seconds``, ``draws`` and ``leapfrog_steps``).
+
+    python benchmarks/active_rounds.py --size 12 --rounds 5 --variant paper --modes fresh \
+        --shorter 150/150,100/200
+
 ``--variant`` is each round's posterior (``ActiveConfig.variant``): ``exact`` writes the
 section "active rounds" of RESULTS.md, ``paper`` (the softmax policy at temperature 10
 without the Jacobian, an approximation of the posterior) the section "active rounds paper".
@@ -22,6 +30,7 @@ without the Jacobian, an approximation of the posterior) the section "active rou
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -33,7 +42,7 @@ from speed import machine
 
 import valuewalk as vw
 from valuewalk.core.sections import write_section
-from valuewalk.experiments.active import ActiveConfig, run_active
+from valuewalk.experiments.active import ACTIVE_CHAINS, ActiveConfig, run_active
 
 vw.enable_x64()
 
@@ -48,6 +57,9 @@ def main(argv=None) -> int:
     parser.add_argument("--variant", default="exact", choices=("exact", "paper"))
     parser.add_argument("--modes", default="fresh,warm",
                         help="which loops, comma-separated; fresh is the ratios' baseline")
+    parser.add_argument("--shorter", default="",
+                        help="fresh loops of fewer iterations, W/N,...: W warmup iterations, "
+                             "at least N draws a chain")
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
     args = parser.parse_args(argv)
     mdp, reward = vw.tabular.gridworld(args.size)
@@ -55,9 +67,14 @@ def main(argv=None) -> int:
     modes = args.modes.split(",")
     if "fresh" not in modes:
         parser.error("--modes must include fresh, the baseline")
-    for mode in modes:
+    loops = {mode: (mode == "warm", ACTIVE_CHAINS) for mode in modes}
+    for setting in filter(None, args.shorter.split(",")):
+        warmup, samples = (int(part) for part in setting.split("/"))
+        loops[f"fresh {warmup}/{samples}"] = (False, dataclasses.replace(
+            ACTIVE_CHAINS, num_warmup=warmup, num_samples=samples))
+    for mode, (warm_start, chains) in loops.items():
         config = ActiveConfig(acquisition=args.acquisition, rounds=args.rounds,
-                              warm_start=mode == "warm", variant=args.variant)
+                              warm_start=warm_start, variant=args.variant, chains=chains)
         start = time.perf_counter()
         tables[mode] = run_active(mdp, reward, config, report=lambda line, m=mode: print(
             f"{m}: {line}", flush=True))
@@ -72,20 +89,30 @@ def main(argv=None) -> int:
              f"{args.rounds} rounds after round 0; each round converged when R-hat <= 1.01 "
              "and ESS >= 200 on the rewards. Round 0 includes compiling (the fresh loop's "
              "first).", "",
-             "| mode | round 0 s | seconds a round after it (mean) | min / max | rounds "
-             "converged | ratio to fresh | regret after the last round |",
-             "|---|---|---|---|---|---|---|"]
+             "Fresh W/N: fresh rounds of W warmup iterations and at least N draws a chain "
+             f"(fresh: {ACTIVE_CHAINS.num_warmup}/{ACTIVE_CHAINS.num_samples}). The split "
+             "of a round after round 0, means over those rounds: warmup s, draw s, a "
+             "chain's draws, leapfrog steps a draw.", "",
+             "| mode | round 0 s | seconds a round after it (mean) | min / max | warmup s | "
+             "draw s | draws | leapfrog / draw | rounds converged | ratio to fresh | regret "
+             "after the last round |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for mode, table in tables.items():
-        later = table["seconds"].iloc[1:]
+        later = table.iloc[1:]
+        split = (" | ".join(f"{later[column].mean():{form}}" for column, form in (
+            ("warmup_seconds", ".1f"), ("draw_seconds", ".1f"), ("draws", ".0f"),
+            ("leapfrog_steps", ".0f"))))
         lines.append(
-            f"| {mode} | {table['seconds'].iloc[0]:.1f} | {later.mean():.1f} | "
-            f"{later.min():.1f} / {later.max():.1f} | "
+            f"| {mode} | {table['seconds'].iloc[0]:.1f} | {later['seconds'].mean():.1f} | "
+            f"{later['seconds'].min():.1f} / {later['seconds'].max():.1f} | {split} | "
             f"{int(table['converged'].sum())} of {len(table)} | "
-            f"{'1 (baseline)' if mode == 'fresh' else format(later.mean() / fresh_mean, '.2f')}"
-            f" | {table['regret_mean_reward'].iloc[-1]:.3f} |")
+            + ("1 (baseline)" if mode == "fresh"
+               else format(later["seconds"].mean() / fresh_mean, ".2f"))
+            + f" | {table['regret_mean_reward'].iloc[-1]:.3f} |")
     text = "\n".join(lines) + "\n"
     for mode, table in tables.items():
-        print(mode, table[["round", "pairs", "seconds", "max_rhat", "min_ess",
+        print(mode, table[["round", "pairs", "seconds", "warmup_seconds", "draw_seconds",
+                           "draws", "leapfrog_steps", "max_rhat", "min_ess",
                            "converged"]].to_string(), sep="\n")
     print(text)
     if np.isfinite(fresh_mean) and args.out:

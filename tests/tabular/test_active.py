@@ -150,6 +150,30 @@ def test_query_ranks_a_gridworld_posteriors_states(tmp_path, capsys):
                  for s in (1, 6))
     assert not np.allclose(near.sort_values("state")["value"],
                            far.sort_values("state")["value"])
+    # no start state: the visits from a uniform start over the non-terminal states, the start
+    # distribution of the loop's regret_uniform_start (a terminal start would only add the
+    # terminal state's own visit and shrink every other weight)
+    from valuewalk.tabular.mdp import optimal_q_values
+
+    q_draws = active.posterior_q_draws(mdp, posterior)
+    rewards = posterior.posterior["reward"].values
+    apprentice = optimal_q_values(mdp, rewards.reshape(-1, mdp.num_states).mean(0))[1]
+    uniform = ~mdp.terminal / np.count_nonzero(~mdp.terminal)
+    alpha = active.posterior_rationality(posterior)
+    expected = active.optimal_action_eig(active.boltzmann_policies(q_draws, alpha), q_draws,
+                                         active.visitation(mdp, apprentice, uniform)).value
+    ranked = active.rank(mdp, posterior, "optimal-action-eig", q_draws=q_draws)
+    np.testing.assert_allclose(ranked.sort_values("state")["value"],
+                               expected[~mdp.terminal], rtol=1e-12)
+    # the command's --start-state is the rank's start_state; a state outside is one line
+    assert main([*arguments, "--acquisition", "optimal-action-eig", "--start-state", "6",
+                 "--out", str(tmp_path / "far.csv")]) == 0
+    np.testing.assert_allclose(pd.read_csv(tmp_path / "far.csv").sort_values("state")["value"],
+                               far.sort_values("state")["value"], rtol=1e-9)
+    capsys.readouterr()
+    assert main([*arguments, "--acquisition", "optimal-action-eig", "--start-state", "9",
+                 "--out", str(tmp_path / "bad.csv")]) == 2
+    assert "--start-state must be a state of the MDP (0 to 8), got 9" in capsys.readouterr().err
 
 
 @pytest.mark.slow  # three posteriors (the fast CLI test below runs two rounds of the loop)
@@ -187,10 +211,17 @@ def test_the_active_loop_adds_one_answer_a_round_and_scores_its_apprentice():
     assert (table["regret_mean_reward"] >= -1e-9).all() and (table["seconds"] > 0).all()
     assert (table["regret_uniform_start"] >= -1e-9).all()
     assert set(table["variant"]) == {"exact"}
+
+
+def test_the_active_loops_settings_are_checked_in_one_line():
+    from valuewalk.experiments.active import ActiveConfig
+
     with pytest.raises(InputError, match="rounds must be at least 1"):
         ActiveConfig(rounds=0)
     with pytest.raises(InputError, match="variant must be one of"):
         ActiveConfig(variant="soft")
+    with pytest.raises(InputError, match="eig_start must be one of state, uniform, got 'all'"):
+        ActiveConfig(eig_start="all")
 
 
 def test_the_active_command_runs_on_an_mdp_file_with_a_true_reward(tmp_path, capsys):
@@ -218,6 +249,13 @@ def test_the_active_command_runs_on_an_mdp_file_with_a_true_reward(tmp_path, cap
     table = pd.read_csv(tmp_path / "out" / "active_action-entropy_seed0.csv")
     assert list(table["round"]) == [0, 1] and list(table["pairs"]) == [5, 6]
     assert set(table["variant"]) == {"paper"}
+    # where a round's seconds went: a warmup and draws inside the round's own seconds, at
+    # least the asked draws a chain, NUTS's leapfrog steps (at most 2^depth - 1 a draw)
+    assert (table["warmup_seconds"] > 0).all() and (table["draw_seconds"] > 0).all()
+    assert (table["warmup_seconds"] + table["draw_seconds"] < table["seconds"]).all()
+    assert (table["draws"] >= 20).all()
+    assert table["leapfrog_steps"].between(1, 1023).all()
+    assert "leapfrog steps a draw" in out
     assert (tmp_path / "out" / "active_action-entropy_seed0.png").exists()
 
 

@@ -150,3 +150,34 @@ def test_gridworld_from_successor_lists_is_the_dense_construction_bit_for_bit(wi
                 for other in targets:
                     dense[row * width + col, action, other] += 0.02
     np.testing.assert_array_equal(vw.tabular.gridworld(width)[0].transitions, dense)
+
+
+def test_the_cell_gridworld_has_a_terminal_goal_a_jail_and_typed_rewards():
+    """The PAC-style gridworld: the jail keeps whoever enters it (so its value is its reward
+    for ever), the goal is the one terminal state, each cell's reward is its type's, the
+    other cells move as the paper's gridworld; a seed is a layout."""
+    from valuewalk.tabular.mdp.cell_gridworld import (
+        CELL_REWARDS,
+        GOAL_REWARD,
+        JAIL_REWARD,
+        cell_gridworld,
+    )
+
+    mdp, reward, cells = cell_gridworld(6, seed=3)
+    plain, _ = vw.tabular.gridworld(6)
+    jail, goal = int(np.flatnonzero(cells == "jail")[0]), 35
+    assert list(cells).count("jail") == 1 and cells[0] == "plain" and cells[goal] == "goal"
+    assert np.flatnonzero(mdp.terminal).tolist() == [goal]
+    np.testing.assert_array_equal(mdp.transitions[jail, :, jail], 1.0)
+    others = np.arange(36) != jail
+    np.testing.assert_array_equal(mdp.transitions[others], plain.transitions[others])
+    assert reward[jail] == JAIL_REWARD and reward[goal] == GOAL_REWARD
+    assert all(reward[s] == CELL_REWARDS[c] for s, c in enumerate(cells)
+               if c in CELL_REWARDS)
+    optimal, _ = optimal_q_values(mdp, reward)
+    np.testing.assert_allclose(optimal[jail], JAIL_REWARD / (1 - mdp.discount))
+    again, _, same = cell_gridworld(6, seed=3)
+    assert (same == cells).all() and np.array_equal(again.transitions, mdp.transitions)
+    assert not (cell_gridworld(6, seed=4)[2] == cells).all()
+    with pytest.raises(InputError, match="at least 3x3 cells, got size 2"):
+        cell_gridworld(2)

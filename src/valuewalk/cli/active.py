@@ -38,6 +38,10 @@ def add_commands(commands) -> None:
                             "(default: 1000)")
     query.add_argument("--alpha", type=float, default=None,
                        help="the expert's rationality (default: the posterior's)")
+    query.add_argument("--start-state", type=int, default=None,
+                       help="optimal-action-eig: the state the apprentice's visits start "
+                            "from, which weight its targets (default: None, a uniform start "
+                            "over the non-terminal states)")
     query.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     query.add_argument("--out", required=True, help="CSV file of every state's score")
     query.set_defaults(handler=command_query)
@@ -119,9 +123,12 @@ def command_query(args) -> None:
     if args.max_draws < 2:
         raise InputError(f"--max-draws must be at least 2, got {args.max_draws}")
     mdp = load_mdp(args.mdp)
+    if args.start_state is not None and not 0 <= args.start_state < mdp.num_states:
+        raise InputError(f"--start-state must be a state of the MDP (0 to "
+                         f"{mdp.num_states - 1}), got {args.start_state}")
     posterior = load_posterior(args.posterior)
     table = rank(mdp, posterior, args.acquisition, args.trajectory_length, args.alpha, args.seed,
-                 max_draws=args.max_draws)
+                 max_draws=args.max_draws, start_state=args.start_state)
     what = (f"{args.trajectory_length}-step demonstration from the state"
             if args.trajectory_length else "answer at the state")
     print(f"{args.acquisition} of an expert's {what} (nats; +- Monte Carlo error)"

@@ -27,6 +27,10 @@ What each round records (:class:`ActiveConfig`, :func:`run_active`):
 * ``reward_variance``: the sum over states of the posterior variance of the reward.
 * ``max_rhat``, ``min_ess``, ``converged`` (R-hat at most 1.01 and ESS at least
   ``ROUND_ESS``) of the round's posterior, and its ``seconds`` (posterior and acquisition).
+* Where the posterior's seconds went: ``warmup_seconds`` (the warmup, with the compilation of
+  a round that compiles), ``draw_seconds`` (the draws after it, on to the rule), ``draws``
+  (a chain's draws) and ``leapfrog_steps`` (the sampler's integration steps a draw, the mean
+  over the chains; NaN for a sampler that records none).
 
 Each round's chains (``ACTIVE_CHAINS``: 4 chains, 300 warmup iterations, at least 300 draws)
 draw on until the rewards converge by that rule or ``ROUND_MINUTES`` have passed, so a round
@@ -52,7 +56,7 @@ from valuewalk.tabular.decisions.active import ACQUISITIONS, rank
 from valuewalk.tabular.mdp import TabularMDP, boltzmann_policy, optimal_q_values, policy_q_values
 
 __all__ = ["ActiveConfig", "ACTIVE_CHAINS", "ROUND_ESS", "WARM_BURN_IN", "PAPER_VARIANT",
-           "VARIANTS", "answer", "apprentice_regret", "run_active"]
+           "VARIANTS", "EIG_STARTS", "answer", "apprentice_regret", "run_active"]
 
 ROUND_ESS = 200.0
 ROUND_MINUTES = 5.0
@@ -64,6 +68,9 @@ ACTIVE_CHAINS = ChainConfig(num_chains=4, num_warmup=300, num_samples=300, progr
 # the ValueWalkConfig options of the paper's variant (also benchmarks/scaling.py's "paper" rows)
 PAPER_VARIANT = {"policy": "soft", "policy_temperature": 10.0, "jacobian": False}
 VARIANTS = ("exact", "paper")
+# where the optimal-action EIG's weights (the mean-reward apprentice's visits) start: the loop's
+# start state (the regret regret_mean_reward measures) or uniform (regret_uniform_start's)
+EIG_STARTS = ("state", "uniform")
 
 
 @dataclass(frozen=True)
@@ -85,6 +92,10 @@ class ActiveConfig:
     variant : each round's posterior: ``exact`` (the hard policy with the Jacobian, the
         exact reward posterior) or ``paper`` (:data:`PAPER_VARIANT`: the softmax policy at
         inverse temperature 10 without the Jacobian, the paper's cheaper approximation).
+    eig_start : the start distribution of the visits that weight ``optimal-action-eig``'s
+        target states (:data:`EIG_STARTS`): ``state`` (``start_state``, the regret
+        ``regret_mean_reward`` measures) or ``uniform`` (every non-terminal state alike, the
+        regret ``regret_uniform_start`` measures). Other acquisitions ignore it.
     seed : of the answers, the initial demonstrations and the chains.
     """
 
@@ -102,12 +113,18 @@ class ActiveConfig:
     variant: str = option("exact", "each round's posterior: exact (hard policy, Jacobian) or "
                           "the paper's approximation (softmax policy at temperature 10, no "
                           "Jacobian)", choices=VARIANTS)
+    eig_start: str = option("state", "where the visits that weight optimal-action-eig's targets "
+                            "start: state (--start-state) or uniform (every non-terminal "
+                            "state)", choices=EIG_STARTS)
     seed: int = option(0, "random seed")
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got "
                              f"{self.variant!r}", field="variant")
+        if self.eig_start not in EIG_STARTS:
+            raise InputError(f"eig_start must be one of {', '.join(EIG_STARTS)}, got "
+                             f"{self.eig_start!r}", field="eig_start")
         if self.acquisition not in ACQUISITIONS:
             raise InputError(f"acquisition must be one of {', '.join(ACQUISITIONS)}, got "
                              f"{self.acquisition!r}", field="acquisition")
@@ -144,6 +161,18 @@ def apprentice_regret(mdp: TabularMDP, true_reward: np.ndarray, policy: np.ndarr
     states = np.arange(mdp.num_states)
     gaps = optimal[states, best] - value[states, policy]
     return float(gaps[start] if start is not None else gaps[~mdp.terminal].mean())
+
+
+def _time_split(posterior) -> dict:
+    """The round's ``warmup_seconds``, ``draw_seconds``, ``draws`` and ``leapfrog_steps``
+    (module docstring), read from the posterior file's records."""
+    attrs = posterior.posterior.attrs
+    stats = getattr(posterior, "sample_stats", None)
+    steps = (float(stats["n_steps"].mean()) if stats is not None and "n_steps" in stats
+             else float("nan"))
+    return {"warmup_seconds": float(attrs.get("warmup_time", float("nan"))),
+            "draw_seconds": float(attrs.get("draw_time", float("nan"))),
+            "draws": int(posterior.posterior.sizes["draw"]), "leapfrog_steps": steps}
 
 
 def _joined(first: Demonstrations, second: Demonstrations) -> Demonstrations:
@@ -198,11 +227,12 @@ def run_active(mdp: TabularMDP, true_reward: np.ndarray, config: ActiveConfig,
                "regret_uniform_start": apprentice_regret(mdp, true_reward, mean_policy, None),
                "reward_variance": float(rewards.var(axis=0).sum()),
                "max_rhat": diagnosis.max_rhat, "min_ess": diagnosis.min_ess,
-               "converged": diagnosis.converged}
+               "converged": diagnosis.converged, **_time_split(posterior)}
         if round_index < config.rounds:
             table = rank(mdp, posterior, config.acquisition, config.trajectory_length,
                          config.rationality, seed=config.seed + round_index,
-                         start_state=config.start_state, q_draws=q_draws)
+                         start_state=(config.start_state if config.eig_start == "state"
+                                      else None), q_draws=q_draws)
             queried = int(table["state"].iloc[0])
         row["seconds"] = time.perf_counter() - start
         rows.append(row)
@@ -212,5 +242,8 @@ def run_active(mdp: TabularMDP, true_reward: np.ndarray, config: ActiveConfig,
                    f"{row['regret_mean_q']:.3f} (mean Q), reward variance "
                    f"{row['reward_variance']:.2f}, R-hat {row['max_rhat']:.3f}, ESS "
                    f"{row['min_ess']:.0f}" + ("" if row["converged"] else " NOT CONVERGED")
+                   + f"; {row['seconds']:.1f} s (warmup {row['warmup_seconds']:.1f} s, "
+                   f"{row['draws']} draws a chain in {row['draw_seconds']:.1f} s, "
+                   f"{row['leapfrog_steps']:.0f} leapfrog steps a draw)"
                    + (f"; next query: state {queried}" if round_index < config.rounds else ""))
     return pd.DataFrame(rows)

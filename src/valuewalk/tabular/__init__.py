@@ -32,6 +32,7 @@ _API = {
     "METHODS": "valuewalk.tabular.methods",
     "choose_method": "valuewalk.tabular.methods",
     "gridworld": "valuewalk.tabular.mdp.gridworld",
+    "cell_gridworld": "valuewalk.tabular.mdp.cell_gridworld",
     "random_mdp": "valuewalk.tabular.mdp.random_mdp",
 }
 # the decision modules, as namespaces of their own (vw.tabular.active.rank, ...)

@@ -316,7 +316,8 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
     ``rationality`` defaults to the posterior's own. ``optimal-action-eig`` weights the target
     states by the discounted visits of the mean-reward apprentice (the policy optimal for the
     posterior-mean reward, whose regret the active loop reports) from ``start_state``, or from
-    a uniform start over the states where it is None. ``q_draws``: ``Q*_R`` of the draws
+    a uniform start over the non-terminal states (the active loop's ``regret_uniform_start``)
+    where it is None. ``q_draws``: ``Q*_R`` of the draws
     where the caller has them (:func:`posterior_q_draws` of the same posterior and
     ``max_draws``); computed here otherwise."""
     import pandas as pd
@@ -348,7 +349,7 @@ def rank(mdp: TabularMDP, posterior, acquisition: str = "reward-eig",
         rewards = posterior.posterior["reward"].values
         mean_reward = rewards.reshape((-1,) + rewards.shape[2:]).mean(axis=0)
         apprentice = optimal_q_values(mdp, mean_reward)[1]
-        start = (np.full(mdp.num_states, 1.0 / mdp.num_states) if start_state is None
+        start = ((~mdp.terminal) / max(1, np.count_nonzero(~mdp.terminal)) if start_state is None
                  else np.eye(mdp.num_states)[start_state])
         weights = visitation(mdp, apprentice, start)
         scores = optimal_action_eig(policies, q_draws, weights)
