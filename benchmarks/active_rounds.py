@@ -6,8 +6,9 @@ chains: 4 chains, at least 300 draws, on to R-hat <= 1.01 and ESS >= 200 within 
 round), in one process, fresh first (its round 0 compiles what both modes share, so the warm
 loop's round 0 compiles less; rounds after the first compile nothing in either mode). Fresh:
 every round a new run with its 300-iteration tuning warmup (the default). Warm: every round
-after the first starts from the previous round's chains and tuned parameters, 50 discarded
-steps, no tuning. The table: per mode, the mean seconds of the rounds after round 0, their
+after the first starts from the previous round's chains and tuned parameters, 50 warmup
+iterations that re-tune the step size from them and keep the mass matrix
+(``WARM_WARMUP``). The table: per mode, the mean seconds of the rounds after round 0, their
 range, how many converged, and the ratio to fresh; the regret after the last round (the two
 loops see the same answers only while they query the same states).
 

@@ -13,6 +13,12 @@ each posterior's convergence head the table. Issue 58's goal: an apprentice with
 expert's return (>= -5.3 on seed 0) with hazard rate 0.
 
     python benchmarks/navigation_apprentices.py --seeds 0,1,2
+
+``--far-margins 1,2,3,5`` scores the pessimistic prior at each margin (the rule's one
+setting; ``mean`` has none), one block of rows each; ``--broil-method columns`` solves BROIL by
+column generation instead of the whole programme (the same objective; where the optimum is not
+unique, another of the optimal policies). Each (seed, prior, margin, method) is kept in the work
+directory and not computed again.
 """
 
 from __future__ import annotations
@@ -29,7 +35,6 @@ import numpy as np  # noqa: E402
 from speed import machine  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-FAR_PRIORS = ("mean", "pessimistic")
 RISK_WEIGHTS = (0.0, 0.5, 1.0)
 LABELS = {"rl_mean_reward": "posterior-mean reward", "rl_risk_averse": "10% quantile",
           "rl_broil_lambda0": "BROIL lambda 0", "rl_broil": "BROIL lambda 0.5",
@@ -46,7 +51,8 @@ def posterior_of(work: str, seed: int) -> str:
     return path
 
 
-def apprentices_of(path: str, seed: int, far_prior: str, far_margin: float) -> dict:
+def apprentices_of(path: str, seed: int, far_prior: str, far_margin: float,
+                   broil_method: str = "programme") -> dict:
     """name -> summary of every grid apprentice on the posterior at ``path``."""
     import arviz as az
 
@@ -64,7 +70,7 @@ def apprentices_of(path: str, seed: int, far_prior: str, far_margin: float) -> d
     )
 
     config = NavigationConfig(out_dir="unused", seed=seed, far_prior=far_prior,
-                              far_margin=far_margin, progress=False)
+                              far_margin=far_margin, progress=False, broil_method=broil_method)
     stored = stored_rewards(az.from_netcdf(path))
     far_reward = far_reward_of(stored.draws, far_prior, far_margin)
     gp = fit_reward_gp(stored.points, stored.draws, stored.lengthscale, config.warp,
@@ -80,7 +86,9 @@ def apprentices_of(path: str, seed: int, far_prior: str, far_margin: float) -> d
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="0,1,2")
-    parser.add_argument("--far-margin", type=float, default=3.0)
+    parser.add_argument("--far-margins", default="3",
+                        help="the pessimistic prior's margins (pooled sds), comma-separated")
+    parser.add_argument("--broil-method", default="programme", choices=("programme", "columns"))
     parser.add_argument("--work", default=os.path.join(HERE, "_runs", "navigation_apprentices"))
     parser.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
     args = parser.parse_args(argv)
@@ -90,6 +98,10 @@ def main(argv=None) -> int:
     from valuewalk.experiments.navigation import NavigationConfig, expert_summary
 
     seeds = [int(seed) for seed in args.seeds.split(",")]
+    margins = [float(margin) for margin in args.far_margins.split(",")]
+    # (far prior, margin) blocks: the mean prior has no margin (its rows at the first one)
+    blocks = [("mean", margins[0])] + [("pessimistic", margin) for margin in margins]
+    method = "" if args.broil_method == "programme" else f"_{args.broil_method}"
     os.makedirs(args.work, exist_ok=True)
     results, heads = {}, []
     for seed in seeds:
@@ -100,35 +112,43 @@ def main(argv=None) -> int:
                      + ("converged" if attrs.get("converged") else "**NOT CONVERGED**")
                      + f" (max R-hat {float(attrs['max_rhat']):.3f}, min ESS "
                        f"{float(attrs['min_ess']):.0f}); expert {expert['mean_return']:.1f}")
-        for far_prior in FAR_PRIORS:
+        for far_prior, margin in blocks:
             cache = os.path.join(args.work, f"seed{seed}", f"apprentices_{far_prior}"
-                                 f"_margin{args.far_margin:g}.json")
+                                 f"_margin{margin:g}{method}.json")
             if not os.path.exists(cache):
                 from valuewalk.core.atomic import write_json
 
-                write_json(cache, apprentices_of(path, seed, far_prior, args.far_margin))
+                write_json(cache, apprentices_of(path, seed, far_prior, margin,
+                                                 args.broil_method))
             with open(cache) as handle:
-                results[seed, far_prior] = json.load(handle)
-            print(seed, far_prior, json.dumps(results[seed, far_prior]), flush=True)
+                results[seed, far_prior, margin] = json.load(handle)
+            print(seed, far_prior, margin, json.dumps(results[seed, far_prior, margin]),
+                  flush=True)
     lines = [f"Machine: {machine()}. `python benchmarks/navigation_apprentices.py --seeds "
-             f"{args.seeds} --far-margin {args.far_margin:g}`; see its docstring. "
-             + "; ".join(heads) + ".", "",
+             f"{args.seeds} --far-margins {args.far_margins}"
+             + ("" if args.broil_method == "programme" else
+                f" --broil-method {args.broil_method}")
+             + "`; see its docstring. BROIL solved by "
+             + ("the whole programme" if args.broil_method == "programme" else
+                "column generation") + ". " + "; ".join(heads) + ".", "",
              "Mean return (hazard rate) over 100 episodes a seed; the last column is the "
              "mean over the seeds.", "",
              "| far prior | apprentice | " + " | ".join(f"seed {s}" for s in seeds)
              + " | mean |", "|---|---|" + "---|" * (len(seeds) + 1)]
-    for far_prior in FAR_PRIORS:
-        far = ("the draws' pooled mean" if far_prior == "mean" else "far reward " + ", ".join(
-            f"{results[s, far_prior]['far_reward']:.2f}" for s in seeds))
+    for far_prior, margin in blocks:
+        far = ("the draws' pooled mean" if far_prior == "mean" else f"margin {margin:g}, far "
+               "reward " + ", ".join(f"{results[s, far_prior, margin]['far_reward']:.2f}"
+                                     for s in seeds))
         for name, label in LABELS.items():
-            rows = [results[s, far_prior]["apprentices"][name] for s in seeds]
+            rows = [results[s, far_prior, margin]["apprentices"][name] for s in seeds]
             cells = [f"{row['mean_return']:.1f} ({row['hazard_rate']:.2f})" for row in rows]
             mean = np.mean([row["mean_return"] for row in rows])
             hazard = np.mean([row["hazard_rate"] for row in rows])
             lines.append(f"| {far_prior} ({far}) | {label} | "
                          + " | ".join(cells) + f" | {mean:.1f} ({hazard:.2f}) |")
-        coverage = [results[s, far_prior]["calibration"] for s in seeds]
-        lines.append(f"| {far_prior} | reward GP coverage of the 50% / 90% intervals at "
+        coverage = [results[s, far_prior, margin]["calibration"] for s in seeds]
+        lines.append(f"| {far_prior}" + ("" if far_prior == "mean" else f", margin {margin:g}")
+                     + " | reward GP coverage of the 50% / 90% intervals at "
                      "held-out points | " + " | ".join(
                          f"{c['coverage_50']:.2f} / {c['coverage_90']:.2f}" for c in coverage)
                      + f" | {np.mean([c['coverage_50'] for c in coverage]):.2f} / "
@@ -138,7 +158,7 @@ def main(argv=None) -> int:
     if args.out:
         from valuewalk.core.sections import write_section
 
-        write_section(args.out, "navigation apprentices", table)
+        write_section(args.out, "navigation apprentices" + method.replace("_", " "), table)
     return 0
 
 

@@ -100,3 +100,35 @@ def test_nuts_tuning_stopped_at_a_window_end_keeps_its_tuned_step_size():
     for done in window_ends:
         assert 1 / 3 < step_sizes[done] / step_sizes[done - 1] < 3, (done, step_sizes)
         assert 1 / 3 < step_sizes[done] / step_sizes[done + 1] < 3, (done, step_sizes)
+
+
+def test_nuts_tuning_started_from_tuned_parameters_re_tunes_the_step_and_keeps_the_metric():
+    """A warm start's tuning (``Tuning.start_from``): from a step size 30 times too large and
+    a given diagonal metric, 100 iterations of dual averaging bring the step size back near a
+    fresh tuning's on the same target and leave the metric as given (no Welford window). The
+    negative control: the given step size itself, which a warm start without re-tuning would
+    have kept, is far from it."""
+    scales = jnp.array([1.0, 0.1, 0.01])
+
+    def gaussian(x):
+        return -0.5 * jnp.sum((x / scales) ** 2)
+
+    fresh = build_kernel("nuts", gaussian).tuning(500)
+    keys = jax.random.split(jax.random.key(2), 500)
+    step, final = jax.jit(fresh.step), jax.jit(fresh.final)
+    state = fresh.init(jnp.zeros(3))
+    for index in range(500):
+        state = step(keys[index], state, index)
+    tuned = final(state)[1]
+    assert np.allclose(tuned.inverse_mass_matrix / scales**2, 1.0, rtol=0.5)  # it whitened
+
+    warm = build_kernel("nuts", gaussian).tuning(100)
+    given = tuned._replace(step_size=30 * tuned.step_size)
+    step, final = jax.jit(warm.step), jax.jit(warm.final)
+    state = warm.start_from(jnp.zeros(3), given)
+    for index, key in enumerate(jax.random.split(jax.random.key(3), 100)):
+        state = step(key, state, index)
+    _, retuned = final(state)
+    np.testing.assert_array_equal(retuned.inverse_mass_matrix, given.inverse_mass_matrix)
+    assert 1 / 2 < float(retuned.step_size / tuned.step_size) < 2
+    assert float(given.step_size / tuned.step_size) > 10  # the control: far from it

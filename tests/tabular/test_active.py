@@ -275,7 +275,8 @@ def _moment_gaps(first, second):
 
 def test_a_warm_started_round_gives_the_fresh_posterior():
     """Two rounds of a loop on a fixed data set: the second starts from the first's chains and
-    tuned parameters (50 discarded steps, no tuning) on data with one more pair, and its
+    tuned parameters (50 warmup iterations re-tuning the step size, the mass matrix kept) on
+    data with one more pair, and its
     posterior agrees with a fresh run's on the same data within 4 combined MCSEs on every
     reward's mean and sd; the same comparison against the first round's posterior (one pair
     fewer, a different posterior) is the negative control that must fail."""
@@ -292,23 +293,37 @@ def test_a_warm_started_round_gives_the_fresh_posterior():
     chains = ChainConfig(num_chains=4, num_warmup=300, num_samples=2000, seed=0,
                          progress=False)
     first, ended = sample_warm(mdp, fewer, model, chains=chains)
-    warm, _ = sample_warm(mdp, demos, model, chains=dataclasses.replace(
+    warm, warm_ended = sample_warm(mdp, demos, model, chains=dataclasses.replace(
         chains, num_warmup=50, seed=1), warm_start=ended)
     fresh, _ = sample_warm(mdp, demos, model, chains=dataclasses.replace(chains, seed=2))
-    assert "discarded steps" in warm.posterior.attrs["warm_start"]
+    assert "re-tuning the step size" in warm.posterior.attrs["warm_start"]
     assert fresh.posterior.attrs["warm_start"] == "none"
-    # the warm run's step size is the first run's (not tuned again)
-    assert np.allclose(warm.sample_stats["step_size"].values[:, 0],
-                       np.asarray(ended.parameters.step_size))
+    # the warm run's mass matrix is the first run's draws' variance in its own coordinates
+    # (every chain alike, not the first run's per-chain matrices), and its step size is tuned
+    # again
+    from valuewalk.tabular.inference.valuewalk.sampling import warm_parameters
+
+    metric = np.asarray(warm_ended.parameters.inverse_mass_matrix)
+    assert np.allclose(metric, metric[0]) and not np.allclose(
+        metric, np.asarray(ended.parameters.inverse_mass_matrix))
+    assert len(ended.draws) == 4 * first.posterior.sizes["draw"]
+    # without draws the warm start's own parameters stand
+    assert warm_parameters(ended._replace(draws=None), None, False) is ended.parameters
+    assert not np.allclose(warm.sample_stats["step_size"].values[:, 0],
+                           np.asarray(ended.parameters.step_size))
+    np.testing.assert_allclose(warm.sample_stats["step_size"].values[:, 0],
+                               np.asarray(warm_ended.parameters.step_size))
     assert _moment_gaps(warm, fresh) < 4.0
     assert _moment_gaps(first, fresh) > 4.0
 
 
-def test_a_warm_loop_compiles_nothing_after_its_first_round():
-    """With warm starts and the likelihood's rows padded to what the loop's last round needs,
-    every round after the first runs the programs the first compiled: a 5-round loop compiles
-    what one round compiles (counted per round through the loop's report; the counter's
-    control: round 0 compiles). (Fresh rounds run the first round's programs too.)"""
+def test_the_loops_rounds_compile_once():
+    """With the likelihood's rows padded to what the loop's last round needs, the rounds share
+    their programs (counted per round through the loop's report; the counter's control: round
+    0 compiles). Warm rounds: round 1 compiles the warm start's tuning (the step size re-tuned
+    from the previous round's, a warmup of its own length), and no round after it compiles.
+    Fresh rounds, after the warm loop: none compiles, round 0 included, since the warm loop's
+    round 0 was a fresh round of the same shapes."""
     from compilations import compilations
 
     from valuewalk.core.driver import ChainConfig
@@ -324,8 +339,13 @@ def test_a_warm_loop_compiles_nothing_after_its_first_round():
         table = run_active(mdp, reward, config, report=lambda line: after_round.append(count()))
     assert list(table["pairs"]) == [3, 4, 5, 6, 7, 8]
     per_round = np.diff([0, *after_round])
-    assert per_round[0] > 0  # round 0 compiled (a different seed: no earlier test did)
-    assert list(per_round[1:]) == [0] * 5, per_round
+    assert per_round[0] > 0 and per_round[1] > 0, per_round  # round 0; round 1's warm tuning
+    assert list(per_round[2:]) == [0] * 4, per_round
+    after_round = []
+    with compilations() as count:
+        run_active(mdp, reward, dataclasses.replace(config, warm_start=False),
+                   report=lambda line: after_round.append(count()))
+    assert list(np.diff([0, *after_round])) == [0] * 6
 
 
 def _optimal_action_eig_by_loops(policies, q_draws, weights):

@@ -228,8 +228,10 @@ def run_chains(
     (:class:`~valuewalk.core.schedule.Schedule`; it does not change the draws).
     ``initial_parameters``: the kernel's parameters per chain (a pytree of ``[C, ...]``
     arrays, as :attr:`ChainRun.parameters`: a warm start from an earlier run's tuning); the
-    warmup is then ``config.num_warmup`` discarded steps at these parameters, with no tuning,
-    so the draws are a fixed kernel's as after a tuning warmup.
+    warmup is then ``config.num_warmup`` iterations from these parameters, which re-tune what
+    the kernel's tuning can re-tune from them (``Tuning.start_from``; NUTS: the step size, the
+    mass matrix kept) and are discarded steps at them for any other kernel
+    (:mod:`valuewalk.core.warmup`); the draws are a fixed kernel's, as after a tuning warmup.
     """
     initial_positions = jnp.asarray(initial_positions)
     kernel_of = kernel if not isinstance(kernel, Kernel) else FixedKernel(kernel)

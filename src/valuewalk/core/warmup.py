@@ -7,6 +7,10 @@
 * neither: discarded steps of the kernel at its default parameters (PolicyWalk's burn-in), a
   chunk at a time, stopped early in the same way.
 
+A warm start (parameters an earlier run tuned) re-tunes from them where the kernel's tuning can
+start there (``Tuning.start_from``: NUTS's step size by dual averaging, its mass matrix kept),
+and takes discarded steps at them otherwise.
+
 Chain ``c`` warms up with ``split(warmup_key, C)[c]`` (tuning: iteration ``i`` uses
 ``split(split(warmup_key, C)[c], num_warmup)[i]``, as ``blackjax.window_adaptation`` does;
 discarded step ``i`` uses ``split(fold_in(warmup_key, i), C)[c]``).
@@ -112,14 +116,21 @@ def run_warmup(kernel: Kernel, initial_positions, config, warmup_key, chains: Ch
     fewer where ``deadline`` (of ``schedule.clock``) ends the warmup. ``bar``: a progress bar
     or None. A tuning warmup calls ``save_tuning(tuning_states, iterations_done, seconds)``
     after each chunk and continues ``resumed``, a checkpoint in its warmup phase. Given
-    ``parameters`` (per chain: a warm start), the warmup is discarded steps at them, whatever
-    the kernel's own warmup (a warm start is not resumed mid-warmup: it starts it again)."""
+    ``parameters`` (per chain: a warm start), a kernel whose tuning can start from tuned
+    parameters (``Tuning.start_from``: NUTS) re-tunes from them what can move with the data
+    (NUTS: the step size; the mass matrix is kept); any other kernel takes discarded steps at
+    them. A warm start is not resumed mid-warmup: it starts it again."""
     start = schedule.clock()
     if config.num_warmup == 0:
         return WarmupResult(chains.init(initial_positions),
                             default_parameters(kernel, initial_positions)
                             if parameters is None else parameters, 0.0, 0)
-    if parameters is not None:
+    if parameters is not None and (kernel.tuning is not None and kernel.tuning(
+            config.num_warmup).start_from is not None):
+        result = _tuning_warmup(kernel, initial_positions, config, warmup_key, chains,
+                                schedule, deadline, bar, None, None,
+                                start_parameters=parameters)
+    elif parameters is not None:
         steps = _WarmupChunks(config.num_warmup, chains.chunk, schedule, deadline, bar)
         states, parameters = _burn_in(chains, initial_positions, warmup_key, steps, parameters)
         result = WarmupResult(states, parameters, 0.0, steps.done)
@@ -142,6 +153,10 @@ def _tuning_init_body(kernel: Kernel, num_steps: int, position):
     return kernel.tuning(num_steps).init(position)
 
 
+def _tuning_start_body(kernel: Kernel, num_steps: int, position, parameters):
+    return kernel.tuning(num_steps).start_from(position, parameters)
+
+
 def _tuning_final_body(kernel: Kernel, num_steps: int, tuning_state):
     return kernel.tuning(num_steps).final(tuning_state)
 
@@ -152,8 +167,11 @@ def _one_call_body(kernel: Kernel, extra, rng_key, position):
 
 
 def _tuning_warmup(kernel, initial_positions, config, warmup_key, chains: ChainFunctions,
-                   schedule, deadline, bar, resumed, save_tuning) -> WarmupResult:
+                   schedule, deadline, bar, resumed, save_tuning,
+                   start_parameters=None) -> WarmupResult:
     """The tuning warmup; its ``seconds`` are those of the invocations before this one.
+    ``start_parameters``: a warm start's parameters per chain, where the tuning starts from
+    them (``Tuning.start_from``).
 
     Where the kernel's tuning comes in two parts (``Tuning.parameters`` and ``adapt``), each
     iteration runs the sampling's own compiled program (``chains.steps``, its first step
@@ -169,7 +187,10 @@ def _tuning_warmup(kernel, initial_positions, config, warmup_key, chains: ChainF
                     if kernel.tuning(num_warmup).adapt is not None
                     else chains.over(_tuning_chunk_body, shared=2, extra=num_warmup))
     previous_seconds, resumed_at = 0.0, 0
-    if resumed is None:
+    if start_parameters is not None:
+        tuning_states = chains.over(_tuning_start_body, extra=num_warmup)(
+            initial_positions, start_parameters, data)
+    elif resumed is None:
         tuning_states = tuning_init(initial_positions, data)
     else:
         tuning_states = unflatten(jax.eval_shape(tuning_init, initial_positions, data),

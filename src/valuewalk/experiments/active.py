@@ -7,12 +7,12 @@ state from the dynamics; with ``trajectory_length`` H, an H-step demonstration f
 add the answer to the demonstrations, and sample the new posterior. Every round runs its own
 tuning warmup; with ``warm_start`` every round after the first starts instead from the
 previous round's chains (their last values) and tuned step size and mass matrix, and its
-warmup is ``WARM_BURN_IN`` discarded steps at them, with no tuning
+warmup is ``WARM_WARMUP`` iterations that re-tune the step size from there by dual averaging,
+with the mass matrix of the previous round's draws in this round's whitened coordinates
 (:func:`valuewalk.tabular.inference.valuewalk.sampling.sample_warm`): each round is still an
-exact run on its own data, drawn on to the convergence rule. It is not the default: on the
-12x12 gridworld its rounds took 175 s against 144 s for fresh ones (5 rounds each, within
-their spread; ``benchmarks/RESULTS.md``, "active rounds", which says what is not known
-about why). ``Q*`` of the draws is computed once a round, for the regret and the ranking
+exact run on its own data, drawn on to the convergence rule. Whether it is the default, and
+what it saves, is in ``benchmarks/RESULTS.md``, sections "active rounds" and "active rounds
+paper". ``Q*`` of the draws is computed once a round, for the regret and the ranking
 alike, and every round's programs are the first round's (the likelihood's rows padded to
 what the last round needs).
 
@@ -55,12 +55,12 @@ from valuewalk.data.demonstrations import Demonstrations
 from valuewalk.tabular.decisions.active import ACQUISITIONS, rank
 from valuewalk.tabular.mdp import TabularMDP, boltzmann_policy, optimal_q_values, policy_q_values
 
-__all__ = ["ActiveConfig", "ACTIVE_CHAINS", "ROUND_ESS", "WARM_BURN_IN", "PAPER_VARIANT",
+__all__ = ["ActiveConfig", "ACTIVE_CHAINS", "ROUND_ESS", "WARM_WARMUP", "PAPER_VARIANT",
            "VARIANTS", "EIG_STARTS", "answer", "apprentice_regret", "run_active"]
 
 ROUND_ESS = 200.0
 ROUND_MINUTES = 5.0
-WARM_BURN_IN = 50  # a warm round's discarded steps at the previous round's parameters
+WARM_WARMUP = 50  # a warm round's warmup iterations, from the previous round's parameters
 ACTIVE_CHAINS = ChainConfig(num_chains=4, num_warmup=300, num_samples=300, progress=False,
                             target_ess=ROUND_ESS, max_minutes=ROUND_MINUTES)
 
@@ -86,7 +86,7 @@ class ActiveConfig:
     trajectory_length : None (one action per query) or H (an H-step demonstration).
     start_state : where the apprentice's return (and the initial demonstrations) start.
     chains : the chains of each round's posterior (round 0's warmup; warm rounds take
-        ``WARM_BURN_IN`` discarded steps instead).
+        ``WARM_WARMUP`` iterations from the previous round's parameters instead).
     warm_start : rounds after the first start from the previous round's chains and tuned
         parameters (module docstring); False: every round a fresh run with its own warmup.
     variant : each round's posterior: ``exact`` (the hard policy with the Jacobian, the
@@ -198,7 +198,7 @@ def run_active(mdp: TabularMDP, true_reward: np.ndarray, config: ActiveConfig,
     demos = answer(mdp, true_q, config.rationality, config.start_state, config.initial_pairs,
                    rng)
     chains = dataclasses.replace(config.chains, seed=config.seed)
-    warm_chains = dataclasses.replace(chains, num_warmup=WARM_BURN_IN)
+    warm_chains = dataclasses.replace(chains, num_warmup=WARM_WARMUP)
     model = ModelConfig(rationality=config.rationality)
     # every round's likelihood reads as many rows as the last round's can need: one shape
     most_pairs = config.initial_pairs + config.rounds * (config.trajectory_length or 1)

@@ -46,6 +46,10 @@ class Tuning(NamedTuple):
         ``adapt``: (tuning state, chain state after the kernel's ``step`` with the
         iteration's key, that step's info, step_index) -> tuning state. Together they must
         compute what ``step`` computes.
+    start_from : optional, (position, parameters) -> tuning state: a warmup that starts from
+        parameters an earlier run tuned (a warm start) and re-tunes what can move with the
+        target's data (NUTS: the step size, by dual averaging from the given one, over all
+        ``num_steps`` iterations; the mass matrix kept), for the same ``step`` and ``final``.
     """
 
     init: Callable[[Any], Any]
@@ -53,6 +57,7 @@ class Tuning(NamedTuple):
     final: Callable[[Any], tuple[Any, Any]]
     parameters: Callable[[Any], tuple[Any, Any]] | None = None
     adapt: Callable[[Any, Any, Any, Any], Any] | None = None
+    start_from: Callable[[Any, Any], Any] | None = None
 
 
 class Kernel(NamedTuple):

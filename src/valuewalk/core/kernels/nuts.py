@@ -76,13 +76,15 @@ class NUTSParameters(NamedTuple):
 
 class NUTSTuningState(NamedTuple):
     """One chain in the window adaptation: the HMC state, the dual averaging of the step size,
-    the mass matrix's Welford estimate, and the step size and inverse mass matrix in force."""
+    the mass matrix's Welford estimate, the step size and inverse mass matrix in force, and
+    whether the windows tune the mass matrix (False: a warm start's, the step size alone)."""
 
     hmc: blackjax.mcmc.hmc.HMCState
     dual_averaging: DualAveragingAdaptationState
     metric: NamedTuple
     step_size: jax.Array
     inverse_mass_matrix: jax.Array
+    tunes_metric: jax.Array
 
 
 class NUTSInfo(NamedTuple):
@@ -176,11 +178,21 @@ def _window_tuning(config: NUTSConfig, leapfrog: _Leapfrog, adapt_fn: Callable,
             return NUTSTuningState(leapfrog.init(position, adapt_fn),
                                    da_init(INITIAL_STEP_SIZE), metric_state,
                                    jnp.asarray(INITIAL_STEP_SIZE, position.dtype),
-                                   metric_state.inverse_mass_matrix)
+                                   metric_state.inverse_mass_matrix, jnp.asarray(True))
+
+        def start_from(position, parameters: NUTSParameters):
+            """A warm start's tuning: dual averaging from its step size over every iteration
+            (no window ends), its mass matrix kept (no Welford windows)."""
+            return NUTSTuningState(leapfrog.init(position, adapt_fn),
+                                   da_init(parameters.step_size),
+                                   metric.init(position.shape[-1]),
+                                   jnp.asarray(parameters.step_size, position.dtype),
+                                   parameters.inverse_mass_matrix, jnp.asarray(False))
 
         def adapted(state: NUTSTuningState, hmc, acceptance_rate, index):
             """The tuning state after iteration ``index`` moved the chain to ``hmc``."""
-            stage, window_end = schedule[index, 0], schedule[index, 1].astype(bool)
+            stage = jnp.where(state.tunes_metric, schedule[index, 0], 0)
+            window_end = state.tunes_metric & schedule[index, 1].astype(bool)
             dual = da_update(state.dual_averaging, acceptance_rate)
             metric_state = jax.lax.cond(stage == 1,  # slow window: the mass matrix learns
                                         lambda m: metric.update(m, hmc.position,
@@ -193,9 +205,11 @@ def _window_tuning(config: NUTSConfig, leapfrog: _Leapfrog, adapt_fn: Callable,
 
             dual, metric_state = jax.lax.cond(window_end, end_window,
                                               lambda d, m: (d, m), dual, metric_state)
+            inverse_mass_matrix = jnp.where(state.tunes_metric, metric_state.inverse_mass_matrix,
+                                            state.inverse_mass_matrix)
             return NUTSTuningState(hmc, dual, metric_state,
                                    jnp.exp(dual.log_step_size).astype(state.step_size.dtype),
-                                   metric_state.inverse_mass_matrix)
+                                   inverse_mass_matrix, state.tunes_metric)
 
         def step(rng_key, state: NUTSTuningState, index):
             hmc, info = nuts_step(rng_key, leapfrog.restart(state.hmc), adapt_fn,
@@ -220,8 +234,8 @@ def _window_tuning(config: NUTSConfig, leapfrog: _Leapfrog, adapt_fn: Callable,
                                                       state.inverse_mass_matrix)
 
         if two_parts:
-            return Tuning(init, step, final, parameters, adapt)
-        return Tuning(init, step, final)
+            return Tuning(init, step, final, parameters, adapt, start_from)
+        return Tuning(init, step, final, start_from=start_from)
 
     return tuning
 

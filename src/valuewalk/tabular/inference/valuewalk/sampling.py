@@ -7,6 +7,7 @@ import time
 from typing import Any, NamedTuple
 
 import arviz as az
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -35,7 +36,8 @@ from valuewalk.tabular.model import ModelConfig, fingerprint
 from valuewalk.tabular.priors import RewardLogPrior
 from valuewalk.tabular.results import dense_transition_array, tabular_inference_data
 
-__all__ = ["CHAIN_VARIABLE_NAMES", "WarmStart", "sample_posterior", "sample_warm"]
+__all__ = ["CHAIN_VARIABLE_NAMES", "WarmStart", "WARM_METRIC_DRAWS", "warm_parameters",
+           "sample_posterior", "sample_warm"]
 
 CHAIN_VARIABLE_NAMES = {"state": "value", "state-action": "q",
                         "state-action-state": "transition_value"}
@@ -44,13 +46,48 @@ CHAIN_VARIABLE_NAMES = {"state": "value", "state-action": "q",
 class WarmStart(NamedTuple):
     """Where a run's chains ended: the last draw of each chain's chain variable
     ``[C, *shape]`` (V or Q, not the whitened position, so that a run on other data, whose
-    whitening differs, can start there) and the sampler's tuned parameters per chain
+    whitening differs, can start there), the sampler's tuned parameters per chain
     (:attr:`~valuewalk.core.driver.ChainRun.parameters`: NUTS's step size and inverse mass
-    matrix in the whitened coordinates, which each run rebuilds at its own MAP and Laplace
-    factor, so that they carry over to a posterior that moved a little)."""
+    matrix), and the run's draws of the chain variable ``[N, *shape]`` (chains pooled), or
+    None. Each run rebuilds its whitened coordinates at its own MAP and Laplace factor, so a
+    run that starts here takes its NUTS mass matrix from these draws' covariance in its own
+    coordinates (:func:`warm_parameters`), not the earlier run's matrix, which was the
+    covariance in the earlier coordinates."""
 
     chain_variable: np.ndarray
     parameters: Any
+    draws: np.ndarray | None = None
+
+
+WARM_METRIC_DRAWS = 1000  # the most of a warm start's draws its mass matrix is estimated from
+
+
+def warm_parameters(warm_start: WarmStart, position_fn, dense: bool):
+    """The parameters a run starts from: ``warm_start.parameters`` with, where it holds
+    draws and the parameters a mass matrix, the inverse mass matrix of the draws'
+    positions under ``position_fn`` (this run's whitened coordinates): their variance (dense:
+    covariance) regularised as Stan's Welford estimate is, ``n / (n + 5)`` of it plus
+    ``1e-3 * 5 / (n + 5)`` on the diagonal, the same for every chain."""
+    parameters = warm_start.parameters
+    if warm_start.draws is None or not hasattr(parameters, "inverse_mass_matrix"):
+        return parameters
+    draws = warm_start.draws
+    keep = np.unique(np.linspace(0, len(draws) - 1, min(len(draws), WARM_METRIC_DRAWS))
+                     .astype(int))
+    positions = np.asarray(jax.vmap(lambda v: position_fn(v).ravel())(jnp.asarray(
+        draws[keep])))
+    count = len(positions)
+    if dense:
+        estimate = np.cov(positions, rowvar=False).reshape(positions.shape[1], -1)
+    else:
+        estimate = positions.var(axis=0, ddof=1)
+    shrink = count / (count + 5.0)
+    regularised = shrink * estimate + 1e-3 * (1 - shrink) * (
+        np.eye(positions.shape[1]) if dense else 1.0)
+    chains = np.asarray(parameters.inverse_mass_matrix).shape[0]
+    inverse_mass = np.broadcast_to(regularised, (chains, *regularised.shape)).astype(
+        np.asarray(parameters.inverse_mass_matrix).dtype)
+    return parameters._replace(inverse_mass_matrix=jnp.asarray(inverse_mass))
 
 
 def sample_warm(
@@ -66,9 +103,11 @@ def sample_warm(
     :func:`sample_posterior`, with its tuning warmup) and returns, besides the posterior, the
     warm start of the next run. From a warm start the chains start at its chain variables
     (mapped to this run's whitened coordinates) and the warmup is ``chains.num_warmup``
-    discarded steps at its parameters, with no tuning (:func:`valuewalk.core.driver.
-    run_chains`): the draws are a fixed kernel's, so the run is as exact as a fresh one. Known
-    dynamics only. ``posterior.attrs["warm_start"]`` says which it was."""
+    iterations from its parameters: NUTS takes its mass matrix from the earlier run's draws in
+    this run's coordinates (:func:`warm_parameters`) and re-tunes its step size from the
+    earlier one by dual averaging, DHMC takes discarded steps (:func:`valuewalk.core.driver.
+    run_chains`). The draws after the warmup are a fixed kernel's, so the run is as exact as a
+    fresh one. Known dynamics only. ``posterior.attrs["warm_start"]`` says which it was."""
     require_x64()
     return _sample(mdp, demos, model, valuewalk, chains, nuts, None, None, DynamicsConfig(),
                    warm_start)
@@ -140,6 +179,8 @@ def _sample(mdp, demos, model, valuewalk, chains, nuts, log_prior, checkpoint_pa
     else:
         initial = np.stack([np.asarray(position_fn(jnp.asarray(variable))).ravel()
                             for variable in warm_start.chain_variable])
+        warm_start = warm_start._replace(parameters=warm_parameters(
+            warm_start, position_fn, getattr(nuts, "dense_mass", False)))
     pairs = demonstrated_pairs(mdp.terminal, demos)
     to_file = _file_layout(mdp, model)
     setup_seconds = time.perf_counter() - start
@@ -155,7 +196,9 @@ def _sample(mdp, demos, model, valuewalk, chains, nuts, log_prior, checkpoint_pa
     if counts is not None:  # empirical: how often the greedy policy leans on a filled row
         attrs["filled_greedy_share"] = filled_greedy_share(
             q_values.reshape((-1,) + q_values.shape[2:]), counts, demos)
-    ended = WarmStart(np.asarray(sampled.values["chain_variable"])[:, -1], run.parameters)
+    chain_draws = np.asarray(sampled.values["chain_variable"])
+    ended = WarmStart(chain_draws[:, -1], run.parameters,
+                      chain_draws.reshape((-1,) + chain_draws.shape[2:]))
     return tabular_inference_data(
         run, to_file(run.monitored), to_file(sampled.values["chain_variable"]),
         CHAIN_VARIABLE_NAMES[model.reward_type],
@@ -170,8 +213,11 @@ def _sample(mdp, demos, model, valuewalk, chains, nuts, log_prior, checkpoint_pa
                      "correction_used": target_model.correction,
                      "whitening_used": target_model.whitening,
                      "warm_start": ("none" if warm_start is None else
-                                    f"the previous run's chains and parameters, "
-                                    f"{chains.num_warmup} discarded steps"),
+                                    "the previous run's chains and parameters, "
+                                    + (f"{chains.num_warmup} warmup iterations re-tuning "
+                                       "the step size, the mass matrix from its draws"
+                                       if nuts.name == "nuts" else
+                                       f"{chains.num_warmup} discarded steps")),
                      **attrs},
         constant_data=constant, constant_dims=constant_dims,
         likelihood=likelihood_groups(pairs, demos, pair_log_likelihood)), ended
