@@ -68,12 +68,13 @@ def machine() -> str:
 
 
 def setup_name(size: int, reward: str, trajectory_length: int | None,
-               variant: str = "exact") -> str:
-    """``3``, ``12``, ``6-prior-h5`` or ``12-paper`` (the paper's approximate posterior):
-    the key of a set-up's rows, section and figure."""
+               variant: str = "exact", warm_start: bool = False) -> str:
+    """``3``, ``12``, ``6-prior-h5``, ``12-paper`` (the paper's approximate posterior) or
+    ``12-paper-warm`` (warm-started rounds): the key of a set-up's rows, section and
+    figure."""
     return str(size) + ("" if reward == "paper" else f"-{reward}") + (
         "" if trajectory_length is None else f"-h{trajectory_length}") + (
-        "" if variant == "exact" else f"-{variant}")
+        "" if variant == "exact" else f"-{variant}") + ("-warm" if warm_start else "")
 
 
 def problem(size: int, reward: str, seed: int):
@@ -91,17 +92,20 @@ def problem(size: int, reward: str, seed: int):
 
 
 def run_row(size: int, reward: str, trajectory_length: int | None, acquisition: str,
-            seed: int, rounds: int, chains, variant: str = "exact") -> dict:
+            seed: int, rounds: int, chains, variant: str = "exact",
+            warm_start: bool = False) -> dict:
     mdp, true_reward = problem(size, reward, seed)
-    setup = setup_name(size, reward, trajectory_length, variant)
+    setup = setup_name(size, reward, trajectory_length, variant, warm_start)
     name, _, eig_start = acquisition.partition(":")
     table = run_active(mdp, true_reward, ActiveConfig(
         acquisition=name, rounds=rounds, seed=seed, chains=chains,
-        trajectory_length=trajectory_length, variant=variant, eig_start=eig_start or "state"),
+        trajectory_length=trajectory_length, variant=variant, eig_start=eig_start or "state",
+        warm_start=warm_start),
         report=lambda line: print(f"  {setup} {acquisition} seed {seed}: {line}", flush=True))
     return {"name": f"{setup}/{acquisition}/{seed}", "setup": setup, "size": size,
             "reward": reward, "trajectory_length": trajectory_length,
             "acquisition": acquisition, "seed": seed, "rounds": rounds, "variant": variant,
+            "warm_start": warm_start,
             "date": datetime.date.today().isoformat(), "chains": chains.num_chains,
             "warmup": chains.num_warmup, "samples": chains.num_samples,
             "target_ess": chains.target_ess, "max_minutes": chains.max_minutes,
@@ -139,7 +143,11 @@ def markdown(rows: list[dict], setup: str, command: str) -> str:
                                                   for row in rows)
                 else "**the paper's approximate posterior** (softmax policy at temperature "
                      "10, no Jacobian)")
-             + f", {chains_text(rows)}; converged: R-hat <= 1.01 and ESS >= 200. "
+             + f", {chains_text(rows)}, "
+             + ("every round after the first warm-started from the one before"
+                if all(row.get("warm_start") for row in rows)
+                else "every round fresh (its own tuning warmup)")
+             + "; converged: R-hat <= 1.01 and ESS >= 200. "
              "Seconds per round: wall time of the posterior and the acquisition, with the "
              "compilation (rows run beside other jobs count as upper bounds).",
              ""]
@@ -205,11 +213,17 @@ def main(argv=None) -> int:
     parser.add_argument("--variant", choices=("exact", "paper"), default="exact",
                         help="each round's posterior: exact, or the paper's approximation "
                              "(its rows, section and figure are the set-up's name + -paper)")
+    parser.add_argument("--warm-start", action="store_true",
+                        help="rounds after the first start from the previous round's chains "
+                             "(ActiveConfig.warm_start, the loop's default; the set-up's name "
+                             "+ -warm); without it every round is fresh, as in the rows "
+                             "recorded before the warm start was the default")
     args = parser.parse_args(argv)
     vw.enable_x64()
     chains = dataclasses.replace(ACTIVE_CHAINS, num_warmup=args.warmup,
                                  num_samples=args.samples)
-    setup = setup_name(args.size, args.reward, args.trajectory_length, args.variant)
+    setup = setup_name(args.size, args.reward, args.trajectory_length, args.variant,
+                       args.warm_start)
     if not args.table_only:
         for seed in range(args.first_seed, args.seeds):
             for acquisition in args.acquisitions.split(","):
@@ -217,7 +231,8 @@ def main(argv=None) -> int:
                     continue
                 record_row(args.record, "name",
                            run_row(args.size, args.reward, args.trajectory_length,
-                                   acquisition, seed, args.rounds, chains, args.variant))
+                                   acquisition, seed, args.rounds, chains, args.variant,
+                                   args.warm_start))
     rows = [row for row in load_records(args.record, "name").values()
             if row.get("setup", str(row["size"])) == setup]
     command = (f"python benchmarks/active.py --size {args.size}"
@@ -225,7 +240,8 @@ def main(argv=None) -> int:
                + ("" if args.trajectory_length is None
                   else f" --trajectory-length {args.trajectory_length}")
                + f" --rounds {args.rounds}"
-               + ("" if args.variant == "exact" else f" --variant {args.variant}"))
+               + ("" if args.variant == "exact" else f" --variant {args.variant}")
+               + (" --warm-start" if args.warm_start else ""))
     table = markdown(rows, setup, command)
     print(table)
     draw_figure(rows, setup)

@@ -193,7 +193,7 @@ def test_the_active_loop_adds_one_answer_a_round_and_scores_its_apprentice():
     assert apprentice_regret(mdp, reward, best, None) == pytest.approx(0.0, abs=1e-9)
     assert apprentice_regret(mdp, reward, worst, None) == pytest.approx(np.mean(
         [apprentice_regret(mdp, reward, worst, s) for s in np.flatnonzero(~mdp.terminal)]))
-    config = ActiveConfig(rounds=2, initial_pairs=4, chains=ChainConfig(
+    config = ActiveConfig(rounds=2, initial_pairs=4, warm_start=False, chains=ChainConfig(
         num_chains=2, num_warmup=40, num_samples=30, progress=False))
     with compilations() as count:
         run_active(mdp, reward, dataclasses.replace(config, rounds=1))

@@ -25,6 +25,7 @@ FLAGS = {
     "ChainConfig.num_warmup": "--warmup",
     "ChainConfig.num_samples": "--samples",
     "ChainConfig.progress": "--no-progress",
+    "ActiveConfig.warm_start": "--fresh-rounds",
     "NUTSConfig.dense_mass": "--mass",
     "NUTSConfig.target_acceptance_rate": "--target-acceptance",
     "MAMSConfig.target_acceptance_rate": "--mams-acceptance",

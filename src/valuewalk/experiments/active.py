@@ -4,17 +4,18 @@ Each round: rank the states by an acquisition (:func:`valuewalk.tabular.decision
 ask the
 simulated expert at the best one (an action from ``softmax(alpha Q*_true(s, .))``, and its next
 state from the dynamics; with ``trajectory_length`` H, an H-step demonstration from that start),
-add the answer to the demonstrations, and sample the new posterior. Every round runs its own
-tuning warmup; with ``warm_start`` every round after the first starts instead from the
-previous round's chains (their last values) and tuned step size and mass matrix, and its
-warmup is ``WARM_WARMUP`` iterations that re-tune the step size from there by dual averaging,
-with the mass matrix of the previous round's draws in this round's whitened coordinates
-(:func:`valuewalk.tabular.inference.valuewalk.sampling.sample_warm`): each round is still an
-exact run on its own data, drawn on to the convergence rule. Whether it is the default, and
-what it saves, is in ``benchmarks/RESULTS.md``, sections "active rounds" and "active rounds
-paper". ``Q*`` of the draws is computed once a round, for the regret and the ranking
-alike, and every round's programs are the first round's (the likelihood's rows padded to
-what the last round needs).
+add the answer to the demonstrations, and sample the new posterior. Round 0 runs its own
+tuning warmup. With ``warm_start`` (the default) every round after it starts from the previous
+round's chains (their last values) and tuned step size, with the mass matrix of the previous
+round's draws in this round's whitened coordinates, and its warmup is ``WARM_WARMUP``
+iterations that re-tune the step size by dual averaging
+(:func:`valuewalk.tabular.inference.valuewalk.sampling.sample_warm`); without it every round
+runs its own tuning warmup. Each round is an exact run on its own data either way, drawn on to
+the convergence rule (what the warm start saves, and whether its rounds converged:
+``benchmarks/RESULTS.md``, "active rounds paper"). ``Q*`` of the draws is computed once a
+round, for the regret and the ranking alike, and the rounds share their programs (the
+likelihood's rows padded to what the last round needs): a warm loop compiles in rounds 0 and
+1 only.
 
 What each round records (:class:`ActiveConfig`, :func:`run_active`):
 
@@ -88,7 +89,8 @@ class ActiveConfig:
     chains : the chains of each round's posterior (round 0's warmup; warm rounds take
         ``WARM_WARMUP`` iterations from the previous round's parameters instead).
     warm_start : rounds after the first start from the previous round's chains and tuned
-        parameters (module docstring); False: every round a fresh run with its own warmup.
+        parameters (module docstring; the default); False: every round a fresh run with its
+        own tuning warmup.
     variant : each round's posterior: ``exact`` (the hard policy with the Jacobian, the
         exact reward posterior) or ``paper`` (:data:`PAPER_VARIANT`: the softmax policy at
         inverse temperature 10 without the Jacobian, the paper's cheaper approximation).
@@ -107,9 +109,10 @@ class ActiveConfig:
         None, "ask for an H-step demonstration from the chosen start instead of one action")
     start_state: int = option(0, "start state of the apprentice's return")
     chains: ChainConfig = field(default=ACTIVE_CHAINS)
-    warm_start: bool = option(False, "start each round after the first from the previous "
-                              "round's chains and tuned parameters (measured no faster on "
-                              "12x12: benchmarks/RESULTS.md, \"active rounds\")")
+    warm_start: bool = option(True, "give every round its own tuning warmup, instead of "
+                              "starting each round after the first from the previous round's "
+                              "chains and step size with the mass matrix of its draws "
+                              "(benchmarks/RESULTS.md, \"active rounds paper\")")
     variant: str = option("exact", "each round's posterior: exact (hard policy, Jacobian) or "
                           "the paper's approximation (softmax policy at temperature 10, no "
                           "Jacobian)", choices=VARIANTS)
